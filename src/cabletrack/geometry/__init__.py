@@ -1,0 +1,25 @@
+"""Rigid transforms and rotations (frames and notation: docs/conventions.md)."""
+
+from .transforms import (
+    R_from_quat_xyzw,
+    R_from_rvec,
+    Rt_from_T,
+    T_from_Rt,
+    T_from_rvec_tvec,
+    axis_angle_error,
+    compose,
+    invert,
+    quat_xyzw_from_R,
+    rotate_vectors,
+    rotation_between,
+    rvec_from_R,
+    rvec_tvec_from_T,
+    skew,
+    transform_points,
+)
+
+__all__ = [
+    "R_from_quat_xyzw", "R_from_rvec", "Rt_from_T", "T_from_Rt", "T_from_rvec_tvec",
+    "axis_angle_error", "compose", "invert", "quat_xyzw_from_R", "rotate_vectors",
+    "rotation_between", "rvec_from_R", "rvec_tvec_from_T", "skew", "transform_points",
+]
