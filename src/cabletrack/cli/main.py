@@ -1,2 +1,52 @@
+"""The `cabletrack` command line. Each command group lives in its own module; this file wires them.
+
+The CLI formats and prints; the logic it calls lives in the library packages (DESIGN.md).
+"""
+
+from __future__ import annotations
+
+import importlib
+import logging
+
 import typer
-app = typer.Typer()
+
+app = typer.Typer(no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False,
+                  help="cabletrack: tracking system of a cable-suspended solar receiver (sun, optics, cable "
+                       "robot, cameras, pose, control, digital twin). Units are SI; degrees only in *_deg "
+                       "options.")
+
+
+@app.callback()
+def _main(verbose: bool = typer.Option(False, "--verbose", "-v", help="Log progress to stderr.")) -> None:
+    logging.basicConfig(level=logging.INFO if verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+
+
+# (module, attribute, group name or None for top-level commands registered by the module itself)
+_GROUPS = [
+    ("cabletrack.cli.plant", "app", "plant"),
+    ("cabletrack.cli.sun", "register", None),
+    ("cabletrack.cli.aim", "register", None),
+    ("cabletrack.cli.cdpr", "app", "cdpr"),
+    ("cabletrack.cli.calib", "app", "calib"),
+    ("cabletrack.cli.render", "app", "render"),
+    ("cabletrack.cli.detect", "register", None),
+    ("cabletrack.cli.pose", "app", "pose"),
+    ("cabletrack.cli.simulate", "register", None),
+    ("cabletrack.cli.demo", "register", None),
+]
+
+for _module, _attr, _name in _GROUPS:
+    try:
+        _mod = importlib.import_module(_module)
+    except ModuleNotFoundError as _err:
+        if _err.name != _module:  # a missing dependency inside a module is a real error
+            raise
+        continue  # that command group is not built yet
+    if _name is None:
+        getattr(_mod, _attr)(app)
+    else:
+        app.add_typer(getattr(_mod, _attr), name=_name)
+
+
+if __name__ == "__main__":
+    app()
