@@ -359,6 +359,8 @@ class Plant(_Strict):
                 for part in key.split("."):
                     if isinstance(node, dict) and part in node:
                         node = node[part]
+                    elif isinstance(node, list) and part.isdigit() and int(part) < len(node):
+                        node = node[int(part)]
                     else:
                         raise ValueError(f"{table} names the key {key!r}, which is not in the plant")
 
