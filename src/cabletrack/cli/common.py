@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import shutil
 import sys
 from typing import Any, NoReturn
 
@@ -11,7 +12,8 @@ import numpy as np
 import typer
 from rich.console import Console
 
-console = Console()
+# Tables are wider than 80 columns; rich would squeeze them when stdout is not a terminal.
+console = Console(width=max(shutil.get_terminal_size((120, 24)).columns, 110))
 err_console = Console(stderr=True)
 
 

@@ -64,13 +64,14 @@ def as_utc_index(times) -> pd.DatetimeIndex:
     return idx.tz_convert("UTC")
 
 
-def solar_position(times, where) -> pd.DataFrame:
+def solar_position(times, where, *, delta_t_s: float | None = None) -> pd.DataFrame:
     """Apparent solar position for an array of times.
 
     Parameters
     ----------
     times : sequence of timezone-aware times, or a DatetimeIndex with a time zone
     where : Location or a plant ``site`` (latitude, longitude, altitude, pressure [Pa], temperature [degC])
+    delta_t_s : TT - UT1 [s]; default pvlib's estimate for the date (about 69 s in 2026)
 
     Returns
     -------
@@ -83,7 +84,8 @@ def solar_position(times, where) -> pd.DataFrame:
     # pvlib takes pressure in Pa and temperature in degC.
     sp = pvlib.solarposition.get_solarposition(
         idx, loc.latitude_deg, loc.longitude_deg, altitude=loc.altitude_m,
-        pressure=loc.pressure_pa, temperature=loc.temperature_c, method="nrel_numpy")
+        pressure=loc.pressure_pa, temperature=loc.temperature_c, method="nrel_numpy",
+        **({} if delta_t_s is None else {"delta_t": delta_t_s}))
     return pd.DataFrame({
         "zenith_deg": sp["apparent_zenith"].to_numpy(),
         "azimuth_deg": sp["azimuth"].to_numpy(),
