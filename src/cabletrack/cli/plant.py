@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import typer
+from rich.markup import escape
 from rich.table import Table
 
 from cabletrack.plant import PRESETS, preset_text
@@ -50,7 +51,7 @@ def show(plant: str = typer.Argument(..., help="Preset name or TOML file."),
     t = Table(title="mirror zones (common centre of curvature "
                     f"{list(p.mirror.curvature_center_m)} m)")
     for col in ("zone", "inner r [m]", "outer r [m]", "sphere radius [m]", "modules"):
-        t.add_column(col)
+        t.add_column(escape(col))
     for z in p.mirror.zones:
         t.add_row(z.name, f"{z.inner_radius_m:g}", f"{z.outer_radius_m:g}", f"{z.sphere_radius_m:g}", str(z.modules))
     console.print(t)
@@ -61,7 +62,7 @@ def show(plant: str = typer.Argument(..., help="Preset name or TOML file."),
     t.add_column("key")
     t.add_column("reason")
     for k, v in p.assumptions.items():
-        t.add_row(k, v)
+        t.add_row(k, escape(v))
     console.print(t)
 
 

@@ -138,8 +138,8 @@ def rotation_between(a, b) -> np.ndarray:
     # Antiparallel: any axis perpendicular to a.
     anti = s < 1e-12
     if np.any(anti):
-        helper = np.where(np.abs(a[..., :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
-        perp = np.cross(a, np.broadcast_to(helper, a.shape))
+        helper = np.where(np.abs(a[..., :1]) < 0.9, [1.0, 0.0, 0.0], [0.0, 1.0, 0.0])
+        perp = np.cross(a, helper)
         axis = np.where(anti[..., None], perp, axis)
         s = np.where(anti, np.linalg.norm(axis, axis=-1), s)
     unit = axis / np.where(s > 0, s, 1.0)[..., None]
