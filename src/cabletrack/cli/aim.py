@@ -6,6 +6,7 @@ import numpy as np
 import pandas as pd
 import typer
 from rich import box
+from rich.markup import escape
 from rich.table import Table
 
 from .common import console, load_plant_or_exit, print_json
@@ -26,7 +27,7 @@ def aim_rows(plant, times) -> list[dict]:
 def print_aim_table(rows: list[dict], timezone: str, title: str) -> None:
     t = Table(title=title, box=box.SIMPLE_HEAD)
     for col in ("time", "elev [deg]", "track", "centre E N up [m]", "axis E N up", "field", "reason"):
-        t.add_column(col, justify="right", no_wrap=col != "reason")
+        t.add_column(escape(col), justify="right", no_wrap=col != "reason")
     for r in rows:
         local = pd.Timestamp(r["time"]).tz_convert(timezone).strftime("%H:%M")
         c, a = r["receiver_center_m"], r["receiver_axis"]

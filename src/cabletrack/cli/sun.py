@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import typer
 from rich import box
+from rich.markup import escape
 from rich.table import Table
 
 from .common import console, fail, load_plant_or_exit, print_json
@@ -57,7 +58,7 @@ def sun(
         return
     t = Table(title=f"apparent sun position (SPA), times in {timezone}", box=box.SIMPLE_HEAD)
     for col in ("time", "zenith [deg]", "azimuth [deg]", "elevation [deg]", "sun vector E N up"):
-        t.add_column(col, justify="right", no_wrap=True)
+        t.add_column(escape(col), justify="right", no_wrap=True)
     import pandas as pd
 
     for r in rows:
