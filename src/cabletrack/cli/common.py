@@ -14,7 +14,7 @@ from rich.console import Console
 
 # Tables are wider than 80 columns; rich would squeeze them when stdout is not a terminal.
 console = Console(width=max(shutil.get_terminal_size((120, 24)).columns, 110))
-err_console = Console(stderr=True)
+err_console = Console(stderr=True, width=max(shutil.get_terminal_size((120, 24)).columns, 110))
 
 
 def fail(message: str, code: int = 2) -> NoReturn:
