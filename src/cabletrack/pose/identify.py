@@ -1,0 +1,301 @@
+"""Which blob is which LED: tracking from a prior pose, and a cold start without one.
+
+Tracking: predict the visible LEDs of every camera from the prior pose, gate blob-to-LED distances,
+and assign by an optimal assignment per camera (``scipy.optimize.linear_sum_assignment``, the
+Hungarian method [1]); a pair whose runner-up (another blob for the LED or another LED for the blob)
+is nearly as close is dropped as ambiguous. The solve then runs and the assignment is repeated
+from the solved pose with a tight gate.
+
+Cold start: per camera with at least three blobs, minimal P3P hypotheses (``cabletrack.pose.p3p``)
+for triples of blobs against triples of LEDs that one camera can see together (their emission cones
+overlap), modulo the layout's own symmetry (rotations about the receiver axis that map the LEDs onto
+themselves; the preset's two rings of 8 are symmetric under 45 degree turns, which the LEDs alone
+cannot tell apart); each hypothesis is scored by the blobs it explains in its camera, the best few
+are verified by tracking over all cameras, and the best valid solve wins. A wrong hypothesis fails
+the solve's chi-square test.
+
+References
+----------
+[1] H. W. Kuhn, "The Hungarian method for the assignment problem", Naval Research Logistics
+    Quarterly 2, 83-97, 1955; D. F. Crouse, "On implementing 2D rectangular assignment algorithms",
+    IEEE Trans. Aerospace and Electronic Systems 52(4), 1679-1696, 2016 (scipy's algorithm).
+"""
+
+from __future__ import annotations
+
+import itertools
+import logging
+import math
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from cabletrack.geometry.transforms import invert
+from cabletrack.pose.p3p import p3p
+from cabletrack.pose.scenario import LedLayout, Observations, camera_centres_W, visible_leds
+from cabletrack.pose.solve import PoseResult, SolveInfo, solve_pose
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class Blobs:
+    """The valid blobs of one frame, flattened over cameras (after input checks)."""
+
+    camera_index: np.ndarray        # (n,) int
+    uv: np.ndarray                  # (n, 2) [px]
+    sigma_px: np.ndarray            # (n,) [px]
+    ids: np.ndarray                 # (n,) int, -1 unknown
+    rejected: dict = field(default_factory=dict)   # reason -> count
+
+    def of_camera(self, c: int) -> np.ndarray:
+        return np.flatnonzero(self.camera_index == c)
+
+
+def blobs_from_observations(cameras: Sequence, observations: Observations, sigma_px: float,
+                            n_leds: int) -> Blobs:
+    """Check a frame's blobs against the cameras and flatten them.
+
+    Unknown camera names raise ``ValueError``; NaN blobs and blobs outside the image are dropped and
+    counted in ``rejected`` (they cannot be LEDs), as are ids outside [0, n_leds).
+    """
+    names = {c.name: i for i, c in enumerate(cameras)}
+    unknown = sorted(set(observations.uv) - set(names))
+    if unknown:
+        raise ValueError(f"unknown camera name(s) {unknown} in the observations; the cameras are {sorted(names)}")
+    ci, uvs, sig, ids = [], [], [], []
+    rejected: dict[str, int] = {}
+    for name, uv in observations.uv.items():
+        c = names[name]
+        cam = cameras[c]
+        uv = np.asarray(uv, float).reshape(-1, 2)
+        s = np.asarray(observations.sigma_px.get(name, np.full(len(uv), np.nan)), float).reshape(-1)
+        s = np.where(np.isfinite(s) & (s > 0), s, sigma_px)
+        d = np.asarray(observations.ids.get(name, np.full(len(uv), -1)), float).reshape(-1)
+        if len(s) != len(uv) or len(d) != len(uv):
+            raise ValueError(f"camera {name!r}: sigma_px/ids must have one entry per blob ({len(uv)})")
+        finite = np.all(np.isfinite(uv), axis=1)
+        inside = finite & (uv[:, 0] > -0.5) & (uv[:, 0] < cam.width - 0.5) & (uv[:, 1] > -0.5) & (uv[:, 1] < cam.height - 0.5)
+        d = np.where(np.isfinite(d), d, -1).astype(int)
+        badid = (d >= n_leds) | (d < -1)
+        for reason, m in (("not finite", ~finite), ("outside the image", finite & ~inside), ("unknown LED id", inside & badid)):
+            if m.any():
+                rejected[reason] = rejected.get(reason, 0) + int(m.sum())
+        keep = inside & ~badid
+        ci.append(np.full(int(keep.sum()), c))
+        uvs.append(uv[keep])
+        sig.append(s[keep])
+        ids.append(d[keep])
+    if not ci:
+        return Blobs(np.zeros(0, int), np.zeros((0, 2)), np.zeros(0), np.zeros(0, int), rejected)
+    return Blobs(np.concatenate(ci).astype(int), np.vstack(uvs), np.concatenate(sig), np.concatenate(ids), rejected)
+
+
+def associate(cameras: Sequence, layout: LedLayout, T_W_R, blobs: Blobs, *, gate_px: float,
+              ambiguity_ratio: float = 2.0, ambiguity_margin_px: float = 2.0,
+              cone_margin_rad: float = math.radians(5.0), centres_W=None):
+    """Blob-to-LED assignment from a pose, per camera (optimal assignment, gated, ambiguity check).
+
+    Returns (blob_index (k,), led_index (k,), n_ambiguous).
+    """
+    lay = LedLayout(layout.positions_m, layout.directions, layout.half_angle_rad + cone_margin_rad,
+                    layout.ids, layout.body_radius_m, layout.body_half_length_m)
+    uv_pred, vis = visible_leds(cameras, lay, T_W_R, centres_W=centres_W)
+    bi, li, n_amb = [], [], 0
+    BIG = 1e6
+    for c in np.unique(blobs.camera_index):
+        idx = blobs.of_camera(c)
+        leds = np.flatnonzero(vis[c])
+        if len(leds) == 0 or len(idx) == 0:
+            continue
+        D = np.linalg.norm(blobs.uv[idx][:, None, :] - uv_pred[c, leds][None, :, :], axis=-1)  # (b, l)
+        C = np.where(D <= gate_px, D, BIG)
+        rows, cols = linear_sum_assignment(C)
+        for r, k in zip(rows, cols):
+            d = D[r, k]
+            if d > gate_px:
+                continue
+            other = min(np.min(np.delete(D[r], k), initial=np.inf), np.min(np.delete(D[:, k], r), initial=np.inf))
+            if other < ambiguity_ratio * d + ambiguity_margin_px:
+                n_amb += 1
+                continue
+            bi.append(idx[r])
+            li.append(leds[k])
+    return np.asarray(bi, int), np.asarray(li, int), n_amb
+
+
+def track(cameras: Sequence, layout: LedLayout, blobs: Blobs, T_W_R_prior, *, gate_px: float = 20.0,
+          refine_gate_px: float = 4.0, centres_W=None, **solve_kwargs) -> tuple[PoseResult, SolveInfo, dict]:
+    """Identify from a prior pose and solve; then re-identify from the solution and solve again."""
+    T = np.asarray(T_W_R_prior, float)
+    stats = {}
+    res = info = None
+    for gate in (gate_px, refine_gate_px):
+        b, l, amb = associate(cameras, layout, T, blobs, gate_px=gate, centres_W=centres_W)
+        stats = {"assigned": int(len(b)), "ambiguous": int(amb), "gate_px": gate}
+        res, info = solve_pose(cameras, layout.positions_m, blobs.camera_index[b], l, blobs.uv[b],
+                               blobs.sigma_px[b], T, **solve_kwargs)
+        res.blob_index = b
+        if not np.all(np.isfinite(res.T_W_R)):
+            break
+        T = res.T_W_R
+    return res, info, stats
+
+
+def symmetry_rotations(layout: LedLayout, tol_m: float = 1e-3) -> np.ndarray:
+    """Rotations about z_R (k, 3, 3) that map the LED layout (positions and directions) onto itself.
+
+    Always contains the identity. The LEDs alone cannot distinguish poses that differ by these.
+    """
+    P, Dd = layout.positions_m, layout.directions
+    rots = [np.eye(3)]
+    az0 = math.atan2(P[0, 1], P[0, 0])
+    for i in range(1, len(P)):
+        th = math.atan2(P[i, 1], P[i, 0]) - az0
+        c, s = math.cos(th), math.sin(th)
+        Rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        Q, E = P @ Rz.T, Dd @ Rz.T
+        dist = np.linalg.norm(Q[:, None] - P[None], axis=-1) + np.linalg.norm(E[:, None] - Dd[None], axis=-1)
+        if np.all(dist.min(axis=1) < tol_m) and not any(np.allclose(Rz, r, atol=1e-6) for r in rots):
+            rots.append(Rz)
+    return np.array(rots)
+
+
+def _orbit_representatives(layout: LedLayout, rots: np.ndarray) -> list[int]:
+    P = layout.positions_m
+    seen, reps = set(), []
+    for i in range(len(P)):
+        if i in seen:
+            continue
+        reps.append(i)
+        for Rz in rots:
+            j = int(np.argmin(np.linalg.norm(P - Rz @ P[i], axis=1)))
+            seen.add(j)
+    return reps
+
+
+def covisible_triples(layout: LedLayout, representatives: list[int] | None = None) -> np.ndarray:
+    """Ordered LED triples (k, 3) that one camera can see together (pairwise cone overlap).
+
+    With ``representatives`` the first LED is one of them (the rest of an orbit is covered by the
+    layout's symmetry).
+    """
+    Dd = layout.directions
+    ha = layout.half_angle_rad
+    ang = np.arccos(np.clip(Dd @ Dd.T, -1, 1))
+    co = ang <= ha[:, None] + ha[None, :]
+    m = len(Dd)
+    firsts = range(m) if representatives is None else representatives
+    out = []
+    for i in firsts:
+        for j in range(m):
+            if j == i or not co[i, j]:
+                continue
+            for k in range(m):
+                if k in (i, j) or not (co[i, k] and co[j, k]):
+                    continue
+                out.append((i, j, k))
+    return np.array(out, int).reshape(-1, 3)
+
+
+def _score_camera(cam, layout: LedLayout, R, t, uv_blobs, inlier_px):
+    """Blobs explained by each hypothesis T_C_R (H, 3, 3), (H, 3) in one camera: (H,) counts."""
+    P, Dd = layout.positions_m, layout.directions
+    pC = np.einsum("hij,mj->hmi", R, P) + t[:, None, :]                    # (H, m, 3)
+    dC = np.einsum("hij,mj->hmi", R, Dd)
+    cosang = -np.sum(pC * dC, axis=-1) / np.maximum(np.linalg.norm(pC, axis=-1), 1e-12)
+    vis = cosang >= np.cos(layout.half_angle_rad + math.radians(5))[None]
+    uv, valid = cam.project_camera(pC.reshape(-1, 3), within_image=True)[:2]
+    uv = uv.reshape(pC.shape[:2] + (2,))
+    vis &= valid.reshape(vis.shape)
+    uv = np.where(vis[..., None], uv, 1e9)
+    D = np.linalg.norm(uv[:, :, None, :] - uv_blobs[None, None, :, :], axis=-1)   # (H, m, b)
+    near = D < inlier_px
+    # A blob counts once, an LED once: min of the two one-sided counts.
+    return np.minimum(near.any(axis=1).sum(axis=1), near.any(axis=2).sum(axis=1))
+
+
+def cold_start(cameras: Sequence, layout: LedLayout, blobs: Blobs, *, max_cameras: int = 3,
+               max_blobs_per_camera: int = 14, top_hypotheses: int = 8, inlier_px: float = 4.0,
+               spin_reference=None, centres_W=None, **solve_kwargs) -> tuple[PoseResult, SolveInfo, dict]:
+    """Identify and solve without a prior pose (see the module docstring).
+
+    ``spin_reference``: an optional rough rotation R_W_R (3, 3) (e.g. from the cable robot's
+    kinematics) used to choose among the poses that the layout's symmetry makes indistinguishable.
+    Returns (PoseResult, SolveInfo, stats) with stats["hypotheses"], stats["symmetry_order"].
+    """
+    rots = symmetry_rotations(layout)
+    reps = _orbit_representatives(layout, rots)
+    triples = covisible_triples(layout, reps)
+    P = layout.positions_m
+    counts = np.bincount(blobs.camera_index, minlength=len(cameras))
+    order = [c for c in np.argsort(-counts, kind="stable") if counts[c] >= 3][:max_cameras]
+    stats = {"hypotheses": 0, "symmetry_order": int(len(rots)), "cameras_tried": 0}
+    best = None
+    centres = camera_centres_W(cameras) if centres_W is None else centres_W
+    for c in order:
+        cam = cameras[c]
+        idx = blobs.of_camera(c)[:max_blobs_per_camera]
+        rays, ok = cam.unproject(blobs.uv[idx])[:2]
+        idx, rays = idx[ok], rays[ok]
+        if len(idx) < 3:
+            continue
+        stats["cameras_tried"] += 1
+        btr = np.array(list(itertools.combinations(range(len(idx)), 3)), int)       # (nb, 3)
+        nb, nt = len(btr), len(triples)
+        bt = np.repeat(btr, nt, axis=0)
+        lt = np.tile(triples, (nb, 1))
+        Rs, ts, oks = p3p(rays[bt], P[lt])
+        Rs, ts = Rs[oks], ts[oks]
+        stats["hypotheses"] += int(len(Rs))
+        if len(Rs) == 0:
+            continue
+        score = np.concatenate([_score_camera(cam, layout, Rs[s:s + 4096], ts[s:s + 4096], blobs.uv[idx], inlier_px)
+                                for s in range(0, len(Rs), 4096)])
+        cand = np.argsort(-score, kind="stable")
+        T_W_C = invert(np.asarray(cam.T_C_W, float))
+        tried = 0
+        seen_T = []
+        for h in cand:
+            if score[h] < min(4, len(idx)) or tried >= top_hypotheses:
+                break
+            T_C_R = np.eye(4)
+            T_C_R[:3, :3], T_C_R[:3, 3] = Rs[h], ts[h]
+            T0 = T_W_C @ T_C_R
+            if any(np.linalg.norm(T0[:3, 3] - s_[:3, 3]) < 0.05 and np.linalg.norm(T0[:3, :3] - s_[:3, :3]) < 0.02
+                   for s_ in seen_T):
+                continue
+            seen_T.append(T0)
+            tried += 1
+            res, info, st = track(cameras, layout, blobs, T0, gate_px=15.0, centres_W=centres, **solve_kwargs)
+            key = (res.valid, int(res.inlier.sum()), -res.chi2 if np.isfinite(res.chi2) else -np.inf)
+            if best is None or key > best[0]:
+                best = (key, res, info, st)
+        if best is not None and best[1].valid and best[0][1] >= min(10, 0.5 * len(blobs.uv)):
+            break
+    if best is None:
+        n = len(blobs.uv)
+        reason = (f"too few LEDs: no camera has 3 or more usable blobs ({n} blobs in total)" if not order
+                  else "no identification hypothesis explains the blobs")
+        return PoseResult.invalid(reason, 0), SolveInfo(stop="cold start failed"), stats
+    _, res, info, st = best
+    stats.update(st)
+    if res.valid and spin_reference is not None and len(rots) > 1:
+        res = _nearest_symmetric(cameras, layout, blobs, res, rots, np.asarray(spin_reference, float), centres, solve_kwargs)
+    stats["spin_ambiguity_rad"] = 2 * math.pi / len(rots) if (len(rots) > 1 and spin_reference is None) else 0.0
+    return res, info, stats
+
+
+def _nearest_symmetric(cameras, layout, blobs, res, rots, R_ref, centres, solve_kwargs):
+    """Among the symmetric equivalents R_W_R @ Rz of a pose, re-track from the one nearest ``R_ref``."""
+    R = res.T_W_R[:3, :3]
+    ang = [np.arccos(np.clip((np.trace(R_ref.T @ R @ Rz) - 1) / 2, -1, 1)) for Rz in rots]
+    k = int(np.argmin(ang))
+    if k == 0:
+        return res
+    T0 = res.T_W_R.copy()
+    T0[:3, :3] = R @ rots[k]
+    res2, _, _ = track(cameras, layout, blobs, T0, gate_px=4.0, centres_W=centres, **solve_kwargs)
+    return res2 if res2.valid else res

@@ -1,0 +1,409 @@
+"""The receiver's 6-DOF pose from identified LED blobs in any subset of cameras, at once.
+
+The LEDs' positions ``p_R`` in the receiver frame are known. For a pose ``T_W_R`` they map to the
+world, ``p_W = R p_R + t``, and project through every camera that saw them (with its distortion,
+``CameraModel.project``). The pose minimises the robust sum of squared, sigma-normalised
+reprojection errors over all cameras together (no correspondence between cameras is needed):
+
+    min_{T_W_R}  sum_i rho(|(u_i - pi_c(i)(T_W_R p_R,l(i))) / sigma_i|^2)
+
+by Levenberg-Marquardt on SE(3) with the perturbation of docs/conventions.md,
+``R = exp([dr]x) R_hat``, ``t = t_hat + dt``, so that d p_W / d(dr, dt) = [-[R_hat p_R]x, I]
+and the analytic Jacobian of a residual is ``J_point @ [-[R p_R]x, I]`` [1, sec. 7.1]. The robust
+loss is applied by iteratively reweighted least squares (Huber or Cauchy weights [2]); after
+convergence, gross outliers are removed and the pose is polished by plain Gauss-Newton on the
+inliers, so the covariance ``(J^T Sigma^-1 J)^-1`` and the chi-square test refer to the Gaussian model
+of the pixel noise.
+
+Validity (``PoseResult.valid``, ``reason``): at least 4 inlier LED observations; the information
+matrix well conditioned once rotation is scaled by the LED spread (degenerate geometry otherwise);
+the sum of squared normalised residuals below the chi-square quantile ``1 - alpha`` with ``2 n - 6``
+degrees of freedom (residuals too high: wrong identification, wrong calibration, wrong sigma).
+
+References
+----------
+[1] J.-L. Blanco-Claraco, "A tutorial on SE(3) transformation parameterizations and on-manifold
+    optimization", arXiv:2103.15980, 2021.
+[2] P. J. Huber, "Robust Statistics", Wiley, 1981; Z. Zhang, "Parameter estimation techniques: a
+    tutorial with application to conic fitting", Image and Vision Computing 15(1), 59-76, 1997.
+[3] R. Hartley and A. Zisserman, "Multiple View Geometry in Computer Vision", 2nd ed., Cambridge
+    University Press, 2004, sec. 5.2 (covariance of an ML estimate) and A6 (Levenberg-Marquardt).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+from scipy.stats import chi2 as _chi2
+
+from cabletrack.geometry.transforms import quat_xyzw_from_R, rvec_from_R
+
+LOSSES = ("huber", "cauchy", "linear")
+
+
+def exp_so3(w: np.ndarray) -> np.ndarray:
+    """Rotation matrix (3, 3) of a rotation vector (3,) [rad] (Rodrigues, safe near zero)."""
+    th = float(np.linalg.norm(w))
+    K = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+    if th < 1e-8:
+        return np.eye(3) + K + 0.5 * K @ K
+    return np.eye(3) + math.sin(th) / th * K + (1.0 - math.cos(th)) / th**2 * K @ K
+
+
+@dataclass
+class PoseResult:
+    """A receiver pose estimate.
+
+    Attributes
+    ----------
+    T_W_R : (4, 4) receiver pose [m]; NaN when no estimate could be made.
+    covariance : (6, 6) over (rotation vector [rad], translation [m]), left perturbation in W, from
+        the pixel sigmas only (calibration errors not included) [rad^2, rad m, m^2].
+    valid : whether the pose passed every check; ``reason`` says why not ("" when valid).
+    camera_index, led_index : (n,) the observation each residual belongs to.
+    residuals_px : (n, 2) observed minus predicted pixel [px] (NaN where not projectable).
+    inlier : (n,) bool, observations used in the final estimate.
+    """
+
+    T_W_R: np.ndarray
+    covariance: np.ndarray
+    valid: bool
+    reason: str
+    camera_index: np.ndarray
+    led_index: np.ndarray
+    residuals_px: np.ndarray
+    inlier: np.ndarray
+    cameras_used: int = 0
+    leds_used: int = 0
+    rms_px: float = float("nan")
+    chi2: float = float("nan")
+    dof: int = 0
+    blob_index: np.ndarray | None = None
+
+    @property
+    def position_m(self) -> np.ndarray:
+        return self.T_W_R[:3, 3]
+
+    @property
+    def axis(self) -> np.ndarray:
+        """(3,) the receiver axis +z_R in W."""
+        return self.T_W_R[:3, 2]
+
+    @property
+    def position_sigma_m(self) -> np.ndarray:
+        """(3,) standard deviations of x, y, z [m]."""
+        return np.sqrt(np.diag(self.covariance)[3:])
+
+    @classmethod
+    def invalid(cls, reason: str, n: int = 0, T_W_R=None) -> "PoseResult":
+        T = np.full((4, 4), np.nan) if T_W_R is None else np.asarray(T_W_R, float)
+        return cls(T_W_R=T, covariance=np.full((6, 6), np.nan), valid=False, reason=reason,
+                   camera_index=np.zeros(n, int), led_index=np.zeros(n, int),
+                   residuals_px=np.full((n, 2), np.nan), inlier=np.zeros(n, bool))
+
+    def to_json(self) -> dict:
+        """The pose result document of DESIGN.md ('Files that users exchange')."""
+        ok = bool(np.all(np.isfinite(self.T_W_R)))
+        R = self.T_W_R[:3, :3]
+        doc = {
+            "valid": bool(self.valid),
+            "position_m": self.T_W_R[:3, 3].tolist() if ok else None,
+            "quaternion_xyzw": quat_xyzw_from_R(R).tolist() if ok else None,
+            "rotation_matrix": R.tolist() if ok else None,
+            "covariance": self.covariance.tolist() if np.all(np.isfinite(self.covariance)) else None,
+            "cameras_used": int(self.cameras_used),
+            "leds_used": int(self.leds_used),
+            "rms_px": float(self.rms_px) if math.isfinite(self.rms_px) else None,
+        }
+        if not self.valid:
+            doc["reason"] = self.reason
+        return doc
+
+
+@dataclass
+class SolveInfo:
+    """How the solve went: iterations, final cost, why it stopped, the checks' numbers."""
+
+    iterations: int = 0
+    cost: float = float("nan")
+    stop: str = ""
+    outliers: int = 0
+    condition: float = float("nan")
+    chi2_threshold: float = float("nan")
+    extra: dict = field(default_factory=dict)
+
+
+def _robust_weights(s2: np.ndarray, loss: str, k: float) -> tuple[np.ndarray, np.ndarray]:
+    """IRLS weights and rho for squared normalised residual norms ``s2`` (per observation)."""
+    if loss == "linear":
+        return np.ones_like(s2), s2
+    if loss == "huber":
+        s = np.sqrt(s2)
+        w = np.where(s <= k, 1.0, k / np.maximum(s, 1e-300))
+        rho = np.where(s <= k, s2, 2.0 * k * s - k * k)
+        return w, rho
+    # cauchy
+    w = 1.0 / (1.0 + s2 / (k * k))
+    rho = k * k * np.log1p(s2 / (k * k))
+    return w, rho
+
+
+class _Problem:
+    """Residuals and Jacobians of a set of identified observations, grouped by camera."""
+
+    def __init__(self, cameras, led_positions_R, camera_index, led_index, uv, sigma):
+        self.cameras = cameras
+        self.P = led_positions_R[led_index]            # (n, 3)
+        self.uv = uv
+        self.sigma = sigma
+        self.ci = camera_index
+        self.groups = [(c, np.flatnonzero(camera_index == c)) for c in np.unique(camera_index)]
+
+    def evaluate(self, R, t, jac=True):
+        n = len(self.uv)
+        pred = np.full((n, 2), np.nan)
+        valid = np.zeros(n, bool)
+        J = np.zeros((n, 2, 6)) if jac else None
+        RP = self.P @ R.T                             # (n, 3) lever arms in W
+        pW = RP + t
+        for c, idx in self.groups:
+            cam = self.cameras[c]
+            if jac:
+                u, v, Jp, _ = cam.project(pW[idx], jacobians=True)
+                a = RP[idx]
+                # d p_W / d dr = -[a]x, so d p_W / d dr_k = e_k x a
+                # column k is J_point @ (e_k x a)
+                J[idx, :, 0] = Jp[:, :, 2] * a[:, None, 1] - Jp[:, :, 1] * a[:, None, 2]
+                J[idx, :, 1] = Jp[:, :, 0] * a[:, None, 2] - Jp[:, :, 2] * a[:, None, 0]
+                J[idx, :, 2] = Jp[:, :, 1] * a[:, None, 0] - Jp[:, :, 0] * a[:, None, 1]
+                J[idx, :, 3:] = Jp
+            else:
+                u, v = cam.project(pW[idx])[:2]
+            pred[idx] = u
+            valid[idx] = v
+        r = (self.uv - pred) / self.sigma[:, None]     # normalised residual (n, 2)
+        if jac:
+            J = J / self.sigma[:, None, None]
+        return r, valid, J
+
+
+def information_matrix(J: np.ndarray, weights=None) -> np.ndarray:
+    """``J^T W J`` (6, 6) from normalised Jacobians (n, 2, 6) and per-observation weights (n,)."""
+    Jf = J if weights is None else J * np.sqrt(weights)[:, None, None]
+    Jf = Jf.reshape(-1, 6)
+    return Jf.T @ Jf
+
+
+def scaled_condition(H: np.ndarray, lever_m: float) -> float:
+    """Condition number of the information matrix with rotation scaled by ``lever_m`` [m]."""
+    d = np.array([1.0 / lever_m] * 3 + [1.0] * 3)
+    ev = np.linalg.eigvalsh(H * d[:, None] * d[None, :])
+    if ev[0] <= 0:
+        return float("inf")
+    return float(ev[-1] / ev[0])
+
+
+def solve_pose(cameras: Sequence, led_positions_R, camera_index, led_index, uv, sigma_px,
+               T_W_R_init, *, loss: str = "huber", loss_scale: float = 3.0,
+               outlier_sigma: float | None = None, max_iterations: int = 30, alpha: float = 1e-3,
+               max_condition: float = 1e7, min_observations: int = 4) -> tuple[PoseResult, SolveInfo]:
+    """Pose of the receiver from identified LED observations in any subset of cameras.
+
+    Parameters
+    ----------
+    cameras : sequence of ``cabletrack.camera.CameraModel`` (indexed by ``camera_index``).
+    led_positions_R : (m, 3) LED positions in R [m].
+    camera_index, led_index : (n,) int, camera and LED of each observation.
+    uv : (n, 2) observed blob centres [px].
+    sigma_px : (n,) or scalar, centroid standard deviation per axis [px].
+    T_W_R_init : (4, 4) starting pose.
+    loss : "huber" (default), "cauchy" or "linear"; ``loss_scale`` its threshold in sigmas.
+    outlier_sigma : normalised residual norm above which an observation is dropped before the
+        final polish; default the 0.9999 quantile of chi with 2 degrees of freedom (4.29).
+    alpha : false-alarm probability of the chi-square residual test.
+    max_condition : largest scaled condition number of the information matrix (see
+        ``scaled_condition``) accepted as non-degenerate.
+
+    Returns
+    -------
+    (PoseResult, SolveInfo)
+    """
+    if loss not in LOSSES:
+        raise ValueError(f"loss must be one of {LOSSES}, got {loss!r}")
+    P_all = np.asarray(led_positions_R, float)
+    ci = np.asarray(camera_index, int).reshape(-1)
+    li = np.asarray(led_index, int).reshape(-1)
+    uv = np.asarray(uv, float).reshape(-1, 2)
+    n = len(uv)
+    if not (len(ci) == len(li) == n):
+        raise ValueError(f"camera_index ({len(ci)}), led_index ({len(li)}) and uv ({n}) must have the same length")
+    sigma = np.broadcast_to(np.asarray(sigma_px, float), (n,)).astype(float)
+    if n and (ci.min() < 0 or ci.max() >= len(cameras)):
+        raise ValueError(f"camera_index must be in [0, {len(cameras)}), got {ci.min()}..{ci.max()}")
+    if n and (li.min() < 0 or li.max() >= len(P_all)):
+        raise ValueError(f"led_index must be in [0, {len(P_all)}), got {li.min()}..{li.max()}")
+    if np.any(~(sigma > 0)):
+        raise ValueError("sigma_px must be positive")
+    if outlier_sigma is None:
+        outlier_sigma = math.sqrt(_chi2.ppf(1 - 1e-4, 2))
+    info = SolveInfo()
+    T0 = np.asarray(T_W_R_init, float)
+    if n < min_observations:
+        res = PoseResult.invalid(f"too few LEDs: {n} observations (need {min_observations})", n, T0)
+        res.camera_index, res.led_index = ci, li
+        info.stop = "too few observations"
+        return res, info
+    lever = float(np.sqrt(np.mean(np.sum((P_all - P_all.mean(0)) ** 2, axis=1)))) or 1.0
+    prob = _Problem(cameras, P_all, ci, li, uv, sigma)
+    R, t = T0[:3, :3].copy(), T0[:3, 3].copy()
+
+    def robust_cost(r, valid, mask):
+        s2 = np.where(valid & mask, np.sum(r * r, axis=1), 0.0)
+        w, rho = _robust_weights(s2, loss, loss_scale)
+        w = np.where(valid & mask, w, 0.0)
+        return float(np.sum(np.where(valid & mask, rho, 0.0))), w
+
+    def lm(R, t, mask, robust, iters):
+        nonlocal loss
+        lam = 1e-3
+        r, valid, J = prob.evaluate(R, t)
+        if robust:
+            cost, w = robust_cost(r, valid, mask)
+        else:
+            w = (valid & mask).astype(float)
+            cost = float(np.sum(w * np.sum(np.nan_to_num(r) ** 2, axis=1)))
+        it, stop = 0, "max iterations"
+        for it in range(1, iters + 1):
+            rr = np.nan_to_num(r) * np.sqrt(w)[:, None]
+            Jw = np.nan_to_num(J) * np.sqrt(w)[:, None, None]
+            Jf = Jw.reshape(-1, 6)
+            H = Jf.T @ Jf
+            g = Jf.T @ rr.reshape(-1)
+            improved = False
+            for _ in range(24):
+                A = H + lam * np.diag(np.diag(H) + 1e-12)
+                try:
+                    dx = np.linalg.solve(A, g)
+                except np.linalg.LinAlgError:
+                    lam *= 10
+                    continue
+                R1, t1 = exp_so3(dx[:3]) @ R, t + dx[3:]
+                r1, valid1, J1 = prob.evaluate(R1, t1)
+                if robust:
+                    c1, w1 = robust_cost(r1, valid1, mask)
+                else:
+                    w1 = (valid1 & mask).astype(float)
+                    c1 = float(np.sum(w1 * np.sum(np.nan_to_num(r1) ** 2, axis=1)))
+                if c1 <= cost and np.sum(valid1 & mask) >= np.sum(valid & mask):
+                    improved = True
+                    rel = (cost - c1) / max(cost, 1e-300)
+                    R, t, r, valid, J, w, cost = R1, t1, r1, valid1, J1, w1, c1
+                    lam = max(lam / 10, 1e-12)
+                    break
+                lam *= 10
+            step = float(np.linalg.norm(dx[:3]) * lever + np.linalg.norm(dx[3:])) if improved else 0.0
+            if not improved:
+                stop = "no decrease"
+                break
+            if step < 1e-9 or rel < 1e-12:
+                stop = "converged"
+                break
+        return R, t, r, valid, J, w, cost, it, stop
+
+    mask = np.ones(n, bool)
+    R, t, r, valid, J, w, cost, it1, stop = lm(R, t, mask, loss != "linear", max_iterations)
+    s = np.sqrt(np.sum(np.nan_to_num(r, nan=np.inf) ** 2, axis=1))
+    inl = valid & (s <= outlier_sigma)
+    R, t, r, valid, J, w, cost, it2, stop2 = lm(R, t, inl, False, 10)
+    s = np.sqrt(np.sum(np.nan_to_num(r, nan=np.inf) ** 2, axis=1))
+    inl = valid & (s <= outlier_sigma)
+    info.iterations = it1 + it2
+    info.stop = stop2 if stop2 != "max iterations" else stop
+    info.outliers = int(n - inl.sum())
+
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, t
+    n_in = int(inl.sum())
+    res_px = r * sigma[:, None]
+    res = PoseResult(T_W_R=T, covariance=np.full((6, 6), np.nan), valid=False, reason="",
+                     camera_index=ci, led_index=li, residuals_px=res_px, inlier=inl)
+    res.cameras_used = int(len(np.unique(ci[inl])))
+    res.leds_used = int(len(np.unique(li[inl])))
+    if n_in:
+        res.rms_px = float(np.sqrt(np.mean(np.sum(res_px[inl] ** 2, axis=1))))
+    chi2v = float(np.sum(r[inl] ** 2)) if n_in else float("nan")
+    dof = 2 * n_in - 6
+    res.chi2, res.dof = chi2v, dof
+    info.cost = chi2v
+    if not np.all(np.isfinite(T)):
+        res.reason = "the solve diverged"
+        return res, info
+    H = information_matrix(np.nan_to_num(J[inl])) if n_in else np.zeros((6, 6))
+    cond = scaled_condition(H, lever)
+    info.condition = cond
+    if n_in < min_observations:
+        res.reason = f"too few LEDs: {n_in} inlier observations of {n} (need {min_observations})"
+        return res, info
+    if not cond < max_condition:
+        res.reason = f"degenerate geometry: scaled condition number {cond:.3g} > {max_condition:.3g}"
+        return res, info
+    res.covariance = np.linalg.inv(H)
+    thr = float(_chi2.ppf(1 - alpha, dof)) if dof > 0 else float("inf")
+    info.chi2_threshold = thr
+    if dof > 0 and chi2v > thr:
+        res.reason = (f"residuals too high: chi-square {chi2v:.1f} > {thr:.1f} ({dof} degrees of freedom, "
+                      f"rms {res.rms_px:.2f} px)")
+        return res, info
+    if n_in < 0.5 * n:
+        res.reason = f"too many outliers: {n - n_in} of {n} observations"
+        return res, info
+    res.valid = True
+    return res, info
+
+
+def crb_covariance(cameras: Sequence, led_positions_R, camera_index, led_index, sigma_px, T_W_R) -> np.ndarray:
+    """Cramer-Rao bound (6, 6) of the pose at the true pose: ``(J^T Sigma^-1 J)^-1`` [3, sec. 5.2].
+
+    Same parameters as ``solve_pose``; returns NaN if singular.
+    """
+    ci = np.asarray(camera_index, int)
+    li = np.asarray(led_index, int)
+    n = len(ci)
+    sigma = np.broadcast_to(np.asarray(sigma_px, float), (n,)).astype(float)
+    T = np.asarray(T_W_R, float)
+    prob = _Problem(cameras, np.asarray(led_positions_R, float), ci, li, np.zeros((n, 2)), sigma)
+    _, valid, J = prob.evaluate(T[:3, :3], T[:3, 3])
+    H = information_matrix(np.nan_to_num(J[valid]))
+    try:
+        return np.linalg.inv(H)
+    except np.linalg.LinAlgError:
+        return np.full((6, 6), np.nan)
+
+
+def pose_error(T_est, T_true) -> dict:
+    """Errors of pose estimates (..., 4, 4) against the truth, in the covariance's parameters.
+
+    Returns a dict of arrays: ``e`` (..., 6) = (log(R_est R_true^T), t_est - t_true), ``position_m``
+    (...,) norm of the translation error, ``rotation_rad`` (...,) full rotation angle, ``axis_rad``
+    (...,) angle between the receiver axes (+z_R), ``spin_rad`` (...,) the rest (about the axis).
+    """
+    Te, Tt = np.asarray(T_est, float), np.asarray(T_true, float)
+    dR = Te[..., :3, :3] @ np.swapaxes(Tt[..., :3, :3], -1, -2)
+    er = rvec_from_R(dR)
+    et = Te[..., :3, 3] - Tt[..., :3, 3]
+    ae, at = Te[..., :3, 2], Tt[..., :3, 2]
+    axis = np.arctan2(np.linalg.norm(np.cross(ae, at), axis=-1), np.sum(ae * at, axis=-1))
+    rot = np.linalg.norm(er, axis=-1)
+    spin = np.abs(np.sum(er * at, axis=-1))
+    return {"e": np.concatenate([er, et], axis=-1), "position_m": np.linalg.norm(et, axis=-1),
+            "rotation_rad": rot, "axis_rad": axis, "spin_rad": spin}
+
+
+def nees(e: np.ndarray, covariance: np.ndarray) -> np.ndarray:
+    """Normalised estimation error squared ``e^T P^-1 e`` (...,) for errors (..., 6), P (..., 6, 6)."""
+    e = np.asarray(e, float)
+    x = np.linalg.solve(covariance, e[..., None])[..., 0]
+    return np.sum(e * x, axis=-1)
