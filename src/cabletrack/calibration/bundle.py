@@ -1,0 +1,538 @@
+"""Bundle adjustment of a camera network: camera poses, 3-D points and optionally intrinsics.
+
+Minimises the robust sum of squared, sigma-whitened reprojection errors
+
+    sum_k rho( || (pi(q_c, T_C_W,c, X_p) - uv_k) / sigma_k ||^2 )
+
+over every camera pose ``T_C_W`` (rotation vector, translation), every point ``X_p`` and, where
+asked, each camera's focal length, principal point and distortion, with scipy's
+``least_squares`` (trust region reflective, LSMR inner solver) on a sparse Jacobian: analytic
+by default, or finite differences restricted to the Jacobian's sparsity pattern
+(``jac_sparsity``). The projection is OpenCV's pinhole model with radial-tangential distortion
+(k1 k2 p1 p2 k3), written here vectorised with its analytic Jacobian (checked against central
+differences in tests/calibration/test_bundle.py); a pose derivative uses the left Jacobian of
+SO(3): ``d(R(r) v)/dr = -[R v]x J_l(r)``.
+
+Gauge: a self-calibration has no world frame and no scale (7 degrees of freedom). They are fixed
+cleanly by holding the reference camera's pose and one translation component (the largest) of
+a second camera constant; nothing else is constrained. The covariance of the camera parameters
+(and of any points asked for) is the inverse of the reduced (Schur complement) normal matrix in
+that gauge, scaled by the a-posteriori variance factor chi^2 / dof.
+
+References: Triggs, McLauchlan, Hartley, Fitzgibbon, "Bundle adjustment - a modern synthesis",
+Vision Algorithms: Theory and Practice, LNCS 1883, 2000 (gauge, Schur complement, covariance);
+Hartley and Zisserman, Multiple View Geometry, 2nd ed., 2003, App. 6.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.optimize import least_squares
+
+from cabletrack.geometry.transforms import R_from_rvec, rvec_from_R, skew
+
+log = logging.getLogger(__name__)
+
+INTRINSIC_NAMES = ("f", "cx", "cy", "k1", "k2", "p1", "p2", "k3")
+__all__ = ["BundleProblem", "BundleResult", "bundle_adjust", "project", "INTRINSIC_NAMES",
+           "left_jacobian_so3", "intrinsics_from_K"]
+
+
+def left_jacobian_so3(r: np.ndarray) -> np.ndarray:
+    """Left Jacobian of SO(3), (..., 3, 3), of rotation vectors r (..., 3) [rad].
+
+    ``R(r + d) = exp([J_l(r) d]x) R(r)`` to first order (Barfoot, State Estimation for Robotics,
+    2017, Eq. 7.77a).
+    """
+    r = np.asarray(r, dtype=float)
+    th = np.linalg.norm(r, axis=-1)[..., None, None]
+    S = skew(r)
+    S2 = S @ S
+    small = th < 1e-6
+    ths = np.where(small, 1.0, th)
+    a = np.where(small, 0.5 - th**2 / 24, (1 - np.cos(ths)) / ths**2)
+    b = np.where(small, 1.0 / 6 - th**2 / 120, (ths - np.sin(ths)) / ths**3)
+    return np.eye(3) + a * S + b * S2
+
+
+def intrinsics_from_K(K, dist=None) -> tuple[np.ndarray, float]:
+    """Intrinsic vector ``(f, cx, cy, k1, k2, p1, p2, k3)`` and aspect ``fy / fx`` from K (3, 3) and dist."""
+    K = np.asarray(K, dtype=float)
+    d = np.zeros(5)
+    if dist is not None:
+        dd = np.asarray(dist, dtype=float).ravel()[:5]
+        d[: len(dd)] = dd
+    q = np.array([K[0, 0], K[0, 2], K[1, 2], d[0], d[1], d[2], d[3], d[4]])
+    return q, float(K[1, 1] / K[0, 0])
+
+
+def project(q, aspect, rvec, tvec, X, *, jacobians: bool = False):
+    """Project world points with OpenCV's pinhole + radial-tangential model, elementwise.
+
+    Parameters
+    ----------
+    q : (..., 8) intrinsics (f [px], cx [px], cy [px], k1, k2, p1, p2, k3); fy = aspect * f.
+    aspect : (...,) fy / fx [1].
+    rvec, tvec : (..., 3) pose T_C_W: rotation vector [rad], translation [m].
+    X : (..., 3) points in W [m].
+    jacobians : also return d(uv)/d(rvec, tvec) (..., 2, 6), d(uv)/dX (..., 2, 3), d(uv)/dq (..., 2, 8).
+
+    Returns
+    -------
+    uv (..., 2) [px], depth (..., ) z in the camera frame [m] (a point behind the camera has
+    depth <= 0; its uv is meaningless), and the Jacobians when asked.
+    """
+    q = np.asarray(q, dtype=float)
+    R = R_from_rvec(rvec)
+    Xc = np.einsum("...ij,...j->...i", R, X) + tvec
+    z = Xc[..., 2]
+    zs = np.where(np.abs(z) < 1e-12, 1e-12, z)
+    x = Xc[..., 0] / zs
+    y = Xc[..., 1] / zs
+    f, cx, cy, k1, k2, p1, p2, k3 = np.moveaxis(q, -1, 0)
+    fy = f * aspect
+    r2 = x * x + y * y
+    rad = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    xd = x * rad + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+    yd = y * rad + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+    uv = np.stack([f * xd + cx, fy * yd + cy], axis=-1)
+    if not jacobians:
+        return uv, z
+    drad = k1 + r2 * (2 * k2 + 3 * k3 * r2)
+    dxd_dx = rad + 2 * x * x * drad + 2 * p1 * y + 6 * p2 * x
+    dxd_dy = 2 * x * y * drad + 2 * p1 * x + 2 * p2 * y
+    dyd_dx = 2 * x * y * drad + 2 * p1 * x + 2 * p2 * y
+    dyd_dy = rad + 2 * y * y * drad + 6 * p1 * y + 2 * p2 * x
+    # d(uv)/d(x, y)
+    A = np.stack([np.stack([f * dxd_dx, f * dxd_dy], -1), np.stack([fy * dyd_dx, fy * dyd_dy], -1)], -2)
+    # d(x, y)/dXc
+    iz = 1.0 / zs
+    B = np.zeros(Xc.shape[:-1] + (2, 3))
+    B[..., 0, 0] = iz
+    B[..., 1, 1] = iz
+    B[..., 0, 2] = -x * iz
+    B[..., 1, 2] = -y * iz
+    J_Xc = A @ B  # (..., 2, 3)
+    J_X = J_Xc @ R
+    RX = Xc - tvec
+    J_r = -J_Xc @ skew(RX) @ left_jacobian_so3(np.asarray(rvec, dtype=float))
+    J_pose = np.concatenate([J_r, J_Xc], axis=-1)
+    Jq = np.zeros(uv.shape[:-1] + (2, 8))
+    Jq[..., 0, 0] = xd
+    Jq[..., 1, 0] = aspect * yd
+    Jq[..., 0, 1] = 1.0
+    Jq[..., 1, 2] = 1.0
+    Jq[..., 0, 3] = f * x * r2
+    Jq[..., 1, 3] = fy * y * r2
+    Jq[..., 0, 4] = f * x * r2**2
+    Jq[..., 1, 4] = fy * y * r2**2
+    Jq[..., 0, 5] = f * 2 * x * y
+    Jq[..., 1, 5] = fy * (r2 + 2 * y * y)
+    Jq[..., 0, 6] = f * (r2 + 2 * x * x)
+    Jq[..., 1, 6] = fy * 2 * x * y
+    Jq[..., 0, 7] = f * x * r2**3
+    Jq[..., 1, 7] = fy * y * r2**3
+    return uv, z, J_pose, J_X, Jq
+
+
+@dataclass
+class BundleProblem:
+    """Everything a bundle adjustment needs; arrays are modified only by copy.
+
+    cam, point : (n_obs,) int indices; uv (n_obs, 2) [px]; sigma_px (n_obs,) [px].
+    rvec, tvec : (n_cam, 3) initial T_C_W [rad], [m]; X : (n_points, 3) initial points.
+    q : (n_cam, 8) intrinsics (INTRINSIC_NAMES); aspect : (n_cam,) fy / fx.
+    free_intrinsics : names in INTRINSIC_NAMES to estimate per camera (others held).
+    fixed_cameras : camera indices whose pose is held entirely.
+    scale_camera : (camera index, translation component) held to fix the scale, or None.
+    fixed_points : (n_points,) bool, points held (e.g. surveyed targets), or None.
+    """
+
+    cam: np.ndarray
+    point: np.ndarray
+    uv: np.ndarray
+    sigma_px: np.ndarray
+    rvec: np.ndarray
+    tvec: np.ndarray
+    X: np.ndarray
+    q: np.ndarray
+    aspect: np.ndarray
+    free_intrinsics: tuple = ()
+    fixed_cameras: tuple = (0,)
+    scale_camera: tuple | None = None
+    fixed_points: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        bad = [n for n in self.free_intrinsics if n not in INTRINSIC_NAMES]
+        if bad:
+            raise ValueError(f"free_intrinsics {bad} not in {INTRINSIC_NAMES}")
+
+
+@dataclass
+class BundleResult:
+    """Result of :func:`bundle_adjust`.
+
+    rvec, tvec (n_cam, 3); X (n_points, 3); q (n_cam, 8) intrinsics; residual_px (n_obs, 2)
+    reprojection errors (projected - observed) [px]; info: iterations, cost, status, message,
+    time_s, and the variance factor; cov_cameras: (n_cam, 6 + n_free, 6 + n_free) marginal
+    covariances over (rotation vector, translation, free intrinsics) in the gauge used (zeros for
+    held parameters), or None; cov_joint: the full covariance over the camera parameters and the
+    points asked for (see ``param_index``), or None.
+    """
+
+    rvec: np.ndarray
+    tvec: np.ndarray
+    X: np.ndarray
+    q: np.ndarray
+    aspect: np.ndarray
+    residual_px: np.ndarray
+    info: dict
+    cov_cameras: np.ndarray | None = None
+    cov_joint: np.ndarray | None = None
+    param_index: dict = field(default_factory=dict)
+
+    @property
+    def error_px(self) -> np.ndarray:
+        """(n_obs,) reprojection error norms [px]."""
+        return np.linalg.norm(self.residual_px, axis=-1)
+
+
+def _robust(e2: np.ndarray, loss: str, c: float):
+    """Robust cost rho(e2) and IRLS weight rho'(e2) of squared whitened errors e2 (n,), scale c [sigma]."""
+    if loss == "linear":
+        return e2, np.ones_like(e2)
+    if loss == "huber":
+        e = np.sqrt(e2)
+        inl = e <= c
+        return np.where(inl, e2, 2 * c * e - c * c), np.where(inl, 1.0, c / np.maximum(e, 1e-300))
+    if loss == "cauchy":
+        return c * c * np.log1p(e2 / c**2), 1.0 / (1.0 + e2 / c**2)
+    if loss == "soft_l1":
+        z = e2 / c**2
+        return 2 * c * c * (np.sqrt(1 + z) - 1), 1.0 / np.sqrt(1 + z)
+    raise ValueError(f"loss must be one of 'linear', 'huber', 'soft_l1', 'cauchy', got {loss!r}")
+
+
+class _Problem:
+    """Index bookkeeping shared by the solvers: held parameters, per-camera groups, covisibility."""
+
+    def __init__(self, prob: BundleProblem):
+        self.p = prob
+        self.cam = np.asarray(prob.cam, int)
+        self.pt = np.asarray(prob.point, int)
+        self.n_cam = len(prob.rvec)
+        self.n_pt = len(prob.X)
+        self.qi = [INTRINSIC_NAMES.index(n) for n in prob.free_intrinsics]
+        self.npc = 6 + len(self.qi)
+        held = np.zeros((self.n_cam, self.npc), bool)
+        for c in prob.fixed_cameras:
+            held[c, :6] = True
+        if prob.scale_camera is not None:
+            held[prob.scale_camera[0], 3 + prob.scale_camera[1]] = True
+        self.held_c = held
+        self.held_p = np.zeros(self.n_pt, bool) if prob.fixed_points is None else np.asarray(prob.fixed_points, bool)
+        key = self.pt * self.n_cam + self.cam
+        if len(np.unique(key)) != len(key):
+            raise ValueError("a camera observes the same point more than once; merge or drop the duplicates")
+        self.A = np.full((self.n_pt, self.n_cam), -1, dtype=int)
+        self.A[self.pt, self.cam] = np.arange(len(self.cam))
+        self.by_cam = [np.flatnonzero(self.cam == c) for c in range(self.n_cam)]
+        self.pairs = []
+        for ci in range(self.n_cam):
+            for cj in range(ci, self.n_cam):
+                both = np.flatnonzero((self.A[:, ci] >= 0) & (self.A[:, cj] >= 0))
+                if len(both):
+                    self.pairs.append((ci, cj, self.A[both, ci], self.A[both, cj]))
+        self.w = 1.0 / np.asarray(prob.sigma_px, float)
+        self.aspect = np.asarray(prob.aspect, float)
+
+    def residuals(self, rv, tv, q, X, jac: bool):
+        c, p = self.cam, self.pt
+        out = project(q[c], self.aspect[c], rv[c], tv[c], X[p], jacobians=jac)
+        r = (out[0] - self.p.uv) * self.w[:, None]
+        if not jac:
+            return r, out[1]
+        _, z, Jpose, JX, Jq = out
+        Jc = np.concatenate([Jpose, Jq[..., self.qi]], axis=-1) * self.w[:, None, None]
+        Jc = Jc * (~self.held_c[c])[:, None, :]
+        JX = JX * self.w[:, None, None] * (~self.held_p[p])[:, None, None]
+        return r, z, Jc, JX
+
+    def normal_blocks(self, r, Jc, JX, sw):
+        """U (n_cam, npc, npc), V (n_pt, 3, 3), W (n_obs, npc, 3), gc (n_cam, npc), gp (n_pt, 3)."""
+        Jc = Jc * sw[:, None, None]
+        JX = JX * sw[:, None, None]
+        r = r * sw[:, None]
+        U = np.zeros((self.n_cam, self.npc, self.npc))
+        gc = np.zeros((self.n_cam, self.npc))
+        for c, k in enumerate(self.by_cam):
+            U[c] = np.einsum("kai,kaj->ij", Jc[k], Jc[k])
+            gc[c] = np.einsum("kai,ka->i", Jc[k], r[k])
+        Vk = np.einsum("kai,kaj->kij", JX, JX).reshape(-1, 9)
+        V = np.stack([np.bincount(self.pt, weights=Vk[:, i], minlength=self.n_pt) for i in range(9)], -1)
+        V = V.reshape(-1, 3, 3)
+        gk = np.einsum("kai,ka->ki", JX, r)
+        gp = np.stack([np.bincount(self.pt, weights=gk[:, i], minlength=self.n_pt) for i in range(3)], -1)
+        W = np.einsum("kai,kaj->kij", Jc, JX)
+        return U, V, W, gc, gp
+
+    def reduced(self, U, Vinv, W):
+        """Reduced camera matrix S = U - W V^-1 W^T, dense (n_cam * npc)^2, and Y = W V^-1 per obs."""
+        Y = W @ Vinv[self.pt]
+        n = self.npc
+        S = np.zeros((self.n_cam * n, self.n_cam * n))
+        for c in range(self.n_cam):
+            S[c * n:(c + 1) * n, c * n:(c + 1) * n] = U[c]
+        for ci, cj, ki, kj in self.pairs:
+            blk = np.einsum("kab,kcb->ac", Y[ki], W[kj])
+            S[ci * n:(ci + 1) * n, cj * n:(cj + 1) * n] -= blk
+            if ci != cj:
+                S[cj * n:(cj + 1) * n, ci * n:(ci + 1) * n] -= blk.T
+        hc = self.held_c.ravel()
+        S[hc, :] = 0.0
+        S[:, hc] = 0.0
+        S[hc, hc] = 1.0
+        return S, Y
+
+
+def _inv3(V: np.ndarray, held: np.ndarray) -> np.ndarray:
+    V = V.copy()
+    V[held] = np.eye(3)
+    bad = np.abs(np.linalg.det(V)) < 1e-300
+    V[bad] = np.eye(3) * 1e300  # unobservable point: no step, infinite variance flagged later
+    return np.linalg.inv(V)
+
+
+def _schur_lm(prob: BundleProblem, P: _Problem, loss: str, c: float, max_iter: int, ftol: float, xtol: float):
+    """Levenberg-Marquardt with the Schur complement on the points and IRLS robust weights.
+
+    Triggs et al. 2000, Sec. 6.1 (reduced camera system), Marquardt damping of the diagonal,
+    Nielsen's update of lambda (Madsen, Nielsen, Tingleff, Methods for non-linear least squares
+    problems, DTU, 2004, Eq. 3.15).
+    """
+    rv, tv = np.array(prob.rvec, float), np.array(prob.tvec, float)
+    q, X = np.array(prob.q, float), np.array(prob.X, float)
+    npc = P.npc
+    r, z = P.residuals(rv, tv, q, X, False)
+    rho, _ = _robust(np.sum(r * r, axis=1), loss, c)
+    cost = 0.5 * float(np.sum(rho))
+    lam, nu = 1e-3, 2.0
+    it = 0
+    message = "maximum number of iterations reached"
+    status = 0
+    n_evals = 1
+    for it in range(1, max_iter + 1):
+        r, z, Jc, JX = P.residuals(rv, tv, q, X, True)
+        _, wt = _robust(np.sum(r * r, axis=1), loss, c)
+        U, V, W, gc, gp = P.normal_blocks(r, Jc, JX, np.sqrt(wt))
+        gmax = max(float(np.max(np.abs(gc))) if gc.size else 0.0, float(np.max(np.abs(gp))) if gp.size else 0.0)
+        improved = False
+        while True:
+            Ud = U + lam * np.einsum("cii->ci", U)[:, :, None] * np.eye(npc)
+            Vd = V + lam * np.einsum("pii->pi", V)[:, :, None] * np.eye(3)
+            Vinv = _inv3(Vd, P.held_p)
+            S, Y = P.reduced(Ud, Vinv, W)
+            bc = -gc.copy()
+            bp = -gp
+            red = bc - np.stack([np.bincount(P.cam, weights=(Y @ bp[P.pt][:, :, None])[:, i, 0], minlength=P.n_cam)
+                                 for i in range(npc)], -1)
+            red = red.ravel()
+            red[P.held_c.ravel()] = 0.0
+            try:
+                dc = np.linalg.solve(S, red).reshape(P.n_cam, npc)
+            except np.linalg.LinAlgError:
+                dc = np.linalg.lstsq(S, red, rcond=None)[0].reshape(P.n_cam, npc)
+            dc[P.held_c] = 0.0
+            wd = np.einsum("kia,ki->ka", W, dc[P.cam])
+            rhs_p = bp - np.stack([np.bincount(P.pt, weights=wd[:, i], minlength=P.n_pt) for i in range(3)], -1)
+            dp = np.einsum("pij,pj->pi", Vinv, rhs_p)
+            dp[P.held_p] = 0.0
+            rv2, tv2, q2 = rv + dc[:, :3], tv + dc[:, 3:6], q.copy()
+            q2[:, P.qi] += dc[:, 6:]
+            X2 = X + dp
+            r2, _ = P.residuals(rv2, tv2, q2, X2, False)
+            n_evals += 1
+            rho2, _ = _robust(np.sum(r2 * r2, axis=1), loss, c)
+            cost2 = 0.5 * float(np.sum(rho2))
+            # predicted reduction of the (IRLS-linearised) model
+            step = np.concatenate([dc.ravel(), dp.ravel()])
+            pred = -float(np.dot(np.concatenate([gc.ravel(), gp.ravel()]), step)) * 0.5 + 0.5 * lam * 0.0
+            if np.isfinite(cost2) and cost2 < cost:
+                rel = (cost - cost2) / max(cost, 1e-300)
+                rv, tv, q, X = rv2, tv2, q2, X2
+                cost_old, cost = cost, cost2
+                log.debug("iter %d cost %.9g lambda %.3g", it, cost, lam)
+                rho_gain = (cost_old - cost2) / max(pred, 1e-300) if pred > 0 else 1.0
+                lam *= max(1.0 / 3.0, 1 - (2 * min(rho_gain, 1.0) - 1) ** 3)
+                nu = 2.0
+                improved = True
+                xs = np.sqrt(np.sum(np.concatenate([rv.ravel(), tv.ravel(), X.ravel()]) ** 2)) + 1e-12
+                if rel < ftol or np.linalg.norm(step) < xtol * xs:
+                    message = "converged: relative cost decrease below ftol" if rel < ftol else "converged: step below xtol"
+                    status = 1
+                break
+            lam *= nu
+            nu *= 2.0
+            if lam > 1e16:
+                message = "converged: no further decrease (damping at its limit)"
+                status = 2
+                break
+        if status or not improved or gmax < 1e-14:
+            if not status:
+                status = 2
+                message = "converged: no further decrease"
+            break
+    return rv, tv, q, X, {"iterations": it, "function_evaluations": n_evals, "cost": cost, "status": status,
+                          "message": message, "success": status > 0, "final_lambda": lam}
+
+
+def bundle_adjust(prob: BundleProblem, *, loss: str = "huber", f_scale: float = 1.5, solver: str = "schur-lm",
+                  max_iter: int = 50, ftol: float = 1e-9, xtol: float = 1e-12, covariance: bool = True,
+                  covariance_points=None) -> BundleResult:
+    """Run the bundle adjustment.
+
+    Parameters
+    ----------
+    prob : the problem (initial values, observations, what is free and what is held).
+    loss : robust loss on the whitened error norm of each observation ('linear', 'huber',
+        'soft_l1', 'cauchy').
+    f_scale : where the robust loss turns, in units of sigma [1].
+    solver : 'schur-lm' (Levenberg-Marquardt on the reduced camera system, the default),
+        'scipy' (``least_squares`` trf + LSMR with the analytic sparse Jacobian), 'scipy-sparse-fd'
+        (``least_squares`` with finite differences over ``jac_sparsity``), or 'scipy-dense'
+        (``least_squares`` with a dense finite-difference Jacobian: the plain baseline, small
+        problems only). The scipy solvers use scipy's own loss of the same name.
+    max_iter : most iterations (Jacobian evaluations for schur-lm, function evaluations for scipy).
+    covariance : compute the covariance of the camera parameters (always by the Schur complement).
+    covariance_points : point indices whose joint covariance with the cameras is wanted
+        (reference targets for the datum).
+
+    Returns
+    -------
+    BundleResult: refined parameters, residuals [px], info record, covariances.
+    """
+    solvers = ("schur-lm", "scipy", "scipy-sparse-fd", "scipy-dense")
+    if solver not in solvers:
+        raise ValueError(f"solver must be one of {solvers}, got {solver!r}")
+    _robust(np.ones(1), loss, f_scale)  # validates the loss name
+    P = _Problem(prob)
+    t0 = time.perf_counter()
+    if solver == "schur-lm":
+        rv, tv, q, X, info = _schur_lm(prob, P, loss, f_scale, max_iter, ftol, xtol)
+    else:
+        rv, tv, q, X, info = _scipy(prob, P, loss, f_scale, solver, max_iter, ftol, xtol)
+    info["time_s"] = time.perf_counter() - t0
+    info["solver"] = solver
+    info["loss"] = loss
+    r, z = P.residuals(rv, tv, q, X, False)
+    res_px = r / P.w[:, None]
+    n_params = int((~P.held_c).sum() + 3 * (~P.held_p).sum())
+    n_res = r.size
+    chi2 = float(np.sum(r * r))
+    info.update(n_params=n_params, n_residuals=n_res, chi2=chi2, dof=max(n_res - n_params, 1),
+                behind_camera=int(np.sum(z <= 0)))
+    info["variance_factor"] = chi2 / info["dof"]
+    out = BundleResult(rv, tv, X, q, P.aspect.copy(), res_px, info)
+    if covariance:
+        _covariance(out, P, rv, tv, q, X, loss, f_scale, covariance_points)
+    return out
+
+
+def _scipy(prob, P: _Problem, loss, c, solver, max_iter, ftol, xtol):
+    free_c = ~P.held_c
+    free_p = ~P.held_p
+    rv0, tv0, q0, X0 = (np.array(a, float) for a in (prob.rvec, prob.tvec, prob.q, prob.X))
+
+    def unpack(x):
+        cp = np.concatenate([rv0, tv0, q0[:, P.qi]], axis=1)
+        nc = int(free_c.sum())
+        cp[free_c] = x[:nc]
+        X = X0.copy()
+        X[free_p] = x[nc:].reshape(-1, 3)
+        q = q0.copy()
+        q[:, P.qi] = cp[:, 6:]
+        return cp[:, :3], cp[:, 3:6], q, X
+
+    cp0 = np.concatenate([rv0, tv0, q0[:, P.qi]], axis=1)
+    x0 = np.concatenate([cp0[free_c], X0[free_p].ravel()])
+    ccols = np.full(P.held_c.shape, -1)
+    ccols[free_c] = np.arange(int(free_c.sum()))
+    pcols = np.full((P.n_pt, 3), -1)
+    pcols[free_p] = int(free_c.sum()) + np.arange(3 * int(free_p.sum())).reshape(-1, 3)
+    cols = np.concatenate([ccols[P.cam], pcols[P.pt]], axis=1)
+    cols = np.broadcast_to(cols[:, None, :], (len(P.cam), 2, cols.shape[1]))
+    rows = np.broadcast_to((2 * np.arange(len(P.cam)))[:, None, None] + np.arange(2)[None, :, None], cols.shape)
+    mask = cols >= 0
+    shape = (2 * len(P.cam), len(x0))
+
+    def fun(x):
+        return P.residuals(*unpack(x), False)[0].ravel()
+
+    def jac(x):
+        _, _, Jc, JX = P.residuals(*unpack(x), True)
+        data = np.concatenate([Jc, JX], axis=-1)
+        return sp.csr_matrix((data[mask], (rows[mask], cols[mask])), shape=shape)
+
+    kw = dict(loss=loss, f_scale=c, max_nfev=max_iter, ftol=ftol, xtol=xtol, gtol=1e-12, method="trf", x_scale="jac")
+    if solver == "scipy":
+        sol = least_squares(fun, x0, jac=jac, tr_solver="lsmr", **kw)
+    elif solver == "scipy-sparse-fd":
+        pattern = sp.csr_matrix((np.ones(int(mask.sum())), (rows[mask], cols[mask])), shape=shape)
+        sol = least_squares(fun, x0, jac_sparsity=pattern, tr_solver="lsmr", **kw)
+    else:
+        sol = least_squares(fun, x0, jac="2-point", tr_solver="exact", **kw)
+    rv, tv, q, X = unpack(sol.x)
+    return rv, tv, q, X, {"iterations": int(sol.nfev), "function_evaluations": int(sol.nfev), "cost": float(sol.cost),
+                          "status": int(sol.status), "message": str(sol.message), "success": bool(sol.status > 0)}
+
+
+def _covariance(out: BundleResult, P: _Problem, rv, tv, q, X, loss, c, keep_points) -> None:
+    """Covariance by the Schur complement (Triggs et al. 2000, Sec. 6): Sigma_cc = S^-1,
+    Sigma_cp = -S^-1 W V^-1, Sigma_pp = V^-1 + V^-1 W^T S^-1 W V^-1, times the variance factor.
+    Robust weights at the solution are kept (down-weighted observations count less)."""
+    r, z, Jc, JX = P.residuals(rv, tv, q, X, True)
+    _, wt = _robust(np.sum(r * r, axis=1), loss, c)
+    U, V, W, _, _ = P.normal_blocks(r, Jc, JX, np.sqrt(wt))
+    Vinv = _inv3(V, P.held_p)
+    S, Y = P.reduced(U, Vinv, W)
+    try:
+        Scc = np.linalg.inv(S)
+    except np.linalg.LinAlgError:
+        log.warning("reduced camera matrix is singular: no covariance")
+        return
+    hc = P.held_c.ravel()
+    Scc[hc, :] = 0.0
+    Scc[:, hc] = 0.0
+    s2 = out.info["variance_factor"]
+    npc = P.npc
+    keep = np.asarray([] if keep_points is None else keep_points, dtype=int)
+    nk = len(keep)
+    N = P.n_cam * npc
+    cov = np.zeros((N + 3 * nk, N + 3 * nk))
+    cov[:N, :N] = Scc
+    Wp = np.zeros((nk, N, 3))
+    for i, p in enumerate(keep):
+        for cc in range(P.n_cam):
+            k = P.A[p, cc]
+            if k >= 0:
+                Wp[i, cc * npc:(cc + 1) * npc] = W[k]
+    for i, p in enumerate(keep):
+        G = -Scc @ Wp[i] @ Vinv[p]  # (N, 3) Sigma_cp
+        cov[:N, N + 3 * i:N + 3 * i + 3] = G
+        cov[N + 3 * i:N + 3 * i + 3, :N] = G.T
+    for i, p in enumerate(keep):
+        for j, p2 in enumerate(keep):
+            blk = Vinv[p] @ Wp[i].T @ Scc @ Wp[j] @ Vinv[p2]
+            if i == j:
+                blk = blk + Vinv[p]
+            cov[N + 3 * i:N + 3 * i + 3, N + 3 * j:N + 3 * j + 3] = blk
+    cov *= s2
+    out.cov_joint = cov
+    out.cov_cameras = np.stack([cov[c * npc:(c + 1) * npc, c * npc:(c + 1) * npc] for c in range(P.n_cam)])
+    out.param_index = {"per_camera": npc, "camera_block": lambda cc: slice(cc * npc, (cc + 1) * npc),
+                       "points": {int(p): slice(N + 3 * i, N + 3 * i + 3) for i, p in enumerate(keep)}}
