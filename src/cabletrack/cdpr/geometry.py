@@ -1,0 +1,137 @@
+"""Cable robot geometry: exit points, swivelling pulleys, attachment points, drum angles.
+
+Each cable leaves its tower at a swivelling pulley. The swivel axis is vertical through the
+plant's ``exit_m``; the rope arrives from the winch along that axis and first touches the
+pulley at ``exit_m``, at the height of the pulley's centre. The pulley turns about the axis so
+that its plane contains the cable: its centre sits at ``exit_m + r e_h`` (``e_h`` the horizontal
+unit vector from ``exit_m`` toward the attachment point), the rope wraps over the top by the
+angle ``beta`` and leaves tangent to the cable at
+
+    p = exit_m + r (1 - d_z) e_h + r d_h e_z,      beta = pi/2 - atan2(d_z, d_h),
+
+with ``(d_h, d_z)`` the cable's unit tangent at its upper end (the catenary's, not the chord's),
+in the cable's vertical plane (Pott, "Cable-Driven Parallel Robots", Springer 2018, sec. 2.6,
+pulley kinematics). With ``r = 0`` the exit is the fixed eyelet ``exit_m``.
+
+The rope length a winch pays out is measured from ``exit_m``: wrap ``r beta`` (unstretched:
+``r beta / (1 + T_A / EA)``) plus the free cable. Drum angle = that length / drum radius.
+Frames and notation: docs/conventions.md (W: x east, y north, z up; pose T_W_R).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .catenary import G0
+
+EZ = np.array([0.0, 0.0, 1.0])
+
+
+@dataclass(frozen=True)
+class CableRobot:
+    """The cable robot of a plant as arrays (SI units).
+
+    exits_m (m, 3) [m] in W; attachments_m (m, 3) [m] in R; pulley_radius_m (m,) [m];
+    ea_n [N]; weight_per_length_n_m [N/m]; tension_min_n, tension_max_n [N];
+    length_min_m, length_max_m [m]; drum_radius_m [m]; names (m,) str.
+    """
+
+    names: tuple
+    exits_m: np.ndarray
+    attachments_m: np.ndarray
+    pulley_radius_m: np.ndarray
+    ea_n: float
+    weight_per_length_n_m: float
+    tension_min_n: float
+    tension_max_n: float
+    length_min_m: float
+    length_max_m: float
+    drum_radius_m: float
+
+    @property
+    def n_cables(self) -> int:
+        return len(self.names)
+
+    def with_(self, **kw) -> "CableRobot":
+        d = self.__dict__.copy()
+        d.update(kw)
+        return CableRobot(**d)
+
+
+def robot_from_plant(plant) -> CableRobot:
+    """The arrays of a plant's cable robot; ValueError if the plant has no cables."""
+    if isinstance(plant, CableRobot):
+        return plant
+    if not getattr(plant, "cables", None):
+        raise ValueError(f"plant {getattr(plant, 'name', plant)!r} has no cables (a bench without a robot?)")
+    c = plant.cable
+    return CableRobot(
+        names=tuple(k.name for k in plant.cables),
+        exits_m=plant.exit_points_m,
+        attachments_m=plant.attachment_points_m,
+        pulley_radius_m=np.array([k.pulley_radius_m for k in plant.cables], dtype=float),
+        ea_n=float(c.ea_n), weight_per_length_n_m=float(c.linear_mass_kg_per_m * G0),
+        tension_min_n=float(c.tension_min_n), tension_max_n=float(c.tension_max_n),
+        length_min_m=float(c.length_min_m), length_max_m=float(c.length_max_m),
+        drum_radius_m=float(plant.winch.drum_radius_m))
+
+
+def attachment_points_world(robot: CableRobot, T_W_R) -> np.ndarray:
+    """Attachment points in W, (..., m, 3) [m], for poses T_W_R (..., 4, 4)."""
+    T = np.asarray(T_W_R, dtype=float)
+    return np.einsum("...ij,mj->...mi", T[..., :3, :3], robot.attachments_m) + T[..., None, :3, 3]
+
+
+def horizontal_frame(robot: CableRobot, B_W):
+    """Horizontal distance D (..., m) [m] and unit vector e_h (..., m, 3) from each exit toward B."""
+    d = np.asarray(B_W) - robot.exits_m
+    dh = d.copy()
+    dh[..., 2] = 0.0
+    D = np.linalg.norm(dh, axis=-1)
+    Ds = np.where(D > 1e-12, D, 1.0)
+    e_h = np.where((D > 1e-12)[..., None], dh / Ds[..., None], np.array([1.0, 0.0, 0.0]))
+    return D, e_h
+
+
+def pulley_exit(robot: CableRobot, e_h, tangent_a):
+    """Exit point on the swivelling pulley for a cable tangent at its upper end.
+
+    Parameters: e_h (..., m, 3) horizontal unit vectors; tangent_a (..., m, 2) unit (d_h, d_z).
+    Returns (p (..., m, 3) [m] in W, wrap angle beta (..., m) [rad]).
+    """
+    r = robot.pulley_radius_m
+    dh, dzt = tangent_a[..., 0], tangent_a[..., 1]
+    p = robot.exits_m + (r * (1.0 - dzt))[..., None] * e_h + (r * dh)[..., None] * EZ
+    beta = 0.5 * np.pi - np.arctan2(dzt, dh)
+    return p, beta
+
+
+def spans(robot: CableRobot, B_W, tangent_a):
+    """Cable spans from the pulley exit to B: (dx, dz (..., m) [m], p (..., m, 3), beta, e_h)."""
+    D, e_h = horizontal_frame(robot, B_W)
+    p, beta = pulley_exit(robot, e_h, tangent_a)
+    r = robot.pulley_radius_m
+    dx = D - r * (1.0 - tangent_a[..., 1])
+    dz = np.asarray(B_W)[..., 2] - p[..., 2]
+    return np.maximum(dx, 0.0), dz, p, beta, e_h
+
+
+def chord_tangent(robot: CableRobot, B_W) -> np.ndarray:
+    """Unit (d_h, d_z) of the straight line from exit_m to B, (..., m, 2)."""
+    d = np.asarray(B_W) - robot.exits_m
+    D = np.hypot(d[..., 0], d[..., 1])
+    n = np.hypot(D, d[..., 2])
+    return np.stack([D / n, d[..., 2] / n], axis=-1)
+
+
+def drum_angles(robot: CableRobot, unstretched_lengths) -> np.ndarray:
+    """Drum angle [rad] for a paid-out unstretched length [m] (measured from exit_m)."""
+    return np.asarray(unstretched_lengths, dtype=float) / robot.drum_radius_m
+
+
+def plane_to_world(p_exit, e_h, xz):
+    """Points (..., n, 2) in a cable's plane (horizontal from the exit, height) to W (..., n, 3)."""
+    return (np.asarray(p_exit)[..., None, :] + xz[..., 0:1] * np.asarray(e_h)[..., None, :]
+            + xz[..., 1:2] * EZ)

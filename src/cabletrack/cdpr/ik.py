@@ -1,0 +1,254 @@
+"""Inverse kinematics with sag: receiver pose -> tensions, unstretched lengths, drum angles, shapes.
+
+For the elastic catenary the statics and the cable shapes are solved together: the cable
+forces on the receiver act along each catenary's tangent at its attachment point. A fixed
+point alternates (i) the tension distribution with the structure matrix of the current
+tangents (statics.distribute_tensions) and (ii) for each cable, the catenary that spans its
+pulley exit and attachment point with the chosen tension at the attachment
+(catenary.catenary_from_tension_b), which also moves the swivelling pulley's exit point
+(geometry.pulley_exit). It stops when the tensions change less than ``tol_n``. The result's
+equilibrium residual is evaluated from the final catenaries' end forces.
+
+Models: "catenary" (elastic catenary, Irvine 1981), "elastic" (straight elastic cables:
+L0 = chord / (1 + T/EA)), "straight" (straight inextensible: length = chord). All batch over
+poses (..., 4, 4) and vectorise over the cables.
+
+References: Irvine 1981 (see catenary.py); N. Riehl et al., "Effects of non-negligible cable mass
+on the static behavior of large workspace cable-driven parallel mechanisms", IEEE ICRA 2009;
+K. Kozak et al., "Static analysis of cable-driven manipulators with non-negligible cable mass",
+IEEE Trans. Robotics 22(3), 2006.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .catenary import CatenaryResult, catenary_from_tension_b, catenary_spans
+from .geometry import (EZ, CableRobot, attachment_points_world, chord_tangent, drum_angles, plane_to_world,
+                       robot_from_plant, spans)
+from .statics import distribute_tensions, load_wrench, structure_matrix
+
+MODELS = ("catenary", "elastic", "straight")
+
+
+@dataclass
+class IKResult:
+    """Inverse kinematics of poses (...,) for m cables; arrays (..., m) unless said.
+
+    tensions [N]: tension at the attachment point (what the distribution chose).
+    tension_exit [N]: tension where the cable leaves the pulley. horizontal_force [N].
+    unstretched_lengths [m]: rope paid out from exit_m (pulley wrap + free cable), unstretched.
+    free_lengths [m]: unstretched length of the free cable. chord_lengths [m]: exit to attachment.
+    drum_angles [rad]: unstretched_lengths / drum radius.
+    exit_points_m, attachment_points_m (..., m, 3) [m] in W. tangent_exit, tangent_attachment
+    (..., m, 3): unit tangents (from the pulley toward the receiver). sag_m [m]: largest vertical
+    distance below the chord. forces_n (..., m, 3) [N]: cable forces on the receiver.
+    wrench (..., 6): the load balanced. feasible (...,) bool and reason (...,) str (which cable
+    at which bound, or lengths out of range). residual_n (...,) [N, N m]: |sum of cable wrenches +
+    load|. iterations (...,). catenary: the per-cable CatenaryResult (model "catenary").
+    """
+
+    T_W_R: np.ndarray
+    model: str
+    tensions: np.ndarray
+    tension_exit: np.ndarray
+    horizontal_force: np.ndarray
+    unstretched_lengths: np.ndarray
+    free_lengths: np.ndarray
+    chord_lengths: np.ndarray
+    drum_angles: np.ndarray
+    exit_points_m: np.ndarray
+    attachment_points_m: np.ndarray
+    tangent_exit: np.ndarray
+    tangent_attachment: np.ndarray
+    forces_n: np.ndarray
+    wrench: np.ndarray
+    feasible: np.ndarray
+    reason: np.ndarray
+    residual_n: np.ndarray
+    iterations: np.ndarray
+    wrap_angle: np.ndarray
+    e_h: np.ndarray
+    catenary: CatenaryResult | None = None
+
+    @property
+    def sag_m(self) -> np.ndarray:
+        if self.catenary is None:
+            return np.zeros_like(self.tensions)
+        return self.catenary.sag()
+
+    def cable_shapes(self, n: int = 50) -> np.ndarray:
+        """Points along each cable in W, (..., m, n, 3) [m], from the pulley exit to the receiver."""
+        if self.catenary is None:
+            s = np.linspace(0, 1, n)[:, None]
+            return self.exit_points_m[..., None, :] + s * (self.attachment_points_m - self.exit_points_m)[..., None, :]
+        return plane_to_world(self.exit_points_m, self.e_h, self.catenary.shape(n))
+
+
+def _forces(cat: CatenaryResult, e_h):
+    """Cable forces on the receiver, (..., m, 3): -(H e_h + V_B e_z)."""
+    return -(cat.horizontal_force[..., None] * e_h + cat.vertical_force_b[..., None] * EZ)
+
+
+def _force_derivative(cat: CatenaryResult, e_h):
+    """d(force on the receiver)/d(tension at B) at fixed ends, (..., m, 3) [1]."""
+    H, VA, L0 = cat.horizontal_force, cat.vertical_force_a, cat.unstretched_length
+    w = cat.weight_per_length
+    _, _, J = catenary_spans(H, VA, L0, cat.ea, w, jacobian=True)
+    VB = VA + w * L0
+    TB = np.where(cat.tension_b > 0, cat.tension_b, 1.0)
+    M = np.zeros(H.shape + (3, 3))
+    M[..., :2, :] = J
+    M[..., 2, 0] = H / TB
+    M[..., 2, 1] = VB / TB
+    M[..., 2, 2] = w * VB / TB
+    e3 = np.zeros(H.shape + (3,))
+    e3[..., 2] = 1.0
+    d = np.linalg.solve(M, e3[..., None])[..., 0]  # d(H, V_A, L0)/dT_B
+    dVB = d[..., 1] + w * d[..., 2]
+    return -(d[..., 0:1] * e_h + dVB[..., None] * EZ)
+
+
+def _cable_wrench(F, b):
+    return np.concatenate([F.sum(axis=-2), np.cross(b, F).sum(axis=-2)], axis=-1)
+
+
+def _tension_bounds(robot: CableRobot, B, tangent):
+    """Bounds on the attachment tension: the exit end carries about w * (rise) more."""
+    rise = np.maximum(robot.exits_m[..., 2] - B[..., 2], 0.0)
+    hi = robot.tension_max_n - robot.weight_per_length_n_m * rise
+    lo = np.full_like(hi, robot.tension_min_n)
+    return lo, hi
+
+
+def inverse_kinematics(plant, T_W_R, *, external_wrench=None, wind_velocity=None, model: str = "catenary",
+                       tension_reference=None, method: str = "qp", tol_n: float = 1e-7,
+                       max_iterations: int = 60) -> IKResult:
+    """Inverse kinematics of the cable robot at poses T_W_R (..., 4, 4) (docs/conventions.md).
+
+    Parameters
+    ----------
+    plant : Plant (or CableRobot with ``load`` given as external_wrench only).
+    T_W_R : (..., 4, 4) receiver poses in W.
+    external_wrench : (..., 6) [N, N m] extra load (force, moment about the receiver origin) in W.
+    wind_velocity : (..., 3) [m/s] wind (where the air goes) in W.
+    model : "catenary" | "elastic" | "straight".
+    tension_reference : reference tension of the distribution [N] (default midrange).
+    method : tension distribution, "qp" (continuous) or "closed_form".
+
+    Returns IKResult; infeasible poses are flagged elementwise (feasible False, reason), never NaN.
+    """
+    if model not in MODELS:
+        raise ValueError(f"model must be one of {MODELS}, got {model!r}")
+    T = np.asarray(T_W_R, dtype=float)
+    if T.shape[-2:] != (4, 4):
+        raise ValueError(f"T_W_R must have shape (..., 4, 4), got {T.shape}")
+    robot = robot_from_plant(plant)
+    batch = T.shape[:-2]
+    Tf = T.reshape(-1, 4, 4)
+    n = Tf.shape[0]
+    w_load = load_wrench(plant, Tf, wind_velocity=None if wind_velocity is None else
+                         np.broadcast_to(np.asarray(wind_velocity, float), batch + (3,)).reshape(n, 3),
+                         external_wrench=None if external_wrench is None else
+                         np.broadcast_to(np.asarray(external_wrench, float), batch + (6,)).reshape(n, 6))
+    B = attachment_points_world(robot, Tf)  # (n, m, 3)
+    b = B - Tf[:, None, :3, 3]
+    ea, wl = robot.ea_n, robot.weight_per_length_n_m
+    if model == "straight":
+        ea = np.inf
+    if model != "catenary":
+        wl = 0.0
+    tangent = chord_tangent(robot, B)
+    lo, hi = _tension_bounds(robot, B, tangent)
+    t_prev = None
+    cat = None
+    init = None
+    it = np.zeros(n, int)
+    t = None
+    for k in range(max_iterations):
+        dx, dz, p, beta, e_h = spans(robot, B, tangent)
+        if model == "catenary" and t is not None:
+            # SQP step: linearise each cable's force on the receiver about its current tension,
+            # f_i(t) ~ f_i(t_k) + f_i'(t_k) (t - t_k); the QP keeps its form with A' = [f'; b x f'].
+            cat = catenary_from_tension_b(dx, dz, t, ea, wl, initial=init)
+            init = (cat.horizontal_force, cat.vertical_force_a, cat.unstretched_length)
+            f0 = _forces(cat, e_h)
+            df = _force_derivative(cat, e_h)
+            A = structure_matrix(df, b)
+            w_eff = w_load + _cable_wrench(f0 - t[..., None] * df, b)
+            tangent_now = cat.tangent_a
+        else:
+            chord = p - B
+            u = chord / np.linalg.norm(chord, axis=-1, keepdims=True)
+            A = structure_matrix(u, b)
+            w_eff = w_load
+            tangent_now = np.stack([dx, dz], axis=-1) / np.hypot(dx, dz)[..., None]
+        td = distribute_tensions(A, w_eff, lo, hi, t_ref=tension_reference, method=method,
+                                 names=list(robot.names))
+        t = np.maximum(td.tensions, 1e-3 * robot.tension_min_n)
+        change = np.max(np.abs(t - t_prev), axis=-1) if t_prev is not None else np.full(n, np.inf)
+        tchange = np.max(np.abs(tangent_now - tangent), axis=(-1, -2))
+        it += (change > tol_n) | (tchange > 1e-13)
+        tangent = tangent_now
+        t_prev = t
+        if np.all((change <= tol_n) & (tchange <= 1e-13)):
+            break
+    dx, dz, p, beta, e_h = spans(robot, B, tangent)
+    if model == "catenary":
+        cat = catenary_from_tension_b(dx, dz, t, ea, wl, initial=init)
+        F = _forces(cat, e_h)
+        free = cat.unstretched_length
+        t_exit = cat.tension_a
+        Hf = cat.horizontal_force
+        t_att = cat.tension_b
+        tan_a = cat.tangent_a
+        tan_b = cat.tangent_b
+    else:
+        chord = np.hypot(dx, dz)
+        free = chord / (1.0 + t / ea) if np.isfinite(ea) else chord
+        F = -t[..., None] * (dx[..., None] * e_h + dz[..., None] * EZ) / chord[..., None]
+        t_exit = t_att = t
+        Hf = t * dx / chord
+        tan_a = tan_b = np.stack([dx, dz], -1) / chord[..., None]
+    wrap = robot.pulley_radius_m * beta / (1.0 + t_exit / ea)
+    L = free + wrap
+    res = np.linalg.norm(_cable_wrench(F, b) + w_load, axis=-1)
+    feasible = td.feasible.copy()
+    reason = td.reason.astype(object)
+    # the exit end may carry a little more than the linearised bound predicted
+    over = np.max(t_exit, axis=-1) > robot.tension_max_n * (1 + 1e-9)
+    short = np.any(L < robot.length_min_m, axis=-1)
+    long_ = np.any(L > robot.length_max_m, axis=-1)
+    for mask, text in ((over, "a cable exceeds tension_max at its exit"),
+                       (short, "a cable is shorter than length_min"), (long_, "a cable is longer than length_max")):
+        for i in np.where(mask)[0]:
+            names = [robot.names[j] for j in np.where(
+                {"a cable exceeds tension_max at its exit": t_exit[i] > robot.tension_max_n * (1 + 1e-9),
+                 "a cable is shorter than length_min": L[i] < robot.length_min_m,
+                 "a cable is longer than length_max": L[i] > robot.length_max_m}[text])[0]]
+            reason[i] = "; ".join([r for r in (reason[i], f"{text}: {', '.join(names)}") if r])
+        feasible &= ~mask
+    if model == "catenary":
+        feasible &= np.all(cat.converged, axis=-1)
+    ez_ = lambda tan: tan[..., 0:1] * e_h + tan[..., 1:2] * EZ  # noqa: E731
+    out = IKResult(T_W_R=Tf, model=model, tensions=t_att, tension_exit=t_exit, horizontal_force=Hf,
+                   unstretched_lengths=L, free_lengths=free, chord_lengths=np.linalg.norm(B - p, axis=-1),
+                   drum_angles=drum_angles(robot, L), exit_points_m=p, attachment_points_m=B,
+                   tangent_exit=ez_(tan_a), tangent_attachment=ez_(tan_b), forces_n=F, wrench=w_load,
+                   feasible=feasible, reason=reason.astype(str), residual_n=res, iterations=it,
+                   wrap_angle=beta, e_h=e_h, catenary=cat)
+    return _reshape(out, batch)
+
+
+def _reshape(r, batch):
+    """Give every per-pose array the caller's batch shape."""
+    for name, v in list(r.__dict__.items()):
+        if isinstance(v, np.ndarray) and v.ndim >= 1 and v.shape[0] == int(np.prod(batch, dtype=int)):
+            setattr(r, name, v.reshape(batch + v.shape[1:]))
+    if r.catenary is not None:
+        for name, v in list(r.catenary.__dict__.items()):
+            if isinstance(v, np.ndarray) and v.ndim >= 1:
+                setattr(r.catenary, name, v.reshape(batch + v.shape[1:]))
+    return r
