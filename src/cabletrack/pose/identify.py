@@ -113,28 +113,39 @@ def associate(cameras: Sequence, layout: LedLayout, T_W_R, blobs: Blobs, *, gate
         D = np.linalg.norm(blobs.uv[idx][:, None, :] - uv_pred[c, leds][None, :, :], axis=-1)  # (b, l)
         C = np.where(D <= gate_px, D, BIG)
         rows, cols = linear_sum_assignment(C)
-        for r, k in zip(rows, cols):
-            d = D[r, k]
-            if d > gate_px:
-                continue
-            other = min(np.min(np.delete(D[r], k), initial=np.inf), np.min(np.delete(D[:, k], r), initial=np.inf))
-            if other < ambiguity_ratio * d + ambiguity_margin_px:
-                n_amb += 1
-                continue
-            bi.append(idx[r])
-            li.append(leds[k])
-    return np.asarray(bi, int), np.asarray(li, int), n_amb
+        d = D[rows, cols]
+        keep = d <= gate_px
+        rows, cols, d = rows[keep], cols[keep], d[keep]
+        if len(rows) == 0:
+            continue
+        # runner-up: the nearest other blob for the LED, or the nearest other LED for the blob
+        Dr = D[rows].copy()
+        Dr[np.arange(len(rows)), cols] = np.inf
+        Dc = D[:, cols].copy()
+        Dc[rows, np.arange(len(rows))] = np.inf
+        other = np.minimum(Dr.min(axis=1), Dc.min(axis=0))
+        ok = other >= ambiguity_ratio * d + ambiguity_margin_px
+        n_amb += int((~ok).sum())
+        bi.append(idx[rows[ok]])
+        li.append(leds[cols[ok]])
+    if not bi:
+        return np.zeros(0, int), np.zeros(0, int), n_amb
+    return np.concatenate(bi).astype(int), np.concatenate(li).astype(int), n_amb
 
 
 def track(cameras: Sequence, layout: LedLayout, blobs: Blobs, T_W_R_prior, *, gate_px: float = 20.0,
           refine_gate_px: float = 4.0, centres_W=None, **solve_kwargs) -> tuple[PoseResult, SolveInfo, dict]:
     """Identify from a prior pose and solve; then re-identify from the solution and solve again."""
     T = np.asarray(T_W_R_prior, float)
-    stats = {}
     res = info = None
+    prev = None
     for gate in (gate_px, refine_gate_px):
         b, l, amb = associate(cameras, layout, T, blobs, gate_px=gate, centres_W=centres_W)
         stats = {"assigned": int(len(b)), "ambiguous": int(amb), "gate_px": gate}
+        key = (tuple(b), tuple(l))
+        if key == prev:
+            break  # the tight gate confirms the assignment: the solve is already done
+        prev = key
         res, info = solve_pose(cameras, layout.positions_m, blobs.camera_index[b], l, blobs.uv[b],
                                blobs.sigma_px[b], T, **solve_kwargs)
         res.blob_index = b
@@ -145,21 +156,41 @@ def track(cameras: Sequence, layout: LedLayout, blobs: Blobs, T_W_R_prior, *, ga
 
 
 def symmetry_rotations(layout: LedLayout, tol_m: float = 1e-3) -> np.ndarray:
-    """Rotations about z_R (k, 3, 3) that map the LED layout (positions and directions) onto itself.
+    """Rotations S (k, 3, 3) about the layout's centroid that map the LEDs (positions and
+    directions) onto themselves: poses ``R`` and ``R @ S`` give the same set of world LEDs.
 
-    Always contains the identity. The LEDs alone cannot distinguish poses that differ by these.
+    Always contains the identity first. The preset's two rings of 8 LEDs, offset half a step, are
+    symmetric under 16 such rotations (8 turns about the axis and 8 half turns that swap the two
+    ends): from the LEDs alone the spin is known modulo 45 degrees and the axis up to its sign.
     """
     P, Dd = layout.positions_m, layout.directions
+    c = P.mean(axis=0)
+    Q = P - c
+    i0 = int(np.argmax(np.linalg.norm(Q, axis=1)))
+    cr = np.linalg.norm(np.cross(Q[i0], Q), axis=1)
+    i1 = int(np.argmax(cr))
     rots = [np.eye(3)]
-    az0 = math.atan2(P[0, 1], P[0, 0])
-    for i in range(1, len(P)):
-        th = math.atan2(P[i, 1], P[i, 0]) - az0
-        c, s = math.cos(th), math.sin(th)
-        Rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-        Q, E = P @ Rz.T, Dd @ Rz.T
-        dist = np.linalg.norm(Q[:, None] - P[None], axis=-1) + np.linalg.norm(E[:, None] - Dd[None], axis=-1)
-        if np.all(dist.min(axis=1) < tol_m) and not any(np.allclose(Rz, r, atol=1e-6) for r in rots):
-            rots.append(Rz)
+    if cr[i1] < 1e-9:
+        return np.array(rots)
+    d01 = np.linalg.norm(Q[i0] - Q[i1])
+    nq = np.linalg.norm(Q, axis=1)
+    for a in range(len(P)):
+        if abs(nq[a] - nq[i0]) > tol_m:
+            continue
+        for b in range(len(P)):
+            if b == a or abs(nq[b] - nq[i1]) > tol_m or abs(np.linalg.norm(Q[a] - Q[b]) - d01) > tol_m:
+                continue
+            # rotation taking (Q[i0], Q[i1]) to (Q[a], Q[b]) through orthonormal frames
+            def frame(u, v):
+                e1 = u / np.linalg.norm(u)
+                e3 = np.cross(u, v)
+                e3 /= np.linalg.norm(e3)
+                return np.column_stack([e1, np.cross(e3, e1), e3])
+            S = frame(Q[a], Q[b]) @ frame(Q[i0], Q[i1]).T
+            QS, DS = Q @ S.T, Dd @ S.T
+            dist = np.linalg.norm(QS[:, None] - Q[None], axis=-1) + np.linalg.norm(DS[:, None] - Dd[None], axis=-1)
+            if np.all(dist.min(axis=1) < tol_m) and not any(np.allclose(S, r, atol=1e-6) for r in rots):
+                rots.append(S)
     return np.array(rots)
 
 
@@ -282,20 +313,31 @@ def cold_start(cameras: Sequence, layout: LedLayout, blobs: Blobs, *, max_camera
         return PoseResult.invalid(reason, 0), SolveInfo(stop="cold start failed"), stats
     _, res, info, st = best
     stats.update(st)
-    if res.valid and spin_reference is not None and len(rots) > 1:
-        res = _nearest_symmetric(cameras, layout, blobs, res, rots, np.asarray(spin_reference, float), centres, solve_kwargs)
-    stats["spin_ambiguity_rad"] = 2 * math.pi / len(rots) if (len(rots) > 1 and spin_reference is None) else 0.0
+    if res.valid and len(rots) > 1:
+        ref = None if spin_reference is None else np.asarray(spin_reference, float)
+        res = _nearest_symmetric(cameras, layout, blobs, res, rots, ref, centres, solve_kwargs)
+    n_spin = int(sum(abs(S[2, 2] - 1) < 1e-6 for S in rots))   # turns about the axis
+    stats["spin_ambiguity_rad"] = 2 * math.pi / n_spin if (n_spin > 1 and spin_reference is None) else 0.0
+    stats["axis_sign_from"] = "layout" if n_spin == len(rots) else ("spin_reference" if spin_reference is not None else "axis up (z_W > 0)")
     return res, info, stats
 
 
 def _nearest_symmetric(cameras, layout, blobs, res, rots, R_ref, centres, solve_kwargs):
-    """Among the symmetric equivalents R_W_R @ Rz of a pose, re-track from the one nearest ``R_ref``."""
+    """Among the symmetric equivalents R_W_R @ S of a pose, re-track from the one nearest ``R_ref``,
+    or without a reference the one whose axis points most upward (the sun is above the horizon).
+    """
     R = res.T_W_R[:3, :3]
-    ang = [np.arccos(np.clip((np.trace(R_ref.T @ R @ Rz) - 1) / 2, -1, 1)) for Rz in rots]
-    k = int(np.argmin(ang))
+    if R_ref is not None:
+        score = [-np.arccos(np.clip((np.trace(R_ref.T @ R @ S) - 1) / 2, -1, 1)) for S in rots]
+    else:
+        score = [(R @ S)[2, 2] - 1e-9 * k for k, S in enumerate(rots)]
+    k = int(np.argmax(score))
     if k == 0:
         return res
+    S = rots[k]
+    c = layout.positions_m.mean(axis=0)
     T0 = res.T_W_R.copy()
-    T0[:3, :3] = R @ rots[k]
+    T0[:3, :3] = R @ S
+    T0[:3, 3] = res.T_W_R[:3, 3] + R @ c - R @ S @ c   # keeps the centroid in place
     res2, _, _ = track(cameras, layout, blobs, T0, gate_px=4.0, centres_W=centres, **solve_kwargs)
     return res2 if res2.valid else res

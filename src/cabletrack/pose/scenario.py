@@ -16,6 +16,7 @@ from typing import Sequence
 import numpy as np
 
 from cabletrack.geometry.transforms import invert
+from cabletrack.pose._project import projector_for
 
 
 @dataclass
@@ -120,7 +121,7 @@ def visible_leds(cameras: Sequence, layout: LedLayout, T_W_R, *, occlusion: bool
     R, t = T[:3, :3], T[:3, 3]
     P = layout.positions_m
     pW = P @ R.T + t
-    centres = camera_centres_W(cameras) if centres_W is None else centres_W
+    centres = projector_for(cameras).centres if centres_W is None else centres_W
     c_R = (centres - t) @ R                               # camera centres in R (c, 3)
     to_cam = c_R[:, None, :] - P[None, :, :]              # (c, m, 3)
     dist = np.linalg.norm(to_cam, axis=-1)
@@ -131,12 +132,11 @@ def visible_leds(cameras: Sequence, layout: LedLayout, T_W_R, *, occlusion: bool
                                     np.broadcast_to(c_R[:, None, :], to_cam.shape),
                                     layout.body_radius_m, layout.body_half_length_m)
         emit &= ~hit
-    uv = np.full((len(cameras), len(P), 2), np.nan)
-    vis = np.zeros((len(cameras), len(P)), bool)
-    for k, cam in enumerate(cameras):
-        u, v = cam.project(pW, within_image=True)[:2]
-        uv[k] = np.where(v[:, None], u, np.nan)
-        vis[k] = v & emit[k]
+    nc, m = len(cameras), len(P)
+    ci = np.repeat(np.arange(nc), m)
+    u, v = projector_for(cameras).project(ci, np.tile(pW, (nc, 1)), within_image=True)
+    uv = u.reshape(nc, m, 2)
+    vis = v.reshape(nc, m) & emit
     return uv, vis
 
 

@@ -40,6 +40,7 @@ import numpy as np
 from scipy.stats import chi2 as _chi2
 
 from cabletrack.geometry.transforms import quat_xyzw_from_R, rvec_from_R
+from cabletrack.pose._project import projector_for
 
 LOSSES = ("huber", "cauchy", "linear")
 
@@ -160,30 +161,23 @@ class _Problem:
         self.uv = uv
         self.sigma = sigma
         self.ci = camera_index
-        self.groups = [(c, np.flatnonzero(camera_index == c)) for c in np.unique(camera_index)]
+        self.proj = projector_for(cameras)
 
     def evaluate(self, R, t, jac=True):
-        n = len(self.uv)
-        pred = np.full((n, 2), np.nan)
-        valid = np.zeros(n, bool)
-        J = np.zeros((n, 2, 6)) if jac else None
         RP = self.P @ R.T                             # (n, 3) lever arms in W
         pW = RP + t
-        for c, idx in self.groups:
-            cam = self.cameras[c]
-            if jac:
-                u, v, Jp, _ = cam.project(pW[idx], jacobians=True)
-                a = RP[idx]
-                # d p_W / d dr = -[a]x, so d p_W / d dr_k = e_k x a
-                # column k is J_point @ (e_k x a)
-                J[idx, :, 0] = Jp[:, :, 2] * a[:, None, 1] - Jp[:, :, 1] * a[:, None, 2]
-                J[idx, :, 1] = Jp[:, :, 0] * a[:, None, 2] - Jp[:, :, 2] * a[:, None, 0]
-                J[idx, :, 2] = Jp[:, :, 1] * a[:, None, 0] - Jp[:, :, 0] * a[:, None, 1]
-                J[idx, :, 3:] = Jp
-            else:
-                u, v = cam.project(pW[idx])[:2]
-            pred[idx] = u
-            valid[idx] = v
+        if jac:
+            pred, valid, Jp = self.proj.project(self.ci, pW, jacobian=True)
+            a = RP
+            J = np.empty((len(pW), 2, 6))
+            # d p_W / d dr = -[a]x, so d p_W / d dr_k = e_k x a
+            J[:, :, 0] = Jp[:, :, 2] * a[:, None, 1] - Jp[:, :, 1] * a[:, None, 2]
+            J[:, :, 1] = Jp[:, :, 0] * a[:, None, 2] - Jp[:, :, 2] * a[:, None, 0]
+            J[:, :, 2] = Jp[:, :, 1] * a[:, None, 0] - Jp[:, :, 0] * a[:, None, 1]
+            J[:, :, 3:] = Jp
+        else:
+            pred, valid = self.proj.project(self.ci, pW)
+            J = None
         r = (self.uv - pred) / self.sigma[:, None]     # normalised residual (n, 2)
         if jac:
             J = J / self.sigma[:, None, None]
@@ -268,7 +262,7 @@ def solve_pose(cameras: Sequence, led_positions_R, camera_index, led_index, uv, 
 
     def lm(R, t, mask, robust, iters):
         nonlocal loss
-        lam = 1e-3
+        lam = 1e-6
         r, valid, J = prob.evaluate(R, t)
         if robust:
             cost, w = robust_cost(r, valid, mask)
@@ -308,7 +302,7 @@ def solve_pose(cameras: Sequence, led_positions_R, camera_index, led_index, uv, 
             if not improved:
                 stop = "no decrease"
                 break
-            if step < 1e-9 or rel < 1e-12:
+            if step < 1e-8 or rel < 1e-7:
                 stop = "converged"
                 break
         return R, t, r, valid, J, w, cost, it, stop
@@ -317,9 +311,12 @@ def solve_pose(cameras: Sequence, led_positions_R, camera_index, led_index, uv, 
     R, t, r, valid, J, w, cost, it1, stop = lm(R, t, mask, loss != "linear", max_iterations)
     s = np.sqrt(np.sum(np.nan_to_num(r, nan=np.inf) ** 2, axis=1))
     inl = valid & (s <= outlier_sigma)
-    R, t, r, valid, J, w, cost, it2, stop2 = lm(R, t, inl, False, 10)
-    s = np.sqrt(np.sum(np.nan_to_num(r, nan=np.inf) ** 2, axis=1))
-    inl = valid & (s <= outlier_sigma)
+    it2, stop2 = 0, stop
+    if loss != "linear" and not (np.all(inl) and np.all(s <= loss_scale)):
+        # robust weights were active: polish by plain least squares on the inliers
+        R, t, r, valid, J, w, cost, it2, stop2 = lm(R, t, inl, False, 10)
+        s = np.sqrt(np.sum(np.nan_to_num(r, nan=np.inf) ** 2, axis=1))
+        inl = valid & (s <= outlier_sigma)
     info.iterations = it1 + it2
     info.stop = stop2 if stop2 != "max iterations" else stop
     info.outliers = int(n - inl.sum())
