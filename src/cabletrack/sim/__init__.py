@@ -1,0 +1,1 @@
+"""The digital twin: the true plant, disturbances, and rendered camera images."""
