@@ -4,8 +4,9 @@ Fast mode (``simulate_observations``): project the LEDs that a camera can see, a
 centroid noise, add spurious blobs (glints). An LED is seen by a camera when it is in front of the
 camera, projects inside the image, the camera lies within the LED's emission half angle, and the
 segment from the LED to the camera's centre does not cross the receiver's cylindrical body (a
-ray-cylinder test, caps included). Image mode (``observations_from_images``) renders with
-``cabletrack.sim.render`` and detects with ``cabletrack.vision`` when those packages provide them.
+ray-cylinder test, caps included). Image mode: ``render_observations`` renders every camera's frame
+with ``cabletrack.sim.render`` and detects the blobs with ``cabletrack.vision``
+(``observations_from_images`` does the detection alone, for real frames).
 """
 
 from __future__ import annotations
@@ -203,29 +204,48 @@ def simulate_trajectory(cameras: Sequence, layout: LedLayout, T_W_R_seq, rng: np
     return out
 
 
-def observations_from_images(plant, images: dict, **detect_kwargs) -> Observations:
-    """Image mode: detect LED blobs in one image per camera name with ``cabletrack.vision``.
+def observations_from_images(cameras: Sequence, images: dict, *, time: str | None = None,
+                             **detect_kwargs) -> Observations:
+    """Image mode: detect LED blobs with ``cabletrack.vision.detect_leds`` in one frame per camera.
 
-    ``images`` maps a camera name to an image array (H, W) or a path. Raises ``RuntimeError`` if the
-    detector is not available in this installation.
+    ``images`` maps a camera name to a frame (H, W) uint8/uint16 array or an image file path.
+    Unknown camera names raise ``ValueError``; so do unreadable files and frames of the wrong size.
     """
-    try:
-        from cabletrack import vision
-        detect = getattr(vision, "detect_leds")
-    except (ImportError, AttributeError):
-        raise RuntimeError("image mode needs cabletrack.vision.detect_leds, which this installation lacks") from None
-    names = {c.name for c in plant.cameras}
-    out = Observations(uv={}, sigma_px={})
-    for name, img in images.items():
-        if name not in names:
-            raise ValueError(f"unknown camera {name!r}; the plant has {sorted(names)}")
-        if isinstance(img, (str, bytes)) or hasattr(img, "__fspath__"):
-            import cv2
+    from cabletrack.vision import detect_leds, load_frame
 
-            img = cv2.imread(str(img), cv2.IMREAD_UNCHANGED)
-        blobs = detect(img, **detect_kwargs)
-        uv = np.asarray(getattr(blobs, "uv", blobs), float).reshape(-1, 2)
-        sig = getattr(blobs, "sigma_px", None)
-        out.uv[name] = uv
-        out.sigma_px[name] = np.full(len(uv), np.nan) if sig is None else np.asarray(sig, float)
+    by_name = {c.name: c for c in cameras}
+    out = Observations(uv={}, sigma_px={}, time=time)
+    for name, img in images.items():
+        if name not in by_name:
+            raise ValueError(f"unknown camera {name!r}; the cameras are {sorted(by_name)}")
+        cam = by_name[name]
+        if not isinstance(img, np.ndarray):
+            img = load_frame(img)
+        det = detect_leds(img, expected_shape=(cam.height, cam.width), **detect_kwargs)
+        out.uv[name] = np.column_stack([np.asarray(det.x, float), np.asarray(det.y, float)]).reshape(-1, 2)
+        out.sigma_px[name] = np.asarray(det.sigma_px, float).reshape(-1)
     return out
+
+
+def render_observations(plant, cameras: Sequence, T_W_R, *, sun_vector=None, seed: int = 0,
+                        **render_kwargs) -> tuple[Observations, dict]:
+    """Image mode end to end: render every camera's frame (``cabletrack.sim.render.render_view``),
+    detect the blobs, and keep the truth: ``truth_led`` is the LED whose true image lies within
+    1 px of each blob (-1 otherwise). Returns (Observations, {camera name: RenderResult})."""
+    from cabletrack.sim.render import render_view
+
+    frames = {}
+    for k, cam in enumerate(cameras):
+        frames[cam.name] = render_view(plant, cam, T_W_R, sun_vector, seed=seed + k, **render_kwargs)
+    obs = observations_from_images(cameras, {n: f.image for n, f in frames.items()})
+    for name, f in frames.items():
+        uv = obs.uv[name]
+        tu = np.where(f.leds.visible[:, None], f.leds.uv, np.nan)
+        if len(uv) and np.any(np.isfinite(tu[:, 0])):
+            D = np.linalg.norm(uv[:, None, :] - tu[None, :, :], axis=-1)
+            D = np.where(np.isfinite(D), D, np.inf)
+            j = np.argmin(D, axis=1)
+            obs.truth_led[name] = np.where(D[np.arange(len(uv)), j] < 1.0, j, -1)
+        else:
+            obs.truth_led[name] = np.full(len(uv), -1)
+    return obs, frames

@@ -39,7 +39,7 @@ from typing import Sequence
 import numpy as np
 from scipy.stats import chi2 as _chi2
 
-from cabletrack.geometry.transforms import quat_xyzw_from_R, rvec_from_R
+from cabletrack.geometry.transforms import quat_xyzw_from_R, rvec_from_R, skew
 from cabletrack.pose._project import projector_for
 
 LOSSES = ("huber", "cauchy", "linear")
@@ -203,7 +203,8 @@ def scaled_condition(H: np.ndarray, lever_m: float) -> float:
 def solve_pose(cameras: Sequence, led_positions_R, camera_index, led_index, uv, sigma_px,
                T_W_R_init, *, loss: str = "huber", loss_scale: float = 3.0,
                outlier_sigma: float | None = None, max_iterations: int = 30, alpha: float = 1e-3,
-               max_condition: float = 1e7, min_observations: int = 4) -> tuple[PoseResult, SolveInfo]:
+               max_condition: float = 1e7, min_observations: int = 4,
+               camera_pose_sigma=None) -> tuple[PoseResult, SolveInfo]:
     """Pose of the receiver from identified LED observations in any subset of cameras.
 
     Parameters
@@ -220,6 +221,10 @@ def solve_pose(cameras: Sequence, led_positions_R, camera_index, led_index, uv, 
     alpha : false-alarm probability of the chi-square residual test.
     max_condition : largest scaled condition number of the information matrix (see
         ``scaled_condition``) accepted as non-degenerate.
+    camera_pose_sigma : optional (rotation [rad], position [m]) standard deviations per axis of
+        every camera's calibrated orientation (about its centre) and centre; their effect is
+        propagated into the covariance, ``H^-1 B Sigma_cam B^T H^-1`` with ``B = J^T J_cam``
+        summed over independent cameras. Default None: pixel noise only.
 
     Returns
     -------
@@ -348,6 +353,13 @@ def solve_pose(cameras: Sequence, led_positions_R, camera_index, led_index, uv, 
         res.reason = f"degenerate geometry: scaled condition number {cond:.3g} > {max_condition:.3g}"
         return res, info
     res.covariance = np.linalg.inv(H)
+    if camera_pose_sigma is not None:
+        add, var_cal = _calibration_covariance(cameras, P_all, ci[inl], li[inl], sigma[inl], np.nan_to_num(J[inl]),
+                                               T, res.covariance, camera_pose_sigma)
+        res.covariance = res.covariance + add
+        # the residual test uses each residual's marginal variance, pixel noise plus calibration
+        chi2v = float(np.sum(res_px[inl] ** 2 / (sigma[inl, None] ** 2 + var_cal)))
+        res.chi2 = info.cost = chi2v
     thr = float(_chi2.ppf(1 - alpha, dof)) if dof > 0 else float("inf")
     info.chi2_threshold = thr
     if dof > 0 and chi2v > thr:
@@ -359,6 +371,28 @@ def solve_pose(cameras: Sequence, led_positions_R, camera_index, led_index, uv, 
         return res, info
     res.valid = True
     return res, info
+
+
+def _calibration_covariance(cameras, P_all, ci, li, sigma, J, T, Hinv, camera_pose_sigma) -> np.ndarray:
+    sr, sp = (float(x) for x in camera_pose_sigma)
+    Sc = np.diag([sr * sr] * 3 + [sp * sp] * 3)
+    R, t = T[:3, :3], T[:3, 3]
+    add = np.zeros((6, 6))
+    var_cal = np.zeros((len(ci), 2))
+    for c in np.unique(ci):
+        idx = np.flatnonzero(ci == c)
+        cam = cameras[c]
+        Tc = np.asarray(cam.T_C_W, float)
+        Rc, tc = Tc[:3, :3], Tc[:3, 3]
+        _, _, _, Jpose = cam.project(P_all[li[idx]] @ R.T + t, jacobians=True)
+        # camera's J_pose is over p_C = exp(dr) R_C_W p_W + t_C_W + dt: a turn about the camera centre
+        # has dt = dr x t_C_W, a move of the centre dc has dt = -R_C_W dc
+        Jrot = Jpose[:, :, :3] - Jpose[:, :, 3:] @ skew(tc)
+        Jc = np.concatenate([Jrot, -Jpose[:, :, 3:] @ Rc], axis=-1) / sigma[idx, None, None]
+        B = J[idx].reshape(-1, 6).T @ np.nan_to_num(Jc).reshape(-1, 6)
+        add += B @ Sc @ B.T
+        var_cal[idx] = np.einsum("kij,jl,kil->ki", np.nan_to_num(Jc), Sc, np.nan_to_num(Jc)) * sigma[idx, None] ** 2
+    return Hinv @ add @ Hinv, var_cal
 
 
 def crb_covariance(cameras: Sequence, led_positions_R, camera_index, led_index, sigma_px, T_W_R) -> np.ndarray:

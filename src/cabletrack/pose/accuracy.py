@@ -1,0 +1,198 @@
+"""Accuracy of the pose measurement over the working volume and along the year's trajectories.
+
+For each true pose: simulate the blobs (fast mode), estimate the pose by tracking from a perturbed
+prior through the cameras as calibrated (exact, or with calibration errors), and compare with the
+truth: position error, axis error (the optically relevant orientation), full rotation error and
+spin about the axis, the normalised estimation error squared (NEES) against the reported
+covariance, and the Cramer-Rao bound of the same geometry (the covariance ``(J^T Sigma^-1 J)^-1``
+at the truth with the true cameras and the LEDs actually seen) [1, sec. 5.2; 2, sec. 5.4].
+
+References
+----------
+[1] R. Hartley and A. Zisserman, "Multiple View Geometry in Computer Vision", 2nd ed., Cambridge
+    University Press, 2004.
+[2] Y. Bar-Shalom, X. R. Li, T. Kirubarajan, "Estimation with Applications to Tracking and
+    Navigation", Wiley, 2001 (NEES: sec. 5.4.2).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from cabletrack.geometry.transforms import T_from_Rt, rotation_between
+from cabletrack.pose.scenario import LedLayout, simulate_observations
+from cabletrack.pose.solve import crb_covariance, exp_so3, nees, pose_error
+
+
+def grid_poses(plant, n=(5, 5, 5), *, min_elevation_deg: float | None = None) -> np.ndarray:
+    """Receiver poses (k, 4, 4) on a grid of the working volume, aimed as on the focal line.
+
+    The axis points from the grid point toward the mirror's centre of curvature C (the focal line
+    through the point), or straight up where that would be lower than ``min_elevation_deg`` (default
+    the plant's ``aim.min_elevation_deg``); the spin is the smallest rotation from vertical.
+    """
+    lo, hi = np.array(plant.workspace.min_m), np.array(plant.workspace.max_m)
+    axes = [np.linspace(lo[i], hi[i], n[i]) for i in range(3)]
+    P = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    C = np.asarray(plant.mirror.curvature_center_m, float)
+    a = C - P
+    a /= np.maximum(np.linalg.norm(a, axis=1, keepdims=True), 1e-9)
+    el = math.radians(plant.aim.min_elevation_deg if min_elevation_deg is None else min_elevation_deg)
+    a = np.where((a[:, 2] >= math.sin(el))[:, None], a, np.array([0.0, 0.0, 1.0]))
+    return T_from_Rt(rotation_between(np.array([0.0, 0.0, 1.0]), a), P)
+
+
+def perturb_cameras(cameras: Sequence, rng: np.random.Generator, *, position_sigma_m: float = 0.003,
+                    rotation_sigma_rad: float = 1e-4) -> list:
+    """Cameras as a calibration would give them: each centre moved by N(0, position_sigma_m^2) per
+    axis [m], each orientation turned about its centre by N(0, rotation_sigma_rad^2) per axis [rad]."""
+    out = []
+    for cam in cameras:
+        T = np.asarray(cam.T_C_W, float)
+        R, t = T[:3, :3], T[:3, 3]
+        c = -R.T @ t + rng.normal(0.0, position_sigma_m, 3)
+        R2 = exp_so3(rng.normal(0.0, rotation_sigma_rad, 3)) @ R
+        out.append(cam.with_pose(T_from_Rt(R2, -R2 @ c)))
+    return out
+
+
+@dataclass
+class AccuracyStudy:
+    """Per-pose results (arrays of length k) of ``accuracy_study``."""
+
+    T_W_R_true: np.ndarray
+    valid: np.ndarray
+    n_observations: np.ndarray
+    position_error_m: np.ndarray
+    axis_error_rad: np.ndarray
+    rotation_error_rad: np.ndarray
+    spin_error_rad: np.ndarray
+    nees: np.ndarray
+    crb_position_m: np.ndarray       # sqrt(trace) of the CRB's position block [m]
+    crb_axis_rad: np.ndarray         # sqrt of the CRB's variance across the axis [rad]
+    reported_position_m: np.ndarray  # sqrt(trace) of the reported covariance's position block [m]
+    reason: np.ndarray
+
+    def summary(self) -> dict:
+        """p50 / p95 / max of the errors over the valid poses, NEES mean, efficiency vs the CRB."""
+        v = self.valid
+        def pct(x):
+            x = x[v & np.isfinite(x)]
+            if len(x) == 0:
+                return {"p50": float("nan"), "p95": float("nan"), "max": float("nan")}
+            return {"p50": float(np.percentile(x, 50)), "p95": float(np.percentile(x, 95)), "max": float(np.max(x))}
+        e2 = self.position_error_m[v] ** 2
+        c2 = self.crb_position_m[v] ** 2
+        return {
+            "poses": int(len(v)), "valid": int(v.sum()),
+            "invalid_reasons": {r: int(np.sum(self.reason == r)) for r in np.unique(self.reason[~v])},
+            "observations_per_pose_p50": float(np.median(self.n_observations)) if len(v) else float("nan"),
+            "position_error_m": pct(self.position_error_m),
+            "axis_error_rad": pct(self.axis_error_rad),
+            "rotation_error_rad": pct(self.rotation_error_rad),
+            "spin_error_rad": pct(self.spin_error_rad),
+            "crb_position_m": pct(self.crb_position_m),
+            "crb_axis_rad": pct(self.crb_axis_rad),
+            "nees_mean": float(np.mean(self.nees[v])) if v.any() else float("nan"),
+            "nees_dof": 6,
+            # efficiency of the position estimate: CRB variance over the observed mean squared error
+            "position_efficiency": float(np.sum(c2) / np.sum(e2)) if v.any() and np.sum(e2) > 0 else float("nan"),
+        }
+
+
+def accuracy_study(cameras_true: Sequence, layout: LedLayout, T_W_R, rng: np.random.Generator, *,
+                   cameras_used: Sequence | None = None, noise_px: float = 0.2, spurious: float = 0.0,
+                   prior_position_m: float = 0.05, prior_rotation_rad: float = 0.01,
+                   camera_pose_sigma=None, **estimate_kwargs) -> AccuracyStudy:
+    """Measure the pose at each true pose (k, 4, 4) and compare with the truth.
+
+    Parameters
+    ----------
+    cameras_true : the cameras that make the observations (the truth).
+    layout : LedLayout of the receiver.
+    T_W_R : (k, 4, 4) true poses.
+    rng : seeded numpy Generator.
+    cameras_used : the cameras as the estimator knows them (default: the true ones; see
+        ``perturb_cameras`` for calibration errors).
+    noise_px : centroid noise per axis [px]; the estimator is told this sigma.
+    prior_position_m, prior_rotation_rad : the tracking prior is the truth moved by these (per axis,
+        Gaussian) [m], [rad].
+    camera_pose_sigma : optional (rotation [rad], position [m]) calibration sigmas folded into the
+        reported covariance (see ``solve_pose``).
+    """
+    from cabletrack.pose import estimate_pose
+
+    T_all = np.asarray(T_W_R, float).reshape(-1, 4, 4)
+    cams_est = list(cameras_true if cameras_used is None else cameras_used)
+    k = len(T_all)
+    out = {name: np.full(k, np.nan) for name in ("pe", "ae", "re", "se", "ne", "crb", "crba", "rep")}
+    valid = np.zeros(k, bool)
+    nobs = np.zeros(k, int)
+    reason = np.empty(k, dtype=object)
+    for i in range(k):
+        T = T_all[i]
+        obs = simulate_observations(cameras_true, layout, T, rng, noise_px=noise_px, spurious=spurious)
+        prior = T.copy()
+        prior[:3, :3] = exp_so3(rng.normal(0, prior_rotation_rad, 3)) @ T[:3, :3]
+        prior[:3, 3] += rng.normal(0, prior_position_m, 3)
+        res, info = estimate_pose(cams_est, None, obs, prior, layout=layout, sigma_px=noise_px,
+                                  cold_start_on_failure=False, camera_pose_sigma=camera_pose_sigma,
+                                  **estimate_kwargs)
+        reason[i] = res.reason
+        # CRB of the same geometry: the LEDs that were actually seen, the true cameras
+        names = {c.name: j for j, c in enumerate(cameras_true)}
+        ci = np.concatenate([np.full(int((obs.truth_led[n] >= 0).sum()), names[n]) for n in obs.uv])
+        li = np.concatenate([obs.truth_led[n][obs.truth_led[n] >= 0] for n in obs.uv])
+        nobs[i] = len(li)
+        if len(li) >= 3:
+            crb = crb_covariance(cameras_true, layout.positions_m, ci, li, noise_px, T)
+            out["crb"][i] = math.sqrt(max(np.trace(crb[3:, 3:]), 0.0)) if np.all(np.isfinite(crb)) else np.nan
+            # variance across the axis: the rotation block projected on the plane normal to the axis
+            a = T[:3, 2]
+            Pn = np.eye(3) - np.outer(a, a)
+            out["crba"][i] = math.sqrt(max(np.trace(Pn @ crb[:3, :3] @ Pn), 0.0)) if np.all(np.isfinite(crb)) else np.nan
+        if not np.all(np.isfinite(res.T_W_R)):
+            continue
+        valid[i] = res.valid
+        e = pose_error(res.T_W_R, T)
+        out["pe"][i], out["ae"][i], out["re"][i], out["se"][i] = e["position_m"], e["axis_rad"], e["rotation_rad"], e["spin_rad"]
+        if np.all(np.isfinite(res.covariance)):
+            out["ne"][i] = nees(e["e"], res.covariance)
+            out["rep"][i] = math.sqrt(np.trace(res.covariance[3:, 3:]))
+    return AccuracyStudy(T_W_R_true=T_all, valid=valid, n_observations=nobs, position_error_m=out["pe"],
+                         axis_error_rad=out["ae"], rotation_error_rad=out["re"], spin_error_rad=out["se"],
+                         nees=out["ne"], crb_position_m=out["crb"], crb_axis_rad=out["crba"],
+                         reported_position_m=out["rep"], reason=reason.astype(str))
+
+
+def plot_accuracy(study: AccuracyStudy, path, title: str = "") -> None:
+    """A PNG: position error and its CRB against height, and a plan view coloured by position error."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    P = study.T_W_R_true[:, :3, 3]
+    v = study.valid
+    fig, ax = plt.subplots(1, 2, figsize=(11, 4.5))
+    ax[0].scatter(P[v, 2], 1e3 * study.position_error_m[v], s=6, label="error")
+    ax[0].scatter(P[v, 2], 1e3 * study.crb_position_m[v], s=6, label="CRB (1 sigma, 3D)")
+    ax[0].set_xlabel("receiver centre height z [m]")
+    ax[0].set_ylabel("position [mm]")
+    ax[0].legend()
+    sc = ax[1].scatter(P[v, 0], P[v, 1], c=1e3 * study.position_error_m[v], s=12, cmap="viridis")
+    if (~v).any():
+        ax[1].scatter(P[~v, 0], P[~v, 1], marker="x", c="r", s=20, label="invalid")
+        ax[1].legend()
+    fig.colorbar(sc, ax=ax[1], label="position error [mm]")
+    ax[1].set_xlabel("x (east) [m]")
+    ax[1].set_ylabel("y (north) [m]")
+    ax[1].set_aspect("equal")
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
