@@ -1,8 +1,27 @@
 """The cable robot: cable models (straight, elastic, elastic catenary), inverse and forward
-kinematics with sag, statics and tension distribution, stiffness and workspace."""
+kinematics with sag, statics and tension distribution, stiffness and workspace.
+
+Main entry points (all batch over poses (..., 4, 4); SI units; frames docs/conventions.md):
+
+- ``elastic_catenary(dx, dz, unstretched_length, ea, weight_per_length)`` one cable (Irvine).
+- ``inverse_kinematics(plant, T_W_R, external_wrench=None, wind_velocity=None, model="catenary")``
+  -> IKResult (tensions, unstretched lengths, drum angles, shapes, feasibility with reason).
+- ``forward_kinematics(plant, unstretched_lengths, prior_T_W_R, external_wrench=None)``
+  -> FKResult (equilibrium pose, tensions, converged/iterations/residual/reason).
+- ``stiffness(plant, T_W_R, unstretched_lengths=None)`` -> StiffnessResult (6x6 K).
+- ``load_wrench``, ``distribute_tensions``, ``wrench_feasible`` (workspace.py).
+"""
 
 from .catenary import (CatenaryResult, catenary_from_tension_b, catenary_spans, elastic_catenary,
                        straight_elastic_length, straight_elastic_tension, straight_inextensible)
+from .fk import FKResult, forward_kinematics
+from .geometry import CableRobot, robot_from_plant
+from .ik import IKResult, inverse_kinematics
+from .statics import TensionResult, distribute_tensions, load_wrench, structure_matrix, wind_force
+from .stiffness import StiffnessResult, stiffness
 
 __all__ = ["CatenaryResult", "catenary_from_tension_b", "catenary_spans", "elastic_catenary",
-           "straight_elastic_length", "straight_elastic_tension", "straight_inextensible"]
+           "straight_elastic_length", "straight_elastic_tension", "straight_inextensible",
+           "FKResult", "forward_kinematics", "CableRobot", "robot_from_plant", "IKResult", "inverse_kinematics",
+           "TensionResult", "distribute_tensions", "load_wrench", "structure_matrix", "wind_force",
+           "StiffnessResult", "stiffness"]

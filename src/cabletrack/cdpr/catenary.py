@@ -308,6 +308,18 @@ def elastic_catenary(dx, dz, unstretched_length, ea, weight_per_length, *, tol: 
         H = np.where(active, Hn, H)
         VA = np.where(active, Vn, VA)
         it = it + active
+    # one more plain Newton step polishes the converged ones to rounding level (the forces of a
+    # stiff cable amplify a closure error of 1e-12 L0 to ~1e-5 N)
+    X, Z, J = catenary_spans(H, VA, L0, ea, w, jacobian=True)
+    rx, rz = X - dx, Z - dz
+    a, b, c, d = J[..., 0, 0], J[..., 0, 1], J[..., 1, 0], J[..., 1, 1]
+    det = a * d - b * c
+    det = np.where(np.abs(det) > 0, det, 1e-300)
+    Hn = H - (d * rx - b * rz) / det
+    Vn = VA - (-c * rx + a * rz) / det
+    Xn, Zn = catenary_spans(Hn, Vn, L0, ea, w)
+    better = (np.hypot(Xn - dx, Zn - dz) < np.hypot(rx, rz)) & (Hn > 0) & ~weightless & ~vertical
+    H, VA = np.where(better, Hn, H), np.where(better, Vn, VA)
     # closed forms for the special cases
     # weightless: straight elastic cable
     T_st = np.where(inv_ea > 0, np.maximum(chord / L0 - 1.0, 0.0) / np.where(inv_ea > 0, inv_ea, 1.0), 0.0)

@@ -1,0 +1,278 @@
+"""Forward kinematics (elasto-geometric): unstretched lengths + loads -> equilibrium pose, tensions.
+
+Given the rope each winch has paid out (unstretched, measured from ``exit_m``, pulley wrap
+included) and the load, the receiver settles where the cable forces balance it. Each cable's
+force follows from its elastic catenary between the pulley exit and the attachment point
+(catenary.elastic_catenary, warm-started); the pose is found by Newton's method on the 6
+equilibrium equations from a nearby prior pose, with the analytic Jacobian of the wrench
+(the stiffness matrix, stiffness.py, with the sign reversed) and a backtracking line search.
+The swivelling pulleys' exit points are updated from the catenary tangents at every step
+(their small effect on the Jacobian is left out, which costs a little convergence speed only).
+
+Pose increments are left perturbations in W (docs/conventions.md): R = exp([dr]x) R, t = t + dt.
+
+References: see ik.py; the elasto-geometric model: A. Pott, "Cable-Driven Parallel Robots",
+Springer Tracts in Advanced Robotics 120, 2018, ch. 5 (forward kinematics with elastic cables).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..geometry import R_from_rvec, skew
+from .catenary import CatenaryResult, catenary_spans, elastic_catenary
+from .geometry import (EZ, CableRobot, attachment_points_world, chord_tangent, horizontal_frame, pulley_exit,
+                       robot_from_plant, spans)
+from .statics import load_wrench
+
+FK_MODELS = ("catenary", "elastic")
+
+
+@dataclass
+class CableState:
+    """Cables at a pose for given unstretched lengths: forces on the receiver and their Jacobian."""
+
+    forces: np.ndarray  # (n, m, 3) [N]
+    K: np.ndarray  # (n, m, 3, 3) dF/dB [N/m]
+    tangent: np.ndarray  # (n, m, 2) tangent at the exit
+    tension_exit: np.ndarray  # (n, m) [N]
+    tension_attachment: np.ndarray  # (n, m) [N]
+    slack: np.ndarray  # (n, m) bool
+    catenary: CatenaryResult | None
+    exit_points: np.ndarray  # (n, m, 3)
+    e_h: np.ndarray
+    free_lengths: np.ndarray
+
+
+def cable_state(robot: CableRobot, B, lengths, tangent, tension_exit, *, model="catenary", init=None) -> CableState:
+    """Forces (n, m, 3) and dF/dB of cables with unstretched ``lengths`` (n, m) ending at B (n, m, 3)."""
+    dx, dz, p, beta, e_h = spans(robot, B, tangent)
+    D, _ = horizontal_frame(robot, B)
+    Ds = np.maximum(D, 1e-9)
+    Ph = np.diag([1.0, 1.0, 0.0])
+    eh_eh = e_h[..., :, None] * e_h[..., None, :]
+    ea = robot.ea_n
+    free = lengths - robot.pulley_radius_m * beta / (1.0 + tension_exit / ea)
+    free = np.maximum(free, 1e-3)
+    if model == "catenary":
+        wl = robot.weight_per_length_n_m
+        cat = elastic_catenary(dx, dz, free, ea, wl, initial=init)
+        H, VA = cat.horizontal_force, cat.vertical_force_a
+        r = robot.pulley_radius_m
+        Dz = np.asarray(B)[..., 2] - robot.exits_m[..., 2]
+        # Newton on the closures with the pulley coupled in: the exit point and the wrapped
+        # length follow the tangent (H, V_A) / T_A; its Jacobian J_tot also gives the exact dF/dB.
+        for _ in range(6):
+            TA = np.hypot(H, VA)
+            TA3 = TA ** 3
+            d_h, d_z = H / TA, VA / TA
+            beta = 0.5 * np.pi - np.arctan2(VA, H)
+            q = 1.0 / (1.0 + TA / ea)
+            free = np.maximum(lengths - r * beta * q, 1e-3)
+            X, Z, J = catenary_spans(H, VA, free, ea, wl, jacobian=True)
+            rx = X - (D - r * (1.0 - d_z))
+            rz = Z - (Dz - r * d_h)
+            # derivatives of the pulley terms with respect to (H, V_A)
+            dbeta = np.stack([VA / TA ** 2, -H / TA ** 2], -1)
+            dq = -(q * q / ea)[..., None] * np.stack([d_h, d_z], -1)
+            dfree = -r[..., None] * (dbeta * q[..., None] + beta[..., None] * dq)
+            ddz = np.stack([-H * VA / TA3, H * H / TA3], -1)
+            ddh = np.stack([VA * VA / TA3, -H * VA / TA3], -1)
+            Jt = J[..., :, :2] + J[..., :, 2:3] * dfree[..., None, :]
+            Jt[..., 0, :] -= r[..., None] * ddz
+            Jt[..., 1, :] += r[..., None] * ddh
+            a_, b_, c_, d_ = Jt[..., 0, 0], Jt[..., 0, 1], Jt[..., 1, 0], Jt[..., 1, 1]
+            det = a_ * d_ - b_ * c_
+            det = np.where(np.abs(det) > 0, det, 1e-300)
+            if np.max(np.hypot(rx, rz) / np.maximum(lengths, 1.0)) < 1e-15:
+                break
+            Hn = H - (d_ * rx - b_ * rz) / det
+            VA = VA - (-c_ * rx + a_ * rz) / det
+            H = np.where(Hn > 0.1 * H, Hn, 0.1 * H)
+        G00, G01, G10, G11 = d_ / det, -b_ / det, -c_ / det, a_ / det
+        TA = np.hypot(H, VA)
+        tan = np.stack([H / TA, VA / TA], -1)
+        p, beta = pulley_exit(robot, e_h, tan)
+        VB = VA + wl * free
+        cat = CatenaryResult(dx=D - r * (1 - tan[..., 1]), dz=Dz - r * tan[..., 0], unstretched_length=free,
+                             ea=np.broadcast_to(ea, H.shape), weight_per_length=np.broadcast_to(wl, H.shape),
+                             horizontal_force=H, vertical_force_a=VA, vertical_force_b=VB, tension_a=TA,
+                             tension_b=np.hypot(H, VB), converged=cat.converged & (np.hypot(rx, rz) < 1e-9),
+                             slack=cat.slack, iterations=cat.iterations, residual_m=np.hypot(rx, rz),
+                             reason=cat.reason)
+        F = -(H[..., None] * e_h + VB[..., None] * EZ)
+        dH = G00[..., None] * e_h + G01[..., None] * EZ  # (n, m, 3)
+        dVB = G10[..., None] * e_h + G11[..., None] * EZ
+        K = -(e_h[..., :, None] * dH[..., None, :] + (H / Ds)[..., None, None] * (Ph - eh_eh)
+              + EZ[:, None] * dVB[..., None, :])
+        return CableState(F, K, cat.tangent_a, cat.tension_a, cat.tension_b, cat.slack | ~cat.converged, cat,
+                          p, e_h, free)
+    # straight elastic cable
+    v = B - p
+    ell = np.linalg.norm(v, axis=-1)
+    u = v / ell[..., None]
+    T = ea * (ell / free - 1.0)
+    slack = T <= 0
+    T = np.maximum(T, 0.0)
+    uu = u[..., :, None] * u[..., None, :]
+    K = -((ea / free) * ~slack)[..., None, None] * uu - (T / ell)[..., None, None] * (np.eye(3) - uu)
+    tan = np.stack([dx, dz], axis=-1) / np.hypot(dx, dz)[..., None]
+    return CableState(-T[..., None] * u, K, tan, T, T, slack, None, p, e_h, free)
+
+
+def wrench_jacobian(state: CableState, b, load_forces=(), load_arms=()):
+    """d(total wrench)/d(pose) (n, 6, 6): rows (force, moment), columns (dr, dt), left perturbation.
+
+    b (n, m, 3) attachment arms; load_forces/arms: constant forces at arms (n, 3) that rotate with R.
+    """
+    K = state.K
+    F = state.forces
+    Sb = skew(b)  # (n, m, 3, 3)
+    SF = skew(F)
+    J = np.zeros(b.shape[:-2] + (6, 6))
+    J[..., :3, :3] = -np.sum(K @ Sb, axis=-3)
+    J[..., :3, 3:] = np.sum(K, axis=-3)
+    J[..., 3:, :3] = np.sum(SF @ Sb - Sb @ K @ Sb, axis=-3)
+    J[..., 3:, 3:] = np.sum(Sb @ K, axis=-3)
+    for f, c in zip(load_forces, load_arms):
+        J[..., 3:, :3] += skew(f) @ skew(c)
+    return J
+
+
+def _load_terms(plant, R):
+    """Constant load forces and their arms (rotating with the receiver), for the Jacobian."""
+    from .catenary import G0
+
+    rec = plant.receiver
+    forces = [np.broadcast_to([0.0, 0.0, -rec.mass_kg * G0], R.shape[:-1])]
+    arms = [R @ np.asarray(rec.center_of_mass_m, float)]
+    for h in rec.hoses:
+        forces.append(np.broadcast_to(np.asarray(h.force_n, float), R.shape[:-1]))
+        arms.append(R @ np.asarray(h.attachment_m, float))
+    return forces, arms
+
+
+@dataclass
+class FKResult:
+    """Equilibrium poses (...,) with their info record.
+
+    T_W_R (..., 4, 4); tensions (..., m) [N] at the attachments; tension_exit (..., m) [N];
+    converged (...,) bool; iterations (...,); residual_force_n (...,) [N]; residual_moment_nm
+    (...,) [N m]; reason (...,) str, empty when converged; slack (..., m) bool;
+    jacobian (..., 6, 6): d(wrench)/d(pose) at the solution (minus the stiffness matrix).
+    """
+
+    T_W_R: np.ndarray
+    tensions: np.ndarray
+    tension_exit: np.ndarray
+    converged: np.ndarray
+    iterations: np.ndarray
+    residual_force_n: np.ndarray
+    residual_moment_nm: np.ndarray
+    reason: np.ndarray
+    slack: np.ndarray
+    jacobian: np.ndarray
+
+
+def forward_kinematics(plant, unstretched_lengths, prior_T_W_R, *, external_wrench=None, wind_velocity=None,
+                       model: str = "catenary", tol_n: float = 1e-8, max_iterations: int = 40) -> FKResult:
+    """Equilibrium pose of the receiver for given unstretched cable lengths and loads.
+
+    Parameters
+    ----------
+    plant : Plant with a cable robot.
+    unstretched_lengths : (..., m) [m] rope paid out from each exit_m (as IKResult.unstretched_lengths).
+    prior_T_W_R : (..., 4, 4) a nearby pose to start from (the previous step's).
+    external_wrench : (..., 6) [N, N m] extra load; wind_velocity : (..., 3) [m/s].
+    model : "catenary" or "elastic" (straight elastic cables).
+    tol_n : stop when |force residual| and |moment residual| (in N m) are below this.
+
+    Returns FKResult; ``converged`` False with a ``reason`` when Newton did not reach tol_n.
+    """
+    if model not in FK_MODELS:
+        raise ValueError(f"model must be one of {FK_MODELS}, got {model!r}")
+    robot = robot_from_plant(plant)
+    L = np.asarray(unstretched_lengths, dtype=float)
+    T0 = np.asarray(prior_T_W_R, dtype=float)
+    if L.shape[-1:] != (robot.n_cables,):
+        raise ValueError(f"unstretched_lengths must have shape (..., {robot.n_cables}), got {L.shape}")
+    if T0.shape[-2:] != (4, 4):
+        raise ValueError(f"prior_T_W_R must have shape (..., 4, 4), got {T0.shape}")
+    batch = np.broadcast_shapes(L.shape[:-1], T0.shape[:-2])
+    n = int(np.prod(batch, dtype=int))
+    L = np.broadcast_to(L, batch + L.shape[-1:]).reshape(n, -1)
+    T = np.broadcast_to(T0, batch + (4, 4)).reshape(n, 4, 4).copy()
+    ext = None if external_wrench is None else np.broadcast_to(np.asarray(external_wrench, float), batch + (6,)).reshape(n, 6)
+    wind = None if wind_velocity is None else np.broadcast_to(np.asarray(wind_velocity, float), batch + (3,)).reshape(n, 3)
+    R, t = T[:, :3, :3].copy(), T[:, :3, 3].copy()
+
+    def evaluate(R, t, tangent, t_exit, init):
+        Tm = np.zeros((n, 4, 4))
+        Tm[:, :3, :3], Tm[:, :3, 3], Tm[:, 3, 3] = R, t, 1.0
+        B = attachment_points_world(robot, Tm)
+        b = B - t[:, None, :]
+        st = cable_state(robot, B, L, tangent, t_exit, model=model, init=init)
+        w = load_wrench(plant, Tm, wind_velocity=wind, external_wrench=ext)
+        g = np.concatenate([st.forces.sum(-2), np.cross(b, st.forces).sum(-2)], -1) + w
+        return st, g, b
+
+    B0 = attachment_points_world(robot, T)
+    tangent = chord_tangent(robot, B0)
+    t_exit = np.zeros(L.shape)
+    st, g, b = evaluate(R, t, tangent, t_exit, None)
+    # pulley tangents: settle them once at the prior before Newton
+    for _ in range(3):
+        tangent, t_exit = st.tangent, st.tension_exit
+        init = _init(st)
+        st, g, b = evaluate(R, t, tangent, t_exit, init)
+    it = np.zeros(n, int)
+    norm = lambda g: np.linalg.norm(g[:, :3], axis=-1) + np.linalg.norm(g[:, 3:], axis=-1)  # noqa: E731
+    done = np.zeros(n, bool)
+    for k in range(max_iterations):
+        r = norm(g)
+        done = (np.linalg.norm(g[:, :3], axis=-1) < tol_n) & (np.linalg.norm(g[:, 3:], axis=-1) < tol_n)
+        if np.all(done):
+            break
+        forces, arms = _load_terms(plant, R)
+        J = wrench_jacobian(st, b, forces, arms)
+        try:
+            dxi = -np.linalg.solve(J, g[..., None])[..., 0]
+        except np.linalg.LinAlgError:
+            dxi = -np.einsum("nij,nj->ni", np.linalg.pinv(J), g)
+        dxi = np.where(done[:, None], 0.0, dxi)
+        # limit steps (0.5 m, 0.2 rad) then backtrack on the residual norm
+        s = np.minimum(1.0, np.minimum(0.2 / (np.linalg.norm(dxi[:, :3], axis=-1) + 1e-300),
+                                       0.5 / (np.linalg.norm(dxi[:, 3:], axis=-1) + 1e-300)))
+        tangent, t_exit, init = st.tangent, st.tension_exit, _init(st)
+        for _ in range(10):
+            Rn = R_from_rvec(s[:, None] * dxi[:, :3]) @ R
+            tn = t + s[:, None] * dxi[:, 3:]
+            stn, gn, bn = evaluate(Rn, tn, tangent, t_exit, init)
+            worse = (norm(gn) > r) & ~done & (s > 1e-3)
+            if not np.any(worse):
+                break
+            s = np.where(worse, 0.5 * s, s)
+        R, t, st, g, b = Rn, tn, stn, gn, bn
+        it += ~done
+    rf = np.linalg.norm(g[:, :3], axis=-1)
+    rm = np.linalg.norm(g[:, 3:], axis=-1)
+    converged = (rf < tol_n * 10) & (rm < tol_n * 10) & ~np.any(st.slack, axis=-1)
+    reason = np.where(converged, "", np.where(np.any(st.slack, axis=-1), "a cable is slack at the solution",
+                                             "Newton did not reach the equilibrium tolerance"))
+    reason = np.where((~converged) & (rf > 1.0), "no equilibrium found near the prior pose", reason)
+    forces, arms = _load_terms(plant, R)
+    J = wrench_jacobian(st, b, forces, arms)
+    Tm = np.zeros((n, 4, 4))
+    Tm[:, :3, :3], Tm[:, :3, 3], Tm[:, 3, 3] = R, t, 1.0
+    sh = lambda x: x.reshape(batch + x.shape[1:])  # noqa: E731
+    return FKResult(T_W_R=sh(Tm), tensions=sh(st.tension_attachment), tension_exit=sh(st.tension_exit),
+                    converged=sh(converged), iterations=sh(it), residual_force_n=sh(rf), residual_moment_nm=sh(rm),
+                    reason=sh(reason.astype(str)), slack=sh(st.slack), jacobian=sh(J))
+
+
+def _init(st: CableState):
+    if st.catenary is None:
+        return None
+    return (st.catenary.horizontal_force, st.catenary.vertical_force_a)
