@@ -88,7 +88,14 @@ def project(q, aspect, rvec, tvec, X, *, jacobians: bool = False):
     depth <= 0; its uv is meaningless), and the Jacobians when asked.
     """
     q = np.asarray(q, dtype=float)
+    rvec = np.asarray(rvec, dtype=float)
     R = R_from_rvec(rvec)
+    Jl = left_jacobian_so3(rvec) if jacobians else None
+    return _project_core(q, aspect, R, Jl, np.asarray(tvec, float), np.asarray(X, float), jacobians)
+
+
+def _project_core(q, aspect, R, Jl, tvec, X, jacobians):
+    """:func:`project` with the rotation matrices R (..., 3, 3) and left Jacobians Jl given."""
     Xc = np.einsum("...ij,...j->...i", R, X) + tvec
     z = Xc[..., 2]
     zs = np.where(np.abs(z) < 1e-12, 1e-12, z)
@@ -120,7 +127,7 @@ def project(q, aspect, rvec, tvec, X, *, jacobians: bool = False):
     J_Xc = A @ B  # (..., 2, 3)
     J_X = J_Xc @ R
     RX = Xc - tvec
-    J_r = -J_Xc @ skew(RX) @ left_jacobian_so3(np.asarray(rvec, dtype=float))
+    J_r = -J_Xc @ skew(RX) @ Jl
     J_pose = np.concatenate([J_r, J_Xc], axis=-1)
     Jq = np.zeros(uv.shape[:-1] + (2, 8))
     Jq[..., 0, 0] = xd
@@ -253,7 +260,9 @@ class _Problem:
 
     def residuals(self, rv, tv, q, X, jac: bool):
         c, p = self.cam, self.pt
-        out = project(q[c], self.aspect[c], rv[c], tv[c], X[p], jacobians=jac)
+        R = R_from_rvec(rv)
+        Jl = left_jacobian_so3(rv)[c] if jac else None
+        out = _project_core(q[c], self.aspect[c], R[c], Jl, tv[c], X[p], jac)
         r = (out[0] - self.p.uv) * self.w[:, None]
         if not jac:
             return r, out[1]
@@ -271,8 +280,9 @@ class _Problem:
         U = np.zeros((self.n_cam, self.npc, self.npc))
         gc = np.zeros((self.n_cam, self.npc))
         for c, k in enumerate(self.by_cam):
-            U[c] = np.einsum("kai,kaj->ij", Jc[k], Jc[k])
-            gc[c] = np.einsum("kai,ka->i", Jc[k], r[k])
+            Jk = Jc[k].reshape(-1, self.npc)
+            U[c] = Jk.T @ Jk
+            gc[c] = Jk.T @ r[k].ravel()
         Vk = np.einsum("kai,kaj->kij", JX, JX).reshape(-1, 9)
         V = np.stack([np.bincount(self.pt, weights=Vk[:, i], minlength=self.n_pt) for i in range(9)], -1)
         V = V.reshape(-1, 3, 3)
@@ -289,7 +299,7 @@ class _Problem:
         for c in range(self.n_cam):
             S[c * n:(c + 1) * n, c * n:(c + 1) * n] = U[c]
         for ci, cj, ki, kj in self.pairs:
-            blk = np.einsum("kab,kcb->ac", Y[ki], W[kj])
+            blk = Y[ki].transpose(1, 0, 2).reshape(n, -1) @ W[kj].transpose(1, 0, 2).reshape(n, -1).T
             S[ci * n:(ci + 1) * n, cj * n:(cj + 1) * n] -= blk
             if ci != cj:
                 S[cj * n:(cj + 1) * n, ci * n:(ci + 1) * n] -= blk.T
@@ -306,6 +316,18 @@ def _inv3(V: np.ndarray, held: np.ndarray) -> np.ndarray:
     bad = np.abs(np.linalg.det(V)) < 1e-300
     V[bad] = np.eye(3) * 1e300  # unobservable point: no step, infinite variance flagged later
     return np.linalg.inv(V)
+
+
+def _solve_spd(S: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Solve the (symmetric positive definite) reduced system after Jacobi equilibration."""
+    d = np.sqrt(np.maximum(np.diag(S), 1e-300))
+    Se = S / d[:, None] / d[None, :]
+    try:
+        L = np.linalg.cholesky(Se)
+        y = np.linalg.solve(L.T, np.linalg.solve(L, b / d))
+    except np.linalg.LinAlgError:
+        y = np.linalg.lstsq(Se, b / d, rcond=None)[0]
+    return y / d
 
 
 def _schur_lm(prob: BundleProblem, P: _Problem, loss: str, c: float, max_iter: int, ftol: float, xtol: float):
@@ -339,14 +361,11 @@ def _schur_lm(prob: BundleProblem, P: _Problem, loss: str, c: float, max_iter: i
             S, Y = P.reduced(Ud, Vinv, W)
             bc = -gc.copy()
             bp = -gp
-            red = bc - np.stack([np.bincount(P.cam, weights=(Y @ bp[P.pt][:, :, None])[:, i, 0], minlength=P.n_cam)
-                                 for i in range(npc)], -1)
+            yb = (Y @ bp[P.pt][:, :, None])[:, :, 0]
+            red = bc - np.stack([np.bincount(P.cam, weights=yb[:, i], minlength=P.n_cam) for i in range(npc)], -1)
             red = red.ravel()
             red[P.held_c.ravel()] = 0.0
-            try:
-                dc = np.linalg.solve(S, red).reshape(P.n_cam, npc)
-            except np.linalg.LinAlgError:
-                dc = np.linalg.lstsq(S, red, rcond=None)[0].reshape(P.n_cam, npc)
+            dc = _solve_spd(S, red).reshape(P.n_cam, npc)
             dc[P.held_c] = 0.0
             wd = np.einsum("kia,ki->ka", W, dc[P.cam])
             rhs_p = bp - np.stack([np.bincount(P.pt, weights=wd[:, i], minlength=P.n_pt) for i in range(3)], -1)

@@ -61,8 +61,8 @@ def normalise_points(uv, q, aspect) -> np.ndarray:
     d = np.array([q[3], q[4], q[5], q[6], q[7]])
     if not np.any(d):
         return (np.asarray(uv, float) - q[1:3]) / np.array([q[0], q[0] * aspect])
-    out = cv2.undistortPointsIter(np.asarray(uv, np.float64).reshape(-1, 1, 2), K, d, None, None,
-                                  (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12))
+    out = cv2.undistortPoints(np.asarray(uv, np.float64).reshape(-1, 1, 2), K, d,
+                              criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12))
     return out.reshape(-1, 2)
 
 

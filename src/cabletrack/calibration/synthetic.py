@@ -1,0 +1,129 @@
+"""Simulated observations for testing and benchmarking the network's self-calibration.
+
+The receiver's LEDs (``plant.led_positions_m``) move along a day's trajectory
+(``cabletrack.optics.day_trajectory``) with a random spin about the receiver's axis (a free
+degree of freedom) and a few centimetres of positioning error; fixed reference targets stand
+around the field. A LED is seen when it is in front of the camera, inside the image and facing
+the camera within its half angle; pixel noise is Gaussian, outliers are gross offsets.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from cabletrack.calibration.observations import Intrinsics, Observations
+from cabletrack.geometry.transforms import R_from_rvec, compose, rotate_vectors, transform_points
+
+__all__ = ["Simulation", "default_reference_targets", "simulate_receiver_observations"]
+
+TARGET_ID_BASE = 1000
+
+
+def default_reference_targets() -> np.ndarray:
+    """(8, 3) reference target positions in W [m] around the mosaic-30m field (an assumption:
+    beacons on short posts and on the towers' inner faces, spread in height for a good datum)."""
+    return np.array([[10.0, 0.0, 2.0], [-10.0, 0.0, 2.0], [0.0, 10.0, 6.0], [0.0, -10.0, 6.0],
+                     [6.0, 6.0, 14.0], [-6.0, -6.0, 14.0], [6.0, -6.0, 0.5], [-6.0, 6.0, 0.5]])
+
+
+@dataclass
+class Simulation:
+    """Observations and their truth: T_C_W (n_cam, 4, 4), points X_W (n_points, 3), targets in W
+    (true and as surveyed), which observations are outliers, and the cameras' intrinsics."""
+
+    obs: Observations
+    T_C_W: np.ndarray
+    X_W: np.ndarray
+    targets_W: np.ndarray
+    targets_surveyed_W: np.ndarray
+    target_ids: np.ndarray
+    outlier: np.ndarray
+    intrinsics: dict
+
+
+def simulate_receiver_observations(plant, *, date="2026-06-21", step="10min", noise_px: float = 0.2,
+                                   outlier_fraction: float = 0.01, position_noise_m: float = 0.03,
+                                   targets_W=None, survey_sigma_m: float = 0.001, seed: int = 0,
+                                   max_frames: int | None = None, frames_per_pose: int = 1) -> Simulation:
+    """Simulate the cameras watching the receiver's LEDs over a day, plus fixed reference targets.
+
+    Parameters
+    ----------
+    plant : a Plant with cameras and receiver LEDs.
+    date, step : the day and the sampling step of ``day_trajectory``.
+    noise_px : Gaussian pixel noise per axis [px].
+    outlier_fraction : fraction of observations replaced by gross errors (5 to 50 px away).
+    position_noise_m : standard deviation of the receiver's position about its aim pose [m].
+    targets_W : (n_t, 3) reference targets in W [m] (default :func:`default_reference_targets`).
+    survey_sigma_m : survey standard deviation of the targets per axis [m].
+    max_frames : keep at most this many poses (evenly spaced).
+    frames_per_pose : repeat each aim pose with fresh random spin and position (more frames).
+    """
+    from cabletrack.camera import cameras_from_plant
+    from cabletrack.optics import day_trajectory
+
+    rng = np.random.default_rng(seed)
+    cams = cameras_from_plant(plant)
+    times, aim = day_trajectory(plant, date, step)
+    T_W_R = np.asarray(aim.T_W_R)
+    if max_frames is not None and len(T_W_R) > max_frames:
+        keep = np.linspace(0, len(T_W_R) - 1, max_frames).round().astype(int)
+        T_W_R = T_W_R[keep]
+        times = times[keep]
+    T_W_R = np.repeat(T_W_R, frames_per_pose, axis=0)
+    times = list(np.repeat(np.asarray([t.isoformat() for t in times]), frames_per_pose))
+    n_f = len(T_W_R)
+    spin = R_from_rvec(np.stack([np.zeros(n_f), np.zeros(n_f), rng.uniform(-np.pi, np.pi, n_f)], axis=1))
+    T_spin = np.tile(np.eye(4), (n_f, 1, 1))
+    T_spin[:, :3, :3] = spin
+    T = compose(T_W_R, T_spin)
+    T[:, :3, 3] += rng.normal(scale=position_noise_m, size=(n_f, 3))
+    leds_R = plant.led_positions_m
+    dirs_R = plant.led_directions
+    half = np.deg2rad(np.array([l.half_angle_deg for l in plant.receiver.leds]))
+    n_l = len(leds_R)
+    P = transform_points(T[:, None], leds_R[None])  # (n_f, n_l, 3)
+    D = rotate_vectors(T[:, None], dirs_R[None])
+    tg = default_reference_targets() if targets_W is None else np.asarray(targets_W, float)
+    n_t = len(tg)
+    rows = []  # (frame, cam, id, x, y, sigma)
+    X_points = {}
+    for c, cam in enumerate(cams):
+        uv, valid = cam.project(P.reshape(-1, 3), within_image=True)
+        centre = -cam.T_C_W[:3, :3].T @ cam.T_C_W[:3, 3]
+        to_cam = centre - P.reshape(-1, 3)
+        to_cam /= np.linalg.norm(to_cam, axis=1, keepdims=True)
+        facing = np.einsum("ij,ij->i", D.reshape(-1, 3), to_cam) > np.cos(np.tile(half, n_f))
+        ok = valid & facing
+        idx = np.flatnonzero(ok)
+        f, l = np.divmod(idx, n_l)
+        rows.append(np.stack([f, np.full(len(f), c), l, uv[idx, 0], uv[idx, 1], np.full(len(f), noise_px)], axis=1))
+        uvt, vt = cam.project(tg, within_image=True)
+        it = np.flatnonzero(vt)
+        rows.append(np.stack([np.zeros(len(it)), np.full(len(it), c), TARGET_ID_BASE + it, uvt[it, 0], uvt[it, 1],
+                              np.full(len(it), noise_px)], axis=1))
+    rows = np.concatenate(rows)
+    rows[:, 3:5] += rng.normal(scale=noise_px, size=(len(rows), 2))
+    outlier = rng.random(len(rows)) < outlier_fraction
+    ang = rng.uniform(0, 2 * np.pi, int(outlier.sum()))
+    mag = rng.uniform(5.0, 50.0, int(outlier.sum()))
+    rows[outlier, 3] += mag * np.cos(ang)
+    rows[outlier, 4] += mag * np.sin(ang)
+    from cabletrack.calibration.observations import _from_records
+
+    names = [c.name for c in cams]
+    sizes = np.array([[c.width, c.height] for c in cams])
+    intr = {c.name: Intrinsics(K=np.array(c.K), dist=np.array(c.dist), width=c.width, height=c.height) for c in cams}
+    tids = TARGET_ID_BASE + np.arange(n_t)
+    obs = _from_records(names, sizes, rows, times, set(tids.tolist()),
+                        {"format": "simulated", "plant": plant.name, "date": str(date), "seed": seed}, intr)
+    # truth per point
+    X = np.zeros((obs.n_points, 3))
+    st = obs.point_frame < 0
+    X[st] = tg[obs.point_id[st] - TARGET_ID_BASE]
+    X[~st] = P[obs.point_frame[~st], obs.point_id[~st]]
+    # outlier flags follow the row order of _from_records (rows are kept in order)
+    surveyed = tg + rng.normal(scale=survey_sigma_m, size=tg.shape)
+    return Simulation(obs, np.stack([c.T_C_W for c in cams]), X, tg, surveyed, tids, outlier, intr)
