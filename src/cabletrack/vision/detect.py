@@ -18,7 +18,8 @@ Pipeline (one frame, 8, 12 or 16 bit):
    noise; for a symmetric spot it is unbiased. Then second moments (elongation rejects glints and
    smear lines, width rejects defocused glints), a hot-pixel test (peak much brighter than its neighbours), and the centroid's
    standard deviation from the pixel noise (read + shot noise) propagated through the centroid.
-   Candidates within a margin of a sun-sized saturated component are rejected as bloom.
+   Candidates within a margin of a sun-sized saturated component are rejected as bloom, and those
+   whose background ring holds bright structure (a fragment of a glint line) are rejected too.
 
 The centroid and its variance: with weights ``w_i`` (DN) over the pixels i of the window,
 ``x = sum(w_i x_i) / F``, ``F = sum w_i``, and to first order
@@ -47,7 +48,7 @@ import numpy as np
 
 log = logging.getLogger(__name__)
 
-REASONS = ("too_small", "hot_pixel", "low_contrast", "extended", "saturated_extended", "near_sun", "elongated", "too_wide",
+REASONS = ("too_small", "hot_pixel", "low_contrast", "touches_structure", "extended", "saturated_extended", "near_sun", "elongated", "too_wide",
            "roi_edge")
 
 
@@ -74,6 +75,9 @@ class DetectorConfig:
         radius (plus its radius) are rejected as bloom [1].
     pad_px: dilation of the component for the centroid window [px].
     peak_fraction: fraction of the peak (above background) subtracted from the weights [1].
+    adjacent_fraction: a blob whose background ring holds a pixel above the detection threshold and
+        above this fraction of its peak touches a brighter structure (the end of a glint line cut by
+        a cable, a fragment of bloom) and is rejected [1].
     electrons_per_dn: sensor conversion gain for the shot-noise term [e-/DN]; None: full_well_e / max DN.
     full_well_e: full-well capacity used when electrons_per_dn is None [e-].
     centroid_floor_px: systematic floor added in quadrature to each centroid sigma [px] (pixel
@@ -91,8 +95,9 @@ class DetectorConfig:
     max_elongation: float = 2.0
     max_width_px: float = 5.0
     hot_pixel_ratio: float = 0.2
-    sun_margin: float = 3.0
+    sun_margin: float = 1.0
     pad_px: int = 1
+    adjacent_fraction: float = 0.3
     peak_fraction: float = 0.1
     electrons_per_dn: float | None = None
     full_well_e: float = 10000.0
@@ -328,7 +333,8 @@ def _measure(img, labels, stats, cents, bg_of, noise_of, sat, cfg: DetectorConfi
         comp = (lw == lab).astype(np.uint8)
         other = (lw != lab) & (lw != 0)
         m = cv2.dilate(comp, kernel).astype(bool) & ~other
-        ring = cv2.dilate(comp, ring_kernel).astype(bool) & ~m & ~other
+        ring_all = cv2.dilate(comp, ring_kernel).astype(bool) & ~m
+        ring = ring_all & ~other
         s_b = noise_of(cx0, cy0)
         b = float(np.median(win[ring])) if ring.sum() >= 8 else bg_of(cx0, cy0)
         excess = win - b
@@ -369,8 +375,11 @@ def _measure(img, labels, stats, cents, bg_of, noise_of, sat, cfg: DetectorConfi
         sigma = float(np.sqrt(0.5 * (var_x + var_y) + cfg.centroid_floor_px ** 2))
         snr = float(excess[m].sum()) / float(np.sqrt((m * var_i).sum()))
         row = (xc + ox, yc + oy, sigma, peak, F, int(area[k]), saturated, snr, width, elong)
+        ring_max = float(win[ring_all].max()) - b if ring_all.any() else 0.0
         if peak < max(cfg.min_peak_sigma * s_b, 2 * min_contrast):
             rejected.append((xc + ox, yc + oy, int(area[k]), "low_contrast"))
+        elif ring_max > max(cfg.adjacent_fraction * peak, cfg.threshold_sigma * s_b, min_contrast):
+            rejected.append((xc + ox, yc + oy, int(area[k]), "touches_structure"))
         elif not saturated and neigh < cfg.hot_pixel_ratio * peak:
             rejected.append((xc + ox, yc + oy, int(area[k]), "hot_pixel"))
         elif elong > cfg.max_elongation:
