@@ -96,28 +96,35 @@ def _dpoly(c: np.ndarray) -> np.ndarray:
 def _safe_monotone_solve(f, df, target, lo, hi, x0, tol=1e-15, iters=_NEWTON_ITERS):
     """Solve f(x) = target for increasing f on [lo, hi], elementwise (Newton with bisection safeguard).
 
-    Returns (x, converged). ``target`` must lie in [f(lo), f(hi)] for convergence.
+    Works on the not-yet-converged elements only. Returns (x, converged); ``target`` must lie in
+    [f(lo), f(hi)] for convergence.
     """
-    lo = np.broadcast_to(np.asarray(lo, dtype=float), target.shape).copy()
-    hi = np.broadcast_to(np.asarray(hi, dtype=float), target.shape).copy()
-    x = np.clip(x0, lo, hi)
-    done = np.zeros(target.shape, dtype=bool)
+    target = np.asarray(target, dtype=float)
+    shape = target.shape
+    t = target.ravel()
+    lo = np.broadcast_to(np.asarray(lo, dtype=float), shape).ravel().copy()
+    hi = np.broadcast_to(np.asarray(hi, dtype=float), shape).ravel().copy()
+    x = np.clip(np.broadcast_to(np.asarray(x0, dtype=float), shape).ravel(), lo, hi)
+    thr = tol * np.maximum(1.0, np.abs(t))
+    act = np.arange(t.size)
     for _ in range(iters):
-        fx = f(x) - target
-        done = np.abs(fx) <= tol * np.maximum(1.0, np.abs(target))
-        if done.all():
+        if act.size == 0:
             break
-        lo = np.where(fx < 0, x, lo)
-        hi = np.where(fx > 0, x, hi)
-        d = df(x)
+        xa = x[act]
+        fx = f(xa) - t[act]
+        done = np.abs(fx) <= thr[act]
+        la = np.where(fx < 0, xa, lo[act])
+        ha = np.where(fx > 0, xa, hi[act])
         with np.errstate(divide="ignore", invalid="ignore"):
-            xn = x - fx / d
-        bad = ~np.isfinite(xn) | (xn <= lo) | (xn >= hi)
-        xn = np.where(bad, 0.5 * (lo + hi), xn)
-        x = np.where(done, x, xn)
-    fx = f(x) - target
-    done = np.abs(fx) <= 1e-12 * np.maximum(1.0, np.abs(target))
-    return x, done
+            xn = xa - fx / df(xa)
+        bad = ~np.isfinite(xn) | (xn <= la) | (xn >= ha)
+        xn = np.where(bad, 0.5 * (la + ha), xn)
+        x[act] = np.where(done, xa, xn)
+        lo[act], hi[act] = la, ha
+        act = act[~done]
+    with np.errstate(invalid="ignore"):
+        ok = np.abs(f(x) - t) <= 1e-12 * np.maximum(1.0, np.abs(t))
+    return x.reshape(shape), ok.reshape(shape)
 
 
 class CameraModel:
@@ -467,19 +474,35 @@ class CameraModel:
         with np.errstate(invalid="ignore", divide="ignore"):
             scale = np.where(rd > 0, r / np.where(rd > 0, rd, 1.0), 1.0)
         xy = xy_d * scale[..., None]
-        if p1 != 0 or p2 != 0:  # 2D Newton for the tangential terms
+        if p1 != 0 or p2 != 0:  # 2D Newton for the tangential terms, on the unconverged points
+            shape = xy.shape
+            xy = xy.reshape(-1, 2).copy()
+            tgt = xy_d.reshape(-1, 2)
+            thr = 1e-15 * np.maximum(1.0, rd.ravel())
+            act = np.arange(xy.shape[0])
+            conv = np.zeros(xy.shape[0], bool)
             for _ in range(30):
-                pc = np.concatenate([xy, np.ones(xy.shape[:-1] + (1,))], axis=-1)
-                f, _, D = self._pinhole_distort(pc, True)
-                Dxy = D[..., :, :2]  # d(x', y')/d(x, y) at Z = 1
-                err = f - xy_d
-                if np.nanmax(np.abs(err), initial=0.0) < 1e-16:
+                if act.size == 0:
                     break
-                step = np.linalg.solve(Dxy, err[..., None])[..., 0]
-                xy = xy - np.where(np.isfinite(step), step, 0.0)
-            pc = np.concatenate([xy, np.ones(xy.shape[:-1] + (1,))], axis=-1)
+                pc = np.concatenate([xy[act], np.ones((act.size, 1))], axis=-1)
+                fa, _, D = self._pinhole_distort(pc, True)
+                err = fa - tgt[act]
+                done = np.max(np.abs(err), axis=-1) <= thr[act]
+                conv[act[done]] = True
+                a, b, c, d = D[:, 0, 0], D[:, 0, 1], D[:, 1, 0], D[:, 1, 1]
+                det = a * d - b * c
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    sx = (d * err[:, 0] - b * err[:, 1]) / det
+                    sy = (-c * err[:, 0] + a * err[:, 1]) / det
+                step = np.stack([sx, sy], axis=-1)
+                step = np.where(np.isfinite(step) & ~done[:, None], step, 0.0)
+                xy[act] -= step
+                act = act[~done]
+            pc = np.concatenate([xy, np.ones((xy.shape[0], 1))], axis=-1)
             f, _, _ = self._pinhole_distort(pc, False)
-            inside &= np.max(np.abs(f - xy_d), axis=-1) < 1e-12 * np.maximum(1.0, rd)
+            conv = np.max(np.abs(f - tgt), axis=-1) < 1e-12 * np.maximum(1.0, rd.ravel())
+            xy = xy.reshape(shape)
+            inside &= conv.reshape(rd.shape)
         r_final = np.hypot(xy[..., 0], xy[..., 1])
         valid = inside & (r_final <= (self._r_max if math.isfinite(self._r_max) else np.inf) * (1 + 1e-9))
         rays = np.concatenate([xy, np.ones(xy.shape[:-1] + (1,))], axis=-1)

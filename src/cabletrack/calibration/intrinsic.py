@@ -1,0 +1,744 @@
+"""Intrinsic calibration of one camera from chessboard or dot-grid images, with uncertainty.
+
+Pipeline: ``detect_views`` (OpenCV's sector-based chessboard detector [1] or the circle-grid
+detector, symmetric or asymmetric) -> ``calibrate_intrinsics``:
+
+- ``pinhole`` / ``pinhole8``: ``cv2.calibrateCameraExtended`` (Zhang's method [2] and
+  Levenberg-Marquardt), 5 coefficients or the rational model (8, ``CALIB_RATIONAL_MODEL``);
+  standard deviations from OpenCV's ``stdDeviationsIntrinsics``.
+- ``fisheye``: ``cv2.fisheye.calibrate`` (Kannala-Brandt [3]) with ``CALIB_CHECK_COND``; a view
+  that makes the solver fail (ill-conditioned, or a failed initialisation) is found, dropped,
+  named in ``views_rejected`` with the solver's message, and the solve is retried. Standard
+  deviations from our own Jacobian at the solution.
+- ``omnidir``: our own bundle least squares (scipy's trust-region reflective) on the Scaramuzza
+  polynomial model [4] (fx, fy, cx, cy, b2, b3, b4 with zero skew; the stretch term e is fixed at
+  0 because d - e is equivalent to a roll of every view), initialised from a fisheye calibration.
+
+Covariances (ours) are ``s^2 (J^T J)^-1`` marginalised onto the intrinsics with the Schur
+complement over the per-view poses, ``s^2 = sum r^2 / (2 N - n_params)``: they cover the
+detection noise only, assumed independent and identical, not model error.
+
+Cross-validation (mrcal's habit [5]): the used views are split into two disjoint halves
+(alternate views), each half is calibrated alone, and pixels across the image are mapped through
+one half's model to rays and back through the other's; the differences (max and RMS, over the
+whole image and over the cells where corners were seen) say how well the data pin the model down.
+
+References
+----------
+[1] A. Duda and U. Frese, "Accurate Detection and Localization of Checkerboard Corners for
+    Calibration", BMVC 2018 (OpenCV's ``findChessboardCornersSB``).
+[2] Z. Zhang, "A flexible new technique for camera calibration", IEEE TPAMI 22(11):1330-1334,
+    2000, doi:10.1109/34.888718.
+[3] J. Kannala and S. S. Brandt, IEEE TPAMI 28(8):1335-1340, 2006, doi:10.1109/TPAMI.2006.153.
+[4] D. Scaramuzza, A. Martinelli, R. Siegwart, IEEE/RSJ IROS 2006, doi:10.1109/IROS.2006.282372.
+[5] D. Kogan, mrcal documentation, "Cross-validation" and "Projection uncertainty", 2019-2024.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Sequence
+
+import cv2
+import numpy as np
+
+from cabletrack.camera import CameraModel
+from cabletrack.geometry import T_from_rvec_tvec, rvec_tvec_from_T, skew, transform_points
+
+log = logging.getLogger(__name__)
+
+PATTERNS = ("chessboard", "circles", "acircles")
+CALIBRATION_MODELS = ("pinhole", "pinhole8", "fisheye", "omnidir")
+PARAMETER_NAMES = {
+    "pinhole": ["fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3"],
+    "pinhole8": ["fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6"],
+    "fisheye": ["fx", "fy", "cx", "cy", "k1", "k2", "k3", "k4"],
+    "omnidir": ["fx", "fy", "cx", "cy", "b2", "b3", "b4"],
+}
+
+
+class CalibrationError(ValueError):
+    """A calibration that cannot be done with the data given (the message says why)."""
+
+
+# ---------------------------------------------------------------------------- board
+@dataclass(frozen=True)
+class Board:
+    """A planar calibration target, in OpenCV's pattern-size convention.
+
+    pattern : 'chessboard' | 'circles' | 'acircles'
+    cols, rows : inner corners (chessboard) or dots per row / number of rows (OpenCV's patternSize)
+    spacing_m : square size, or dot pitch [m]; for 'acircles' the object points are OpenCV's
+        ``((2 j + i % 2) s, i s, 0)``: dots in a row are 2 s apart, rows s apart
+    dot_radius_m : dot radius [m] (default 0.25 s for 'circles', 0.3 s for 'acircles')
+    margin_m : white border around the pattern [m] (default one spacing)
+    """
+
+    pattern: str
+    cols: int
+    rows: int
+    spacing_m: float
+    dot_radius_m: float | None = None
+    margin_m: float | None = None
+
+    def __post_init__(self):
+        if self.pattern not in PATTERNS:
+            raise ValueError(f"unknown pattern {self.pattern!r}; expected one of {PATTERNS}")
+        if int(self.cols) < 2 or int(self.rows) < 2:
+            raise ValueError(f"pattern size must be at least 2 x 2, got cols={self.cols}, rows={self.rows}")
+        if self.pattern == "chessboard" and int(self.cols) < 3 and int(self.rows) < 3:
+            raise ValueError("a chessboard needs at least 3 inner corners along one side")
+        if not (self.spacing_m > 0 and math.isfinite(self.spacing_m)):
+            raise ValueError(f"spacing_m must be a positive length in metres, got {self.spacing_m}")
+        if self.dot_radius_m is not None and not 0 < self.dot_radius_m < 0.5 * self.spacing_m * (
+                1.4 if self.pattern == "acircles" else 1.0):
+            raise ValueError(f"dot_radius_m must be positive and leave the dots apart, got {self.dot_radius_m}")
+
+    @property
+    def n_points(self) -> int:
+        return int(self.cols) * int(self.rows)
+
+    @property
+    def radius_m(self) -> float:
+        if self.dot_radius_m is not None:
+            return self.dot_radius_m
+        return self.spacing_m * (0.25 if self.pattern == "circles" else 0.3)
+
+    def object_points(self) -> np.ndarray:
+        """(cols*rows, 3) feature points in the board frame, OpenCV's order (row by row). [m]"""
+        i, j = np.divmod(np.arange(self.n_points), int(self.cols))
+        s = self.spacing_m
+        x = (2 * j + i % 2) * s if self.pattern == "acircles" else j * s
+        return np.column_stack([x, i * s, np.zeros(self.n_points)]).astype(float)
+
+    def extent_m(self) -> tuple[float, float, float, float]:
+        """(x0, y0, x1, y1) of the printed board, border included, in the board frame. [m]"""
+        s = self.spacing_m
+        m = s if self.margin_m is None else self.margin_m
+        p = self.object_points()
+        if self.pattern == "chessboard":
+            return (-s - m, -s - m, p[:, 0].max() + s + m, p[:, 1].max() + s + m)
+        r = self.radius_m
+        return (-r - m, -r - m, p[:, 0].max() + r + m, p[:, 1].max() + r + m)
+
+
+# ---------------------------------------------------------------------------- detection
+@dataclass
+class View:
+    """Detected feature points of one image: name, (n, 2) pixels in the board's order."""
+
+    name: str
+    points_px: np.ndarray
+
+
+def _blob_detector(image_shape) -> cv2.SimpleBlobDetector:
+    p = cv2.SimpleBlobDetector_Params()
+    p.filterByArea = True
+    p.minArea = 6
+    p.maxArea = float(image_shape[0] * image_shape[1]) / 8
+    p.filterByCircularity = False
+    p.filterByConvexity = True
+    p.minConvexity = 0.8
+    p.filterByInertia = True
+    p.minInertiaRatio = 0.05
+    p.minDistBetweenBlobs = 2
+    return cv2.SimpleBlobDetector_create(p)
+
+
+def detect_pattern(image: np.ndarray, board: Board, *, subpix: bool = True) -> tuple[np.ndarray | None, str]:
+    """Find the board's feature points in one image.
+
+    image : (h, w) or (h, w, 3) uint8
+    Returns ((n, 2) pixels [px] in the board's order, "") or (None, reason).
+    Chessboard: ``findChessboardCornersSB`` (normalised image, exhaustive, accuracy mode), then
+    ``cornerSubPix`` with a window of a third of the smallest corner spacing (at most 5 px) when
+    ``subpix``. Dots: ``findCirclesGrid`` (symmetric or asymmetric), with the clustering variant
+    as a fallback; centres are the blob detector's centroids.
+    """
+    img = np.asarray(image)
+    if img.ndim == 3:
+        img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+    if img.ndim != 2 or img.size == 0:
+        return None, f"not a grey or colour image (shape {img.shape})"
+    if img.dtype != np.uint8:
+        img = cv2.normalize(img, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
+    size = (int(board.cols), int(board.rows))
+    if board.pattern == "chessboard":
+        flags = cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY
+        ok, corners = cv2.findChessboardCornersSB(img, size, flags=flags)
+        if not ok or corners is None or len(corners) != board.n_points:
+            return None, f"chessboard with {size[0]} x {size[1]} inner corners not found"
+        pts = corners.reshape(-1, 2).astype(np.float64)
+        if subpix:
+            grid = pts.reshape(size[1], size[0], 2)
+            d = min(np.min(np.linalg.norm(np.diff(grid, axis=0), axis=-1)),
+                    np.min(np.linalg.norm(np.diff(grid, axis=1), axis=-1)))
+            win = int(max(2, min(5, d / 3)))
+            c = pts.astype(np.float32).reshape(-1, 1, 2)
+            cv2.cornerSubPix(img, c, (win, win), (-1, -1),
+                             (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 50, 1e-4))
+            refined = c.reshape(-1, 2).astype(np.float64)
+            # keep the refinement only where it stayed near the detector's corner
+            near = np.linalg.norm(refined - pts, axis=1) < 0.5 * win
+            pts = np.where(near[:, None], refined, pts)
+        return pts, ""
+    flag = cv2.CALIB_CB_SYMMETRIC_GRID if board.pattern == "circles" else cv2.CALIB_CB_ASYMMETRIC_GRID
+    det = _blob_detector(img.shape)
+    for extra in (0, cv2.CALIB_CB_CLUSTERING):
+        try:
+            ok, centers = cv2.findCirclesGrid(img, size, flags=flag | extra, blobDetector=det)
+        except cv2.error:
+            ok, centers = False, None
+        if ok and centers is not None and len(centers) == board.n_points:
+            return centers.reshape(-1, 2).astype(np.float64), ""
+    kind = "symmetric" if board.pattern == "circles" else "asymmetric"
+    return None, f"{kind} dot grid of {size[0]} x {size[1]} not found"
+
+
+def read_image(path) -> tuple[np.ndarray | None, str]:
+    """A grey image from a file, or (None, reason)."""
+    path = Path(path)
+    if not path.is_file():
+        return None, "file does not exist"
+    img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+    if img is None:
+        return None, "not an image OpenCV can read"
+    return img, ""
+
+
+def detect_views(images: Sequence[tuple[str, np.ndarray | str | Path]], board: Board, *, subpix: bool = True,
+                 image_size: tuple[int, int] | None = None):
+    """Detect the board in each image (name, array or path).
+
+    Returns (views, rejected, image_size): the views where the pattern was found, a list of
+    {"view": name, "reason": ...} for the others, and the common (width, height). An image of
+    another size than the first readable one is rejected.
+    """
+    views, rejected = [], []
+    size = image_size
+    for name, src in images:
+        if isinstance(src, (str, Path)):
+            img, why = read_image(src)
+            if img is None:
+                rejected.append({"view": name, "reason": why})
+                log.warning("%s: skipped: %s", name, why)
+                continue
+        else:
+            img = np.asarray(src)
+        h, w = img.shape[:2]
+        if size is None:
+            size = (w, h)
+        elif (w, h) != tuple(size):
+            why = f"image size {w} x {h} differs from {size[0]} x {size[1]}"
+            rejected.append({"view": name, "reason": why})
+            log.warning("%s: skipped: %s", name, why)
+            continue
+        pts, why = detect_pattern(img, board, subpix=subpix)
+        if pts is None:
+            rejected.append({"view": name, "reason": why})
+            log.warning("%s: skipped: %s", name, why)
+            continue
+        views.append(View(name, pts))
+    return views, rejected, size
+
+
+# ---------------------------------------------------------------------------- models & Jacobians
+def camera_from_parameters(model: str, params, width: int, height: int, name: str = "camera") -> CameraModel:
+    """A CameraModel from a parameter vector in ``PARAMETER_NAMES[model]`` order."""
+    p = np.asarray(params, dtype=float)
+    K = np.array([[p[0], 0.0, p[2]], [0.0, p[1], p[3]], [0.0, 0.0, 1.0]])
+    cam_model = "pinhole" if model.startswith("pinhole") else model
+    return CameraModel(name, cam_model, width, height, K, p[4:])
+
+
+def parameters_from_camera(model: str, cam: CameraModel) -> np.ndarray:
+    K = cam.K
+    d = np.zeros(len(PARAMETER_NAMES[model]) - 4)
+    n = min(d.size, cam.dist.size)
+    d[:n] = cam.dist[:n]
+    return np.concatenate([[K[0, 0], K[1, 1], K[0, 2], K[1, 2]], d])
+
+
+def project_with_intrinsic_jacobian(cam: CameraModel, model: str, p_C: np.ndarray):
+    """uv (n, 2), valid (n,), J_point (n, 2, 3), J_intr (n, 2, P) for the calibration parameters.
+
+    Analytic derivatives of the projection with respect to ``PARAMETER_NAMES[model]`` (zero skew).
+    """
+    uv, valid, Jp = cam.project_camera(p_C, jacobian=True)
+    n = p_C.shape[0]
+    P = len(PARAMETER_NAMES[model])
+    J = np.zeros((n, 2, P))
+    fx, fy = cam.K[0, 0], cam.K[1, 1]
+    X, Y, Z = p_C[:, 0], p_C[:, 1], p_C[:, 2]
+    xy_d = (uv - cam.K[:2, 2]) / [fx, fy]
+    J[:, 0, 0] = xy_d[:, 0]
+    J[:, 1, 1] = xy_d[:, 1]
+    J[:, 0, 2] = 1.0
+    J[:, 1, 3] = 1.0
+    F = np.array([fx, fy])
+    if model.startswith("pinhole"):
+        x, y = X / Z, Y / Z
+        r2 = x * x + y * y
+        d = np.zeros(8)
+        d[: cam.dist.size] = cam.dist
+        m = 1 + d[5] * r2 + d[6] * r2 ** 2 + d[7] * r2 ** 3
+        num = 1 + d[0] * r2 + d[1] * r2 ** 2 + d[4] * r2 ** 3
+        xy = np.stack([x, y], axis=1)
+        cols = {"k1": xy * (r2 / m)[:, None], "k2": xy * (r2 ** 2 / m)[:, None], "k3": xy * (r2 ** 3 / m)[:, None],
+                "k4": -xy * (num * r2 / m ** 2)[:, None], "k5": -xy * (num * r2 ** 2 / m ** 2)[:, None],
+                "k6": -xy * (num * r2 ** 3 / m ** 2)[:, None],
+                "p1": np.stack([2 * x * y, r2 + 2 * y * y], axis=1),
+                "p2": np.stack([r2 + 2 * x * x, 2 * x * y], axis=1)}
+    else:
+        r = np.hypot(X, Y)
+        rs = np.where(r > 0, r, 1.0)
+        q = np.stack([np.where(r > 0, X / rs, 0.0), np.where(r > 0, Y / rs, 0.0)], axis=1)
+        theta = np.arctan2(r, Z)
+        if model == "fisheye":
+            cols = {f"k{i}": q * (theta ** (2 * i + 1))[:, None] for i in range(1, 5)}
+        else:
+            rho = np.hypot(xy_d[:, 0], xy_d[:, 1])
+            g = np.polyval(np.r_[cam.dist[::-1], 0.0, 1.0], rho)
+            dth = cam._om_dtheta(rho)
+            cols = {}
+            for k, nm in enumerate(PARAMETER_NAMES["omnidir"][4:], start=2):
+                cols[nm] = q * (rho / (rho * rho + g * g) * rho ** k / dth)[:, None]
+    for i, nm in enumerate(PARAMETER_NAMES[model][4:], start=4):
+        J[:, :, i] = cols[nm] * F
+    J[~valid] = np.nan
+    return uv, valid, Jp, J
+
+
+def _left_jacobian(w: np.ndarray) -> np.ndarray:
+    """SO(3) left Jacobians (..., 3, 3) of rotation vectors w (..., 3)."""
+    th = np.linalg.norm(w, axis=-1)[..., None, None]
+    W = skew(w)
+    small = th < 1e-8
+    ths = np.where(small, 1.0, th)
+    a = np.where(small, 0.5, (1 - np.cos(ths)) / ths ** 2)
+    b = np.where(small, 1.0 / 6, (ths - np.sin(ths)) / ths ** 3)
+    return np.eye(3) + a * W + b * (W @ W)
+
+
+def _residuals_and_jacobian(cam, model, obj, obs, T_C_B):
+    """Stacked residuals (V, n, 2), valid (V, n), J_intr (V, n, 2, P), J_pose (V, n, 2, 6) (left perturbation)."""
+    V, n = obs.shape[:2]
+    p_C = np.einsum("vij,nj->vni", T_C_B[:, :3, :3], obj) + T_C_B[:, None, :3, 3]
+    uv, valid, Jp, Ji = project_with_intrinsic_jacobian(cam, model, p_C.reshape(-1, 3))
+    Jp = Jp.reshape(V, n, 2, 3)
+    Rp = p_C - T_C_B[:, None, :3, 3]
+    Jpose = np.concatenate([-(Jp @ skew(Rp)), Jp], axis=-1)
+    return (uv.reshape(V, n, 2) - obs), valid.reshape(V, n), Ji.reshape(V, n, 2, -1), Jpose
+
+
+def intrinsic_covariance(cam: CameraModel, model: str, board: Board, obs: np.ndarray, T_C_B: np.ndarray):
+    """Covariance of the intrinsics (P, P) and the residual scale s^2 [px^2].
+
+    obs : (V, n, 2) detections; T_C_B : (V, 4, 4) poses at the solution. The poses are
+    marginalised out (Schur complement); s^2 = sum r^2 / (2 N - P - 6 V).
+    """
+    r, valid, Ji, Jx = _residuals_and_jacobian(cam, model, board.object_points(), obs, T_C_B)
+    if not valid.all():
+        raise CalibrationError(f"{int((~valid).sum())} detected points fall outside the model's valid field")
+    V, n = obs.shape[:2]
+    P = Ji.shape[-1]
+    Ji = Ji.reshape(V, 2 * n, P)
+    Jx = Jx.reshape(V, 2 * n, 6)
+    dof = 2 * V * n - P - 6 * V
+    if dof <= 0:
+        raise CalibrationError(f"too few observations for {P} intrinsics and {V} poses")
+    s2 = float(np.sum(r ** 2) / dof)
+    H = np.einsum("vmi,vmj->ij", Ji, Ji)
+    for v in range(V):
+        Hxx = Jx[v].T @ Jx[v]
+        Hix = Ji[v].T @ Jx[v]
+        H -= Hix @ np.linalg.solve(Hxx, Hix.T)
+    return s2 * np.linalg.inv(H), s2
+
+
+# ---------------------------------------------------------------------------- result
+@dataclass
+class IntrinsicResult:
+    """An intrinsic calibration and its record (see ``calibrate_intrinsics``)."""
+
+    camera: CameraModel
+    model: str
+    rms_px: float
+    per_view_rms_px: dict[str, float]
+    parameter_names: list[str]
+    parameters: np.ndarray
+    std: np.ndarray
+    covariance: np.ndarray | None
+    views_used: list[str]
+    views_rejected: list[dict[str, str]]
+    poses: dict[str, np.ndarray]
+    observations: dict[str, np.ndarray]
+    residuals: dict[str, np.ndarray]
+    cross_validation: dict[str, Any] | None = None
+    info: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def std_by_name(self) -> dict[str, float]:
+        return {k: float(v) for k, v in zip(self.parameter_names, self.std)}
+
+    def summary(self) -> dict[str, Any]:
+        """JSON-ready record (camera matrix, coefficients, RMS, std devs, views, cross-validation)."""
+        return {
+            "model": self.model, "camera_model": self.camera.model,
+            "image_width": self.camera.width, "image_height": self.camera.height,
+            "rms_px": self.rms_px, "per_view_rms_px": self.per_view_rms_px,
+            "camera_matrix": self.camera.K, "distortion_coefficients": self.camera.dist,
+            "parameters": dict(zip(self.parameter_names, self.parameters.tolist())),
+            "std": self.std_by_name,
+            "views_used": self.views_used, "views_rejected": self.views_rejected,
+            "cross_validation": self.cross_validation, "info": self.info,
+        }
+
+
+# ---------------------------------------------------------------------------- solvers
+_FISHEYE_VIEW = re.compile(r"input array (\d+)")
+
+
+def _calib_pinhole(model, obj, obs, size):
+    flags = cv2.CALIB_RATIONAL_MODEL if model == "pinhole8" else 0
+    crit = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 200, 1e-14)
+    o = [obj.astype(np.float32)] * len(obs)
+    im = [v.astype(np.float32) for v in obs]
+    rms, K, dist, rvecs, tvecs, sd_i, _sd_e, per_view = cv2.calibrateCameraExtended(
+        o, im, tuple(size), None, None, flags=flags, criteria=crit)
+    nd = 8 if model == "pinhole8" else 5
+    dist = dist.ravel()[:nd]
+    # OpenCV's stdDeviationsIntrinsics: fx fy cx cy k1 k2 p1 p2 k3 k4 k5 k6 ...
+    sd = sd_i.ravel()
+    std = np.concatenate([sd[:4], sd[4:4 + nd]])
+    params = np.concatenate([[K[0, 0], K[1, 1], K[0, 2], K[1, 2]], dist])
+    poses = np.array([T_from_rvec_tvec(r.ravel(), t.ravel()) for r, t in zip(rvecs, tvecs)])
+    return params, std, poses, {"solver": "cv2.calibrateCameraExtended", "flags": int(flags), "opencv_rms_px": rms}, []
+
+
+def _fisheye_once(obj, obs, size, flags, K0=None, D0=None):
+    crit = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 200, 1e-12)
+    o = [obj.reshape(1, -1, 3).astype(np.float64)] * len(obs)
+    im = [v.reshape(1, -1, 2).astype(np.float64) for v in obs]
+    K = np.zeros((3, 3)) if K0 is None else K0.copy()
+    D = np.zeros((4, 1)) if D0 is None else D0.copy()
+    return cv2.fisheye.calibrate(o, im, tuple(size), K, D, flags=flags, criteria=crit)
+
+
+def _short(err: Exception) -> str:
+    msg = str(err).strip().splitlines()
+    msg = [m for m in msg if m.strip()]
+    return (msg[-1] if msg else repr(err)).strip()[:200]
+
+
+def _calib_fisheye(names, obj, obs, size, min_views):
+    """cv2.fisheye.calibrate, dropping the views that make it fail, each named with the reason."""
+    flags = cv2.fisheye.CALIB_RECOMPUTE_EXTRINSIC | cv2.fisheye.CALIB_CHECK_COND | cv2.fisheye.CALIB_FIX_SKEW
+    active = list(range(len(obs)))
+    rejected = []
+    attempts = 0
+    while True:
+        if len(active) < min_views:
+            raise CalibrationError(
+                f"fisheye calibration needs at least {min_views} good views; {len(active)} left after "
+                f"dropping {len(rejected)} that made OpenCV's solver fail ("
+                + "; ".join(f"{r['view']}: {r['reason']}" for r in rejected) + ")")
+        attempts += 1
+        try:
+            rms, K, D, rvecs, tvecs = _fisheye_once(obj, [obs[i] for i in active], size, flags)
+            break
+        except cv2.error as err:
+            m = _FISHEYE_VIEW.search(str(err))
+            if m and int(m.group(1)) < len(active):
+                bad = active[int(m.group(1))]
+                rejected.append({"view": names[bad], "reason": "ill-conditioned for OpenCV's fisheye solver "
+                                                               "(CALIB_CHECK_COND)"})
+                active.remove(bad)
+                continue
+            # a failure that names no view: find the view whose removal lets the solver succeed
+            culprit = None
+            for i in active:
+                trial = [j for j in active if j != i]
+                if len(trial) < min_views:
+                    break
+                try:
+                    _fisheye_once(obj, [obs[j] for j in trial], size, flags)
+                    culprit = i
+                    break
+                except cv2.error:
+                    continue
+            if culprit is None:
+                raise CalibrationError(f"OpenCV's fisheye solver failed on every subset tried: {_short(err)}") from None
+            rejected.append({"view": names[culprit], "reason": f"OpenCV's fisheye solver fails with it: {_short(err)}"})
+            active.remove(culprit)
+    params = np.array([K[0, 0], K[1, 1], K[0, 2], K[1, 2], *D.ravel()[:4]])
+    poses = np.array([T_from_rvec_tvec(np.ravel(r), np.ravel(t)) for r, t in zip(rvecs, tvecs)])
+    info = {"solver": "cv2.fisheye.calibrate", "flags": int(flags), "opencv_rms_px": float(rms), "attempts": attempts}
+    return params, poses, active, rejected, info
+
+
+def _fit_omnidir_from_fisheye(params_fe, theta_max, n_poly=3):
+    """Normalised Scaramuzza polynomial that matches a Kannala-Brandt model up to theta_max (least squares)."""
+    k = params_fe[4:8]
+    th = np.linspace(1e-3, max(theta_max, 0.2), 200)
+    rho = th * (1 + k[0] * th ** 2 + k[1] * th ** 4 + k[2] * th ** 6 + k[3] * th ** 8)
+    g = rho / np.tan(th)
+    A = np.column_stack([rho ** p for p in range(2, 2 + n_poly)])
+    b, *_ = np.linalg.lstsq(A, g - 1.0, rcond=None)
+    return np.concatenate([params_fe[:4], b])
+
+
+def _calib_omnidir(obj, obs, size, params0, poses0, max_nfev=200):
+    from scipy.optimize import least_squares
+
+    V, n = obs.shape[:2]
+    P = len(params0)
+    w, h = size
+    rv0 = np.array([rvec_tvec_from_T(T)[0] for T in poses0])
+    tv0 = np.array([T[:3, 3] for T in poses0])
+    R0 = poses0[:, :3, :3]
+
+    def unpack(x):
+        from cabletrack.geometry import R_from_rvec
+
+        params = x[:P]
+        dw = x[P:].reshape(V, 6)
+        T = np.tile(np.eye(4), (V, 1, 1))
+        T[:, :3, :3] = R_from_rvec(dw[:, :3]) @ R0
+        T[:, :3, 3] = tv0 + dw[:, 3:]
+        return params, dw, T
+
+    def fun(x):
+        params, _, T = unpack(x)
+        cam = camera_from_parameters("omnidir", params, w, h)
+        p_C = np.einsum("vij,nj->vni", T[:, :3, :3], obj) + T[:, None, :3, 3]
+        uv, valid = cam.project_camera(p_C)
+        r = uv - obs
+        return np.where(valid[..., None], r, 1e3).ravel()
+
+    def jac(x):
+        params, dw, T = unpack(x)
+        cam = camera_from_parameters("omnidir", params, w, h)
+        _, valid, Ji, Jx = _residuals_and_jacobian(cam, "omnidir", obj, obs, T)
+        Jx = Jx.copy()
+        Jx[..., :3] = Jx[..., :3] @ _left_jacobian(dw[:, :3])[:, None]
+        J = np.zeros((V, n, 2, P + 6 * V))
+        J[..., :P] = Ji
+        for v in range(V):
+            J[v, :, :, P + 6 * v: P + 6 * v + 6] = Jx[v]
+        J = np.where(valid[..., None, None], J, 0.0)
+        return np.nan_to_num(J.reshape(2 * V * n, -1))
+
+    del rv0
+    x0 = np.concatenate([params0, np.zeros(6 * V)])
+    sol = least_squares(fun, x0, jac=jac, method="trf", x_scale="jac", xtol=1e-14, ftol=1e-14, gtol=1e-14,
+                        max_nfev=max_nfev)
+    params, _, T = unpack(sol.x)
+    info = {"solver": "scipy.optimize.least_squares (trf), analytic Jacobian", "nfev": int(sol.nfev),
+            "njev": int(sol.njev or 0), "cost": float(sol.cost), "status": int(sol.status), "message": sol.message}
+    return params, T, info
+
+
+def calibrate_intrinsics(views: Sequence[View], board: Board, model: str, image_size: tuple[int, int], *,
+                         name: str = "camera", min_views: int | None = None, reject_outlier_views: bool = True,
+                         cross_validate: bool = True, rejected: Sequence[dict] = (),
+                         _inner: bool = False) -> IntrinsicResult:
+    """Calibrate one camera from detected views.
+
+    views : detected board points per image (``detect_views``)
+    model : 'pinhole' (5 coefficients) | 'pinhole8' (rational, 8) | 'fisheye' | 'omnidir'
+    image_size : (width, height) [px]
+    min_views : fewest usable views accepted (default 3 for pinhole, 4 otherwise)
+    reject_outlier_views : drop, once, views whose RMS exceeds 3 x the median and 0.5 px
+    cross_validate : calibrate two disjoint halves and compare them (needs 2 x min_views views)
+    rejected : records of views already rejected upstream (detection), carried into the result
+
+    Raises CalibrationError (too few views, solver failure that no view explains, wrong model).
+    """
+    if model not in CALIBRATION_MODELS:
+        raise ValueError(f"unknown calibration model {model!r}; expected one of {CALIBRATION_MODELS}")
+    w, h = (int(image_size[0]), int(image_size[1]))
+    if w <= 0 or h <= 0:
+        raise ValueError(f"image_size must be positive (width, height), got {image_size}")
+    min_views = int(min_views or (3 if model.startswith("pinhole") else 4))
+    rejected = [dict(r) for r in rejected]
+    views = list(views)
+    for v in views:
+        if np.asarray(v.points_px).shape != (board.n_points, 2):
+            raise ValueError(f"view {v.name!r}: expected {board.n_points} x 2 points for the "
+                             f"{board.cols} x {board.rows} board, got {np.asarray(v.points_px).shape}")
+    if len(views) < min_views:
+        raise CalibrationError(f"too few good views: {len(views)} with the pattern found "
+                               f"({len(rejected)} rejected), at least {min_views} needed for model {model!r}")
+    names = [v.name for v in views]
+    obs = np.array([v.points_px for v in views], dtype=float)
+    obj = board.object_points()
+    info: dict[str, Any] = {}
+    if model.startswith("pinhole"):
+        params, std_cv, poses, info, _ = _calib_pinhole(model, obj, obs, (w, h))
+        active = list(range(len(views)))
+    else:
+        params_fe, poses, active, rej, info_fe = _calib_fisheye(names, obj, obs, (w, h), min_views)
+        rejected += rej
+        if model == "fisheye":
+            params, info = params_fe, info_fe
+        else:
+            cam_fe = camera_from_parameters("fisheye", params_fe, w, h)
+            rays, ok = cam_fe.unproject(obs[active].reshape(-1, 2))
+            tmax = float(np.nanmax(np.arccos(np.clip(rays[ok, 2], -1, 1)))) if ok.any() else 1.0
+            p0 = _fit_omnidir_from_fisheye(params_fe, tmax)
+            params, poses, info = _calib_omnidir(obj, obs[active], (w, h), p0, poses)
+            info["initialisation"] = info_fe
+    cam = camera_from_parameters(model, params, w, h, name=name)
+    used = [names[i] for i in active]
+    obs_u = obs[active]
+    r, valid, _, _ = _residuals_and_jacobian(cam, model, obj, obs_u, poses)
+    if not valid.all():
+        raise CalibrationError(f"the {model} solution puts {int((~valid).sum())} detected points outside its "
+                               "valid field: the calibration diverged")
+    per_view = np.sqrt(np.mean(np.sum(r ** 2, axis=-1), axis=1))
+    rms = float(np.sqrt(np.mean(np.sum(r ** 2, axis=-1))))
+    # outlier views: recalibrate once without them
+    if reject_outlier_views and not _inner and len(used) > min_views:
+        med = float(np.median(per_view))
+        out = [i for i, e in enumerate(per_view) if e > 3 * med and e > 0.5]
+        if out and len(used) - len(out) >= min_views:
+            keep = [views[active[i]] for i in range(len(active)) if i not in out]
+            more = [{"view": used[i], "reason": f"outlier view: RMS {per_view[i]:.3f} px > 3 x median "
+                                               f"{med:.3f} px"} for i in out]
+            return calibrate_intrinsics(keep, board, model, (w, h), name=name, min_views=min_views,
+                                        reject_outlier_views=False, cross_validate=cross_validate,
+                                        rejected=rejected + more)
+    if model.startswith("pinhole"):
+        std = std_cv
+        try:
+            cov, _ = intrinsic_covariance(cam, model, board, obs_u, poses)
+        except (CalibrationError, np.linalg.LinAlgError):
+            cov = None
+    else:
+        try:
+            cov, _ = intrinsic_covariance(cam, model, board, obs_u, poses)
+            std = np.sqrt(np.diag(cov))
+        except np.linalg.LinAlgError:
+            cov, std = None, np.full(len(params), np.nan)
+    result = IntrinsicResult(
+        camera=cam, model=model, rms_px=rms, per_view_rms_px=dict(zip(used, per_view.tolist())),
+        parameter_names=list(PARAMETER_NAMES[model]), parameters=np.asarray(params, float), std=np.asarray(std, float),
+        covariance=cov, views_used=used, views_rejected=rejected,
+        poses=dict(zip(used, poses)), observations=dict(zip(used, obs_u)), residuals=dict(zip(used, r)),
+        info={**info, "min_views": min_views, "n_points_per_view": board.n_points})
+    if cross_validate and not _inner:
+        result.cross_validation = _cross_validate(result, board, model, min_views)
+    return result
+
+
+def _cross_validate(result: IntrinsicResult, board: Board, model: str, min_views: int) -> dict[str, Any]:
+    used = result.views_used
+    if len(used) < 2 * min_views:
+        return {"done": False, "reason": f"needs {2 * min_views} views for two halves of {min_views}, "
+                                         f"has {len(used)}"}
+    halves = [used[0::2], used[1::2]]
+    cams = []
+    for half in halves:
+        vs = [View(nm, result.observations[nm]) for nm in half]
+        try:
+            res = calibrate_intrinsics(vs, board, model, result.camera.image_size, min_views=min_views,
+                                       reject_outlier_views=False, cross_validate=False, _inner=True)
+        except CalibrationError as err:
+            return {"done": False, "reason": f"a half failed to calibrate: {err}"}
+        cams.append(res.camera)
+    return {"done": True, "halves": halves, **compare_projections(cams[0], cams[1], result.observations.values())}
+
+
+def compare_projections(cam_a: CameraModel, cam_b: CameraModel, observed=(), grid: tuple[int, int] = (32, 24)):
+    """Difference of two models' projections across the image [px].
+
+    A grid of pixels is unprojected through ``cam_a`` and projected through ``cam_b``. Returns
+    max and RMS of the difference over the whole grid and over the grid cells that hold
+    observed points (``observed``: iterable of (n, 2) pixel arrays), and the grid itself.
+    """
+    w, h = cam_a.image_size
+    gx, gy = grid
+    us = (np.arange(gx) + 0.5) * w / gx - 0.5
+    vs = (np.arange(gy) + 0.5) * h / gy - 0.5
+    uv = np.stack(np.meshgrid(us, vs), axis=-1)
+    rays, ok = cam_a.unproject(uv)
+    uv_b, ok_b = cam_b.project_camera(np.where(ok[..., None], rays, [0, 0, 1.0]))
+    ok = ok & ok_b
+    d = np.where(ok, np.linalg.norm(uv_b - uv, axis=-1), np.nan)
+    covered = np.zeros((gy, gx), bool)
+    for pts in observed:
+        pts = np.asarray(pts)
+        ix = np.clip(((pts[:, 0] + 0.5) / w * gx).astype(int), 0, gx - 1)
+        iy = np.clip(((pts[:, 1] + 0.5) / h * gy).astype(int), 0, gy - 1)
+        covered[iy, ix] = True
+    dc = d[covered & ok]
+    da = d[ok]
+    return {
+        "max_px": float(np.max(da)) if da.size else math.nan,
+        "rms_px": float(np.sqrt(np.mean(da ** 2))) if da.size else math.nan,
+        "max_px_covered": float(np.max(dc)) if dc.size else math.nan,
+        "rms_px_covered": float(np.sqrt(np.mean(dc ** 2))) if dc.size else math.nan,
+        "grid_cells": [gx, gy], "covered_fraction": float(covered.mean()),
+        "difference_px": d,
+    }
+
+
+# ---------------------------------------------------------------------------- plots
+def plot_coverage(result: IntrinsicResult, path, grid: tuple[int, int] = (32, 24)) -> Path:
+    """PNG: where in the image the board's points were seen (per-cell counts and the points)."""
+    from matplotlib.figure import Figure
+
+    w, h = result.camera.image_size
+    pts = np.concatenate(list(result.observations.values()))
+    fig = Figure(figsize=(8, 8 * h / w + 0.8))
+    ax = fig.add_subplot(1, 1, 1)
+    H, _, _ = np.histogram2d(pts[:, 1], pts[:, 0], bins=[grid[1], grid[0]], range=[[-0.5, h - 0.5], [-0.5, w - 0.5]])
+    im = ax.imshow(H, extent=(-0.5, w - 0.5, h - 0.5, -0.5), cmap="Greens", interpolation="nearest")
+    for nm, p in result.observations.items():
+        ax.plot(p[:, 0], p[:, 1], ".", ms=2)
+    ax.set_xlim(-0.5, w - 0.5)
+    ax.set_ylim(h - 0.5, -0.5)
+    ax.set_aspect("equal")
+    fig.colorbar(im, ax=ax, label="points per cell", shrink=0.8)
+    covered = float((H > 0).mean())
+    ax.set_title(f"{result.camera.name}: coverage of {len(result.views_used)} views, {100 * covered:.0f}% of cells")
+    ax.set_xlabel("x [px]")
+    ax.set_ylabel("y [px]")
+    fig.savefig(str(path), dpi=100)
+    return Path(path)
+
+
+def plot_residuals(result: IntrinsicResult, path) -> Path:
+    """PNG: residual vectors across the image (magnified) and their distribution in x and y."""
+    from matplotlib.figure import Figure
+
+    w, h = result.camera.image_size
+    pts = np.concatenate(list(result.observations.values()))
+    res = np.concatenate(list(result.residuals.values()))
+    fig = Figure(figsize=(13, 5))
+    ax = fig.add_subplot(1, 2, 1)
+    scale = 0.05 * w / max(float(np.percentile(np.linalg.norm(res, axis=1), 95)), 1e-9)
+    ax.quiver(pts[:, 0], pts[:, 1], res[:, 0] * scale, res[:, 1] * scale, angles="xy", scale_units="xy", scale=1,
+              width=0.002)
+    ax.set_xlim(-0.5, w - 0.5)
+    ax.set_ylim(h - 0.5, -0.5)
+    ax.set_aspect("equal")
+    ax.set_title(f"residuals (model - detected) x {scale:.0f}; RMS {result.rms_px:.3f} px")
+    ax.set_xlabel("x [px]")
+    ax.set_ylabel("y [px]")
+    ax2 = fig.add_subplot(1, 2, 2)
+    lim = max(float(np.max(np.abs(res))), 1e-6)
+    bins = np.linspace(-lim, lim, 41)
+    ax2.hist(res[:, 0], bins=bins, alpha=0.6, label=f"x (std {res[:, 0].std():.3f} px)")
+    ax2.hist(res[:, 1], bins=bins, alpha=0.6, label=f"y (std {res[:, 1].std():.3f} px)")
+    ax2.set_xlabel("residual [px]")
+    ax2.set_ylabel("points")
+    ax2.legend()
+    fig.tight_layout()
+    fig.savefig(str(path), dpi=100)
+    return Path(path)
