@@ -77,7 +77,8 @@ def p3p(rays: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, n
     Cm[:, 0, :] = -c
     Cm[:, 1, 0] = Cm[:, 2, 1] = Cm[:, 3, 2] = 1.0
     roots = np.linalg.eigvals(Cm)
-    real = np.abs(roots.imag) < 1e-6 * (1 + np.abs(roots.real))
+    # loose: near-double roots come out as complex pairs; the triangle check below filters
+    real = np.abs(roots.imag) < 1e-2 * (1 + np.abs(roots.real))
     v = roots.real
     for _ in range(2):  # Newton polish on the quartic
         f = (((coef[:, :1] * v + coef[:, 1:2]) * v + coef[:, 2:3]) * v + coef[:, 3:4]) * v + coef[:, 4:5]
@@ -87,6 +88,13 @@ def p3p(rays: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, n
     with np.errstate(divide="ignore", invalid="ignore"):
         u = ((-1 + q_) * v**2 - 2 * q_ * cb[:, None] * v + 1 + q_) / (2 * (cg[:, None] - v * ca[:, None]))
         s1 = np.sqrt(b2[:, None] / (1 + v**2 - 2 * v * cb[:, None]))
+        # Where the formula for u is 0/0 (cos gamma = v cos alpha, e.g. symmetric views), take u from
+        # the c-equation s1^2 (1 + u^2 - 2 u cos gamma) = c^2 instead, the root that fits the a-equation.
+        disc = np.sqrt(np.maximum(cg[:, None] ** 2 - 1 + c2[:, None] / s1**2, 0.0))
+        cands = np.stack([u, cg[:, None] + disc, cg[:, None] - disc], axis=0)
+        resid = np.abs(s1**2 * (cands**2 + v**2 - 2 * cands * v * ca[:, None]) - a2[:, None])
+        resid = np.where(np.isfinite(resid), resid, np.inf)
+        u = np.take_along_axis(cands, np.argmin(resid, axis=0)[None], axis=0)[0]
     s2, s3 = u * s1, v * s1
     ok = good[:, None] & real & np.isfinite(s1) & np.isfinite(u) & (s1 > 0) & (s2 > 0) & (s3 > 0)
     S = np.stack([s1, s2, s3], axis=-1)                        # (N, 4, 3)

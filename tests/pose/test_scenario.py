@@ -1,0 +1,52 @@
+"""Tests of cabletrack.pose.scenario: ray-cylinder occlusion, LED visibility, simulated noise."""
+
+import numpy as np
+
+from cabletrack.pose import segment_hits_cylinder, simulate_observations, visible_leds
+from cabletrack.geometry.transforms import T_from_Rt
+
+
+def test_segment_cylinder_analytic_cases():
+    r, h = 0.4, 2.0
+    a = np.array([[1.0, 0, 0], [1.0, 0.5, 0], [1.0, 0, 0], [0, 0, 3], [0.5, 0, 2.1], [0.3, 0, 2.5]])
+    b = np.array([[-1.0, 0, 0], [-1.0, 0.5, 0], [0.6, 0, 0], [0, 0, -3], [0.5, 0, -2.1], [0.3, 0, 2.1]])
+    # through the middle; beside it (0.5 > r); stopping short; along the axis through both caps;
+    # parallel to the axis outside the radius; ending just above the cap
+    expected = [True, False, False, True, False, False]
+    np.testing.assert_array_equal(segment_hits_cylinder(a, b, r, h), expected)
+    # grazing at exactly the radius does not hit (tangent: zero-length chord)
+    assert not segment_hits_cylinder([1.0, 0.4, 0], [-1.0, 0.4, 0], r, h)
+
+
+def test_visibility_cone_and_body(cams, layout):
+    """Receiver vertical at (0, 3, 8): the camera at (21, 21, 8) sees the LEDs pointing its way only."""
+    T = T_from_Rt(np.eye(3), [0.0, 3.0, 8.0])
+    uv, vis = visible_leds(cams, layout, T)
+    c = [k for k, cam in enumerate(cams) if cam.name == "ne-low"][0]
+    to_cam = np.array([21.0, 18.0, 0.0])
+    ang = np.degrees(np.arccos(layout.directions @ to_cam / np.linalg.norm(to_cam)))
+    np.testing.assert_array_equal(vis[c], ang < 60.0 - 1e-9)
+    # without the emission cones (half angle 180 deg), the body still hides the far side of the
+    # lower ring from the camera 8 m above the receiver's centre (the lines of sight cross the body)
+    from cabletrack.pose import LedLayout
+    lay = LedLayout(layout.positions_m, layout.directions, np.full(16, np.pi), layout.ids,
+                    layout.body_radius_m, layout.body_half_length_m)
+    _, vis2 = visible_leds(cams, lay, T)
+    h = [k for k, cam in enumerate(cams) if cam.name == "ne-high"][0]
+    far_lower = (layout.positions_m[:, 2] < 0) & (layout.directions @ to_cam < -0.5 * np.linalg.norm(to_cam))
+    assert far_lower.sum() >= 2
+    assert not vis2[h][far_lower].any() and vis2[h][~far_lower & (layout.positions_m[:, 2] > 0)].all()
+
+
+def test_simulated_noise_and_truth(cams, layout, pose_typical):
+    rng = np.random.default_rng(13)
+    uv_true, vis = visible_leds(cams, layout, pose_typical)
+    res = []
+    for _ in range(50):
+        obs = simulate_observations(cams, layout, pose_typical, rng, noise_px=0.3, spurious=1.0)
+        for k, cam in enumerate(cams):
+            t = obs.truth_led[cam.name]
+            assert set(t[t >= 0]) <= set(np.flatnonzero(vis[k]))
+            res.append(obs.uv[cam.name][t >= 0] - uv_true[k, t[t >= 0]])
+    res = np.vstack(res)
+    assert abs(res.std() - 0.3) < 0.02 and abs(res.mean()) < 0.02
