@@ -2,7 +2,7 @@
 
 Pipeline (one frame, 8, 12 or 16 bit):
 
-1. Background and noise: medians and median absolute deviations (MAD) of blocks of
+1. Background and noise: medians and clipped mean absolute deviations of blocks of
    ``block_px`` x ``block_px`` pixels (sampled on a sparse grid for speed), interpolated bilinearly
    over the frame. Robust to the spots themselves (they cover a tiny fraction of a block) and it
    follows the slow gradients of sky, mirror field and bloom.
@@ -81,7 +81,8 @@ class DetectorConfig:
     electrons_per_dn: sensor conversion gain for the shot-noise term [e-/DN]; None: full_well_e / max DN.
     full_well_e: full-well capacity used when electrons_per_dn is None [e-].
     centroid_floor_px: systematic floor added in quadrature to each centroid sigma [px] (pixel
-        response non-uniformity and sampling bias of the windowed centroid).
+        response non-uniformity and sampling bias of the windowed centroid; 0.008 px is the bias
+        measured on noiseless pixel-integrated Gaussian spots of sigma 0.9 to 1.2 px).
     """
 
     threshold_sigma: float = 5.0
@@ -101,7 +102,7 @@ class DetectorConfig:
     peak_fraction: float = 0.1
     electrons_per_dn: float | None = None
     full_well_e: float = 10000.0
-    centroid_floor_px: float = 0.003
+    centroid_floor_px: float = 0.008
 
     def validated(self) -> "DetectorConfig":
         for f in fields(self):
@@ -228,7 +229,8 @@ def background_map(img: np.ndarray, block_px: int, step: int) -> tuple[np.ndarra
     """Block medians and MAD-based noise of a frame.
 
     img: (H, W) frame. Returns (bg, noise), each (ceil(H/block), ceil(W/block)) float32 [DN]; block
-    (i, j) covers rows i*block .. (i+1)*block-1. noise = 1.4826 * MAD (Gaussian equivalent).
+    (i, j) covers rows i*block .. (i+1)*block-1. noise: Gaussian-equivalent sigma from the mean
+    absolute deviation of the pixels within 4 MAD-sigmas of the median.
     """
     h, w = img.shape
     nby, nbx = -(-h // block_px), -(-w // block_px)
@@ -238,9 +240,15 @@ def background_map(img: np.ndarray, block_px: int, step: int) -> tuple[np.ndarra
     if ph or pw:
         sub = np.pad(sub, ((0, max(ph, 0)), (0, max(pw, 0))), mode="edge")[:nby * bs, :nbx * bs]
     blocks = sub.reshape(nby, bs, nbx, bs).transpose(0, 2, 1, 3).reshape(nby, nbx, bs * bs)
-    med = np.median(blocks, axis=-1)
-    mad = np.median(np.abs(blocks.astype(np.float32) - med[..., None].astype(np.float32)), axis=-1)
-    return med.astype(np.float32), (1.4826 * mad).astype(np.float32)
+    med = np.median(blocks, axis=-1).astype(np.float32)
+    dev = np.abs(blocks.astype(np.float32) - med[..., None])
+    mad = np.median(dev, axis=-1)
+    # Mean absolute deviation of the pixels within 4 robust sigmas (E|x - mu| = sigma sqrt(2/pi) for
+    # a Gaussian): unlike the MAD it is not stuck on integers for quantised low-noise frames.
+    clip = 4.0 * np.maximum(1.4826 * mad, 1.0)
+    keep = dev <= clip[..., None]
+    mean_dev = (dev * keep).sum(axis=-1) / np.maximum(keep.sum(axis=-1), 1)
+    return med, (mean_dev / np.sqrt(2 / np.pi)).astype(np.float32)
 
 
 def _upsample(small: np.ndarray, block_px: int, shape) -> np.ndarray:
