@@ -63,3 +63,10 @@ def test_plant_show_json():
     assert r.exit_code == 0
     s = json.loads(r.stdout)
     assert s["cables"] == 8 and len(s["cameras"]) == 8 and "receiver.mass_kg" in s["assumptions"]
+
+
+def test_aim_plot_is_written(tmp_path):
+    out = tmp_path / "aim.png"
+    r = runner.invoke(app, ["aim", "--plant", "mosaic-30m", "--date", "2026-12-21", "--step", "30min", "--plot", str(out)])
+    assert r.exit_code == 0, r.output
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 10_000

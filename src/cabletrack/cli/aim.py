@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pandas as pd
 import typer
@@ -43,11 +45,19 @@ def aim(
     date: str | None = typer.Option(None, "--date", help="A local day YYYY-MM-DD at the site (with --step)."),
     step: str = typer.Option("10min", "--step", help="Step over the day: 10min, 5s, 1h."),
     all_times: bool = typer.Option(False, "--all", help="With --date: also list the times that are not trackable."),
+    plot: Path | None = typer.Option(None, "--plot", help="With --date: write a PNG of the sun path and the receiver's track."),
     json: bool = typer.Option(False, "--json", help="Machine-readable output: a list of objects."),
 ) -> None:
     """The receiver's target pose for the sun: centre and axis on the focal line, trackable or why not."""
     p = load_plant_or_exit(plant)
-    rows = aim_rows(p, times_from_options(time, date, step, p.site.timezone))
+    times = times_from_options(time, date, step, p.site.timezone)
+    rows = aim_rows(p, times)
+    if plot is not None:
+        from cabletrack.optics import trajectory
+        from cabletrack.report.sun_path import plot_sun_and_aim
+
+        idx, result = trajectory(p, times, trackable_only=False)
+        plot_sun_and_aim(idx, result, p, plot)
     if json:
         print_json(rows)
         return
@@ -55,6 +65,8 @@ def aim(
     print_aim_table(shown, p.site.timezone, f"{p.name}: receiver aim, local times ({p.site.timezone})")
     n_ok = sum(r["trackable"] for r in rows)
     console.print(f"{n_ok} of {len(rows)} times trackable")
+    if plot is not None:
+        console.print(f"plot: {plot}")
 
 
 def register(app: typer.Typer) -> None:
