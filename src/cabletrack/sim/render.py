@@ -424,6 +424,81 @@ def _mirror_glints(plant, cam: CameraModel, s, scene: SceneModel):
     return out
 
 
+def led_visibility(plant, camera, T_W_R, *, scene: SceneModel | None = None) -> dict:
+    """Where each LED projects and whether the camera sees it (geometry only, no image).
+
+    camera: CameraModel with its pose. T_W_R: (4, 4) receiver pose.
+    Returns a dict of arrays over the plant's LEDs: uv (n, 2) [px] (NaN where it does not project),
+    projects (n,) bool, hidden_by (n,) str ('' when visible; see LedTruth), distance_m (n,) [m],
+    emission_angle_rad (n,) [rad].
+    """
+    scene = scene or SceneModel()
+    cam = camera
+    K_W = -cam.T_C_W[:3, :3].T @ cam.T_C_W[:3, 3]
+    rc = plant.receiver
+    rad, half_len = rc.diameter_m / 2, rc.length_m / 2
+    att_W = transform_points(T_W_R, plant.attachment_points_m) if plant.cables else np.zeros((0, 3))
+    ex_W = plant.exit_points_m if plant.cables else np.zeros((0, 3))
+    leds = plant.receiver.leds
+    n = len(leds)
+    p_R = plant.led_positions_m
+    dirs_W = plant.led_directions @ T_W_R[:3, :3].T
+    p_W = transform_points(T_W_R, p_R)
+    uv, ok = cam.project(p_W)
+    in_img = ok & cam.in_image(np.where(ok[:, None], uv, 0.0), margin_px=0.0)
+    to_cam = K_W - p_W
+    dist = np.linalg.norm(to_cam, axis=1)
+    cos_e = np.sum(dirs_W * to_cam, 1) / dist
+    emission = np.arccos(np.clip(cos_e, -1, 1))
+    depth = (p_W @ cam.T_C_W[:3, :3].T + cam.T_C_W[:3, 3])[:, 2]
+    hidden = np.full(n, "", dtype=object)
+    hidden[~in_img] = "outside_image"
+    hidden[depth <= 0] = "behind_camera"
+    hidden[(hidden == "") & (cos_e <= 0)] = "facing_away"
+    T_R_W = invert(T_W_R)
+    k_R = np.broadcast_to(transform_points(T_R_W, K_W), (n, 3))
+    body = _hits_cylinder(np.array(k_R), p_R, rad, half_len)
+    hidden[(hidden == "") & body] = "receiver"
+    if plant.cables:
+        dc, _ = _segment_distance(np.broadcast_to(K_W, (n, len(ex_W), 3)), np.broadcast_to(p_W[:, None], (n, len(ex_W), 3)),
+                                  np.broadcast_to(ex_W, (n, len(ex_W), 3)), np.broadcast_to(att_W, (n, len(ex_W), 3)))
+        r_c = plant.cable.diameter_m / 2 + 0.01
+        for i in np.flatnonzero(hidden == ""):
+            j = np.flatnonzero(dc[i] < r_c)
+            if len(j):
+                hidden[i] = f"cable:{plant.cables[j[0]].name}"
+    for t in plant.towers:
+        base = np.asarray(t.base_m, float)
+        top = base + [0, 0, t.height_m]
+        if np.linalg.norm((K_W - base)[:2]) < scene.tower_width_m:  # the camera's own tower
+            continue
+        dt, _ = _segment_distance(np.broadcast_to(K_W, (n, 3)), p_W, np.broadcast_to(base, (n, 3)),
+                                  np.broadcast_to(top, (n, 3)))
+        for i in np.flatnonzero((hidden == "") & (dt < scene.tower_width_m / 2)):
+            hidden[i] = f"tower:{t.name}"
+    return {"uv": np.where(ok[:, None], uv, np.nan), "projects": ok, "hidden_by": hidden.astype(str),
+            "distance_m": dist, "emission_angle_rad": emission}
+
+
+def led_flux_e(plant, sensor: SensorModel, scene: SceneModel, focal_length_m: float, distance_m, cos_emission):
+    """Electrons collected from each LED (n,) [e-]: beam pattern I0 cos^m, irradiance I / d^2 on the aperture.
+
+    focal_length_m [m]; distance_m (n,) [m]; cos_emission (n,) cosine of the emission angle [1].
+    """
+    m_exp = np.array([np.log(0.5) / np.log(np.cos(np.radians(l.half_angle_deg))) if l.half_angle_deg < 90 else 0.0
+                      for l in plant.receiver.leds])
+    intensity = scene.led_intensity_w_sr * np.clip(cos_emission, 0, 1) ** m_exp
+    return intensity * _electrons_per_intensity(sensor, focal_length_m, distance_m)
+
+
+def expected_peak_snr(sensor: SensorModel, flux_e, background_e: float = 50.0):
+    """Peak signal-to-noise (n,) [1] of spots of flux (n,) [e-] centred on a pixel, over a background [e-]."""
+    core = (1 - sensor.halo_fraction) * erf(0.5 / (np.sqrt(2) * sensor.psf_sigma_px)) ** 2
+    peak = np.asarray(flux_e) * core
+    g = sensor.electrons_per_dn
+    return peak / np.sqrt(peak + background_e + sensor.read_noise_e ** 2 + g * g / 12)
+
+
 def render_view(plant, camera, T_W_R, sun_vector=None, *, sensor: SensorModel | None = None,
                 scene: SceneModel | None = None, seed: int | None = 0, grid_px: int = 16,
                 noise: bool = True, clutter_shift_px: float = 0.02) -> RenderResult:
@@ -561,49 +636,11 @@ def render_view(plant, camera, T_W_R, sun_vector=None, *, sensor: SensorModel | 
     clutter_layer = img.copy()
 
     # LEDs.
-    leds = plant.receiver.leds
-    n = len(leds)
-    p_R = plant.led_positions_m
-    dirs_W = plant.led_directions @ T_W_R[:3, :3].T
-    p_W = transform_points(T_W_R, p_R)
-    uv, ok = cam.project(p_W)
-    in_img = ok & cam.in_image(np.where(ok[:, None], uv, 0.0), margin_px=0.0)
-    to_cam = K_W - p_W
-    dist = np.linalg.norm(to_cam, axis=1)
-    cos_e = np.sum(dirs_W * to_cam, 1) / dist
-    emission = np.arccos(np.clip(cos_e, -1, 1))
-    depth = (p_W @ cam.T_C_W[:3, :3].T + cam.T_C_W[:3, 3])[:, 2]
-    hidden = np.full(n, "", dtype=object)
-    hidden[~in_img] = "outside_image"
-    hidden[depth <= 0] = "behind_camera"
-    hidden[(hidden == "") & (cos_e <= 0)] = "facing_away"
-    T_R_W = invert(T_W_R)
-    k_R = np.broadcast_to(transform_points(T_R_W, K_W), (n, 3))
-    body = _hits_cylinder(np.array(k_R), p_R, rad, half_len)
-    hidden[(hidden == "") & body] = "receiver"
-    if plant.cables:
-        dc, _ = _segment_distance(np.broadcast_to(K_W, (n, len(ex_W), 3)), np.broadcast_to(p_W[:, None], (n, len(ex_W), 3)),
-                                  np.broadcast_to(ex_W, (n, len(ex_W), 3)), np.broadcast_to(att_W, (n, len(ex_W), 3)))
-        r_c = plant.cable.diameter_m / 2 + 0.01
-        for i in np.flatnonzero(hidden == ""):
-            j = np.flatnonzero(dc[i] < r_c)
-            if len(j):
-                hidden[i] = f"cable:{plant.cables[j[0]].name}"
-    for t in plant.towers:
-        base = np.asarray(t.base_m, float)
-        top = base + [0, 0, t.height_m]
-        if np.linalg.norm((K_W - base)[:2]) < scene.tower_width_m:  # the camera's own tower
-            continue
-        dt, _ = _segment_distance(np.broadcast_to(K_W, (n, 3)), p_W, np.broadcast_to(base, (n, 3)),
-                                  np.broadcast_to(top, (n, 3)))
-        for i in np.flatnonzero((hidden == "") & (dt < scene.tower_width_m / 2)):
-            hidden[i] = f"tower:{t.name}"
+    vis = led_visibility(plant, cam, T_W_R, scene=scene)
+    n = len(vis["hidden_by"])
+    uv, ok, hidden, dist, emission = vis["uv"], vis["projects"], vis["hidden_by"], vis["distance_m"], vis["emission_angle_rad"]
     visible = hidden == ""
-
-    m_exp = np.array([np.log(0.5) / np.log(np.cos(np.radians(l.half_angle_deg))) if l.half_angle_deg < 90 else 0.0
-                      for l in leds])
-    intensity = scene.led_intensity_w_sr * np.clip(cos_e, 0, 1) ** m_exp
-    flux = np.where(visible, intensity * _electrons_per_intensity(sensor, focal, dist), 0.0)
+    flux = np.where(visible, led_flux_e(plant, sensor, scene, focal, dist, np.cos(emission)), 0.0)
     peak = np.zeros(n)
     for i in np.flatnonzero(visible):
         peak[i] = add_spot(img, uv[i, 0], uv[i, 1], flux[i], sensor.psf_sigma_px,
@@ -681,8 +718,7 @@ def render_view(plant, camera, T_W_R, sun_vector=None, *, sensor: SensorModel | 
         dn[hy, hx] += np.float32(sensor.hot_pixel_dn * (sensor.max_dn / 255))
     out = np.clip(np.rint(dn), 0, sensor.max_dn).astype(np.uint8 if sensor.bit_depth == 8 else np.uint16)
 
-    truth = LedTruth(ids=plant.led_ids, uv=np.where(ok[:, None], uv, np.nan), visible=visible,
-                     hidden_by=hidden.astype(str), distance_m=dist, emission_angle_rad=emission, flux_e=flux,
+    truth = LedTruth(ids=plant.led_ids, uv=uv, visible=visible, hidden_by=hidden, distance_m=dist, emission_angle_rad=emission, flux_e=flux,
                      peak_e=peak, snr=snr, saturated=saturated, clutter=clutter.astype(str),
                      clutter_shift_px=shift, well_exposed=well)
     return RenderResult(image=out, camera=cam, T_W_R=T_W_R, sun_vector=s, sun_uv=sun_uv, sun_radius_px=sun_r,

@@ -1,0 +1,254 @@
+"""`cabletrack render`: virtual NIR camera images of the plant; `cabletrack render coverage`: for each
+camera and LED, the fraction of a day it is seen.
+
+The plain form renders (a typer callback with ``invoke_without_command=True``)::
+
+    cabletrack render --plant mosaic-30m --camera ne-low --time 2026-03-21T13:00:00Z -o view.png
+    cabletrack render --plant mosaic-30m --all --time 2026-03-21T13:00:00Z -o sheet.png
+    cabletrack render coverage --plant mosaic-30m --date 2026-03-21 -o coverage.png
+"""
+
+from __future__ import annotations
+
+import json as _json
+from pathlib import Path
+
+import numpy as np
+import typer
+from rich import box
+from rich.markup import escape
+from rich.table import Table
+
+from .common import console, fail, load_plant_or_exit, print_json
+
+app = typer.Typer(invoke_without_command=True, no_args_is_help=False,
+                  help="Render what a camera sees (LEDs, sun, glints, receiver, cables, towers) with the truth; "
+                       "'render coverage' for the day's LED visibility per camera.")
+
+
+def _parse_pose(text: str) -> np.ndarray:
+    from cabletrack.geometry import T_from_rvec_tvec
+
+    try:
+        vals = [float(v) for v in text.replace(" ", "").split(",")]
+    except ValueError:
+        fail(f"--pose must be 'x,y,z' or 'x,y,z,rx_deg,ry_deg,rz_deg' numbers, got {text!r}")
+    if len(vals) not in (3, 6) or not np.all(np.isfinite(vals)):
+        fail(f"--pose must have 3 or 6 finite numbers (position [m], rotation vector [deg]), got {text!r}")
+    rv = np.radians(vals[3:]) if len(vals) == 6 else np.zeros(3)
+    return T_from_rvec_tvec(rv, vals[:3])
+
+
+def _sensor(bits: int, exposure_s: float | None):
+    from cabletrack.sim.render import SensorModel
+
+    if bits not in (8, 12, 16):
+        fail(f"--bits must be 8, 12 or 16, got {bits}")
+    kw = {"bit_depth": bits}
+    if exposure_s is not None:
+        if not 0 < exposure_s < 1:
+            fail(f"--exposure-s must be in (0, 1) s, got {exposure_s}")
+        kw["exposure_s"] = exposure_s
+    return SensorModel(**kw)
+
+
+def _truth_rows(r) -> list[dict]:
+    L = r.leds
+    return [{"id": int(L.ids[i]), "uv": L.uv[i].tolist(), "visible": bool(L.visible[i]), "hidden_by": str(L.hidden_by[i]),
+             "distance_m": float(L.distance_m[i]), "emission_angle_deg": float(np.degrees(L.emission_angle_rad[i])),
+             "peak_dn": float(L.peak_e[i] / r.sensor.electrons_per_dn), "snr": float(L.snr[i]),
+             "saturated": bool(L.saturated[i]), "clutter": str(L.clutter[i]), "well_exposed": bool(L.well_exposed[i])}
+            for i in range(len(L.ids))]
+
+
+def _write_png(path: Path, img: np.ndarray) -> None:
+    import cv2
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.stem + ".tmp" + path.suffix)
+    if not cv2.imwrite(str(tmp), img):
+        fail(f"cannot write {path} (unsupported extension? use .png)")
+    tmp.replace(path)
+
+
+def _contact_sheet(results, cols: int = 4, scale: float = 0.25) -> np.ndarray:
+    import cv2
+
+    tiles = []
+    for r in results:
+        im = r.image
+        if im.dtype != np.uint8:
+            im = (im.astype(np.float32) * (255.0 / r.sensor.max_dn)).astype(np.uint8)
+        t = cv2.resize(im, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+        t = cv2.cvtColor(t, cv2.COLOR_GRAY2BGR)
+        t = np.clip(t.astype(np.float32) * 3, 0, 255).astype(np.uint8)  # the background is faint
+        for i in np.flatnonzero(r.leds.visible):
+            u, v = r.leds.uv[i] * scale
+            cv2.circle(t, (int(u), int(v)), 6, (0, 200, 0), 1, cv2.LINE_AA)
+        cv2.putText(t, r.camera.name, (8, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.7, (0, 200, 255), 2, cv2.LINE_AA)
+        tiles.append(t)
+    h, w = tiles[0].shape[:2]
+    rows = -(-len(tiles) // cols)
+    sheet = np.zeros((rows * h, cols * w, 3), np.uint8)
+    for k, t in enumerate(tiles):
+        sheet[(k // cols) * h:(k // cols) * h + t.shape[0], (k % cols) * w:(k % cols) * w + t.shape[1]] = t
+    return sheet
+
+
+@app.callback()
+def render(
+    ctx: typer.Context,
+    plant: str | None = typer.Option(None, "--plant", help="Preset or TOML file."),
+    camera: str | None = typer.Option(None, "--camera", help="Camera name (see `cabletrack plant show`)."),
+    all_cameras: bool = typer.Option(False, "--all", help="Every camera, as one contact sheet (-o) and one truth list."),
+    time: str | None = typer.Option(None, "--time", help="ISO-8601 time with an offset (sets the sun and the target pose)."),
+    pose: str | None = typer.Option(None, "--pose", help="Receiver pose 'x,y,z[,rx_deg,ry_deg,rz_deg]' in W (default: the target pose at --time)."),
+    output: Path | None = typer.Option(None, "-o", "--output", help="PNG to write (the raw frame; with --all a contact sheet)."),
+    bits: int = typer.Option(8, "--bits", help="Sensor bit depth: 8, 12 or 16."),
+    exposure_s: float | None = typer.Option(None, "--exposure-s", help="Exposure time [s] (default 20e-6)."),
+    seed: int = typer.Option(0, "--seed", help="Noise seed."),
+    json: bool = typer.Option(False, "--json", help="Print the truth (per LED: uv, visible, hidden_by, SNR...) as JSON."),
+) -> None:
+    """Render one camera's view (or all) of the plant at a time, with the LED truth."""
+    if ctx.invoked_subcommand is not None:
+        return
+    if plant is None:
+        console.print(ctx.get_help())
+        fail("give --plant (and --camera NAME or --all, --time, -o)")
+    p = load_plant_or_exit(plant)
+    if (camera is None) == (not all_cameras):
+        fail(f"give either --camera NAME or --all; the cameras of {p.name} are {[c.name for c in p.cameras]}")
+    if camera is not None and camera not in [c.name for c in p.cameras]:
+        fail(f"unknown camera {camera!r}; the cameras of {p.name} are {[c.name for c in p.cameras]}")
+    if time is None:
+        fail("give --time ISO-8601 with an offset, e.g. 2026-03-21T13:00:00Z")
+    import pandas as pd
+
+    from cabletrack.sim.render import receiver_pose, render_view, sun_vector_at
+
+    try:
+        ts = pd.Timestamp(time)
+    except ValueError:
+        fail(f"--time must be ISO-8601 such as 2026-03-21T13:00:00Z, got {time!r}")
+    if ts.tzinfo is None:
+        fail(f"--time {time!r} has no UTC offset; add one (e.g. Z or +01:00)")
+    s = sun_vector_at(p, ts)
+    if pose is not None:
+        T, note = _parse_pose(pose), "pose given"
+    else:
+        T, note = receiver_pose(p, s)
+        note = note or "target pose"
+    sensor = _sensor(bits, exposure_s)
+    names = [c.name for c in p.cameras] if all_cameras else [camera]
+    results = [render_view(p, n, T, s, sensor=sensor, seed=seed + k) for k, n in enumerate(names)]
+    if output is not None:
+        _write_png(output, _contact_sheet(results) if all_cameras else results[0].image)
+        truth_path = output.with_suffix(".truth.json")
+        truth_path.write_text(_json.dumps({
+            "plant": p.name, "time": ts.isoformat(), "pose": note, "T_W_R": T.tolist(), "sun_vector": s.tolist(),
+            "sensor": sensor.__dict__, "seed": seed,
+            "cameras": {r.camera.name: {"sun_uv": None if r.sun_uv is None else r.sun_uv.tolist(),
+                                        "glints_uv": r.glints_uv.tolist(), "leds": _truth_rows(r)} for r in results}},
+            indent=1))
+    if json:
+        print_json({"plant": p.name, "time": ts.isoformat(), "pose": note, "T_W_R": T, "output": str(output) if output else None,
+                    "cameras": {r.camera.name: {"sun_uv": r.sun_uv, "glints_uv": r.glints_uv, "leds": _truth_rows(r)}
+                                for r in results}})
+        return
+    console.print(f"{p.name} at {ts.isoformat()}: receiver centre {np.round(T[:3, 3], 3).tolist()} m ({note}); "
+                  f"sun vector {np.round(s, 3).tolist()}")
+    t = Table(box=box.SIMPLE_HEAD)
+    for col in ("camera", "visible", "well exposed", "hidden", "sun in view", "glints", "peak [DN] min..max"):
+        t.add_column(escape(col), justify="right")
+    for r in results:
+        L = r.leds
+        hid = {}
+        for h in L.hidden_by[~L.visible]:
+            hid[h.split(":")[0]] = hid.get(h.split(":")[0], 0) + 1
+        pk = L.peak_e[L.visible] / r.sensor.electrons_per_dn
+        t.add_row(r.camera.name, str(int(L.visible.sum())), str(int(L.well_exposed.sum())),
+                  ", ".join(f"{k} {v}" for k, v in sorted(hid.items())), "yes" if r.sun_uv is not None else "no",
+                  str(len(r.glints_uv)), f"{pk.min():.0f}..{pk.max():.0f}" if len(pk) else "-")
+    console.print(t)
+    if output is not None:
+        console.print(f"wrote {output} and {output.with_suffix('.truth.json')}")
+
+
+@app.command("coverage")
+def coverage(
+    plant: str = typer.Option(..., "--plant", help="Preset or TOML file."),
+    date: str = typer.Option(..., "--date", help="Local day YYYY-MM-DD at the site."),
+    step: str = typer.Option("15min", "--step", help="Time step over the day's trackable times."),
+    min_snr: float = typer.Option(20.0, "--min-snr", help="An LED counts as seen when visible with an expected peak SNR at least this."),
+    output: Path | None = typer.Option(None, "-o", "--output", help="PNG of the camera x LED coverage."),
+    json: bool = typer.Option(False, "--json", help="Machine-readable output."),
+) -> None:
+    """For each camera and LED, the fraction of the day's trackable times it is seen (geometry and brightness)."""
+    p = load_plant_or_exit(plant)
+    from cabletrack.camera import cameras_from_plant
+    from cabletrack.optics import day_trajectory
+    from cabletrack.sim.render import SceneModel, SensorModel, expected_peak_snr, led_flux_e, led_visibility
+
+    try:
+        times, a = day_trajectory(p, date, step)
+    except ValueError as err:
+        fail(str(err))
+    if len(times) == 0:
+        fail(f"the sun is not trackable at any time on {date} at {p.name}'s site")
+    sensor, scene = SensorModel(), SceneModel()
+    cams = cameras_from_plant(p)
+    seen = np.zeros((len(cams), len(p.receiver.leds)))
+    hidden_counts = [dict() for _ in cams]
+    for k, T in enumerate(a.T_W_R):
+        for c, (cam, pc) in enumerate(zip(cams, p.cameras)):
+            v = led_visibility(p, cam, T, scene=scene)
+            snr = expected_peak_snr(sensor, led_flux_e(p, sensor, scene, pc.focal_length_m, v["distance_m"],
+                                                       np.cos(v["emission_angle_rad"])))
+            ok = (v["hidden_by"] == "") & (snr >= min_snr)
+            seen[c] += ok
+            for h in v["hidden_by"]:
+                if h:
+                    key = h.split(":")[0]
+                    hidden_counts[c][key] = hidden_counts[c].get(key, 0) + 1
+    frac = seen / len(times)
+    if output is not None:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, ax = plt.subplots(figsize=(10, 4.2))
+        im = ax.imshow(100 * frac, vmin=0, vmax=100, cmap="viridis", aspect="auto")
+        ax.set_xticks(range(len(p.led_ids)), [str(i) for i in p.led_ids])
+        ax.set_yticks(range(len(cams)), [c.name for c in cams])
+        ax.set_xlabel("LED id")
+        ax.set_title(f"{p.name}, {date}: share of the {len(times)} trackable times ({step}) each LED is seen")
+        for c in range(len(cams)):
+            for i in range(len(p.led_ids)):
+                ax.text(i, c, f"{100 * frac[c, i]:.0f}", ha="center", va="center", fontsize=7,
+                        color="w" if frac[c, i] < 0.6 else "k")
+        fig.colorbar(im, ax=ax, label="% of the day")
+        fig.tight_layout()
+        output.parent.mkdir(parents=True, exist_ok=True)
+        tmp = output.with_name(output.stem + ".tmp.png")
+        fig.savefig(tmp, dpi=110)
+        plt.close(fig)
+        tmp.replace(output)
+    if json:
+        print_json({"plant": p.name, "date": date, "step": step, "n_times": len(times), "min_snr": min_snr,
+                    "led_ids": p.led_ids, "cameras": [c.name for c in cams], "fraction_seen": frac,
+                    "hidden_counts": dict(zip([c.name for c in cams], hidden_counts)),
+                    "plot": str(output) if output else None})
+        return
+    t = Table(title=f"{p.name} {date}: % of {len(times)} trackable times each LED is seen (SNR >= {min_snr:g})",
+              box=box.SIMPLE_HEAD)
+    t.add_column("camera")
+    for i in p.led_ids:
+        t.add_column(str(i), justify="right")
+    t.add_column("occluder", no_wrap=True)
+    for c, cam in enumerate(cams):
+        top = sorted(((k, v) for k, v in hidden_counts[c].items() if k != "facing_away"), key=lambda kv: -kv[1])[:1]
+        t.add_row(cam.name, *[f"{100 * f:.0f}" for f in frac[c]], ", ".join(f"{k}" for k, _ in top) or "-")
+    console.print(t)
+    if output is not None:
+        console.print(f"wrote {output}")
