@@ -1,0 +1,272 @@
+"""The tracking controller: target pose -> nominal inverse kinematics -> rate-limited cable commands,
+with the measured pose closing the loop on the five degrees of freedom that matter.
+
+One call per control period (:meth:`TrackingController.step`):
+
+1. Mode: ``stow`` when the sun is not trackable (night, low sun) or the wind is above the site's design
+   wind (it stays stowed until the wind has been below 80 % of it for ``wind_resume_s``); else ``track``.
+2. Measurement gating: a pose is used only when it is valid, its position sigma (square root of the
+   largest eigenvalue of the covariance's translation block) is at most
+   ``controller.max_measurement_sigma_m`` and it lies within ``controller.gate_position_m`` of the
+   prediction (the last command plus the loop's estimate of the plant's offset). Several rejected poses
+   in a row that agree with each other are taken as the truth (re-acquisition, an event). While
+   measurements are missing the correction is held and an event says so.
+3. Correction (closed loop only): position error e_p = target centre - measured centre (3) and axis
+   error e_a = the rotation vector turning the measured axis onto the target axis (2 DOF, normal to
+   the axis; spin about the axis is free). PI law with the integral clamped to
+   ``max_correction_m`` / ``max_correction_rad`` (anti-windup by clamping and by not integrating while
+   the winches are rate-limited), c = kp e + I, I += ki dt e [1].
+4. Commanded pose = target moved by c_p and turned by exp(c_a) about the receiver's centre; kept in the
+   safe set (safety.clamp_to_safe, an event when clamped); nominal IK -> unstretched cable lengths.
+5. Rate limits: the step from the last commanded lengths is scaled (one factor for all cables, so that
+   the path stays a path of poses) to respect the winch speed and acceleration, and the commanded pose is
+   moved only that fraction of the way.
+
+The open loop is the same controller with ``closed_loop=False``: steps 2-3 are skipped (c = 0).
+
+References
+----------
+[1] K. J. Astrom, R. M. Murray, "Feedback Systems", Princeton University Press, 2008, sec. 10.4
+    (integrator windup and its remedies).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from cabletrack.geometry import axis_angle_error
+
+from .plant_model import CableRobotModel, Loads, _rodrigues
+from .safety import check_pose, clamp_to_safe, interpolate_pose, stow_pose
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """A pose measurement. T_W_R (4, 4); covariance (6, 6) over (rotation vector, translation) or None;
+    valid; reason ('' when valid)."""
+
+    valid: bool
+    T_W_R: np.ndarray
+    covariance: np.ndarray | None = None
+    reason: str = ""
+
+    @property
+    def sigma_position_m(self) -> float:
+        """Square root of the largest eigenvalue of the translation covariance [m] (inf when unknown)."""
+        if self.covariance is None or not np.all(np.isfinite(self.covariance)):
+            return float("inf")
+        return float(np.sqrt(max(np.linalg.eigvalsh(self.covariance[3:, 3:]).max(), 0.0)))
+
+
+@dataclass
+class Event:
+    """Something the operator should know: t_s [s from the run's start], kind, message."""
+
+    t_s: float
+    kind: str
+    message: str
+
+
+@dataclass(frozen=True)
+class Command:
+    """What the controller sends at one step.
+
+    mode: 'track' or 'stow'; T_cmd (4, 4) the commanded pose (the nominal model's pose for the lengths);
+    lengths_m (n,) unstretched cable lengths [m]; drum_angles_rad (n,) [rad]; tensions_n (n,) nominal [N];
+    correction (6,) (position [m], axis rotation vector [rad]); rate_limited: the step was cut short;
+    measurement_used: the measurement of this step closed the loop; events: new events.
+    """
+
+    mode: str
+    T_cmd: np.ndarray
+    lengths_m: np.ndarray
+    drum_angles_rad: np.ndarray
+    tensions_n: np.ndarray
+    correction: np.ndarray
+    rate_limited: bool
+    measurement_used: bool
+    events: list = field(default_factory=list)
+
+
+def axis_error_vector(a_from, a_to) -> np.ndarray:
+    """Rotation vector (3,) [rad] of the smallest rotation turning unit vector a_from onto a_to."""
+    c = np.cross(a_from, a_to)
+    s = np.linalg.norm(c)
+    if s < 1e-15:
+        return np.zeros(3)
+    return c / s * float(axis_angle_error(a_from, a_to))
+
+
+class TrackingController:
+    """The tracker (see the module docstring). plant: the nominal Plant; closed_loop: use measurements;
+    model: the nominal CableRobotModel (default: built from the plant); check_lengths: include the
+    drums' length range in the safe set; wind_resume_s: calm time before leaving a wind stow [s]."""
+
+    def __init__(self, plant, *, closed_loop: bool = True, model: CableRobotModel | None = None,
+                 check_lengths: bool = True, wind_resume_s: float = 600.0, reacquire_after: int = 6):
+        self.plant = plant
+        self.cfg = plant.controller
+        self.closed_loop = closed_loop
+        self.model = CableRobotModel(plant) if model is None else model
+        self.loads = Loads.from_plant(plant)
+        self.check_lengths = check_lengths
+        self.wind_resume_s = wind_resume_s
+        self.reacquire_after = reacquire_after
+        self.v_max = plant.winch.max_speed_m_s
+        self.a_max = plant.winch.max_accel_m_s2
+        self.r_drum = plant.winch.drum_radius_m
+        T0 = stow_pose(plant)
+        ik = self.model.ik(T0, self.loads)
+        self.T_cmd = T0
+        self.T_safe = T0
+        self.lengths = ik.lengths_m
+        self.velocity = np.zeros(len(self.lengths))
+        self.I_p = np.zeros(3)
+        self.I_a = np.zeros(3)
+        self.c = np.zeros(6)
+        self.t_last = None
+        self.wind_stowed = False
+        self.calm_since = None
+        self.missing_since = None
+        self.rejected: list[np.ndarray] = []
+        self.rate_limited = False
+        self.clamped = False
+
+    # ------------------------------------------------------------------------------------------
+    def predicted_center(self) -> np.ndarray:
+        """Where the loop expects the receiver: the last command minus the estimated plant offset."""
+        return self.T_cmd[:3, 3] - self.I_p
+
+    def _gate(self, t_s, meas: Measurement | None, events) -> Measurement | None:
+        why = None
+        if meas is None:
+            why = "no measurement"
+        elif not meas.valid:
+            why = f"invalid pose ({meas.reason})" if meas.reason else "invalid pose"
+        elif meas.sigma_position_m > self.cfg.max_measurement_sigma_m:
+            why = (f"position sigma {meas.sigma_position_m * 1e3:.1f} mm above "
+                   f"{self.cfg.max_measurement_sigma_m * 1e3:.1f} mm")
+        else:
+            dist = float(np.linalg.norm(meas.T_W_R[:3, 3] - self.predicted_center()))
+            if dist > self.cfg.gate_position_m:
+                p = meas.T_W_R[:3, 3]
+                self.rejected.append(p)
+                recent = np.array(self.rejected[-self.reacquire_after:])
+                if (len(recent) >= self.reacquire_after
+                        and np.max(np.linalg.norm(recent - recent.mean(axis=0), axis=1)) < 0.25 * self.cfg.gate_position_m):
+                    events.append(Event(t_s, "reacquired", f"{len(recent)} consistent poses {dist * 1e3:.0f} mm "
+                                                           "from the prediction: taken as the truth"))
+                    self.I_p[:] = 0.0  # restart the offset estimate from the new evidence
+                    self.rejected.clear()
+                else:
+                    why = f"{dist * 1e3:.0f} mm from the prediction (gate {self.cfg.gate_position_m * 1e3:.0f} mm)"
+        if why is None:
+            if self.missing_since is not None:
+                events.append(Event(t_s, "measurement-back",
+                                    f"measurements used again after {t_s - self.missing_since:.0f} s"))
+                self.missing_since = None
+            self.rejected.clear()
+            return meas
+        if self.missing_since is None:
+            self.missing_since = t_s
+            events.append(Event(t_s, "measurement-missing", f"{why}: holding the last correction"))
+        return None
+
+    def _correct(self, dt, target, meas: Measurement | None) -> bool:
+        if not self.closed_loop or meas is None:
+            return False
+        e_p = target[:3, 3] - meas.T_W_R[:3, 3]
+        a_t = target[:3, 2]
+        e_a = axis_error_vector(meas.T_W_R[:3, 2], a_t)
+        cfg = self.cfg
+        if not self.rate_limited:  # conditional integration (anti-windup, [1] sec. 10.4)
+            self.I_p = _clip_norm(self.I_p + cfg.ki_per_s * dt * e_p, cfg.max_correction_m)
+            self.I_a = _clip_norm(self.I_a + cfg.ki_per_s * dt * e_a, cfg.max_correction_rad)
+        self.I_a -= np.dot(self.I_a, a_t) * a_t  # spin about the axis is free: no correction there
+        c_p = _clip_norm(cfg.kp * e_p + self.I_p, cfg.max_correction_m)
+        c_a = _clip_norm(cfg.kp * e_a + self.I_a, cfg.max_correction_rad)
+        self.c = np.concatenate([c_p, c_a])
+        return True
+
+    def _wind_mode(self, t_s, wind_m_s, events) -> None:
+        design = self.plant.site.design_wind_m_s
+        if wind_m_s is None or not np.isfinite(wind_m_s):
+            return
+        if wind_m_s > design and not self.wind_stowed:
+            self.wind_stowed = True
+            self.calm_since = None
+            events.append(Event(t_s, "stow-wind", f"wind {wind_m_s:.1f} m/s above the design {design:.0f} m/s: stowing"))
+        elif self.wind_stowed:
+            if wind_m_s < 0.8 * design:
+                self.calm_since = t_s if self.calm_since is None else self.calm_since
+                if t_s - self.calm_since >= self.wind_resume_s:
+                    self.wind_stowed = False
+                    events.append(Event(t_s, "resume-wind", f"wind below {0.8 * design:.0f} m/s for "
+                                                            f"{self.wind_resume_s:.0f} s: tracking again"))
+            else:
+                self.calm_since = None
+
+    # ------------------------------------------------------------------------------------------
+    def step(self, t_s: float, target_T_W_R, trackable: bool, measurement: Measurement | None = None,
+             wind_m_s: float | None = None) -> Command:
+        """One control period at time t_s [s] (monotonic): see the module docstring.
+
+        target_T_W_R (4, 4): the aim pose; trackable: whether the sun may be tracked now; measurement:
+        the pose measured since the last step (None: none); wind_m_s: anemometer reading [m/s].
+        """
+        events: list[Event] = []
+        dt = self.cfg.step_s if self.t_last is None else max(t_s - self.t_last, 1e-9)
+        self.t_last = t_s
+        self._wind_mode(t_s, wind_m_s, events)
+        track = bool(trackable) and not self.wind_stowed
+        used = False
+        if track:
+            target = np.asarray(target_T_W_R, dtype=float)
+            if self.closed_loop:
+                used = self._correct(dt, target, self._gate(t_s, measurement, events))
+            desired = target.copy()
+            desired[:3, 3] = target[:3, 3] + self.c[:3]
+            desired[:3, :3] = _rodrigues(self.c[3:]) @ target[:3, :3]
+            mode = "track"
+        else:
+            desired = stow_pose(self.plant)
+            mode = "stow"
+            if self.missing_since is not None:
+                self.missing_since = None
+        desired, s, chk = clamp_to_safe(self.model, self.T_safe, desired, self.loads, check_lengths=self.check_lengths)
+        if s < 1.0 and not self.clamped:
+            events.append(Event(t_s, "clamped", f"{mode} pose unsafe ({chk.reason}): clamped to the nearest "
+                                                 f"safe pose, {s:.0%} of the way from the last safe command"))
+        self.clamped = s < 1.0
+        T_new, lengths, tensions, limited = self._rate_limit(dt, desired)
+        self.rate_limited = limited
+        self.T_cmd, self.lengths = T_new, lengths
+        if check_pose(self.model, T_new, self.loads, check_lengths=self.check_lengths).safe:
+            self.T_safe = T_new
+        return Command(mode, T_new, lengths, lengths / self.r_drum, tensions, self.c.copy(), limited, used, events)
+
+    def _rate_limit(self, dt, desired):
+        ik = self.model.ik(desired, self.loads)
+        v_d = (ik.lengths_m - self.lengths) / dt
+        lo, hi = 0.0, 1.0
+        for vd, v in zip(v_d, self.velocity):
+            if abs(vd) < 1e-12:
+                continue
+            hi = min(hi, self.v_max / abs(vd))
+            a, b = sorted(((v - self.a_max * dt) / vd, (v + self.a_max * dt) / vd))
+            lo, hi = max(lo, a), min(hi, b)
+        s = float(np.clip(hi if hi >= lo else lo, 0.0, 1.0))
+        if s >= 1.0 - 1e-9:
+            self.velocity = v_d
+            return desired, ik.lengths_m, ik.tensions_n, False
+        T = interpolate_pose(self.T_cmd, desired, s)
+        ik = self.model.ik(T, self.loads)
+        self.velocity = (ik.lengths_m - self.lengths) / dt
+        return T, ik.lengths_m, ik.tensions_n, True
+
+
+def _clip_norm(v, limit):
+    n = float(np.linalg.norm(v))
+    return v if n <= limit else v * (limit / n)

@@ -1,0 +1,286 @@
+"""The cable robot as the controller and the twin see it: loads, inverse and forward kinematics.
+
+One small interface, :class:`CableRobotModel`, with ``ik`` (pose -> unstretched lengths, tensions) and
+``fk`` (unstretched lengths + loads -> equilibrium pose, tensions). The controller uses it on the
+NOMINAL plant (its model of the world); the twin uses it on the TRUE plant (the world). The built-in
+implementation is the straight elastic cable (each cable a linear spring of stiffness EA / L0 between its
+exit point and its attachment, no sag): it is what a controller needs (sag changes lengths by a few mm
+at this scale, see the cdpr package's closing note) and fast enough for every step of a day.
+``cabletrack.cdpr`` (the elastic catenary, by its own engineer) is used instead when it provides the
+calls named in :func:`cdpr_backend`.
+
+Frames and notation: docs/conventions.md. Wrenches are (force (3) [N], moment about the receiver's centre
+(3) [N m]) in W.
+
+References
+----------
+[1] S. Kawamura, H. Kino, C. Won, "High-speed manipulation by using parallel wire-driven robots",
+    Robotica 18(1), 2000 (wrench matrix of a cable robot, straight cables).
+[2] A. Pott, "Cable-Driven Parallel Robots: Theory and Application", Springer STAR 120, 2018,
+    ch. 3-5 (standard kinematics, force distribution, elasto-geometric forward kinematics).
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from cabletrack.geometry import T_from_Rt
+
+log = logging.getLogger(__name__)
+
+GRAVITY_M_S2 = 9.80665
+
+
+@dataclass(frozen=True)
+class Loads:
+    """External loads on the receiver other than the cables.
+
+    mass_kg: receiver mass [kg]; center_of_mass_R: (3,) in R [m]; hose_points_R: (h, 3) in R [m];
+    hose_forces_W: (h, 3) in W [N]; force_W: (3,) extra force at the receiver's centre (wind) [N].
+    """
+
+    mass_kg: float
+    center_of_mass_R: np.ndarray
+    hose_points_R: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    hose_forces_W: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    force_W: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+    @classmethod
+    def from_plant(cls, plant, force_W=None) -> "Loads":
+        r = plant.receiver
+        pts = np.array([h.attachment_m for h in r.hoses], dtype=float).reshape(-1, 3)
+        fs = np.array([h.force_n for h in r.hoses], dtype=float).reshape(-1, 3)
+        return cls(float(r.mass_kg), np.asarray(r.center_of_mass_m, dtype=float), pts, fs,
+                   np.zeros(3) if force_W is None else np.asarray(force_W, dtype=float))
+
+    def with_force(self, force_W) -> "Loads":
+        return Loads(self.mass_kg, self.center_of_mass_R, self.hose_points_R, self.hose_forces_W,
+                     np.asarray(force_W, dtype=float))
+
+    def wrench(self, T_W_R) -> np.ndarray:
+        """(6,) external wrench (force [N], moment about the receiver centre [N m]) in W at pose T_W_R."""
+        R = T_W_R[:3, :3]
+        g = np.array([0.0, 0.0, -self.mass_kg * GRAVITY_M_S2])
+        f = g + self.hose_forces_W.sum(axis=0) + self.force_W
+        m = np.cross(R @ self.center_of_mass_R, g)
+        if len(self.hose_points_R):
+            m = m + np.cross(self.hose_points_R @ R.T, self.hose_forces_W).sum(axis=0)
+        return np.concatenate([f, m])
+
+
+@dataclass(frozen=True)
+class IKResult:
+    """lengths_m: (n,) unstretched cable lengths [m]; tensions_n: (n,) [N]; chord_m: (n,) [m];
+    feasible: tensions within bounds and lengths within range; reason: '' when feasible."""
+
+    lengths_m: np.ndarray
+    tensions_n: np.ndarray
+    chord_m: np.ndarray
+    feasible: bool
+    reason: str
+
+
+@dataclass(frozen=True)
+class FKResult:
+    """T_W_R: (4, 4) equilibrium pose; tensions_n: (n,) [N]; converged; iterations; residual_n: the
+    norm of the force/moment imbalance [N, N m]; reason: '' when converged."""
+
+    T_W_R: np.ndarray
+    tensions_n: np.ndarray
+    converged: bool
+    iterations: int
+    residual_n: float
+    reason: str
+
+
+def _skew(v):
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+class CableRobotModel:
+    """Straight elastic cables between fixed exit points and receiver attachments ([2] ch. 3, 5).
+
+    plant: a cabletrack Plant with cables; ``exit_points_m`` and per-cable ``ea_n`` may be overridden
+    (the twin's true plant): exit_points_m (n, 3) [m], ea_n (n,) [N], tension_ref_n: tension the
+    distribution aims for [N] (default: geometric mean of the bounds, a compromise between stiffness
+    and margin).
+    """
+
+    def __init__(self, plant, *, exit_points_m=None, ea_n=None, tension_ref_n=None):
+        if not plant.has_cable_robot:
+            raise ValueError(f"plant {plant.name!r} has no cables; a cable robot model needs them")
+        self.plant = plant
+        self.exits = np.asarray(plant.exit_points_m if exit_points_m is None else exit_points_m, dtype=float)
+        self.attach = plant.attachment_points_m
+        n = len(self.attach)
+        if self.exits.shape != (n, 3):
+            raise ValueError(f"exit_points_m must have shape ({n}, 3), got {self.exits.shape}")
+        self.ea = np.full(n, plant.cable.ea_n) if ea_n is None else np.asarray(ea_n, dtype=float)
+        self.t_min = plant.cable.tension_min_n
+        self.t_max = plant.cable.tension_max_n
+        self.t_ref = float(np.sqrt(self.t_min * self.t_max)) if tension_ref_n is None else float(tension_ref_n)
+        self.length_range = (plant.cable.length_min_m, plant.cable.length_max_m)
+        self.n = n
+
+    # geometry ---------------------------------------------------------------------------------
+    def geometry(self, T_W_R):
+        """Chord vectors: (rb (n,3) attachment offsets in W [m], u (n,3) unit toward the exits, d (n,) [m])."""
+        R, p = T_W_R[:3, :3], T_W_R[:3, 3]
+        rb = self.attach @ R.T
+        l = self.exits - (p + rb)
+        d = np.linalg.norm(l, axis=1)
+        return rb, l / d[:, None], d
+
+    def wrench_matrix(self, T_W_R) -> np.ndarray:
+        """(6, n) structure matrix: column i is the wrench of unit tension in cable i ([1] Eq. 2)."""
+        rb, u, _ = self.geometry(T_W_R)
+        return np.vstack([u.T, np.cross(rb, u).T])
+
+    # inverse kinematics -----------------------------------------------------------------------
+    def tensions(self, T_W_R, loads: Loads):
+        """Tensions (n,) [N] balancing the loads, closest to the reference tension; and a reason ('' if ok).
+
+        Minimum-norm deviation from t_ref (the closed-form fast path, [2] sec. 4.3); when that leaves the
+        bounds, a bounded least-squares with the balance as a heavily weighted constraint.
+        """
+        A = self.wrench_matrix(T_W_R)
+        w = loads.wrench(T_W_R)
+        t0 = np.full(self.n, self.t_ref)
+        t = t0 + np.linalg.lstsq(A, -w - A @ t0, rcond=None)[0]
+        if np.all(t >= self.t_min - 1e-6) and np.all(t <= self.t_max + 1e-6):
+            return t, ""
+        from scipy.optimize import lsq_linear
+
+        k = 1e3
+        sol = lsq_linear(np.vstack([k * A, np.eye(self.n) / self.t_ref]),
+                         np.concatenate([-k * w, t0 / self.t_ref]), bounds=(self.t_min, self.t_max))
+        t = sol.x
+        res = np.linalg.norm(A @ t + w)
+        if res > 1.0:
+            lo = [i for i in range(self.n) if t[i] <= self.t_min * 1.001]
+            hi = [i for i in range(self.n) if t[i] >= self.t_max * 0.999]
+            names = [c.name for c in self.plant.cables]
+            return t, (f"no tensions within [{self.t_min:.0f}, {self.t_max:.0f}] N balance the loads "
+                       f"(residual {res:.0f}); at lower bound {[names[i] for i in lo]}, upper {[names[i] for i in hi]}")
+        return t, ""
+
+    def ik(self, T_W_R, loads: Loads) -> IKResult:
+        """Unstretched lengths [m] and tensions [N] that hold the receiver at T_W_R under the loads."""
+        _, _, d = self.geometry(T_W_R)
+        t, reason = self.tensions(T_W_R, loads)
+        L0 = d / (1.0 + t / self.ea)  # Hooke: d = L0 (1 + t / EA)
+        lo, hi = self.length_range
+        if not reason and (np.any(L0 < lo) or np.any(L0 > hi)):
+            reason = f"cable lengths {L0.min():.2f}..{L0.max():.2f} m outside [{lo}, {hi}] m"
+        return IKResult(L0, t, d, reason == "", reason)
+
+    # forward kinematics -----------------------------------------------------------------------
+    def _residual(self, T, L0, loads):
+        rb, u, d = self.geometry(T)
+        t = self.ea * (d - L0) / L0
+        t = np.where(t > 0, t, 0.0)  # a slack cable pushes nothing
+        A = np.vstack([u.T, np.cross(rb, u).T])
+        return A @ t + loads.wrench(T), t
+
+    def stiffness(self, T_W_R, L0, loads: Loads) -> np.ndarray:
+        """(6, 6) stiffness K = -d(imbalance)/dx at a pose, analytic, over a left perturbation
+        x = (rotation vector, translation) of the pose; rows (force [N], moment [N m]).
+
+        Per taut cable K_i = (EA/L0) u u^T + (t/d)(I - u u^T) (elastic plus geometric stiffness,
+        [2] sec. 5.5); the moment rows add the load-dependent terms of the cable forces, the weight and
+        the hoses turning with the receiver.
+        """
+        R = T_W_R[:3, :3]
+        rb, u, d = self.geometry(T_W_R)
+        t = self.ea * (d - L0) / L0
+        taut = t > 0
+        t = np.where(taut, t, 0.0)
+        uu = u[:, :, None] * u[:, None, :]
+        Ki = (np.where(taut, self.ea / L0, 0.0)[:, None, None] * uu
+              + (t / d)[:, None, None] * (np.eye(3) - uu))
+        S = np.stack([_skew(v) for v in rb])
+        F = np.stack([_skew(v) for v in t[:, None] * u])
+        J = np.zeros((6, 6))
+        J[:3, 3:] = -Ki.sum(axis=0)
+        J[:3, :3] = (Ki @ S).sum(axis=0)
+        J[3:, 3:] = -(S @ Ki).sum(axis=0)
+        J[3:, :3] = (F @ S + S @ Ki @ S).sum(axis=0)
+        g = np.array([0.0, 0.0, -loads.mass_kg * GRAVITY_M_S2])
+        J[3:, :3] += _skew(g) @ _skew(R @ loads.center_of_mass_R)
+        for h, fh in zip(loads.hose_points_R, loads.hose_forces_W):
+            J[3:, :3] += _skew(fh) @ _skew(R @ h)
+        return -J
+
+    def fk(self, lengths_m, loads: Loads, T_prior, *, tol_n: float = 1e-6, max_iterations: int = 30) -> FKResult:
+        """Equilibrium pose for unstretched lengths (n,) [m] from a nearby prior pose (Newton's method
+        with the analytic stiffness, [2] sec. 5.4). Converged when the imbalance is below ``tol_n``
+        times the receiver's weight [N]; not converged (with the reason) otherwise.
+        """
+        L0 = np.asarray(lengths_m, dtype=float)
+        T = np.array(T_prior, dtype=float)
+        scale = max(loads.mass_kg * GRAVITY_M_S2, 1.0)
+        r, t = self._residual(T, L0, loads)
+        norm = float(np.linalg.norm(r))
+        for it in range(max_iterations + 1):
+            if norm < tol_n * scale:
+                return FKResult(T, t, True, it, norm, "")
+            if it == max_iterations:
+                break
+            try:
+                dx = np.linalg.solve(self.stiffness(T, L0, loads), r)
+            except np.linalg.LinAlgError:
+                return FKResult(T, t, False, it, norm, "singular stiffness")
+            step = np.linalg.norm(dx[3:]) + np.linalg.norm(dx[:3])
+            if step > 0.5:  # damp large steps far from equilibrium
+                dx *= 0.5 / step
+            T = _perturb(T, dx)
+            r, t = self._residual(T, L0, loads)
+            norm = float(np.linalg.norm(r))
+        return FKResult(T, t, False, max_iterations, norm, "not converged")
+
+
+def _rodrigues(r):
+    """Rotation matrix (3, 3) of one rotation vector (3,) [rad] (Rodrigues' formula, no scipy overhead)."""
+    th = float(np.sqrt(r @ r))
+    K = _skew(r)
+    if th < 1e-8:
+        return np.eye(3) + K + 0.5 * K @ K
+    return np.eye(3) + (np.sin(th) / th) * K + ((1.0 - np.cos(th)) / th**2) * (K @ K)
+
+
+def _perturb(T, dx):
+    """exp(dx) applied on the left in W: R' = exp([dr]x) R, t' = t + dt (docs/conventions.md)."""
+    out = np.array(T, dtype=float)
+    out[:3, :3] = _rodrigues(np.asarray(dx[:3], dtype=float)) @ T[:3, :3]
+    out[:3, 3] = T[:3, 3] + dx[3:]
+    return out
+
+
+def cdpr_backend():
+    """The cdpr package's module when it offers what this interface needs, else None (logged)."""
+    try:
+        import cabletrack.cdpr as cdpr
+    except ImportError:  # pragma: no cover
+        return None
+    needed = ("inverse_kinematics", "forward_kinematics")
+    if all(hasattr(cdpr, n) for n in needed):
+        return cdpr
+    log.info("cabletrack.cdpr lacks %s; using the straight elastic cable model", needed)
+    return None
+
+
+def pose_from_center_axis(center_m, axis, spin_from=None) -> np.ndarray:
+    """(4, 4) pose with its origin at center (3,) [m] and +z_R along axis (3,) (smallest rotation from
+    +z_W, or from ``spin_from``'s z axis when given, so that the spin follows that pose)."""
+    from cabletrack.geometry import rotation_between
+
+    a = np.asarray(axis, dtype=float)
+    a = a / np.linalg.norm(a)
+    if spin_from is None:
+        R = rotation_between(np.array([0.0, 0.0, 1.0]), a)
+    else:
+        R = rotation_between(spin_from[:3, 2], a) @ spin_from[:3, :3]
+    return T_from_Rt(R, np.asarray(center_m, dtype=float))

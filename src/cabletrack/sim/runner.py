@@ -1,0 +1,315 @@
+"""A day of the digital twin: the sun, the aim, the controller, the true plant, the cameras, in a loop.
+
+One step (period ``step_s``) at time t_k:
+
+1. the controller gets the target pose (sun + aim), whether it is trackable, the pose measured after
+   the previous step and the anemometer's reading, and commands cable lengths (drum angles);
+2. the true plant settles: forward kinematics of the TRUE plant for those drum angles, at the cables'
+   temperature, under the true loads and the wind's drag (quasi-static: the loop is much slower than
+   the cables' dynamics);
+3. the sensor measures the true pose (fast mode: projected LEDs through the true cameras, estimated with
+   the calibrated ones).
+
+Errors are counted while the receiver tracks (mode 'track', not slewing under the winches' rate limit):
+position error = |true centre - target centre|, axis error = angle between the true and target axes
+(spin is free), measurement error = |measured centre - true centre| over the valid measurements that
+were not injected as bad. The safe set is checked on the TRUE receiver every step (centre in the
+workspace, true tensions within their bounds).
+
+The same seed gives the same true plant, wind, faults and noise for a closed and an open loop run.
+"""
+
+from __future__ import annotations
+
+import logging
+import time as _time
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+import pandas as pd
+
+from cabletrack.control.controller import Event, TrackingController
+from cabletrack.control.safety import stow_pose
+
+from .faults import Fault, default_faults, state_at
+from .sensor import PoseSensor
+from .twin import TruePlant, TwinErrors, WindSpec, cable_temperature_c, wind_series
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class DayResult:
+    """The record of one simulated day.
+
+    times: DatetimeIndex (n,) UTC; arrays: name -> (n, ...) array (see ``runner.ARRAYS``); events: list
+    of Event; settings: what made the run (inputs, versions); twin: the true plant's drawn errors;
+    wall_time_s: [s].
+    """
+
+    times: pd.DatetimeIndex
+    arrays: dict
+    events: list
+    settings: dict
+    twin: dict
+    wall_time_s: float
+    closed_loop: bool
+    finished: bool = True
+
+    def tracking_mask(self) -> np.ndarray:
+        a = self.arrays
+        return (a["mode"] == "track") & ~a["rate_limited"]
+
+    def summary(self) -> dict:
+        """The figures of summary.json (see the module docstring for their definitions)."""
+        return summarize(self)
+
+
+ARRAYS = {
+    "t_s": "seconds from the first step [s]",
+    "mode": "'track' or 'stow'",
+    "trackable": "the sun may be tracked (optics.aim)",
+    "target_center_m": "(n, 3) target centre [m]", "target_axis": "(n, 3) target axis",
+    "true_center_m": "(n, 3) true centre [m]", "true_axis": "(n, 3) true axis",
+    "cmd_center_m": "(n, 3) commanded centre (nominal model) [m]",
+    "meas_center_m": "(n, 3) measured centre [m] (NaN where invalid)",
+    "meas_valid": "measurement valid", "meas_bad": "measurement injected bad (fault)",
+    "meas_sigma_m": "largest position sigma of the measurement [m]",
+    "meas_used": "a measurement closed the loop at this step",
+    "lengths_m": "(n, c) commanded unstretched lengths [m]", "tensions_n": "(n, c) true tensions [N]",
+    "correction": "(n, 6) the loop's correction (position [m], axis [rad])",
+    "wind_m_s": "(n, 3) wind velocity [m/s]", "wind_force_n": "(n, 3) drag on the receiver [N]",
+    "cable_temperature_c": "cable temperature [degC]", "rate_limited": "the winches' limits cut the step",
+    "fk_converged": "the true plant's equilibrium converged", "safe": "true receiver in the safe set",
+    "position_error_m": "|true - target centre| [m]", "axis_error_rad": "true vs target axis [rad]",
+    "measurement_error_m": "|measured - true centre| [m]",
+}
+
+
+def _versions() -> dict:
+    import platform
+
+    import numpy
+    import scipy
+
+    out = {"python": platform.python_version(), "numpy": numpy.__version__, "scipy": scipy.__version__}
+    try:
+        from importlib.metadata import version
+
+        out["cabletrack"] = version("cabletrack")
+    except Exception:  # pragma: no cover
+        out["cabletrack"] = "unknown"
+    return out
+
+
+def day_window(plant, date, step_s: float, margin_s: float = 900.0):
+    """Times (UTC DatetimeIndex) of the day's run: from ``margin_s`` before the first trackable instant
+    to ``margin_s`` after the last one, at ``step_s`` [s]; plus the AimResult at those times."""
+    from cabletrack.optics import trajectory
+    from cabletrack.sun import day_times
+
+    coarse = day_times(date, plant.site.timezone, "60s")
+    _, a = trajectory(plant, coarse, trackable_only=False)
+    if not a.trackable.any():
+        raise ValueError(f"the sun is never trackable at {plant.name!r} on {date}")
+    first = coarse[np.argmax(a.trackable)] - pd.Timedelta(seconds=margin_s + 60)
+    last = coarse[len(a.trackable) - 1 - np.argmax(a.trackable[::-1])] + pd.Timedelta(seconds=margin_s + 60)
+    times = pd.date_range(first, last, freq=pd.Timedelta(seconds=step_s))
+    return times
+
+
+def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast", seed: int = 0,
+            closed_loop: bool = True, errors: TwinErrors = TwinErrors(), wind: WindSpec = WindSpec(),
+            faults: list[Fault] | str | None = None, start=None, duration_s: float | None = None,
+            noise_px: float = 0.2, spurious: float = 0.5, progress=None) -> DayResult:
+    """Simulate a day (or a window of it) of the tracker on the twin.
+
+    plant: nominal Plant with cables and cameras; date: 'YYYY-MM-DD' (local calendar day at the site);
+    step_s: control period [s] (default plant.controller.step_s); mode: 'fast' | 'images'; seed: one
+    seed for the true plant, wind, noise and faults; closed_loop: False for the open loop; errors, wind:
+    the twin's error sizes and wind; faults: a list of Fault, 'default' (one of each kind, see
+    faults.default_faults) or None; start: a timezone-aware time to start at instead of the day's window
+    (with duration_s [s]) for short runs; progress: callable(done, total) called every step.
+
+    Returns a DayResult; a KeyboardInterrupt or an error mid-way returns what was simulated so far with
+    ``finished=False`` and the reason in the events.
+    """
+    if not plant.has_cable_robot:
+        raise ValueError(f"plant {plant.name!r} has no cable robot to simulate")
+    step_s = float(plant.controller.step_s if step_s is None else step_s)
+    if not step_s > 0:
+        raise ValueError(f"step_s must be > 0, got {step_s}")
+    from cabletrack.optics import trajectory
+
+    if start is not None:
+        if duration_s is None or duration_s <= 0:
+            raise ValueError("a run with start needs duration_s > 0")
+        t0 = pd.Timestamp(start)
+        if t0.tzinfo is None:
+            raise ValueError(f"start must be timezone-aware, got {start!r}")
+        times = pd.date_range(t0.tz_convert("UTC"), periods=int(duration_s // step_s) + 1,
+                              freq=pd.Timedelta(seconds=step_s))
+    elif date is not None:
+        times = day_window(plant, date, step_s)
+    else:
+        raise ValueError("give a date or a start time with duration_s")
+    times, aimres = trajectory(plant, times, trackable_only=False)
+    n = len(times)
+    t_s = (times - times[0]).total_seconds().to_numpy()
+
+    ss = np.random.SeedSequence(seed)
+    rng_twin, rng_wind, rng_sensor, rng_misc = (np.random.default_rng(s) for s in ss.spawn(4))
+    true = TruePlant(plant, errors, rng_twin)
+    wind_W = wind_series(wind, t_s, rng_wind)
+    temp = cable_temperature_c(plant, times, errors)
+    if isinstance(faults, str):
+        if faults != "default":
+            raise ValueError(f"faults must be a list, 'default' or None, got {faults!r}")
+        tr = np.flatnonzero(aimres.trackable)
+        faults = default_faults(plant, t_s[tr[0]], t_s[tr[-1]]) if len(tr) else []
+    faults = list(faults or [])
+    sensor = PoseSensor(plant, true.camera_T_C_W, rng_sensor, mode=mode, noise_px=noise_px, spurious=spurious)
+    ctrl = TrackingController(plant, closed_loop=closed_loop, check_lengths=False)
+
+    nc = len(plant.cables)
+    A = {
+        "t_s": t_s, "mode": np.full(n, "", dtype="<U5"), "trackable": aimres.trackable.copy(),
+        "target_center_m": aimres.center_m.copy(), "target_axis": aimres.axis.copy(),
+        "true_center_m": np.full((n, 3), np.nan), "true_axis": np.full((n, 3), np.nan),
+        "cmd_center_m": np.full((n, 3), np.nan), "meas_center_m": np.full((n, 3), np.nan),
+        "meas_valid": np.zeros(n, bool), "meas_bad": np.zeros(n, bool), "meas_sigma_m": np.full(n, np.nan),
+        "meas_used": np.zeros(n, bool), "lengths_m": np.full((n, nc), np.nan), "tensions_n": np.full((n, nc), np.nan),
+        "correction": np.full((n, 6), np.nan), "wind_m_s": wind_W, "wind_force_n": np.full((n, 3), np.nan),
+        "cable_temperature_c": temp, "rate_limited": np.zeros(n, bool), "fk_converged": np.zeros(n, bool),
+        "safe": np.zeros(n, bool), "position_error_m": np.full(n, np.nan), "axis_error_rad": np.full(n, np.nan),
+        "measurement_error_m": np.full(n, np.nan),
+    }
+    events: list[Event] = []
+    for f in faults:
+        events.append(Event(f.start_s, f"fault-{f.kind}", f.describe()))
+    T_true = stow_pose(plant)
+    meas = None
+    wall0 = _time.perf_counter()
+    finished, k = True, -1
+    lengths_warned = False
+    ws, tmin, tmax = plant.workspace, plant.cable.tension_min_n, plant.cable.tension_max_n
+    try:
+        for k in range(n):
+            fs = state_at(faults, t_s[k])
+            w = wind_W[k]
+            if fs.gust_m_s is not None:
+                speed = np.linalg.norm(w)
+                w = w * (fs.gust_m_s / speed) if speed > 0 else np.array([fs.gust_m_s, 0.0, 0.0])
+                A["wind_m_s"][k] = w
+            cmd = ctrl.step(t_s[k], aimres.T_W_R[k], bool(aimres.trackable[k]), meas, float(np.linalg.norm(w)))
+            events.extend(cmd.events)
+            lo, hi = plant.cable.length_min_m, plant.cable.length_max_m
+            if not lengths_warned and (cmd.lengths_m.min() < lo or cmd.lengths_m.max() > hi):
+                lengths_warned = True
+                events.append(Event(t_s[k], "drum-range", f"commanded lengths {cmd.lengths_m.min():.2f}.."
+                                    f"{cmd.lengths_m.max():.2f} m outside the drums' [{lo}, {hi}] m "
+                                    "(a plant geometry problem; first occurrence)"))
+            res, f_wind = true.settle(cmd.lengths_m, temp[k], w, T_true)
+            if not res.converged:
+                events.append(Event(t_s[k], "fk-failed", f"true plant equilibrium: {res.reason}"))
+            T_true = res.T_W_R
+            m, info = sensor.measure(T_true, _predicted(ctrl),
+                                     dead_leds=fs.dead_leds, lost_cameras=fs.lost_cameras, bad_offset_m=fs.bad_offset_m)
+            used = cmd.measurement_used
+            meas = m
+            A["mode"][k] = cmd.mode
+            A["true_center_m"][k] = T_true[:3, 3]
+            A["true_axis"][k] = T_true[:3, 2]
+            A["cmd_center_m"][k] = cmd.T_cmd[:3, 3]
+            A["meas_valid"][k] = m.valid
+            A["meas_bad"][k] = info["bad"]
+            A["meas_sigma_m"][k] = m.sigma_position_m if m.valid else np.nan
+            A["meas_used"][k] = used
+            if m.valid:
+                A["meas_center_m"][k] = m.T_W_R[:3, 3]
+                A["measurement_error_m"][k] = np.linalg.norm(m.T_W_R[:3, 3] - T_true[:3, 3])
+            A["lengths_m"][k] = cmd.lengths_m
+            A["tensions_n"][k] = res.tensions_n
+            A["correction"][k] = cmd.correction
+            A["wind_force_n"][k] = f_wind
+            A["rate_limited"][k] = cmd.rate_limited
+            A["fk_converged"][k] = res.converged
+            A["safe"][k] = bool(ws.contains(T_true[:3, 3]) and res.tensions_n.min() >= tmin
+                                and res.tensions_n.max() <= tmax)
+            if not A["safe"][k] and (k == 0 or A["safe"][k - 1]):
+                events.append(Event(t_s[k], "unsafe", "the true receiver left the safe set (tensions "
+                                    f"{res.tensions_n.min():.0f}..{res.tensions_n.max():.0f} N)"))
+            if cmd.mode == "track":
+                A["position_error_m"][k] = np.linalg.norm(T_true[:3, 3] - aimres.center_m[k])
+                c = np.clip(np.dot(T_true[:3, 2], aimres.axis[k]), -1, 1)
+                A["axis_error_rad"][k] = np.arctan2(np.linalg.norm(np.cross(T_true[:3, 2], aimres.axis[k])), c)
+            if progress is not None:
+                progress(k + 1, n)
+    except (KeyboardInterrupt, Exception) as err:  # keep what was simulated
+        finished = False
+        log.debug("run stopped at step %d", k, exc_info=True)
+        events.append(Event(t_s[max(k, 0)], "run-stopped", f"stopped at step {k} of {n}: {type(err).__name__}: {err}"))
+        cut = max(k, 0)
+        times = times[:cut]
+        A = {key: v[:cut] for key, v in A.items()}
+    wall = _time.perf_counter() - wall0
+    settings = {
+        "plant": plant.name, "date": None if date is None else str(date), "step_s": step_s, "mode": mode,
+        "seed": seed, "closed_loop": closed_loop, "errors": asdict(errors), "wind": asdict(wind),
+        "faults": [asdict(f) for f in faults], "noise_px": noise_px, "spurious_per_camera": spurious,
+        "controller": plant.controller.model_dump(), "sensor_backend": sensor.backend,
+        "kinematics": "straight elastic cables (cabletrack.control.plant_model)",
+        "start": times[0].isoformat() if len(times) else None, "versions": _versions(),
+    }
+    events.sort(key=lambda e: e.t_s)
+    return DayResult(times, A, events, settings, true.summary(), wall, closed_loop, finished)
+
+
+def _predicted(ctrl: TrackingController):
+    """The pose the solver starts from: the controller's prediction (last command minus the estimated
+    plant offset), as a tracker would use it."""
+    T = ctrl.T_cmd.copy()
+    T[:3, 3] = ctrl.predicted_center()
+    return T
+
+
+def _p(x, q):
+    x = np.asarray(x, dtype=float)
+    x = x[np.isfinite(x)]
+    return float(np.percentile(x, q)) if len(x) else float("nan")
+
+
+def summarize(r: DayResult) -> dict:
+    """summary.json figures of a DayResult (definitions in the module docstring)."""
+    a = r.arrays
+    trk = r.tracking_mask()
+    pe, ae = a["position_error_m"][trk], a["axis_error_rad"][trk]
+    me = a["measurement_error_m"][a["meas_valid"] & ~a["meas_bad"] & (a["mode"] == "track")]
+    tol = r.settings["controller"]["position_tolerance_m"]
+    n = len(a["t_s"])
+    step = r.settings["step_s"]
+    return {
+        "closed_loop": r.closed_loop,
+        "finished": r.finished,
+        "steps": int(n),
+        "tracking_steps": int(trk.sum()),
+        "slewing_steps": int(((a["mode"] == "track") & a["rate_limited"]).sum()),
+        "stowed_steps": int((a["mode"] == "stow").sum()),
+        "simulated_time_s": float(n * step),
+        "wall_time_s": round(r.wall_time_s, 3),
+        "realtime_factor": float(n * step / r.wall_time_s) if r.wall_time_s > 0 else None,
+        "position_error_p50_m": _p(pe, 50), "position_error_p95_m": _p(pe, 95),
+        "position_error_max_m": float(np.nanmax(pe)) if np.isfinite(pe).any() else float("nan"),
+        "axis_error_p95_rad": _p(ae, 95),
+        "axis_error_max_rad": float(np.nanmax(ae)) if np.isfinite(ae).any() else float("nan"),
+        "measurement_error_p50_m": _p(me, 50), "measurement_error_p95_m": _p(me, 95),
+        "time_within_tolerance_fraction": float(np.mean(pe <= tol)) if len(pe) else float("nan"),
+        "measurements_valid_fraction": float(a["meas_valid"][a["mode"] == "track"].mean()) if (a["mode"] == "track").any() else float("nan"),
+        "measurements_used_fraction": float(a["meas_used"][trk].mean()) if trk.any() else float("nan"),
+        "safe_fraction": float(a["safe"].mean()) if n else float("nan"),
+        "left_safe_set": bool((~a["safe"]).any()),
+        "fk_failures": int((~a["fk_converged"]).sum()),
+        "events": len(r.events),
+        "position_tolerance_m": tol,
+        "measurement_tolerance_m": r.settings["controller"]["measurement_tolerance_m"],
+    }

@@ -1,0 +1,109 @@
+"""The twin's pose sensor: what the camera network would report for the receiver's true pose.
+
+Fast mode: the LEDs are projected through the TRUE cameras (calibration errors included) with
+centroid noise, occlusion by the receiver's body and spurious blobs
+(``cabletrack.pose.simulate_observations``); the pose is then estimated with the CALIBRATED cameras,
+starting from the controller's prediction (``cabletrack.pose.estimate_pose`` when the pose package
+provides it: identification and solve; otherwise ``cabletrack.pose.solve_pose`` on the simulated
+blobs' true identities, spurious blobs excluded, which is the tracking case with a perfect
+identification). Faults act here: a lost camera gives no blobs, a dead LED is not seen, a burst of bad
+measurements replaces the estimate by a confident wrong pose.
+
+Image mode (``mode='images'``): the frames are rendered and the blobs detected
+(``cabletrack.pose.observations_from_images`` with ``cabletrack.sim.render``), when those exist.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+from cabletrack.control.controller import Measurement
+
+log = logging.getLogger(__name__)
+
+MODES = ("fast", "images")
+
+
+class PoseSensor:
+    """plant: nominal Plant (its cameras are the calibrated ones); camera_T_C_W_true: (c, 4, 4) the true
+    extrinsics; rng: Generator; mode: 'fast' | 'images'; noise_px: centroid noise [px]; spurious: mean
+    spurious blobs per camera and frame; assumed_sigma_px: the centroid sigma the solver is told [px]
+    (covers noise and calibration error; 0.5 px by default)."""
+
+    def __init__(self, plant, camera_T_C_W_true, rng: np.random.Generator, *, mode: str = "fast",
+                 noise_px: float = 0.2, spurious: float = 0.5, assumed_sigma_px: float = 0.5):
+        if mode not in MODES:
+            raise ValueError(f"sensor mode must be one of {MODES}, got {mode!r}")
+        from cabletrack import pose
+        from cabletrack.camera import cameras_from_plant
+
+        self.plant, self.rng, self.mode = plant, rng, mode
+        self.noise_px, self.spurious, self.assumed_sigma_px = noise_px, spurious, assumed_sigma_px
+        self.pose = pose
+        self.calibrated = cameras_from_plant(plant)
+        self.true = [c.with_pose(T) for c, T in zip(self.calibrated, camera_T_C_W_true)]
+        self.layout = pose.LedLayout.from_plant(plant)
+        self.has_estimate = hasattr(pose, "estimate_pose")
+        if mode == "images":
+            try:
+                from cabletrack.sim import render  # noqa: F401
+            except ImportError:
+                raise ValueError("image mode needs cabletrack.sim.render (the renderer), which this "
+                                 "installation lacks; use mode='fast'") from None
+        self.backend = "estimate_pose" if self.has_estimate else "solve_pose (true identities)"
+
+    def _observe(self, T_true, dead_leds, lost_cameras):
+        layout = self.layout
+        if dead_leds:
+            keep = ~np.isin(layout.ids, list(dead_leds))
+            layout = self.pose.LedLayout(layout.positions_m[keep], layout.directions[keep],
+                                         layout.half_angle_rad[keep], layout.ids[keep],
+                                         layout.body_radius_m, layout.body_half_length_m)
+            id_map = np.flatnonzero(keep)
+        else:
+            id_map = np.arange(len(layout.ids))
+        obs = self.pose.simulate_observations(self.true, layout, T_true, self.rng, noise_px=self.noise_px,
+                                              spurious=self.spurious)
+        for name in lost_cameras:
+            obs.uv[name] = np.zeros((0, 2))
+            obs.sigma_px[name] = np.zeros(0)
+            obs.truth_led[name] = np.zeros(0, int)
+        # The detector does not know its noise: the solver uses its own assumed centroid sigma
+        # (``assumed_sigma_px``, which must also cover the calibration's reprojection error).
+        obs.sigma_px = {k: np.full(len(v), self.assumed_sigma_px) for k, v in obs.uv.items()}
+        # Truth labels index the reduced layout: map them back to the full layout's LED indices.
+        obs.truth_led = {k: np.where(v >= 0, id_map[np.maximum(v, 0)], -1) for k, v in obs.truth_led.items()}
+        return obs
+
+    def measure(self, T_true, T_prior, *, dead_leds=(), lost_cameras=(), bad_offset_m: float = 0.0):
+        """A Measurement of the true pose T_true (4, 4), solved from the prior T_prior (4, 4).
+
+        Returns (Measurement, info dict with n_cameras, n_leds and rms_px)."""
+        obs = self._observe(T_true, dead_leds, lost_cameras)
+        if self.has_estimate:
+            res, _ = self.pose.estimate_pose(self.calibrated, self.plant.led_positions_m, obs, prior=T_prior,
+                                             layout=self.layout)
+        else:
+            names = [c.name for c in self.calibrated]
+            ci, li, uv, sg = [], [], [], []
+            for k, n in enumerate(names):
+                lab = obs.truth_led.get(n, np.zeros(0, int))
+                good = lab >= 0
+                ci.append(np.full(good.sum(), k))
+                li.append(lab[good])
+                uv.append(obs.uv[n][good])
+                sg.append(obs.sigma_px[n][good])
+            res, _ = self.pose.solve_pose(self.calibrated, self.plant.led_positions_m, np.concatenate(ci),
+                                          np.concatenate(li), np.concatenate(uv), np.concatenate(sg), T_prior)
+        T = np.asarray(res.T_W_R, dtype=float)
+        cov = None if getattr(res, "covariance", None) is None else np.asarray(res.covariance, dtype=float)
+        info = {"n_cameras": int(getattr(res, "cameras_used", 0) or 0), "n_leds": int(getattr(res, "leds_used", 0) or 0),
+                "rms_px": float(getattr(res, "rms_px", np.nan) or np.nan), "bad": False}
+        if bad_offset_m > 0 and res.valid:
+            d = self.rng.standard_normal(3)
+            T = T.copy()
+            T[:3, 3] += bad_offset_m * d / np.linalg.norm(d)
+            info["bad"] = True
+        return Measurement(bool(res.valid), T, cov, "" if res.valid else str(getattr(res, "reason", ""))), info

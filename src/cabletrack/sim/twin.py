@@ -1,0 +1,220 @@
+"""The digital twin's true plant: the nominal plant with the errors a real one has, and its weather.
+
+What the controller believes is the nominal plant (the TOML file). The world is a :class:`TruePlant`
+drawn from stated distributions with a seed (:class:`TwinErrors`): tower exit points, cable stiffness
+EA, linear mass, drum radii, a homing offset per cable, the cables' thermal elongation over the day,
+hose loads that differ from the model, and the cameras' calibration errors. Where the receiver really
+is comes from the forward kinematics of the true plant for the commanded drum angles, under the true
+loads (weight, true hoses, wind).
+
+Distributions (all independent, seeded): exit points uniform in a ball of radius ``exit_point_max_m``;
+EA, linear mass, drum radius: uniform relative errors in +-``*_rel``; homing offset uniform in
++-``homing_max_m``; hose forces: each component scaled by 1 + uniform(+-``hose_rel``); camera
+positions N(0, ``camera_position_sigma_m``) per axis, orientations N(0, ``camera_rotation_sigma_rad``)
+per axis (left perturbation of T_C_W).
+
+Wind: a mean speed and direction plus gusts as a first-order (Ornstein-Uhlenbeck) filtered noise per
+component, time constant L_u / U, standard deviations I_u U (along) and 0.8 I_u U (across) [1]; the
+drag on the receiver by the cross-flow principle [2]: F = 1/2 rho Cd D L |v_perp| v_perp, with v_perp
+the wind's component across the receiver's axis and rho from the site's pressure and temperature.
+
+References
+----------
+[1] E. Simiu, R. H. Scanlan, "Wind Effects on Structures", 3rd ed., Wiley, 1996, ch. 2 (turbulence
+    intensity, integral length scales, spectra; the first-order process matches the von Karman
+    spectrum's low-frequency end).
+[2] S. F. Hoerner, "Fluid-Dynamic Drag", Hoerner Fluid Dynamics, 1965, ch. 3 (cross-flow principle for
+    inclined cylinders).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import pandas as pd
+
+from cabletrack.control.plant_model import CableRobotModel, Loads, _perturb
+
+R_DRY_AIR_J_KG_K = 287.05
+
+
+@dataclass(frozen=True)
+class TwinErrors:
+    """Sizes of the true plant's deviations from the nominal one (see the module docstring)."""
+
+    exit_point_max_m: float = 0.05
+    ea_rel: float = 0.20
+    linear_mass_rel: float = 0.10
+    drum_radius_rel: float = 0.002
+    homing_max_m: float = 0.005
+    hose_rel: float = 0.30
+    camera_position_sigma_m: float = 0.003
+    camera_rotation_sigma_rad: float = 1e-4
+    temperature_amplitude_k: float = 6.0
+    temperature_offset_k: float | None = None  # mean cable temperature minus the calibration one; None: seasonal
+
+    def __post_init__(self):
+        for k, v in asdict(self).items():
+            if v is not None and (not np.isfinite(v) or v < 0):
+                raise ValueError(f"TwinErrors.{k} must be a finite number >= 0, got {v}")
+
+    @classmethod
+    def none(cls) -> "TwinErrors":
+        """A twin identical to the nominal plant (for tests: the loop's limit case)."""
+        return cls(0, 0, 0, 0, 0, 0, 0, 0, 0, 0.0)
+
+
+@dataclass(frozen=True)
+class WindSpec:
+    """mean_m_s: mean speed at receiver height [m/s]; direction_deg: where it blows FROM, east of north
+    [deg]; turbulence_intensity: I_u [1]; length_scale_m: along-wind integral length scale L_u [m]."""
+
+    mean_m_s: float = 5.0
+    direction_deg: float = 300.0  # prevailing north-westerly (cierzo) of the Ebro valley
+    turbulence_intensity: float = 0.2
+    length_scale_m: float = 60.0
+
+    def __post_init__(self):
+        if not (self.mean_m_s >= 0 and np.isfinite(self.mean_m_s)):
+            raise ValueError(f"wind mean_m_s must be >= 0, got {self.mean_m_s}")
+        if not 0 <= self.turbulence_intensity < 1:
+            raise ValueError(f"turbulence_intensity must be in [0, 1), got {self.turbulence_intensity}")
+        if self.length_scale_m <= 0:
+            raise ValueError(f"length_scale_m must be > 0, got {self.length_scale_m}")
+
+
+def wind_series(spec: WindSpec, t_s, rng: np.random.Generator) -> np.ndarray:
+    """Horizontal wind velocity (n, 3) [m/s] in W at times t_s (n,) [s] (increasing), with gusts.
+
+    Exact discretisation of the Ornstein-Uhlenbeck process: x_k+1 = a x_k + sqrt(1 - a^2) sigma n_k,
+    a = exp(-dt / tau), tau = L_u / U ([1] ch. 2), started in its stationary distribution.
+    """
+    t = np.asarray(t_s, dtype=float)
+    n = len(t)
+    frm = np.radians(spec.direction_deg)
+    along = -np.array([np.sin(frm), np.cos(frm), 0.0])  # blows toward the opposite of where it comes from
+    across = np.array([-along[1], along[0], 0.0])
+    U = spec.mean_m_s
+    if U == 0 or n == 0:
+        return np.zeros((n, 3))
+    tau = spec.length_scale_m / U
+    sig = np.array([1.0, 0.8]) * spec.turbulence_intensity * U
+    x = np.empty((n, 2))
+    x[0] = rng.standard_normal(2) * sig
+    dt = np.diff(t, prepend=t[0])
+    a = np.exp(-dt / tau)
+    noise = rng.standard_normal((n, 2))
+    for k in range(1, n):
+        x[k] = a[k] * x[k - 1] + np.sqrt(1 - a[k] ** 2) * sig * noise[k]
+    return (U + x[:, :1]) * along + x[:, 1:] * across
+
+
+def air_density(site) -> float:
+    """Dry-air density [kg/m^3] from the site's pressure [Pa] and temperature [degC] (ideal gas)."""
+    return site.pressure_pa / (R_DRY_AIR_J_KG_K * (site.temperature_c + 273.15))
+
+
+def wind_force(plant, T_W_R, wind_W) -> np.ndarray:
+    """Drag (..., 3) [N] on the receiver (cross-flow principle, [2]) for wind velocities (..., 3) [m/s]."""
+    r = plant.receiver
+    axis = np.asarray(T_W_R)[..., :3, 2]
+    v = np.asarray(wind_W, dtype=float)
+    v_perp = v - np.sum(v * axis, axis=-1, keepdims=True) * axis
+    q = 0.5 * air_density(plant.site) * r.drag_coefficient * r.diameter_m * r.length_m
+    return q * np.linalg.norm(v_perp, axis=-1, keepdims=True) * v_perp
+
+
+def cable_temperature_c(plant, times, errors: TwinErrors) -> np.ndarray:
+    """Cable temperature (n,) [degC] over the day: a seasonal mean plus a daily cosine peaking at 15:00
+    local solar time (sun-warmed steel; amplitude ``errors.temperature_amplitude_k``)."""
+    idx = pd.DatetimeIndex(times)
+    doy = idx.dayofyear.to_numpy()
+    hour_solar = ((idx.hour + idx.minute / 60 + idx.second / 3600).to_numpy()
+                  + plant.site.longitude_deg / 15.0) % 24
+    if errors.temperature_offset_k is None:
+        seasonal = 9.0 * np.cos(2 * np.pi * (doy - 200) / 365.25)  # Navarra: about +-9 K around the mean
+    else:
+        seasonal = errors.temperature_offset_k
+    return (plant.site.temperature_c + seasonal
+            + errors.temperature_amplitude_k * np.cos(2 * np.pi * (hour_solar - 15.0) / 24.0))
+
+
+class TruePlant:
+    """The world of the twin: a nominal plant plus seeded errors.
+
+    plant: the nominal Plant; errors: TwinErrors; rng: numpy Generator (the errors are drawn at once,
+    so the same seed gives the same true plant).
+
+    Attributes (arrays over cables or cameras): exit_points_m (n, 3) [m], ea_n (n,) [N],
+    linear_mass_kg_per_m (n,) [kg/m] (recorded; the straight-cable model has no sag),
+    drum_radius_m (n,) [m], homing_offset_m (n,) [m], hose_forces_W (h, 3) [N],
+    camera_T_C_W (c, 4, 4) true extrinsics; calibrated ones are the plant's.
+    """
+
+    def __init__(self, plant, errors: TwinErrors = TwinErrors(), rng: np.random.Generator | None = None):
+        rng = np.random.default_rng(0) if rng is None else rng
+        self.plant, self.errors = plant, errors
+        n = len(plant.cables)
+        d = rng.standard_normal((n, 3))
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        radius = errors.exit_point_max_m * rng.uniform(0, 1, n) ** (1 / 3)  # uniform in the ball
+        self.exit_offsets_m = d * radius[:, None]
+        self.exit_points_m = plant.exit_points_m + self.exit_offsets_m
+        u = lambda rel, size: 1.0 + rel * rng.uniform(-1, 1, size)  # noqa: E731
+        self.ea_n = plant.cable.ea_n * u(errors.ea_rel, n)
+        self.linear_mass_kg_per_m = plant.cable.linear_mass_kg_per_m * u(errors.linear_mass_rel, n)
+        self.drum_radius_m = plant.winch.drum_radius_m * u(errors.drum_radius_rel, n)
+        self.homing_offset_m = errors.homing_max_m * rng.uniform(-1, 1, n)
+        nominal = Loads.from_plant(plant)
+        self.hose_forces_W = nominal.hose_forces_W * u(errors.hose_rel, nominal.hose_forces_W.shape)
+        self.loads = Loads(nominal.mass_kg, nominal.center_of_mass_R, nominal.hose_points_R, self.hose_forces_W)
+        cams = [c.T_C_W for c in plant.cameras]
+        self.camera_T_C_W_calibrated = np.array(cams).reshape(-1, 4, 4)
+        true = []
+        for T in cams:
+            dx = np.concatenate([rng.normal(0, errors.camera_rotation_sigma_rad, 3), np.zeros(3)])
+            T_true = _perturb(T, dx)  # rotate the camera about the world origin ...
+            c = -T[:3, :3].T @ T[:3, 3] + rng.normal(0, errors.camera_position_sigma_m, 3)
+            T_true[:3, 3] = -T_true[:3, :3] @ c  # ... and put its centre where it really is
+            true.append(T_true)
+        self.camera_T_C_W = np.array(true).reshape(-1, 4, 4)
+        self.model = CableRobotModel(plant, exit_points_m=self.exit_points_m, ea_n=self.ea_n)
+        # The winches were homed at the stow pose: there the commanded and true lengths agree up to
+        # the homing offset; away from it the drum radius error accumulates.
+        stow = np.eye(4)
+        stow[:3, 3] = plant.receiver.stow_position_m
+        self.home_lengths_m = CableRobotModel(plant).ik(stow, Loads.from_plant(plant)).lengths_m
+
+    def true_lengths(self, commanded_m, cable_temperature_c) -> np.ndarray:
+        """Unstretched lengths (n,) [m] of the true cables for the nominal controller's commanded ones
+        (drum angle = commanded length / nominal radius), at a cable temperature [degC]."""
+        nominal_r = self.plant.winch.drum_radius_m
+        paid = self.home_lengths_m + (np.asarray(commanded_m) - self.home_lengths_m) * self.drum_radius_m / nominal_r
+        dT = cable_temperature_c - self.plant.site.temperature_c
+        return (paid + self.homing_offset_m) * (1.0 + self.plant.cable.thermal_expansion_per_k * dT)
+
+    def settle(self, commanded_m, cable_temperature_c, wind_W, T_prior):
+        """Where the receiver goes: FK of the true plant for commanded lengths under the true loads.
+
+        The wind force depends on the pose (its axis); one fixed-point pass on it is enough (the pose
+        moves by millimetres). Returns the cdpr-style FKResult and the wind force (3,) [N].
+        """
+        L = self.true_lengths(commanded_m, cable_temperature_c)
+        f = wind_force(self.plant, T_prior, wind_W)
+        res = self.model.fk(L, self.loads.with_force(f), T_prior)
+        f = wind_force(self.plant, res.T_W_R, wind_W)
+        res = self.model.fk(L, self.loads.with_force(f), res.T_W_R)
+        return res, f
+
+    def summary(self) -> dict:
+        """The drawn errors, for the report and summary.json."""
+        return {
+            "errors": asdict(self.errors),
+            "exit_offsets_mm": np.round(self.exit_offsets_m * 1e3, 2).tolist(),
+            "ea_rel": np.round(self.ea_n / self.plant.cable.ea_n - 1, 4).tolist(),
+            "linear_mass_rel": np.round(self.linear_mass_kg_per_m / self.plant.cable.linear_mass_kg_per_m - 1, 4).tolist(),
+            "drum_radius_rel": np.round(self.drum_radius_m / self.plant.winch.drum_radius_m - 1, 5).tolist(),
+            "homing_offset_mm": np.round(self.homing_offset_m * 1e3, 2).tolist(),
+            "hose_forces_n": np.round(self.hose_forces_W, 1).tolist(),
+        }
