@@ -154,7 +154,7 @@ def detect_pattern(image: np.ndarray, board: Board, *, subpix: bool = True) -> t
 
     image : (h, w) or (h, w, 3) uint8
     Returns ((n, 2) pixels [px] in the board's order, "") or (None, reason).
-    Chessboard: ``findChessboardCornersSB`` (normalised image, exhaustive, accuracy mode), then
+    Chessboard: ``findChessboardCornersSB`` (normalised image, accuracy mode; exhaustive if that fails), then
     ``cornerSubPix`` with a window of a third of the smallest corner spacing (at most 5 px) when
     ``subpix``. Dots: ``findCirclesGrid`` (symmetric or asymmetric), with the clustering variant
     as a fallback; centres are the blob detector's centroids.
@@ -168,8 +168,10 @@ def detect_pattern(image: np.ndarray, board: Board, *, subpix: bool = True) -> t
         img = cv2.normalize(img, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
     size = (int(board.cols), int(board.rows))
     if board.pattern == "chessboard":
-        flags = cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY
+        flags = cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_ACCURACY
         ok, corners = cv2.findChessboardCornersSB(img, size, flags=flags)
+        if not ok:  # the exhaustive search is slower: only when the quick one fails
+            ok, corners = cv2.findChessboardCornersSB(img, size, flags=flags | cv2.CALIB_CB_EXHAUSTIVE)
         if not ok or corners is None or len(corners) != board.n_points:
             return None, f"chessboard with {size[0]} x {size[1]} inner corners not found"
         pts = corners.reshape(-1, 2).astype(np.float64)
@@ -435,8 +437,13 @@ def _short(err: Exception) -> str:
     return (msg[-1] if msg else repr(err)).strip()[:200]
 
 
-def _calib_fisheye(names, obj, obs, size, min_views):
-    """cv2.fisheye.calibrate, dropping the views that make it fail, each named with the reason."""
+def _calib_fisheye(names, obj, obs, size, min_views, good_rms_px=1.0):
+    """cv2.fisheye.calibrate, dropping the views that make it fail, each named with the reason.
+
+    A solution with an RMS above ``good_rms_px`` is taken for a local minimum and the solve is
+    restarted from several focal lengths (``CALIB_USE_INTRINSIC_GUESS``); the best is kept.
+    """
+    starts = 1
     flags = cv2.fisheye.CALIB_RECOMPUTE_EXTRINSIC | cv2.fisheye.CALIB_CHECK_COND | cv2.fisheye.CALIB_FIX_SKEW
     active = list(range(len(obs)))
     rejected = []
@@ -450,6 +457,21 @@ def _calib_fisheye(names, obj, obs, size, min_views):
         attempts += 1
         try:
             rms, K, D, rvecs, tvecs = _fisheye_once(obj, [obs[i] for i in active], size, flags)
+            if rms > good_rms_px:  # a local minimum: try other starting focal lengths, keep the best
+                w, h = size
+                for scale in (0.5, 0.75, 1.0, 1.5, 2.0):
+                    f0 = scale * max(w, h) / math.pi
+                    K0 = np.array([[f0, 0, (w - 1) / 2], [0, f0, (h - 1) / 2], [0, 0, 1.0]])
+                    try:
+                        out = _fisheye_once(obj, [obs[i] for i in active], size,
+                                            flags | cv2.fisheye.CALIB_USE_INTRINSIC_GUESS, K0)
+                    except cv2.error:
+                        continue
+                    starts += 1
+                    if out[0] < rms:
+                        rms, K, D, rvecs, tvecs = out
+                    if rms <= good_rms_px:
+                        break
             break
         except cv2.error as err:
             m = _FISHEYE_VIEW.search(str(err))
@@ -477,7 +499,8 @@ def _calib_fisheye(names, obj, obs, size, min_views):
             active.remove(culprit)
     params = np.array([K[0, 0], K[1, 1], K[0, 2], K[1, 2], *D.ravel()[:4]])
     poses = np.array([T_from_rvec_tvec(np.ravel(r), np.ravel(t)) for r, t in zip(rvecs, tvecs)])
-    info = {"solver": "cv2.fisheye.calibrate", "flags": int(flags), "opencv_rms_px": float(rms), "attempts": attempts}
+    info = {"solver": "cv2.fisheye.calibrate", "flags": int(flags), "opencv_rms_px": float(rms), "attempts": attempts,
+            "starts": starts}
     return params, poses, active, rejected, info
 
 
@@ -490,6 +513,19 @@ def _fit_omnidir_from_fisheye(params_fe, theta_max, n_poly=3):
     A = np.column_stack([rho ** p for p in range(2, 2 + n_poly)])
     b, *_ = np.linalg.lstsq(A, g - 1.0, rcond=None)
     return np.concatenate([params_fe[:4], b])
+
+
+def _pose_from_rays(cam: CameraModel, obj: np.ndarray, pts: np.ndarray):
+    """Board pose T_C_B (4, 4) from detections through a (rough) model: PnP on the rays, or None."""
+    rays, ok = cam.unproject(pts)
+    ok = ok & (np.nan_to_num(rays[:, 2]) > 0.2)
+    if ok.sum() < 6:
+        return None
+    xy = rays[ok, :2] / rays[ok, 2:3]
+    good, rvec, tvec = cv2.solvePnP(obj[ok], xy, np.eye(3), None, flags=cv2.SOLVEPNP_ITERATIVE)
+    if not good:
+        return None
+    return T_from_rvec_tvec(rvec.ravel(), tvec.ravel())
 
 
 def _calib_omnidir(obj, obs, size, params0, poses0, max_nfev=200):
@@ -591,8 +627,19 @@ def calibrate_intrinsics(views: Sequence[View], board: Board, model: str, image_
             rays, ok = cam_fe.unproject(obs[active].reshape(-1, 2))
             tmax = float(np.nanmax(np.arccos(np.clip(rays[ok, 2], -1, 1)))) if ok.any() else 1.0
             p0 = _fit_omnidir_from_fisheye(params_fe, tmax)
+            # views that only OpenCV's fisheye initialisation could not take: pose from PnP on rays
+            cam0 = camera_from_parameters("omnidir", p0, w, h)
+            back = []
+            for r in list(rej):
+                i = names.index(r["view"])
+                T0 = _pose_from_rays(cam0, obj, obs[i])
+                if T0 is not None:
+                    back.append(i)
+                    poses = np.concatenate([poses, T0[None]])
+                    rejected.remove(r)
+            active = active + back
             params, poses, info = _calib_omnidir(obj, obs[active], (w, h), p0, poses)
-            info["initialisation"] = info_fe
+            info["initialisation"] = {**info_fe, "views_restored": [names[i] for i in back]}
     cam = camera_from_parameters(model, params, w, h, name=name)
     used = [names[i] for i in active]
     obs_u = obs[active]
@@ -654,12 +701,17 @@ def _cross_validate(result: IntrinsicResult, board: Board, model: str, min_views
     return {"done": True, "halves": halves, **compare_projections(cams[0], cams[1], result.observations.values())}
 
 
-def compare_projections(cam_a: CameraModel, cam_b: CameraModel, observed=(), grid: tuple[int, int] = (32, 24)):
+def compare_projections(cam_a: CameraModel, cam_b: CameraModel, observed=(), grid: tuple[int, int] = (32, 24),
+                        *, fit_rotation: bool = True):
     """Difference of two models' projections across the image [px].
 
     A grid of pixels is unprojected through ``cam_a`` and projected through ``cam_b``. Returns
     max and RMS of the difference over the whole grid and over the grid cells that hold
-    observed points (``observed``: iterable of (n, 2) pixel arrays), and the grid itself.
+    observed points (``observed``: iterable of (n, 2) pixel arrays), and the grid itself. With
+    ``fit_rotation`` the same numbers again (suffix ``_rotation_fitted``) after the rotation
+    between the two camera frames that best aligns the covered cells (a principal point shift
+    and a small rotation of the camera are nearly indistinguishable: mrcal's implied
+    transformation), and that rotation's angle ``implied_rotation_rad``.
     """
     w, h = cam_a.image_size
     gx, gy = grid
@@ -667,25 +719,45 @@ def compare_projections(cam_a: CameraModel, cam_b: CameraModel, observed=(), gri
     vs = (np.arange(gy) + 0.5) * h / gy - 0.5
     uv = np.stack(np.meshgrid(us, vs), axis=-1)
     rays, ok = cam_a.unproject(uv)
-    uv_b, ok_b = cam_b.project_camera(np.where(ok[..., None], rays, [0, 0, 1.0]))
-    ok = ok & ok_b
-    d = np.where(ok, np.linalg.norm(uv_b - uv, axis=-1), np.nan)
+    rays = np.where(ok[..., None], rays, [0, 0, 1.0])
     covered = np.zeros((gy, gx), bool)
     for pts in observed:
         pts = np.asarray(pts)
         ix = np.clip(((pts[:, 0] + 0.5) / w * gx).astype(int), 0, gx - 1)
         iy = np.clip(((pts[:, 1] + 0.5) / h * gy).astype(int), 0, gy - 1)
         covered[iy, ix] = True
-    dc = d[covered & ok]
-    da = d[ok]
-    return {
-        "max_px": float(np.max(da)) if da.size else math.nan,
-        "rms_px": float(np.sqrt(np.mean(da ** 2))) if da.size else math.nan,
-        "max_px_covered": float(np.max(dc)) if dc.size else math.nan,
-        "rms_px_covered": float(np.sqrt(np.mean(dc ** 2))) if dc.size else math.nan,
-        "grid_cells": [gx, gy], "covered_fraction": float(covered.mean()),
-        "difference_px": d,
-    }
+
+    def diff(R):
+        uv_b, ok_b = cam_b.project_camera(rays @ R.T)
+        return np.where(ok & ok_b, np.linalg.norm(uv_b - uv, axis=-1), np.nan)
+
+    def stats(d, suffix):
+        dc, da = d[covered & np.isfinite(d)], d[np.isfinite(d)]
+        return {
+            f"max_px{suffix}": float(np.max(da)) if da.size else math.nan,
+            f"rms_px{suffix}": float(np.sqrt(np.mean(da ** 2))) if da.size else math.nan,
+            f"max_px_covered{suffix}": float(np.max(dc)) if dc.size else math.nan,
+            f"rms_px_covered{suffix}": float(np.sqrt(np.mean(dc ** 2))) if dc.size else math.nan,
+        }
+
+    d = diff(np.eye(3))
+    out = {**stats(d, ""), "grid_cells": [gx, gy], "covered_fraction": float(covered.mean()), "difference_px": d}
+    if fit_rotation and (covered & np.isfinite(d)).sum() >= 3:
+        from scipy.optimize import least_squares
+
+        from cabletrack.geometry import R_from_rvec
+
+        sel = covered & np.isfinite(d)
+
+        def fun(w3):
+            uv_b, ok_b = cam_b.project_camera(rays[sel] @ R_from_rvec(w3).T)
+            return np.where(ok_b[:, None], uv_b - uv[sel], 1e3).ravel()
+
+        sol = least_squares(fun, np.zeros(3), method="lm")
+        d_rot = diff(R_from_rvec(sol.x))
+        out.update(stats(d_rot, "_rotation_fitted"))
+        out["implied_rotation_rad"] = float(np.linalg.norm(sol.x))
+    return out
 
 
 # ---------------------------------------------------------------------------- plots

@@ -256,8 +256,16 @@ def calibration_poses(cam: CameraModel, board: Board, n: int, *, seed: int = 0, 
         xh = xh / np.linalg.norm(xh)
         R_face = np.column_stack([xh, np.cross(z, xh), z])
         R = R_face @ R_from_rvec(tilt_axis * rng.uniform(0, max_tilt_rad)) @ R_from_rvec([0, 0, spin])
-        t = z * dist - R @ centre_B
-        T = T_from_Rt(R, t)
+        # rescale the distance until the board spans the wanted fraction of the image width
+        # (the local magnification of a wide-angle lens varies across the image)
+        for _ in range(4):
+            T = T_from_Rt(R, z * dist - R @ centre_B)
+            uv, valid = cam0.project_camera(transform_points(T, outline))
+            if not valid.all():
+                break
+            span = float(np.max(np.ptp(uv, axis=0)))
+            dist *= span / (frac * cam.width)
+        T = T_from_Rt(R, z * dist - R @ centre_B)
         uv, valid = cam0.project_camera(transform_points(T, outline))
         if not valid.all() or not cam0.in_image(uv, margin_px).all():
             continue
