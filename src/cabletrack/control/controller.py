@@ -22,12 +22,24 @@ One call per control period (:meth:`TrackingController.step`):
    the path stays a path of poses) to respect the winch speed and acceleration, and the commanded pose is
    moved only that fraction of the way.
 
-The open loop is the same controller with ``closed_loop=False``: steps 2-3 are skipped (c = 0).
+6. Internal forces (both loops): 8 cables hold 6 degrees of freedom, so millimetre errors in the
+   geometry change the tensions a lot (EA / L is about 0.4 N/um here) without moving the receiver. The
+   winches' load cells close a tension loop in the null space of the wrench matrix: with
+   N the orthonormal null-space basis (n x (n - 6)) at the commanded pose, the tension error
+   e = t_measured - t_nominal is projected, e_0 = N N^T e, and the per-cable length offset is
+   integrated, delta += g_t (L0 / EA) e_0 (a cable pulling too hard is paid out). A length change along
+   (L0 / EA) e_0 changes the tensions by -e_0 and, to first order, not the pose (A e_0 = 0), so this
+   loop and the pose loop do not fight ([2] sec. 8.3, hybrid position-force control).
+
+The open loop is the same controller with ``closed_loop=False``: steps 2-3 are skipped (c = 0); the
+tension loop (a winch-level function) stays.
 
 References
 ----------
 [1] K. J. Astrom, R. M. Murray, "Feedback Systems", Princeton University Press, 2008, sec. 10.4
     (integrator windup and its remedies).
+[2] A. Pott, "Cable-Driven Parallel Robots: Theory and Application", Springer STAR 120, 2018, ch. 8
+    (control: force and hybrid position-force control of redundant cable robots).
 """
 
 from __future__ import annotations
@@ -105,7 +117,8 @@ class TrackingController:
     drums' length range in the safe set; wind_resume_s: calm time before leaving a wind stow [s]."""
 
     def __init__(self, plant, *, closed_loop: bool = True, model: CableRobotModel | None = None,
-                 check_lengths: bool = True, wind_resume_s: float = 600.0, reacquire_after: int = 6):
+                 check_lengths: bool = True, wind_resume_s: float = 600.0, reacquire_after: int = 6,
+                 tension_gain: float = 0.5):
         self.plant = plant
         self.cfg = plant.controller
         self.closed_loop = closed_loop
@@ -133,6 +146,10 @@ class TrackingController:
         self.rejected: list[np.ndarray] = []
         self.rate_limited = False
         self.clamped = False
+        self.tension_gain = tension_gain
+        self.delta = np.zeros(len(self.lengths))
+        self.t_nominal = ik.tensions_n
+        self.ea = self.model.ea
 
     # ------------------------------------------------------------------------------------------
     def predicted_center(self) -> np.ndarray:
@@ -209,14 +226,30 @@ class TrackingController:
                 self.calm_since = None
 
     # ------------------------------------------------------------------------------------------
+    def regulate_tensions(self, tensions_n) -> None:
+        """The null-space tension loop (module docstring, 6) from load-cell tensions (n,) [N]."""
+        if tensions_n is None or self.tension_gain <= 0:
+            return
+        t = np.asarray(tensions_n, dtype=float)
+        if t.shape != self.delta.shape or not np.all(np.isfinite(t)):
+            return
+        A = self.model.wrench_matrix(self.T_cmd)
+        _, _, Vt = np.linalg.svd(A)
+        N = Vt[6:].T
+        e0 = N @ (N.T @ (t - self.t_nominal))
+        L0 = self.lengths
+        self.delta = self.delta + self.tension_gain * (L0 / self.ea) * e0
+
     def step(self, t_s: float, target_T_W_R, trackable: bool, measurement: Measurement | None = None,
-             wind_m_s: float | None = None) -> Command:
+             wind_m_s: float | None = None, tensions_n=None) -> Command:
         """One control period at time t_s [s] (monotonic): see the module docstring.
 
         target_T_W_R (4, 4): the aim pose; trackable: whether the sun may be tracked now; measurement:
-        the pose measured since the last step (None: none); wind_m_s: anemometer reading [m/s].
+        the pose measured since the last step (None: none); wind_m_s: anemometer reading [m/s];
+        tensions_n: (n,) load-cell tensions since the last step [N] (None: no tension loop this step).
         """
         events: list[Event] = []
+        self.regulate_tensions(tensions_n)
         dt = self.cfg.step_s if self.t_last is None else max(t_s - self.t_last, 1e-9)
         self.t_last = t_s
         self._wind_mode(t_s, wind_m_s, events)
@@ -245,7 +278,9 @@ class TrackingController:
         self.T_cmd, self.lengths = T_new, lengths
         if check_pose(self.model, T_new, self.loads, check_lengths=self.check_lengths).safe:
             self.T_safe = T_new
-        return Command(mode, T_new, lengths, lengths / self.r_drum, tensions, self.c.copy(), limited, used, events)
+        self.t_nominal = tensions
+        out = lengths + self.delta
+        return Command(mode, T_new, out, out / self.r_drum, tensions, self.c.copy(), limited, used, events)
 
     def _rate_limit(self, dt, desired):
         ik = self.model.ik(desired, self.loads)

@@ -65,9 +65,9 @@ class Loads:
         R = T_W_R[:3, :3]
         g = np.array([0.0, 0.0, -self.mass_kg * GRAVITY_M_S2])
         f = g + self.hose_forces_W.sum(axis=0) + self.force_W
-        m = np.cross(R @ self.center_of_mass_R, g)
+        m = _cross(R @ self.center_of_mass_R, g)
         if len(self.hose_points_R):
-            m = m + np.cross(self.hose_points_R @ R.T, self.hose_forces_W).sum(axis=0)
+            m = m + _cross(self.hose_points_R @ R.T, self.hose_forces_W).sum(axis=0)
         return np.concatenate([f, m])
 
 
@@ -94,6 +94,13 @@ class FKResult:
     iterations: int
     residual_n: float
     reason: str
+
+
+def _cross(a, b):
+    """Cross products of (..., 3) arrays (np.cross without its overhead, for the hot loop)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
 
 
 def _skew(v):
@@ -137,7 +144,7 @@ class CableRobotModel:
     def wrench_matrix(self, T_W_R) -> np.ndarray:
         """(6, n) structure matrix: column i is the wrench of unit tension in cable i ([1] Eq. 2)."""
         rb, u, _ = self.geometry(T_W_R)
-        return np.vstack([u.T, np.cross(rb, u).T])
+        return np.vstack([u.T, _cross(rb, u).T])
 
     # inverse kinematics -----------------------------------------------------------------------
     def tensions(self, T_W_R, loads: Loads):
@@ -182,7 +189,7 @@ class CableRobotModel:
         rb, u, d = self.geometry(T)
         t = self.ea * (d - L0) / L0
         t = np.where(t > 0, t, 0.0)  # a slack cable pushes nothing
-        A = np.vstack([u.T, np.cross(rb, u).T])
+        A = np.vstack([u.T, _cross(rb, u).T])
         return A @ t + loads.wrench(T), t
 
     def stiffness(self, T_W_R, L0, loads: Loads) -> np.ndarray:
@@ -201,8 +208,8 @@ class CableRobotModel:
         uu = u[:, :, None] * u[:, None, :]
         Ki = (np.where(taut, self.ea / L0, 0.0)[:, None, None] * uu
               + (t / d)[:, None, None] * (np.eye(3) - uu))
-        S = np.stack([_skew(v) for v in rb])
-        F = np.stack([_skew(v) for v in t[:, None] * u])
+        S = _skew_many(rb)
+        F = _skew_many(t[:, None] * u)
         J = np.zeros((6, 6))
         J[:3, 3:] = -Ki.sum(axis=0)
         J[:3, :3] = (Ki @ S).sum(axis=0)
@@ -240,6 +247,14 @@ class CableRobotModel:
             r, t = self._residual(T, L0, loads)
             norm = float(np.linalg.norm(r))
         return FKResult(T, t, False, max_iterations, norm, "not converged")
+
+
+def _skew_many(v):
+    """(n, 3, 3) skew matrices of (n, 3) vectors."""
+    S = np.zeros((len(v), 3, 3))
+    S[:, 0, 1], S[:, 0, 2], S[:, 1, 2] = -v[:, 2], v[:, 1], -v[:, 0]
+    S[:, 1, 0], S[:, 2, 0], S[:, 2, 1] = v[:, 2], -v[:, 1], v[:, 0]
+    return S
 
 
 def _rodrigues(r):

@@ -188,6 +188,15 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
     for f in faults:
         events.append(Event(f.start_s, f"fault-{f.kind}", f.describe()))
     T_true = stow_pose(plant)
+    rng_cells = rng_misc
+    load_cells = lambda t: t * (1 + 0.01 * rng_cells.standard_normal(len(t))) + 20 * rng_cells.standard_normal(len(t))  # noqa: E731
+    # Commissioning: the day starts stowed with the tensions regulated (the winches' own loop).
+    cells = None
+    for j in range(30):
+        cmd = ctrl.step(-(30 - j) * step_s, stow_pose(plant), False, None, 0.0, cells)
+        res, _ = true.settle(cmd.lengths_m, temp[0], np.zeros(3), T_true)
+        T_true, cells = res.T_W_R, load_cells(res.tensions_n)
+    ctrl.t_last = None
     meas = None
     wall0 = _time.perf_counter()
     finished, k = True, -1
@@ -201,7 +210,7 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
                 speed = np.linalg.norm(w)
                 w = w * (fs.gust_m_s / speed) if speed > 0 else np.array([fs.gust_m_s, 0.0, 0.0])
                 A["wind_m_s"][k] = w
-            cmd = ctrl.step(t_s[k], aimres.T_W_R[k], bool(aimres.trackable[k]), meas, float(np.linalg.norm(w)))
+            cmd = ctrl.step(t_s[k], aimres.T_W_R[k], bool(aimres.trackable[k]), meas, float(np.linalg.norm(w)), cells)
             events.extend(cmd.events)
             lo, hi = plant.cable.length_min_m, plant.cable.length_max_m
             if not lengths_warned and (cmd.lengths_m.min() < lo or cmd.lengths_m.max() > hi):
@@ -213,6 +222,7 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
             if not res.converged:
                 events.append(Event(t_s[k], "fk-failed", f"true plant equilibrium: {res.reason}"))
             T_true = res.T_W_R
+            cells = load_cells(res.tensions_n)
             m, info = sensor.measure(T_true, _predicted(ctrl),
                                      dead_leds=fs.dead_leds, lost_cameras=fs.lost_cameras, bad_offset_m=fs.bad_offset_m)
             used = cmd.measurement_used
