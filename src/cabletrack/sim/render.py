@@ -98,7 +98,7 @@ class SensorModel:
     glare_fraction: float = 2e-3
     glare_radius_px: float = 12.0
     spill_fraction: float = 1e-3
-    smear_fraction: float = 3e-9
+    smear_fraction: float = 2.5e-6
     hot_pixels: int = 12
     hot_pixel_dn: float = 120.0
 
@@ -708,6 +708,7 @@ def render_view(plant, camera, T_W_R, sun_vector=None, *, sensor: SensorModel | 
     well = visible & ~saturated & (clutter == "") & (snr >= 20)
 
     # Sensor.
+    full = img >= np.float32(sensor.full_well_e)  # saturated pixels read the largest code
     if noise:
         img += np.sqrt(img) * rng.standard_normal(img.shape, dtype=np.float32)
         img += np.float32(sensor.read_noise_e) * rng.standard_normal(img.shape, dtype=np.float32)
@@ -717,6 +718,7 @@ def render_view(plant, camera, T_W_R, sun_vector=None, *, sensor: SensorModel | 
         hx = rng.integers(0, W, sensor.hot_pixels)
         dn[hy, hx] += np.float32(sensor.hot_pixel_dn * (sensor.max_dn / 255))
     out = np.clip(np.rint(dn), 0, sensor.max_dn).astype(np.uint8 if sensor.bit_depth == 8 else np.uint16)
+    out[full] = sensor.max_dn
 
     truth = LedTruth(ids=plant.led_ids, uv=uv, visible=visible, hidden_by=hidden, distance_m=dist, emission_angle_rad=emission, flux_e=flux,
                      peak_e=peak, snr=snr, saturated=saturated, clutter=clutter.astype(str),
