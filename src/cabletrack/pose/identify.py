@@ -9,10 +9,13 @@ from the solved pose with a tight gate.
 Cold start: per camera with at least three blobs, minimal P3P hypotheses (``cabletrack.pose.p3p``)
 for triples of blobs against triples of LEDs that one camera can see together (their emission cones
 overlap), modulo the layout's own symmetry (rotations about the receiver axis that map the LEDs onto
-themselves; the preset's two rings of 8 are symmetric under 45 degree turns, which the LEDs alone
-cannot tell apart); each hypothesis is scored by the blobs it explains in its camera, the best few
-are verified by tracking over all cameras, and the best valid solve wins. A wrong hypothesis fails
-the solve's chi-square test.
+themselves; the preset's two rings of 8 are symmetric under 45 degree turns and under half turns
+that swap the ends, which the LEDs alone cannot tell apart). Cameras with few blobs are tried first
+(fewer triples, fewer spurious ones). Each hypothesis is scored by the blobs it explains over all
+cameras, the best few are verified by tracking and solving, and the first valid solve that
+explains enough blobs wins. A wrong hypothesis fails the solve's chi-square test. Among the
+symmetric equivalents the one nearest a rough reference rotation is returned, or without one the
+one whose axis points up (the sun is above the horizon).
 
 References
 ----------
@@ -134,8 +137,14 @@ def associate(cameras: Sequence, layout: LedLayout, T_W_R, blobs: Blobs, *, gate
 
 
 def track(cameras: Sequence, layout: LedLayout, blobs: Blobs, T_W_R_prior, *, gate_px: float = 20.0,
-          refine_gate_px: float = 4.0, centres_W=None, **solve_kwargs) -> tuple[PoseResult, SolveInfo, dict]:
-    """Identify from a prior pose and solve; then re-identify from the solution and solve again."""
+          refine_gate_px: float = 4.0, consistency_gate_px: float = 60.0, centres_W=None,
+          **solve_kwargs) -> tuple[PoseResult, SolveInfo, dict]:
+    """Identify from a prior pose and solve; then re-identify from the solution and solve again.
+
+    A valid solve is then checked for consistency (``unexplained_blobs``): when 3 or more, and at
+    least a fifth of the inliers, of the unused blobs sit near predicted LEDs that the pose leaves
+    unexplained, the result is invalid ("inconsistent identification").
+    """
     T = np.asarray(T_W_R_prior, float)
     res = info = None
     prev = None
@@ -152,7 +161,45 @@ def track(cameras: Sequence, layout: LedLayout, blobs: Blobs, T_W_R_prior, *, ga
         if not np.all(np.isfinite(res.T_W_R)):
             break
         T = res.T_W_R
+    if res.valid:
+        n_un, n_pred = unexplained_blobs(cameras, layout, blobs, res, gate_px=consistency_gate_px, centres_W=centres_W)
+        stats["unexplained"] = n_un
+        stats["match_fraction"] = float(res.inlier.sum() / max(n_pred, 1))
+        if n_un >= max(3, 0.2 * res.inlier.sum()):
+            res.valid = False
+            res.reason = (f"inconsistent identification: {n_un} blobs lie near predicted LEDs that the pose "
+                          f"does not explain (a partial fit)")
     return res, info, stats
+
+
+def unexplained_blobs(cameras: Sequence, layout: LedLayout, blobs: Blobs, res: PoseResult, *,
+                      gate_px: float = 60.0, centres_W=None) -> tuple[int, int]:
+    """How many unused blobs lie within ``gate_px`` of a predicted visible LED that no inlier
+    explains, one blob per LED (optimal assignment per camera); and how many LEDs are predicted
+    visible in the cameras that reported blobs.
+
+    A pose that fits part of the LEDs (one ring's circle has a two-fold ambiguity of its tilt) and
+    leaves the other ring's blobs unexplained passes the residual test but not this one.
+    """
+    uv_pred, vis = visible_leds(cameras, layout, res.T_W_R, centres_W=centres_W)
+    used_b = np.zeros(len(blobs.uv), bool)
+    used = set()
+    if res.blob_index is not None and len(res.blob_index):
+        bi = res.blob_index[res.inlier]
+        used_b[bi] = True
+        used = set(zip(blobs.camera_index[bi].tolist(), res.led_index[res.inlier].tolist()))
+    n = 0
+    n_pred = 0
+    for c in np.unique(blobs.camera_index):
+        n_pred += int(vis[c].sum())
+        idx = np.flatnonzero((blobs.camera_index == c) & ~used_b)
+        leds = [l for l in np.flatnonzero(vis[c]) if (int(c), int(l)) not in used]
+        if len(idx) == 0 or len(leds) == 0:
+            continue
+        D = np.linalg.norm(blobs.uv[idx][:, None, :] - uv_pred[c, leds][None, :, :], axis=-1)
+        r, k = linear_sum_assignment(np.where(D <= gate_px, D, 1e6))
+        n += int(np.sum(D[r, k] <= gate_px))
+    return n, n_pred
 
 
 def symmetry_rotations(layout: LedLayout, tol_m: float = 1e-3) -> np.ndarray:
@@ -231,24 +278,33 @@ def covisible_triples(layout: LedLayout, representatives: list[int] | None = Non
     return np.array(out, int).reshape(-1, 3)
 
 
-def _score_camera(cam, layout: LedLayout, R, t, uv_blobs, inlier_px):
-    """Blobs explained by each hypothesis T_C_R (H, 3, 3), (H, 3) in one camera: (H,) counts."""
+def _score_all_cameras(cameras, layout: LedLayout, blobs: Blobs, R, t, inlier_px, cone_margin_rad):
+    """Blobs explained by each hypothesis pose R_W_R (H, 3, 3), t (H, 3) over all cameras: (H,) counts.
+
+    In every camera a blob counts once and an LED once (the smaller of the two one-sided counts);
+    LEDs facing away from a camera (beyond the cone plus margin) or outside its image do not count.
+    """
+    from cabletrack.pose._project import projector_for
+
+    proj = projector_for(cameras)
     P, Dd = layout.positions_m, layout.directions
-    pC = np.einsum("hij,mj->hmi", R, P) + t[:, None, :]                    # (H, m, 3)
-    dC = np.einsum("hij,mj->hmi", R, Dd)
-    cosang = -np.sum(pC * dC, axis=-1) / np.maximum(np.linalg.norm(pC, axis=-1), 1e-12)
-    vis = cosang >= np.cos(layout.half_angle_rad + math.radians(5))[None]
-    uv, valid = cam.project_camera(pC.reshape(-1, 3), within_image=True)[:2]
-    uv = uv.reshape(pC.shape[:2] + (2,))
-    vis &= valid.reshape(vis.shape)
-    uv = np.where(vis[..., None], uv, 1e9)
-    D = np.linalg.norm(uv[:, :, None, :] - uv_blobs[None, None, :, :], axis=-1)   # (H, m, b)
-    near = D < inlier_px
-    # A blob counts once, an LED once: min of the two one-sided counts.
-    return np.minimum(near.any(axis=1).sum(axis=1), near.any(axis=2).sum(axis=1))
+    pW = np.einsum("hij,mj->hmi", R, P) + t[:, None, :]                      # (H, m, 3)
+    dW = np.einsum("hij,mj->hmi", R, Dd)
+    cos_lim = np.cos(layout.half_angle_rad + cone_margin_rad)[None]
+    count = np.zeros(len(R), int)
+    for c in np.unique(blobs.camera_index):
+        uvb = blobs.uv[blobs.of_camera(c)]
+        to_cam = proj.centres[c] - pW
+        cosang = np.sum(dW * to_cam, axis=-1) / np.maximum(np.linalg.norm(to_cam, axis=-1), 1e-12)
+        uv, valid = proj.project(np.full(pW.shape[0] * pW.shape[1], c), pW.reshape(-1, 3), within_image=True)
+        vis = valid.reshape(pW.shape[:2]) & (cosang >= cos_lim)
+        uv = np.where(vis[..., None], uv.reshape(pW.shape[:2] + (2,)), 1e9)
+        near = np.linalg.norm(uv[:, :, None, :] - uvb[None, None, :, :], axis=-1) < inlier_px   # (H, m, b)
+        count += np.minimum(near.any(axis=1).sum(axis=1), near.any(axis=2).sum(axis=1))
+    return count
 
 
-def cold_start(cameras: Sequence, layout: LedLayout, blobs: Blobs, *, max_cameras: int = 3,
+def cold_start(cameras: Sequence, layout: LedLayout, blobs: Blobs, *, max_cameras: int = 8,
                max_blobs_per_camera: int = 14, top_hypotheses: int = 8, inlier_px: float = 4.0,
                spin_reference=None, centres_W=None, **solve_kwargs) -> tuple[PoseResult, SolveInfo, dict]:
     """Identify and solve without a prior pose (see the module docstring).
@@ -262,10 +318,13 @@ def cold_start(cameras: Sequence, layout: LedLayout, blobs: Blobs, *, max_camera
     triples = covisible_triples(layout, reps)
     P = layout.positions_m
     counts = np.bincount(blobs.camera_index, minlength=len(cameras))
-    order = [c for c in np.argsort(-counts, kind="stable") if counts[c] >= 3][:max_cameras]
+    # cameras with few blobs first: fewer triples, and fewer of them spurious
+    order = [int(c) for c in np.argsort(counts, kind="stable") if counts[c] >= 3][:max_cameras]
     stats = {"hypotheses": 0, "symmetry_order": int(len(rots)), "cameras_tried": 0}
     best = None
     centres = camera_centres_W(cameras) if centres_W is None else centres_W
+    need = min(10, 0.5 * len(blobs.uv))
+    done = False
     for c in order:
         cam = cameras[c]
         idx = blobs.of_camera(c)[:max_blobs_per_camera]
@@ -283,18 +342,19 @@ def cold_start(cameras: Sequence, layout: LedLayout, blobs: Blobs, *, max_camera
         stats["hypotheses"] += int(len(Rs))
         if len(Rs) == 0:
             continue
-        score = np.concatenate([_score_camera(cam, layout, Rs[s:s + 4096], ts[s:s + 4096], blobs.uv[idx], inlier_px)
-                                for s in range(0, len(Rs), 4096)])
-        cand = np.argsort(-score, kind="stable")
         T_W_C = invert(np.asarray(cam.T_C_W, float))
+        RW = np.einsum("ij,hjk->hik", T_W_C[:3, :3], Rs)
+        tW = ts @ T_W_C[:3, :3].T + T_W_C[:3, 3]
+        score = np.concatenate([_score_all_cameras(cameras, layout, blobs, RW[s:s + 1024], tW[s:s + 1024], inlier_px,
+                                                   math.radians(5.0)) for s in range(0, len(RW), 1024)])
+        cand = np.argsort(-score, kind="stable")
         tried = 0
         seen_T = []
         for h in cand:
-            if score[h] < min(4, len(idx)) or tried >= top_hypotheses:
+            if score[h] < 4 or tried >= top_hypotheses:
                 break
-            T_C_R = np.eye(4)
-            T_C_R[:3, :3], T_C_R[:3, 3] = Rs[h], ts[h]
-            T0 = T_W_C @ T_C_R
+            T0 = np.eye(4)
+            T0[:3, :3], T0[:3, 3] = RW[h], tW[h]
             if any(np.linalg.norm(T0[:3, 3] - s_[:3, 3]) < 0.05 and np.linalg.norm(T0[:3, :3] - s_[:3, :3]) < 0.02
                    for s_ in seen_T):
                 continue
@@ -304,7 +364,10 @@ def cold_start(cameras: Sequence, layout: LedLayout, blobs: Blobs, *, max_camera
             key = (res.valid, int(res.inlier.sum()), -res.chi2 if np.isfinite(res.chi2) else -np.inf)
             if best is None or key > best[0]:
                 best = (key, res, info, st)
-        if best is not None and best[1].valid and best[0][1] >= min(10, 0.5 * len(blobs.uv)):
+            if res.valid and key[1] >= need and st.get("match_fraction", 0) >= 0.7:
+                done = True
+                break
+        if done:
             break
     if best is None:
         n = len(blobs.uv)

@@ -1,0 +1,150 @@
+"""Tests of cabletrack.pose.identify and estimate_pose: tracking, cold start, symmetry, bad input."""
+
+import math
+
+import numpy as np
+import pytest
+
+from cabletrack.optics import year_trajectory
+from cabletrack.pose import (LedLayout, Observations, estimate_pose, pose_error, simulate_observations,
+                             symmetry_rotations)
+from cabletrack.pose.solve import exp_so3
+
+
+@pytest.fixture(scope="module")
+def year_poses(mosaic):
+    _, a = year_trajectory(mosaic, step="3h")
+    return a.T_W_R
+
+
+def equivalent_error(T_est, T_true, rots, layout):
+    """Smallest pose error over the layout's symmetric equivalents of the truth."""
+    c = layout.positions_m.mean(axis=0)
+    best = None
+    for S in rots:
+        T = T_true.copy()
+        T[:3, :3] = T_true[:3, :3] @ S
+        T[:3, 3] = T_true[:3, 3] + T_true[:3, :3] @ c - T[:3, :3] @ c
+        e = pose_error(T_est, T)
+        if best is None or e["rotation_rad"] < best["rotation_rad"]:
+            best = e
+    return best
+
+
+def test_symmetry_of_the_preset_and_of_a_broken_layout(layout):
+    rots = symmetry_rotations(layout)
+    assert len(rots) == 16  # 8 turns about the axis and 8 end-swapping half turns
+    assert sum(abs(S[2, 2] - 1) < 1e-9 for S in rots) == 8
+    P = layout.positions_m.copy()
+    P[0] = [0.50, 0.20, 2.1]  # one LED moved: no symmetry left
+    lay = LedLayout(P, layout.directions, layout.half_angle_rad, layout.ids)
+    assert len(symmetry_rotations(lay)) == 1
+
+
+def test_tracking_with_spurious_blobs_identifies_every_led(cams, layout, year_poses):
+    rng = np.random.default_rng(21)
+    for T in year_poses[::25]:
+        obs = simulate_observations(cams, layout, T, rng, noise_px=0.2, spurious=3.0)
+        prior = T.copy()
+        prior[:3, 3] += rng.normal(0, 0.05, 3)
+        prior[:3, :3] = exp_so3(rng.normal(0, 0.01, 3)) @ T[:3, :3]
+        res, info = estimate_pose(cams, None, obs, prior, layout=layout, sigma_px=0.2)
+        assert res.valid, res.reason
+        assert info["mode"] == "tracking"
+        truth = np.concatenate([obs.truth_led[c.name] for c in cams])
+        assigned = truth[res.blob_index]
+        np.testing.assert_array_equal(assigned, res.led_index)  # no spurious blob, no swap
+        assert res.inlier.sum() >= 0.9 * (truth >= 0).sum()
+        assert pose_error(res.T_W_R, T)["position_m"] < 5 * math.sqrt(np.trace(res.covariance[3:, 3:]))
+
+
+@pytest.mark.slow
+def test_cold_start_succeeds_on_99_percent_with_spurious_blobs(cams, layout, year_poses):
+    """Random poses of the year, 2 spurious blobs per camera on average, up to 20 % of the LEDs
+    missed: a valid pose must be the truth (modulo the layout's symmetry, axis pointing up)."""
+    rng = np.random.default_rng(22)
+    rots = symmetry_rotations(layout)
+    idx = rng.choice(len(year_poses), 100, replace=False)
+    ok = wrong_valid = seen4 = 0
+    for i in idx:
+        T = year_poses[i]
+        obs = simulate_observations(cams, layout, T, rng, noise_px=0.2, spurious=2.0,
+                                    drop_probability=rng.uniform(0, 0.2))
+        n_leds = sum(int((t >= 0).sum()) for t in obs.truth_led.values())
+        if n_leds < 4:
+            continue
+        seen4 += 1
+        res, info = estimate_pose(cams, None, obs, None, layout=layout, sigma_px=0.2)
+        if not res.valid:
+            continue
+        e = equivalent_error(res.T_W_R, T, rots, layout)
+        right = e["position_m"] < 0.01 and e["rotation_rad"] < 0.005 and pose_error(res.T_W_R, T)["axis_rad"] < 0.005
+        ok += right
+        wrong_valid += not right
+    assert wrong_valid == 0
+    assert ok >= 0.99 * seen4, f"seed 22: {ok} of {seen4}"
+
+
+def test_cold_start_with_few_leds_in_one_camera(cams, layout, year_poses):
+    """Only one camera's blobs (4 or more LEDs) plus spurious blobs: recovered in one frame."""
+    rng = np.random.default_rng(23)
+    T = year_poses[40]
+    obs = simulate_observations(cams, layout, T, rng, noise_px=0.2, spurious=2.0)
+    name = max(obs.truth_led, key=lambda n: (obs.truth_led[n] >= 0).sum())
+    one = Observations(uv={name: obs.uv[name]}, sigma_px={name: obs.sigma_px[name]})
+    res, info = estimate_pose(cams, None, one, None, layout=layout, sigma_px=0.2)
+    assert res.valid, res.reason
+    e = equivalent_error(res.T_W_R, T, symmetry_rotations(layout), layout)
+    assert e["position_m"] < 5 * math.sqrt(np.trace(res.covariance[3:, 3:]))
+    assert info["spin_ambiguity_rad"] == pytest.approx(math.pi / 4)
+
+
+def test_spin_reference_resolves_the_symmetry(cams, layout, year_poses):
+    rng = np.random.default_rng(24)
+    T = year_poses[10]
+    obs = simulate_observations(cams, layout, T, rng, noise_px=0.2, spurious=1.0)
+    ref = exp_so3(np.radians(15) * T[:3, 2]) @ T[:3, :3]  # the spin known to 15 degrees
+    res, info = estimate_pose(cams, None, obs, None, layout=layout, sigma_px=0.2, spin_reference=ref)
+    assert res.valid
+    e = pose_error(res.T_W_R, T)
+    assert e["rotation_rad"] < 0.005 and info["spin_ambiguity_rad"] == 0.0
+
+
+def test_a_wrong_prior_never_gives_a_wrong_valid_pose(cams, layout, year_poses):
+    """Priors spun by 10 to 35 degrees about the axis (LEDs assigned to their neighbours): the
+    result is invalid, or right modulo the layout's symmetry."""
+    rng = np.random.default_rng(25)
+    rots = symmetry_rotations(layout)
+    for k, ang in enumerate(np.radians([10, 15, 20, 22.5, 25, 30, 35])):
+        T = year_poses[5 + 7 * k]
+        obs = simulate_observations(cams, layout, T, rng, noise_px=0.2, spurious=1.0)
+        prior = T.copy()
+        prior[:3, :3] = exp_so3(ang * T[:3, 2]) @ T[:3, :3]
+        res, _ = estimate_pose(cams, None, obs, prior, layout=layout, sigma_px=0.2, cold_start_on_failure=False)
+        if res.valid:
+            e = equivalent_error(res.T_W_R, T, rots, layout)
+            assert e["position_m"] < 0.01 and e["rotation_rad"] < 0.005, f"{np.degrees(ang)} deg"
+
+
+def test_bad_input(cams, layout, year_poses):
+    T = year_poses[3]
+    obs = simulate_observations(cams, layout, T, np.random.default_rng(26), noise_px=0.2)
+    bad = Observations(uv={**obs.uv, "no-such-camera": np.zeros((2, 2))})
+    with pytest.raises(ValueError, match="no-such-camera"):
+        estimate_pose(cams, None, bad, T, layout=layout)
+    # NaN and outside-the-image blobs are dropped and counted; the pose is still right
+    name = cams[0].name
+    uv = np.vstack([obs.uv[name], [[np.nan, 5.0], [-40.0, 10.0], [1e5, 3.0]]])
+    mixed = Observations(uv={**obs.uv, name: uv})
+    res, info = estimate_pose(cams, None, mixed, T, layout=layout, sigma_px=0.2)
+    assert res.valid and info["rejected_blobs"] == {"not finite": 1, "outside the image": 2}
+    # an empty frame is an invalid result with its reason
+    res, info = estimate_pose(cams, None, Observations(uv={c.name: np.zeros((0, 2)) for c in cams}), T, layout=layout)
+    assert not res.valid and "empty frame" in res.reason
+    res, info = estimate_pose(cams, None, Observations(uv={}), None, layout=layout)
+    assert not res.valid and res.reason.startswith("too few LEDs")
+    # all blobs NaN: invalid, and the reason says why
+    res, _ = estimate_pose(cams, None, Observations(uv={name: np.full((5, 2), np.nan)}), None, layout=layout)
+    assert not res.valid and "not finite" in res.reason
+    with pytest.raises(ValueError, match="prior"):
+        estimate_pose(cams, None, obs, np.eye(3), layout=layout)
