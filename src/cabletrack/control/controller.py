@@ -50,7 +50,7 @@ import numpy as np
 
 from cabletrack.geometry import axis_angle_error
 
-from .plant_model import CableRobotModel, Loads, _rodrigues
+from .plant_model import CableRobotModel, Loads, _rodrigues, wind_drag
 from .safety import check_pose, clamp_to_safe, interpolate_pose, stow_pose
 
 
@@ -123,7 +123,8 @@ class TrackingController:
         self.cfg = plant.controller
         self.closed_loop = closed_loop
         self.model = CableRobotModel(plant) if model is None else model
-        self.loads = Loads.from_plant(plant)
+        self.base_loads = Loads.from_plant(plant)
+        self.loads = self.base_loads
         self.check_lengths = check_lengths
         self.wind_resume_s = wind_resume_s
         self.reacquire_after = reacquire_after
@@ -240,18 +241,32 @@ class TrackingController:
         L0 = self.lengths
         self.delta = self.delta + self.tension_gain * (L0 / self.ea) * e0
 
+    def retension(self, tensions_n) -> np.ndarray:
+        """The winches' inner tension loop between two control periods: update the null-space length
+        offset from load-cell tensions (n,) [N] and return the new commanded lengths (n,) [m] for the
+        same commanded pose."""
+        self.regulate_tensions(tensions_n)
+        return self.lengths + self.delta
+
     def step(self, t_s: float, target_T_W_R, trackable: bool, measurement: Measurement | None = None,
-             wind_m_s: float | None = None, tensions_n=None) -> Command:
+             wind_W=None, tensions_n=None) -> Command:
         """One control period at time t_s [s] (monotonic): see the module docstring.
 
         target_T_W_R (4, 4): the aim pose; trackable: whether the sun may be tracked now; measurement:
-        the pose measured since the last step (None: none); wind_m_s: anemometer reading [m/s];
+        the pose measured since the last step (None: none); wind_W: (3,) anemometer reading [m/s] in W
+        (its speed decides a wind stow; its drag on the commanded pose enters the inverse kinematics, a
+        feedforward that keeps the tensions within their bounds in a gust);
         tensions_n: (n,) load-cell tensions since the last step [N] (None: no tension loop this step).
         """
         events: list[Event] = []
         self.regulate_tensions(tensions_n)
         dt = self.cfg.step_s if self.t_last is None else max(t_s - self.t_last, 1e-9)
         self.t_last = t_s
+        wind_m_s = None
+        if wind_W is not None:
+            wind_W = np.asarray(wind_W, dtype=float)
+            wind_m_s = float(np.linalg.norm(wind_W))
+            self.loads = self.base_loads.with_force(wind_drag(self.plant, self.T_cmd, wind_W))
         self._wind_mode(t_s, wind_m_s, events)
         track = bool(trackable) and not self.wind_stowed
         used = False

@@ -71,6 +71,26 @@ class Loads:
         return np.concatenate([f, m])
 
 
+R_DRY_AIR_J_KG_K = 287.05
+
+
+def air_density(site) -> float:
+    """Dry-air density [kg/m^3] from the site's pressure [Pa] and temperature [degC] (ideal gas)."""
+    return site.pressure_pa / (R_DRY_AIR_J_KG_K * (site.temperature_c + 273.15))
+
+
+def wind_drag(plant, T_W_R, wind_W) -> np.ndarray:
+    """Drag (..., 3) [N] on the receiver for wind velocities (..., 3) [m/s] in W, by the cross-flow
+    principle: F = 1/2 rho Cd D L |v_perp| v_perp, v_perp the wind across the receiver's axis
+    (S. F. Hoerner, "Fluid-Dynamic Drag", 1965, ch. 3)."""
+    r = plant.receiver
+    axis = np.asarray(T_W_R)[..., :3, 2]
+    v = np.asarray(wind_W, dtype=float)
+    v_perp = v - np.sum(v * axis, axis=-1, keepdims=True) * axis
+    q = 0.5 * air_density(plant.site) * r.drag_coefficient * r.diameter_m * r.length_m
+    return q * np.linalg.norm(v_perp, axis=-1, keepdims=True) * v_perp
+
+
 @dataclass(frozen=True)
 class IKResult:
     """lengths_m: (n,) unstretched cable lengths [m]; tensions_n: (n,) [N]; chord_m: (n,) [m];

@@ -121,7 +121,8 @@ def day_window(plant, date, step_s: float, margin_s: float = 900.0):
 def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast", seed: int = 0,
             closed_loop: bool = True, errors: TwinErrors = TwinErrors(), wind: WindSpec = WindSpec(),
             faults: list[Fault] | str | None = None, start=None, duration_s: float | None = None,
-            noise_px: float = 0.2, spurious: float = 0.5, progress=None) -> DayResult:
+            noise_px: float = 0.2, spurious: float = 0.5, tension_iterations: int = 1,
+            progress=None) -> DayResult:
     """Simulate a day (or a window of it) of the tracker on the twin.
 
     plant: nominal Plant with cables and cameras; date: 'YYYY-MM-DD' (local calendar day at the site);
@@ -129,7 +130,9 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
     seed for the true plant, wind, noise and faults; closed_loop: False for the open loop; errors, wind:
     the twin's error sizes and wind; faults: a list of Fault, 'default' (one of each kind, see
     faults.default_faults) or None; start: a timezone-aware time to start at instead of the day's window
-    (with duration_s [s]) for short runs; progress: callable(done, total) called every step.
+    (with duration_s [s]) for short runs; tension_iterations: passes of the winches' inner tension loop
+    per control period (it runs much faster than the pose loop); progress: callable(done, total)
+    called every step.
 
     Returns a DayResult; a KeyboardInterrupt or an error mid-way returns what was simulated so far with
     ``finished=False`` and the reason in the events.
@@ -190,19 +193,19 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
     T_true = stow_pose(plant)
     rng_cells = rng_misc
     load_cells = lambda t: t * (1 + 0.01 * rng_cells.standard_normal(len(t))) + 20 * rng_cells.standard_normal(len(t))  # noqa: E731
-    # Commissioning: the day starts stowed with the tensions regulated (the winches' own loop).
-    cells = None
-    for j in range(30):
-        cmd = ctrl.step(-(30 - j) * step_s, stow_pose(plant), False, None, 0.0, cells)
-        res, _ = true.settle(cmd.lengths_m, temp[0], np.zeros(3), T_true)
-        T_true, cells = res.T_W_R, load_cells(res.tensions_n)
-    ctrl.t_last = None
     meas = None
     wall0 = _time.perf_counter()
     finished, k = True, -1
     lengths_warned = False
     ws, tmin, tmax = plant.workspace, plant.cable.tension_min_n, plant.cable.tension_max_n
     try:
+        # Commissioning: the day starts stowed with the tensions regulated (the winches' own loop).
+        cells = None
+        for j in range(30):
+            cmd = ctrl.step(-(30 - j) * step_s, stow_pose(plant), False, None, np.zeros(3), cells)
+            res, _ = true.settle(cmd.lengths_m, temp[0], np.zeros(3), T_true)
+            T_true, cells = res.T_W_R, load_cells(res.tensions_n)
+        ctrl.t_last = None
         for k in range(n):
             fs = state_at(faults, t_s[k])
             w = wind_W[k]
@@ -210,7 +213,7 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
                 speed = np.linalg.norm(w)
                 w = w * (fs.gust_m_s / speed) if speed > 0 else np.array([fs.gust_m_s, 0.0, 0.0])
                 A["wind_m_s"][k] = w
-            cmd = ctrl.step(t_s[k], aimres.T_W_R[k], bool(aimres.trackable[k]), meas, float(np.linalg.norm(w)), cells)
+            cmd = ctrl.step(t_s[k], aimres.T_W_R[k], bool(aimres.trackable[k]), meas, w, cells)
             events.extend(cmd.events)
             lo, hi = plant.cable.length_min_m, plant.cable.length_max_m
             if not lengths_warned and (cmd.lengths_m.min() < lo or cmd.lengths_m.max() > hi):
@@ -219,6 +222,8 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
                                     f"{cmd.lengths_m.max():.2f} m outside the drums' [{lo}, {hi}] m "
                                     "(a plant geometry problem; first occurrence)"))
             res, f_wind = true.settle(cmd.lengths_m, temp[k], w, T_true)
+            for _ in range(tension_iterations):  # the winches' faster inner tension loop
+                res, f_wind = true.settle(ctrl.retension(load_cells(res.tensions_n)), temp[k], w, res.T_W_R)
             if not res.converged:
                 events.append(Event(t_s[k], "fk-failed", f"true plant equilibrium: {res.reason}"))
             T_true = res.T_W_R

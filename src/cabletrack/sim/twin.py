@@ -34,9 +34,11 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import pandas as pd
 
-from cabletrack.control.plant_model import CableRobotModel, Loads, _perturb
+from cabletrack.control.plant_model import CableRobotModel, Loads, _perturb, air_density, wind_drag
 
-R_DRY_AIR_J_KG_K = 287.05
+wind_force = wind_drag  # the twin's drag is the model's: the cross-flow principle [2]
+__all__ = ["TwinErrors", "WindSpec", "TruePlant", "wind_series", "wind_force", "air_density", "cable_temperature_c"]
+
 
 
 @dataclass(frozen=True)
@@ -108,21 +110,6 @@ def wind_series(spec: WindSpec, t_s, rng: np.random.Generator) -> np.ndarray:
     for k in range(1, n):
         x[k] = a[k] * x[k - 1] + np.sqrt(1 - a[k] ** 2) * sig * noise[k]
     return (U + x[:, :1]) * along + x[:, 1:] * across
-
-
-def air_density(site) -> float:
-    """Dry-air density [kg/m^3] from the site's pressure [Pa] and temperature [degC] (ideal gas)."""
-    return site.pressure_pa / (R_DRY_AIR_J_KG_K * (site.temperature_c + 273.15))
-
-
-def wind_force(plant, T_W_R, wind_W) -> np.ndarray:
-    """Drag (..., 3) [N] on the receiver (cross-flow principle, [2]) for wind velocities (..., 3) [m/s]."""
-    r = plant.receiver
-    axis = np.asarray(T_W_R)[..., :3, 2]
-    v = np.asarray(wind_W, dtype=float)
-    v_perp = v - np.sum(v * axis, axis=-1, keepdims=True) * axis
-    q = 0.5 * air_density(plant.site) * r.drag_coefficient * r.diameter_m * r.length_m
-    return q * np.linalg.norm(v_perp, axis=-1, keepdims=True) * v_perp
 
 
 def cable_temperature_c(plant, times, errors: TwinErrors) -> np.ndarray:

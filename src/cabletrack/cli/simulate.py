@@ -1,0 +1,149 @@
+"""`cabletrack simulate`: a day of closed-loop tracking on the digital twin, with its report."""
+
+from __future__ import annotations
+
+import json as _json
+import os
+import re
+from pathlib import Path
+
+import typer
+
+from .common import console, err_console, fail, load_plant_or_exit, print_json, _jsonable
+
+
+def parse_step(step: str) -> float:
+    """'5s', '30s', '1min', '5' -> seconds [s]."""
+    m = re.fullmatch(r"\s*([0-9]*\.?[0-9]+)\s*(s|sec|min|m|h)?\s*", step)
+    if not m:
+        raise ValueError(f"--step must be a duration such as 5s, 30s or 1min, got {step!r}")
+    v = float(m.group(1)) * {"s": 1, "sec": 1, None: 1, "min": 60, "m": 60, "h": 3600}[m.group(2)]
+    if not v > 0:
+        raise ValueError(f"--step must be positive, got {step!r}")
+    return v
+
+
+def _write_json_atomic(path: Path, data) -> None:
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(_json.dumps(_jsonable(data), indent=2) + "\n", encoding="utf-8")
+    os.replace(tmp, path)
+
+
+def run_simulation(plant, date: str, *, step_s: float, mode: str, seed: int, open_loop: bool, out: Path,
+                   faults: bool = False, wind_m_s: float = 5.0, start=None, duration_s=None,
+                   show_progress: bool = True) -> dict:
+    """Run the closed loop (and the open loop on the same seed), write summary.json and report.html.
+
+    Returns the summary dict. A run that fails half way keeps what it wrote (summary.json is written
+    after the closed loop, again after the open loop, then the report)."""
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+    from cabletrack.report.html import write_report
+    from cabletrack.sim.runner import run_day
+    from cabletrack.sim.twin import WindSpec
+
+    out.mkdir(parents=True, exist_ok=True)
+    wind = WindSpec(mean_m_s=wind_m_s)
+    summary: dict = {"inputs": {"plant": plant.name, "date": date, "step_s": step_s, "mode": mode, "seed": seed,
+                                "open_loop_alongside": open_loop, "faults": faults, "wind_mean_m_s": wind_m_s}}
+    runs = [("closed", True)] + ([("open", False)] if open_loop else [])
+    results = {}
+    with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total} steps"),
+                  TimeElapsedColumn(), TimeRemainingColumn(), console=err_console, disable=not show_progress,
+                  transient=False) as prog:
+        for name, closed in runs:
+            task = prog.add_task(f"{name} loop", total=None)
+            cb = lambda done, total, task=task: prog.update(task, completed=done, total=total)  # noqa: E731
+            r = run_day(plant, date, step_s=step_s, mode=mode, seed=seed, closed_loop=closed, wind=wind,
+                        faults="default" if faults else None, start=start, duration_s=duration_s, progress=cb)
+            results[name] = r
+            s = r.summary()
+            if name == "closed":
+                summary.update(s)
+                summary["settings"] = r.settings
+                summary["twin"] = r.twin
+                summary["events"] = [{"t_s": e.t_s, "kind": e.kind, "message": e.message} for e in r.events]
+            else:
+                summary["open_loop"] = s
+                summary["open_loop_events"] = [{"t_s": e.t_s, "kind": e.kind, "message": e.message} for e in r.events]
+            _write_json_atomic(out / "summary.json", summary)
+    write_report(out / "report.html", plant, results["closed"], results.get("open"), summary=None)
+    summary["report"] = str(out / "report.html")
+    _write_json_atomic(out / "summary.json", summary)
+    return summary
+
+
+def print_summary(summary: dict) -> None:
+    from rich.table import Table
+
+    t = Table(title=f"{summary['inputs']['plant']} {summary['inputs']['date']}: tracking on the twin")
+    t.add_column("figure")
+    t.add_column("closed loop", justify="right")
+    if "open_loop" in summary:
+        t.add_column("open loop", justify="right")
+    rows = [("position error p95 \\[mm]", "position_error_p95_m", 1e3), ("position error max \\[mm]", "position_error_max_m", 1e3),
+            ("axis error p95 \\[mrad]", "axis_error_p95_rad", 1e3), ("measurement error p95 \\[mm]", "measurement_error_p95_m", 1e3),
+            ("time within tolerance \\[%]", "time_within_tolerance_fraction", 100), ("steps", "steps", 1),
+            ("wall time \\[s]", "wall_time_s", 1), ("faster than real time \\[x]", "realtime_factor", 1)]
+    for label, key, sc in rows:
+        cells = [label]
+        for s in [summary] + ([summary["open_loop"]] if "open_loop" in summary else []):
+            v = s.get(key)
+            cells.append("n/a" if v is None or v != v else f"{v * sc:.1f}")
+        t.add_row(*cells)
+    console.print(t)
+    console.print(f"events: {summary.get('events', 0) if isinstance(summary.get('events'), int) else len(summary.get('events', []))}; "
+                  f"left the safe set: {summary.get('left_safe_set')}")
+    console.print(f"report: {summary.get('report')}")
+
+
+def simulate(
+    plant: str = typer.Option(..., "--plant", help="Preset or TOML file."),
+    date: str = typer.Option(..., "--date", help="Local day at the site, YYYY-MM-DD."),
+    step: str = typer.Option("5s", "--step", help="Control period: 5s, 30s, 1min."),
+    mode: str = typer.Option("fast", "--mode", help="Measurements: fast (projected LEDs) or images (rendered + detected)."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the true plant's errors, the wind, the noise."),
+    open_loop: bool = typer.Option(False, "--open-loop", help="Also run the open loop on the same seed, for comparison."),
+    faults: bool = typer.Option(False, "--faults", help="Inject one fault of each kind (camera lost, gust, LED dead, bad poses)."),
+    wind: float = typer.Option(5.0, "--wind", help="Mean wind speed [m/s]."),
+    start: str | None = typer.Option(None, "--start", help="Start at this local time HH:MM instead of the day's window (with --hours)."),
+    hours: float | None = typer.Option(None, "--hours", help="With --start: duration [h]."),
+    out: Path = typer.Option(..., "--out", help="Output folder: summary.json and report.html."),
+    json: bool = typer.Option(False, "--json", help="Print summary.json's figures on stdout."),
+) -> None:
+    """Simulate a day of sun tracking on the digital twin (true plant with errors, wind, cameras) and
+    write DIR/summary.json and a self-contained DIR/report.html."""
+    import pandas as pd
+
+    p = load_plant_or_exit(plant)
+    if not p.has_cable_robot:
+        fail(f"plant {p.name!r} has no cable robot: nothing to simulate")
+    if mode not in ("fast", "images"):
+        fail(f"--mode must be fast or images, got {mode!r}")
+    try:
+        step_s = parse_step(step)
+        pd.Timestamp(date)
+    except ValueError as err:
+        fail(str(err))
+    t0 = dur = None
+    if start is not None:
+        if hours is None or hours <= 0:
+            fail("--start needs --hours > 0")
+        try:
+            t0 = pd.Timestamp(f"{date} {start}").tz_localize(p.site.timezone)
+        except ValueError as err:
+            fail(f"--start must be HH:MM, got {start!r} ({err})")
+        dur = hours * 3600.0
+    try:
+        summary = run_simulation(p, date, step_s=step_s, mode=mode, seed=seed, open_loop=open_loop, out=out,
+                                 faults=faults, wind_m_s=wind, start=t0, duration_s=dur, show_progress=not json)
+    except ValueError as err:
+        fail(str(err))
+    if json:
+        print_json({k: v for k, v in summary.items() if k not in ("events", "open_loop_events", "twin", "settings")})
+        return
+    print_summary(summary)
+
+
+def register(app: typer.Typer) -> None:
+    app.command("simulate")(simulate)
