@@ -268,6 +268,44 @@ def _sample_bilinear(small: np.ndarray, block_px: int, x: float, y: float) -> fl
                  + (small[y1, x0] * (1 - fx) + small[y1, x1] * fx) * fy)
 
 
+def _clusters(mask: np.ndarray, block: int, margin: int):
+    """Split a sparse mask into independent crops: yields ((x0, y0, x1, y1), crop_mask).
+
+    The blocks of ``block`` px holding mask pixels are grouped into 8-connected clusters; a
+    connected component of the mask never spans two clusters, so labelling each cluster's crop
+    (padded by ``margin`` px of image for the background rings, the other clusters masked out) gives
+    the same components as labelling the whole frame, at a cost proportional to the lit area.
+    """
+    H, W = mask.shape
+    pts = cv2.findNonZero(mask)
+    if pts is None:
+        return
+    pts = pts.reshape(-1, 2)
+    nby, nbx = -(-H // block), -(-W // block)
+    if len(pts) > 0.05 * H * W:  # not sparse: one crop, the whole frame
+        yield (0, 0, W, H), mask
+        return
+    grid = np.zeros((nby, nbx), np.uint8)
+    grid[pts[:, 1] // block, pts[:, 0] // block] = 1
+    n, glab, gstats, _ = cv2.connectedComponentsWithStats(grid, connectivity=8, ltype=cv2.CV_32S)
+    for k in range(1, n):
+        bx, by, bw, bh = gstats[k, :4]
+        x0, y0 = max(bx * block - margin, 0), max(by * block - margin, 0)
+        x1, y1 = min((bx + bw) * block + margin, W), min((by + bh) * block + margin, H)
+        sub = mask[y0:y1, x0:x1]
+        # Keep only this cluster's blocks (a bounding box may overlap another cluster).
+        gl = glab[by:by + bh, bx:bx + bw] == k
+        if not gl.all() or n > 2:
+            own = np.kron(gl, np.ones((block, block), bool))
+            full_own = np.zeros(sub.shape, bool)
+            oy, ox = by * block - y0, bx * block - x0
+            hh = min(own.shape[0], sub.shape[0] - oy)
+            ww = min(own.shape[1], sub.shape[1] - ox)
+            full_own[oy:oy + hh, ox:ox + ww] = own[:hh, :ww]
+            sub = np.where(full_own, sub, 0).astype(np.uint8)
+        yield (x0, y0, x1, y1), np.ascontiguousarray(sub)
+
+
 def _components(img, thr_full):
     mask = cv2.compare(img, thr_full, cv2.CMP_GT)
     n, labels, stats, cents = cv2.connectedComponentsWithStats(mask, connectivity=8, ltype=cv2.CV_32S)
@@ -448,19 +486,25 @@ def detect_leds(image, *, config: DetectorConfig | None = None, rois=None, roi_r
     g_dn = cfg.electrons_per_dn or cfg.full_well_e / sat
     min_contrast = cfg.min_contrast_dn * sat / 255.0
     if rois is None:
-        step = cfg.sample_step_px if img.size < 8e6 else max(cfg.sample_step_px, min(4, cfg.block_px // 8))
+        step = cfg.sample_step_px if img.size < 2e6 else max(cfg.sample_step_px, min(4, cfg.block_px // 8))
         bg, noise = background_map(img, cfg.block_px, step)
         noise = np.maximum(noise, 0.5)
         thr_small = bg + np.maximum(cfg.threshold_sigma * noise, min_contrast)
         thr_small = np.minimum(np.ceil(thr_small), sat).astype(img.dtype)
         thr_full = _upsample(thr_small, cfg.block_px, img.shape)
-        n, labels, stats, cents = _components(img, thr_full)
-        blobs, rejected = _measure(img, labels, stats, cents,
-                                   lambda x, y: _sample_bilinear(bg, cfg.block_px, x, y),
-                                   lambda x, y: _sample_bilinear(noise, cfg.block_px, x, y), sat, cfg, g_dn,
-                                   min_contrast)
+        mask = cv2.compare(img, thr_full, cv2.CMP_GT)
+        blobs, rejected, ncomp = [], [], 0
+        for (x0, y0, x1, y1), sub_mask in _clusters(mask, cfg.block_px, cfg.pad_px + 4):
+            n, labels, stats, cents = cv2.connectedComponentsWithStats(sub_mask, connectivity=8, ltype=cv2.CV_32S)
+            ncomp += n - 1
+            bl, rj = _measure(img[y0:y1, x0:x1], labels, stats, cents,
+                              lambda x, y, ox=x0, oy=y0: _sample_bilinear(bg, cfg.block_px, x + ox, y + oy),
+                              lambda x, y, ox=x0, oy=y0: _sample_bilinear(noise, cfg.block_px, x + ox, y + oy),
+                              sat, cfg, g_dn, min_contrast, offset=(x0, y0))
+            blobs += bl
+            rejected += rj
         info_kw = dict(mode="full", bit_depth=bits, saturation_dn=sat, background_dn=float(np.median(bg)),
-                       noise_dn=float(np.median(noise)), n_components=int(n - 1))
+                       noise_dn=float(np.median(noise)), n_components=int(ncomp))
         return _pack(blobs, rejected, info_kw)
 
     pts = np.asarray(rois, dtype=float).reshape(-1, 2) if np.size(rois) else np.zeros((0, 2))
