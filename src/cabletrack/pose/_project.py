@@ -30,6 +30,7 @@ class BatchProjector:
         self.R, self.t = T[:, :3, :3], T[:, :3, 3]
         self.centres = -np.einsum("cji,cj->ci", self.R, self.t)
         self.size = np.array([[c.width, c.height] for c in self.cameras], float).reshape(-1, 2)
+        self._bound: dict = {}
         if self.fast:
             K = np.array([np.asarray(c.K, float) for c in self.cameras]).reshape(-1, 3, 3)
             self.A, self.c = K[:, :2, :2], K[:, :2, 2]
@@ -39,34 +40,40 @@ class BatchProjector:
             self.k = k
             self.r2max = np.array([math.tan(min(c.theta_max, math.pi / 2 * (1 - 1e-9))) ** 2 for c in self.cameras])
 
+    def _gather(self, ci):
+        key = ci.tobytes()
+        g = self._bound.get(key)
+        if g is None:
+            if len(self._bound) > 256:
+                self._bound.clear()
+            g = (self.R[ci], self.t[ci], self.k[ci].T.copy(), self.r2max[ci], self.A[ci], self.c[ci], self.size[ci])
+            self._bound[key] = g
+        return g
+
     def project(self, ci, p_W, jacobian: bool = False, within_image: bool = False):
         """uv (n, 2) [px] (NaN where invalid), valid (n,) [, J_point (n, 2, 3) [px/m]]."""
         ci = np.asarray(ci, int)
         p_W = np.asarray(p_W, float)
         if not self.fast:
             return self._loop(ci, p_W, jacobian, within_image)
-        R = self.R[ci]
-        pC = np.einsum("nij,nj->ni", R, p_W) + self.t[ci]
+        R, tt, kT, r2max, A, c, s = self._gather(ci)
+        pC = np.einsum("nij,nj->ni", R, p_W) + tt
         X, Y, Z = pC[:, 0], pC[:, 1], pC[:, 2]
         front = np.isfinite(Z) & (Z > 0)
         Zs = np.where(front, Z, 1.0)
         x, y = np.where(front, X, 0.0) / Zs, np.where(front, Y, 0.0) / Zs
         r2 = x * x + y * y
-        k = self.k[ci]
-        valid = front & (r2 <= self.r2max[ci])
-        k1, k2, p1, p2, k3, k4, k5, k6 = k.T
+        valid = front & (r2 <= r2max)
+        k1, k2, p1, p2, k3, k4, k5, k6 = kT
         n = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
         m = 1 + r2 * (k4 + r2 * (k5 + r2 * k6))
         rad = n / m
         xd = x * rad + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
         yd = y * rad + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
-        A = self.A[ci]
-        c = self.c[ci]
         u = A[:, 0, 0] * xd + A[:, 0, 1] * yd + c[:, 0]
         v = A[:, 1, 0] * xd + A[:, 1, 1] * yd + c[:, 1]
         uv = np.stack([u, v], axis=-1)
         if within_image:
-            s = self.size[ci]
             valid &= (u >= -0.5) & (u <= s[:, 0] - 0.5) & (v >= -0.5) & (v <= s[:, 1] - 0.5)
         uv[~valid] = np.nan
         if not jacobian:

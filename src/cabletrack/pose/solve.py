@@ -32,6 +32,8 @@ References
 
 from __future__ import annotations
 
+import functools
+import logging
 import math
 from dataclasses import dataclass, field
 from typing import Sequence
@@ -43,6 +45,14 @@ from cabletrack.geometry.transforms import quat_xyzw_from_R, rvec_from_R, skew
 from cabletrack.pose._project import projector_for
 
 LOSSES = ("huber", "cauchy", "linear")
+_log = logging.getLogger(__name__)
+_OUTLIER_SIGMA = math.sqrt(float(_chi2.ppf(1 - 1e-4, 2)))  # 0.9999 quantile of chi with 2 dof
+
+
+@functools.lru_cache(maxsize=4096)
+def chi2_threshold(alpha: float, dof: int) -> float:
+    """The chi-square quantile ``1 - alpha`` with ``dof`` degrees of freedom (cached)."""
+    return float(_chi2.ppf(1 - alpha, dof))
 
 
 def exp_so3(w: np.ndarray) -> np.ndarray:
@@ -247,7 +257,7 @@ def solve_pose(cameras: Sequence, led_positions_R, camera_index, led_index, uv, 
     if np.any(~(sigma > 0)):
         raise ValueError("sigma_px must be positive")
     if outlier_sigma is None:
-        outlier_sigma = math.sqrt(_chi2.ppf(1 - 1e-4, 2))
+        outlier_sigma = _OUTLIER_SIGMA
     info = SolveInfo()
     T0 = np.asarray(T_W_R_init, float)
     if n < min_observations:
@@ -299,6 +309,8 @@ def solve_pose(cameras: Sequence, led_positions_R, camera_index, led_index, uv, 
                 if c1 <= cost and np.sum(valid1 & mask) >= np.sum(valid & mask):
                     improved = True
                     rel = (cost - c1) / max(cost, 1e-300)
+                    cost_drop = cost - c1
+                    _log.debug("lm %d: cost %.6g -> %.6g, lam %.1e", it, cost, c1, lam)
                     R, t, r, valid, J, w, cost = R1, t1, r1, valid1, J1, w1, c1
                     lam = max(lam / 10, 1e-12)
                     break
@@ -307,7 +319,9 @@ def solve_pose(cameras: Sequence, led_positions_R, camera_index, led_index, uv, 
             if not improved:
                 stop = "no decrease"
                 break
-            if step < 1e-8 or rel < 1e-7:
+            # a drop of the cost below 0.05 (sigma-normalised squares): the last step was below 0.25
+            # sigma, and Gauss-Newton's next one would be far smaller still
+            if step < 1e-8 or rel < 1e-7 or cost_drop < 0.05:
                 stop = "converged"
                 break
         return R, t, r, valid, J, w, cost, it, stop
@@ -317,8 +331,8 @@ def solve_pose(cameras: Sequence, led_positions_R, camera_index, led_index, uv, 
     s = np.sqrt(np.sum(np.nan_to_num(r, nan=np.inf) ** 2, axis=1))
     inl = valid & (s <= outlier_sigma)
     it2, stop2 = 0, stop
-    if loss != "linear" and not (np.all(inl) and np.all(s <= loss_scale)):
-        # robust weights were active: polish by plain least squares on the inliers
+    if loss != "linear" and not (np.all(inl) and np.all(s <= 2 * loss_scale)):
+        # outliers dropped or robust weights well below 1: polish by plain least squares on the inliers
         R, t, r, valid, J, w, cost, it2, stop2 = lm(R, t, inl, False, 10)
         s = np.sqrt(np.sum(np.nan_to_num(r, nan=np.inf) ** 2, axis=1))
         inl = valid & (s <= outlier_sigma)
@@ -360,7 +374,7 @@ def solve_pose(cameras: Sequence, led_positions_R, camera_index, led_index, uv, 
         # the residual test uses each residual's marginal variance, pixel noise plus calibration
         chi2v = float(np.sum(res_px[inl] ** 2 / (sigma[inl, None] ** 2 + var_cal)))
         res.chi2 = info.cost = chi2v
-    thr = float(_chi2.ppf(1 - alpha, dof)) if dof > 0 else float("inf")
+    thr = chi2_threshold(float(alpha), int(dof)) if dof > 0 else float("inf")
     info.chi2_threshold = thr
     if dof > 0 and chi2v > thr:
         res.reason = (f"residuals too high: chi-square {chi2v:.1f} > {thr:.1f} ({dof} degrees of freedom, "
