@@ -158,6 +158,11 @@ class BundleProblem:
     fixed_cameras : camera indices whose pose is held entirely.
     scale_camera : (camera index, translation component) held to fix the scale, or None.
     fixed_points : (n_points,) bool, points held (e.g. surveyed targets), or None.
+    body : (n_points,) bool, structures that are rigid bodies of known layout (the receiver in
+        one frame) rather than points, or None (all points). A body's pose is ``X`` (its
+        translation t_W_B [m]) and ``body_rvec`` (n_points, 3) (rotation vector of R_W_B [rad]);
+        an observation of a body sees the body point ``local`` (n_obs, 3) [m], in W at
+        ``R_W_B local + t_W_B``. Bodies make the scale known: then give no scale_camera.
     """
 
     cam: np.ndarray
@@ -173,6 +178,9 @@ class BundleProblem:
     fixed_cameras: tuple = (0,)
     scale_camera: tuple | None = None
     fixed_points: np.ndarray | None = None
+    body: np.ndarray | None = None
+    body_rvec: np.ndarray | None = None
+    local: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         bad = [n for n in self.free_intrinsics if n not in INTRINSIC_NAMES]
@@ -202,6 +210,7 @@ class BundleResult:
     cov_cameras: np.ndarray | None = None
     cov_joint: np.ndarray | None = None
     param_index: dict = field(default_factory=dict)
+    body_rvec: np.ndarray | None = None
 
     @property
     def error_px(self) -> np.ndarray:
@@ -226,7 +235,12 @@ def _robust(e2: np.ndarray, loss: str, c: float):
 
 
 class _Problem:
-    """Index bookkeeping shared by the solvers: held parameters, per-camera groups, covisibility."""
+    """Index bookkeeping shared by the solvers: held parameters, per-camera groups, covisibility.
+
+    The structure (points and rigid bodies) lives in Z (n_struct, b): b = 3 (positions) when all
+    structures are points, b = 6 (translation, rotation vector) when any is a rigid body; a
+    point's rotation part is held at zero.
+    """
 
     def __init__(self, prob: BundleProblem):
         self.p = prob
@@ -242,38 +256,96 @@ class _Problem:
         if prob.scale_camera is not None:
             held[prob.scale_camera[0], 3 + prob.scale_camera[1]] = True
         self.held_c = held
-        self.held_p = np.zeros(self.n_pt, bool) if prob.fixed_points is None else np.asarray(prob.fixed_points, bool)
-        key = self.pt * self.n_cam + self.cam
-        if len(np.unique(key)) != len(key):
-            raise ValueError("a camera observes the same point more than once; merge or drop the duplicates")
-        self.A = np.full((self.n_pt, self.n_cam), -1, dtype=int)
-        self.A[self.pt, self.cam] = np.arange(len(self.cam))
+        self.body = np.zeros(self.n_pt, bool) if prob.body is None else np.asarray(prob.body, bool)
+        self.b = 6 if self.body.any() else 3
+        if self.body.any():
+            if prob.local is None or np.shape(prob.local) != (len(self.cam), 3):
+                raise ValueError("rigid bodies need local (n_obs, 3) body coordinates of every observation")
+            self.local = np.asarray(prob.local, float)
+            self.obs_body = self.body[self.pt]
+        hp = np.zeros((self.n_pt, self.b), bool)
+        if prob.fixed_points is not None:
+            hp[np.asarray(prob.fixed_points, bool)] = True
+        if self.b == 6:
+            hp[~self.body, 3:] = True
+        self.held_p = hp
         self.by_cam = [np.flatnonzero(self.cam == c) for c in range(self.n_cam)]
+        # camera pairs that share a structure: (ci, cj, obs indices k, l) with pt[k] == pt[l]
         self.pairs = []
         for ci in range(self.n_cam):
             for cj in range(ci, self.n_cam):
-                both = np.flatnonzero((self.A[:, ci] >= 0) & (self.A[:, cj] >= 0))
-                if len(both):
-                    self.pairs.append((ci, cj, self.A[both, ci], self.A[both, cj]))
+                ki, kj = self._pairs_of(ci, cj)
+                if len(ki):
+                    self.pairs.append((ci, cj, ki, kj))
         self.w = 1.0 / np.asarray(prob.sigma_px, float)
         self.aspect = np.asarray(prob.aspect, float)
 
-    def residuals(self, rv, tv, q, X, jac: bool):
-        c, p = self.cam, self.pt
+    def _pairs_of(self, ci, cj):
+        """All observation pairs (k of camera ci, l of camera cj) of the same structure."""
+        ki = self.by_cam[ci]
+        kj = self.by_cam[cj]
+        if not len(ki) or not len(kj):
+            return np.zeros(0, int), np.zeros(0, int)
+        # structures seen by each: a camera may see a body several times (several LEDs)
+        si = self.pt[ki]
+        sj = self.pt[kj]
+        oi = np.argsort(si, kind="stable")
+        oj = np.argsort(sj, kind="stable")
+        si_s, sj_s = si[oi], sj[oj]
+        common = np.intersect1d(si_s, sj_s)
+        if not len(common):
+            return np.zeros(0, int), np.zeros(0, int)
+        li, ri = np.searchsorted(si_s, common, "left"), np.searchsorted(si_s, common, "right")
+        lj, rj = np.searchsorted(sj_s, common, "left"), np.searchsorted(sj_s, common, "right")
+        ni, nj = ri - li, rj - lj
+        if np.all(ni == 1) and np.all(nj == 1):
+            return ki[oi[li]], kj[oj[lj]]
+        # general case: the Cartesian product per structure
+        rep = ni * nj
+        idx_c = np.repeat(np.arange(len(common)), rep)
+        start = np.repeat(np.cumsum(rep) - rep, rep)
+        local = np.arange(int(rep.sum())) - start
+        a = li[idx_c] + local // nj[idx_c]
+        b = lj[idx_c] + local % nj[idx_c]
+        return ki[oi[a]], kj[oj[b]]
+
+    def world_points(self, Z, jac: bool):
+        """World points (n_obs, 3) of every observation and d(X_W)/d(structure) (n_obs, 3, b)."""
+        X = Z[self.pt, :3]
+        if self.b == 3:
+            return X, None
+        Rb = R_from_rvec(Z[:, 3:])
+        RL = np.einsum("kij,kj->ki", Rb[self.pt], self.local)
+        RL[~self.obs_body] = 0.0
+        Xw = X + RL
+        if not jac:
+            return Xw, None
+        D = np.zeros((len(self.pt), 3, 6))
+        D[:, :, :3] = np.eye(3)
+        Jl = left_jacobian_so3(Z[:, 3:])[self.pt]
+        D[:, :, 3:] = -skew(RL) @ Jl
+        return Xw, D
+
+    def residuals(self, rv, tv, q, Z, jac: bool):
+        c = self.cam
         R = R_from_rvec(rv)
         Jl = left_jacobian_so3(rv)[c] if jac else None
-        out = _project_core(q[c], self.aspect[c], R[c], Jl, tv[c], X[p], jac)
+        Xw, D = self.world_points(Z, jac)
+        out = _project_core(q[c], self.aspect[c], R[c], Jl, tv[c], Xw, jac)
         r = (out[0] - self.p.uv) * self.w[:, None]
         if not jac:
             return r, out[1]
         _, z, Jpose, JX, Jq = out
         Jc = np.concatenate([Jpose, Jq[..., self.qi]], axis=-1) * self.w[:, None, None]
         Jc = Jc * (~self.held_c[c])[:, None, :]
-        JX = JX * self.w[:, None, None] * (~self.held_p[p])[:, None, None]
+        if D is not None:
+            JX = JX @ D
+        JX = JX * self.w[:, None, None] * (~self.held_p[self.pt])[:, None, :]
         return r, z, Jc, JX
 
     def normal_blocks(self, r, Jc, JX, sw):
-        """U (n_cam, npc, npc), V (n_pt, 3, 3), W (n_obs, npc, 3), gc (n_cam, npc), gp (n_pt, 3)."""
+        """U (n_cam, npc, npc), V (n_pt, b, b), W (n_obs, npc, b), gc (n_cam, npc), gp (n_pt, b)."""
+        b = self.b
         Jc = Jc * sw[:, None, None]
         JX = JX * sw[:, None, None]
         r = r * sw[:, None]
@@ -283,11 +355,11 @@ class _Problem:
             Jk = Jc[k].reshape(-1, self.npc)
             U[c] = Jk.T @ Jk
             gc[c] = Jk.T @ r[k].ravel()
-        Vk = np.einsum("kai,kaj->kij", JX, JX).reshape(-1, 9)
-        V = np.stack([np.bincount(self.pt, weights=Vk[:, i], minlength=self.n_pt) for i in range(9)], -1)
-        V = V.reshape(-1, 3, 3)
+        Vk = np.einsum("kai,kaj->kij", JX, JX).reshape(-1, b * b)
+        V = np.stack([np.bincount(self.pt, weights=Vk[:, i], minlength=self.n_pt) for i in range(b * b)], -1)
+        V = V.reshape(-1, b, b)
         gk = np.einsum("kai,ka->ki", JX, r)
-        gp = np.stack([np.bincount(self.pt, weights=gk[:, i], minlength=self.n_pt) for i in range(3)], -1)
+        gp = np.stack([np.bincount(self.pt, weights=gk[:, i], minlength=self.n_pt) for i in range(b)], -1)
         W = np.einsum("kai,kaj->kij", Jc, JX)
         return U, V, W, gc, gp
 
@@ -309,12 +381,22 @@ class _Problem:
         S[hc, hc] = 1.0
         return S, Y
 
+    def sum_by_struct(self, v):
+        """Sum per-observation vectors (n_obs, b) by structure: (n_pt, b)."""
+        return np.stack([np.bincount(self.pt, weights=v[:, i], minlength=self.n_pt) for i in range(v.shape[1])], -1)
 
-def _inv3(V: np.ndarray, held: np.ndarray) -> np.ndarray:
+    def n_free(self) -> int:
+        return int((~self.held_c).sum() + (~self.held_p).sum())
+
+
+def _invb(V: np.ndarray, held: np.ndarray) -> np.ndarray:
+    """Inverse of the structure blocks V (n, b, b) with held dimensions (n, b) pinned (no step)."""
     V = V.copy()
-    V[held] = np.eye(3)
+    V[held[:, :, None] | held[:, None, :]] = 0.0
+    d = np.einsum("nii->ni", V)
+    d[held] = 1.0
     bad = np.abs(np.linalg.det(V)) < 1e-300
-    V[bad] = np.eye(3) * 1e300  # unobservable point: no step, infinite variance flagged later
+    V[bad] = np.eye(V.shape[-1]) * 1e300  # unobservable structure: no step
     return np.linalg.inv(V)
 
 
@@ -330,17 +412,26 @@ def _solve_spd(S: np.ndarray, b: np.ndarray) -> np.ndarray:
     return y / d
 
 
+def _struct0(prob: BundleProblem, P: _Problem) -> np.ndarray:
+    Z = np.zeros((P.n_pt, P.b))
+    Z[:, :3] = np.asarray(prob.X, float)
+    if P.b == 6 and prob.body_rvec is not None:
+        Z[:, 3:] = np.asarray(prob.body_rvec, float)
+    return Z
+
+
 def _schur_lm(prob: BundleProblem, P: _Problem, loss: str, c: float, max_iter: int, ftol: float, xtol: float):
-    """Levenberg-Marquardt with the Schur complement on the points and IRLS robust weights.
+    """Levenberg-Marquardt with the Schur complement on the structure and IRLS robust weights.
 
     Triggs et al. 2000, Sec. 6.1 (reduced camera system), Marquardt damping of the diagonal,
     Nielsen's update of lambda (Madsen, Nielsen, Tingleff, Methods for non-linear least squares
     problems, DTU, 2004, Eq. 3.15).
     """
     rv, tv = np.array(prob.rvec, float), np.array(prob.tvec, float)
-    q, X = np.array(prob.q, float), np.array(prob.X, float)
-    npc = P.npc
-    r, z = P.residuals(rv, tv, q, X, False)
+    q = np.array(prob.q, float)
+    Z = _struct0(prob, P)
+    npc, b = P.npc, P.b
+    r, z = P.residuals(rv, tv, q, Z, False)
     rho, _ = _robust(np.sum(r * r, axis=1), loss, c)
     cost = 0.5 * float(np.sum(rho))
     lam, nu = 1e-3, 2.0
@@ -349,48 +440,44 @@ def _schur_lm(prob: BundleProblem, P: _Problem, loss: str, c: float, max_iter: i
     status = 0
     n_evals = 1
     for it in range(1, max_iter + 1):
-        r, z, Jc, JX = P.residuals(rv, tv, q, X, True)
+        r, z, Jc, JX = P.residuals(rv, tv, q, Z, True)
         _, wt = _robust(np.sum(r * r, axis=1), loss, c)
         U, V, W, gc, gp = P.normal_blocks(r, Jc, JX, np.sqrt(wt))
-        gmax = max(float(np.max(np.abs(gc))) if gc.size else 0.0, float(np.max(np.abs(gp))) if gp.size else 0.0)
         improved = False
         while True:
             Ud = U + lam * np.einsum("cii->ci", U)[:, :, None] * np.eye(npc)
-            Vd = V + lam * np.einsum("pii->pi", V)[:, :, None] * np.eye(3)
-            Vinv = _inv3(Vd, P.held_p)
+            Vd = V + lam * np.einsum("pii->pi", V)[:, :, None] * np.eye(b)
+            Vinv = _invb(Vd, P.held_p)
             S, Y = P.reduced(Ud, Vinv, W)
-            bc = -gc.copy()
             bp = -gp
             yb = (Y @ bp[P.pt][:, :, None])[:, :, 0]
-            red = bc - np.stack([np.bincount(P.cam, weights=yb[:, i], minlength=P.n_cam) for i in range(npc)], -1)
+            red = -gc - np.stack([np.bincount(P.cam, weights=yb[:, i], minlength=P.n_cam) for i in range(npc)], -1)
             red = red.ravel()
             red[P.held_c.ravel()] = 0.0
             dc = _solve_spd(S, red).reshape(P.n_cam, npc)
             dc[P.held_c] = 0.0
             wd = np.einsum("kia,ki->ka", W, dc[P.cam])
-            rhs_p = bp - np.stack([np.bincount(P.pt, weights=wd[:, i], minlength=P.n_pt) for i in range(3)], -1)
-            dp = np.einsum("pij,pj->pi", Vinv, rhs_p)
+            dp = np.einsum("pij,pj->pi", Vinv, bp - P.sum_by_struct(wd))
             dp[P.held_p] = 0.0
             rv2, tv2, q2 = rv + dc[:, :3], tv + dc[:, 3:6], q.copy()
             q2[:, P.qi] += dc[:, 6:]
-            X2 = X + dp
-            r2, _ = P.residuals(rv2, tv2, q2, X2, False)
+            Z2 = Z + dp
+            r2, _ = P.residuals(rv2, tv2, q2, Z2, False)
             n_evals += 1
             rho2, _ = _robust(np.sum(r2 * r2, axis=1), loss, c)
             cost2 = 0.5 * float(np.sum(rho2))
-            # predicted reduction of the (IRLS-linearised) model
             step = np.concatenate([dc.ravel(), dp.ravel()])
-            pred = -float(np.dot(np.concatenate([gc.ravel(), gp.ravel()]), step)) * 0.5 + 0.5 * lam * 0.0
+            pred = -0.5 * float(np.dot(np.concatenate([gc.ravel(), gp.ravel()]), step))
             if np.isfinite(cost2) and cost2 < cost:
                 rel = (cost - cost2) / max(cost, 1e-300)
-                rv, tv, q, X = rv2, tv2, q2, X2
-                cost_old, cost = cost, cost2
+                gain = (cost - cost2) / pred if pred > 0 else 1.0
+                rv, tv, q, Z = rv2, tv2, q2, Z2
+                cost = cost2
                 log.debug("iter %d cost %.9g lambda %.3g", it, cost, lam)
-                rho_gain = (cost_old - cost2) / max(pred, 1e-300) if pred > 0 else 1.0
-                lam *= max(1.0 / 3.0, 1 - (2 * min(rho_gain, 1.0) - 1) ** 3)
+                lam *= max(1.0 / 3.0, 1 - (2 * min(gain, 1.0) - 1) ** 3)
                 nu = 2.0
                 improved = True
-                xs = np.sqrt(np.sum(np.concatenate([rv.ravel(), tv.ravel(), X.ravel()]) ** 2)) + 1e-12
+                xs = np.sqrt(np.sum(rv**2) + np.sum(tv**2) + np.sum(Z**2)) + 1e-12
                 if rel < ftol or np.linalg.norm(step) < xtol * xs:
                     message = "converged: relative cost decrease below ftol" if rel < ftol else "converged: step below xtol"
                     status = 1
@@ -398,16 +485,17 @@ def _schur_lm(prob: BundleProblem, P: _Problem, loss: str, c: float, max_iter: i
             lam *= nu
             nu *= 2.0
             if lam > 1e16:
-                message = "converged: no further decrease (damping at its limit)"
-                status = 2
                 break
-        if status or not improved or gmax < 1e-14:
-            if not status:
-                status = 2
-                message = "converged: no further decrease"
+        if status:
             break
-    return rv, tv, q, X, {"iterations": it, "function_evaluations": n_evals, "cost": cost, "status": status,
-                          "message": message, "success": status > 0, "final_lambda": lam}
+        if not improved:
+            status = 2
+            message = "converged: no further decrease (damping at its limit)"
+            break
+    body_rvec = Z[:, 3:].copy() if b == 6 else None
+    return rv, tv, q, Z[:, :3].copy(), body_rvec, {"iterations": it, "function_evaluations": n_evals, "cost": cost,
+                                                   "status": status, "message": message, "success": status > 0,
+                                                   "final_lambda": lam}
 
 
 def bundle_adjust(prob: BundleProblem, *, loss: str = "huber", f_scale: float = 1.5, solver: str = "schur-lm",
@@ -442,29 +530,36 @@ def bundle_adjust(prob: BundleProblem, *, loss: str = "huber", f_scale: float = 
     P = _Problem(prob)
     t0 = time.perf_counter()
     if solver == "schur-lm":
-        rv, tv, q, X, info = _schur_lm(prob, P, loss, f_scale, max_iter, ftol, xtol)
+        rv, tv, q, X, body_rvec, info = _schur_lm(prob, P, loss, f_scale, max_iter, ftol, xtol)
     else:
+        if P.b != 3:
+            raise ValueError(f"solver {solver!r} handles points only, not rigid bodies; use 'schur-lm'")
         rv, tv, q, X, info = _scipy(prob, P, loss, f_scale, solver, max_iter, ftol, xtol)
+        body_rvec = None
+    Z = np.zeros((P.n_pt, P.b))
+    Z[:, :3] = X
+    if body_rvec is not None:
+        Z[:, 3:] = body_rvec
     info["time_s"] = time.perf_counter() - t0
     info["solver"] = solver
     info["loss"] = loss
-    r, z = P.residuals(rv, tv, q, X, False)
+    r, z = P.residuals(rv, tv, q, Z, False)
     res_px = r / P.w[:, None]
-    n_params = int((~P.held_c).sum() + 3 * (~P.held_p).sum())
+    n_params = P.n_free()
     n_res = r.size
     chi2 = float(np.sum(r * r))
     info.update(n_params=n_params, n_residuals=n_res, chi2=chi2, dof=max(n_res - n_params, 1),
                 behind_camera=int(np.sum(z <= 0)))
     info["variance_factor"] = chi2 / info["dof"]
-    out = BundleResult(rv, tv, X, q, P.aspect.copy(), res_px, info)
+    out = BundleResult(rv, tv, X, q, P.aspect.copy(), res_px, info, body_rvec=body_rvec)
     if covariance:
-        _covariance(out, P, rv, tv, q, X, loss, f_scale, covariance_points)
+        _covariance(out, P, rv, tv, q, Z, loss, f_scale, covariance_points)
     return out
 
 
 def _scipy(prob, P: _Problem, loss, c, solver, max_iter, ftol, xtol):
     free_c = ~P.held_c
-    free_p = ~P.held_p
+    free_p = ~P.held_p[:, 0]
     rv0, tv0, q0, X0 = (np.array(a, float) for a in (prob.rvec, prob.tvec, prob.q, prob.X))
 
     def unpack(x):
@@ -517,7 +612,7 @@ def _covariance(out: BundleResult, P: _Problem, rv, tv, q, X, loss, c, keep_poin
     r, z, Jc, JX = P.residuals(rv, tv, q, X, True)
     _, wt = _robust(np.sum(r * r, axis=1), loss, c)
     U, V, W, _, _ = P.normal_blocks(r, Jc, JX, np.sqrt(wt))
-    Vinv = _inv3(V, P.held_p)
+    Vinv = _invb(V, P.held_p)
     S, Y = P.reduced(U, Vinv, W)
     try:
         Scc = np.linalg.inv(S)
@@ -534,21 +629,23 @@ def _covariance(out: BundleResult, P: _Problem, rv, tv, q, X, loss, c, keep_poin
     N = P.n_cam * npc
     cov = np.zeros((N + 3 * nk, N + 3 * nk))
     cov[:N, :N] = Scc
-    Wp = np.zeros((nk, N, 3))
+    Wp = np.zeros((nk, N, P.b))
     for i, p in enumerate(keep):
-        for cc in range(P.n_cam):
-            k = P.A[p, cc]
-            if k >= 0:
-                Wp[i, cc * npc:(cc + 1) * npc] = W[k]
+        for k in np.flatnonzero(P.pt == p):
+            cc = P.cam[k]
+            Wp[i, cc * npc:(cc + 1) * npc] += W[k]
+    Vinv = Vinv[:, :, :3] if P.b == 6 else Vinv  # positions only (the kept structures are points)
+    Wp = Wp @ np.concatenate([np.eye(3), np.zeros((P.b - 3, 3))]) if P.b == 6 else Wp
+    Vi = {int(p): _invb(V[p:p + 1, :3, :3], P.held_p[p:p + 1, :3])[0] for p in keep}
     for i, p in enumerate(keep):
-        G = -Scc @ Wp[i] @ Vinv[p]  # (N, 3) Sigma_cp
+        G = -Scc @ Wp[i] @ Vi[int(p)]  # (N, 3) Sigma_cp
         cov[:N, N + 3 * i:N + 3 * i + 3] = G
         cov[N + 3 * i:N + 3 * i + 3, :N] = G.T
     for i, p in enumerate(keep):
         for j, p2 in enumerate(keep):
-            blk = Vinv[p] @ Wp[i].T @ Scc @ Wp[j] @ Vinv[p2]
+            blk = Vi[int(p)] @ Wp[i].T @ Scc @ Wp[j] @ Vi[int(p2)]
             if i == j:
-                blk = blk + Vinv[p]
+                blk = blk + Vi[int(p)]
             cov[N + 3 * i:N + 3 * i + 3, N + 3 * j:N + 3 * j + 3] = blk
     cov *= s2
     out.cov_joint = cov

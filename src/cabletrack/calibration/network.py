@@ -12,11 +12,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from cabletrack.calibration.bundle import INTRINSIC_NAMES, BundleProblem, BundleResult, bundle_adjust
+from cabletrack.calibration.bundle import INTRINSIC_NAMES, BundleProblem, BundleResult, bundle_adjust, project
 from cabletrack.calibration.datum import NetworkInWorld, network_to_world
 from cabletrack.calibration.initialise import InitResult, initialise_network
 from cabletrack.calibration.observations import Observations
-from cabletrack.geometry.transforms import R_from_rvec, T_from_rvec_tvec
+from cabletrack.geometry.transforms import R_from_rvec, T_from_rvec_tvec, rvec_from_R
 
 log = logging.getLogger(__name__)
 
@@ -89,12 +89,14 @@ def _stats(obs: Observations, used: np.ndarray, e: np.ndarray) -> dict:
 def calibrate_network(obs: Observations, *, intrinsics: dict | None = None, free_intrinsics=None,
                       reference: dict | None = None, threshold_px: float | None = None, outlier_sigmas: float = 5.0,
                       min_outlier_px: float = 1.5, max_passes: int = 3, loss: str = "huber",
-                      min_points: int = 12, seed: int = 0) -> NetworkCalibration:
+                      min_points: int = 12, layout: dict | None = None, seed: int = 0) -> NetworkCalibration:
     """Self-calibrate a camera network from point observations.
 
     Parameters
     ----------
-    obs : observations (points with frame-synchronous identities; static targets by id).
+    obs : observations (points with frame-synchronous identities; static targets by id). A point
+        seen several times by one camera (a static target in every frame) is merged first
+        (Observations.merge_repeated); the result's per-observation arrays refer to the merged set.
     intrinsics : dict camera name -> Intrinsics, or None to self-calibrate (then also
         ``obs.intrinsics`` is tried).
     free_intrinsics : intrinsic parameters estimated per camera in the final bundle adjustment
@@ -107,6 +109,10 @@ def calibrate_network(obs: Observations, *, intrinsics: dict | None = None, free
     outlier_sigmas : after each bundle adjustment, observations with an error above this many
         robust standard deviations (1.4826 MAD per axis, times sqrt(chi2_2 quantile)) are dropped.
     min_outlier_px : the outlier threshold never goes below this [px].
+    layout : dict LED id -> (3,) position in the body frame [m] of a rigid body seen in every frame
+        (the receiver's LED layout, ``plant.led_positions_m``), or None. With a layout, each frame
+        is one rigid body (6 unknowns instead of 3 per LED): the scale is known, the cameras that
+        see different LEDs of one body are tied together, and the datum fits no scale.
 
     Raises
     ------
@@ -122,6 +128,7 @@ def calibrate_network(obs: Observations, *, intrinsics: dict | None = None, free
     bad = [n for n in free_intrinsics if n not in INTRINSIC_NAMES]
     if bad:
         raise ValueError(f"free_intrinsics {bad} not in {INTRINSIC_NAMES}")
+    obs = obs.merge_repeated()
     # points seen by a single camera carry no information
     nview = obs.views_per_point()
     if np.any(nview[obs.point] < 2):
@@ -143,110 +150,229 @@ def calibrate_network(obs: Observations, *, intrinsics: dict | None = None, free
                                f"{[work.camera_names[c] for c in init.placed]} (need {min_points} common "
                                f"triangulated points)", names)
     t_init = time.perf_counter() - t0
+    # back to the input's indexing
+    sub_pts = np.unique(obs.point[keep_mask])
+    X0 = np.full((obs.n_points, 3), np.nan)
+    X0[sub_pts] = init.X
+    inl = np.zeros(obs.n_obs, bool)
+    inl[keep_mask] = init.inlier
     ref_cam, scale_cam = init.placed[0], init.placed[1]
     scale_axis = int(np.argmax(np.abs(init.tvec[scale_cam])))
-    used = init.inlier & np.isfinite(init.X[work.point, 0])
-    rvec, tvec, q, X = init.rvec, init.tvec, init.q, init.X
+    rvec, tvec, q = init.rvec.copy(), init.tvec.copy(), init.q.copy()
+    info = {"init": init.info, "reference_camera": obs.camera_names[ref_cam], "init_time_s": t_init}
+    st = _points_structure(obs, X0)
+    if layout:
+        st, k_scale, binfo = _bodies_structure(obs, X0, layout)
+        tvec = tvec * k_scale
+        inl |= st.of_obs >= 0  # single-view observations of a body are usable
+        info["bodies"] = binfo
+        scale = None
+    else:
+        scale = (scale_cam, scale_axis)
+        info.update(scale_camera=obs.camera_names[scale_cam], scale_axis=scale_axis)
+    used = inl & (st.of_obs >= 0) & np.isfinite(st.t[np.maximum(st.of_obs, 0), 0])
     passes = []
     ref_ids = sorted(reference) if reference else []
     res: BundleResult | None = None
     for k in range(max_passes):
-        nv = np.bincount(work.point[used], minlength=work.n_points)
-        used &= nv[work.point] >= 2
-        pts, pidx = np.unique(work.point[used], return_inverse=True)
-        Xk = X[pts].copy()
-        bad_x = ~np.isfinite(Xk[:, 0])
-        if bad_x.any():
-            Xk[bad_x] = 0.0
-        cov_pts = [int(np.searchsorted(pts, work.static_point(i))) for i in ref_ids
-                   if work.static_point(i) >= 0 and work.static_point(i) in pts]
-        prob = BundleProblem(work.cam[used], pidx.ravel(), work.uv[used], work.sigma_px[used], rvec, tvec, Xk, q,
-                             init.aspect, tuple(free_intrinsics), (ref_cam,), (scale_cam, scale_axis))
+        used = st.usable(obs, used)
+        sidx, s_of = np.unique(st.of_obs[used], return_inverse=True)
+        targets = [int(np.searchsorted(sidx, st.static[i])) for i in ref_ids
+                   if i in st.static and st.static[i] in sidx]
+        prob = BundleProblem(obs.cam[used], s_of.ravel(), obs.uv[used], obs.sigma_px[used], rvec, tvec,
+                             np.nan_to_num(st.t[sidx]), q, init.aspect, tuple(free_intrinsics), (ref_cam,), scale,
+                             body=st.body[sidx] if st.body.any() else None,
+                             body_rvec=st.r[sidx] if st.body.any() else None,
+                             local=st.local[used] if st.body.any() else None)
         last = k == max_passes - 1
-        res = bundle_adjust(prob, loss=loss, covariance=True, covariance_points=cov_pts or None,
+        res = bundle_adjust(prob, loss=loss, covariance=True, covariance_points=targets or None,
                             ftol=1e-9 if k else 1e-6)
         rvec, tvec, q = res.rvec, res.tvec, res.q
-        X = np.full_like(X, np.nan)
-        X[pts] = res.X
-        # outliers over every observation of a placed camera with a known point
-        uv_all = np.full((work.n_obs, 2), np.nan)
-        have = np.isfinite(X[work.point, 0])
-        from cabletrack.calibration.bundle import project
+        st.t[sidx] = res.X
+        if res.body_rvec is not None:
+            st.r[sidx] = res.body_rvec
+        solved = np.zeros(len(st.t), bool)
+        solved[sidx] = True
+        have = (st.of_obs >= 0) & solved[np.maximum(st.of_obs, 0)]
+        err = np.full(obs.n_obs, np.inf)
         hv = np.flatnonzero(have)
-        uvp, z = project(q[work.cam[hv]], init.aspect[work.cam[hv]], rvec[work.cam[hv]], tvec[work.cam[hv]],
-                         X[work.point[hv]])
-        uv_all[hv] = uvp
-        err = np.linalg.norm((uv_all - work.uv) / work.sigma_px[:, None], axis=1)
-        r = (uv_all[used] - work.uv[used]) / work.sigma_px[used, None]
-        sig = 1.4826 * np.median(np.abs(r))
-        thr = max(outlier_sigmas * sig, min_outlier_px / float(np.median(work.sigma_px)))
+        Xw = st.world(hv)
+        uvp, z = project(q[obs.cam[hv]], init.aspect[obs.cam[hv]], rvec[obs.cam[hv]], tvec[obs.cam[hv]], Xw)
+        e = np.linalg.norm((uvp - obs.uv[hv]) / obs.sigma_px[hv, None], axis=1)
+        err[hv] = np.where(z > 0, e, np.inf)
+        r = ((uvp - obs.uv[hv]) / obs.sigma_px[hv, None])[used[hv]]
+        sig = 1.4826 * float(np.median(np.abs(r)))
+        thr = max(outlier_sigmas * sig, min_outlier_px / float(np.median(obs.sigma_px)))
         new_used = have & (err < thr)
-        new_used[hv[z <= 0]] = False
-        passes.append({"robust_sigma": float(sig), "threshold": float(thr), "kept": int(new_used.sum()),
-                       "ba_iterations": res.info["iterations"], "ba_time_s": res.info["time_s"]})
+        passes.append({"robust_sigma": sig, "threshold": float(thr), "kept": int(new_used.sum()),
+                       "ba_iterations": res.info["iterations"], "ba_time_s": res.info["time_s"],
+                       "ba_message": res.info["message"]})
         if np.array_equal(new_used, used) or last:
-            used = used & new_used if last else new_used
             break
         used = new_used
     assert res is not None
-    err_px = np.full(work.n_obs, np.nan)
-    err_px[used] = res.error_px if len(res.error_px) == used.sum() else np.linalg.norm(
-        (uv_all - work.uv)[used], axis=1)
-    # rebuild the errors of the final solution for all used observations
-    err_px[used] = np.linalg.norm((uv_all - work.uv)[used], axis=1)
-    stats = _stats(work, used, err_px)
-    stats["observations_in"] = obs.n_obs
+    info["passes"] = passes
+    err_px = np.full(obs.n_obs, np.nan)
+    uvp_all = np.full((obs.n_obs, 2), np.nan)
+    uvp_all[hv] = uvp
+    err_px[used] = np.linalg.norm((uvp_all - obs.uv)[used], axis=1)
+    stats = _stats(obs, used, err_px)
     stats["single_view_observations"] = int((~keep_mask).sum())
     npc = 6 + len(free_intrinsics)
     cov_pose = res.cov_cameras[:, :6, :6] if res.cov_cameras is not None else None
     intr_std = (np.sqrt(np.einsum("cii->ci", res.cov_cameras[:, 6:, 6:])) if res.cov_cameras is not None
                 and len(free_intrinsics) else None)
-    K = np.zeros((work.n_cameras, 3, 3))
+    K = np.zeros((obs.n_cameras, 3, 3))
     K[:, 0, 0] = q[:, 0]
     K[:, 1, 1] = q[:, 0] * init.aspect
     K[:, 0, 2], K[:, 1, 2], K[:, 2, 2] = q[:, 1], q[:, 2], 1.0
     dist = q[:, 3:8]
-    out = NetworkCalibration(list(work.camera_names), rvec, tvec, K, dist, X, used, err_px, stats, cov_pose,
-                             intr_std, tuple(free_intrinsics), "network", None, res,
-                             {"init": init.info, "passes": passes, "reference_camera": work.camera_names[ref_cam],
-                              "scale_camera": work.camera_names[scale_cam], "scale_axis": scale_axis,
-                              "init_time_s": t_init})
+    X_out = st.points_out(obs)
+    out = NetworkCalibration(list(obs.camera_names), rvec, tvec, K, dist, X_out, used, err_px, stats, cov_pose,
+                             intr_std, tuple(free_intrinsics), "network", None, res, info)
     if reference:
-        _apply_reference(out, work, reference, res, npc, pts)
+        _apply_reference(out, obs, st, reference, res, npc, sidx, with_scale=not layout)
     out.info["total_time_s"] = time.perf_counter() - t0
     return out
 
 
-def _apply_reference(out: NetworkCalibration, work: Observations, reference: dict, res: BundleResult, npc: int,
-                     pts: np.ndarray) -> None:
+class _Structure:
+    """What the observations see: points (position t) or rigid bodies (pose r, t; body coordinates
+    ``local`` per observation). of_obs (n_obs,) structure index (-1: unusable); static: target id ->
+    structure index; body (n_s,) bool."""
+
+    def __init__(self, of_obs, t, r, body, local, static, point_of):
+        self.of_obs, self.t, self.r, self.body, self.local = of_obs, t, r, body, local
+        self.static, self.point_of = static, point_of
+
+    def world(self, k):
+        """World points (len(k), 3) seen by observations k."""
+        s = self.of_obs[k]
+        X = self.t[s].copy()
+        b = self.body[s]
+        if b.any():
+            X[b] += np.einsum("kij,kj->ki", R_from_rvec(self.r[s[b]]), self.local[k[b]])
+        return X
+
+    def usable(self, obs, used):
+        """Drop structures that the used observations cannot determine."""
+        used = used & (self.of_obs >= 0)
+        n_s = len(self.t)
+        for _ in range(3):
+            s = self.of_obs[used]
+            nobs = np.bincount(s, minlength=n_s)
+            pairs = np.unique(np.stack([s, obs.cam[used]], 1), axis=0)
+            ncam = np.bincount(pairs[:, 0], minlength=n_s)
+            ok = np.where(self.body, (nobs >= 4) & (ncam >= 2), ncam >= 2)
+            new = used & ok[np.maximum(self.of_obs, 0)]
+            if np.array_equal(new, used):
+                break
+            used = new
+        return used
+
+    def points_out(self, obs):
+        """(n_points, 3) every input point in the output frame (NaN where not estimated)."""
+        X = np.full((obs.n_points, 3), np.nan)
+        k = np.flatnonzero(self.of_obs >= 0)
+        X[obs.point[k]] = self.world(k)
+        return X
+
+
+def _points_structure(obs: Observations, X0) -> _Structure:
+    static = {int(obs.point_id[p]): int(p) for p in np.flatnonzero(obs.point_frame < 0)}
+    return _Structure(obs.point.copy(), X0.copy(), np.zeros_like(X0), np.zeros(obs.n_points, bool),
+                      np.zeros((obs.n_obs, 3)), static, np.arange(obs.n_points))
+
+
+def _bodies_structure(obs: Observations, X0, layout: dict):
+    """Rigid bodies for the frames whose LEDs are in ``layout`` (id -> (3,) body coordinates [m]).
+
+    Each frame's pose and the network's scale come from Umeyama fits of the layout to the LEDs
+    triangulated in the initialisation; frames with fewer than 3 triangulated LEDs, or a poor fit
+    (rms above 5 % of the layout's size), are dropped.
+    """
+    from cabletrack.calibration.datum import umeyama
+
+    ids = np.array(sorted(layout), dtype=int)
+    L = np.array([layout[i] for i in ids], float)
+    size = float(np.sqrt(np.mean(np.sum((L - L.mean(0)) ** 2, axis=1))))
+    pf, pid = obs.point_frame, obs.point_id
+    is_led = (pf >= 0) & np.isin(pid, ids)
+    frames = np.unique(pf[is_led])
+    fits = {}
+    for f in frames:
+        pts = np.flatnonzero(is_led & (pf == f) & np.isfinite(X0[:, 0]))
+        if len(pts) < 3:
+            continue
+        Lf = L[np.searchsorted(ids, pid[pts])]
+        s, R, t = umeyama(Lf, X0[pts])
+        rms = np.sqrt(np.mean(np.sum((X0[pts] - (s * Lf @ R.T + t)) ** 2, axis=1)))
+        if rms < 0.05 * size * s:
+            fits[int(f)] = (s, R, t)
+    if len(fits) < 3:
+        raise CalibrationError(f"only {len(fits)} frames have 3 or more triangulated layout LEDs; "
+                               "cannot use the rigid layout")
+    k = 1.0 / float(np.median([v[0] for v in fits.values()]))
+    static_pts = np.flatnonzero(pf < 0)
+    other_pts = np.flatnonzero((pf >= 0) & ~is_led)
+    fl = sorted(fits)
+    n_b = len(fl)
+    n_s = n_b + len(static_pts) + len(other_pts)
+    t = np.full((n_s, 3), np.nan)
+    r = np.zeros((n_s, 3))
+    body = np.zeros(n_s, bool)
+    body[:n_b] = True
+    for j, f in enumerate(fl):
+        _, R, tt = fits[f]
+        t[j] = tt * k
+        r[j] = rvec_from_R(R)
+    sp = np.concatenate([static_pts, other_pts])
+    t[n_b:] = X0[sp] * k
+    point_struct = np.full(obs.n_points, -1)
+    point_struct[sp] = n_b + np.arange(len(sp))
+    frame_struct = {f: j for j, f in enumerate(fl)}
+    of_obs = point_struct[obs.point]
+    local = np.zeros((obs.n_obs, 3))
+    ko = np.flatnonzero(is_led[obs.point])
+    fs = np.array([frame_struct.get(int(f), -1) for f in pf[obs.point[ko]]], dtype=int)
+    of_obs[ko] = fs
+    local[ko] = L[np.searchsorted(ids, pid[obs.point[ko]])]
+    static = {int(pid[p]): int(point_struct[p]) for p in static_pts}
+    info = {"frames_as_bodies": n_b, "frames_dropped": int(len(frames) - n_b), "initial_scale": k}
+    return _Structure(of_obs, t, r, body, local, static, point_struct), k, info
+
+
+def _apply_reference(out: NetworkCalibration, obs: Observations, st: _Structure, reference: dict,
+                     res: BundleResult, npc: int, sidx: np.ndarray, *, with_scale: bool) -> None:
     ids, XW, sd, kept = [], [], [], []
     for i in sorted(reference):
-        p = work.static_point(i)
-        if p < 0 or not np.isfinite(out.X[p, 0]):
+        if i not in st.static:
             continue
-        k = int(np.searchsorted(pts, p))
-        if k >= len(pts) or pts[k] != p or k not in res.param_index.get("points", {}):
+        s = st.static[i]
+        k = int(np.searchsorted(sidx, s))
+        if k >= len(sidx) or sidx[k] != s or k not in res.param_index.get("points", {}):
             continue
-        xyz, s = reference[i]
+        xyz, sig = reference[i]
         ids.append(i)
         XW.append(np.asarray(xyz, float))
-        sd.append(float(s))
+        sd.append(float(sig))
         kept.append(k)
     if len(ids) < 3:
         raise CalibrationError(f"only {len(ids)} reference targets were seen by two or more cameras "
                                f"(ids {ids}); the datum needs at least 3")
     n_cam = len(out.camera_names)
-    idx = np.concatenate([np.concatenate([np.arange(c * npc, c * npc + 6) for c in range(n_cam)])]
+    idx = np.concatenate([np.arange(c * npc, c * npc + 6) for c in range(n_cam)]
                          + [np.arange(res.param_index["points"][k].start, res.param_index["points"][k].stop)
                             for k in kept])
     cov = res.cov_joint[np.ix_(idx, idx)]
-    w = network_to_world(out.rvec, out.tvec, res.X[kept], np.array(XW), cov_joint=cov, sigma_W_m=np.array(sd))
+    w = network_to_world(out.rvec, out.tvec, res.X[kept], np.array(XW), cov_joint=cov, sigma_W_m=np.array(sd),
+                         with_scale=with_scale)
     sim = w.similarity
     out.world = w
     out.X = sim.apply(out.X)
     out.rvec, out.tvec = w.rvec, w.tvec
     out.cov_pose = w.cov_pose
     out.frame = "world"
-    out.info["datum"] = {"method": "reference targets (Umeyama 1991)", "targets": ids,
-                         "target_rms_m": sim.rms_m, "scale": sim.s,
+    out.info["datum"] = {"method": "reference targets (Umeyama 1991)" + ("" if with_scale else ", rigid: scale from the layout"),
+                         "targets": ids, "target_rms_m": sim.rms_m, "scale": sim.s,
                          "similarity_std": np.sqrt(np.diag(sim.cov)).tolist() if sim.cov is not None else None}

@@ -126,6 +126,39 @@ class Observations:
         pf = self.point_frame[self.point]
         return self.subset((pf < 0) | (pf % n == 0))
 
+    def merge_repeated(self, *, reject_px: float = 2.0) -> "Observations":
+        """One observation per (point, camera): repeated sightings (a static target seen in every
+        frame) become their mean, with sigma / sqrt(n), after dropping those further than
+        ``reject_px`` from the group's median. Equivalent, to first order, to keeping them all,
+        at a fraction of the cost. ``source['merged_from']`` counts the rows merged."""
+        key = self.point * self.n_cameras + self.cam
+        uk, inv, cnt = np.unique(key, return_inverse=True, return_counts=True)
+        if len(uk) == len(key):
+            return self
+        order = np.argsort(inv, kind="stable")
+        starts = np.concatenate([[0], np.cumsum(cnt)[:-1]])
+        uv = np.zeros((len(uk), 2))
+        sig = np.zeros(len(uk))
+        single = cnt == 1
+        first = order[starts]
+        uv[single] = self.uv[first[single]]
+        sig[single] = self.sigma_px[first[single]]
+        for g in np.flatnonzero(~single):
+            rows = order[starts[g]:starts[g] + cnt[g]]
+            x = self.uv[rows]
+            med = np.median(x, axis=0)
+            ok = np.linalg.norm(x - med, axis=1) <= reject_px
+            if not ok.any():
+                ok[:] = True
+            w = 1.0 / self.sigma_px[rows[ok]] ** 2
+            uv[g] = np.sum(x[ok] * w[:, None], axis=0) / w.sum()
+            sig[g] = 1.0 / np.sqrt(w.sum())
+        src = dict(self.source)
+        src["merged_from"] = int(len(key))
+        return Observations(list(self.camera_names), self.image_size.copy(), uk % self.n_cameras, uk // self.n_cameras,
+                            uv, sig, self.point_frame.copy(), self.point_id.copy(), list(self.times),
+                            dict(self.intrinsics), src)
+
     def static_point(self, target_id: int) -> int:
         """Index of the static point (fixed target) with that id, or -1."""
         hit = np.flatnonzero((self.point_frame < 0) & (self.point_id == target_id))

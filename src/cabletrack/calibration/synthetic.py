@@ -21,11 +21,13 @@ __all__ = ["Simulation", "default_reference_targets", "simulate_receiver_observa
 TARGET_ID_BASE = 1000
 
 
-def default_reference_targets() -> np.ndarray:
-    """(8, 3) reference target positions in W [m] around the mosaic-30m field (an assumption:
-    beacons on short posts and on the towers' inner faces, spread in height for a good datum)."""
-    return np.array([[10.0, 0.0, 2.0], [-10.0, 0.0, 2.0], [0.0, 10.0, 6.0], [0.0, -10.0, 6.0],
-                     [6.0, 6.0, 14.0], [-6.0, -6.0, 14.0], [6.0, -6.0, 0.5], [-6.0, 6.0, 0.5]])
+def default_reference_targets(n: int = 12, radius_m: float = 13.0) -> np.ndarray:
+    """(n, 3) reference target positions in W [m] around the mosaic-30m field (an assumption:
+    beacons on posts at the edge of the mirror field, every 360/n degrees, at heights cycling
+    through 0.5, 6 and 12 m, so that the datum's rotation is well determined in all three axes)."""
+    ang = np.arange(n) * 2 * np.pi / n + np.pi / n
+    z = np.array([0.5, 6.0, 12.0])[np.arange(n) % 3]
+    return np.stack([radius_m * np.cos(ang), radius_m * np.sin(ang), z], axis=1)
 
 
 @dataclass
@@ -46,7 +48,8 @@ class Simulation:
 def simulate_receiver_observations(plant, *, date="2026-06-21", step="10min", noise_px: float = 0.2,
                                    outlier_fraction: float = 0.01, position_noise_m: float = 0.03,
                                    targets_W=None, survey_sigma_m: float = 0.001, seed: int = 0,
-                                   max_frames: int | None = None, frames_per_pose: int = 1) -> Simulation:
+                                   max_frames: int | None = None, frames_per_pose: int = 1,
+                                   targets_every_frame: bool = True) -> Simulation:
     """Simulate the cameras watching the receiver's LEDs over a day, plus fixed reference targets.
 
     Parameters
@@ -60,6 +63,9 @@ def simulate_receiver_observations(plant, *, date="2026-06-21", step="10min", no
     survey_sigma_m : survey standard deviation of the targets per axis [m].
     max_frames : keep at most this many poses (evenly spaced).
     frames_per_pose : repeat each aim pose with fresh random spin and position (more frames).
+    targets_every_frame : the targets are detected in every frame, each time with fresh noise (a
+        blinking beacon watched all day; its random noise averages, a systematic bias would not),
+        else once per camera.
     """
     from cabletrack.camera import cameras_from_plant
     from cabletrack.optics import day_trajectory
@@ -102,8 +108,10 @@ def simulate_receiver_observations(plant, *, date="2026-06-21", step="10min", no
         rows.append(np.stack([f, np.full(len(f), c), l, uv[idx, 0], uv[idx, 1], np.full(len(f), noise_px)], axis=1))
         uvt, vt = cam.project(tg, within_image=True)
         it = np.flatnonzero(vt)
-        rows.append(np.stack([np.zeros(len(it)), np.full(len(it), c), TARGET_ID_BASE + it, uvt[it, 0], uvt[it, 1],
-                              np.full(len(it), noise_px)], axis=1))
+        tf = np.arange(n_f) if targets_every_frame else np.zeros(1, int)
+        ff, ii = np.repeat(tf, len(it)), np.tile(it, len(tf))
+        rows.append(np.stack([ff, np.full(len(ff), c), TARGET_ID_BASE + ii, uvt[ii, 0], uvt[ii, 1],
+                              np.full(len(ff), noise_px)], axis=1))
     rows = np.concatenate(rows)
     rows[:, 3:5] += rng.normal(scale=noise_px, size=(len(rows), 2))
     outlier = rng.random(len(rows)) < outlier_fraction
