@@ -124,8 +124,8 @@ def _tension_bounds(robot: CableRobot, B, tangent):
 
 
 def inverse_kinematics(plant, T_W_R, *, external_wrench=None, wind_velocity=None, model: str = "catenary",
-                       tension_reference=None, method: str = "qp", tol_n: float = 1e-7,
-                       max_iterations: int = 60) -> IKResult:
+                       tension_reference=None, method: str = "qp", tol_n: float = 1e-3,
+                       max_iterations: int = 200) -> IKResult:
     """Inverse kinematics of the cable robot at poses T_W_R (..., 4, 4) (docs/conventions.md).
 
     Parameters
@@ -137,6 +137,8 @@ def inverse_kinematics(plant, T_W_R, *, external_wrench=None, wind_velocity=None
     model : "catenary" | "elastic" | "straight".
     tension_reference : reference tension of the distribution [N] (default midrange).
     method : tension distribution, "qp" (continuous) or "closed_form".
+    tol_n : stop when no tension changes by more than this between iterations [N]; the
+        equilibrium residual is then far smaller (it is second order in the change).
 
     Returns IKResult; infeasible poses are flagged elementwise (feasible False, reason), never NaN.
     """
@@ -162,42 +164,72 @@ def inverse_kinematics(plant, T_W_R, *, external_wrench=None, wind_velocity=None
         wl = 0.0
     tangent = chord_tangent(robot, B)
     lo, hi = _tension_bounds(robot, B, tangent)
-    t_prev = None
-    cat = None
-    init = None
+    t_ref = (0.5 * (lo + hi) if tension_reference is None
+             else np.broadcast_to(np.asarray(tension_reference, float), lo.shape))
+    m = robot.n_cables
+    t = np.zeros((n, m))
+    init = (np.zeros((n, m)), np.zeros((n, m)), np.zeros((n, m)))
     it = np.zeros(n, int)
-    t = None
+    td_feasible = np.zeros(n, bool)
+    td_reason = np.full(n, "", dtype=object)
+    act = np.arange(n)  # poses still iterating
+    last_change = np.full(n, np.inf)
+    cat = None
     for k in range(max_iterations):
-        dx, dz, p, beta, e_h = spans(robot, B, tangent)
-        if model == "catenary" and t is not None:
+        Ba, ba, tan_k = B[act], b[act], tangent[act]
+        dx, dz, p, beta, e_h = spans(robot, Ba, tan_k)
+        if model == "catenary" and k > 0:
             # SQP step: linearise each cable's force on the receiver about its current tension,
-            # f_i(t) ~ f_i(t_k) + f_i'(t_k) (t - t_k); the QP keeps its form with A' = [f'; b x f'].
-            cat = catenary_from_tension_b(dx, dz, t, ea, wl, initial=init)
-            init = (cat.horizontal_force, cat.vertical_force_a, cat.unstretched_length)
+            # f_i(t) ~ f_i(t_k) + f_i'(t_k) (t - t_k), so the QP keeps its form with A' = [f'; b x f'].
+            # Equilibrium holds to second order in the step at once; the remaining iterations
+            # only settle the choice within the null space (linear convergence).
+            ta = t[act]
+            cat = catenary_from_tension_b(dx, dz, ta, ea, wl, initial=tuple(x[act] for x in init) if k > 1 else None)
+            for x, v in zip(init, (cat.horizontal_force, cat.vertical_force_a, cat.unstretched_length)):
+                x[act] = v
             f0 = _forces(cat, e_h)
             df = _force_derivative(cat, e_h)
-            A = structure_matrix(df, b)
-            w_eff = w_load + _cable_wrench(f0 - t[..., None] * df, b)
+            A = structure_matrix(df, ba)
+            w_eff = w_load[act] + _cable_wrench(f0 - ta[..., None] * df, ba)
             tangent_now = cat.tangent_a
+            res_now = np.linalg.norm(_cable_wrench(f0, ba) + w_load[act], axis=-1)
+            settled = (res_now < 1e-8) & (last_change[act] <= tol_n)
         else:
-            chord = p - B
+            chord = p - Ba
             u = chord / np.linalg.norm(chord, axis=-1, keepdims=True)
-            A = structure_matrix(u, b)
-            w_eff = w_load
+            A = structure_matrix(u, ba)
+            w_eff = w_load[act]
             tangent_now = np.stack([dx, dz], axis=-1) / np.hypot(dx, dz)[..., None]
-        td = distribute_tensions(A, w_eff, lo, hi, t_ref=tension_reference, method=method,
+        td = distribute_tensions(A, w_eff, lo[act], hi[act], t_ref=t_ref[act], method=method,
                                  names=list(robot.names))
-        t = np.maximum(td.tensions, 1e-3 * robot.tension_min_n)
-        change = np.max(np.abs(t - t_prev), axis=-1) if t_prev is not None else np.full(n, np.inf)
-        tchange = np.max(np.abs(tangent_now - tangent), axis=(-1, -2))
-        it += (change > tol_n) | (tchange > 1e-13)
-        tangent = tangent_now
-        t_prev = t
-        if np.all((change <= tol_n) & (tchange <= 1e-13)):
+        t_new = np.maximum(td.tensions, 1e-3 * robot.tension_min_n)
+        change = np.max(np.abs(t_new - t[act]), axis=-1) if k > 0 else np.full(len(act), np.inf)
+        tchange = np.max(np.abs(tangent_now - tan_k) * robot.pulley_radius_m[:, None], axis=(-1, -2))  # [m]
+        if model == "catenary" and k > 0:
+            # a settled pose keeps the tensions whose catenaries were just checked in balance
+            settled &= tchange <= 1e-11
+            t_new = np.where(settled[:, None], t[act], t_new)
+            tangent_now = np.where(settled[:, None, None], tan_k, tangent_now)
+            change = np.where(settled, 0.0, change)
+        last_change[act] = change
+        if model == "catenary" and k == 0:
+            change[:] = np.inf  # the first pass is the straight-cable start
+        t[act] = t_new
+        tangent[act] = tangent_now
+        td_feasible[act] = td.feasible
+        td_reason[act] = td.reason
+        it[act] += 1
+        still = (change > tol_n) | (tchange > 1e-11)
+        if model == "catenary":
+            still = ~settled if k > 0 else np.ones(len(act), bool)
+        act = act[still]
+        if act.size == 0:
             break
+    td_feasible[act] = False
+    td_reason[act] = "the tension distribution did not settle"
     dx, dz, p, beta, e_h = spans(robot, B, tangent)
     if model == "catenary":
-        cat = catenary_from_tension_b(dx, dz, t, ea, wl, initial=init)
+        cat = catenary_from_tension_b(dx, dz, t, ea, wl, initial=init if model == "catenary" else None)
         F = _forces(cat, e_h)
         free = cat.unstretched_length
         t_exit = cat.tension_a
@@ -206,6 +238,7 @@ def inverse_kinematics(plant, T_W_R, *, external_wrench=None, wind_velocity=None
         tan_a = cat.tangent_a
         tan_b = cat.tangent_b
     else:
+        cat = None
         chord = np.hypot(dx, dz)
         free = chord / (1.0 + t / ea) if np.isfinite(ea) else chord
         F = -t[..., None] * (dx[..., None] * e_h + dz[..., None] * EZ) / chord[..., None]
@@ -215,8 +248,8 @@ def inverse_kinematics(plant, T_W_R, *, external_wrench=None, wind_velocity=None
     wrap = robot.pulley_radius_m * beta / (1.0 + t_exit / ea)
     L = free + wrap
     res = np.linalg.norm(_cable_wrench(F, b) + w_load, axis=-1)
-    feasible = td.feasible.copy()
-    reason = td.reason.astype(object)
+    feasible = td_feasible.copy()
+    reason = td_reason.astype(object)
     # the exit end may carry a little more than the linearised bound predicted
     over = np.max(t_exit, axis=-1) > robot.tension_max_n * (1 + 1e-9)
     short = np.any(L < robot.length_min_m, axis=-1)

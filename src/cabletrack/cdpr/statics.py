@@ -132,7 +132,7 @@ def _report(t, lo, hi, names, tol):
 
 
 def distribute_tensions(A, w, t_min, t_max, *, t_ref=None, method: str = "qp", names=None,
-                        tol_n: float = 1e-6) -> TensionResult:
+                        tol_n: float = 1e-6, weights=None) -> TensionResult:
     """Tensions t (..., m) [N] with A t + w = 0 within [t_min, t_max], closest to t_ref.
 
     Parameters
@@ -142,6 +142,8 @@ def distribute_tensions(A, w, t_min, t_max, *, t_ref=None, method: str = "qp", n
     t_min, t_max : scalars or (..., m) [N] bounds. t_ref : reference tension [N], default midrange.
     method : "qp" (least squares toward t_ref, continuous) or "closed_form" (Pott 2013).
     names : cable names for the infeasibility report.
+    weights : optional (..., m) > 0: minimise sum W_i (t_i - t_ref_i)^2 instead (used by the IK's
+        Newton-KKT steps for the catenary's curvature).
     """
     if method not in ("qp", "closed_form"):
         raise ValueError(f"method must be 'qp' or 'closed_form', got {method!r}")
@@ -156,17 +158,25 @@ def distribute_tensions(A, w, t_min, t_max, *, t_ref=None, method: str = "qp", n
     lo, hi = lo.reshape(n, m), hi.reshape(n, m)
     tr = 0.5 * (lo + hi) if t_ref is None else np.broadcast_to(np.asarray(t_ref, float), (n, m))
     names = names or [f"cable {i}" for i in range(m)]
-    if method == "closed_form":
-        t = _improved_closed_form(A, w, lo, hi, tr)
-    elif m - 6 == 2 or m - 6 == 1:
-        t = _qp_polygon(A, w, lo, hi, tr)
+    if weights is None:
+        sw = np.ones((n, m))
     else:
-        t = _qp_slsqp(A, w, lo, hi, tr)
+        sw = np.sqrt(np.broadcast_to(np.asarray(weights, float), batch + (m,)).reshape(n, m))
+    As, los, his, trs = A / sw[:, None, :], lo * sw, hi * sw, tr * sw
+    if method == "closed_form":
+        t = _improved_closed_form(As, w, los, his, trs) / sw
+    elif m - 6 == 2 or m - 6 == 1:
+        t = _qp_polygon(As, w, los, his, trs) / sw
+    else:
+        t = _qp_slsqp(As, w, los, his, trs) / sw
     res = np.linalg.norm(np.einsum("nij,nj->ni", A, t) + w, axis=-1)
     margin = np.min(np.minimum(t - lo, hi - t), axis=-1)
     wscale = 1e-9 * (np.linalg.norm(w, axis=-1) + np.max(hi, axis=-1))
     feasible = (margin >= -tol_n) & (res <= np.maximum(wscale, tol_n))
-    reason = np.where(feasible, "", _report(t, lo, hi, names, tol_n))
+    reason = np.full(n, "", dtype=object)
+    bad = np.where(~feasible)[0]
+    if bad.size:
+        reason[bad] = _report(t[bad], lo[bad], hi[bad], names, tol_n)
     reason = np.where(~feasible & (reason == ""), "the cables cannot balance the load (rank deficient)", reason)
     sh = lambda x, extra=(): x.reshape(batch + extra)  # noqa: E731
     return TensionResult(tensions=sh(t, (m,)), feasible=sh(feasible), reason=sh(reason.astype(str)),

@@ -1,0 +1,160 @@
+"""IK with sag then FK: round trips, equilibrium residuals, Jacobians, stiffness predictions."""
+
+import numpy as np
+import pytest
+
+from cabletrack.cdpr import forward_kinematics, inverse_kinematics, stiffness
+from cabletrack.cdpr.fk import _load_terms, cable_state, wrench_jacobian
+from cabletrack.cdpr.geometry import attachment_points_world, chord_tangent, robot_from_plant
+from cabletrack.cdpr.statics import load_wrench
+from cabletrack.geometry import R_from_rvec, T_from_Rt, rotation_between, rvec_from_R
+
+SEED = 20261213
+
+
+def _random_poses(plant, n, rng):
+    """Poses of the working volume: centres along the year's aim region, axes tilted up to 60 deg."""
+    c = rng.uniform([-6.0, -1.0, 7.0], [6.0, 7.0, 11.0], (n, 3))
+    tilt = np.radians(rng.uniform(0, 60, n))
+    az = rng.uniform(-np.pi, np.pi, n)
+    axis = np.stack([np.sin(tilt) * np.sin(az), np.sin(tilt) * np.cos(az), np.cos(tilt)], -1)
+    R = rotation_between(np.broadcast_to([0.0, 0.0, 1.0], (n, 3)), axis)
+    return T_from_Rt(R, c)
+
+
+@pytest.fixture(scope="module")
+def ik_random(mosaic):
+    rng = np.random.default_rng(SEED)
+    T = _random_poses(mosaic, 40, rng)
+    r = inverse_kinematics(mosaic, T)
+    return T, r
+
+
+def test_ik_equilibrium_and_bounds(mosaic, ik_random):
+    T, r = ik_random
+    ok = np.isfinite(r.residual_n)
+    assert ok.all()
+    # balanced poses: the catenary end forces balance the load to below 1e-6 N
+    bal = r.feasible
+    assert bal.sum() >= 10, f"seed {SEED}"
+    assert r.residual_n[bal].max() < 1e-6
+    # force balance computed independently from the reported end forces
+    F = r.forces_n[bal]
+    b = r.attachment_points_m[bal] - T[bal, None, :3, 3]
+    w = load_wrench(mosaic, T[bal])
+    tot = np.concatenate([F.sum(1), np.cross(b, F).sum(1)], -1) + w
+    assert np.abs(tot).max() < 1e-6
+    # tension at the exit = tension at the attachment + w * rise (within T/EA)
+    rise = r.exit_points_m[..., 2] - r.attachment_points_m[..., 2]
+    wl = mosaic.cable.linear_mass_kg_per_m * 9.80665
+    assert np.allclose(r.tension_exit - r.tensions, wl * rise, rtol=5e-3, atol=1e-6)
+
+
+def test_ik_forces_along_catenary_tangent(ik_random):
+    _, r = ik_random
+    u = -r.forces_n / np.linalg.norm(r.forces_n, axis=-1, keepdims=True)
+    assert np.allclose(u, r.tangent_attachment, atol=1e-12)
+
+
+def test_ik_models_agree_at_high_tension(mosaic):
+    """Straight elastic vs catenary lengths differ by the sag's extra length ~ w^2 dx^2 L / (24 H^2)."""
+    T = np.eye(4)
+    T[:3, 3] = [0.0, 3.0, 9.0]
+    cat = inverse_kinematics(mosaic, T)
+    el = inverse_kinematics(mosaic, T, model="elastic")
+    st = inverse_kinematics(mosaic, T, model="straight")
+    assert cat.feasible and el.feasible and st.feasible
+    # straight: the chord (plus pulley wrap)
+    assert np.allclose(st.free_lengths, st.chord_lengths, rtol=1e-12)
+    # elastic: chord / (1 + T / EA)
+    assert np.allclose(el.free_lengths, el.chord_lengths / (1 + el.tensions / mosaic.cable.ea_n), rtol=1e-12)
+    # catenary extra length over the chord, Irvine's small-sag estimate (Irvine 1981, eq. 2.21-like)
+    c = cat.catenary
+    wl = mosaic.cable.linear_mass_kg_per_m * 9.80665
+    H = c.horizontal_force
+    Lc = np.hypot(c.dx, c.dz)
+    est = (wl * c.dx) ** 2 * Lc * (c.dx / Lc) ** 2 / (24 * H ** 2) - Lc * np.mean([c.tension_a, c.tension_b], 0) / mosaic.cable.ea_n
+    hi_t = H > 5000
+    assert np.allclose(c.unstretched_length[hi_t] - Lc[hi_t], est[hi_t], rtol=0.05, atol=2e-4)
+
+
+def test_ik_fk_round_trip(mosaic, ik_random):
+    T, r = ik_random
+    bal = r.feasible
+    rng = np.random.default_rng(SEED + 1)
+    Tb = T[bal]
+    prior = Tb.copy()
+    prior[:, :3, :3] = R_from_rvec(rng.normal(size=(len(Tb), 3)) * 0.005) @ Tb[:, :3, :3]
+    prior[:, :3, 3] += rng.normal(size=(len(Tb), 3)) * 0.03
+    f = forward_kinematics(mosaic, r.unstretched_lengths[bal], prior)
+    assert f.converged.all(), f.reason
+    assert np.abs(f.T_W_R[:, :3, 3] - Tb[:, :3, 3]).max() < 1e-6
+    dR = np.einsum("nij,nkj->nik", f.T_W_R[:, :3, :3], Tb[:, :3, :3])
+    assert np.linalg.norm(rvec_from_R(dR), axis=-1).max() < 1e-6
+    assert f.residual_force_n.max() < 1e-6 and f.residual_moment_nm.max() < 1e-6
+    assert np.allclose(f.tensions, r.tensions[bal], rtol=1e-6)
+
+
+def test_fk_reports_failure(mosaic):
+    T = np.eye(4)
+    T[:3, 3] = [0.0, 3.0, 9.0]
+    r = inverse_kinematics(mosaic, T)
+    prior = T.copy()
+    prior[:3, 3] += [0.3, -0.2, 0.1]
+    f = forward_kinematics(mosaic, r.unstretched_lengths, prior, max_iterations=1)
+    assert not f.converged and f.reason != ""
+    f = forward_kinematics(mosaic, r.unstretched_lengths, prior)
+    assert f.converged and np.allclose(f.T_W_R, T, atol=1e-7)
+
+
+def test_wrench_jacobian_central_differences(mosaic, ik_random):
+    T, r = ik_random
+    robot = robot_from_plant(mosaic)
+    i = int(np.argmax(r.feasible))
+    T0, L = T[i:i + 1], r.unstretched_lengths[i:i + 1]
+
+    def g(Tm):
+        B = attachment_points_world(robot, Tm)
+        st = cable_state(robot, B, L, chord_tangent(robot, B), np.zeros((1, 8)))
+        b = B - Tm[:, None, :3, 3]
+        w = np.concatenate([st.forces.sum(-2), np.cross(b, st.forces).sum(-2)], -1) + load_wrench(mosaic, Tm)
+        return w[0], st, b
+
+    _, st, b = g(T0)
+    f, arms = _load_terms(mosaic, T0[:, :3, :3])
+    J = wrench_jacobian(st, b, f, arms)[0]
+    h = 1e-6
+    Jn = np.zeros((6, 6))
+    for k in range(6):
+        e = np.zeros(6)
+        e[k] = h
+        Tp, Tm = T0.copy(), T0.copy()
+        Tp[:, :3, :3] = R_from_rvec(e[:3]) @ T0[:, :3, :3]
+        Tp[:, :3, 3] += e[3:]
+        Tm[:, :3, :3] = R_from_rvec(-e[:3]) @ T0[:, :3, :3]
+        Tm[:, :3, 3] -= e[3:]
+        Jn[:, k] = (g(Tp)[0] - g(Tm)[0]) / (2 * h)
+    assert np.allclose(J, Jn, rtol=1e-5, atol=1e-5 * np.abs(Jn).max())
+
+
+def test_stiffness_predicts_fk_under_small_load(mosaic):
+    T = np.eye(4)
+    T[:3, :3] = rotation_between([0, 0, 1.0], [0.3, -0.5, 0.81])
+    T[:3, 3] = [2.0, 4.0, 9.0]
+    r = inverse_kinematics(mosaic, T)
+    assert r.feasible
+    K = stiffness(mosaic, T, r.unstretched_lengths)
+    dF, dM = np.array([40.0, -25.0, 30.0]), np.array([10.0, 15.0, -8.0])
+    pred = K.displacement(dF, dM)
+    ext = np.concatenate([dF, dM])
+    f = forward_kinematics(mosaic, r.unstretched_lengths, T, external_wrench=ext)
+    assert f.converged
+    dt = f.T_W_R[:3, 3] - T[:3, 3]
+    dr = rvec_from_R(f.T_W_R[:3, :3] @ T[:3, :3].T)
+    moved = np.concatenate([dr, dt])
+    assert np.linalg.norm(moved - pred) < 0.01 * np.linalg.norm(pred)
+    # and linearity: half the load, half the motion (to second order)
+    f2 = forward_kinematics(mosaic, r.unstretched_lengths, T, external_wrench=0.5 * ext)
+    dt2 = f2.T_W_R[:3, 3] - T[:3, 3]
+    assert np.allclose(dt2, 0.5 * dt, rtol=0.02, atol=1e-7)
+    assert K.min_eigenvalue_n_m > 0
