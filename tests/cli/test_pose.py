@@ -1,0 +1,69 @@
+"""`cabletrack pose ...` in-process: simulate -> solve round trip, clear errors, accuracy table."""
+
+import json
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from cabletrack.cli.main import app
+from cabletrack.geometry.transforms import rvec_from_R
+
+runner = CliRunner(mix_stderr=False) if "mix_stderr" in CliRunner.__init__.__code__.co_varnames else CliRunner()
+
+
+def test_simulate_then_solve_recovers_the_true_pose(tmp_path):
+    obs, truth = tmp_path / "obs.json", tmp_path / "truth.jsonl"
+    r = runner.invoke(app, ["pose", "simulate", "--plant", "mosaic-30m", "--time", "2026-06-21T12:00:00+02:00",
+                            "--spurious", "1", "--seed", "3", "-o", str(obs), "--truth", str(truth)])
+    assert r.exit_code == 0, r.output
+    r = runner.invoke(app, ["pose", "solve", "--plant", "mosaic-30m", "--observations", str(obs), "--sigma-px", "0.2", "--json"])
+    assert r.exit_code == 0, r.output
+    res = json.loads(r.stdout)
+    true = json.loads(truth.read_text().splitlines()[0])
+    assert res["valid"] and res["cameras_used"] >= 6
+    sig = np.sqrt(np.diag(res["covariance"])[3:])
+    assert np.all(np.abs(np.subtract(res["position_m"], true["position_m"])) < 5 * sig)
+    axis_est, axis_true = np.array(res["rotation_matrix"])[:, 2], np.array(true["rotation_matrix"])[:, 2]
+    assert np.arccos(np.clip(axis_est @ axis_true, -1, 1)) < 0.003
+
+
+def test_jsonl_gives_one_result_per_line_and_tracks(tmp_path):
+    obs = tmp_path / "day.jsonl"
+    r = runner.invoke(app, ["pose", "simulate", "--plant", "mosaic-30m", "--date", "2026-03-20", "--step", "1min",
+                            "-o", str(obs)])
+    assert r.exit_code == 0, r.output
+    lines = obs.read_text().splitlines()[:6]
+    obs.write_text("\n".join(lines) + "\n")
+    r = runner.invoke(app, ["pose", "solve", "--plant", "mosaic-30m", "--observations", str(obs), "--sigma-px", "0.2", "--json"])
+    assert r.exit_code == 0, r.output
+    rows = [json.loads(x) for x in r.stdout.splitlines()]
+    assert len(rows) == 6 and all(x["valid"] for x in rows)
+    assert rows[0]["mode"] == "cold start" and all(x["mode"] == "tracking" for x in rows[1:])
+
+
+def test_bad_input_gives_a_clear_error(tmp_path):
+    obs = tmp_path / "obs.json"
+    obs.write_text(json.dumps({"time": None, "cameras": {"nobody": [[1, 2]]}}))
+    r = runner.invoke(app, ["pose", "solve", "--plant", "mosaic-30m", "--observations", str(obs)])
+    assert r.exit_code != 0 and "nobody" in r.stderr and "Traceback" not in r.output
+    obs.write_text("not json at all")
+    r = runner.invoke(app, ["pose", "solve", "--plant", "mosaic-30m", "--observations", str(obs)])
+    assert r.exit_code != 0 and "not JSON" in r.stderr
+    obs.write_text(json.dumps({"time": None, "cameras": {"ne-low": []}}))
+    r = runner.invoke(app, ["pose", "solve", "--plant", "mosaic-30m", "--observations", str(obs), "--json"])
+    assert r.exit_code == 0 and json.loads(r.stdout)["valid"] is False
+    assert "too few LEDs" in json.loads(r.stdout)["reason"]
+    r = runner.invoke(app, ["pose", "solve", "--observations", str(obs)])
+    assert r.exit_code != 0 and "--plant" in r.stderr
+
+
+def test_accuracy_table_and_plot(tmp_path):
+    png = tmp_path / "acc.png"
+    r = runner.invoke(app, ["pose", "accuracy", "--plant", "mosaic-30m", "--step", "61h", "--grid", "2",
+                            "--plot", str(png), "--json"])
+    assert r.exit_code == 0, r.output
+    out = json.loads(r.stdout)
+    assert out["year"]["valid"] == out["year"]["poses"] > 0
+    assert out["year"]["position_error_m"]["p95"] < 0.005
+    assert png.stat().st_size > 10_000

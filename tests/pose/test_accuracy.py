@@ -1,0 +1,60 @@
+"""Tests of cabletrack.pose.accuracy on mosaic-30m (a sample of the year; the full map is the CLI's)."""
+
+import numpy as np
+import pytest
+
+from cabletrack.optics import year_trajectory
+from cabletrack.pose.accuracy import accuracy_study, grid_poses, perturb_cameras
+
+
+@pytest.fixture(scope="module")
+def year_sample(mosaic):
+    _, a = year_trajectory(mosaic, step="4h")
+    return a.T_W_R[::3]
+
+
+def test_year_sample_meets_the_requirements_and_is_consistent(cams, layout, year_sample):
+    st = accuracy_study(cams, layout, year_sample, np.random.default_rng(41), noise_px=0.2)
+    s = st.summary()
+    assert s["valid"] == s["poses"] > 60
+    assert s["position_error_m"]["p95"] < 0.003          # requirement: p95 <= 3 mm
+    assert 4.8 < s["nees_mean"] < 7.2                    # ~6 for 6 dof; sd of the mean ~ 0.4 here
+    assert 0.7 < s["position_efficiency"] < 1.4          # efficient: MSE ~ CRB
+    # the reported sigma is the CRB at the truth, to first order
+    np.testing.assert_allclose(st.reported_position_m, st.crb_position_m, rtol=0.05)
+
+
+@pytest.mark.slow
+def test_calibration_errors_stay_within_10_mm(cams, layout, year_sample):
+    rng = np.random.default_rng(42)
+    errs = []
+    for _ in range(3):
+        used = perturb_cameras(cams, rng, position_sigma_m=0.003, rotation_sigma_rad=1e-4)
+        st = accuracy_study(cams, layout, year_sample, rng, cameras_used=used, camera_pose_sigma=(1e-4, 0.003))
+        assert st.valid.mean() > 0.95
+        errs.append(st.position_error_m[st.valid])
+    assert np.percentile(np.concatenate(errs), 95) < 0.010
+
+
+def test_perturb_cameras_magnitudes(cams):
+    rng = np.random.default_rng(43)
+    dc, dr = [], []
+    for _ in range(50):
+        for a, b in zip(cams, perturb_cameras(cams, rng, position_sigma_m=0.003, rotation_sigma_rad=1e-4)):
+            Ra, Rb = a.T_C_W[:3, :3], b.T_C_W[:3, :3]
+            dc.append(-Rb.T @ b.T_C_W[:3, 3] + Ra.T @ a.T_C_W[:3, 3])
+            dr.append(np.arccos(np.clip((np.trace(Rb @ Ra.T) - 1) / 2, -1, 1)))
+    assert abs(np.std(dc) - 0.003) < 0.0003
+    # angle of a 3D Gaussian rotation vector: rms = sqrt(3) sigma
+    assert abs(np.sqrt(np.mean(np.square(dr))) - np.sqrt(3) * 1e-4) < 1e-5
+
+
+def test_grid_poses_aim_at_the_centre_of_curvature(mosaic):
+    T = grid_poses(mosaic, (3, 3, 3))
+    assert T.shape == (27, 4, 4)
+    C = np.array(mosaic.mirror.curvature_center_m)
+    p, a = T[:, :3, 3], T[:, :3, 2]
+    to_c = (C - p) / np.linalg.norm(C - p, axis=1, keepdims=True)
+    low = to_c[:, 2] >= np.sin(np.radians(mosaic.aim.min_elevation_deg))
+    np.testing.assert_allclose(a[low], to_c[low], atol=1e-12)
+    np.testing.assert_allclose(a[~low], [[0, 0, 1]] * int((~low).sum()), atol=1e-12)
