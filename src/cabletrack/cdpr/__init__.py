@@ -19,9 +19,10 @@ from .geometry import CableRobot, robot_from_plant
 from .ik import IKResult, inverse_kinematics
 from .statics import TensionResult, distribute_tensions, load_wrench, structure_matrix, wind_force
 from .stiffness import StiffnessResult, stiffness
+from .workspace import FeasibilityResult, wrench_feasible, year_check
 
 __all__ = ["CatenaryResult", "catenary_from_tension_b", "catenary_spans", "elastic_catenary",
            "straight_elastic_length", "straight_elastic_tension", "straight_inextensible",
            "FKResult", "forward_kinematics", "CableRobot", "robot_from_plant", "IKResult", "inverse_kinematics",
            "TensionResult", "distribute_tensions", "load_wrench", "structure_matrix", "wind_force",
-           "StiffnessResult", "stiffness"]
+           "StiffnessResult", "stiffness", "FeasibilityResult", "wrench_feasible", "year_check"]
