@@ -319,9 +319,9 @@ def solve_pose(cameras: Sequence, led_positions_R, camera_index, led_index, uv, 
             if not improved:
                 stop = "no decrease"
                 break
-            # a drop of the cost below 0.05 (sigma-normalised squares): the last step was below 0.25
+            # a drop of the cost below 0.005 (sigma-normalised squares): the last step was below 0.07
             # sigma, and Gauss-Newton's next one would be far smaller still
-            if step < 1e-8 or rel < 1e-7 or cost_drop < 0.05:
+            if step < 1e-8 or rel < 1e-7 or cost_drop < 0.005:
                 stop = "converged"
                 break
         return R, t, r, valid, J, w, cost, it, stop
