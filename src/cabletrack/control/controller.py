@@ -13,7 +13,9 @@ One call per control period (:meth:`TrackingController.step`):
    measurements are missing the correction is held and an event says so.
 3. Correction (closed loop only): position error e_p = target centre - measured centre (3) and axis
    error e_a = the rotation vector turning the measured axis onto the target axis (2 DOF, normal to
-   the axis; spin about the axis is free). PI law with the integral clamped to
+   the axis; spin about the axis is free), both taken against the last command minus the correction
+   in it (the target it stood for), so that the winches' slew lag and the sun's motion during a step
+   are not errors of the plant. PI law with the integral clamped to
    ``max_correction_m`` / ``max_correction_rad`` (anti-windup by clamping and by not integrating while
    the winches are rate-limited), c = kp e + I, I += ki dt e [1].
 4. Commanded pose = target moved by c_p and turned by exp(c_a) about the receiver's centre; kept in the
@@ -176,7 +178,8 @@ class TrackingController:
                         and np.max(np.linalg.norm(recent - recent.mean(axis=0), axis=1)) < 0.25 * self.cfg.gate_position_m):
                     events.append(Event(t_s, "reacquired", f"{len(recent)} consistent poses {dist * 1e3:.0f} mm "
                                                            "from the prediction: taken as the truth"))
-                    self.I_p[:] = 0.0  # restart the offset estimate from the new evidence
+                    # re-initialise the plant-offset estimate from the new evidence (prediction = it)
+                    self.I_p = _clip_norm(self.T_cmd[:3, 3] - p, self.cfg.max_correction_m)
                     self.rejected.clear()
                 else:
                     why = f"{dist * 1e3:.0f} mm from the prediction (gate {self.cfg.gate_position_m * 1e3:.0f} mm)"
@@ -195,9 +198,13 @@ class TrackingController:
     def _correct(self, dt, target, meas: Measurement | None) -> bool:
         if not self.closed_loop or meas is None:
             return False
-        e_p = target[:3, 3] - meas.T_W_R[:3, 3]
+        # The error the correction would leave if the last command had been its full target: the
+        # plant's offset from its command (measured - commanded), plus the correction in it. This
+        # keeps the slew lag (rate limits) and the sun's motion between steps out of the loop.
         a_t = target[:3, 2]
-        e_a = axis_error_vector(meas.T_W_R[:3, 2], a_t)
+        e_p = (self.T_cmd[:3, 3] - meas.T_W_R[:3, 3]) - self.c[:3]
+        e_a = axis_error_vector(meas.T_W_R[:3, 2], self.T_cmd[:3, 2]) - self.c[3:]
+        e_a -= np.dot(e_a, a_t) * a_t
         cfg = self.cfg
         if not self.rate_limited:  # conditional integration (anti-windup, [1] sec. 10.4)
             self.I_p = _clip_norm(self.I_p + cfg.ki_per_s * dt * e_p, cfg.max_correction_m)

@@ -263,9 +263,14 @@ class CableRobotModel:
             step = np.linalg.norm(dx[3:]) + np.linalg.norm(dx[:3])
             if step > 0.5:  # damp large steps far from equilibrium
                 dx *= 0.5 / step
-            T = _perturb(T, dx)
-            r, t = self._residual(T, L0, loads)
-            norm = float(np.linalg.norm(r))
+            for _ in range(8):  # backtracking: accept a step only if the imbalance falls
+                T_new = _perturb(T, dx)
+                r_new, t_new = self._residual(T_new, L0, loads)
+                norm_new = float(np.linalg.norm(r_new))
+                if norm_new < norm:
+                    break
+                dx *= 0.5
+            T, r, t, norm = T_new, r_new, t_new, norm_new
         return FKResult(T, t, False, max_iterations, norm, "not converged")
 
 

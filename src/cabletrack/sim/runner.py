@@ -206,6 +206,7 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
             res, _ = true.settle(cmd.lengths_m, temp[0], np.zeros(3), T_true)
             T_true, cells = res.T_W_R, load_cells(res.tensions_n)
         ctrl.t_last = None
+        T_cmd_prev = ctrl.T_cmd
         for k in range(n):
             fs = state_at(faults, t_s[k])
             w = wind_W[k]
@@ -221,13 +222,20 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
                 events.append(Event(t_s[k], "drum-range", f"commanded lengths {cmd.lengths_m.min():.2f}.."
                                     f"{cmd.lengths_m.max():.2f} m outside the drums' [{lo}, {hi}] m "
                                     "(a plant geometry problem; first occurrence)"))
-            res, f_wind = true.settle(cmd.lengths_m, temp[k], w, T_true)
+            # prior of the true equilibrium: the last true pose moved as the command moved
+            prior = cmd.T_cmd.copy()
+            prior[:3, :3] = cmd.T_cmd[:3, :3] @ T_cmd_prev[:3, :3].T @ T_true[:3, :3]
+            prior[:3, 3] = cmd.T_cmd[:3, 3] + (T_true[:3, 3] - T_cmd_prev[:3, 3])
+            T_cmd_prev = cmd.T_cmd
+            res, f_wind = true.settle(cmd.lengths_m, temp[k], w, prior)
             for _ in range(tension_iterations):  # the winches' faster inner tension loop
+                if not res.converged:
+                    break
                 res, f_wind = true.settle(ctrl.retension(load_cells(res.tensions_n)), temp[k], w, res.T_W_R)
             if not res.converged:
                 events.append(Event(t_s[k], "fk-failed", f"true plant equilibrium: {res.reason}"))
             T_true = res.T_W_R
-            cells = load_cells(res.tensions_n)
+            cells = load_cells(res.tensions_n) if res.converged else None
             m, info = sensor.measure(T_true, _predicted(ctrl),
                                      dead_leds=fs.dead_leds, lost_cameras=fs.lost_cameras, bad_offset_m=fs.bad_offset_m)
             used = cmd.measurement_used

@@ -116,7 +116,7 @@ def cable_temperature_c(plant, times, errors: TwinErrors) -> np.ndarray:
     """Cable temperature (n,) [degC] over the day: a seasonal mean plus a daily cosine peaking at 15:00
     local solar time (sun-warmed steel; amplitude ``errors.temperature_amplitude_k``)."""
     idx = pd.DatetimeIndex(times)
-    doy = idx.dayofyear.to_numpy()
+    doy = idx.day_of_year.to_numpy()
     hour_solar = ((idx.hour + idx.minute / 60 + idx.second / 3600).to_numpy()
                   + plant.site.longitude_deg / 15.0) % 24
     if errors.temperature_offset_k is None:

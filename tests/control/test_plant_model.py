@@ -1,0 +1,85 @@
+"""The controller's cable robot model: IK/FK round trips, the analytic stiffness, loads and drag."""
+
+import numpy as np
+import pytest
+
+from cabletrack.control.plant_model import (GRAVITY_M_S2, CableRobotModel, Loads, _perturb, air_density,
+                                            pose_from_center_axis, wind_drag)
+from cabletrack.control.safety import stow_pose
+
+
+def _poses(plant, n=5, seed=3):
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        c = np.array(plant.receiver.stow_position_m) + rng.uniform(-2, 2, 3) * [1, 1, 0.5] + [0, 0, 2]
+        a = np.array([0, 0, 1.0]) + rng.uniform(-0.4, 0.4, 3) * [1, 1, 0]
+        out.append(pose_from_center_axis(c, a))
+    return out
+
+
+def test_ik_then_fk_returns_the_pose(mosaic):
+    m = CableRobotModel(mosaic)
+    loads = Loads.from_plant(mosaic, force_W=[80.0, -40.0, 0.0])
+    for T in _poses(mosaic):
+        ik = m.ik(T, loads)
+        assert not ik.reason.startswith("no tensions")
+        prior = _perturb(T, np.array([0.01, -0.01, 0.005, 0.05, -0.03, 0.02]))
+        fk = m.fk(ik.lengths_m, loads, prior)
+        assert fk.converged, fk.reason
+        assert np.linalg.norm(fk.T_W_R[:3, 3] - T[:3, 3]) < 1e-6
+        assert np.linalg.norm(fk.T_W_R[:3, :3] - T[:3, :3]) < 1e-6
+        assert np.allclose(fk.tensions_n, ik.tensions_n, rtol=1e-5, atol=1e-3)
+
+
+def test_stiffness_matches_central_differences(mosaic):
+    m = CableRobotModel(mosaic)
+    loads = Loads.from_plant(mosaic, force_W=[50.0, 20.0, 0.0])
+    T = _poses(mosaic, 1, seed=7)[0]
+    L0 = m.ik(T, loads).lengths_m * (1 + 2e-4)  # not at equilibrium: the load terms count too
+    K = m.stiffness(T, L0, loads)
+    J = np.zeros((6, 6))
+    h = 1e-6
+    for j in range(6):
+        dx = np.zeros(6)
+        dx[j] = h
+        J[:, j] = (m._residual(_perturb(T, dx), L0, loads)[0] - m._residual(_perturb(T, -dx), L0, loads)[0]) / (2 * h)
+    assert np.abs(K + J).max() < 1e-6 * np.abs(K).max()
+
+
+def test_small_load_moves_the_receiver_as_the_stiffness_says(mosaic):
+    m = CableRobotModel(mosaic)
+    loads = Loads.from_plant(mosaic)
+    T = stow_pose(mosaic)
+    L0 = m.ik(T, loads).lengths_m
+    f = np.array([30.0, -20.0, 10.0])
+    fk = m.fk(L0, loads.with_force(f), T)
+    K = m.stiffness(T, L0, loads)
+    dx = np.linalg.solve(K, np.concatenate([f, np.zeros(3)]))
+    assert np.allclose(fk.T_W_R[:3, 3] - T[:3, 3], dx[3:], rtol=1e-2, atol=1e-9)
+
+
+def test_loads_wrench_is_the_weight_and_its_moment(mosaic):
+    loads = Loads(600.0, np.array([0.0, 0.1, 0.0]))
+    T = stow_pose(mosaic)
+    w = loads.wrench(T)
+    g = 600.0 * GRAVITY_M_S2
+    assert np.allclose(w[:3], [0, 0, -g])
+    assert np.allclose(w[3:], np.cross([0, 0.1, 0], [0, 0, -g]))  # r x F
+
+
+def test_wind_drag_cross_flow(mosaic):
+    r = mosaic.receiver
+    T = stow_pose(mosaic)  # axis vertical
+    v = np.array([10.0, 0.0, 0.0])
+    f = wind_drag(mosaic, T, v)
+    expected = 0.5 * air_density(mosaic.site) * r.drag_coefficient * r.diameter_m * r.length_m * 100.0
+    assert f[0] == pytest.approx(expected, rel=1e-12) and abs(f[1]) < 1e-12
+    assert np.allclose(wind_drag(mosaic, T, [0.0, 0.0, 10.0]), 0.0)  # along the axis: no cross flow
+    # 1.2 kg/m^3 is the textbook sea-level value; 420 m and 13 C give a little less.
+    assert 1.1 < air_density(mosaic.site) < 1.2
+
+
+def test_model_needs_cables(lab):
+    with pytest.raises(ValueError, match="no cables"):
+        CableRobotModel(lab)
