@@ -16,7 +16,9 @@ def detect(
     images: list[Path] = typer.Argument(..., help="Frames (PNG/TIFF, 8 or 16 bit grey)."),
     bit_depth: int | None = typer.Option(None, "--bit-depth", help="Bits per pixel of 16-bit files (10, 12, 14, 16; default: inferred)."),
     threshold_sigma: float = typer.Option(5.0, "--threshold-sigma", help="Detection threshold in noise sigmas."),
-    draw: Path | None = typer.Option(None, "--draw", help="With one image: write a PNG with the detections drawn on it."),
+    draw: Path | None = typer.Option(None, "--draw", help="With one image: write a PNG of the frame (and a zoom) with the detections drawn on it."),
+    truth: Path | None = typer.Option(None, "--truth", help="With --draw: the render's .truth.json, to draw the true LED positions too."),
+    width_px: int = typer.Option(800, "--width-px", help="With --draw: width of the whole-frame panel [px]."),
     json: bool = typer.Option(False, "--json", help="JSON: per image, the blobs and the rejection counts."),
 ) -> None:
     """Detect LED spots; rejects the sun, its bloom and smear, glints and hot pixels."""
@@ -36,13 +38,30 @@ def detect(
             fail(f"{path}: {err}")
         out.append((path, det))
     if draw is not None:
+        import json as _json
+
         import cv2
+        import numpy as np
 
-        from cabletrack.vision.draw import draw_detections
+        from cabletrack.vision.draw import detection_figure
 
-        pic = draw_detections(load_frame(images[0]), out[0][1])
-        if not cv2.imwrite(str(draw), pic):
-            fail(f"cannot write {draw}")
+        uv, title = None, str(images[0].name)
+        if truth is not None:
+            try:
+                tj = _json.loads(Path(truth).read_text())
+                if len(tj["cameras"]) != 1:
+                    raise ValueError(f"it holds {len(tj['cameras'])} cameras")
+                cam_name, cam = next(iter(tj["cameras"].items()))
+                uv = np.array([l["uv"] for l in cam["leds"] if l["visible"]], float).reshape(-1, 2)
+                title = f"{tj['plant']}, camera {cam_name}, {tj['time']}"
+            except (OSError, ValueError, KeyError, TypeError) as err:
+                fail(f"--truth {truth}: not a one-camera truth file written by `cabletrack render -o` ({err})")
+        pic = detection_figure(load_frame(images[0]), out[0][1], truth_uv=uv, width_px=width_px, title=title)
+        draw.parent.mkdir(parents=True, exist_ok=True)
+        tmp = draw.with_name(draw.stem + ".tmp" + draw.suffix)
+        if not cv2.imwrite(str(tmp), pic, [cv2.IMWRITE_PNG_COMPRESSION, 9]):
+            fail(f"cannot write {draw} (use a .png name)")
+        tmp.replace(draw)
     if json:
         print_json([{"image": str(p), "blobs": d.to_records(), "rejected": d.info.rejected_counts,
                      "background_dn": d.info.background_dn, "noise_dn": d.info.noise_dn, "bit_depth": d.info.bit_depth}
