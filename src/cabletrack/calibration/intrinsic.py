@@ -5,7 +5,9 @@ detector, symmetric or asymmetric) -> ``calibrate_intrinsics``:
 
 - ``pinhole`` / ``pinhole8``: ``cv2.calibrateCameraExtended`` (Zhang's method [2] and
   Levenberg-Marquardt), 5 coefficients or the rational model (8, ``CALIB_RATIONAL_MODEL``);
-  standard deviations from OpenCV's ``stdDeviationsIntrinsics``.
+  standard deviations from OpenCV's ``stdDeviationsIntrinsics`` (5 coefficients). The rational
+  model's numerator and denominator nearly cancel and OpenCV's solver stops early in that flat
+  valley: it is polished by our own least squares, and its standard deviations are ours.
 - ``fisheye``: ``cv2.fisheye.calibrate`` (Kannala-Brandt [3]) with ``CALIB_CHECK_COND``; a view
   that makes the solver fail (ill-conditioned, or a failed initialisation) is found, dropped,
   named in ``views_rejected`` with the solver's message, and the solve is retried. Standard
@@ -362,6 +364,16 @@ def intrinsic_covariance(cam: CameraModel, model: str, board: Board, obs: np.nda
     return s2 * np.linalg.inv(H), s2
 
 
+def projection_std(cam: CameraModel, model: str, covariance: np.ndarray, rays_C) -> np.ndarray:
+    """Standard deviation of the projection of fixed camera-frame rays (..., 3), from the intrinsics'
+    covariance: sqrt(trace(J C J^T)) per ray, the radius of the 1-sigma error (x and y together). [px]"""
+    rays = np.asarray(rays_C, dtype=float)
+    shape = rays.shape[:-1]
+    _, valid, _, J = project_with_intrinsic_jacobian(cam, model, rays.reshape(-1, 3))
+    var = np.einsum("nip,pq,niq->n", J, covariance, J)
+    return np.where(valid, np.sqrt(np.maximum(var, 0.0)), np.nan).reshape(shape)
+
+
 # ---------------------------------------------------------------------------- result
 @dataclass
 class IntrinsicResult:
@@ -437,17 +449,49 @@ def _short(err: Exception) -> str:
     return (msg[-1] if msg else repr(err)).strip()[:200]
 
 
+def _fisheye_multistart(obj, obs, size, flags, good_rms_px):
+    """cv2.fisheye.calibrate from OpenCV's own start, then (when that fails or lands above
+    ``good_rms_px``) from several focal lengths with CALIB_USE_INTRINSIC_GUESS; the best solution,
+    the number of starts, or the first error raised when every start fails."""
+    w, h = size
+    best, first_err, starts = None, None, 0
+    guesses = [None] + [s * max(w, h) / math.pi for s in (1.0, 0.5, 0.75, 1.5, 2.0)]
+    for f0 in guesses:
+        starts += 1
+        try:
+            if f0 is None:
+                out = _fisheye_once(obj, obs, size, flags)
+            else:
+                K0 = np.array([[f0, 0, (w - 1) / 2], [0, f0, (h - 1) / 2], [0, 0, 1.0]])
+                out = _fisheye_once(obj, obs, size, flags | cv2.fisheye.CALIB_USE_INTRINSIC_GUESS, K0)
+        except cv2.error as err:
+            if first_err is None:
+                first_err = err
+            if f0 is None and _FISHEYE_VIEW.search(str(err)):
+                raise  # a named ill-conditioned view: the caller drops it
+            continue
+        if best is None or out[0] < best[0]:
+            best = out
+        if best[0] <= good_rms_px:
+            break
+    if best is None:
+        raise first_err
+    return best, starts
+
+
 def _calib_fisheye(names, obj, obs, size, min_views, good_rms_px=1.0):
     """cv2.fisheye.calibrate, dropping the views that make it fail, each named with the reason.
 
-    A solution with an RMS above ``good_rms_px`` is taken for a local minimum and the solve is
-    restarted from several focal lengths (``CALIB_USE_INTRINSIC_GUESS``); the best is kept.
+    A start that fails or lands above ``good_rms_px`` (a local minimum) is retried from several
+    focal lengths (``CALIB_USE_INTRINSIC_GUESS``) and the best solution is kept. A view named by
+    OpenCV's condition check (``CALIB_CHECK_COND``) is dropped; a failure that names no view is
+    pinned on the view whose removal lets the solver succeed.
     """
-    starts = 1
     flags = cv2.fisheye.CALIB_RECOMPUTE_EXTRINSIC | cv2.fisheye.CALIB_CHECK_COND | cv2.fisheye.CALIB_FIX_SKEW
     active = list(range(len(obs)))
     rejected = []
     attempts = 0
+    starts = 0
     while True:
         if len(active) < min_views:
             raise CalibrationError(
@@ -456,22 +500,27 @@ def _calib_fisheye(names, obj, obs, size, min_views, good_rms_px=1.0):
                 + "; ".join(f"{r['view']}: {r['reason']}" for r in rejected) + ")")
         attempts += 1
         try:
-            rms, K, D, rvecs, tvecs = _fisheye_once(obj, [obs[i] for i in active], size, flags)
-            if rms > good_rms_px:  # a local minimum: try other starting focal lengths, keep the best
-                w, h = size
-                for scale in (0.5, 0.75, 1.0, 1.5, 2.0):
-                    f0 = scale * max(w, h) / math.pi
-                    K0 = np.array([[f0, 0, (w - 1) / 2], [0, f0, (h - 1) / 2], [0, 0, 1.0]])
+            (rms, K, D, rvecs, tvecs), n = _fisheye_multistart(obj, [obs[i] for i in active], size, flags,
+                                                               good_rms_px)
+            starts += n
+            if rms > good_rms_px and len(active) > min_views:
+                # the solver "succeeded" far from a fit: is one view dragging it off?
+                trials = []
+                for i in active:
                     try:
-                        out = _fisheye_once(obj, [obs[i] for i in active], size,
-                                            flags | cv2.fisheye.CALIB_USE_INTRINSIC_GUESS, K0)
+                        (r_i, *_), _ = _fisheye_multistart(obj, [obs[j] for j in active if j != i], size, flags,
+                                                           good_rms_px)
                     except cv2.error:
                         continue
-                    starts += 1
-                    if out[0] < rms:
-                        rms, K, D, rvecs, tvecs = out
-                    if rms <= good_rms_px:
-                        break
+                    trials.append((r_i, i))
+                if trials:
+                    r_best, i_best = min(trials)
+                    if r_best <= good_rms_px or r_best < rms / 3:
+                        rejected.append({"view": names[i_best], "reason": (
+                            f"OpenCV's fisheye solver diverges with it (RMS {rms:.3g} px with it, "
+                            f"{r_best:.3g} px without)")})
+                        active.remove(i_best)
+                        continue
             break
         except cv2.error as err:
             m = _FISHEYE_VIEW.search(str(err))
@@ -488,7 +537,7 @@ def _calib_fisheye(names, obj, obs, size, min_views, good_rms_px=1.0):
                 if len(trial) < min_views:
                     break
                 try:
-                    _fisheye_once(obj, [obs[j] for j in trial], size, flags)
+                    _fisheye_multistart(obj, [obs[j] for j in trial], size, flags, good_rms_px)
                     culprit = i
                     break
                 except cv2.error:
@@ -528,7 +577,8 @@ def _pose_from_rays(cam: CameraModel, obj: np.ndarray, pts: np.ndarray):
     return T_from_rvec_tvec(rvec.ravel(), tvec.ravel())
 
 
-def _calib_omnidir(obj, obs, size, params0, poses0, max_nfev=200):
+def _bundle_refine(model, obj, obs, size, params0, poses0, max_nfev=200):
+    """Our least squares over intrinsics and per-view poses (analytic Jacobian), from a start."""
     from scipy.optimize import least_squares
 
     V, n = obs.shape[:2]
@@ -550,7 +600,7 @@ def _calib_omnidir(obj, obs, size, params0, poses0, max_nfev=200):
 
     def fun(x):
         params, _, T = unpack(x)
-        cam = camera_from_parameters("omnidir", params, w, h)
+        cam = camera_from_parameters(model, params, w, h)
         p_C = np.einsum("vij,nj->vni", T[:, :3, :3], obj) + T[:, None, :3, 3]
         uv, valid = cam.project_camera(p_C)
         r = uv - obs
@@ -558,8 +608,8 @@ def _calib_omnidir(obj, obs, size, params0, poses0, max_nfev=200):
 
     def jac(x):
         params, dw, T = unpack(x)
-        cam = camera_from_parameters("omnidir", params, w, h)
-        _, valid, Ji, Jx = _residuals_and_jacobian(cam, "omnidir", obj, obs, T)
+        cam = camera_from_parameters(model, params, w, h)
+        _, valid, Ji, Jx = _residuals_and_jacobian(cam, model, obj, obs, T)
         Jx = Jx.copy()
         Jx[..., :3] = Jx[..., :3] @ _left_jacobian(dw[:, :3])[:, None]
         J = np.zeros((V, n, 2, P + 6 * V))
@@ -607,6 +657,17 @@ def calibrate_intrinsics(views: Sequence[View], board: Board, model: str, image_
         if np.asarray(v.points_px).shape != (board.n_points, 2):
             raise ValueError(f"view {v.name!r}: expected {board.n_points} x 2 points for the "
                              f"{board.cols} x {board.rows} board, got {np.asarray(v.points_px).shape}")
+    # degenerate views (board seen edge-on: the points on a line) carry no pose and break solvers
+    keep = []
+    for v in views:
+        p = np.asarray(v.points_px, dtype=float)
+        sv = np.linalg.svd(p - p.mean(axis=0), compute_uv=False)
+        if not np.all(np.isfinite(p)) or sv[1] < 1e-3 * max(sv[0], 1e-12) or sv[0] < 1e-6:
+            rejected.append({"view": v.name, "reason": "degenerate view: the points lie on a line (board seen "
+                                                       "edge-on) or are not finite"})
+        else:
+            keep.append(v)
+    views = keep
     if len(views) < min_views:
         raise CalibrationError(f"too few good views: {len(views)} with the pattern found "
                                f"({len(rejected)} rejected), at least {min_views} needed for model {model!r}")
@@ -617,6 +678,12 @@ def calibrate_intrinsics(views: Sequence[View], board: Board, model: str, image_
     if model.startswith("pinhole"):
         params, std_cv, poses, info, _ = _calib_pinhole(model, obj, obs, (w, h))
         active = list(range(len(views)))
+        if model == "pinhole8":
+            # the rational model's k1..k3 and k4..k6 nearly cancel (a long flat valley) and OpenCV's
+            # Levenberg-Marquardt stops before its end: polish with our own least squares
+            params_cv = params
+            params, poses, info_r = _bundle_refine(model, obj, obs, (w, h), params, poses)
+            info = {**info, "refinement": info_r, "opencv_parameters": params_cv.tolist()}
     else:
         params_fe, poses, active, rej, info_fe = _calib_fisheye(names, obj, obs, (w, h), min_views)
         rejected += rej
@@ -638,17 +705,15 @@ def calibrate_intrinsics(views: Sequence[View], board: Board, model: str, image_
                     poses = np.concatenate([poses, T0[None]])
                     rejected.remove(r)
             active = active + back
-            params, poses, info = _calib_omnidir(obj, obs[active], (w, h), p0, poses)
+            params, poses, info = _bundle_refine("omnidir", obj, obs[active], (w, h), p0, poses)
             info["initialisation"] = {**info_fe, "views_restored": [names[i] for i in back]}
     cam = camera_from_parameters(model, params, w, h, name=name)
     used = [names[i] for i in active]
     obs_u = obs[active]
     r, valid, _, _ = _residuals_and_jacobian(cam, model, obj, obs_u, poses)
-    if not valid.all():
-        raise CalibrationError(f"the {model} solution puts {int((~valid).sum())} detected points outside its "
-                               "valid field: the calibration diverged")
-    per_view = np.sqrt(np.mean(np.sum(r ** 2, axis=-1), axis=1))
-    rms = float(np.sqrt(np.mean(np.sum(r ** 2, axis=-1))))
+    with np.errstate(invalid="ignore"):
+        per_view = np.sqrt(np.mean(np.where(valid, np.sum(r ** 2, axis=-1), np.inf), axis=1))
+    rms = float(np.sqrt(np.mean(np.sum(r ** 2, axis=-1)))) if valid.all() else math.inf
     # outlier views: recalibrate once without them
     if reject_outlier_views and not _inner and len(used) > min_views:
         med = float(np.median(per_view))
@@ -656,11 +721,16 @@ def calibrate_intrinsics(views: Sequence[View], board: Board, model: str, image_
         if out and len(used) - len(out) >= min_views:
             keep = [views[active[i]] for i in range(len(active)) if i not in out]
             more = [{"view": used[i], "reason": f"outlier view: RMS {per_view[i]:.3f} px > 3 x median "
-                                               f"{med:.3f} px"} for i in out]
+                                               f"{med:.3f} px" if np.isfinite(per_view[i]) else
+                     "outlier view: the solution puts some of its points outside the model's valid field"}
+                    for i in out]
             return calibrate_intrinsics(keep, board, model, (w, h), name=name, min_views=min_views,
                                         reject_outlier_views=False, cross_validate=cross_validate,
                                         rejected=rejected + more)
-    if model.startswith("pinhole"):
+    if not valid.all():
+        raise CalibrationError(f"the {model} solution puts {int((~valid).sum())} detected points outside its "
+                               "valid field: the calibration diverged")
+    if model == "pinhole":
         std = std_cv
         try:
             cov, _ = intrinsic_covariance(cam, model, board, obs_u, poses)

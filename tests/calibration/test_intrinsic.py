@@ -1,0 +1,151 @@
+"""Intrinsic calibration on rendered images with known truth, and bad inputs."""
+
+import cv2
+import numpy as np
+import pytest
+
+from cabletrack.calibration.intrinsic import (Board, CalibrationError, View, calibrate_intrinsics, compare_projections,
+                                              detect_pattern, detect_views, intrinsic_covariance, parameters_from_camera,
+                                              plot_coverage, plot_residuals, projection_std)
+from cabletrack.camera import CameraModel
+from cabletrack.geometry import R_from_rvec, T_from_Rt, transform_points
+from cabletrack.sim.calibration_images import RenderSettings, render_calibration_set
+
+BOARD = Board("chessboard", 9, 6, 0.03)
+TRUTH = {
+    "pinhole": CameraModel("t", "pinhole", 640, 480, [[520, 0, 322.3], [0, 518, 241.7], [0, 0, 1]],
+                           [-0.28, 0.09, 0.0008, -0.0005, -0.012]),
+    "pinhole8": CameraModel("t", "pinhole", 640, 480, [[520, 0, 318.8], [0, 519, 242.2], [0, 0, 1]],
+                            [0.4, -0.05, 0.0006, -0.0004, 0.01, 0.7, -0.02, 0.03]),
+    "fisheye": CameraModel("t", "fisheye", 640, 480, [[190, 0, 321.1], [0, 189.5, 238.6], [0, 0, 1]],
+                           [0.02, -0.005, 0.001, 0.0002]),
+    "omnidir": CameraModel("t", "omnidir", 640, 480, [[170, 0, 321.1], [0, 169.5, 238.6], [0, 0, 1]],
+                           [-0.2, 0.01, 0.002]),
+}
+NOISE = 2.0
+_cache = {}
+
+
+def rendered(model, n=8, seed=3):
+    key = (model, n, seed)
+    if key not in _cache:
+        views = render_calibration_set(TRUTH[model], BOARD, n, RenderSettings(noise_sigma=NOISE), seed=seed)
+        det, rej, size = detect_views([(f"v{i}", v.image) for i, v in enumerate(views)], BOARD)
+        _cache[key] = views, det, rej, size
+    return _cache[key]
+
+
+def _detection_rms(views, det):
+    """RMS distance of detections from the rendered truth (board order or its 180-degree turn)."""
+    errs = []
+    truth = {f"v{i}": v.points_px for i, v in enumerate(views)}
+    for d in det:
+        t = truth[d.name]
+        e = min((d.points_px - t, d.points_px[::-1] - t), key=lambda e: np.abs(e).max())
+        errs.append(e)
+    e = np.concatenate(errs)
+    return float(np.sqrt(np.mean(np.sum(e ** 2, axis=1))))
+
+
+@pytest.mark.parametrize("model", ["pinhole", "pinhole8", "fisheye", "omnidir"])
+def test_calibration_recovers_truth_within_3_sigma(model):
+    views, det, rej, size = rendered(model)
+    assert not rej and len(det) == 8
+    res = calibrate_intrinsics(det, BOARD, model, size, cross_validate=False)
+    truth = parameters_from_camera(model, TRUTH[model])
+    z = (res.parameters - truth) / res.std
+    if model == "pinhole8":
+        # the rational model's numerator and denominator share a nearly free common factor over a
+        # 60-degree field: k1..k6 are not identifiable one by one, the projection is
+        z = z[[0, 1, 2, 3, 6, 7]]
+        # rays of the observed points, through the truth: the estimate projects them within 3 of
+        # its own predicted projection sigma
+        pts = np.concatenate(list(res.observations.values()))
+        rays, _ = TRUTH[model].unproject(pts)
+        uv, _ = res.camera.project_camera(rays)
+        sigma = projection_std(res.camera, model, res.covariance, rays)
+        assert np.all(np.linalg.norm(uv - pts, axis=1) < 3 * sigma + 3 * res.rms_px)
+    assert np.all(np.abs(z) < 3), dict(zip(res.parameter_names, np.round(z, 2)))
+    # the residual RMS is the detection noise (from the rendered truth), less the fitted dof
+    det_rms = _detection_rms(views, det)
+    assert 0.8 * det_rms < res.rms_px < 1.05 * det_rms
+    assert res.rms_px < 0.1
+    assert len(res.views_used) == 8 and len(res.per_view_rms_px) == 8
+
+
+def test_our_covariance_matches_opencv_std_devs():
+    _, det, _, size = rendered("pinhole")
+    res = calibrate_intrinsics(det, BOARD, "pinhole", size, cross_validate=False)
+    obs = np.array([res.observations[n] for n in res.views_used])
+    poses = np.array([res.poses[n] for n in res.views_used])
+    cov, s2 = intrinsic_covariance(res.camera, "pinhole", BOARD, obs, poses)
+    assert np.allclose(np.sqrt(np.diag(cov)), res.std, rtol=0.03)
+    n = obs.shape[0] * obs.shape[1]
+    assert s2 == pytest.approx(res.rms_px ** 2 * n / (2 * n - 9 - 6 * obs.shape[0]), rel=1e-6)
+
+
+def test_cross_validation_and_plots(tmp_path):
+    _, det, _, size = rendered("fisheye")
+    res = calibrate_intrinsics(det, BOARD, "fisheye", size, cross_validate=True)
+    cv = res.cross_validation
+    assert cv["done"] and set(cv["halves"][0]).isdisjoint(cv["halves"][1])
+    # two halves of clean data agree to a fraction of a pixel where corners were seen
+    assert cv["rms_px_covered_rotation_fitted"] <= cv["rms_px_covered"] + 1e-12
+    assert cv["max_px_covered_rotation_fitted"] < 0.5
+    for fn, name in ((plot_coverage, "cov.png"), (plot_residuals, "res.png")):
+        p = fn(res, tmp_path / name)
+        img = cv2.imread(str(p))
+        assert img is not None and img.shape[0] > 100
+
+
+def test_compare_projections_of_a_shifted_principal_point():
+    cam = TRUTH["fisheye"]
+    K = cam.K.copy()
+    K[0, 2] += 1.0
+    other = cam.replace(K=K)
+    out = compare_projections(cam, cam, fit_rotation=False)
+    assert out["max_px"] < 1e-9
+    out = compare_projections(cam, other, [np.array([[10.0, 10.0], [600, 400]])])
+    assert out["max_px"] == pytest.approx(1.0, abs=1e-9) and out["rms_px"] == pytest.approx(1.0, abs=1e-9)
+
+
+def test_image_without_pattern_is_skipped_and_too_few_views_is_an_error(tmp_path):
+    _, det, _, size = rendered("pinhole")
+    views = render_calibration_set(TRUTH["pinhole"], BOARD, 2, seed=9)
+    blank = np.full((480, 640), 128, np.uint8)
+    bad_file = tmp_path / "junk.png"
+    bad_file.write_bytes(b"not a png")
+    found, rejected, size2 = detect_views([("a", views[0].image), ("blank", blank), ("junk", bad_file),
+                                           ("small", blank[:100, :100]), ("b", views[1].image)], BOARD)
+    assert [v.name for v in found] == ["a", "b"] and size2 == (640, 480)
+    reasons = {r["view"]: r["reason"] for r in rejected}
+    assert "not found" in reasons["blank"] and "read" in reasons["junk"] and "differs" in reasons["small"]
+    with pytest.raises(CalibrationError, match="too few good views: 2 .*3 rejected.*at least 3"):
+        calibrate_intrinsics(found, BOARD, "pinhole", size2, rejected=rejected)
+
+
+def test_wrong_pattern_size_is_not_found():
+    views, _, _, _ = rendered("pinhole")
+    pts, why = detect_pattern(views[0].image, Board("chessboard", 10, 6, 0.03))
+    assert pts is None and "10 x 6" in why
+    with pytest.raises(ValueError, match="expected 54 x 2 points"):
+        calibrate_intrinsics([View("x", np.zeros((40, 2)))] * 4, BOARD, "pinhole", (640, 480))
+    with pytest.raises(ValueError, match="unknown calibration model"):
+        calibrate_intrinsics([], BOARD, "kb", (640, 480))
+
+
+def test_views_that_break_the_fisheye_solver_are_named_and_dropped():
+    _, det, _, size = rendered("fisheye")
+    truth = parameters_from_camera("fisheye", TRUTH["fisheye"])
+    rng = np.random.default_rng(0)
+    # the board seen edge-on: its corners on a line (OpenCV's solver returns an RMS of ~1000 px)
+    T = T_from_Rt(R_from_rvec([np.pi / 2, 0, 0]), [-0.12, 0.0, 0.5])
+    flat, _ = TRUTH["fisheye"].project_camera(transform_points(T, BOARD.object_points()))
+    # a view whose points are scrambled: no board pose explains it
+    scrambled = det[0].points_px[rng.permutation(BOARD.n_points)]
+    res = calibrate_intrinsics(list(det) + [View("flat", flat), View("scrambled", scrambled)], BOARD, "fisheye",
+                               size, cross_validate=False)
+    reasons = {r["view"]: r["reason"] for r in res.views_rejected}
+    assert set(reasons) == {"flat", "scrambled"} and "edge-on" in reasons["flat"]
+    assert len(res.views_used) == 8
+    assert np.all(np.abs(res.parameters - truth) < 3 * res.std)
