@@ -135,3 +135,58 @@ def simulate_receiver_observations(plant, *, date="2026-06-21", step="10min", no
     # outlier flags follow the row order of _from_records (rows are kept in order)
     surveyed = tg + rng.normal(scale=survey_sigma_m, size=tg.shape)
     return Simulation(obs, np.stack([c.T_C_W for c in cams]), X, tg, surveyed, tids, outlier, intr)
+
+
+@dataclass
+class RingRig:
+    """A small synthetic network: cameras on a ring looking at the centre, points in a cube."""
+
+    obs: Observations
+    T_C_W: np.ndarray
+    X_W: np.ndarray
+    K: np.ndarray
+    dist: np.ndarray
+    intrinsics: dict
+
+
+def ring_rig(*, n_cameras: int = 4, n_points: int = 200, radius_m: float = 4.0, cube_m: float = 2.0,
+             focal_px: float = 800.0, size_px=(752, 480), dist=(0.0, 0.0, 0.0, 0.0, 0.0), noise_px: float = 0.0,
+             seed: int = 0) -> RingRig:
+    """Cameras (pinhole, OpenCV distortion ``dist``) evenly on a horizontal ring of ``radius_m``
+    at heights alternating +-0.5 m, all aimed at the origin; ``n_points`` uniform in a cube of
+    side ``cube_m`` at the origin, one point per frame (a wand LED, id 0); Gaussian noise."""
+    from cabletrack.calibration.observations import _from_records
+    from cabletrack.camera import CameraModel
+
+    rng = np.random.default_rng(seed)
+    W, H = size_px
+    K = np.array([[focal_px, 0, (W - 1) / 2], [0, focal_px, (H - 1) / 2], [0, 0, 1.0]])
+    Ts, cams = [], []
+    for c in range(n_cameras):
+        a = 2 * np.pi * c / n_cameras + 0.3
+        pos = np.array([radius_m * np.cos(a), radius_m * np.sin(a), 0.5 if c % 2 else -0.5])
+        z = -pos / np.linalg.norm(pos)
+        x = np.cross(z, [0, 0, 1.0])
+        x /= np.linalg.norm(x)
+        y = np.cross(z, x)
+        R = np.vstack([x, y, z])
+        T = np.eye(4)
+        T[:3, :3] = R
+        T[:3, 3] = -R @ pos
+        Ts.append(T)
+        cams.append(CameraModel(f"cam{c}", "pinhole", W, H, K, np.asarray(dist, float), T))
+    X = rng.uniform(-cube_m / 2, cube_m / 2, (n_points, 3))
+    rows = []
+    for c, cam in enumerate(cams):
+        uv, ok = cam.project(X, within_image=True)
+        f = np.flatnonzero(ok)
+        rows.append(np.stack([f, np.full(len(f), c), np.zeros(len(f)), uv[f, 0], uv[f, 1],
+                              np.full(len(f), max(noise_px, 1e-3) if noise_px > 0 else 1.0)], axis=1))
+    rows = np.concatenate(rows)
+    rows[:, 3:5] += rng.normal(scale=noise_px, size=(len(rows), 2)) if noise_px > 0 else 0.0
+    names = [c.name for c in cams]
+    intr = {c.name: Intrinsics(K=K.copy(), dist=np.asarray(dist, float), width=W, height=H) for c in cams}
+    obs = _from_records(names, np.tile([W, H], (n_cameras, 1)), rows, [None] * n_points, set(),
+                        {"format": "simulated-ring", "seed": seed})
+    Xp = X[obs.point_frame]
+    return RingRig(obs, np.stack(Ts), Xp, K, np.asarray(dist, float), intr)

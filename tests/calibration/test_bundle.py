@@ -1,0 +1,184 @@
+"""Bundle adjustment: Jacobians vs central differences, exact recovery, covariance vs Monte Carlo,
+agreement with scipy's least_squares, rigid bodies, robust loss."""
+
+import numpy as np
+import pytest
+
+from cabletrack.calibration.bundle import (BundleProblem, _Problem, bundle_adjust, intrinsics_from_K,
+                                           left_jacobian_so3, project)
+from cabletrack.calibration.synthetic import ring_rig
+from cabletrack.geometry.transforms import R_from_rvec, rvec_from_R, rvec_tvec_from_T
+
+
+def _num_jac(fn, x0, h=1e-6):
+    cols = []
+    for i in range(len(x0)):
+        a, b = x0.copy(), x0.copy()
+        a[i] += h
+        b[i] -= h
+        cols.append((fn(a) - fn(b)) / (2 * h))
+    return np.stack(cols, axis=-1)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_projection_jacobians_central_differences(seed):
+    rng = np.random.default_rng(seed)
+    q = np.array([900.0, 370.0, 240.0, -0.2, 0.08, 0.002, -0.001, -0.01])
+    asp = 1.01
+    rv = rng.normal(size=3) * 0.7
+    tv = rng.normal(size=3)
+    Rt = R_from_rvec(rv)
+    X = Rt.T @ (np.array([0.3, -0.2, 4.0]) + rng.normal(size=3) * 0.3 - tv)  # in front, off axis
+    uv, z, Jp, JX, Jq = project(q, asp, rv, tv, X, jacobians=True)
+    assert z > 0
+    np.testing.assert_allclose(_num_jac(lambda v: project(v, asp, rv, tv, X)[0], q.copy()), Jq, rtol=1e-6, atol=1e-5)
+    np.testing.assert_allclose(_num_jac(lambda v: project(q, asp, rv, tv, v)[0], X.copy()), JX, rtol=1e-6, atol=1e-5)
+    np.testing.assert_allclose(_num_jac(lambda v: project(q, asp, rv, v, X)[0], tv.copy()), Jp[:, 3:], rtol=1e-6,
+                               atol=1e-5)
+    np.testing.assert_allclose(_num_jac(lambda v: project(q, asp, v, tv, X)[0], rv.copy()), Jp[:, :3], rtol=1e-6,
+                               atol=1e-4)
+
+
+@pytest.mark.parametrize("r", [[0.0, 0.0, 0.0], [1e-8, -2e-8, 0.0], [0.3, -1.2, 0.5], [0.0, 0.0, 3.0]])
+def test_left_jacobian(r):
+    r = np.array(r)
+    J = left_jacobian_so3(r)
+    # R(r + d) R(r)^T = exp([J d]x) for small d: check column by column
+    for i in range(3):
+        d = np.zeros(3)
+        d[i] = 1e-6
+        w = rvec_from_R(R_from_rvec(r + d) @ R_from_rvec(r).T)
+        np.testing.assert_allclose(w / 1e-6, J[:, i], atol=1e-6)
+
+
+def _problem_from_rig(rig, *, perturb=0.0, seed=0, free=(), bodies=False):
+    o = rig.obs
+    rng = np.random.default_rng(seed)
+    rv, tv = rvec_tvec_from_T(rig.T_C_W)
+    q0, asp = intrinsics_from_K(rig.K, rig.dist)
+    q = np.tile(q0, (o.n_cameras, 1))
+    X = rig.X_W.copy()
+    if perturb:
+        rv = rv + rng.normal(scale=0.01 * perturb, size=rv.shape)
+        tv = tv + rng.normal(scale=0.05 * perturb, size=tv.shape)
+        X = X + rng.normal(scale=0.05 * perturb, size=X.shape)
+        q[:, 0] *= 1 + 0.03 * perturb
+        rv[0], tv[0] = rvec_tvec_from_T(rig.T_C_W[0])
+    ax = int(np.argmax(np.abs(rvec_tvec_from_T(rig.T_C_W[1])[1])))
+    tv[1, ax] = rvec_tvec_from_T(rig.T_C_W[1])[1][ax]
+    return BundleProblem(o.cam, o.point, o.uv, o.sigma_px, rv, tv, X, q, np.full(o.n_cameras, asp), free, (0,),
+                         (1, ax))
+
+
+def test_exact_recovery_points_and_intrinsics():
+    rig = ring_rig(n_cameras=4, n_points=150, dist=(-0.15, 0.05, 0.0, 0.0, 0.0), seed=3)
+    prob = _problem_from_rig(rig, perturb=1.0, free=("f", "cx", "cy", "k1", "k2"))
+    res = bundle_adjust(prob, loss="linear", max_iter=100, ftol=1e-15)
+    assert res.info["success"]
+    assert np.max(res.error_px) < 1e-6
+    rv, tv = rvec_tvec_from_T(rig.T_C_W)
+    np.testing.assert_allclose(res.tvec, tv, atol=1e-7)
+    np.testing.assert_allclose(res.rvec, rv, atol=1e-9)
+    np.testing.assert_allclose(res.q[:, 0], rig.K[0, 0], rtol=1e-9)
+    np.testing.assert_allclose(res.q[:, 3:5], np.tile([-0.15, 0.05], (4, 1)), atol=1e-8)
+    # the gauge is held: camera 0's pose and camera 1's chosen translation component did not move
+    np.testing.assert_array_equal(res.rvec[0], prob.rvec[0])
+    np.testing.assert_array_equal(res.tvec[1, prob.scale_camera[1]], prob.tvec[1, prob.scale_camera[1]])
+
+
+def test_rigid_body_jacobian_and_recovery():
+    rng = np.random.default_rng(7)
+    rig = ring_rig(n_cameras=4, n_points=1, seed=1)
+    L = rng.uniform(-0.4, 0.4, (6, 3))  # body layout [m]
+    n_b = 25
+    rb = rng.normal(size=(n_b, 3))
+    tb = rng.uniform(-0.6, 0.6, (n_b, 3))
+    rv, tv = rvec_tvec_from_T(rig.T_C_W)
+    q0, asp = intrinsics_from_K(rig.K, rig.dist)
+    cam, pt, uv, loc = [], [], [], []
+    for b in range(n_b):
+        Xw = (R_from_rvec(rb[b]) @ L.T).T + tb[b]
+        for c in range(4):
+            u, z = project(np.tile(q0, (6, 1)), np.full(6, asp), np.tile(rv[c], (6, 1)), np.tile(tv[c], (6, 1)), Xw)
+            for k in range(6):
+                cam.append(c)
+                pt.append(b)
+                uv.append(u[k])
+                loc.append(L[k])
+    uv = np.array(uv)
+    n = len(cam)
+    mk = lambda r_, t_, Xb, Rb: BundleProblem(np.array(cam), np.array(pt), uv, np.ones(n), r_, t_, Xb,
+                                              np.tile(q0, (4, 1)), np.full(4, asp), (), (0,), None,
+                                              body=np.ones(n_b, bool), body_rvec=Rb, local=np.array(loc))
+    prob = mk(rv.copy(), tv.copy(), tb.copy(), rb.copy())
+    P = _Problem(prob)
+    Z = np.concatenate([tb, rb], axis=1)
+    _, _, Jc, JX = P.residuals(rv, tv, np.tile(q0, (4, 1)), Z, True)
+    # structure Jacobian of observation 5 (body 0) by central differences
+    f = lambda v: P.residuals(rv, tv, np.tile(q0, (4, 1)), np.vstack([v, Z[1:]]), False)[0][5]
+    np.testing.assert_allclose(_num_jac(f, Z[0].copy()), JX[5], rtol=1e-5, atol=1e-4)
+    g = lambda v: P.residuals(np.vstack([rv[:1], v[None, :3], rv[2:]]), np.vstack([tv[:1], v[None, 3:], tv[2:]]),
+                              np.tile(q0, (4, 1)), Z, False)[0][np.flatnonzero(P.cam == 1)[0]]
+    np.testing.assert_allclose(_num_jac(g, np.concatenate([rv[1], tv[1]])), Jc[np.flatnonzero(P.cam == 1)[0]],
+                               rtol=1e-5, atol=1e-4)
+    # exact recovery from a perturbed start; the scale is known from the layout (no scale gauge)
+    rv2 = rv + rng.normal(scale=0.01, size=rv.shape)
+    tv2 = tv + rng.normal(scale=0.05, size=tv.shape)
+    rv2[0], tv2[0] = rv[0], tv[0]
+    res = bundle_adjust(mk(rv2, tv2, tb + 0.03, rb + 0.02), loss="linear", ftol=1e-15, max_iter=100)
+    assert np.max(res.error_px) < 1e-6
+    np.testing.assert_allclose(res.tvec, tv, atol=1e-7)
+    np.testing.assert_allclose(res.body_rvec, rb, atol=1e-7)
+
+
+def test_covariance_matches_monte_carlo():
+    """Predicted camera covariance vs the scatter of 60 noisy solves (Triggs et al. 2000)."""
+    base = ring_rig(n_cameras=4, n_points=60, seed=11)
+    sigma = 0.5
+    est, covs = [], []
+    for s in range(60):
+        rig = ring_rig(n_cameras=4, n_points=60, seed=11)
+        rng = np.random.default_rng(1000 + s)
+        rig.obs.uv = rig.obs.uv + rng.normal(scale=sigma, size=rig.obs.uv.shape)
+        rig.obs.sigma_px = np.full(rig.obs.n_obs, sigma)
+        prob = _problem_from_rig(rig)
+        res = bundle_adjust(prob, loss="linear")
+        est.append(np.concatenate([res.rvec[2], res.tvec[2], res.rvec[3], res.tvec[3]]))
+        covs.append(res.cov_cameras[2])
+    est = np.array(est)
+    rv, tv = rvec_tvec_from_T(base.T_C_W)
+    err = est[:, :6] - np.concatenate([rv[2], tv[2]])
+    C = np.mean(covs, axis=0)
+    # normalised squared errors: mean should be 6 (dof); 60 samples -> std of the mean about 0.45
+    d2 = np.einsum("ni,ij,nj->n", err, np.linalg.inv(C), err)
+    assert 4.5 < d2.mean() < 7.8, d2.mean()
+    # per-parameter standard deviations within 30 %
+    ratio = err.std(axis=0) / np.sqrt(np.diag(C))
+    assert np.all((ratio > 0.7) & (ratio < 1.3)), ratio
+
+
+def test_scipy_solvers_agree():
+    rig = ring_rig(n_cameras=3, n_points=25, noise_px=0.3, seed=5)
+    prob = _problem_from_rig(rig, perturb=0.3, seed=2)
+    a = bundle_adjust(prob, loss="linear", ftol=1e-14)
+    b = bundle_adjust(prob, loss="linear", solver="scipy", max_iter=500, ftol=1e-14, xtol=1e-14)
+    c = bundle_adjust(prob, loss="linear", solver="scipy-dense", max_iter=200, ftol=1e-14, xtol=1e-14)
+    for other in (b, c):
+        assert other.info["chi2"] == pytest.approx(a.info["chi2"], rel=1e-6)
+        np.testing.assert_allclose(other.tvec, a.tvec, atol=1e-6)
+    with pytest.raises(ValueError, match="solver"):
+        bundle_adjust(prob, solver="ceres")
+
+
+def test_robust_loss_resists_outliers():
+    rig = ring_rig(n_cameras=4, n_points=120, noise_px=0.2, seed=8)
+    rng = np.random.default_rng(3)
+    bad = rng.random(rig.obs.n_obs) < 0.05
+    rig.obs.uv[bad] += rng.uniform(10, 40, (int(bad.sum()), 2))
+    rig.obs.sigma_px = np.full(rig.obs.n_obs, 0.2)
+    _, tv = rvec_tvec_from_T(rig.T_C_W)
+    errs = {}
+    for loss in ("linear", "huber", "cauchy"):
+        res = bundle_adjust(_problem_from_rig(rig), loss=loss, f_scale=2.0, covariance=False)
+        errs[loss] = np.abs(res.tvec - tv).max()
+    assert errs["huber"] < 0.3 * errs["linear"] and errs["cauchy"] < 0.3 * errs["linear"], errs
