@@ -58,3 +58,21 @@ def test_grid_poses_aim_at_the_centre_of_curvature(mosaic):
     low = to_c[:, 2] >= np.sin(np.radians(mosaic.aim.min_elevation_deg))
     np.testing.assert_allclose(a[low], to_c[low], atol=1e-12)
     np.testing.assert_allclose(a[~low], [[0, 0, 1]] * int((~low).sum()), atol=1e-12)
+
+
+def test_crb_study_scales_with_noise_and_focal_length(cams, layout, year_sample):
+    """The bound is linear in the pixel noise, and doubling the focal length is the same as halving it."""
+    from cabletrack.pose.accuracy import crb_study
+
+    T = year_sample[::4]
+    a = crb_study(cams, layout, T, np.random.default_rng(44), noise_px=0.2, samples=200)
+    b = crb_study(cams, layout, T, np.random.default_rng(44), noise_px=0.1, samples=200)
+    assert b["axis_p95_rad"] == pytest.approx(a["axis_p95_rad"] / 2, rel=1e-9)
+    K = cams[0].K.copy()
+    K[0, 0] *= 2
+    K[1, 1] *= 2
+    long = [c.replace(K=K) for c in cams]  # same principal point: the image crops, fewer LEDs may fit
+    c = crb_study(long, layout, T, np.random.default_rng(44), noise_px=0.2, samples=200)
+    assert c["poses_below_4_observations"] == 0
+    assert c["observations_p50"] <= a["observations_p50"]
+    assert c["axis_p95_rad"] < 0.6 * a["axis_p95_rad"]

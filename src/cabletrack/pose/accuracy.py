@@ -196,3 +196,35 @@ def plot_accuracy(study: AccuracyStudy, path, title: str = "") -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def crb_study(cameras: Sequence, layout: LedLayout, T_W_R, rng: np.random.Generator, *, noise_px: float = 0.2,
+              samples: int = 50) -> dict:
+    """What a layout can reach at best: the Cramer-Rao bound along poses (k, 4, 4), no estimation.
+
+    For every pose the CRB of the LEDs each camera sees is sampled (``samples`` Gaussian draws)
+    and the axis tilt (the rotation's component across the axis [rad]) and position error [m] of
+    the draws are pooled. Returns p95 of both, the median number of observations per pose and how
+    many poses have fewer than 4. Cheap enough to compare lens, camera and LED layouts.
+    """
+    from cabletrack.pose.scenario import visible_leds
+
+    ax, pe, nobs, few = [], [], [], 0
+    for T in np.asarray(T_W_R, float).reshape(-1, 4, 4):
+        _, vis = visible_leds(cameras, layout, T)
+        ci, li = np.nonzero(vis)
+        nobs.append(len(ci))
+        if len(ci) < 4:
+            few += 1
+            continue
+        C = crb_covariance(cameras, layout.positions_m, ci, li, noise_px, T)
+        if not np.all(np.isfinite(C)):
+            few += 1
+            continue
+        e = rng.multivariate_normal(np.zeros(6), C, samples)
+        ax.append(np.linalg.norm(np.cross(e[:, :3], T[:3, 2]), axis=1))
+        pe.append(np.linalg.norm(e[:, 3:], axis=1))
+    ax = np.concatenate(ax) if ax else np.array([np.nan])
+    pe = np.concatenate(pe) if pe else np.array([np.nan])
+    return {"axis_p95_rad": float(np.percentile(ax, 95)), "position_p95_m": float(np.percentile(pe, 95)),
+            "observations_p50": float(np.median(nobs)), "poses_below_4_observations": few}
