@@ -1,0 +1,93 @@
+"""Plot of the wrench-feasible workspace with the year's trajectory (PNG, matplotlib Agg)."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+
+def workspace_maps(plant, *, n_directions: int = 8, z_slices=(7.0, 10.0), grid_step_m: float = 1.0,
+                   az_step_deg: float = 10.0, el_step_deg: float = 5.0) -> dict:
+    """Feasibility maps: over the aim poses (sun azimuth x elevation) and on horizontal slices.
+
+    Returns arrays: az_deg, el_deg, aim_margin_n (rows elevation, columns azimuth), aim_feasible;
+    and per slice z: X, Y, margin_n, feasible (poses with the axis toward the centre of curvature).
+    """
+    from .workspace import aim_pose_grid, slice_poses, wrench_feasible
+
+    el_min = plant.aim.min_elevation_deg
+    az, el, T = aim_pose_grid(plant, np.arange(0.0, 360.0, az_step_deg), np.arange(el_min, 90.0, el_step_deg))
+    r = wrench_feasible(plant, T.reshape(-1, 4, 4), n_directions=n_directions)
+    out = {"az_deg": az, "el_deg": el, "aim_feasible": r.feasible.reshape(az.shape),
+           "aim_margin_n": r.margin_n.reshape(az.shape), "slices": []}
+    lo, hi = np.asarray(plant.workspace.min_m), np.asarray(plant.workspace.max_m)
+    x = np.arange(lo[0], hi[0] + 1e-9, grid_step_m)
+    y = np.arange(lo[1], hi[1] + 1e-9, grid_step_m)
+    for z in z_slices:
+        X, Y, Ts = slice_poses(plant, x, y, z)
+        rs = wrench_feasible(plant, Ts.reshape(-1, 4, 4), n_directions=n_directions)
+        out["slices"].append({"z": float(z), "X": X, "Y": Y, "feasible": rs.feasible.reshape(X.shape),
+                              "margin_n": rs.margin_n.reshape(X.shape)})
+    return out
+
+
+def plot_workspace(plant, maps: dict, trajectory_T_W_R, trajectory_feasible, path, *, sun_az_el_deg=None,
+                   title: str = "") -> Path:
+    """Write a PNG: the aim-pose map (sun azimuth x elevation) and the slices, with the trajectory.
+
+    trajectory_T_W_R (n, 4, 4); trajectory_feasible (n,) bool; sun_az_el_deg (n, 2) for the aim map.
+    The file is written to a temporary name and renamed, so a failure never replaces a good plot.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    path = Path(path)
+    n_sl = len(maps["slices"])
+    fig, axes = plt.subplots(1, 1 + n_sl, figsize=(5.5 * (1 + n_sl), 5.0))
+    ax = axes[0]
+    ax.pcolormesh(maps["az_deg"], maps["el_deg"], maps["aim_feasible"].astype(float), cmap="RdYlGn", vmin=0, vmax=1,
+                  shading="nearest", alpha=0.6)
+    if sun_az_el_deg is not None and len(sun_az_el_deg):
+        ok = np.asarray(trajectory_feasible, bool)
+        ax.plot(sun_az_el_deg[ok, 0], sun_az_el_deg[ok, 1], ",", color="k", alpha=0.5, label="year, feasible")
+        if np.any(~ok):
+            ax.plot(sun_az_el_deg[~ok, 0], sun_az_el_deg[~ok, 1], "x", color="r", ms=3, label="year, infeasible")
+    ax.set_xlabel("sun azimuth [deg, east of north]")
+    ax.set_ylabel("sun elevation [deg]")
+    ax.set_title("aim poses: green = wrench-feasible")
+    ax.legend(loc="upper right", fontsize=8)
+    c = np.asarray(trajectory_T_W_R)[:, :3, 3]
+    towers = plant.exit_points_m
+    for ax, sl in zip(axes[1:], maps["slices"]):
+        ax.pcolormesh(sl["X"], sl["Y"], sl["feasible"].astype(float), cmap="RdYlGn", vmin=0, vmax=1,
+                      shading="nearest", alpha=0.6)
+        near = np.abs(c[:, 2] - sl["z"]) < 1.5
+        ax.plot(c[:, 0], c[:, 1], ",", color="0.6", alpha=0.3)
+        ax.plot(c[near, 0], c[near, 1], ".", color="k", ms=1.5, label=f"year, |z - {sl['z']:.0f}| < 1.5 m")
+        ax.plot(towers[:, 0], towers[:, 1], "^", color="b", label="towers")
+        th = np.linspace(0, 2 * np.pi, 200)
+        R = plant.mirror.outer_radius_m
+        ax.plot(R * np.cos(th), R * np.sin(th), "--", color="0.4", lw=0.8, label="mirror field")
+        ax.set_aspect("equal")
+        ax.set_xlabel("x east [m]")
+        ax.set_ylabel("y north [m]")
+        ax.set_title(f"slice z = {sl['z']:.1f} m, axis toward C")
+        ax.legend(loc="lower right", fontsize=7)
+    fig.suptitle(title)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(suffix=".png", dir=path.parent)
+    os.close(fd)
+    try:
+        fig.savefig(tmp, dpi=110)
+        os.replace(tmp, path)
+    finally:
+        plt.close(fig)
+        if os.path.exists(tmp):
+            os.remove(tmp)
+    return path

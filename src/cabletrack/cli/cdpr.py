@@ -1,0 +1,229 @@
+"""`cabletrack cdpr ...`: the cable robot's inverse and forward kinematics and its workspace."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import typer
+from rich import box
+from rich.table import Table
+
+from .common import console, fail, load_plant_or_exit, print_json
+
+app = typer.Typer(no_args_is_help=True, help="Cable robot: inverse/forward kinematics with sagging elastic cables, "
+                                              "tension distribution, workspace.")
+
+
+def _floats(text: str, n: int, name: str) -> np.ndarray:
+    try:
+        v = np.array([float(x) for x in text.replace(";", ",").split(",") if x.strip()], dtype=float)
+    except ValueError:
+        fail(f"{name} must be {n} comma-separated numbers, got {text!r}")
+    if v.size != n or not np.all(np.isfinite(v)):
+        fail(f"{name} must be {n} finite comma-separated numbers, got {text!r}")
+    return v
+
+
+def _pose_from_text(text: str) -> np.ndarray:
+    from cabletrack.geometry import T_from_rvec_tvec
+
+    v = _floats(text, 6, "--pose (x,y,z in m, rx,ry,rz rotation vector in rad)")
+    return T_from_rvec_tvec(v[3:], v[:3])
+
+
+def _aim_pose(p, time: str) -> np.ndarray:
+    from cabletrack.optics import trajectory
+
+    from .times import times_from_options
+
+    times = times_from_options(time, None, "1min", p.site.timezone)
+    _, a = trajectory(p, times, trackable_only=False)
+    if not a.trackable[0]:
+        fail(f"the sun is not trackable at {time}: {a.reason[0]}")
+    return a.T_W_R[0]
+
+
+def _pose_dict(T) -> dict:
+    from cabletrack.geometry import quat_xyzw_from_R, rvec_from_R
+
+    return {"position_m": T[:3, 3], "rotation_vector_rad": rvec_from_R(T[:3, :3]),
+            "quaternion_xyzw": quat_xyzw_from_R(T[:3, :3]), "axis": T[:3, 2], "T_W_R": T}
+
+
+def _robot_or_exit(p):
+    if not p.has_cable_robot:
+        fail(f"plant {p.name!r} has no cables (a bench without a robot); choose a plant with [[cables]]")
+
+
+@app.command("ik")
+def ik_cmd(
+    plant: str = typer.Option(..., "--plant", help="Preset or TOML file."),
+    time: str | None = typer.Option(None, "--time", help="ISO-8601 time with offset: the aim pose for the sun then."),
+    pose: str | None = typer.Option(None, "--pose", help="x,y,z [m],rx,ry,rz [rad]: receiver pose T_W_R."),
+    model: str = typer.Option("catenary", "--model", help="catenary | elastic | straight."),
+    wind: str | None = typer.Option(None, "--wind", help="vx,vy,vz [m/s]: wind velocity in W (where the air goes)."),
+    json: bool = typer.Option(False, "--json", help="Machine-readable output."),
+) -> None:
+    """Inverse kinematics: tensions, unstretched lengths, drum angles and sag of every cable at a pose."""
+    from cabletrack.cdpr import inverse_kinematics
+    from cabletrack.cdpr.ik import MODELS
+
+    p = load_plant_or_exit(plant)
+    _robot_or_exit(p)
+    if model not in MODELS:
+        fail(f"--model must be one of {', '.join(MODELS)}, got {model!r}")
+    if (time is None) == (pose is None):
+        fail("give either --time ISO-8601 (the aim pose) or --pose x,y,z,rx,ry,rz")
+    T = _aim_pose(p, time) if time is not None else _pose_from_text(pose)
+    v = None if wind is None else _floats(wind, 3, "--wind")
+    r = inverse_kinematics(p, T, model=model, wind_velocity=v)
+    names = [c.name for c in p.cables]
+    cables = [{"name": names[i], "tension_attachment_n": r.tensions[i], "tension_exit_n": r.tension_exit[i],
+               "unstretched_length_m": r.unstretched_lengths[i], "free_length_m": r.free_lengths[i],
+               "pulley_wrap_m": r.unstretched_lengths[i] - r.free_lengths[i], "chord_m": r.chord_lengths[i],
+               "drum_angle_rad": r.drum_angles[i], "sag_m": r.sag_m[i], "exit_point_m": r.exit_points_m[i],
+               "tangent_exit": r.tangent_exit[i], "tangent_attachment": r.tangent_attachment[i]} for i in range(len(names))]
+    out = {"plant": p.name, "model": model, "pose": _pose_dict(T), "feasible": bool(r.feasible), "reason": str(r.reason),
+           "residual_n": float(r.residual_n), "iterations": int(r.iterations), "wind_velocity_m_s": v,
+           "load_wrench": r.wrench, "cables": cables}
+    if json:
+        print_json(out)
+        return
+    t = Table(title=f"{p.name}: inverse kinematics ({model}), centre {np.round(T[:3, 3], 3).tolist()} m, "
+                    f"axis {np.round(T[:3, 2], 3).tolist()}", box=box.SIMPLE_HEAD)
+    for col in ("cable", "T attach [N]", "T exit [N]", "L0 [m]", "wrap [mm]", "chord [m]", "free-chord [mm]",
+                "drum [rad]", "sag [m]"):
+        t.add_column(col, justify="right")
+    for c in cables:
+        t.add_row(c["name"], f"{c['tension_attachment_n']:.0f}", f"{c['tension_exit_n']:.0f}",
+                  f"{c['unstretched_length_m']:.4f}", f"{1000 * c['pulley_wrap_m']:.1f}", f"{c['chord_m']:.4f}",
+                  f"{1000 * (c['free_length_m'] - c['chord_m']):+.1f}", f"{c['drum_angle_rad']:.3f}",
+                  f"{c['sag_m']:.3f}")
+    console.print(t)
+    status = "feasible" if r.feasible else f"NOT feasible: {r.reason}"
+    console.print(f"{status}; equilibrium residual {float(r.residual_n):.2e} N after {int(r.iterations)} iterations")
+    if not r.feasible:
+        raise typer.Exit(1)
+
+
+@app.command("fk")
+def fk_cmd(
+    plant: str = typer.Option(..., "--plant", help="Preset or TOML file."),
+    lengths: str = typer.Option(..., "--lengths", help="Comma-separated unstretched lengths [m], one per cable, paid out from each exit."),
+    prior: str | None = typer.Option(None, "--prior", help="x,y,z,rx,ry,rz: a nearby pose to start from (default the stow pose)."),
+    prior_time: str | None = typer.Option(None, "--prior-time", help="Start from the aim pose at this ISO-8601 time."),
+    model: str = typer.Option("catenary", "--model", help="catenary | elastic."),
+    wind: str | None = typer.Option(None, "--wind", help="vx,vy,vz [m/s]."),
+    json: bool = typer.Option(False, "--json", help="Machine-readable output."),
+) -> None:
+    """Forward kinematics: the equilibrium pose and tensions for given cable lengths and loads."""
+    from cabletrack.cdpr import forward_kinematics
+    from cabletrack.cdpr.fk import FK_MODELS
+
+    p = load_plant_or_exit(plant)
+    _robot_or_exit(p)
+    if model not in FK_MODELS:
+        fail(f"--model must be one of {', '.join(FK_MODELS)}, got {model!r}")
+    L = _floats(lengths, len(p.cables), "--lengths")
+    if prior is not None and prior_time is not None:
+        fail("give at most one of --prior and --prior-time")
+    if prior is not None:
+        T0 = _pose_from_text(prior)
+    elif prior_time is not None:
+        T0 = _aim_pose(p, prior_time)
+    else:
+        T0 = np.eye(4)
+        T0[:3, 3] = p.receiver.stow_position_m
+    v = None if wind is None else _floats(wind, 3, "--wind")
+    f = forward_kinematics(p, L, T0, model=model, wind_velocity=v)
+    names = [c.name for c in p.cables]
+    out = {"plant": p.name, "model": model, "converged": bool(f.converged), "reason": str(f.reason),
+           "iterations": int(f.iterations), "residual_force_n": float(f.residual_force_n),
+           "residual_moment_nm": float(f.residual_moment_nm), "pose": _pose_dict(f.T_W_R),
+           "cables": [{"name": n, "tension_attachment_n": f.tensions[i], "tension_exit_n": f.tension_exit[i],
+                       "slack": bool(f.slack[i])} for i, n in enumerate(names)]}
+    if json:
+        print_json(out)
+        if not f.converged:
+            raise typer.Exit(1)
+        return
+    c = f.T_W_R[:3, 3]
+    console.print(f"{p.name}: forward kinematics ({model}) from the prior {np.round(T0[:3, 3], 3).tolist()} m")
+    console.print(f"centre {np.round(c, 6).tolist()} m, axis {np.round(f.T_W_R[:3, 2], 6).tolist()}")
+    t = Table(box=box.SIMPLE_HEAD)
+    for col in ("cable", "T attach [N]", "T exit [N]", "slack"):
+        t.add_column(col, justify="right")
+    for i, n in enumerate(names):
+        t.add_row(n, f"{f.tensions[i]:.1f}", f"{f.tension_exit[i]:.1f}", "yes" if f.slack[i] else "")
+    console.print(t)
+    if f.converged:
+        console.print(f"converged in {int(f.iterations)} iterations; residual {float(f.residual_force_n):.1e} N, "
+                      f"{float(f.residual_moment_nm):.1e} N m")
+    else:
+        console.print(f"NOT converged: {f.reason}")
+        raise typer.Exit(1)
+
+
+@app.command("workspace")
+def workspace_cmd(
+    plant: str = typer.Option(..., "--plant", help="Preset or TOML file."),
+    step: str = typer.Option("15min", "--step", help="Step of the year's trajectory."),
+    year: int = typer.Option(2026, "--year", help="Year of the trajectory."),
+    directions: int = typer.Option(16, "--directions", help="Wind directions sampled (any horizontal direction)."),
+    wind: float | None = typer.Option(None, "--wind", help="Wind speed [m/s] (default the site's design wind)."),
+    spin_deg: float = typer.Option(0.0, "--spin-deg", help="Constant spin of the receiver about its axis added to the aim pose [deg]."),
+    exact: bool = typer.Option(False, "--exact", help="Full catenary IK per wind direction (slower)."),
+    plot: Path | None = typer.Option(None, "--plot", help="Write a PNG: feasible region slices with the year's trajectory."),
+    json: bool = typer.Option(False, "--json", help="Machine-readable summary with feasible_fraction."),
+) -> None:
+    """Wrench feasibility of the year's trajectory (every trackable sun position) under wind from any direction."""
+    from cabletrack.cdpr.workspace import year_check
+
+    p = load_plant_or_exit(plant)
+    _robot_or_exit(p)
+    if directions < 3:
+        fail(f"--directions must be at least 3, got {directions}")
+    if wind is not None and not 0 <= wind <= 80:
+        fail(f"--wind must be 0 to 80 m/s, got {wind}")
+    try:
+        y = year_check(p, step=step, year=year, n_directions=directions, wind_speed_m_s=wind,
+                       spin_offset_rad=np.radians(spin_deg), exact=exact)
+    except ValueError as err:
+        fail(str(err))
+    r = y["result"]
+    bad = np.where(~r.feasible)[0]
+    times = y["times"]
+    summary = {"plant": p.name, "feasible_fraction": y["feasible_fraction"], "n_poses": y["n_poses"],
+               "n_infeasible": y["n_infeasible"], "settings": y["settings"],
+               "tension_max_n": float(r.tension_max_n.max()) if len(bad) < len(times) else None,
+               "length_range_m": [float(r.length_min_m.min()), float(r.length_max_m.max())] if y["n_poses"] else None,
+               "cable_length_limits_m": [p.cable.length_min_m, p.cable.length_max_m],
+               "tension_limits_n": [p.cable.tension_min_n, p.cable.tension_max_n],
+               "failures": [{"time": times[i].isoformat(), "center_m": y["T_W_R"][i, :3, 3], "reason": r.reason[i]}
+                            for i in bad[:50]]}
+    if plot is not None:
+        from cabletrack.cdpr.workspace_plot import plot_workspace, workspace_maps
+        from cabletrack.sun import solar_position
+
+        maps = workspace_maps(p, n_directions=min(directions, 8))
+        sp = solar_position(times, p.site)
+        azel = np.stack([sp["azimuth_deg"].to_numpy(), sp["elevation_deg"].to_numpy()], -1)
+        plot_workspace(p, maps, y["T_W_R"], r.feasible, plot, sun_az_el_deg=azel,
+                       title=f"{p.name}: wrench-feasible workspace, wind {y['settings']['wind_speed_m_s']} m/s from "
+                             f"{directions} directions; year {year} feasible fraction {y['feasible_fraction']:.4f}")
+        summary["plot"] = str(plot)
+    if json:
+        print_json(summary)
+        return
+    console.print(f"{p.name}: {y['n_poses']} trackable sun positions of {year} at {step} steps, wind "
+                  f"{y['settings']['wind_speed_m_s']} m/s from {directions} directions")
+    console.print(f"feasible fraction {y['feasible_fraction']:.4f} ({y['n_infeasible']} infeasible)")
+    if summary["length_range_m"]:
+        console.print(f"cable lengths {summary['length_range_m'][0]:.2f} to {summary['length_range_m'][1]:.2f} m "
+                      f"(limits {p.cable.length_min_m} to {p.cable.length_max_m}); largest tension "
+                      f"{summary['tension_max_n']:.0f} N (limit {p.cable.tension_max_n:.0f})")
+    for f in summary["failures"][:10]:
+        console.print(f"  {f['time']}: {f['reason']}")
+    if plot is not None:
+        console.print(f"plot: {plot}")
