@@ -1,0 +1,100 @@
+"""`cabletrack render`, `render coverage` and `detect`, run in-process: the files they write, the
+truth they report against the library, and their errors."""
+
+import json
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from cabletrack.cli.main import app
+
+runner = CliRunner(mix_stderr=False) if "mix_stderr" in CliRunner.__init__.__code__.co_varnames else CliRunner()
+TIME = "2026-02-21T10:00:00Z"
+
+
+def test_render_then_detect_finds_the_truth(tmp_path):
+    view = tmp_path / "view.png"
+    r = runner.invoke(app, ["render", "--plant", "mosaic-30m", "--camera", "nw-low", "--time", TIME, "-o", str(view),
+                            "--json"])
+    assert r.exit_code == 0, r.stderr
+    out = json.loads(r.stdout)
+    leds = out["cameras"]["nw-low"]["leds"]
+    assert out["cameras"]["nw-low"]["sun_uv"] is not None  # the sun is in this view
+    truth = json.loads(view.with_suffix(".truth.json").read_text())
+    assert truth["cameras"]["nw-low"]["leds"] == leds
+    r = runner.invoke(app, ["detect", str(view), "--json"])
+    assert r.exit_code == 0, r.stderr
+    blobs = json.loads(r.stdout)[0]["blobs"]
+    well = np.array([l["uv"] for l in leds if l["well_exposed"]])
+    xy = np.array([[b["x"], b["y"]] for b in blobs])
+    assert len(well) >= 2
+    d = np.hypot(xy[:, None, 0] - well[None, :, 0], xy[:, None, 1] - well[None, :, 1]).min(axis=0)
+    assert np.all(d < 0.1)
+    fig = tmp_path / "fig.png"
+    r = runner.invoke(app, ["detect", str(view), "--truth", str(view.with_suffix(".truth.json")), "--draw", str(fig)])
+    assert r.exit_code == 0, r.stderr
+    assert fig.stat().st_size > 10_000
+
+
+def test_render_all_and_coverage(tmp_path):
+    sheet = tmp_path / "sheet.png"
+    r = runner.invoke(app, ["render", "--plant", "mosaic-30m", "--all", "--time", TIME, "-o", str(sheet)])
+    assert r.exit_code == 0, r.stderr
+    truth = json.loads(sheet.with_suffix(".truth.json").read_text())
+    assert len(truth["cameras"]) == 8
+    png = tmp_path / "cov.png"
+    r = runner.invoke(app, ["render", "coverage", "--plant", "mosaic-30m", "--date", "2026-02-21", "--step", "2h",
+                            "-o", str(png), "--json"])
+    assert r.exit_code == 0, r.stderr
+    cov = json.loads(r.stdout)
+    frac = np.array(cov["fraction_seen"])
+    assert frac.shape == (8, 16) and np.all((frac >= 0) & (frac <= 1))
+    assert png.stat().st_size > 5_000
+    # Independent check of one entry: count the times nw-low sees LED 3 with the library directly.
+    from cabletrack.camera import camera_from_plant
+    from cabletrack.optics import day_trajectory
+    from cabletrack.plant import load_plant
+    from cabletrack.sim.render import SceneModel, SensorModel, expected_peak_snr, led_flux_e, led_visibility
+
+    p = load_plant("mosaic-30m")
+    times, a = day_trajectory(p, "2026-02-21", "2h")
+    cam = camera_from_plant(p.camera("nw-low"))
+    seen = 0
+    for T in a.T_W_R:
+        v = led_visibility(p, cam, T)
+        snr = expected_peak_snr(SensorModel(), led_flux_e(p, SensorModel(), SceneModel(), 0.006, v["distance_m"],
+                                                           np.cos(v["emission_angle_rad"])))
+        seen += v["hidden_by"][3] == "" and snr[3] >= 20
+    assert frac[2, 3] == pytest.approx(seen / len(times))
+
+
+@pytest.mark.parametrize("args, message", [
+    (["render", "--plant", "mosaic-30m", "--camera", "zz", "--time", TIME, "-o", "x.png"], "unknown camera"),
+    (["render", "--plant", "mosaic-30m", "--camera", "nw-low", "--time", "2026-02-21T10:00"], "offset"),
+    (["render", "--plant", "mosaic-30m", "--camera", "nw-low", "--time", TIME, "--pose", "1,2"], "3 or 6"),
+    (["render", "--plant", "mosaic-30m", "--camera", "nw-low", "--time", TIME, "--bits", "9"], "--bits"),
+    (["render", "--plant", "nope", "--camera", "nw-low", "--time", TIME], "nope"),
+])
+def test_render_errors(args, message):
+    r = runner.invoke(app, args)
+    assert r.exit_code != 0 and message in r.stderr
+    assert r.exception is None or isinstance(r.exception, SystemExit)
+
+
+def test_detect_errors(tmp_path):
+    bad = tmp_path / "bad.png"
+    bad.write_text("not an image")
+    r = runner.invoke(app, ["detect", str(bad)])
+    assert r.exit_code != 0 and "cannot decode" in r.stderr
+    r = runner.invoke(app, ["detect", str(tmp_path / "missing.png")])
+    assert r.exit_code != 0 and "no image file" in r.stderr
+
+
+def test_render_with_a_given_pose():
+    r = runner.invoke(app, ["render", "--plant", "mosaic-30m", "--camera", "se-high", "--time", TIME,
+                            "--pose", "1,2,9,0,90,0", "--json"])
+    assert r.exit_code == 0, r.stderr
+    T = np.array(json.loads(r.stdout)["T_W_R"])
+    np.testing.assert_allclose(T[:3, 3], [1, 2, 9])
+    np.testing.assert_allclose(T[:3, 2], [1, 0, 0], atol=1e-12)  # +z_R turned 90 deg about y: along +x
