@@ -151,9 +151,12 @@ class RingRig:
 
 def ring_rig(*, n_cameras: int = 4, n_points: int = 200, radius_m: float = 4.0, cube_m: float = 2.0,
              focal_px: float = 800.0, size_px=(752, 480), dist=(0.0, 0.0, 0.0, 0.0, 0.0), noise_px: float = 0.0,
-             seed: int = 0) -> RingRig:
+             aim_jitter_m: float = 0.6, seed: int = 0) -> RingRig:
     """Cameras (pinhole, OpenCV distortion ``dist``) evenly on a horizontal ring of ``radius_m``
-    at heights alternating +-0.5 m, all aimed at the origin; ``n_points`` uniform in a cube of
+    at heights alternating +-0.5 m, each aimed at a point within ``aim_jitter_m`` of the origin
+    (optical axes that all meet in one point are a critical configuration for focal length
+    self-calibration: Sturm, "On focal length calibration from two views", CVPR 2001);
+    ``n_points`` uniform in a cube of
     side ``cube_m`` at the origin, one point per frame (a wand LED, id 0); Gaussian noise."""
     from cabletrack.calibration.observations import _from_records
     from cabletrack.camera import CameraModel
@@ -165,7 +168,8 @@ def ring_rig(*, n_cameras: int = 4, n_points: int = 200, radius_m: float = 4.0, 
     for c in range(n_cameras):
         a = 2 * np.pi * c / n_cameras + 0.3
         pos = np.array([radius_m * np.cos(a), radius_m * np.sin(a), 0.5 if c % 2 else -0.5])
-        z = -pos / np.linalg.norm(pos)
+        aim = rng.uniform(-aim_jitter_m, aim_jitter_m, 3)
+        z = (aim - pos) / np.linalg.norm(aim - pos)
         x = np.cross(z, [0, 0, 1.0])
         x /= np.linalg.norm(x)
         y = np.cross(z, x)
