@@ -229,7 +229,7 @@ def detect_views(images: Sequence[tuple[str, np.ndarray | str | Path]], board: B
             img, why = read_image(src)
             if img is None:
                 rejected.append({"view": name, "reason": why})
-                log.warning("%s: skipped: %s", name, why)
+                log.info("%s: skipped: %s", name, why)
                 continue
         else:
             img = np.asarray(src)
@@ -239,12 +239,12 @@ def detect_views(images: Sequence[tuple[str, np.ndarray | str | Path]], board: B
         elif (w, h) != tuple(size):
             why = f"image size {w} x {h} differs from {size[0]} x {size[1]}"
             rejected.append({"view": name, "reason": why})
-            log.warning("%s: skipped: %s", name, why)
+            log.info("%s: skipped: %s", name, why)
             continue
         pts, why = detect_pattern(img, board, subpix=subpix)
         if pts is None:
             rejected.append({"view": name, "reason": why})
-            log.warning("%s: skipped: %s", name, why)
+            log.info("%s: skipped: %s", name, why)
             continue
         views.append(View(name, pts))
     return views, rejected, size
@@ -729,7 +729,8 @@ def calibrate_intrinsics(views: Sequence[View], board: Board, model: str, image_
                                         rejected=rejected + more)
     if not valid.all():
         raise CalibrationError(f"the {model} solution puts {int((~valid).sum())} detected points outside its "
-                               "valid field: the calibration diverged")
+                               "valid field: the calibration diverged (is the model right for this lens? "
+                               "wide-angle lenses need 'fisheye' or 'omnidir')")
     if model == "pinhole":
         std = std_cv
         try:

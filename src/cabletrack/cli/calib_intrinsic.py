@@ -1,0 +1,186 @@
+"""`cabletrack calib intrinsic` and `cabletrack calib stability` (registered on the calib group)."""
+
+from __future__ import annotations
+
+import datetime as _dt
+import hashlib
+import logging
+import platform
+from pathlib import Path
+from typing import Any, Optional
+
+import typer
+
+from cabletrack.cli.common import console, err_console, fail, load_plant_or_exit, print_json
+
+log = logging.getLogger(__name__)
+
+
+def _versions() -> dict[str, str]:
+    import cv2
+    import numpy
+    import scipy
+
+    try:
+        from importlib.metadata import version
+
+        ct = version("cabletrack")
+    except Exception:  # not installed as a distribution
+        ct = "unknown"
+    return {"cabletrack": ct, "opencv": cv2.__version__, "numpy": numpy.__version__, "scipy": scipy.__version__,
+            "python": platform.python_version()}
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _cv_numbers(cv: dict | None) -> dict | None:
+    if cv is None:
+        return None
+    return {k: v for k, v in cv.items() if k != "difference_px"}
+
+
+def intrinsic(
+    images: list[Path] = typer.Argument(..., help="Calibration images (any format OpenCV reads)."),
+    pattern: str = typer.Option(..., "--pattern", help="chessboard | circles | acircles"),
+    cols: int = typer.Option(..., "--cols", help="Inner corners (or dots) per row, OpenCV's pattern width."),
+    rows: int = typer.Option(..., "--rows", help="Inner corners (or dots) per column, OpenCV's pattern height."),
+    spacing_m: float = typer.Option(..., "--spacing-m", help="Square size or dot pitch [m]."),
+    model: str = typer.Option("pinhole", "--model", help="pinhole | pinhole8 | fisheye | omnidir"),
+    output: Path = typer.Option(..., "-o", "--output", help="Camera file to write (.yaml), OpenCV FileStorage."),
+    name: str = typer.Option("camera", "--name", help="Camera name written in the file."),
+    min_views: Optional[int] = typer.Option(None, "--min-views", help="Fewest usable views (default 3 pinhole, 4 others)."),
+    cross_validate: bool = typer.Option(True, "--cross-validate/--no-cross-validate",
+                                        help="Calibrate two disjoint halves and compare them."),
+    plots: bool = typer.Option(True, "--plots/--no-plots", help="Write <output>.coverage.png and <output>.residuals.png."),
+    as_json: bool = typer.Option(False, "--json", help="Machine-readable output."),
+) -> None:
+    """Calibrate one camera's intrinsics from images of a chessboard or a dot grid."""
+    from cabletrack.calibration.intrinsic import (CALIBRATION_MODELS, Board, CalibrationError, calibrate_intrinsics,
+                                                  detect_views, plot_coverage, plot_residuals)
+    from cabletrack.camera import write_camera_file
+
+    if model not in CALIBRATION_MODELS:
+        fail(f"--model {model!r} is not one of {', '.join(CALIBRATION_MODELS)}")
+    try:
+        board = Board(pattern, cols, rows, spacing_m)
+    except ValueError as err:
+        fail(f"bad board: {err}")
+    if output.suffix.lower() not in (".yaml", ".yml"):
+        fail(f"--output must end in .yaml or .yml (OpenCV FileStorage YAML), got {str(output)!r}")
+    if not output.parent.exists():
+        fail(f"the output folder {str(output.parent)!r} does not exist")
+    views, rejected, size = detect_views([(str(p), p) for p in images], board)
+    for r in rejected:
+        err_console.print(f"[yellow]warning:[/] {r['view']}: skipped: {r['reason']}", highlight=False)
+    if size is None:
+        fail(f"none of the {len(images)} images could be read")
+    try:
+        res = calibrate_intrinsics(views, board, model, size, name=name, min_views=min_views,
+                                   cross_validate=cross_validate, rejected=rejected)
+    except CalibrationError as err:
+        msg = str(err)
+        if output.exists():
+            msg += f" (the existing {output} is left untouched)"
+        fail(msg)
+    for r in res.views_rejected[len(rejected):]:
+        err_console.print(f"[yellow]warning:[/] {r['view']}: rejected: {r['reason']}", highlight=False)
+    plot_paths = {}
+    if plots:
+        stem = output.with_suffix("")
+        plot_paths = {"coverage_png": str(plot_coverage(res, f"{stem}.coverage.png")),
+                      "residuals_png": str(plot_residuals(res, f"{stem}.residuals.png"))}
+    extra: dict[str, Any] = {
+        "rms_px": res.rms_px,
+        "per_view_rms_px": [res.per_view_rms_px[v] for v in res.views_used],
+        "parameter_names": res.parameter_names,
+        "parameters": res.parameters,
+        "parameter_std": res.std,
+        "std": res.std_by_name,
+        "views_used": res.views_used,
+        "views_rejected": res.views_rejected,
+        "cross_validation": _cv_numbers(res.cross_validation),
+        "inputs": {"images": [{"path": str(p), "sha256": _sha256(p)} for p in images if p.is_file()]},
+        "settings": {"pattern": pattern, "cols": cols, "rows": rows, "spacing_m": spacing_m, "model": model,
+                     "min_views": res.info.get("min_views"), "cross_validate": cross_validate,
+                     "solver": res.info.get("solver", "")},
+        "versions": _versions(),
+        "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+    }
+    try:
+        write_camera_file(output, res.camera, extra=extra)
+    except (OSError, ValueError) as err:
+        fail(f"cannot write {output}: {err}")
+    summary = res.summary()
+    summary["cross_validation"] = _cv_numbers(res.cross_validation)
+    summary["output"] = str(output)
+    summary.update(plot_paths)
+    if as_json:
+        print_json(summary)
+        return
+    from rich.table import Table
+
+    console.print(f"[bold]{name}[/] ({model}), {size[0]} x {size[1]} px: RMS {res.rms_px:.4f} px over "
+                  f"{len(res.views_used)} views, {len(res.views_rejected)} rejected -> {output}", highlight=False)
+    t = Table("parameter", "value", "std")
+    for n, v, s in zip(res.parameter_names, res.parameters, res.std):
+        t.add_row(n, f"{v:.6g}", f"{s:.2g}")
+    console.print(t)
+    cv = res.cross_validation or {}
+    if cv.get("done"):
+        console.print(f"cross-validation (two halves): max {cv['max_px_covered']:.3f} px, RMS "
+                      f"{cv['rms_px_covered']:.3f} px where corners were seen; max {cv['max_px']:.3f} px over "
+                      f"the whole image (rotation fitted: {cv.get('max_px_covered_rotation_fitted', float('nan')):.3f}"
+                      " px)", highlight=False)
+    elif cv:
+        console.print(f"cross-validation not done: {cv.get('reason')}", highlight=False)
+
+
+def stability(
+    reference: Path = typer.Option(..., "--reference", help="Reference camera file (.yaml)."),
+    sessions: Path = typer.Option(..., "--sessions", help="CSV with header path,time,housing_temperature_c."),
+    plant: str = typer.Option(..., "--plant", help="Plant preset name or TOML file."),
+    camera: str = typer.Option(..., "--camera", help="Camera name in the plant."),
+    step: str = typer.Option("1h", "--step", help="Trajectory time step (pandas offset, e.g. 15min, 1h)."),
+    year: int = typer.Option(2026, "--year", help="Year of the receiver's trajectory."),
+    plot: Optional[Path] = typer.Option(None, "--plot", help="PNG of the differences against temperature."),
+    as_json: bool = typer.Option(False, "--json", help="Machine-readable output."),
+) -> None:
+    """Compare calibration sessions of one camera with a reference, over the plant's LED trajectory."""
+    from cabletrack.calibration.stability import plot_stability, stability_study
+
+    p = load_plant_or_exit(plant)
+    try:
+        p.camera(camera)
+        res = stability_study(reference, sessions, p, camera, step=step, year=year)
+    except ValueError as err:
+        fail(str(err))
+    if plot is not None:
+        plot_stability(res, plot)
+    out = {"camera": camera, "plant": p.name, "reference": str(reference), "sessions": res.rows(), "info": res.info,
+           "worst": {"max_dx_px": float(max(res.max_dx_px)), "max_dy_px": float(max(res.max_dy_px))},
+           "plot": str(plot) if plot else None}
+    if as_json:
+        print_json(out)
+        return
+    from rich.table import Table
+
+    t = Table("session", "time", "T [degC]", "max |dx| \\[px]", "max |dy| \\[px]", "RMS dx \\[px]", "RMS dy \\[px]",
+              "points")
+    for r in res.rows():
+        t.add_row(r["session"], str(r["time"] or ""), f"{r['housing_temperature_c']:.1f}", f"{r['max_dx_px']:.3f}",
+                  f"{r['max_dy_px']:.3f}", f"{r['rms_dx_px']:.3f}", f"{r['rms_dy_px']:.3f}", str(r["n_points"]))
+    console.print(t)
+    console.print(f"{res.info['points_in_reference_image']} of {res.info['points_total']} LED positions "
+                  f"({res.info['leds']} LEDs x {res.info['trajectory_times']} times) in the image", highlight=False)
+
+
+def register(app: typer.Typer) -> None:
+    """Add `intrinsic` and `stability` to the `calib` group."""
+    app.command("intrinsic")(intrinsic)
+    app.command("stability")(stability)
