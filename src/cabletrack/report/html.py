@@ -47,8 +47,10 @@ def _fmt(v, scale):
         return "n/a"
     if isinstance(v, (bool, np.bool_)):
         return str(v)
+    if isinstance(v, (int, np.integer)):
+        return str(int(v * scale))
     x = v * scale
-    return f"{x:.0f}" if abs(x) >= 100 or float(x).is_integer() else f"{x:.2f}"
+    return f"{x:.0f}" if abs(x) >= 100 else f"{x:.2f}"
 
 
 def summary_table(closed: dict, opened: dict | None) -> str:
