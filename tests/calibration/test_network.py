@@ -1,0 +1,149 @@
+"""End to end: the real LED-wand set against MultiCamSelfCal's published result, the simulated
+mosaic-30m network against its truth, the CLI."""
+
+import json
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from cabletrack.calibration.network import CalibrationError, calibrate_network
+from cabletrack.calibration.observations import read_mcsc, write_jsonl
+from cabletrack.calibration.synthetic import ring_rig, simulate_receiver_observations
+from cabletrack.geometry.transforms import R_from_rvec, rvec_from_R
+
+# Svoboda, Martinec, Pajdla, PRESENCE 14(4), 2005: the toolbox's result on this very set
+# (strawlab/test-data/DATA20100906_134124), quoted in ../shared/data/led-wand-4cam/SOURCE.md.
+PUBLISHED_MEAN_PX = 0.62
+PUBLISHED_PER_CAMERA_PX = [0.69, 0.70, 0.78, 0.53]
+
+
+@pytest.fixture(scope="module")
+def wand(shared_data):
+    obs = read_mcsc(shared_data / "led-wand-4cam")
+    return obs, calibrate_network(obs)
+
+
+def test_led_wand_beats_multicamselfcal(wand):
+    obs, res = wand
+    st = res.stats
+    assert st["mean_reprojection_px"] < PUBLISHED_MEAN_PX
+    assert np.all(np.array(st["per_camera_mean_px"]) < PUBLISHED_PER_CAMERA_PX)
+    # every camera placed, and nearly every frame kept (the toolbox kept 522 of 523 frames)
+    assert np.all(np.isfinite(res.rvec)) and len(res.camera_names) == 4
+    assert st["points"] > 0.98 * obs.n_points
+    assert st["observations_used"] > 0.95 * obs.n_obs
+    # self-calibrated focal lengths within their 3-sigma of the mean of the four (same model
+    # of camera and lens: 752 x 480 at about 1000 px is a plausible 6 mm lens on a 1/3" sensor)
+    f = res.K[:, 0, 0]
+    assert np.all(np.abs(f - np.median(f)) < 0.25 * np.median(f))
+
+
+def test_led_wand_errors_reproduce(wand):
+    """The reported errors are the reprojection errors of the returned cameras and points."""
+    from cabletrack.calibration.bundle import project
+
+    obs, res = wand
+    k = np.flatnonzero(res.used)
+    q = np.concatenate([res.K[:, 0, 0:1], res.K[:, 0, 2:3], res.K[:, 1, 2:3], res.dist], axis=1)
+    m = obs.merge_repeated()
+    uv, z = project(q[m.cam[k]], np.ones(len(k)), res.rvec[m.cam[k]], res.tvec[m.cam[k]], res.X[m.point[k]])
+    e = np.linalg.norm(uv - m.uv[k], axis=1)
+    np.testing.assert_allclose(e, res.error_px[k], rtol=1e-9, atol=1e-9)
+    assert e.mean() == pytest.approx(res.stats["mean_reprojection_px"])
+
+
+def _mosaic_run(plant, seed, step="5min"):
+    sim = simulate_receiver_observations(plant, step=step, seed=seed)
+    ref = {int(i): (sim.targets_surveyed_W[k], 0.001) for k, i in enumerate(sim.target_ids)}
+    layout = {int(i): x for i, x in zip(plant.led_ids, plant.led_positions_m)}
+    res = calibrate_network(sim.obs, reference=ref, layout=layout)
+    C_true = -np.einsum("nji,nj->ni", sim.T_C_W[:, :3, :3], sim.T_C_W[:, :3, 3])
+    dC = res.centres - C_true
+    dR = rvec_from_R(R_from_rvec(res.rvec) @ np.swapaxes(sim.T_C_W[:, :3, :3], 1, 2))
+    return sim, res, dC, dR
+
+
+def test_mosaic_network_within_5mm_and_0p1mrad(mosaic):
+    """8 cameras, 16 receiver LEDs over a day (0.2 px, 1 % outliers), 12 surveyed targets (1 mm)."""
+    sim, res, dC, dR = _mosaic_run(mosaic, seed=0)
+    assert res.frame == "world"
+    assert np.linalg.norm(dC, axis=1).max() < 0.005
+    assert np.linalg.norm(dR, axis=1).max() < 1e-4
+    # outliers: nearly all the injected ones are rejected
+    m = sim.obs.merge_repeated()
+    assert res.stats["outliers"] >= 0.9 * sim.outlier.sum() * m.n_obs / sim.obs.n_obs
+    assert 0.15 < res.stats["mean_reprojection_px"] < 0.3  # 0.2 px noise: Rayleigh mean 0.25
+
+
+@pytest.mark.slow
+def test_mosaic_reported_std_consistent_monte_carlo(mosaic):
+    """Normalised errors of the camera centres over seeds: chi^2 with 3 dof per camera."""
+    d2, rot = [], []
+    for seed in (1, 2, 3):
+        _, res, dC, dR = _mosaic_run(mosaic, seed=seed)
+        for c in range(len(dC)):
+            d2.append(dC[c] @ np.linalg.solve(res.world.cov_centre[c], dC[c]))
+            rot.append(dR[c] @ np.linalg.solve(res.world.cov_pose[c][:3, :3], dR[c]))
+    # 24 draws, strongly correlated through the shared datum: a loose band around 3
+    assert 1.0 < np.mean(d2) < 6.0, np.mean(d2)
+    assert 1.0 < np.mean(rot) < 6.0, np.mean(rot)
+
+
+def test_unplaced_camera_is_named():
+    rig = ring_rig(n_cameras=4, n_points=150, seed=3)
+    o = rig.obs
+    # camera 3 sees its own points only: make them distinct frames
+    k3 = o.cam == 3
+    o.point[k3] = o.n_points + np.arange(int(k3.sum()))
+    o.point_frame = np.concatenate([o.point_frame, 10_000 + np.arange(int(k3.sum()))])
+    o.point_id = np.concatenate([o.point_id, np.zeros(int(k3.sum()), int)])
+    with pytest.raises(CalibrationError, match="cam3") as err:
+        calibrate_network(o, intrinsics=rig.intrinsics)
+    assert err.value.unplaced == ["cam3"]
+
+
+def test_cli_extrinsic(shared_data, tmp_path):
+    from cabletrack.camera import read_camera_file
+    from cabletrack.cli.main import app
+
+    out = tmp_path / "net.yaml"
+    png = tmp_path / "net.png"
+    r = CliRunner().invoke(app, ["calib", "extrinsic", "--observations", str(shared_data / "led-wand-4cam"),
+                                 "-o", str(out), "--json", "--plot", str(png)])
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.stdout)
+    for key in ("cameras", "mean_reprojection_px", "rms_reprojection_px", "per_camera_mean_px", "points",
+                "observations_used", "outliers"):
+        assert key in d
+    assert d["mean_reprojection_px"] < PUBLISHED_MEAN_PX
+    cams = read_camera_file(out)
+    assert [c.name for c in cams] == d["cameras"] and all(c.pose_known for c in cams)
+    assert png.stat().st_size > 10_000
+    good = out.read_bytes()
+    # a failing run (a camera with no overlap) names the camera and leaves the good file alone
+    rig = ring_rig(n_cameras=3, n_points=60, seed=1)
+    o = rig.obs
+    k2 = o.cam == 2
+    o.point[k2] = o.n_points + np.arange(int(k2.sum()))
+    o.point_frame = np.concatenate([o.point_frame, 10_000 + np.arange(int(k2.sum()))])
+    o.point_id = np.concatenate([o.point_id, np.zeros(int(k2.sum()), int)])
+    bad = tmp_path / "bad.jsonl"
+    write_jsonl(bad, o)
+    r = CliRunner().invoke(app, ["calib", "extrinsic", "--observations", str(bad), "-o", str(out)])
+    assert r.exit_code != 0
+    assert "cam2" in r.output and "Traceback" not in r.output
+    assert out.read_bytes() == good
+
+
+def test_too_little_overlap_is_named():
+    rig = ring_rig(n_cameras=4, n_points=150, seed=3)
+    o = rig.obs
+    # camera 3 keeps only 5 of its points in common with the others
+    k3 = np.flatnonzero(o.cam == 3)[5:]
+    o.point[k3] = o.n_points + np.arange(len(k3))
+    o.point_frame = np.concatenate([o.point_frame, 10_000 + np.arange(len(k3))])
+    o.point_id = np.concatenate([o.point_id, np.zeros(len(k3), int)])
+    with pytest.raises(CalibrationError, match=r"\['cam3'\] could not be placed") as err:
+        calibrate_network(o, intrinsics=rig.intrinsics)
+    assert err.value.unplaced == ["cam3"]
