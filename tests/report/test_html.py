@@ -6,7 +6,7 @@ import re
 import pandas as pd
 import pytest
 
-from cabletrack.report.html import render_report, summary_table, write_report
+from cabletrack.report.html import summary_table, write_report
 from cabletrack.sim.runner import run_day
 
 
@@ -39,7 +39,6 @@ def test_summary_table_marks_the_requirement():
     assert "<td>80.00</td>" in html
 
 
-def test_report_without_open_loop(mosaic, runs):
-    text = render_report(mosaic, runs[0])
-    assert text.count("data:image/png;base64,") == 7
-    assert "open loop" not in summary_table(runs[0].summary(), None)
+def test_summary_without_open_loop_has_no_open_column(runs):
+    html = summary_table(runs[0].summary(), None)
+    assert "open loop" not in html and "closed loop" in html

@@ -29,6 +29,15 @@ def _write_json_atomic(path: Path, data) -> None:
     os.replace(tmp, path)
 
 
+def _save_arrays(path: Path, r) -> None:
+    """The run's arrays (see cabletrack.sim.runner.ARRAYS) and its UTC times, as a numpy .npz."""
+    import numpy as np
+
+    tmp = path.with_name(path.stem + ".tmp.npz")
+    np.savez_compressed(tmp, times_utc=r.times.strftime("%Y-%m-%dT%H:%M:%SZ").to_numpy(dtype=str), **r.arrays)
+    os.replace(tmp, path)
+
+
 def run_simulation(plant, date: str, *, step_s: float, mode: str, seed: int, open_loop: bool, out: Path,
                    faults: bool = False, wind_m_s: float = 5.0, start=None, duration_s=None,
                    show_progress: bool = True) -> dict:
@@ -57,6 +66,7 @@ def run_simulation(plant, date: str, *, step_s: float, mode: str, seed: int, ope
             r = run_day(plant, date, step_s=step_s, mode=mode, seed=seed, closed_loop=closed, wind=wind,
                         faults="default" if faults else None, start=start, duration_s=duration_s, progress=cb)
             results[name] = r
+            _save_arrays(out / f"arrays_{name}.npz", r)
             s = r.summary()
             if name == "closed":
                 summary.update(s)

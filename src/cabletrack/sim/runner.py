@@ -227,7 +227,7 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
             prior[:3, :3] = cmd.T_cmd[:3, :3] @ T_cmd_prev[:3, :3].T @ T_true[:3, :3]
             prior[:3, 3] = cmd.T_cmd[:3, 3] + (T_true[:3, 3] - T_cmd_prev[:3, 3])
             T_cmd_prev = cmd.T_cmd
-            res, f_wind = true.settle(cmd.lengths_m, temp[k], w, prior)
+            res, f_wind = true.settle(cmd.lengths_m, temp[k], w, prior, T_fallback=cmd.T_cmd)
             for _ in range(tension_iterations):  # the winches' faster inner tension loop
                 if not res.converged:
                     break

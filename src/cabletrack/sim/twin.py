@@ -181,17 +181,26 @@ class TruePlant:
         dT = cable_temperature_c - self.plant.site.temperature_c
         return (paid + self.homing_offset_m) * (1.0 + self.plant.cable.thermal_expansion_per_k * dT)
 
-    def settle(self, commanded_m, cable_temperature_c, wind_W, T_prior):
+    def settle(self, commanded_m, cable_temperature_c, wind_W, T_prior, T_fallback=None):
         """Where the receiver goes: FK of the true plant for commanded lengths under the true loads.
 
         The wind force depends on the pose (its axis); one fixed-point pass on it is enough (the pose
-        moves by millimetres). Returns the cdpr-style FKResult and the wind force (3,) [N].
+        moves by millimetres). When Newton fails from T_prior it is retried from T_fallback (4, 4)
+        (the commanded pose) with more iterations. Returns the FKResult and the wind force (3,) [N].
         """
         L = self.true_lengths(commanded_m, cable_temperature_c)
+        res, f = self._settle(L, wind_W, T_prior, 30)
+        if not res.converged and T_fallback is not None:
+            res2, f2 = self._settle(L, wind_W, T_fallback, 100)
+            if res2.converged or res2.residual_n < res.residual_n:
+                res, f = res2, f2
+        return res, f
+
+    def _settle(self, L, wind_W, T_prior, iterations):
         f = wind_force(self.plant, T_prior, wind_W)
-        res = self.model.fk(L, self.loads.with_force(f), T_prior)
+        res = self.model.fk(L, self.loads.with_force(f), T_prior, max_iterations=iterations)
         f = wind_force(self.plant, res.T_W_R, wind_W)
-        res = self.model.fk(L, self.loads.with_force(f), res.T_W_R)
+        res = self.model.fk(L, self.loads.with_force(f), res.T_W_R, max_iterations=iterations)
         return res, f
 
     def summary(self) -> dict:
