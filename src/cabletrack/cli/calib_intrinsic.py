@@ -170,7 +170,7 @@ def stability(
         return
     from rich.table import Table
 
-    t = Table("session", "time", "T [degC]", "max |dx| \\[px]", "max |dy| \\[px]", "RMS dx \\[px]", "RMS dy \\[px]",
+    t = Table("session", "time", "T \\[degC]", "max |dx| \\[px]", "max |dy| \\[px]", "RMS dx \\[px]", "RMS dy \\[px]",
               "points")
     for r in res.rows():
         t.add_row(r["session"], str(r["time"] or ""), f"{r['housing_temperature_c']:.1f}", f"{r['max_dx_px']:.3f}",
