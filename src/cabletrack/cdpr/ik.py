@@ -222,6 +222,7 @@ def inverse_kinematics(plant, T_W_R, *, external_wrench=None, wind_velocity=None
         still = (change > tol_n) | (tchange > 1e-11)
         if model == "catenary":
             still = ~settled if k > 0 else np.ones(len(act), bool)
+            still &= td.feasible | (k < 8)  # infeasible after the catenaries settled: report it
         act = act[still]
         if act.size == 0:
             break

@@ -107,7 +107,8 @@ def wrench_feasible(plant, T_W_R, *, wind_speed_m_s=None, n_directions: int = 16
             w = w_eff.copy()
             w[:, :3] += Fw
             td = distribute_tensions(A, w, lo, hi, names=names)
-            ok, mk, why, tk = td.feasible, td.margin_n, td.reason, td.tensions.max(-1)
+            ok, mk, why = td.feasible, td.margin_n, td.reason
+            tk = (td.tensions + (ik.tension_exit - ik.tensions)).max(-1)  # exit end carries w * rise more
         az = np.degrees(np.arctan2(d[0], d[1])) % 360
         newly = feasible & ~ok
         reason[newly] = [f"wind {v:.1f} m/s toward {az:.0f} deg: {x}" for x in np.asarray(why)[newly]]

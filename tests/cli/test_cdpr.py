@@ -1,0 +1,56 @@
+"""`cabletrack cdpr ik|fk|workspace` end to end."""
+
+import json
+
+import numpy as np
+from typer.testing import CliRunner
+
+from cabletrack.cdpr import inverse_kinematics
+from cabletrack.cli.main import app
+
+runner = CliRunner()
+
+
+def test_ik_then_fk_round_trip_json(mosaic):
+    r = runner.invoke(app, ["cdpr", "ik", "--plant", "mosaic-30m", "--pose", "1,3,9,0.1,-0.2,0", "--json"])
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.stdout)
+    assert d["feasible"] and d["residual_n"] < 1e-6
+    L = [c["unstretched_length_m"] for c in d["cables"]]
+    lib = inverse_kinematics(mosaic, np.array(d["pose"]["T_W_R"]))
+    assert np.allclose(L, lib.unstretched_lengths, rtol=1e-12)
+    r = runner.invoke(app, ["cdpr", "fk", "--plant", "mosaic-30m", "--lengths", ",".join(map(repr, L)),
+                            "--prior", "1.1,2.9,9.1,0.1,-0.2,0", "--json"])
+    assert r.exit_code == 0, r.output
+    f = json.loads(r.stdout)
+    assert f["converged"] and np.allclose(f["pose"]["position_m"], [1, 3, 9], atol=1e-6)
+
+
+def test_ik_time_and_bad_input():
+    r = runner.invoke(app, ["cdpr", "ik", "--plant", "mosaic-30m", "--time", "2026-06-21T12:00:00+02:00"])
+    assert r.exit_code == 0 and "feasible" in r.output
+    r = runner.invoke(app, ["cdpr", "ik", "--plant", "mosaic-30m", "--pose", "1,2"])
+    assert r.exit_code != 0 and "6 finite" in r.output and "Traceback" not in r.output
+    r = runner.invoke(app, ["cdpr", "ik", "--plant", "mosaic-30m", "--time", "2026-06-21T23:00:00+02:00"])
+    assert r.exit_code != 0 and "not trackable" in r.output
+
+
+def test_workspace_json():
+    r = runner.invoke(app, ["cdpr", "workspace", "--plant", "mosaic-30m", "--step", "53h", "--directions", "4",
+                            "--json"])
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.stdout)
+    assert d["feasible_fraction"] == 1.0 and d["n_poses"] > 20
+    assert d["length_range_m"][1] <= 35.0
+
+
+def test_workspace_plot_writes_png(mosaic, tmp_path):
+    from cabletrack.cdpr.workspace_plot import plot_workspace, workspace_maps
+
+    maps = workspace_maps(mosaic, n_directions=4, z_slices=(9.0,), grid_step_m=6.0, az_step_deg=60, el_step_deg=30)
+    assert maps["aim_feasible"].shape == (3, 6)
+    T = np.tile(np.eye(4), (3, 1, 1))
+    T[:, :3, 3] = [[0, 3, 9], [1, 3, 9], [2, 3, 9]]
+    out = plot_workspace(mosaic, maps, T, np.array([True, True, False]), tmp_path / "ws.png",
+                         sun_az_el_deg=np.array([[180, 60], [170, 50], [160, 40.0]]))
+    assert out.stat().st_size > 1000 and out.read_bytes()[:4] == b"\x89PNG"
