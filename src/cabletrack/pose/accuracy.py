@@ -87,6 +87,7 @@ class AccuracyStudy:
             return {"p50": float(np.percentile(x, 50)), "p95": float(np.percentile(x, 95)), "max": float(np.max(x))}
         e2 = self.position_error_m[v] ** 2
         c2 = self.crb_position_m[v] ** 2
+        ok = c2 > 0
         return {
             "poses": int(len(v)), "valid": int(v.sum()),
             "invalid_reasons": {r: int(np.sum(self.reason == r)) for r in np.unique(self.reason[~v])},
@@ -99,8 +100,9 @@ class AccuracyStudy:
             "crb_axis_rad": pct(self.crb_axis_rad),
             "nees_mean": float(np.mean(self.nees[v])) if v.any() else float("nan"),
             "nees_dof": 6,
-            # efficiency of the position estimate: CRB variance over the observed mean squared error
-            "position_efficiency": float(np.sum(c2) / np.sum(e2)) if v.any() and np.sum(e2) > 0 else float("nan"),
+            # efficiency of the position estimate: 1 / mean over poses of (squared error / CRB trace),
+            # 1 for an efficient estimator (each pose normalised, so a few poor poses do not dominate)
+            "position_efficiency": float(1.0 / np.mean(e2[ok] / c2[ok])) if ok.any() and np.sum(e2) > 0 else float("nan"),
         }
 
 

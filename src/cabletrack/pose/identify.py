@@ -97,16 +97,19 @@ def blobs_from_observations(cameras: Sequence, observations: Observations, sigma
 
 
 def associate(cameras: Sequence, layout: LedLayout, T_W_R, blobs: Blobs, *, gate_px: float,
-              ambiguity_ratio: float = 2.0, ambiguity_margin_px: float = 2.0,
+              ambiguity_ratio: float = 1.5, ambiguity_margin_px: float = 2.0,
               cone_margin_rad: float = math.radians(5.0), centres_W=None):
     """Blob-to-LED assignment from a pose, per camera (optimal assignment, gated, ambiguity check).
 
+    A pair at distance d whose runner-up is nearer than ``ambiguity_ratio * d + ambiguity_margin_px``
+    is dropped as ambiguous, unless that would leave fewer than 4 pairs in all (then all pairs are
+    kept: the robust solve, its residual test and the consistency check judge them).
     Returns (blob_index (k,), led_index (k,), n_ambiguous).
     """
     lay = LedLayout(layout.positions_m, layout.directions, layout.half_angle_rad + cone_margin_rad,
                     layout.ids, layout.body_radius_m, layout.body_half_length_m)
     uv_pred, vis = visible_leds(cameras, lay, T_W_R, centres_W=centres_W)
-    bi, li, n_amb = [], [], 0
+    bi, li, oks, n_amb = [], [], [], 0
     BIG = 1e6
     for c in np.unique(blobs.camera_index):
         idx = blobs.of_camera(c)
@@ -129,11 +132,15 @@ def associate(cameras: Sequence, layout: LedLayout, T_W_R, blobs: Blobs, *, gate
         other = np.minimum(Dr.min(axis=1), Dc.min(axis=0))
         ok = other >= ambiguity_ratio * d + ambiguity_margin_px
         n_amb += int((~ok).sum())
-        bi.append(idx[rows[ok]])
-        li.append(leds[cols[ok]])
+        bi.append(idx[rows])
+        li.append(leds[cols])
+        oks.append(ok)
     if not bi:
         return np.zeros(0, int), np.zeros(0, int), n_amb
-    return np.concatenate(bi).astype(int), np.concatenate(li).astype(int), n_amb
+    bi, li, ok = np.concatenate(bi).astype(int), np.concatenate(li).astype(int), np.concatenate(oks)
+    if ok.sum() >= 4:
+        return bi[ok], li[ok], n_amb
+    return bi, li, n_amb
 
 
 def track(cameras: Sequence, layout: LedLayout, blobs: Blobs, T_W_R_prior, *, gate_px: float = 20.0,
@@ -146,21 +153,36 @@ def track(cameras: Sequence, layout: LedLayout, blobs: Blobs, T_W_R_prior, *, ga
     unexplained, the result is invalid ("inconsistent identification").
     """
     T = np.asarray(T_W_R_prior, float)
-    res = info = None
+    res = info = stats = None
     prev = None
-    for gate in (gate_px, refine_gate_px):
+    # gates: wide from the prior; wide again from an invalid first solve (a prior far off); then
+    # tight from the solution, to confirm (or correct) the assignment
+    gates = [gate_px, refine_gate_px]
+    k = 0
+    while k < len(gates):
+        gate = gates[k]
         b, l, amb = associate(cameras, layout, T, blobs, gate_px=gate, centres_W=centres_W)
-        stats = {"assigned": int(len(b)), "ambiguous": int(amb), "gate_px": gate}
+        st = {"assigned": int(len(b)), "ambiguous": int(amb), "gate_px": gate}
         key = (tuple(b), tuple(l))
         if key == prev:
-            break  # the tight gate confirms the assignment: the solve is already done
+            break  # the assignment is confirmed: the solve is already done
         prev = key
-        res, info = solve_pose(cameras, layout.positions_m, blobs.camera_index[b], l, blobs.uv[b],
-                               blobs.sigma_px[b], T, **solve_kwargs)
-        res.blob_index = b
-        if not np.all(np.isfinite(res.T_W_R)):
+        r, i = solve_pose(cameras, layout.positions_m, blobs.camera_index[b], l, blobs.uv[b],
+                          blobs.sigma_px[b], T, **solve_kwargs)
+        r.blob_index = b
+        finite = bool(np.all(np.isfinite(r.T_W_R)))
+        if res is None:
+            res, info, stats = r, i, st
+            if not r.valid and finite and len(gates) == 2:
+                gates.insert(1, gate_px)
+        elif r.valid or (not res.valid and not r.reason.startswith("too few LEDs")):
+            # a later pass replaces a valid result only by a valid one, and an invalid one only by a
+            # more telling reason than "too few LEDs" (the gate lost the blobs)
+            res, info, stats = r, i, st
+        if not finite:
             break
-        T = res.T_W_R
+        T = r.T_W_R
+        k += 1
     if res.valid:
         n_un, n_pred = unexplained_blobs(cameras, layout, blobs, res, gate_px=consistency_gate_px, centres_W=centres_W)
         stats["unexplained"] = n_un
