@@ -252,3 +252,74 @@ def coverage(
     console.print(t)
     if output is not None:
         console.print(f"wrote {output}")
+
+
+@app.command("accuracy")
+def accuracy(
+    plant: str = typer.Option(..., "--plant", help="Preset or TOML file."),
+    camera: str = typer.Option(..., "--camera", help="Camera name."),
+    time: str = typer.Option(..., "--time", help="ISO-8601 time with an offset (sun and target pose)."),
+    seeds: int = typer.Option(2, "--seeds", help="Noise realisations per brightness level."),
+    output: Path | None = typer.Option(None, "-o", "--output", help="PNG of the error and the reported sigma against SNR."),
+    json: bool = typer.Option(False, "--json", help="Machine-readable output."),
+) -> None:
+    """Detector centroid error against the renderer's truth, binned by SNR (the LED brightness is scaled)."""
+    import pandas as pd
+
+    from cabletrack.sim.render import receiver_pose, sun_vector_at
+    from cabletrack.sim.render_accuracy import centroid_error_vs_snr
+
+    p = load_plant_or_exit(plant)
+    if camera not in [c.name for c in p.cameras]:
+        fail(f"unknown camera {camera!r}; the cameras of {p.name} are {[c.name for c in p.cameras]}")
+    try:
+        ts = pd.Timestamp(time)
+    except ValueError:
+        fail(f"--time must be ISO-8601 such as 2026-03-21T13:00:00Z, got {time!r}")
+    if ts.tzinfo is None:
+        fail(f"--time {time!r} has no UTC offset; add one (e.g. Z or +01:00)")
+    if not 1 <= seeds <= 50:
+        fail(f"--seeds must be 1 to 50, got {seeds}")
+    s = sun_vector_at(p, ts)
+    T, _ = receiver_pose(p, s)
+    res = centroid_error_vs_snr(p, camera, T, s, n_seeds=seeds)
+    rows = [dict(zip(("snr_lo", "snr_hi", "n", "found_fraction", "rms_error_px", "rms_reported_sigma_px"), b))
+            for b in res["bins"]]
+    if output is not None:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        ok = res["found"]
+        e = np.hypot(*res["error_px"][ok].T) / np.sqrt(2)
+        fig, ax = plt.subplots(figsize=(6.5, 4))
+        ax.loglog(res["snr"][ok], e, ".", ms=3, alpha=0.5, label="|error| / sqrt 2 per LED")
+        mid = [np.sqrt(max(r["snr_lo"], 3) * min(r["snr_hi"], 400)) for r in rows]
+        ax.loglog(mid, [r["rms_error_px"] for r in rows], "o-", label="RMS error per axis")
+        ax.loglog(mid, [r["rms_reported_sigma_px"] for r in rows], "s--", label="reported sigma (RMS)")
+        ax.axhline(0.05, color="k", lw=0.8, ls=":", label="0.05 px requirement")
+        ax.set_xlabel("peak SNR (truth)")
+        ax.set_ylabel("centroid error [px]")
+        ax.set_title(f"{p.name} {camera} {ts.isoformat()}", fontsize=9)
+        ax.legend(fontsize=8)
+        fig.tight_layout()
+        output.parent.mkdir(parents=True, exist_ok=True)
+        tmp = output.with_name(output.stem + ".tmp.png")
+        fig.savefig(tmp, dpi=110)
+        plt.close(fig)
+        tmp.replace(output)
+    if json:
+        print_json({"plant": p.name, "camera": camera, "time": ts.isoformat(), "bins": rows,
+                    "plot": str(output) if output else None})
+        return
+    t = Table(title=f"{p.name} {camera} {ts.isoformat()}: centroid error against the truth", box=box.SIMPLE_HEAD)
+    for col in ("peak SNR", "LEDs", "found", "RMS error [px]", "reported sigma [px]"):
+        t.add_column(escape(col), justify="right")
+    for r in rows:
+        hi = "+" if r["snr_hi"] > 1e6 else f"{r['snr_hi']:g}"
+        t.add_row(f"{r['snr_lo']:g}..{hi}", str(r["n"]), f"{100 * r['found_fraction']:.0f} %",
+                  f"{r['rms_error_px']:.4f}", f"{r['rms_reported_sigma_px']:.4f}")
+    console.print(t)
+    if output is not None:
+        console.print(f"wrote {output}")

@@ -11,7 +11,8 @@ Pipeline (one frame, 8, 12 or 16 bit):
 3. Cheap rejections on the component statistics (vectorised): single pixels (hot pixels or noise),
    components larger than ``max_area_px`` or with more than ``max_saturated_px`` saturated pixels
    (the sun, its bloom and column smear, glints of the sun on mirror facets), long bounding boxes.
-4. For each survivor: the local background is the median of a ring 2 to 4 px around the component;
+4. For each survivor: the local background and noise come from a ring 2 to 4 px around the component
+   (median and mean absolute deviation);
    the centroid is intensity weighted with weights ``max(I - b - f * peak, 0)`` (``f = peak_fraction``,
    0.1) over the component dilated by ``pad_px`` pixels. Subtracting a tenth of the peak removes the
    pull of faint structure next to the spot (the lit receiver body, a cable) at a small cost in
@@ -47,6 +48,8 @@ import cv2
 import numpy as np
 
 log = logging.getLogger(__name__)
+
+_QUANT_SIGMA = 1 / np.sqrt(12)  # the noise of rounding to integers: the floor of any estimate [DN]
 
 REASONS = ("too_small", "hot_pixel", "low_contrast", "touches_structure", "extended", "saturated_extended", "near_sun", "elongated", "too_wide",
            "roi_edge")
@@ -383,6 +386,10 @@ def _measure(img, labels, stats, cents, bg_of, noise_of, sat, cfg: DetectorConfi
         ring = ring_all & ~other
         s_b = noise_of(cx0, cy0)
         b = float(np.median(win[ring])) if ring.sum() >= 8 else bg_of(cx0, cy0)
+        if ring.sum() >= 24:
+            # The ring's own noise: a block's statistics include any structure in the block (the
+            # receiver's edge), which would inflate the reported sigma of a blob on a clean patch.
+            s_b = max(float(np.mean(np.abs(win[ring] - b))) / np.sqrt(2 / np.pi), _QUANT_SIGMA)
         excess = win - b
         pk0 = float(np.max(np.where(comp.astype(bool), excess, -np.inf)))
         floor = cfg.peak_fraction * pk0
@@ -488,7 +495,7 @@ def detect_leds(image, *, config: DetectorConfig | None = None, rois=None, roi_r
     if rois is None:
         step = cfg.sample_step_px if img.size < 2e6 else max(cfg.sample_step_px, min(4, cfg.block_px // 8))
         bg, noise = background_map(img, cfg.block_px, step)
-        noise = np.maximum(noise, 0.5)
+        noise = np.maximum(noise, _QUANT_SIGMA)
         thr_small = bg + np.maximum(cfg.threshold_sigma * noise, min_contrast)
         thr_small = np.minimum(np.ceil(thr_small), sat).astype(img.dtype)
         thr_full = _upsample(thr_small, cfg.block_px, img.shape)
@@ -521,8 +528,8 @@ def detect_leds(image, *, config: DetectorConfig | None = None, rois=None, roi_r
         if x1 - x0 < 4 or y1 - y0 < 4:
             continue
         win = img[y0:y1, x0:x1]
-        b = float(np.median(win))
-        s = max(1.4826 * float(np.median(np.abs(win.astype(np.float32) - b))), 0.5)
+        wb, wn = background_map(win, max(win.shape), 1)
+        b, s = float(wb[0, 0]), max(float(wn[0, 0]), _QUANT_SIGMA)
         thr = min(np.ceil(b + max(cfg.threshold_sigma * s, min_contrast)), sat)
         n, labels, stats, cents = _components(win, np.full_like(win, int(thr)))
         ncomp += n - 1
