@@ -237,7 +237,8 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
             T_true = res.T_W_R
             cells = load_cells(res.tensions_n) if res.converged else None
             m, info = sensor.measure(T_true, _predicted(ctrl),
-                                     dead_leds=fs.dead_leds, lost_cameras=fs.lost_cameras, bad_offset_m=fs.bad_offset_m)
+                                     dead_leds=fs.dead_leds, lost_cameras=fs.lost_cameras, bad_offset_m=fs.bad_offset_m,
+                                     sun_vector=aimres.sun_vector[k])
             used = cmd.measurement_used
             meas = m
             A["mode"][k] = cmd.mode

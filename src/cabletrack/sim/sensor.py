@@ -48,10 +48,13 @@ class PoseSensor:
         self.has_estimate = hasattr(pose, "estimate_pose")
         if mode == "images":
             try:
-                from cabletrack.sim import render  # noqa: F401
+                from cabletrack.sim.render import render_view
+                from cabletrack.vision import detect_leds
             except ImportError:
-                raise ValueError("image mode needs cabletrack.sim.render (the renderer), which this "
-                                 "installation lacks; use mode='fast'") from None
+                raise ValueError("image mode needs cabletrack.sim.render (the renderer) and "
+                                 "cabletrack.vision.detect_leds, which this installation lacks; use mode='fast'") from None
+            self._render, self._detect = render_view, detect_leds
+            self._frame = 0
         self.backend = "estimate_pose" if self.has_estimate else "solve_pose (true identities)"
 
     def _observe(self, T_true, dead_leds, lost_cameras):
@@ -77,12 +80,36 @@ class PoseSensor:
         obs.truth_led = {k: np.where(v >= 0, id_map[np.maximum(v, 0)], -1) for k, v in obs.truth_led.items()}
         return obs
 
-    def measure(self, T_true, T_prior, *, dead_leds=(), lost_cameras=(), bad_offset_m: float = 0.0):
-        """A Measurement of the true pose T_true (4, 4), solved from the prior T_prior (4, 4).
+    def _observe_images(self, T_true, dead_leds, lost_cameras, sun_vector):
+        """Image mode: render each true camera's frame (dead LEDs dark) and detect the blobs."""
+        plant = self.plant
+        if dead_leds:  # a dead LED emits nothing: render a receiver without it
+            leds = [l for l in plant.receiver.leds if l.id not in set(dead_leds)]
+            plant = plant.model_copy(update={"receiver": plant.receiver.model_copy(update={"leds": leds})})
+        obs = self.pose.Observations(uv={}, sigma_px={})
+        self._frame += 1
+        for k, cam in enumerate(self.true):
+            if cam.name in lost_cameras:
+                obs.uv[cam.name], obs.sigma_px[cam.name] = np.zeros((0, 2)), np.zeros(0)
+                continue
+            seed = int(self.rng.integers(2**31))
+            img = self._render(plant, cam, T_true, sun_vector, seed=seed).image
+            det = self._detect(img, expected_shape=(cam.height, cam.width))
+            obs.uv[cam.name] = np.column_stack([det.x, det.y]).reshape(-1, 2)
+            obs.sigma_px[cam.name] = np.maximum(np.asarray(det.sigma_px, float), self.assumed_sigma_px)
+        return obs
+
+    def measure(self, T_true, T_prior, *, dead_leds=(), lost_cameras=(), bad_offset_m: float = 0.0,
+                sun_vector=None):
+        """A Measurement of the true pose T_true (4, 4), solved from the prior T_prior (4, 4);
+        sun_vector (3,) for image mode's rendering (None: night sky).
 
         Returns (Measurement, info dict with n_cameras, n_leds and rms_px)."""
-        obs = self._observe(T_true, dead_leds, lost_cameras)
-        if self.has_estimate:
+        if self.mode == "images":
+            obs = self._observe_images(T_true, dead_leds, lost_cameras, sun_vector)
+        else:
+            obs = self._observe(T_true, dead_leds, lost_cameras)
+        if self.has_estimate or self.mode == "images":
             res, _ = self.pose.estimate_pose(self.calibrated, self.plant.led_positions_m, obs, prior=T_prior,
                                              layout=self.layout)
         else:
