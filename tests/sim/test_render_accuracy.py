@@ -10,7 +10,7 @@ def test_error_vs_snr_on_rendered_frames(mosaic):
     s = sun_vector_at(mosaic, "2026-02-21T09:00:00Z")
     T, note = receiver_pose(mosaic, s)
     assert note == ""
-    res = centroid_error_vs_snr(mosaic, "nw-high", T, s, scales=[0.06, 0.25, 1.0], n_seeds=2, seed=3)
+    res = centroid_error_vs_snr(mosaic, "nw-high", T, s, scales=[0.03, 0.1, 0.3, 1.0], n_seeds=2, seed=3)
     snr, found, err, sig = res["snr"], res["found"], res["error_px"], res["sigma_px"]
     good = snr >= 20
     assert good.sum() >= 10
@@ -23,4 +23,5 @@ def test_error_vs_snr_on_rendered_frames(mosaic):
     assert len(rows) >= 2
     for lo, hi, n, frac, e, r in rows:
         assert 0.3 < e / r < 1.5, (lo, hi, e, r)
-    assert rows[-1][4] < rows[0][4]
+    populated = [b for b in res["bins"] if b[2] >= 4 and b[3] > 0.5]
+    assert populated[0][0] < 20 and populated[-1][4] < 0.6 * populated[0][4]
