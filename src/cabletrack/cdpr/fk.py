@@ -44,6 +44,7 @@ class CableState:
     exit_points: np.ndarray  # (n, m, 3)
     e_h: np.ndarray
     free_lengths: np.ndarray
+    predictor: tuple | None = None  # (D, Dz, d(H, V_A)/d(D, Dz)) for the next warm start
 
 
 def cable_state(robot: CableRobot, B, lengths, tangent, tension_exit, *, model="catenary", init=None) -> CableState:
@@ -58,23 +59,37 @@ def cable_state(robot: CableRobot, B, lengths, tangent, tension_exit, *, model="
     free = np.maximum(free, 1e-3)
     if model == "catenary":
         wl = robot.weight_per_length_n_m
-        cat = elastic_catenary(dx, dz, free, ea, wl, initial=init)
-        H, VA = cat.horizontal_force, cat.vertical_force_a
+        if init is None:  # cold start: the plain catenary, then the pulley-coupled Newton below
+            cat0 = elastic_catenary(dx, dz, free, ea, wl)
+            H, VA = cat0.horizontal_force, cat0.vertical_force_a
+            slack0, it0 = cat0.slack, cat0.iterations
+        else:
+            H, VA = (np.array(x, dtype=float, copy=True) for x in init[:2])
+            if len(init) == 5:  # first-order predictor from the previous state's Jacobian
+                D0, Dz0, G0_ = init[2:]
+                Dz_now = np.asarray(B)[..., 2] - robot.exits_m[..., 2]
+                dD, dDz = D - D0, Dz_now - Dz0
+                Hp = H + G0_[..., 0, 0] * dD + G0_[..., 0, 1] * dDz
+                VA = VA + G0_[..., 1, 0] * dD + G0_[..., 1, 1] * dDz
+                H = np.where(Hp > 0.5 * H, Hp, 0.5 * H)
+            slack0, it0 = np.zeros(H.shape, bool), np.zeros(H.shape, int)
         r = robot.pulley_radius_m
         Dz = np.asarray(B)[..., 2] - robot.exits_m[..., 2]
-        # Newton on the closures with the pulley coupled in: the exit point and the wrapped
-        # length follow the tangent (H, V_A) / T_A; its Jacobian J_tot also gives the exact dF/dB.
-        for _ in range(6):
+        scale = np.maximum(lengths, 1.0)
+
+        def closure(H, VA, jac):
+            # the closures with the pulley coupled in: the exit point and the wrapped length follow
+            # the tangent (H, V_A) / T_A; the Jacobian J_tot also gives the exact dF/dB
             TA = np.hypot(H, VA)
-            TA3 = TA ** 3
             d_h, d_z = H / TA, VA / TA
             beta = 0.5 * np.pi - np.arctan2(VA, H)
             q = 1.0 / (1.0 + TA / ea)
             free = np.maximum(lengths - r * beta * q, 1e-3)
-            X, Z, J = catenary_spans(H, VA, free, ea, wl, jacobian=True)
-            rx = X - (D - r * (1.0 - d_z))
-            rz = Z - (Dz - r * d_h)
-            # derivatives of the pulley terms with respect to (H, V_A)
+            out = catenary_spans(H, VA, free, ea, wl, jacobian=jac)
+            rx = out[0] - (D - r * (1.0 - d_z))
+            rz = out[1] - (Dz - r * d_h)
+            J = out[2]
+            TA3 = TA ** 3
             dbeta = np.stack([VA / TA ** 2, -H / TA ** 2], -1)
             dq = -(q * q / ea)[..., None] * np.stack([d_h, d_z], -1)
             dfree = -r[..., None] * (dbeta * q[..., None] + beta[..., None] * dq)
@@ -83,14 +98,28 @@ def cable_state(robot: CableRobot, B, lengths, tangent, tension_exit, *, model="
             Jt = J[..., :, :2] + J[..., :, 2:3] * dfree[..., None, :]
             Jt[..., 0, :] -= r[..., None] * ddz
             Jt[..., 1, :] += r[..., None] * ddh
+            return rx, rz, Jt, free
+
+        rx, rz, Jt, free = closure(H, VA, True)
+        res = np.hypot(rx, rz)
+        for _ in range(30):
             a_, b_, c_, d_ = Jt[..., 0, 0], Jt[..., 0, 1], Jt[..., 1, 0], Jt[..., 1, 1]
             det = a_ * d_ - b_ * c_
             det = np.where(np.abs(det) > 0, det, 1e-300)
-            if np.max(np.hypot(rx, rz) / np.maximum(lengths, 1.0)) < 1e-15:
+            if np.max(res / scale) < 1e-14:
                 break
-            Hn = H - (d_ * rx - b_ * rz) / det
-            VA = VA - (-c_ * rx + a_ * rz) / det
-            H = np.where(Hn > 0.1 * H, Hn, 0.1 * H)
+            dH = -(d_ * rx - b_ * rz) / det
+            dV = -(-c_ * rx + a_ * rz) / det
+            s_ = np.where(H + dH < 0.1 * H, 0.9 * H / np.maximum(-dH, 1e-300), 1.0)
+            for _ in range(8):  # backtracking; the accepted trial is the next iterate
+                Hn, Vn = H + s_ * dH, VA + s_ * dV
+                rxn, rzn, Jtn, freen = closure(Hn, Vn, True)
+                resn = np.hypot(rxn, rzn)
+                worse = resn > res * (1 - 1e-4 * s_) + 1e-15 * scale
+                if not np.any(worse):
+                    break
+                s_ = np.where(worse, 0.5 * s_, s_)
+            H, VA, rx, rz, Jt, free, res = Hn, Vn, rxn, rzn, Jtn, freen, resn
         G00, G01, G10, G11 = d_ / det, -b_ / det, -c_ / det, a_ / det
         TA = np.hypot(H, VA)
         tan = np.stack([H / TA, VA / TA], -1)
@@ -99,16 +128,17 @@ def cable_state(robot: CableRobot, B, lengths, tangent, tension_exit, *, model="
         cat = CatenaryResult(dx=D - r * (1 - tan[..., 1]), dz=Dz - r * tan[..., 0], unstretched_length=free,
                              ea=np.broadcast_to(ea, H.shape), weight_per_length=np.broadcast_to(wl, H.shape),
                              horizontal_force=H, vertical_force_a=VA, vertical_force_b=VB, tension_a=TA,
-                             tension_b=np.hypot(H, VB), converged=cat.converged & (np.hypot(rx, rz) < 1e-9),
-                             slack=cat.slack, iterations=cat.iterations, residual_m=np.hypot(rx, rz),
-                             reason=cat.reason)
+                             tension_b=np.hypot(H, VB), converged=np.hypot(rx, rz) < 1e-9,
+                             slack=slack0 | ~(H > 0), iterations=it0, residual_m=np.hypot(rx, rz),
+                             reason=np.where(np.hypot(rx, rz) < 1e-9, "", "catenary closure not met"))
         F = -(H[..., None] * e_h + VB[..., None] * EZ)
         dH = G00[..., None] * e_h + G01[..., None] * EZ  # (n, m, 3)
         dVB = G10[..., None] * e_h + G11[..., None] * EZ
         K = -(e_h[..., :, None] * dH[..., None, :] + (H / Ds)[..., None, None] * (Ph - eh_eh)
               + EZ[:, None] * dVB[..., None, :])
+        G = np.stack([np.stack([G00, G01], -1), np.stack([G10, G11], -1)], -2)
         return CableState(F, K, cat.tangent_a, cat.tension_a, cat.tension_b, cat.slack | ~cat.converged, cat,
-                          p, e_h, free)
+                          p, e_h, free, predictor=(D, Dz, G))
     # straight elastic cable
     v = B - p
     ell = np.linalg.norm(v, axis=-1)
@@ -177,7 +207,7 @@ class FKResult:
 
 
 def forward_kinematics(plant, unstretched_lengths, prior_T_W_R, *, external_wrench=None, wind_velocity=None,
-                       model: str = "catenary", tol_n: float = 1e-8, max_iterations: int = 40) -> FKResult:
+                       model: str = "catenary", tol_n: float = 1e-7, max_iterations: int = 40) -> FKResult:
     """Equilibrium pose of the receiver for given unstretched cable lengths and loads.
 
     Parameters
@@ -187,7 +217,8 @@ def forward_kinematics(plant, unstretched_lengths, prior_T_W_R, *, external_wren
     prior_T_W_R : (..., 4, 4) a nearby pose to start from (the previous step's).
     external_wrench : (..., 6) [N, N m] extra load; wind_velocity : (..., 3) [m/s].
     model : "catenary" or "elastic" (straight elastic cables).
-    tol_n : stop when |force residual| and |moment residual| (in N m) are below this.
+    tol_n : stop when |force residual| [N] and |moment residual| [N m] are below this (the
+        catenary closures, solved to ~1e-14 m, put a floor of ~1e-8 N under the residual).
 
     Returns FKResult; ``converged`` False with a ``reason`` when Newton did not reach tol_n.
     """
@@ -222,17 +253,13 @@ def forward_kinematics(plant, unstretched_lengths, prior_T_W_R, *, external_wren
     tangent = chord_tangent(robot, B0)
     t_exit = np.zeros(L.shape)
     st, g, b = evaluate(R, t, tangent, t_exit, None)
-    # pulley tangents: settle them once at the prior before Newton
-    for _ in range(3):
-        tangent, t_exit = st.tangent, st.tension_exit
-        init = _init(st)
-        st, g, b = evaluate(R, t, tangent, t_exit, init)
     it = np.zeros(n, int)
     norm = lambda g: np.linalg.norm(g[:, :3], axis=-1) + np.linalg.norm(g[:, 3:], axis=-1)  # noqa: E731
     done = np.zeros(n, bool)
+    stopped = np.zeros(n, bool)
     for k in range(max_iterations):
         r = norm(g)
-        done = (np.linalg.norm(g[:, :3], axis=-1) < tol_n) & (np.linalg.norm(g[:, 3:], axis=-1) < tol_n)
+        done = stopped | ((np.linalg.norm(g[:, :3], axis=-1) < tol_n) & (np.linalg.norm(g[:, 3:], axis=-1) < tol_n))
         if np.all(done):
             break
         forces, arms = _load_terms(plant, R)
@@ -254,6 +281,8 @@ def forward_kinematics(plant, unstretched_lengths, prior_T_W_R, *, external_wren
             if not np.any(worse):
                 break
             s = np.where(worse, 0.5 * s, s)
+        # at the rounding floor no step helps: stop there
+        stopped |= (norm(gn) >= r) & (r < 10 * tol_n)
         R, t, st, g, b = Rn, tn, stn, gn, bn
         it += ~done
     rf = np.linalg.norm(g[:, :3], axis=-1)
@@ -275,4 +304,4 @@ def forward_kinematics(plant, unstretched_lengths, prior_T_W_R, *, external_wren
 def _init(st: CableState):
     if st.catenary is None:
         return None
-    return (st.catenary.horizontal_force, st.catenary.vertical_force_a)
+    return (st.catenary.horizontal_force, st.catenary.vertical_force_a) + tuple(st.predictor)
