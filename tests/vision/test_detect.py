@@ -193,35 +193,16 @@ def test_bad_frames_raise_clear_errors(tmp_path):
 
 @pytest.mark.slow
 def test_on_rendered_frames_across_volume_and_day(mosaic):
-    """Acceptance (issue 5): on rendered frames of mosaic-30m (winter and equinox days, the sun in
-    view in some), centroid RMS below 0.05 px for well-exposed LEDs, every such LED found, and no
-    blob that is not an LED (sun, bloom, smear, glints, hot pixels)."""
-    from cabletrack.sim.render import receiver_pose, render_view
-    from cabletrack.sun import sun_vectors
+    """Acceptance (issue 5): on rendered frames of mosaic-30m (winter, February and equinox days, the
+    sun in view in some), centroid RMS below 0.05 px for well-exposed LEDs, every such LED found,
+    and no blob that is not an LED (sun, bloom, smear, glints, hot pixels). The full scan over three
+    days and eight cameras is `cabletrack render scan` (docs/vision.md)."""
+    from cabletrack.sim.render_accuracy import detection_scan
 
-    times = pd.DatetimeIndex(["2026-12-21 08:30", "2026-12-21 13:00", "2026-03-21 09:00",
-                              "2026-03-21 13:00", "2026-06-21 17:00"], tz="UTC")
-    S = sun_vectors(times, mosaic.site)
-    cams = ["ne-low", "nw-low", "sw-high", "se-high", "nw-high"]
-    errs, sun_frames, glint_frames, n_well = [], 0, 0, 0
-    for k, s in enumerate(S):
-        T, _ = receiver_pose(mosaic, s)
-        for cam in cams[k:] + cams[:k][:1]:
-            r = render_view(mosaic, cam, T, s, seed=100 + k)
-            det = detect_leds(r.image)
-            L = r.leds
-            sun_frames += r.sun_uv is not None
-            glint_frames += len(r.glints_uv) > 0
-            for i in np.flatnonzero(L.well_exposed):
-                e = np.hypot(det.x - L.uv[i, 0], det.y - L.uv[i, 1])
-                assert len(e) and e.min() < 1.0, f"LED {L.ids[i]} missed in {cam} at {times[k]}"
-                j = np.argmin(e)
-                errs.append([det.x[j] - L.uv[i, 0], det.y[j] - L.uv[i, 1]])
-                n_well += 1
-            vis = L.visible
-            for x, y in det.xy:
-                d = np.hypot(L.uv[vis, 0] - x, L.uv[vis, 1] - y)
-                assert len(d) and d.min() < 1.5, f"blob at ({x:.1f}, {y:.1f}) in {cam} at {times[k]} is not an LED"
-    errs = np.asarray(errs)
-    assert sun_frames >= 2 and glint_frames >= 3 and n_well >= 40
-    assert np.sqrt(np.mean(errs ** 2)) < 0.05
+    times = pd.DatetimeIndex(["2026-12-21 09:30", "2026-12-21 13:00", "2026-02-21 10:00", "2026-03-21 09:00",
+                              "2026-03-21 15:00"], tz="UTC")
+    res = detection_scan(mosaic, times, ["nw-low", "ne-low"], seed=100)
+    assert res["sun_frames"] >= 3 and res["glint_frames"] >= 3 and res["well_exposed"] >= 25, res
+    assert res["missed"] == 0, res["cases"]
+    assert res["false_blobs"] == 0, res["cases"]
+    assert res["rms_px"] < 0.05

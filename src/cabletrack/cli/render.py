@@ -323,3 +323,50 @@ def accuracy(
     console.print(t)
     if output is not None:
         console.print(f"wrote {output}")
+
+
+@app.command("scan")
+def scan(
+    plant: str = typer.Option(..., "--plant", help="Preset or TOML file."),
+    date: list[str] = typer.Option(..., "--date", help="Local day YYYY-MM-DD (repeat for several days)."),
+    start: str = typer.Option("08:00", "--start", help="First local time of each day, HH:MM."),
+    end: str = typer.Option("18:00", "--end", help="Last local time of each day, HH:MM."),
+    step: str = typer.Option("90min", "--step", help="Time step."),
+    camera: list[str] | None = typer.Option(None, "--camera", help="Cameras (repeat; default all)."),
+    json: bool = typer.Option(False, "--json", help="Machine-readable output."),
+) -> None:
+    """Render every camera over days, detect, and compare with the truth: centroid RMS of the
+    well-exposed LEDs, misses, and false blobs (sun, bloom, glints)."""
+    import pandas as pd
+
+    from cabletrack.sim.render_accuracy import detection_scan
+
+    p = load_plant_or_exit(plant)
+    names = [c.name for c in p.cameras]
+    for c in camera or []:
+        if c not in names:
+            fail(f"unknown camera {c!r}; the cameras of {p.name} are {names}")
+    times = []
+    for d in date:
+        try:
+            a = pd.Timestamp(f"{d} {start}").tz_localize(p.site.timezone)
+            b = pd.Timestamp(f"{d} {end}").tz_localize(p.site.timezone)
+            times.append(pd.date_range(a, b, freq=pd.Timedelta(step)).tz_convert("UTC"))
+        except ValueError as err:
+            fail(f"bad --date/--start/--end/--step ({d} {start}..{end} every {step}): {err}")
+    idx = times[0].append(times[1:]) if len(times) > 1 else times[0]
+    res = detection_scan(p, idx, camera or None)
+    summary = {k: res[k] for k in ("frames", "sun_frames", "glint_frames", "well_exposed", "missed", "false_blobs")}
+    summary["rms_px_per_axis"] = res["rms_px"]
+    if json:
+        print_json({"plant": p.name, "dates": date, "step": step, **summary, "cases": res["cases"]})
+        return
+    t = Table(title=f"{p.name}: detection against the truth, {len(idx)} times x {len(camera or names)} cameras",
+              box=box.SIMPLE_HEAD)
+    for col in ("frames", "sun in view", "glints", "well-exposed LEDs", "missed", "false blobs", "RMS [px/axis]"):
+        t.add_column(escape(col), justify="right")
+    t.add_row(*(str(summary[k]) for k in ("frames", "sun_frames", "glint_frames", "well_exposed", "missed",
+                                          "false_blobs")), f"{res['rms_px']:.4f}")
+    console.print(t)
+    for c in res["cases"][:20]:
+        console.print(f"  {c[0]} {c[1]}: {c[2]} at ({c[3]:.1f}, {c[4]:.1f})")

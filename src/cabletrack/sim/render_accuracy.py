@@ -64,3 +64,54 @@ def centroid_error_vs_snr(plant, camera, T_W_R, sun_vector=None, *, scales=None,
         rs = float(np.sqrt(np.nanmean(sig[fs] ** 2))) if fs.any() else float("nan")
         bins.append((float(lo), float(hi), int(sel.sum()), float(found[sel].mean()), rms, rs))
     return {"snr": snr, "error_px": err, "sigma_px": sig, "found": found, "scale": sc, "bins": bins}
+
+
+def detection_scan(plant, times, cameras=None, *, sensor: SensorModel | None = None, scene: SceneModel | None = None,
+                   config=None, seed: int = 0, match_px: float = 1.0, false_px: float = 1.5) -> dict:
+    """Render every camera at every time (receiver at its target pose, or stowed), detect, compare.
+
+    times: sequence of UTC times; cameras: names (default all). Returns a dict: ``frames``,
+    ``sun_frames`` (sun in view), ``glint_frames``, ``well_exposed`` (LEDs the truth calls well
+    exposed), ``missed`` (those without a detection within ``match_px``), ``false_blobs`` (blobs
+    farther than ``false_px`` from every visible LED: sun, bloom, glints...), ``errors_px`` (k, 2)
+    detection minus truth for the found well-exposed LEDs, ``rms_px`` per axis, and ``cases``: a
+    list of (time, camera, kind, x, y) for each miss and false blob.
+    """
+    import pandas as pd
+
+    from cabletrack.sun import sun_vectors
+    from cabletrack.vision import detect_leds
+
+    from .render import receiver_pose
+
+    times = pd.DatetimeIndex(times)
+    names = list(cameras) if cameras is not None else [c.name for c in plant.cameras]
+    S = sun_vectors(times, plant.site)
+    out = dict(frames=0, sun_frames=0, glint_frames=0, well_exposed=0, missed=0, false_blobs=0)
+    errs, cases = [], []
+    for k, (t, s) in enumerate(zip(times, S)):
+        T, _ = receiver_pose(plant, s)
+        for name in names:
+            r = render_view(plant, name, T, s, sensor=sensor, scene=scene, seed=seed + k)
+            det = detect_leds(r.image, config=config)
+            L = r.leds
+            out["frames"] += 1
+            out["sun_frames"] += r.sun_uv is not None
+            out["glint_frames"] += len(r.glints_uv) > 0
+            for i in np.flatnonzero(L.well_exposed):
+                out["well_exposed"] += 1
+                d = np.hypot(det.x - L.uv[i, 0], det.y - L.uv[i, 1]) if len(det) else np.array([np.inf])
+                j = int(np.argmin(d))
+                if d[j] < match_px:
+                    errs.append([det.x[j] - L.uv[i, 0], det.y[j] - L.uv[i, 1]])
+                else:
+                    out["missed"] += 1
+                    cases.append((t.isoformat(), name, f"missed LED {int(L.ids[i])}", *L.uv[i]))
+            uv = L.uv[L.visible]
+            for x, y in det.xy:
+                if not len(uv) or np.min(np.hypot(uv[:, 0] - x, uv[:, 1] - y)) > false_px:
+                    out["false_blobs"] += 1
+                    cases.append((t.isoformat(), name, "false blob", x, y))
+    e = np.asarray(errs, float).reshape(-1, 2)
+    out.update(errors_px=e, rms_px=float(np.sqrt(np.mean(e ** 2))) if len(e) else float("nan"), cases=cases)
+    return out
