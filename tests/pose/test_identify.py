@@ -148,3 +148,46 @@ def test_bad_input(cams, layout, year_poses):
     assert not res.valid and "not finite" in res.reason
     with pytest.raises(ValueError, match="prior"):
         estimate_pose(cams, None, obs, np.eye(3), layout=layout)
+
+
+def test_cold_start_with_two_blobs_per_camera(cams, layout, year_poses):
+    """No camera holds 3 blobs (2 in each of 3 cameras): generalised P3P across cameras. A valid
+    result is consistent with its covariance (modulo symmetry); otherwise it says it is ambiguous."""
+    rng = np.random.default_rng(27)
+    rots = symmetry_rotations(layout)
+    n_valid = 0
+    for i in (11, 47, 83, 119, 155):
+        T = year_poses[i]
+        obs = simulate_observations(cams, layout, T, rng, noise_px=0.2)
+        names = [n for n in obs.uv if len(obs.uv[n]) >= 2]
+        pick = rng.choice(names, 3, replace=False)
+        few = Observations(uv={n: obs.uv[n][:2] for n in pick}, sigma_px={n: obs.sigma_px[n][:2] for n in pick})
+        res, info = estimate_pose(cams, None, few, None, layout=layout, sigma_px=0.2)
+        assert info.get("generalised")
+        if res.valid:
+            n_valid += 1
+            e = equivalent_error(res.T_W_R, T, rots, layout)
+            sig = np.sqrt(np.trace(res.covariance[3:, 3:]))
+            assert e["position_m"] < 5 * sig, f"seed 27, pose {i}"
+        else:
+            assert res.reason.startswith("ambiguous identification") or res.reason.startswith("no identification")
+    assert n_valid >= 3
+
+
+def test_an_irregular_layout_fixes_the_spin(cams, layout, year_poses):
+    """Rings with irregular spacing: no symmetry, the cold start gives the full rotation."""
+    P = layout.positions_m.copy()
+    D = layout.directions.copy()
+    rng = np.random.default_rng(28)
+    for k in range(16):
+        th = np.arctan2(P[k, 1], P[k, 0]) + rng.uniform(-0.15, 0.15)
+        P[k, :2] = 0.55 * np.array([np.cos(th), np.sin(th)])
+        D[k] = [np.cos(th), np.sin(th), 0.0]
+    lay = LedLayout(P, D, layout.half_angle_rad, layout.ids, layout.body_radius_m, layout.body_half_length_m)
+    assert len(symmetry_rotations(lay)) == 1
+    T = year_poses[60]
+    obs = simulate_observations(cams, lay, T, rng, noise_px=0.2, spurious=1.0)
+    res, info = estimate_pose(cams, None, obs, None, layout=lay, sigma_px=0.2)
+    assert res.valid and info["spin_ambiguity_rad"] == 0.0
+    e = pose_error(res.T_W_R, T)
+    assert e["rotation_rad"] < 0.005 and e["position_m"] < 0.005

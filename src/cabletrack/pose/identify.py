@@ -391,9 +391,17 @@ def cold_start(cameras: Sequence, layout: LedLayout, blobs: Blobs, *, max_camera
                 break
         if done:
             break
+    if (best is None or not best[1].valid) and 4 <= len(blobs.uv) and len(np.unique(blobs.camera_index)) >= 2:
+        g = _cold_start_generalised(cameras, layout, blobs, reps, rots, centres, inlier_px, top_hypotheses,
+                                    solve_kwargs)
+        if g is not None:
+            stats["hypotheses"] += g[3].pop("hypotheses", 0)
+            stats["generalised"] = True
+            if best is None or g[1].valid or not best[1].valid:
+                best = g
     if best is None:
         n = len(blobs.uv)
-        reason = (f"too few LEDs: no camera has 3 or more usable blobs ({n} blobs in total)" if not order
+        reason = (f"too few LEDs: {n} usable blobs (need 4)" if n < 4
                   else "no identification hypothesis explains the blobs")
         return PoseResult.invalid(reason, 0), SolveInfo(stop="cold start failed"), stats
     _, res, info, st = best
@@ -405,6 +413,91 @@ def cold_start(cameras: Sequence, layout: LedLayout, blobs: Blobs, *, max_camera
     stats["spin_ambiguity_rad"] = 2 * math.pi / n_spin if (n_spin > 1 and spin_reference is None) else 0.0
     stats["axis_sign_from"] = "layout" if n_spin == len(rots) else ("spin_reference" if spin_reference is not None else "axis up (z_W > 0)")
     return res, info, stats
+
+
+def _cold_start_generalised(cameras, layout, blobs, reps, rots, centres, inlier_px, top_hypotheses, solve_kwargs,
+                            max_blobs: int = 8):
+    """Cold start when no camera holds 3 usable blobs: generalised P3P (PoseLib's gp3p [Nister and
+    Stewenius 2007]) over blob triples from different cameras, rays in W from the camera centres.
+
+    With so few blobs several poses may explain them all: if two verified valid poses differ by
+    more than the layout's symmetry, the result is invalid ("ambiguous identification").
+    Returns (key, PoseResult, SolveInfo, stats) or None.
+    """
+    import poselib
+
+    from cabletrack.pose._project import projector_for
+
+    proj = projector_for(cameras)
+    idx = np.arange(len(blobs.uv))[:max_blobs]
+    rays_W, ok_all = [], []
+    for b in idx:
+        c = blobs.camera_index[b]
+        r, ok = cameras[c].unproject(blobs.uv[b:b + 1])[:2]
+        rays_W.append(proj.R[c].T @ r[0])
+        ok_all.append(bool(ok[0]))
+    idx = idx[np.array(ok_all, bool)]
+    rays_W = np.array(rays_W)[np.array(ok_all, bool)]
+    if len(idx) < 4:
+        return None
+    m = len(layout.positions_m)
+    P = layout.positions_m
+    led_triples = [(i, j, k) for i in reps for j in range(m) for k in range(m) if len({i, j, k}) == 3]
+    Rs, ts = [], []
+    n_h = 0
+    for bt in itertools.combinations(range(len(idx)), 3):
+        cams_t = blobs.camera_index[idx[list(bt)]]
+        if len(set(cams_t.tolist())) == 1:
+            continue  # the per-camera P3P covers these
+        o = centres[cams_t]
+        x = rays_W[list(bt)]
+        for lt in led_triples:
+            for pose in poselib.gp3p(o, x, P[list(lt)]):
+                Rs.append(pose.R)
+                ts.append(pose.t)
+                n_h += 1
+    if not Rs:
+        return None
+    Rs, ts = np.array(Rs), np.array(ts)
+    score = np.concatenate([_score_all_cameras(cameras, layout, blobs, Rs[s:s + 1024], ts[s:s + 1024], inlier_px,
+                                               math.radians(5.0)) for s in range(0, len(Rs), 1024)])
+    cand = np.argsort(-score, kind="stable")
+    results = []
+    seen = []
+    for h in cand:
+        if score[h] < 4 or len(results) >= 4 * top_hypotheses:
+            break
+        T0 = np.eye(4)
+        T0[:3, :3], T0[:3, 3] = Rs[h], ts[h]
+        if any(np.linalg.norm(T0[:3, 3] - s_[:3, 3]) < 0.05 and np.linalg.norm(T0[:3, :3] - s_[:3, :3]) < 0.02 for s_ in seen):
+            continue
+        seen.append(T0)
+        res, info, st = track(cameras, layout, blobs, T0, gate_px=15.0, centres_W=centres, **solve_kwargs)
+        results.append((res, info, st))
+    valid = [r for r in results if r[0].valid]
+    if not valid:
+        if not results:
+            return None
+        r = results[0]
+        return ((False, int(r[0].inlier.sum()), -np.inf), r[0], r[1], {**r[2], "hypotheses": n_h})
+    top = max(int(r[0].inlier.sum()) for r in valid)
+    valid = [r for r in valid if int(r[0].inlier.sum()) == top]
+    c = P.mean(axis=0)
+
+    def same(Ta, Tb):
+        for S in rots:
+            Rb = Tb[:3, :3] @ S
+            tb = Tb[:3, 3] + Tb[:3, :3] @ c - Rb @ c
+            if np.linalg.norm(Ta[:3, 3] - tb) < 0.02 and np.linalg.norm(Ta[:3, :3] - Rb) < 0.01:
+                return True
+        return False
+
+    res, info, st = valid[0]
+    if any(not same(res.T_W_R, r[0].T_W_R) for r in valid[1:]):
+        res.valid = False
+        res.reason = (f"ambiguous identification: {len(valid)} different poses explain the {top} blobs "
+                      f"equally well")
+    return ((res.valid, top, -res.chi2), res, info, {**st, "hypotheses": n_h})
 
 
 def _nearest_symmetric(cameras, layout, blobs, res, rots, R_ref, centres, solve_kwargs):
