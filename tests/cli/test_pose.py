@@ -67,3 +67,34 @@ def test_accuracy_table_and_plot(tmp_path):
     assert out["year"]["valid"] == out["year"]["poses"] > 0
     assert out["year"]["position_error_m"]["p95"] < 0.005
     assert png.stat().st_size > 10_000
+
+
+def test_solve_from_camera_file_and_targets_with_a_prior(tmp_path):
+    """--cameras network.yaml --targets leds.csv (no emission cones known) and --prior pose.json."""
+    from cabletrack.camera import cameras_from_plant, write_camera_file
+    from cabletrack.plant import load_plant
+    from cabletrack.pose.io import write_targets_csv
+
+    plant = load_plant("mosaic-30m")
+    net, leds, obs, truth = (tmp_path / n for n in ("network.yaml", "leds.csv", "obs.json", "truth.jsonl"))
+    write_camera_file(net, cameras_from_plant(plant))
+    write_targets_csv(leds, plant.led_ids, plant.led_positions_m)
+    r = runner.invoke(app, ["pose", "simulate", "--plant", "mosaic-30m", "--time", "2026-09-01T15:00:00+02:00",
+                            "--seed", "5", "-o", str(obs), "--truth", str(truth)])
+    assert r.exit_code == 0, r.output
+    true = json.loads(truth.read_text().splitlines()[0])
+    prior = tmp_path / "prior.json"
+    p = dict(true)
+    p["position_m"] = (np.array(true["position_m"]) + [0.03, -0.02, 0.04]).tolist()
+    prior.write_text(json.dumps(p))
+    r = runner.invoke(app, ["pose", "solve", "--cameras", str(net), "--targets", str(leds), "--observations", str(obs),
+                            "--prior", str(prior), "--sigma-px", "0.2", "--json"])
+    assert r.exit_code == 0, r.output
+    res = json.loads(r.stdout)
+    assert res["valid"] and res["mode"] == "tracking"
+    sig = np.sqrt(np.diag(res["covariance"])[3:])
+    assert np.all(np.abs(np.subtract(res["position_m"], true["position_m"])) < 5 * sig)
+    # a camera file that does not exist is a clear error
+    r = runner.invoke(app, ["pose", "solve", "--cameras", str(tmp_path / "none.yaml"), "--targets", str(leds),
+                            "--observations", str(obs)])
+    assert r.exit_code != 0 and "Traceback" not in r.output
