@@ -111,3 +111,19 @@ def test_batch_and_tension_b_round_trip():
     assert np.allclose(r.tension_b, TB, rtol=1e-9)
     back = elastic_catenary(dx, dz, r.unstretched_length, EA, W)
     assert np.allclose(back.horizontal_force, r.horizontal_force, rtol=1e-8)
+
+
+def test_random_inputs_never_nan():
+    """Seeded sweep over hard cases: near-vertical, very slack, very taut, rising and falling."""
+    rng = np.random.default_rng(1234)
+    n = 400
+    dx = np.concatenate([rng.uniform(0, 1e-3, 50), rng.uniform(0.1, 35, n - 50)])
+    dz = rng.uniform(-30, 30, n)
+    chord = np.hypot(dx, dz)
+    L0 = chord * rng.uniform(0.995, 1.6, n)
+    r = elastic_catenary(dx, dz, L0, EA, W)
+    for v in (r.horizontal_force, r.vertical_force_a, r.tension_a, r.tension_b):
+        assert np.all(np.isfinite(v)), "seed 1234"
+    assert np.all(r.converged), "seed 1234"
+    ok = r.converged
+    assert np.allclose(r.vertical_force_b[ok] - r.vertical_force_a[ok], W * L0[ok], rtol=1e-10)

@@ -26,6 +26,17 @@ def test_ik_then_fk_round_trip_json(mosaic):
     assert f["converged"] and np.allclose(f["pose"]["position_m"], [1, 3, 9], atol=1e-6)
 
 
+def test_ik_shapes_end_at_exit_and_attachment():
+    r = runner.invoke(app, ["cdpr", "ik", "--plant", "mosaic-30m", "--pose", "0,3,9,0,0,0", "--json",
+                            "--shape-points", "5"])
+    assert r.exit_code == 0, r.output
+    for c in json.loads(r.stdout)["cables"]:
+        s = np.array(c["shape_m"])
+        assert s.shape == (5, 3) and np.allclose(s[0], c["exit_point_m"], atol=1e-9)
+        # the middle of a sagging cable lies below its chord
+        assert s[2, 2] < 0.5 * (s[0, 2] + s[-1, 2])
+
+
 def test_ik_time_and_bad_input():
     r = runner.invoke(app, ["cdpr", "ik", "--plant", "mosaic-30m", "--time", "2026-06-21T12:00:00+02:00"])
     assert r.exit_code == 0 and "feasible" in r.output

@@ -63,6 +63,7 @@ def ik_cmd(
     pose: str | None = typer.Option(None, "--pose", help="x,y,z [m],rx,ry,rz [rad]: receiver pose T_W_R."),
     model: str = typer.Option("catenary", "--model", help="catenary | elastic | straight."),
     wind: str | None = typer.Option(None, "--wind", help="vx,vy,vz [m/s]: wind velocity in W (where the air goes)."),
+    shape_points: int = typer.Option(0, "--shape-points", help="With --json: points along each cable's shape (0: none)."),
     json: bool = typer.Option(False, "--json", help="Machine-readable output."),
 ) -> None:
     """Inverse kinematics: tensions, unstretched lengths, drum angles and sag of every cable at a pose."""
@@ -84,6 +85,12 @@ def ik_cmd(
                "pulley_wrap_m": r.unstretched_lengths[i] - r.free_lengths[i], "chord_m": r.chord_lengths[i],
                "drum_angle_rad": r.drum_angles[i], "sag_m": r.sag_m[i], "exit_point_m": r.exit_points_m[i],
                "tangent_exit": r.tangent_exit[i], "tangent_attachment": r.tangent_attachment[i]} for i in range(len(names))]
+    if shape_points < 0 or shape_points == 1 or shape_points > 10000:
+        fail(f"--shape-points must be 0 or 2 to 10000, got {shape_points}")
+    if shape_points:
+        shapes = r.cable_shapes(shape_points)
+        for i, c in enumerate(cables):
+            c["shape_m"] = shapes[i]
     out = {"plant": p.name, "model": model, "pose": _pose_dict(T), "feasible": bool(r.feasible), "reason": str(r.reason),
            "residual_n": float(r.residual_n), "iterations": int(r.iterations), "wind_velocity_m_s": v,
            "load_wrench": r.wrench, "cables": cables}
