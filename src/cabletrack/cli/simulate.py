@@ -132,9 +132,16 @@ def simulate(
         fail(f"--mode must be fast or images, got {mode!r}")
     try:
         step_s = parse_step(step)
-        pd.Timestamp(date)
     except ValueError as err:
         fail(str(err))
+    import datetime
+
+    try:
+        if not re.fullmatch(r"\d{4}-\d{2}-\d{2}", date):
+            raise ValueError(date)
+        datetime.date.fromisoformat(date)
+    except ValueError:
+        fail(f"--date must be YYYY-MM-DD, got {date!r}")
     t0 = dur = None
     if start is not None:
         if hours is None or hours <= 0:

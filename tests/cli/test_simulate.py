@@ -1,0 +1,40 @@
+"""`cabletrack simulate`: the files it writes and its errors."""
+
+import json
+
+import pytest
+from typer.testing import CliRunner
+
+from cabletrack.cli.main import app
+from cabletrack.cli.simulate import parse_step
+
+runner = CliRunner()
+
+
+def test_parse_step():
+    assert parse_step("5s") == 5.0 and parse_step("1min") == 60.0 and parse_step("30") == 30.0
+    with pytest.raises(ValueError, match="--step"):
+        parse_step("fast")
+
+
+def test_simulate_writes_summary_and_report(tmp_path):
+    out = tmp_path / "run"
+    r = runner.invoke(app, ["simulate", "--plant", "mosaic-30m", "--date", "2026-06-21", "--start", "13:00",
+                            "--hours", "0.1", "--step", "60s", "--open-loop", "--out", str(out), "--json"])
+    assert r.exit_code == 0, r.output
+    s = json.loads((out / "summary.json").read_text())
+    for key in ("position_error_p95_m", "position_error_max_m", "axis_error_p95_rad", "measurement_error_p95_m",
+                "time_within_tolerance_fraction", "steps", "wall_time_s", "open_loop", "settings", "inputs"):
+        assert key in s, key
+    assert s["steps"] == 7 and s["open_loop"]["steps"] == 7
+    assert s["settings"]["versions"]["numpy"]
+    assert (out / "report.html").stat().st_size > 10000
+    printed = json.loads(r.stdout)
+    assert printed["steps"] == 7
+
+
+def test_simulate_rejects_a_bad_date_and_a_plant_without_cables(tmp_path):
+    r = runner.invoke(app, ["simulate", "--plant", "mosaic-30m", "--date", "21/06/2026", "--out", str(tmp_path)])
+    assert r.exit_code != 0 and "Traceback" not in r.output
+    r = runner.invoke(app, ["simulate", "--plant", "lab-1to15", "--date", "2026-06-21", "--out", str(tmp_path)])
+    assert r.exit_code != 0 and "no cable robot" in r.output
