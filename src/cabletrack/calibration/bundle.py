@@ -270,44 +270,26 @@ class _Problem:
             hp[~self.body, 3:] = True
         self.held_p = hp
         self.by_cam = [np.flatnonzero(self.cam == c) for c in range(self.n_cam)]
-        # camera pairs that share a structure: (ci, cj, obs indices k, l) with pt[k] == pt[l]
+        # groups: the observations of one structure by one camera (a body's LEDs, repeated sightings)
+        key = self.pt * self.n_cam + self.cam
+        self.order = np.argsort(key, kind="stable")
+        uk, starts = np.unique(key[self.order], return_index=True)
+        self.starts = starts
+        self.trivial_groups = len(uk) == len(key)
+        self.g_struct = uk // self.n_cam
+        self.g_cam = uk % self.n_cam
+        Ag = np.full((self.n_pt, self.n_cam), -1, dtype=int)
+        Ag[self.g_struct, self.g_cam] = np.arange(len(uk))
+        self.Ag = Ag
+        # camera pairs that share a structure: (ci, cj, group indices)
         self.pairs = []
         for ci in range(self.n_cam):
             for cj in range(ci, self.n_cam):
-                ki, kj = self._pairs_of(ci, cj)
-                if len(ki):
-                    self.pairs.append((ci, cj, ki, kj))
+                both = np.flatnonzero((Ag[:, ci] >= 0) & (Ag[:, cj] >= 0))
+                if len(both):
+                    self.pairs.append((ci, cj, Ag[both, ci], Ag[both, cj]))
         self.w = 1.0 / np.asarray(prob.sigma_px, float)
         self.aspect = np.asarray(prob.aspect, float)
-
-    def _pairs_of(self, ci, cj):
-        """All observation pairs (k of camera ci, l of camera cj) of the same structure."""
-        ki = self.by_cam[ci]
-        kj = self.by_cam[cj]
-        if not len(ki) or not len(kj):
-            return np.zeros(0, int), np.zeros(0, int)
-        # structures seen by each: a camera may see a body several times (several LEDs)
-        si = self.pt[ki]
-        sj = self.pt[kj]
-        oi = np.argsort(si, kind="stable")
-        oj = np.argsort(sj, kind="stable")
-        si_s, sj_s = si[oi], sj[oj]
-        common = np.intersect1d(si_s, sj_s)
-        if not len(common):
-            return np.zeros(0, int), np.zeros(0, int)
-        li, ri = np.searchsorted(si_s, common, "left"), np.searchsorted(si_s, common, "right")
-        lj, rj = np.searchsorted(sj_s, common, "left"), np.searchsorted(sj_s, common, "right")
-        ni, nj = ri - li, rj - lj
-        if np.all(ni == 1) and np.all(nj == 1):
-            return ki[oi[li]], kj[oj[lj]]
-        # general case: the Cartesian product per structure
-        rep = ni * nj
-        idx_c = np.repeat(np.arange(len(common)), rep)
-        start = np.repeat(np.cumsum(rep) - rep, rep)
-        local = np.arange(int(rep.sum())) - start
-        a = li[idx_c] + local // nj[idx_c]
-        b = lj[idx_c] + local % nj[idx_c]
-        return ki[oi[a]], kj[oj[b]]
 
     def world_points(self, Z, jac: bool):
         """World points (n_obs, 3) of every observation and d(X_W)/d(structure) (n_obs, 3, b)."""
@@ -344,7 +326,7 @@ class _Problem:
         return r, z, Jc, JX
 
     def normal_blocks(self, r, Jc, JX, sw):
-        """U (n_cam, npc, npc), V (n_pt, b, b), W (n_obs, npc, b), gc (n_cam, npc), gp (n_pt, b)."""
+        """U (n_cam, npc, npc), V (n_pt, b, b), W (n_groups, npc, b), gc (n_cam, npc), gp (n_pt, b)."""
         b = self.b
         Jc = Jc * sw[:, None, None]
         JX = JX * sw[:, None, None]
@@ -361,11 +343,16 @@ class _Problem:
         gk = np.einsum("kai,ka->ki", JX, r)
         gp = np.stack([np.bincount(self.pt, weights=gk[:, i], minlength=self.n_pt) for i in range(b)], -1)
         W = np.einsum("kai,kaj->kij", Jc, JX)
-        return U, V, W, gc, gp
+        return U, V, self.group(W), gc, gp
+
+    def group(self, W):
+        """Per-observation blocks (n_obs, ...) summed per (structure, camera) group (n_groups, ...)."""
+        Wo = W[self.order]
+        return Wo if self.trivial_groups else np.add.reduceat(Wo, self.starts, axis=0)
 
     def reduced(self, U, Vinv, W):
-        """Reduced camera matrix S = U - W V^-1 W^T, dense (n_cam * npc)^2, and Y = W V^-1 per obs."""
-        Y = W @ Vinv[self.pt]
+        """Reduced camera matrix S = U - W V^-1 W^T, dense (n_cam * npc)^2, and Y = W V^-1 per group."""
+        Y = W @ Vinv[self.g_struct]
         n = self.npc
         S = np.zeros((self.n_cam * n, self.n_cam * n))
         for c in range(self.n_cam):
@@ -450,14 +437,15 @@ def _schur_lm(prob: BundleProblem, P: _Problem, loss: str, c: float, max_iter: i
             Vinv = _invb(Vd, P.held_p)
             S, Y = P.reduced(Ud, Vinv, W)
             bp = -gp
-            yb = (Y @ bp[P.pt][:, :, None])[:, :, 0]
-            red = -gc - np.stack([np.bincount(P.cam, weights=yb[:, i], minlength=P.n_cam) for i in range(npc)], -1)
+            yb = (Y @ bp[P.g_struct][:, :, None])[:, :, 0]
+            red = -gc - np.stack([np.bincount(P.g_cam, weights=yb[:, i], minlength=P.n_cam) for i in range(npc)], -1)
             red = red.ravel()
             red[P.held_c.ravel()] = 0.0
             dc = _solve_spd(S, red).reshape(P.n_cam, npc)
             dc[P.held_c] = 0.0
-            wd = np.einsum("kia,ki->ka", W, dc[P.cam])
-            dp = np.einsum("pij,pj->pi", Vinv, bp - P.sum_by_struct(wd))
+            wd = np.einsum("kia,ki->ka", W, dc[P.g_cam])
+            wsum = np.stack([np.bincount(P.g_struct, weights=wd[:, i], minlength=P.n_pt) for i in range(b)], -1)
+            dp = np.einsum("pij,pj->pi", Vinv, bp - wsum)
             dp[P.held_p] = 0.0
             rv2, tv2, q2 = rv + dc[:, :3], tv + dc[:, 3:6], q.copy()
             q2[:, P.qi] += dc[:, 6:]
@@ -631,9 +619,10 @@ def _covariance(out: BundleResult, P: _Problem, rv, tv, q, X, loss, c, keep_poin
     cov[:N, :N] = Scc
     Wp = np.zeros((nk, N, P.b))
     for i, p in enumerate(keep):
-        for k in np.flatnonzero(P.pt == p):
-            cc = P.cam[k]
-            Wp[i, cc * npc:(cc + 1) * npc] += W[k]
+        for cc in range(P.n_cam):
+            g = P.Ag[p, cc]
+            if g >= 0:
+                Wp[i, cc * npc:(cc + 1) * npc] += W[g]
     Vinv = Vinv[:, :, :3] if P.b == 6 else Vinv  # positions only (the kept structures are points)
     Wp = Wp @ np.concatenate([np.eye(3), np.zeros((P.b - 3, 3))]) if P.b == 6 else Wp
     Vi = {int(p): _invb(V[p:p + 1, :3, :3], P.held_p[p:p + 1, :3])[0] for p in keep}
