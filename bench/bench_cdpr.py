@@ -37,7 +37,20 @@ def run() -> dict:
         out[f"ik_{model}_feasible_fraction"] = float(np.mean(r.feasible))
     ik = inverse_kinematics(plant, T)
     L = ik.unstretched_lengths
-    # FK as the twin uses it: each step starts from the previous step's pose
+    # FK as the twin uses it: 5 s steps, each starting from the previous step's pose and state
+    _, a5 = day_trajectory(plant, "2026-06-21", step="5s")
+    T5 = a5.T_W_R[len(a5.T_W_R) // 2:][:120]
+    L5 = inverse_kinematics(plant, T5).unstretched_lengths
+    for model in ("catenary", "elastic"):
+        Lm = L5 if model == "catenary" else inverse_kinematics(plant, T5, model="elastic").unstretched_lengths
+        f, iters = None, []
+        t0 = time.perf_counter()
+        for i in range(1, len(T5)):
+            f = forward_kinematics(plant, Lm[i], T5[i - 1] if f is None else f.T_W_R, model=model, warm_start=f)
+            iters.append(int(f.iterations))
+        out[f"fk_{model}_5s_steps_per_pose_ms"] = 1e3 * (time.perf_counter() - t0) / (len(T5) - 1)
+        out[f"fk_{model}_5s_steps_mean_iterations"] = float(np.mean(iters))
+    # FK per pose from the 5 min earlier pose (cold start), and batched over the day
     for model in ("catenary", "elastic"):
         Lm = L if model == "catenary" else inverse_kinematics(plant, T, model="elastic").unstretched_lengths
         idx = np.arange(1, n, max(1, n // 40))
@@ -46,8 +59,8 @@ def run() -> dict:
         for i in idx:
             f = forward_kinematics(plant, Lm[i], T[i - 1], model=model)
             iters.append(int(f.iterations))
-        out[f"fk_{model}_per_pose_ms"] = 1e3 * (time.perf_counter() - t0) / len(idx)
-        out[f"fk_{model}_mean_iterations"] = float(np.mean(iters))
+        out[f"fk_{model}_5min_prior_cold_per_pose_ms"] = 1e3 * (time.perf_counter() - t0) / len(idx)
+        out[f"fk_{model}_5min_prior_mean_iterations"] = float(np.mean(iters))
         t0 = time.perf_counter()
         f = forward_kinematics(plant, Lm[1:], T[:-1], model=model)
         out[f"fk_{model}_batched_day_s"] = time.perf_counter() - t0

@@ -216,9 +216,11 @@ def _initial_guess(dx, dz, L0, ea, w):
     r = np.sqrt(np.where(hanging, r2, 4.0))
     # solve sinh(xi)/xi = r for xi > 0 by Newton on f = log(sinh xi / xi) - log r
     xi = np.where(r < 3.0, np.sqrt(6.0 * (r - 1.0)), np.log(2 * r) + np.log(np.log(2 * r) + 1.0))
+    logr = np.log(r)
     for _ in range(30):
-        sh = np.sinh(xi)
-        f = np.log(sh / xi) - np.log(r)
+        f = np.log(np.sinh(xi) / xi) - logr
+        if np.max(np.abs(f)) < 1e-15:
+            break
         fp = 1.0 / np.tanh(xi) - 1.0 / xi
         xi = np.maximum(xi - f / fp, 1e-8)
     a = np.where(hanging, dx, 1.0) / (2 * xi)

@@ -192,6 +192,7 @@ class FKResult:
     converged (...,) bool; iterations (...,); residual_force_n (...,) [N]; residual_moment_nm
     (...,) [N m]; reason (...,) str, empty when converged; slack (..., m) bool;
     jacobian (..., 6, 6): d(wrench)/d(pose) at the solution (minus the stiffness matrix).
+    cable_init, tangent: the cables' solved states, for ``warm_start`` of the next call.
     """
 
     T_W_R: np.ndarray
@@ -204,10 +205,13 @@ class FKResult:
     reason: np.ndarray
     slack: np.ndarray
     jacobian: np.ndarray
+    cable_init: tuple | None = None
+    tangent: np.ndarray | None = None
 
 
 def forward_kinematics(plant, unstretched_lengths, prior_T_W_R, *, external_wrench=None, wind_velocity=None,
-                       model: str = "catenary", tol_n: float = 1e-7, max_iterations: int = 40) -> FKResult:
+                       model: str = "catenary", tol_n: float = 1e-7, max_iterations: int = 40,
+                       warm_start: "FKResult | None" = None) -> FKResult:
     """Equilibrium pose of the receiver for given unstretched cable lengths and loads.
 
     Parameters
@@ -217,6 +221,8 @@ def forward_kinematics(plant, unstretched_lengths, prior_T_W_R, *, external_wren
     prior_T_W_R : (..., 4, 4) a nearby pose to start from (the previous step's).
     external_wrench : (..., 6) [N, N m] extra load; wind_velocity : (..., 3) [m/s].
     model : "catenary" or "elastic" (straight elastic cables).
+    warm_start : the previous step's FKResult (same batch shape): its cable states start the
+        catenary solves (saves the cold start; the prior pose is still ``prior_T_W_R``).
     tol_n : stop when |force residual| [N] and |moment residual| [N m] are below this (the
         catenary closures, solved to ~1e-14 m, put a floor of ~1e-8 N under the residual).
 
@@ -252,7 +258,14 @@ def forward_kinematics(plant, unstretched_lengths, prior_T_W_R, *, external_wren
     B0 = attachment_points_world(robot, T)
     tangent = chord_tangent(robot, B0)
     t_exit = np.zeros(L.shape)
-    st, g, b = evaluate(R, t, tangent, t_exit, None)
+    init0 = None
+    if warm_start is not None and warm_start.cable_init is not None and model == "catenary":
+        ws = warm_start.cable_init
+        if ws[0].size == L.size:
+            init0 = tuple(np.reshape(x, (n,) + np.shape(x)[len(batch):]) for x in ws)
+            tangent = np.reshape(warm_start.tangent, (n, -1, 2))
+            t_exit = np.reshape(warm_start.tension_exit, (n, -1))
+    st, g, b = evaluate(R, t, tangent, t_exit, init0)
     it = np.zeros(n, int)
     norm = lambda g: np.linalg.norm(g[:, :3], axis=-1) + np.linalg.norm(g[:, 3:], axis=-1)  # noqa: E731
     done = np.zeros(n, bool)
@@ -298,7 +311,9 @@ def forward_kinematics(plant, unstretched_lengths, prior_T_W_R, *, external_wren
     sh = lambda x: x.reshape(batch + x.shape[1:])  # noqa: E731
     return FKResult(T_W_R=sh(Tm), tensions=sh(st.tension_attachment), tension_exit=sh(st.tension_exit),
                     converged=sh(converged), iterations=sh(it), residual_force_n=sh(rf), residual_moment_nm=sh(rm),
-                    reason=sh(reason.astype(str)), slack=sh(st.slack), jacobian=sh(J))
+                    reason=sh(reason.astype(str)), slack=sh(st.slack), jacobian=sh(J),
+                    cable_init=None if st.catenary is None else tuple(sh(x) for x in _init(st)),
+                    tangent=sh(st.tangent))
 
 
 def _init(st: CableState):
