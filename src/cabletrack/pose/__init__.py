@@ -4,8 +4,9 @@ Main entry points:
 
 - ``estimate_pose(cameras, led_positions_R, observations, prior=None, ...) -> (PoseResult, info)``:
   identify (tracking from ``prior`` or cold start) and solve, over any subset of cameras.
-- ``simulate_observations(cameras, layout, T_W_R, rng, noise_px=0.2, spurious=0.0, ...)``: fast-mode
-  blobs of the receiver's LEDs through the cameras (``LedLayout.from_plant(plant)``).
+- ``simulate_observations(cameras, layout_or_plant, T_W_R, rng, noise_px=0.2, spurious=0.0, ...)``:
+  fast-mode blobs of the receiver's LEDs through the cameras; ``render_observations`` renders and
+  detects instead (image mode).
 - ``solve_pose`` (identified observations -> pose), ``crb_covariance``, ``pose_error``, ``nees``.
 """
 
@@ -18,14 +19,14 @@ import numpy as np
 
 from cabletrack.pose.identify import (Blobs, associate, blobs_from_observations, cold_start,
                                       symmetry_rotations, track)
-from cabletrack.pose.scenario import (LedLayout, Observations, segment_hits_cylinder, simulate_observations,
-                                      simulate_trajectory, visible_leds)
+from cabletrack.pose.scenario import (LedLayout, Observations, as_layout, render_observations, segment_hits_cylinder,
+                                      simulate_observations, simulate_trajectory, visible_leds)
 from cabletrack.pose.solve import PoseResult, SolveInfo, crb_covariance, nees, pose_error, solve_pose
 
 __all__ = ["estimate_pose", "PoseResult", "SolveInfo", "LedLayout", "Observations", "simulate_observations",
            "simulate_trajectory", "visible_leds", "solve_pose", "crb_covariance", "pose_error", "nees",
            "associate", "track", "cold_start", "symmetry_rotations", "blobs_from_observations", "Blobs",
-           "segment_hits_cylinder"]
+           "segment_hits_cylinder", "as_layout", "render_observations"]
 
 
 def estimate_pose(cameras: Sequence, led_positions_R, observations: Observations, prior=None, *,
@@ -40,8 +41,8 @@ def estimate_pose(cameras: Sequence, led_positions_R, observations: Observations
     led_positions_R : (m, 3) LED positions in R [m] (ignored when ``layout`` is given).
     observations : ``Observations`` of one frame (per camera name, (k, 2) blobs [px]).
     prior : (4, 4) predicted pose T_W_R for tracking, or None for a cold start.
-    layout : the LEDs' directions, cones and the occluding body (``LedLayout.from_plant``); without
-        it every LED is taken as visible from everywhere (no occlusion).
+    layout : the LEDs' directions, cones and the occluding body (a ``LedLayout`` or the plant);
+        without it every LED is taken as visible from everywhere (no occlusion).
     sigma_px : centroid sigma [px] for blobs that carry none.
     gate_px : tracking gate around each predicted LED [px].
     cold_start_on_failure : if tracking gives no valid pose, retry with a cold start.
@@ -56,6 +57,8 @@ def estimate_pose(cameras: Sequence, led_positions_R, observations: Observations
     "hypotheses", "symmetry_order", "spin_ambiguity_rad".
     """
     t0 = time.perf_counter()
+    if layout is not None:
+        layout = as_layout(layout)
     if layout is None:
         P = np.asarray(led_positions_R, float)
         if P.ndim != 2 or P.shape[1] != 3 or len(P) < 4:

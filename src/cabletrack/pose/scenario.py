@@ -45,6 +45,15 @@ class LedLayout:
                    body_half_length_m=plant.receiver.length_m / 2)
 
 
+def as_layout(layout_or_plant) -> "LedLayout":
+    """A ``LedLayout`` from itself or from a plant (``LedLayout.from_plant``)."""
+    if isinstance(layout_or_plant, LedLayout):
+        return layout_or_plant
+    if hasattr(layout_or_plant, "receiver") and hasattr(layout_or_plant, "led_positions_m"):
+        return LedLayout.from_plant(layout_or_plant)
+    raise ValueError(f"expected a LedLayout or a Plant, got {type(layout_or_plant).__name__}")
+
+
 @dataclass
 class Observations:
     """The blobs of one frame, per camera name (no identities unless ``ids`` given).
@@ -150,7 +159,7 @@ def simulate_observations(cameras: Sequence, layout: LedLayout, T_W_R, rng: np.r
     Parameters
     ----------
     cameras : sequence of CameraModel.
-    layout : LedLayout (``LedLayout.from_plant(plant)``).
+    layout : LedLayout (``LedLayout.from_plant(plant)``), or the plant itself.
     T_W_R : (4, 4) true receiver pose.
     rng : numpy Generator (seeded by the caller).
     noise_px : per-axis Gaussian centroid noise [px].
@@ -162,6 +171,7 @@ def simulate_observations(cameras: Sequence, layout: LedLayout, T_W_R, rng: np.r
     -------
     Observations with ``truth_led`` set. Blobs are shuffled per camera.
     """
+    layout = as_layout(layout)
     uv, vis = visible_leds(cameras, layout, T_W_R, occlusion=occlusion)
     out = Observations(uv={}, sigma_px={}, truth_led={}, time=time)
     for k, cam in enumerate(cameras):
@@ -188,7 +198,8 @@ def simulate_observations(cameras: Sequence, layout: LedLayout, T_W_R, rng: np.r
         pts, truth = pts[inside], truth[inside]
         order = rng.permutation(len(pts))
         out.uv[cam.name] = pts[order]
-        out.sigma_px[cam.name] = np.full(len(pts), float(noise_px) if noise_px > 0 else 0.2)
+        # the sigma the blobs carry: the noise added (unknown, NaN, for noise-free blobs)
+        out.sigma_px[cam.name] = np.full(len(pts), float(noise_px) if noise_px > 0 else np.nan)
         out.truth_led[cam.name] = truth[order]
     return out
 
