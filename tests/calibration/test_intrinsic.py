@@ -149,3 +149,17 @@ def test_views_that_break_the_fisheye_solver_are_named_and_dropped():
     assert set(reasons) == {"flat", "scrambled"} and "edge-on" in reasons["flat"]
     assert len(res.views_used) == 8
     assert np.all(np.abs(res.parameters - truth) < 3 * res.std)
+
+
+@pytest.mark.parametrize("board", [Board("circles", 7, 5, 0.03), Board("acircles", 4, 9, 0.02)], ids=["circles", "acircles"])
+def test_dot_grids_detected_and_calibrated(board):
+    views = render_calibration_set(TRUTH["pinhole"], board, 8, RenderSettings(noise_sigma=NOISE), seed=3)
+    det, rej, size = detect_views([(f"v{i}", v.image) for i, v in enumerate(views)], board)
+    assert not rej and len(det) == 8
+    # every dot in the board's order (or its 180-degree turn for the symmetric grid): centres
+    # within 0.1 px of the projected dot centres (the rest is the perspective bias of circles)
+    assert _detection_rms(views, det) < 0.06
+    res = calibrate_intrinsics(det, board, "pinhole", size, cross_validate=False)
+    z = (res.parameters - parameters_from_camera("pinhole", TRUTH["pinhole"])) / res.std
+    assert np.all(np.abs(z) < 3), dict(zip(res.parameter_names, np.round(z, 2)))
+    assert res.rms_px < 0.05

@@ -137,8 +137,17 @@ class View:
     points_px: np.ndarray
 
 
-def _blob_detector(image_shape) -> cv2.SimpleBlobDetector:
+def _blob_detector(image_shape, img: np.ndarray | None = None) -> cv2.SimpleBlobDetector:
     p = cv2.SimpleBlobDetector_Params()
+    if img is not None:
+        # thresholds from just above the dots' dark to halfway to the image's median: above the
+        # level of a dark background, the background's hole around the board becomes a "blob"
+        # and the grid finder takes it for a dot
+        dark, med = np.percentile(img, [0.2, 50])
+        if med - dark > 20:
+            p.minThreshold = float(dark + 0.1 * (med - dark))
+            p.maxThreshold = float(dark + 0.5 * (med - dark))
+            p.thresholdStep = float(max(2.0, (p.maxThreshold - p.minThreshold) / 12))
     p.filterByArea = True
     p.minArea = 6
     p.maxArea = float(image_shape[0] * image_shape[1]) / 8
@@ -191,16 +200,97 @@ def detect_pattern(image: np.ndarray, board: Board, *, subpix: bool = True) -> t
             pts = np.where(near[:, None], refined, pts)
         return pts, ""
     flag = cv2.CALIB_CB_SYMMETRIC_GRID if board.pattern == "circles" else cv2.CALIB_CB_ASYMMETRIC_GRID
-    det = _blob_detector(img.shape)
+    det = _blob_detector(img.shape, img)
+    kind = "symmetric" if board.pattern == "circles" else "asymmetric"
+    inconsistent = False
     for extra in (0, cv2.CALIB_CB_CLUSTERING):
         try:
             ok, centers = cv2.findCirclesGrid(img, size, flags=flag | extra, blobDetector=det)
         except cv2.error:
             ok, centers = False, None
         if ok and centers is not None and len(centers) == board.n_points:
-            return centers.reshape(-1, 2).astype(np.float64), ""
-    kind = "symmetric" if board.pattern == "circles" else "asymmetric"
+            pts = centers.reshape(-1, 2).astype(np.float64)
+            if not _grid_is_smooth(pts, board):
+                inconsistent = True  # a blob taken for a dot, or a dot missed: try the other grid finder
+                continue
+            pts = _refine_dot_centres(img, pts) if subpix else pts
+            return (_right_handed(pts, board) if board.pattern == "circles" else pts), ""
+    if inconsistent:
+        return None, (f"{kind} dot grid of {size[0]} x {size[1]} found but not smooth (a dot mislocated or a "
+                      "stray blob taken for one)")
     return None, f"{kind} dot grid of {size[0]} x {size[1]} not found"
+
+
+def _grid_is_smooth(pts: np.ndarray, board: Board, tol: float = 0.25) -> bool:
+    """Whether detected grid points change smoothly: every second difference along rows and
+    columns (every other row for the asymmetric grid, whose rows alternate) is below ``tol`` of
+    the local spacing. Lens distortion bends a grid smoothly; a mislocated dot does not."""
+    g = pts.reshape(int(board.rows), int(board.cols), 2)
+    checks = []
+    if g.shape[1] >= 3:
+        d1 = np.linalg.norm(np.diff(g, axis=1), axis=-1)
+        d2 = np.linalg.norm(np.diff(g, 2, axis=1), axis=-1)
+        checks.append(d2 / np.maximum(np.minimum(d1[:, 1:], d1[:, :-1]), 1e-9))
+    step = 2 if board.pattern == "acircles" else 1
+    gc = g[::step] if step == 1 else None
+    for start in range(step):
+        gc = g[start::step]
+        if gc.shape[0] >= 3:
+            d1 = np.linalg.norm(np.diff(gc, axis=0), axis=-1)
+            d2 = np.linalg.norm(np.diff(gc, 2, axis=0), axis=-1)
+            checks.append(d2 / np.maximum(np.minimum(d1[1:], d1[:-1]), 1e-9))
+    return all(float(np.max(c)) < tol for c in checks) if checks else True
+
+
+def _refine_dot_centres(img: np.ndarray, pts: np.ndarray, iterations: int = 3) -> np.ndarray:
+    """Dot centres as darkness-weighted centroids, in a disc of 0.45 x the nearest neighbour's
+    distance around each (recentred ``iterations`` times). Weights are (T - I)+ with T the mean of
+    the window's 10th and 90th percentiles: a symmetric blurred dot's centroid does not depend on T,
+    unlike the blob detector's contour centres, which shift with lighting and blur."""
+    img = img.astype(np.float64)
+    h, w = img.shape
+    d = np.linalg.norm(pts[:, None] - pts[None], axis=-1)
+    np.fill_diagonal(d, np.inf)
+    radius = 0.45 * d.min(axis=1)
+    out = pts.copy()
+    for k, (c, r) in enumerate(zip(pts, radius)):
+        cur = c.copy()
+        for _ in range(iterations):
+            x0, x1 = int(max(0, np.floor(cur[0] - r))), int(min(w - 1, np.ceil(cur[0] + r)))
+            y0, y1 = int(max(0, np.floor(cur[1] - r))), int(min(h - 1, np.ceil(cur[1] + r)))
+            if x1 <= x0 or y1 <= y0:
+                break
+            yy, xx = np.mgrid[y0:y1 + 1, x0:x1 + 1]
+            inside = (xx - cur[0]) ** 2 + (yy - cur[1]) ** 2 <= r * r
+            vals = img[y0:y1 + 1, x0:x1 + 1][inside]
+            if vals.size < 9:
+                break
+            T = 0.5 * (np.percentile(vals, 10) + np.percentile(vals, 90))
+            wgt = np.maximum(T - vals, 0.0)
+            if wgt.sum() <= 0:
+                break
+            new = np.array([(wgt * xx[inside]).sum(), (wgt * yy[inside]).sum()]) / wgt.sum()
+            if np.linalg.norm(new - c) > r:  # walked off its dot: keep the detector's centre
+                cur = c.copy()
+                break
+            cur = new
+        out[k] = cur
+    return out
+
+
+def _right_handed(pts: np.ndarray, board: Board) -> np.ndarray:
+    """A symmetric grid's points in an order that a board seen from its front can have.
+
+    A symmetric grid can come back mirrored (rows reversed but not columns): no rigid pose maps
+    the object points onto that order. Seen from the front, the image of the board's x and y axes
+    turns the same way as the image's (x right, y down): if it does not, each row is reversed.
+    """
+    g = pts.reshape(int(board.rows), int(board.cols), 2)
+    vx = np.mean(g[:, -1] - g[:, 0], axis=0)
+    vy = np.mean(g[-1] - g[0], axis=0)
+    if vx[0] * vy[1] - vx[1] * vy[0] < 0:
+        g = g[:, ::-1]
+    return g.reshape(-1, 2).copy()
 
 
 def read_image(path) -> tuple[np.ndarray | None, str]:
