@@ -158,3 +158,18 @@ def test_stiffness_predicts_fk_under_small_load(mosaic):
     dt2 = f2.T_W_R[:3, 3] - T[:3, 3]
     assert np.allclose(dt2, 0.5 * dt, rtol=0.02, atol=1e-7)
     assert K.min_eigenvalue_n_m > 0
+
+
+def test_fk_warm_start_equals_cold_start(mosaic):
+    """The twin's loop: each step warm-started from the previous FKResult gives the same poses."""
+    from cabletrack.optics import day_trajectory
+
+    _, a = day_trajectory(mosaic, "2026-03-20", step="30s")
+    T = a.T_W_R[100:106]
+    L = inverse_kinematics(mosaic, T).unstretched_lengths
+    f = None
+    for i in range(1, len(T)):
+        cold = forward_kinematics(mosaic, L[i], T[i - 1])
+        f = forward_kinematics(mosaic, L[i], T[i - 1] if f is None else f.T_W_R, warm_start=f)
+        assert f.converged and cold.converged
+        assert np.allclose(f.T_W_R, cold.T_W_R, atol=1e-9) and np.allclose(f.T_W_R, T[i], atol=1e-7)
