@@ -41,7 +41,7 @@ class NetworkCalibration:
     else the network frame N: the reference camera at the origin and the first baseline 1);
     K (n_cam, 3, 3), dist (n_cam, 5); X (n_points, 3) points in the output frame (NaN where
     unused); used (n_obs,) bool observations kept; error_px (n_obs,) reprojection error norms
-    (NaN where unused); stats; cov_pose (n_cam, 6, 6) in the output frame; intrinsics_std
+    (NaN where unused), both over ``observations`` (the input with repeated sightings merged); stats; cov_pose (n_cam, 6, 6) in the output frame; intrinsics_std
     (n_cam, n_free); world: NetworkInWorld or None; bundle: the final BundleResult; info.
     """
 
@@ -61,6 +61,7 @@ class NetworkCalibration:
     world: NetworkInWorld | None = None
     bundle: BundleResult | None = None
     info: dict = field(default_factory=dict)
+    observations: Observations | None = None
 
     @property
     def T_C_W(self) -> np.ndarray:
@@ -233,6 +234,7 @@ def calibrate_network(obs: Observations, *, intrinsics: dict | None = None, free
     if reference:
         _apply_reference(out, obs, st, reference, res, npc, sidx, with_scale=not layout)
     out.info["total_time_s"] = time.perf_counter() - t0
+    out.observations = obs
     return out
 
 

@@ -139,6 +139,7 @@ def _write_network(path: Path, res, obs, observations, fmt, intrinsics, referenc
     from cabletrack.geometry.transforms import T_from_rvec_tvec
 
     cams = []
+    obs = res.observations if res.observations is not None else obs
     for k, n in enumerate(res.camera_names):
         info = {"mean_reprojection_px": res.stats["per_camera_mean_px"][k],
                 "observations_used": int(np.sum(res.used & (obs.cam == k)))}
@@ -181,20 +182,25 @@ def _plot(path: Path, res) -> None:
 
     from cabletrack.geometry.transforms import R_from_rvec
 
-    X = res.X[np.isfinite(res.X[:, 0])]
+    fin = np.isfinite(res.X[:, 0])
+    static = (res.observations.point_frame < 0) if res.observations is not None else np.zeros(len(fin), bool)
+    T = res.X[fin & static]
+    X = res.X[fin & ~static]
     C = res.centres
     R = R_from_rvec(res.rvec)
-    span = float(np.ptp(np.vstack([X, C]), axis=0).max()) if len(X) else 1.0
+    span = float(np.ptp(np.vstack([X, T, C]), axis=0).max())
     fig = plt.figure(figsize=(8, 7))
     ax = fig.add_subplot(projection="3d")
     if len(X):
         ax.scatter(X[:, 0], X[:, 1], X[:, 2], s=1, c="0.5", alpha=0.5, label=f"{len(X)} points")
+    if len(T):
+        ax.scatter(T[:, 0], T[:, 1], T[:, 2], s=40, marker="^", c="tab:blue", label=f"{len(T)} fixed targets")
     ax.scatter(C[:, 0], C[:, 1], C[:, 2], s=30, c="tab:red", label="cameras")
     for k, n in enumerate(res.camera_names):
         axis = R[k][2] * 0.1 * span  # optical axis (camera z) in the output frame
         ax.plot([C[k, 0], C[k, 0] + axis[0]], [C[k, 1], C[k, 1] + axis[1]], [C[k, 2], C[k, 2] + axis[2]], c="tab:red")
         ax.text(C[k, 0], C[k, 1], C[k, 2], n, fontsize=7)
-    allp = np.vstack([X, C]) if len(X) else C
+    allp = np.vstack([X, T, C])
     ax.set_box_aspect(np.maximum(np.ptp(allp, axis=0), 1e-3 * span))
     unit = "m" if res.frame == "world" else "(baseline = 1)"
     ax.set_xlabel(f"x {unit}")
