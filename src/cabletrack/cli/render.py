@@ -106,6 +106,8 @@ def render(
     output: Path | None = typer.Option(None, "-o", "--output", help="PNG to write (the raw frame; with --all a contact sheet)."),
     bits: int = typer.Option(8, "--bits", help="Sensor bit depth: 8, 12 or 16."),
     exposure_s: float | None = typer.Option(None, "--exposure-s", help="Exposure time [s] (default 20e-6)."),
+    auto_exp: bool = typer.Option(False, "--auto-exposure", help="Per camera, expose the brightest visible LED to 60 % of full well."),
+    no_sun: bool = typer.Option(False, "--no-sun", help="No sun (indoor bench, night): dark sky, stow pose unless --pose."),
     seed: int = typer.Option(0, "--seed", help="Noise seed."),
     json: bool = typer.Option(False, "--json", help="Print the truth (per LED: uv, visible, hidden_by, SNR...) as JSON."),
 ) -> None:
@@ -124,7 +126,9 @@ def render(
         fail("give --time ISO-8601 with an offset, e.g. 2026-03-21T13:00:00Z")
     import pandas as pd
 
-    from cabletrack.sim.render import receiver_pose, render_view, sun_vector_at
+    from dataclasses import replace
+
+    from cabletrack.sim.render import auto_exposure, receiver_pose, render_view, sun_vector_at
 
     try:
         ts = pd.Timestamp(time)
@@ -132,22 +136,28 @@ def render(
         fail(f"--time must be ISO-8601 such as 2026-03-21T13:00:00Z, got {time!r}")
     if ts.tzinfo is None:
         fail(f"--time {time!r} has no UTC offset; add one (e.g. Z or +01:00)")
-    s = sun_vector_at(p, ts)
+    s = None if no_sun else sun_vector_at(p, ts)
     if pose is not None:
         T, note = _parse_pose(pose), "pose given"
     else:
         T, note = receiver_pose(p, s)
         note = note or "target pose"
+    if auto_exp and exposure_s is not None:
+        fail("give --exposure-s or --auto-exposure, not both")
     sensor = _sensor(bits, exposure_s)
     names = [c.name for c in p.cameras] if all_cameras else [camera]
-    results = [render_view(p, n, T, s, sensor=sensor, seed=seed + k) for k, n in enumerate(names)]
+    results = []
+    for k, n in enumerate(names):
+        sk = replace(sensor, exposure_s=auto_exposure(p, n, T, sensor=sensor)) if auto_exp else sensor
+        results.append(render_view(p, n, T, s, sensor=sk, seed=seed + k))
     if output is not None:
         _write_png(output, _contact_sheet(results) if all_cameras else results[0].image)
         truth_path = output.with_suffix(".truth.json")
         truth_path.write_text(_json.dumps({
-            "plant": p.name, "time": ts.isoformat(), "pose": note, "T_W_R": T.tolist(), "sun_vector": s.tolist(),
-            "sensor": sensor.__dict__, "seed": seed,
-            "cameras": {r.camera.name: {"sun_uv": None if r.sun_uv is None else r.sun_uv.tolist(),
+            "plant": p.name, "time": ts.isoformat(), "pose": note, "T_W_R": T.tolist(),
+            "sun_vector": None if s is None else s.tolist(), "seed": seed,
+            "cameras": {r.camera.name: {"sensor": r.sensor.__dict__,
+                                        "sun_uv": None if r.sun_uv is None else r.sun_uv.tolist(),
                                         "glints_uv": r.glints_uv.tolist(), "leds": _truth_rows(r)} for r in results}},
             indent=1))
     if json:
@@ -156,9 +166,10 @@ def render(
                                 for r in results}})
         return
     console.print(f"{p.name} at {ts.isoformat()}: receiver centre {np.round(T[:3, 3], 3).tolist()} m ({note}); "
-                  f"sun vector {np.round(s, 3).tolist()}")
+                  f"sun vector {'none' if s is None else np.round(s, 3).tolist()}")
     t = Table(box=box.SIMPLE_HEAD)
-    for col in ("camera", "visible", "well exposed", "hidden", "sun in view", "glints", "peak [DN] min..max"):
+    for col in ("camera", "visible", "well exposed", "hidden", "sun in view", "glints", "peak [DN] min..max",
+                "exposure [us]"):
         t.add_column(escape(col), justify="right")
     for r in results:
         L = r.leds
@@ -168,7 +179,8 @@ def render(
         pk = L.peak_e[L.visible] / r.sensor.electrons_per_dn
         t.add_row(r.camera.name, str(int(L.visible.sum())), str(int(L.well_exposed.sum())),
                   ", ".join(f"{k} {v}" for k, v in sorted(hid.items())), "yes" if r.sun_uv is not None else "no",
-                  str(len(r.glints_uv)), f"{pk.min():.0f}..{pk.max():.0f}" if len(pk) else "-")
+                  str(len(r.glints_uv)), f"{pk.min():.0f}..{pk.max():.0f}" if len(pk) else "-",
+                  f"{1e6 * r.sensor.exposure_s:.3g}")
     console.print(t)
     if output is not None:
         console.print(f"wrote {output} and {output.with_suffix('.truth.json')}")

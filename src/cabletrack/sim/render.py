@@ -44,7 +44,7 @@ References
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
@@ -128,7 +128,8 @@ class SceneModel:
     receiver_reflectance: diffuse reflectance of the coil's black coating [1] (absorptance ~0.95).
     receiver_suns: mean concentration on the receiver's mirror-facing side [suns].
     receiver_glint_gain: radiance of the coil's specular highlight relative to the lit body [1].
-    tower_width_m: width of a tower's silhouette [m]; tower_albedo: [1].
+    tower_width_m: width of a tower's silhouette [m]; None: 5 % of its height (a 20 m lattice tower
+        about 1 m, a 1 m bench column 50 mm). tower_albedo: [1].
     """
 
     led_intensity_w_sr: float = 0.5
@@ -143,7 +144,7 @@ class SceneModel:
     receiver_reflectance: float = 0.05
     receiver_suns: float = 20.0
     receiver_glint_gain: float = 20.0
-    tower_width_m: float = 1.0
+    tower_width_m: float | None = None
     tower_albedo: float = 0.3
     glints: bool = True
 
@@ -246,6 +247,10 @@ def add_spot(img: np.ndarray, u: float, v: float, flux: float, sigma: float, *, 
     spot *= flux
     img[y0:y1, x0:x1] += spot.astype(img.dtype)
     return float(spot.max())
+
+
+def _tower_width(scene: SceneModel, tower) -> float:
+    return scene.tower_width_m if scene.tower_width_m is not None else 0.05 * tower.height_m
 
 
 def _segment_distance(p0, p1, q0, q1):
@@ -470,11 +475,12 @@ def led_visibility(plant, camera, T_W_R, *, scene: SceneModel | None = None) -> 
     for t in plant.towers:
         base = np.asarray(t.base_m, float)
         top = base + [0, 0, t.height_m]
-        if np.linalg.norm((K_W - base)[:2]) < scene.tower_width_m:  # the camera's own tower
+        width = _tower_width(scene, t)
+        if np.linalg.norm((K_W - base)[:2]) < width:  # the camera's own tower
             continue
         dt, _ = _segment_distance(np.broadcast_to(K_W, (n, 3)), p_W, np.broadcast_to(base, (n, 3)),
                                   np.broadcast_to(top, (n, 3)))
-        for i in np.flatnonzero((hidden == "") & (dt < scene.tower_width_m / 2)):
+        for i in np.flatnonzero((hidden == "") & (dt < width / 2)):
             hidden[i] = f"tower:{t.name}"
     return {"uv": np.where(ok[:, None], uv, np.nan), "projects": ok, "hidden_by": hidden.astype(str),
             "distance_m": dist, "emission_angle_rad": emission}
@@ -489,6 +495,29 @@ def led_flux_e(plant, sensor: SensorModel, scene: SceneModel, focal_length_m: fl
                       for l in plant.receiver.leds])
     intensity = scene.led_intensity_w_sr * np.clip(cos_emission, 0, 1) ** m_exp
     return intensity * _electrons_per_intensity(sensor, focal_length_m, distance_m)
+
+
+def auto_exposure(plant, camera, T_W_R, *, sensor: SensorModel | None = None, scene: SceneModel | None = None,
+                  target_fraction: float = 0.6, limits_s=(1e-7, 1e-3)) -> float:
+    """Exposure time [s] that puts the brightest visible LED's peak at ``target_fraction`` of full well.
+
+    camera: CameraModel or name; T_W_R: (4, 4). Clipped to ``limits_s``; the upper limit when no
+    LED is visible. What a camera's auto-exposure on the LED spots would settle to.
+    """
+    sensor = sensor or SensorModel()
+    scene = scene or SceneModel()
+    cam, pc = _camera_of(plant, camera)
+    pixel = pc.pixel_size_m if pc is not None else 3.45e-6
+    focal = pc.focal_length_m if pc is not None else cam.K[0, 0] * pixel
+    v = led_visibility(plant, cam, np.asarray(T_W_R, float), scene=scene)
+    ok = v["hidden_by"] == ""
+    if not ok.any():
+        return float(sensor.exposure_s)
+    one = replace(sensor, exposure_s=1.0)
+    flux = led_flux_e(plant, one, scene, focal, v["distance_m"], np.cos(v["emission_angle_rad"]))[ok]
+    core = (1 - sensor.halo_fraction) * erf(0.5 / (np.sqrt(2) * sensor.psf_sigma_px)) ** 2
+    t = target_fraction * sensor.full_well_e / (core * flux.max())
+    return float(np.clip(t, *limits_s))
 
 
 def expected_peak_snr(sensor: SensorModel, flux_e, background_e: float = 50.0):
@@ -590,7 +619,7 @@ def render_view(plant, camera, T_W_R, sun_vector=None, *, sensor: SensorModel | 
         uvs, pts = _polyline(cam, base, top, 30)
         if len(uvs) >= 2:
             depth = np.mean(np.linalg.norm(pts - K_W, axis=1))
-            thick = max(1, int(round(f_px * scene.tower_width_m / depth)))
+            thick = max(1, int(round(f_px * _tower_width(scene, t) / depth)))
             L_t = scene.tower_albedo * E_sun * (0.5 if s is not None else 0) / np.pi + 0.1 * scene.sky_radiance_w_m2_sr_nm * band_nm
             cv2.polylines(img, [np.round(uvs).astype(np.int32)], False, float(L_t * e_per_L), thickness=thick)
 

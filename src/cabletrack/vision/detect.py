@@ -20,7 +20,8 @@ Pipeline (one frame, 8, 12 or 16 bit):
    smear lines, width rejects defocused glints), a hot-pixel test (peak much brighter than its neighbours), and the centroid's
    standard deviation from the pixel noise (read + shot noise) propagated through the centroid.
    Candidates within a margin of a sun-sized saturated component are rejected as bloom, and those
-   whose background ring holds bright structure (a fragment of a glint line) are rejected too.
+   whose background ring holds bright structure (a fragment of a glint line; a neighbouring compact
+   candidate such as another LED does not count) are rejected too.
 
 The centroid and its variance: with weights ``w_i`` (DN) over the pixels i of the window,
 ``x = sum(w_i x_i) / F``, ``F = sum w_i``, and to first order
@@ -354,6 +355,8 @@ def _measure(img, labels, stats, cents, bg_of, noise_of, sat, cfg: DetectorConfi
         rejected.append((cents[k + 1][0] + ox, cents[k + 1][1] + oy, int(area[k]), "elongated"))
 
     suns = np.asarray(suns, dtype=float).reshape(-1, 3)
+    compact_label = np.zeros(n, dtype=bool)
+    compact_label[1:] = ~big & ~small & ~long_box
     pad = cfg.pad_px
     kernel = np.ones((2 * pad + 1, 2 * pad + 1), np.uint8)
     ring_kernel = np.ones((2 * pad + 7, 2 * pad + 7), np.uint8)
@@ -384,6 +387,8 @@ def _measure(img, labels, stats, cents, bg_of, noise_of, sat, cfg: DetectorConfi
         m = cv2.dilate(comp, kernel).astype(bool) & ~other
         ring_all = cv2.dilate(comp, ring_kernel).astype(bool) & ~m
         ring = ring_all & ~other
+        # Structure test: other compact candidates (a neighbouring LED) are not structure.
+        ring_struct = ring_all & ~compact_label[lw]
         s_b = noise_of(cx0, cy0)
         b = float(np.median(win[ring])) if ring.sum() >= 8 else bg_of(cx0, cy0)
         if ring.sum() >= 24:
@@ -428,7 +433,7 @@ def _measure(img, labels, stats, cents, bg_of, noise_of, sat, cfg: DetectorConfi
         sigma = float(np.sqrt(0.5 * (var_x + var_y) + cfg.centroid_floor_px ** 2))
         snr = float(excess[m].sum()) / float(np.sqrt((m * var_i).sum()))
         row = (xc + ox, yc + oy, sigma, peak, F, int(area[k]), saturated, snr, width, elong)
-        ring_max = float(win[ring_all].max()) - b if ring_all.any() else 0.0
+        ring_max = float(win[ring_struct].max()) - b if ring_struct.any() else 0.0
         if peak < max(cfg.min_peak_sigma * s_b, 2 * min_contrast):
             rejected.append((xc + ox, yc + oy, int(area[k]), "low_contrast"))
         elif ring_max > max(cfg.adjacent_fraction * peak, cfg.threshold_sigma * s_b, min_contrast):
