@@ -125,3 +125,38 @@ def test_bad_inputs_raise(mosaic):
         render_view(mosaic, "nope", np.eye(4), None)
     with pytest.raises(ValueError, match="unit vector"):
         render_view(mosaic, "ne-low", np.eye(4), [0.0, 0.0, 2.0])
+
+
+def test_auto_exposure_puts_the_brightest_led_at_the_target(mosaic):
+    from cabletrack.sim.render import auto_exposure
+
+    T = _pose((0.0, 3.0, 8.0))
+    sensor = SensorModel(bit_depth=12, hot_pixels=0)
+    t = auto_exposure(mosaic, "nw-high", T, sensor=sensor, scene=DARK, target_fraction=0.5)
+    assert 1e-7 < t < 1e-3
+    from dataclasses import replace
+
+    r = render_view(mosaic, "nw-high", T, None, sensor=replace(sensor, exposure_s=t), scene=DARK, noise=False)
+    L = r.leds
+    # The brightest spot's peak, wherever it falls on the pixel grid, is within the range of a
+    # pixel-centred spot (the target) and one centred on a pixel corner.
+    frac = L.peak_e[L.visible].max() / sensor.full_well_e
+    assert 0.5 * 0.55 < frac <= 0.5 * 1.001
+
+
+def test_twelve_bit_render_is_detected(mosaic):
+    from cabletrack.vision import detect_leds
+
+    s = sun_vector_at(mosaic, "2026-02-21T10:00:00Z")
+    T, _ = receiver_pose(mosaic, s)
+    r = render_view(mosaic, "nw-low", T, s, sensor=SensorModel(bit_depth=12), seed=2)
+    det = detect_leds(r.image)
+    assert det.info.bit_depth == 12 and det.info.saturation_dn == 4095
+    L = r.leds
+    well = np.flatnonzero(L.well_exposed)
+    assert len(well) >= 2
+    for i in well:
+        assert np.min(np.hypot(det.x - L.uv[i, 0], det.y - L.uv[i, 1])) < 0.1
+    vis = L.uv[L.visible]
+    for x, y in det.xy:
+        assert np.min(np.hypot(vis[:, 0] - x, vis[:, 1] - y)) < 1.5

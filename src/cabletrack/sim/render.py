@@ -497,6 +497,12 @@ def led_flux_e(plant, sensor: SensorModel, scene: SceneModel, focal_length_m: fl
     return intensity * _electrons_per_intensity(sensor, focal_length_m, distance_m)
 
 
+def _centred_peak_fraction(sensor: SensorModel) -> float:
+    """Share of a spot's electrons in its pixel when centred on it (core plus wing) [1]."""
+    core = (1 - sensor.halo_fraction) * erf(0.5 / (np.sqrt(2) * sensor.psf_sigma_px)) ** 2
+    return float(core + sensor.halo_fraction * erf(0.5 / (np.sqrt(2) * sensor.halo_sigma_px)) ** 2)
+
+
 def auto_exposure(plant, camera, T_W_R, *, sensor: SensorModel | None = None, scene: SceneModel | None = None,
                   target_fraction: float = 0.6, limits_s=(1e-7, 1e-3)) -> float:
     """Exposure time [s] that puts the brightest visible LED's peak at ``target_fraction`` of full well.
@@ -515,14 +521,14 @@ def auto_exposure(plant, camera, T_W_R, *, sensor: SensorModel | None = None, sc
         return float(sensor.exposure_s)
     one = replace(sensor, exposure_s=1.0)
     flux = led_flux_e(plant, one, scene, focal, v["distance_m"], np.cos(v["emission_angle_rad"]))[ok]
-    core = (1 - sensor.halo_fraction) * erf(0.5 / (np.sqrt(2) * sensor.psf_sigma_px)) ** 2
+    core = _centred_peak_fraction(sensor)
     t = target_fraction * sensor.full_well_e / (core * flux.max())
     return float(np.clip(t, *limits_s))
 
 
 def expected_peak_snr(sensor: SensorModel, flux_e, background_e: float = 50.0):
     """Peak signal-to-noise (n,) [1] of spots of flux (n,) [e-] centred on a pixel, over a background [e-]."""
-    core = (1 - sensor.halo_fraction) * erf(0.5 / (np.sqrt(2) * sensor.psf_sigma_px)) ** 2
+    core = _centred_peak_fraction(sensor)
     peak = np.asarray(flux_e) * core
     g = sensor.electrons_per_dn
     return peak / np.sqrt(peak + background_e + sensor.read_noise_e ** 2 + g * g / 12)
