@@ -98,3 +98,20 @@ def test_render_with_a_given_pose():
     T = np.array(json.loads(r.stdout)["T_W_R"])
     np.testing.assert_allclose(T[:3, 3], [1, 2, 9])
     np.testing.assert_allclose(T[:3, 2], [1, 0, 0], atol=1e-12)  # +z_R turned 90 deg about y: along +x
+
+
+def test_render_scan_and_accuracy(tmp_path):
+    r = runner.invoke(app, ["render", "scan", "--plant", "mosaic-30m", "--date", "2026-02-21", "--start", "11:00",
+                            "--end", "11:00", "--camera", "nw-low", "--json"])
+    assert r.exit_code == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert out["frames"] == 1 and out["missed"] == 0 and out["false_blobs"] == 0
+    assert out["well_exposed"] == 0 or out["rms_px_per_axis"] < 0.05
+    png = tmp_path / "acc.png"
+    r = runner.invoke(app, ["render", "accuracy", "--plant", "mosaic-30m", "--camera", "nw-high", "--time",
+                            "2026-02-21T09:00:00Z", "--seeds", "1", "-o", str(png), "--json"])
+    assert r.exit_code == 0, r.stderr
+    bins = json.loads(r.stdout)["bins"]
+    assert sum(b["n"] for b in bins) > 10 and png.stat().st_size > 5_000
+    hi = [b for b in bins if b["snr_lo"] >= 20 and b["n"] >= 3]
+    assert hi and all(b["found_fraction"] == 1.0 and b["rms_error_px"] < 0.05 for b in hi)

@@ -39,6 +39,32 @@ def _parse_pose(text: str) -> np.ndarray:
     return T_from_rvec_tvec(rv, vals[:3])
 
 
+def _one_time(time: str | None):
+    """The UTC Timestamp of a --time option (ISO-8601 with an offset), or a clean error."""
+    from .times import times_from_options
+
+    if time is None:
+        fail("give --time ISO-8601 with an offset, e.g. 2026-03-21T13:00:00Z")
+    return times_from_options(time, None, "1h", "UTC")[0]
+
+
+def _check_camera(p, name: str) -> None:
+    names = [c.name for c in p.cameras]
+    if name not in names:
+        fail(f"unknown camera {name!r}; the cameras of {p.name} are {names}")
+
+
+def _save_figure(fig, output: Path) -> None:
+    """Write a matplotlib figure as PNG through a temporary file (a failure never clobbers output)."""
+    import matplotlib.pyplot as plt
+
+    output.parent.mkdir(parents=True, exist_ok=True)
+    tmp = output.with_name(output.stem + ".tmp.png")
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    tmp.replace(output)
+
+
 def _sensor(bits: int, exposure_s: float | None):
     from cabletrack.sim.render import SensorModel
 
@@ -120,22 +146,13 @@ def render(
     p = load_plant_or_exit(plant)
     if (camera is None) == (not all_cameras):
         fail(f"give either --camera NAME or --all; the cameras of {p.name} are {[c.name for c in p.cameras]}")
-    if camera is not None and camera not in [c.name for c in p.cameras]:
-        fail(f"unknown camera {camera!r}; the cameras of {p.name} are {[c.name for c in p.cameras]}")
-    if time is None:
-        fail("give --time ISO-8601 with an offset, e.g. 2026-03-21T13:00:00Z")
-    import pandas as pd
-
+    if camera is not None:
+        _check_camera(p, camera)
+    ts = _one_time(time)
     from dataclasses import replace
 
     from cabletrack.sim.render import auto_exposure, receiver_pose, render_view, sun_vector_at
 
-    try:
-        ts = pd.Timestamp(time)
-    except ValueError:
-        fail(f"--time must be ISO-8601 such as 2026-03-21T13:00:00Z, got {time!r}")
-    if ts.tzinfo is None:
-        fail(f"--time {time!r} has no UTC offset; add one (e.g. Z or +01:00)")
     s = None if no_sun else sun_vector_at(p, ts)
     if pose is not None:
         T, note = _parse_pose(pose), "pose given"
@@ -241,11 +258,7 @@ def coverage(
                         color="w" if frac[c, i] < 0.6 else "k")
         fig.colorbar(im, ax=ax, label="% of the day")
         fig.tight_layout()
-        output.parent.mkdir(parents=True, exist_ok=True)
-        tmp = output.with_name(output.stem + ".tmp.png")
-        fig.savefig(tmp, dpi=110)
-        plt.close(fig)
-        tmp.replace(output)
+        _save_figure(fig, output)
     if json:
         print_json({"plant": p.name, "date": date, "step": step, "n_times": len(times), "min_snr": min_snr,
                     "led_ids": p.led_ids, "cameras": [c.name for c in cams], "fraction_seen": frac,
@@ -276,20 +289,12 @@ def accuracy(
     json: bool = typer.Option(False, "--json", help="Machine-readable output."),
 ) -> None:
     """Detector centroid error against the renderer's truth, binned by SNR (the LED brightness is scaled)."""
-    import pandas as pd
-
     from cabletrack.sim.render import receiver_pose, sun_vector_at
     from cabletrack.sim.render_accuracy import centroid_error_vs_snr
 
     p = load_plant_or_exit(plant)
-    if camera not in [c.name for c in p.cameras]:
-        fail(f"unknown camera {camera!r}; the cameras of {p.name} are {[c.name for c in p.cameras]}")
-    try:
-        ts = pd.Timestamp(time)
-    except ValueError:
-        fail(f"--time must be ISO-8601 such as 2026-03-21T13:00:00Z, got {time!r}")
-    if ts.tzinfo is None:
-        fail(f"--time {time!r} has no UTC offset; add one (e.g. Z or +01:00)")
+    _check_camera(p, camera)
+    ts = _one_time(time)
     if not 1 <= seeds <= 50:
         fail(f"--seeds must be 1 to 50, got {seeds}")
     s = sun_vector_at(p, ts)
@@ -316,11 +321,7 @@ def accuracy(
         ax.set_title(f"{p.name} {camera} {ts.isoformat()}", fontsize=9)
         ax.legend(fontsize=8)
         fig.tight_layout()
-        output.parent.mkdir(parents=True, exist_ok=True)
-        tmp = output.with_name(output.stem + ".tmp.png")
-        fig.savefig(tmp, dpi=110)
-        plt.close(fig)
-        tmp.replace(output)
+        _save_figure(fig, output)
     if json:
         print_json({"plant": p.name, "camera": camera, "time": ts.isoformat(), "bins": rows,
                     "plot": str(output) if output else None})
@@ -356,8 +357,7 @@ def scan(
     p = load_plant_or_exit(plant)
     names = [c.name for c in p.cameras]
     for c in camera or []:
-        if c not in names:
-            fail(f"unknown camera {c!r}; the cameras of {p.name} are {names}")
+        _check_camera(p, c)
     times = []
     for d in date:
         try:
