@@ -83,3 +83,20 @@ def test_wind_drag_cross_flow(mosaic):
 def test_model_needs_cables(lab):
     with pytest.raises(ValueError, match="no cables"):
         CableRobotModel(lab)
+
+
+def test_catenary_adapter_round_trip_and_sag_lengthens_less(mosaic):
+    """cdpr's catenary behind the same interface: IK then FK returns the pose; with sag and pulleys the
+    paid-out lengths differ from the straight ones by centimetres, not metres."""
+    from cabletrack.control.plant_model import CatenaryRobotModel
+
+    cat, straight = CatenaryRobotModel(mosaic), CableRobotModel(mosaic)
+    loads = Loads.from_plant(mosaic, force_W=[40.0, 0.0, 0.0])
+    T = _poses(mosaic, 1, seed=2)[0]
+    ik = cat.ik(T, loads)
+    assert ik.feasible, ik.reason
+    fk = cat.fk(ik.lengths_m, loads, _perturb(T, np.array([0.0, 0.0, 0.0, 0.02, -0.01, 0.01])))
+    assert fk.converged, fk.reason
+    assert np.linalg.norm(fk.T_W_R[:3, 3] - T[:3, 3]) < 1e-5
+    d = ik.lengths_m - straight.ik(T, loads).lengths_m
+    assert np.all(np.abs(d) < 0.5)

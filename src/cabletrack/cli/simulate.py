@@ -40,7 +40,7 @@ def _save_arrays(path: Path, r) -> None:
 
 def run_simulation(plant, date: str, *, step_s: float, mode: str, seed: int, open_loop: bool, out: Path,
                    faults: bool = False, wind_m_s: float = 5.0, start=None, duration_s=None,
-                   show_progress: bool = True) -> dict:
+                   show_progress: bool = True, kinematics: str = "straight") -> dict:
     """Run the closed loop (and the open loop on the same seed), write summary.json and report.html.
 
     Returns the summary dict. A run that fails half way keeps what it wrote (summary.json is written
@@ -54,7 +54,8 @@ def run_simulation(plant, date: str, *, step_s: float, mode: str, seed: int, ope
     out.mkdir(parents=True, exist_ok=True)
     wind = WindSpec(mean_m_s=wind_m_s)
     summary: dict = {"inputs": {"plant": plant.name, "date": date, "step_s": step_s, "mode": mode, "seed": seed,
-                                "open_loop_alongside": open_loop, "faults": faults, "wind_mean_m_s": wind_m_s}}
+                                "open_loop_alongside": open_loop, "faults": faults, "wind_mean_m_s": wind_m_s,
+                                "kinematics": kinematics}}
     runs = [("closed", True)] + ([("open", False)] if open_loop else [])
     results = {}
     with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total} steps"),
@@ -64,7 +65,8 @@ def run_simulation(plant, date: str, *, step_s: float, mode: str, seed: int, ope
             task = prog.add_task(f"{name} loop", total=None)
             cb = lambda done, total, task=task: prog.update(task, completed=done, total=total)  # noqa: E731
             r = run_day(plant, date, step_s=step_s, mode=mode, seed=seed, closed_loop=closed, wind=wind,
-                        faults="default" if faults else None, start=start, duration_s=duration_s, progress=cb)
+                        faults="default" if faults else None, start=start, duration_s=duration_s, progress=cb,
+                        kinematics=kinematics)
             results[name] = r
             _save_arrays(out / f"arrays_{name}.npz", r)
             s = r.summary()
@@ -118,6 +120,7 @@ def simulate(
     wind: float = typer.Option(5.0, "--wind", help="Mean wind speed [m/s]."),
     start: str | None = typer.Option(None, "--start", help="Start at this local time HH:MM instead of the day's window (with --hours)."),
     hours: float | None = typer.Option(None, "--hours", help="With --start: duration [h]."),
+    kinematics: str = typer.Option("straight", "--kinematics", help="Cable model of the controller and the true plant: straight (elastic, fast) or catenary (cdpr, with sag; about 100x slower)."),
     out: Path = typer.Option(..., "--out", help="Output folder: summary.json and report.html."),
     json: bool = typer.Option(False, "--json", help="Print summary.json's figures on stdout."),
 ) -> None:
@@ -130,6 +133,8 @@ def simulate(
         fail(f"plant {p.name!r} has no cable robot: nothing to simulate")
     if mode not in ("fast", "images"):
         fail(f"--mode must be fast or images, got {mode!r}")
+    if kinematics not in ("straight", "catenary"):
+        fail(f"--kinematics must be straight or catenary, got {kinematics!r}")
     try:
         step_s = parse_step(step)
     except ValueError as err:
@@ -153,7 +158,8 @@ def simulate(
         dur = hours * 3600.0
     try:
         summary = run_simulation(p, date, step_s=step_s, mode=mode, seed=seed, open_loop=open_loop, out=out,
-                                 faults=faults, wind_m_s=wind, start=t0, duration_s=dur, show_progress=not json)
+                                 faults=faults, wind_m_s=wind, start=t0, duration_s=dur, show_progress=not json,
+                                 kinematics=kinematics)
     except ValueError as err:
         fail(str(err))
     if json:

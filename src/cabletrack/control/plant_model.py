@@ -324,3 +324,40 @@ def pose_from_center_axis(center_m, axis, spin_from=None) -> np.ndarray:
     else:
         R = rotation_between(spin_from[:3, 2], a) @ spin_from[:3, :3]
     return T_from_Rt(R, np.asarray(center_m, dtype=float))
+
+
+class CatenaryRobotModel:
+    """The same interface as :class:`CableRobotModel` on ``cabletrack.cdpr`` (elastic catenary cables,
+    swivelling pulleys): slower (about 0.1 s a call) but with sag, for validating the straight model.
+
+    The plant's own loads (weight, hoses) come from the plant (cdpr's ``load_wrench``); of a
+    :class:`Loads` only ``force_W`` (the wind) is passed on, as an external wrench at the centre.
+    The wrench matrix for the tension loop is the straight model's (chord directions).
+    """
+
+    def __init__(self, plant):
+        from cabletrack import cdpr
+
+        self.cdpr = cdpr
+        self.plant = plant
+        self.straight = CableRobotModel(plant)
+        self.ea = self.straight.ea
+        self.n = self.straight.n
+        self.t_min, self.t_max = self.straight.t_min, self.straight.t_max
+
+    def wrench_matrix(self, T_W_R):
+        return self.straight.wrench_matrix(T_W_R)
+
+    def _wrench(self, loads):
+        return np.concatenate([np.asarray(loads.force_W, dtype=float), np.zeros(3)])
+
+    def ik(self, T_W_R, loads: Loads) -> IKResult:
+        r = self.cdpr.inverse_kinematics(self.plant, T_W_R, external_wrench=self._wrench(loads))
+        return IKResult(np.asarray(r.unstretched_lengths, float), np.asarray(r.tensions, float),
+                        np.asarray(r.chord_lengths, float), bool(r.feasible), str(r.reason) if not r.feasible else "")
+
+    def fk(self, lengths_m, loads: Loads, T_prior, *, tol_n: float = 1e-6, max_iterations: int = 30) -> FKResult:
+        r = self.cdpr.forward_kinematics(self.plant, lengths_m, T_prior, external_wrench=self._wrench(loads),
+                                         max_iterations=max_iterations)
+        return FKResult(np.asarray(r.T_W_R, float), np.asarray(r.tensions, float), bool(r.converged),
+                        int(r.iterations), float(r.residual_force_n), str(r.reason))

@@ -29,6 +29,7 @@ import numpy as np
 import pandas as pd
 
 from cabletrack.control.controller import Event, TrackingController
+from cabletrack.control.plant_model import CatenaryRobotModel
 from cabletrack.control.safety import stow_pose
 
 from .faults import Fault, default_faults, state_at
@@ -121,7 +122,7 @@ def day_window(plant, date, step_s: float, margin_s: float = 900.0):
 def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast", seed: int = 0,
             closed_loop: bool = True, errors: TwinErrors = TwinErrors(), wind: WindSpec = WindSpec(),
             faults: list[Fault] | str | None = None, start=None, duration_s: float | None = None,
-            noise_px: float = 0.2, spurious: float = 0.5, tension_iterations: int = 1,
+            noise_px: float = 0.2, spurious: float = 0.5, tension_iterations: int = 1, kinematics: str = "straight",
             progress=None) -> DayResult:
     """Simulate a day (or a window of it) of the tracker on the twin.
 
@@ -132,7 +133,9 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
     faults.default_faults) or None; start: a timezone-aware time to start at instead of the day's window
     (with duration_s [s]) for short runs; tension_iterations: passes of the winches' inner tension loop
     per control period (it runs much faster than the pose loop); progress: callable(done, total)
-    called every step.
+    called every step; kinematics: 'straight' (straight elastic cables, fast) or 'catenary'
+    (cabletrack.cdpr's elastic catenary with pulleys for both the controller's model and the true
+    plant, about 100 times slower).
 
     Returns a DayResult; a KeyboardInterrupt or an error mid-way returns what was simulated so far with
     ``finished=False`` and the reason in the events.
@@ -162,7 +165,7 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
 
     ss = np.random.SeedSequence(seed)
     rng_twin, rng_wind, rng_sensor, rng_misc = (np.random.default_rng(s) for s in ss.spawn(4))
-    true = TruePlant(plant, errors, rng_twin)
+    true = TruePlant(plant, errors, rng_twin, kinematics=kinematics)
     wind_W = wind_series(wind, t_s, rng_wind)
     temp = cable_temperature_c(plant, times, errors)
     if isinstance(faults, str):
@@ -172,7 +175,8 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
         faults = default_faults(plant, t_s[tr[0]], t_s[tr[-1]]) if len(tr) else []
     faults = list(faults or [])
     sensor = PoseSensor(plant, true.camera_T_C_W, rng_sensor, mode=mode, noise_px=noise_px, spurious=spurious)
-    ctrl = TrackingController(plant, closed_loop=closed_loop, check_lengths=False)
+    model = CatenaryRobotModel(plant) if kinematics == "catenary" else None
+    ctrl = TrackingController(plant, closed_loop=closed_loop, check_lengths=False, model=model)
 
     nc = len(plant.cables)
     A = {
@@ -282,7 +286,8 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
         "seed": seed, "closed_loop": closed_loop, "errors": asdict(errors), "wind": asdict(wind),
         "faults": [asdict(f) for f in faults], "noise_px": noise_px, "spurious_per_camera": spurious,
         "controller": plant.controller.model_dump(), "sensor_backend": sensor.backend,
-        "kinematics": "straight elastic cables (cabletrack.control.plant_model)",
+        "kinematics": {"straight": "straight elastic cables (cabletrack.control.plant_model)",
+                       "catenary": "elastic catenary with pulleys (cabletrack.cdpr)"}[kinematics],
         "start": times[0].isoformat() if len(times) else None, "versions": _versions(),
     }
     events.sort(key=lambda e: e.t_s)

@@ -34,7 +34,10 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import pandas as pd
 
-from cabletrack.control.plant_model import CableRobotModel, Loads, _perturb, air_density, wind_drag
+from cabletrack.control.plant_model import (CableRobotModel, CatenaryRobotModel, Loads, _perturb, air_density,
+                                            wind_drag)
+
+KINEMATICS = ("straight", "catenary")
 
 wind_force = wind_drag  # the twin's drag is the model's: the cross-flow principle [2]
 __all__ = ["TwinErrors", "WindSpec", "TruePlant", "wind_series", "wind_force", "air_density", "cable_temperature_c"]
@@ -139,7 +142,8 @@ class TruePlant:
     camera_T_C_W (c, 4, 4) true extrinsics; calibrated ones are the plant's.
     """
 
-    def __init__(self, plant, errors: TwinErrors = TwinErrors(), rng: np.random.Generator | None = None):
+    def __init__(self, plant, errors: TwinErrors = TwinErrors(), rng: np.random.Generator | None = None, *,
+                 kinematics: str = "straight"):
         rng = np.random.default_rng(0) if rng is None else rng
         self.plant, self.errors = plant, errors
         n = len(plant.cables)
@@ -166,12 +170,36 @@ class TruePlant:
             T_true[:3, 3] = -T_true[:3, :3] @ c  # ... and put its centre where it really is
             true.append(T_true)
         self.camera_T_C_W = np.array(true).reshape(-1, 4, 4)
-        self.model = CableRobotModel(plant, exit_points_m=self.exit_points_m, ea_n=self.ea_n)
+        if kinematics not in KINEMATICS:
+            raise ValueError(f"kinematics must be one of {KINEMATICS}, got {kinematics!r}")
+        self.kinematics = kinematics
+        if kinematics == "straight":
+            self.model = CableRobotModel(plant, exit_points_m=self.exit_points_m, ea_n=self.ea_n)
+        else:
+            self.true_plant = self._true_plant_description()
+            self.model = CatenaryRobotModel(self.true_plant)
+            self.loads = Loads(nominal.mass_kg, nominal.center_of_mass_R)  # hoses are in the true plant
         # The winches were homed at the stow pose: there the commanded and true lengths agree up to
         # the homing offset; away from it the drum radius error accumulates.
         stow = np.eye(4)
         stow[:3, 3] = plant.receiver.stow_position_m
-        self.home_lengths_m = CableRobotModel(plant).ik(stow, Loads.from_plant(plant)).lengths_m
+        nominal_model = CableRobotModel(plant) if kinematics == "straight" else CatenaryRobotModel(plant)
+        self.home_lengths_m = nominal_model.ik(stow, Loads.from_plant(plant)).lengths_m
+
+    def _true_plant_description(self):
+        """A Plant with the true exit points, hoses, and the cables' mean EA and linear mass (the
+        plant file has one rope type: per-cable EA and mass differences are averaged here)."""
+        from cabletrack.plant import plant_from_dict
+
+        d = self.plant.model_dump()
+        for c, e in zip(d["cables"], self.exit_points_m):
+            c["exit_m"] = tuple(float(x) for x in e)
+        d["cable"]["ea_n"] = float(np.mean(self.ea_n))
+        d["cable"]["linear_mass_kg_per_m"] = float(np.mean(self.linear_mass_kg_per_m))
+        for h, f in zip(d["receiver"]["hoses"], self.hose_forces_W):
+            h["force_n"] = tuple(float(x) for x in f)
+        d["name"] = self.plant.name + " (true)"
+        return plant_from_dict(d)
 
     def true_lengths(self, commanded_m, cable_temperature_c) -> np.ndarray:
         """Unstretched lengths (n,) [m] of the true cables for the nominal controller's commanded ones
