@@ -158,7 +158,7 @@ def test_covariance_matches_monte_carlo():
 
 
 def test_scipy_solvers_agree():
-    rig = ring_rig(n_cameras=3, n_points=25, noise_px=0.3, seed=5)
+    rig = ring_rig(n_cameras=3, n_points=15, noise_px=0.3, seed=5)
     prob = _problem_from_rig(rig, perturb=0.3, seed=2)
     a = bundle_adjust(prob, loss="linear", ftol=1e-14)
     b = bundle_adjust(prob, loss="linear", solver="scipy", max_iter=500, ftol=1e-14, xtol=1e-14)

@@ -90,14 +90,18 @@ def test_mosaic_reported_std_consistent_monte_carlo(mosaic):
     assert 1.0 < np.mean(rot) < 6.0, np.mean(rot)
 
 
+def _isolate(o, cam, keep=0):
+    """Give camera ``cam``'s observations (all but the first ``keep``) points of their own."""
+    k = np.flatnonzero(o.cam == cam)[keep:]
+    o.point[k] = o.n_points + np.arange(len(k))
+    o.point_frame = np.concatenate([o.point_frame, 10_000 + np.arange(len(k))])
+    o.point_id = np.concatenate([o.point_id, np.zeros(len(k), int)])
+    return o
+
+
 def test_unplaced_camera_is_named():
     rig = ring_rig(n_cameras=4, n_points=150, seed=3)
-    o = rig.obs
-    # camera 3 sees its own points only: make them distinct frames
-    k3 = o.cam == 3
-    o.point[k3] = o.n_points + np.arange(int(k3.sum()))
-    o.point_frame = np.concatenate([o.point_frame, 10_000 + np.arange(int(k3.sum()))])
-    o.point_id = np.concatenate([o.point_id, np.zeros(int(k3.sum()), int)])
+    o = _isolate(rig.obs, 3)  # camera 3 sees points of its own only
     with pytest.raises(CalibrationError, match="cam3") as err:
         calibrate_network(o, intrinsics=rig.intrinsics)
     assert err.value.unplaced == ["cam3"]
@@ -122,12 +126,7 @@ def test_cli_extrinsic(shared_data, tmp_path):
     assert png.stat().st_size > 10_000
     good = out.read_bytes()
     # a failing run (a camera with no overlap) names the camera and leaves the good file alone
-    rig = ring_rig(n_cameras=3, n_points=60, seed=1)
-    o = rig.obs
-    k2 = o.cam == 2
-    o.point[k2] = o.n_points + np.arange(int(k2.sum()))
-    o.point_frame = np.concatenate([o.point_frame, 10_000 + np.arange(int(k2.sum()))])
-    o.point_id = np.concatenate([o.point_id, np.zeros(int(k2.sum()), int)])
+    o = _isolate(ring_rig(n_cameras=3, n_points=60, seed=1).obs, 2)
     bad = tmp_path / "bad.jsonl"
     write_jsonl(bad, o)
     r = CliRunner().invoke(app, ["calib", "extrinsic", "--observations", str(bad), "-o", str(out)])
@@ -138,12 +137,7 @@ def test_cli_extrinsic(shared_data, tmp_path):
 
 def test_too_little_overlap_is_named():
     rig = ring_rig(n_cameras=4, n_points=150, seed=3)
-    o = rig.obs
-    # camera 3 keeps only 5 of its points in common with the others
-    k3 = np.flatnonzero(o.cam == 3)[5:]
-    o.point[k3] = o.n_points + np.arange(len(k3))
-    o.point_frame = np.concatenate([o.point_frame, 10_000 + np.arange(len(k3))])
-    o.point_id = np.concatenate([o.point_id, np.zeros(len(k3), int)])
+    o = _isolate(rig.obs, 3, keep=5)  # camera 3 keeps only 5 of its points in common with the others
     with pytest.raises(CalibrationError, match=r"\['cam3'\] could not be placed") as err:
         calibrate_network(o, intrinsics=rig.intrinsics)
     assert err.value.unplaced == ["cam3"]
