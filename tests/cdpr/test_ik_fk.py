@@ -173,3 +173,16 @@ def test_fk_warm_start_equals_cold_start(mosaic):
         f = forward_kinematics(mosaic, L[i], T[i - 1] if f is None else f.T_W_R, warm_start=f)
         assert f.converged and cold.converged
         assert np.allclose(f.T_W_R, cold.T_W_R, atol=1e-9) and np.allclose(f.T_W_R, T[i], atol=1e-7)
+
+
+def test_fk_without_prior_and_from_far_prior(mosaic, ik_random):
+    """No prior: a straight-cable fit of the lengths starts Newton; a far prior (the stow pose)
+    falls back to it, and an unstable equilibrium is never reported as converged."""
+    T, r = ik_random
+    ok = np.where(r.feasible)[0][:6]
+    f = forward_kinematics(mosaic, r.unstretched_lengths[ok])
+    assert f.converged.all() and np.abs(f.T_W_R - T[ok]).max() < 1e-6
+    stow = np.eye(4)
+    stow[:3, 3] = mosaic.receiver.stow_position_m
+    f = forward_kinematics(mosaic, r.unstretched_lengths[ok], stow, max_iterations=60)
+    assert np.abs(f.T_W_R[f.converged] - T[ok][f.converged]).max() < 1e-6

@@ -209,25 +209,68 @@ class FKResult:
     tangent: np.ndarray | None = None
 
 
-def forward_kinematics(plant, unstretched_lengths, prior_T_W_R, *, external_wrench=None, wind_velocity=None,
+def forward_kinematics(plant, unstretched_lengths, prior_T_W_R=None, *, external_wrench=None, wind_velocity=None,
                        model: str = "catenary", tol_n: float = 1e-7, max_iterations: int = 40,
-                       warm_start: "FKResult | None" = None) -> FKResult:
+                       warm_start: "FKResult | None" = None, fallback: bool = True) -> FKResult:
     """Equilibrium pose of the receiver for given unstretched cable lengths and loads.
 
     Parameters
     ----------
     plant : Plant with a cable robot.
     unstretched_lengths : (..., m) [m] rope paid out from each exit_m (as IKResult.unstretched_lengths).
-    prior_T_W_R : (..., 4, 4) a nearby pose to start from (the previous step's).
+    prior_T_W_R : (..., 4, 4) a nearby pose to start from (the previous step's); None: a
+        straight-cable least-squares fit of the lengths (geometric_prior).
     external_wrench : (..., 6) [N, N m] extra load; wind_velocity : (..., 3) [m/s].
     model : "catenary" or "elastic" (straight elastic cables).
-    warm_start : the previous step's FKResult (same batch shape): its cable states start the
-        catenary solves (saves the cold start; the prior pose is still ``prior_T_W_R``).
     tol_n : stop when |force residual| [N] and |moment residual| [N m] are below this (the
         catenary closures, solved to ~1e-14 m, put a floor of ~1e-8 N under the residual).
+    warm_start : the previous step's FKResult (same batch shape): its cable states start the
+        catenary solves (saves the cold start; the prior pose is still ``prior_T_W_R``).
+    fallback : where Newton fails from the prior, retry once from geometric_prior(prior).
 
     Returns FKResult; ``converged`` False with a ``reason`` when Newton did not reach tol_n.
     """
+    if prior_T_W_R is None:
+        prior_T_W_R = geometric_prior(plant, unstretched_lengths)
+        fallback = False
+    res = _forward_kinematics(plant, unstretched_lengths, prior_T_W_R, external_wrench=external_wrench,
+                              wind_velocity=wind_velocity, model=model, tol_n=tol_n, max_iterations=max_iterations,
+                              warm_start=warm_start)
+    bad = ~np.asarray(res.converged)
+    if fallback and np.any(bad):
+        L = np.broadcast_to(np.asarray(unstretched_lengths, float), bad.shape + (np.shape(unstretched_lengths)[-1],))
+        P = np.broadcast_to(np.asarray(prior_T_W_R, float), bad.shape + (4, 4))
+        sel = lambda x: None if x is None else np.broadcast_to(np.asarray(x, float), bad.shape + np.shape(x)[-1:])[bad]  # noqa: E731
+        G = geometric_prior(plant, L[bad], P[bad])
+        r2 = _forward_kinematics(plant, L[bad], G, external_wrench=sel(external_wrench),
+                                 wind_velocity=sel(wind_velocity), model=model, tol_n=tol_n,
+                                 max_iterations=max_iterations)
+        better = np.asarray(r2.converged).reshape(-1)
+        flat_bad = np.flatnonzero(bad.reshape(-1))[better]
+        nb = bad.size
+        for name in ("T_W_R", "tensions", "tension_exit", "converged", "iterations", "residual_force_n",
+                     "residual_moment_nm", "reason", "slack", "jacobian", "tangent"):
+            a = np.array(getattr(res, name), copy=True)
+            af = a.reshape((nb,) + a.shape[bad.ndim:])
+            src = np.asarray(getattr(r2, name))
+            af[flat_bad] = src.reshape((-1,) + src.shape[1:] if src.ndim > bad.ndim else (-1,))[better] \
+                if src.ndim else src
+            setattr(res, name, af.reshape(a.shape))
+        if res.cable_init is not None and r2.cable_init is not None:
+            ci = []
+            for x, y in zip(res.cable_init, r2.cable_init):
+                xf = np.array(x, copy=True).reshape((nb,) + np.shape(x)[bad.ndim:])
+                xf[flat_bad] = np.asarray(y)[better]
+                ci.append(xf.reshape(np.shape(x)))
+            res.cable_init = tuple(ci)
+        res.iterations = np.asarray(res.iterations)
+    return res
+
+
+def _forward_kinematics(plant, unstretched_lengths, prior_T_W_R, *, external_wrench=None, wind_velocity=None,
+                        model: str = "catenary", tol_n: float = 1e-7, max_iterations: int = 40,
+                        warm_start: "FKResult | None" = None) -> FKResult:
+    """Newton from the given prior (see forward_kinematics)."""
     if model not in FK_MODELS:
         raise ValueError(f"model must be one of {FK_MODELS}, got {model!r}")
     robot = robot_from_plant(plant)
@@ -306,6 +349,12 @@ def forward_kinematics(plant, unstretched_lengths, prior_T_W_R, *, external_wren
     reason = np.where((~converged) & (rf > 1.0), "no equilibrium found near the prior pose", reason)
     forces, arms = _load_terms(plant, R)
     J = wrench_jacobian(st, b, forces, arms)
+    # a stable equilibrium has a positive definite stiffness (symmetric part of -dw/dx)
+    K = -np.concatenate([J[:, 3:], J[:, :3]], axis=1)
+    stable = np.linalg.eigvalsh(0.5 * (K + np.swapaxes(K, -1, -2)))[:, 0] > 0
+    unstable = converged & ~stable
+    converged &= stable
+    reason = np.where(unstable, "an unstable equilibrium (the receiver would not stay there)", reason)
     Tm = np.zeros((n, 4, 4))
     Tm[:, :3, :3], Tm[:, :3, 3], Tm[:, 3, 3] = R, t, 1.0
     sh = lambda x: x.reshape(batch + x.shape[1:])  # noqa: E731
@@ -314,6 +363,43 @@ def forward_kinematics(plant, unstretched_lengths, prior_T_W_R, *, external_wren
                     reason=sh(reason.astype(str)), slack=sh(st.slack), jacobian=sh(J),
                     cable_init=None if st.catenary is None else tuple(sh(x) for x in _init(st)),
                     tangent=sh(st.tangent))
+
+
+def geometric_prior(plant, unstretched_lengths, start_T_W_R=None) -> np.ndarray:
+    """A start pose for FK from the lengths alone: straight cables (no sag, no stretch) fitted by
+    least squares (scipy), from ``start_T_W_R`` (default the stow pose, axis vertical).
+
+    unstretched_lengths (..., m) [m]; returns T_W_R (..., 4, 4). Good to a few centimetres to
+    decimetres (the sag is left out), which is near enough for forward_kinematics to converge.
+    """
+    from scipy.optimize import least_squares
+
+    from ..geometry import T_from_rvec_tvec, rvec_from_R
+
+    robot = robot_from_plant(plant)
+    L = np.asarray(unstretched_lengths, dtype=float)
+    batch = L.shape[:-1]
+    Lf = L.reshape(-1, robot.n_cables)
+    if start_T_W_R is None:
+        start = np.eye(4)
+        start[:3, 3] = plant.receiver.stow_position_m
+    else:
+        start = np.asarray(start_T_W_R, float)
+    starts = np.broadcast_to(start, batch + (4, 4)).reshape(-1, 4, 4)
+    out = np.empty((len(Lf), 4, 4))
+    r = robot.pulley_radius_m
+    for i, (Li, S) in enumerate(zip(Lf, starts)):
+        def res(x):
+            T = T_from_rvec_tvec(x[:3], x[3:])
+            B = attachment_points_world(robot, T)
+            d = B - robot.exits_m
+            chord = np.linalg.norm(d, axis=-1)
+            beta = 0.5 * np.pi - np.arctan2(d[:, 2], np.hypot(d[:, 0], d[:, 1]))
+            return chord + r * beta - Li
+        x0 = np.concatenate([rvec_from_R(S[:3, :3]), S[:3, 3]])
+        sol = least_squares(res, x0, method="lm", xtol=1e-10, ftol=1e-10)
+        out[i] = T_from_rvec_tvec(sol.x[:3], sol.x[3:])
+    return out.reshape(batch + (4, 4))
 
 
 def _init(st: CableState):

@@ -118,7 +118,7 @@ def ik_cmd(
 def fk_cmd(
     plant: str = typer.Option(..., "--plant", help="Preset or TOML file."),
     lengths: str = typer.Option(..., "--lengths", help="Comma-separated unstretched lengths [m], one per cable, paid out from each exit."),
-    prior: str | None = typer.Option(None, "--prior", help="x,y,z,rx,ry,rz: a nearby pose to start from (default the stow pose)."),
+    prior: str | None = typer.Option(None, "--prior", help="x,y,z,rx,ry,rz: a nearby pose to start from (default: a straight-cable fit of the lengths)."),
     prior_time: str | None = typer.Option(None, "--prior-time", help="Start from the aim pose at this ISO-8601 time."),
     model: str = typer.Option("catenary", "--model", help="catenary | elastic."),
     wind: str | None = typer.Option(None, "--wind", help="vx,vy,vz [m/s]."),
@@ -140,8 +140,9 @@ def fk_cmd(
     elif prior_time is not None:
         T0 = _aim_pose(p, prior_time)
     else:
-        T0 = np.eye(4)
-        T0[:3, 3] = p.receiver.stow_position_m
+        from cabletrack.cdpr.fk import geometric_prior
+
+        T0 = geometric_prior(p, L)
     v = None if wind is None else _floats(wind, 3, "--wind")
     f = forward_kinematics(p, L, T0, model=model, wind_velocity=v)
     names = [c.name for c in p.cables]
