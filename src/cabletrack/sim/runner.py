@@ -232,8 +232,12 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
             prior[:3, 3] = cmd.T_cmd[:3, 3] + (T_true[:3, 3] - T_cmd_prev[:3, 3])
             T_cmd_prev = cmd.T_cmd
             res, f_wind = true.settle(cmd.lengths_m, temp[k], w, prior, T_fallback=cmd.T_cmd)
-            for _ in range(tension_iterations):  # the winches' faster inner tension loop
-                if not res.converged:
+            # the winches' inner tension loop runs much faster than the pose loop: a pass per
+            # ``tension_iterations``, more (up to 10) while a tension is out of its bounds, as after a
+            # long slew step
+            for it in range(10):
+                if not res.converged or (it >= tension_iterations and tmin <= res.tensions_n.min()
+                                         and res.tensions_n.max() <= tmax):
                     break
                 res, f_wind = true.settle(ctrl.retension(load_cells(res.tensions_n)), temp[k], w, res.T_W_R)
             if not res.converged:
