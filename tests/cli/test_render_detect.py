@@ -39,10 +39,24 @@ def test_render_then_detect_finds_the_truth(tmp_path):
 
 def test_render_all_and_coverage(tmp_path):
     sheet = tmp_path / "sheet.png"
-    r = runner.invoke(app, ["render", "--plant", "mosaic-30m", "--all", "--time", TIME, "-o", str(sheet)])
+    frames = tmp_path / "frames"
+    r = runner.invoke(app, ["render", "--plant", "mosaic-30m", "--all", "--time", TIME, "-o", str(sheet),
+                            "--frames", str(frames)])
     assert r.exit_code == 0, r.stderr
     truth = json.loads(sheet.with_suffix(".truth.json").read_text())
     assert len(truth["cameras"]) == 8
+    # One frame per camera, detected into the observations file of DESIGN.md.
+    obs = tmp_path / "obs.json"
+    pngs = sorted(frames.glob("*.png"))
+    assert len(pngs) == 8
+    r = runner.invoke(app, ["detect", *map(str, pngs), "--obs", str(obs), "--time", TIME])
+    assert r.exit_code == 0, r.stderr
+    doc = json.loads(obs.read_text())
+    assert doc["time"] == "2026-02-21T10:00:00+00:00" and set(doc["cameras"]) == set(truth["cameras"])
+    for name, blobs in doc["cameras"].items():
+        vis = np.array([l["uv"] for l in truth["cameras"][name]["leds"] if l["visible"]]).reshape(-1, 2)
+        for x, y, sigma in blobs:
+            assert np.min(np.hypot(vis[:, 0] - x, vis[:, 1] - y)) < 1.5 and 0 < sigma < 0.5
     png = tmp_path / "cov.png"
     r = runner.invoke(app, ["render", "coverage", "--plant", "mosaic-30m", "--date", "2026-02-21", "--step", "2h",
                             "-o", str(png), "--json"])

@@ -19,6 +19,9 @@ def detect(
     draw: Path | None = typer.Option(None, "--draw", help="With one image: write a PNG of the frame (and a zoom) with the detections drawn on it."),
     truth: Path | None = typer.Option(None, "--truth", help="With --draw: the render's .truth.json, to draw the true LED positions too."),
     width_px: int = typer.Option(800, "--width-px", help="With --draw: width of the whole-frame panel [px]."),
+    obs: Path | None = typer.Option(None, "--obs", help="Write the frame's observations JSON (DESIGN.md): cameras named by --camera or the image stems, blobs as [x, y, sigma_px]."),
+    camera: list[str] | None = typer.Option(None, "--camera", help="With --obs: the camera of each image, in order (default: the file stems)."),
+    time: str | None = typer.Option(None, "--time", help="With --obs: the frame's time, ISO-8601 with an offset."),
     json: bool = typer.Option(False, "--json", help="JSON: per image, the blobs and the rejection counts."),
 ) -> None:
     """Detect LED spots; rejects the sun, its bloom and smear, glints and hot pixels."""
@@ -62,6 +65,23 @@ def detect(
         if not cv2.imwrite(str(tmp), pic, [cv2.IMWRITE_PNG_COMPRESSION, 9]):
             fail(f"cannot write {draw} (use a .png name)")
         tmp.replace(draw)
+    if obs is not None:
+        import json as _json
+
+        names = list(camera) if camera else [p.stem for p in images]
+        if len(names) != len(images) or len(set(names)) != len(names):
+            fail(f"--camera must name each image once, in order: {len(images)} images, got {names}")
+        when = None
+        if time is not None:
+            from .times import times_from_options
+
+            when = times_from_options(time, None, "1h", "UTC")[0].isoformat()
+        doc = {"time": when, "cameras": {n: [[round(float(x), 4), round(float(y), 4), round(float(sg), 5)]
+                                             for x, y, sg in zip(d.x, d.y, d.sigma_px)] for n, (_, d) in zip(names, out)}}
+        obs.parent.mkdir(parents=True, exist_ok=True)
+        tmp = obs.with_name(obs.name + ".tmp")
+        tmp.write_text(_json.dumps(doc) + "\n")
+        tmp.replace(obs)
     if json:
         print_json([{"image": str(p), "blobs": d.to_records(), "rejected": d.info.rejected_counts,
                      "background_dn": d.info.background_dn, "noise_dn": d.info.noise_dn, "bit_depth": d.info.bit_depth}

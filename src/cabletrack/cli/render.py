@@ -130,6 +130,7 @@ def render(
     time: str | None = typer.Option(None, "--time", help="ISO-8601 time with an offset (sets the sun and the target pose)."),
     pose: str | None = typer.Option(None, "--pose", help="Receiver pose 'x,y,z[,rx_deg,ry_deg,rz_deg]' in W (default: the target pose at --time)."),
     output: Path | None = typer.Option(None, "-o", "--output", help="PNG to write (the raw frame; with --all a contact sheet)."),
+    frames: Path | None = typer.Option(None, "--frames", help="Folder to write each camera's raw frame as <camera>.png (with its truth in <camera>.truth.json)."),
     bits: int = typer.Option(8, "--bits", help="Sensor bit depth: 8, 12 or 16."),
     exposure_s: float | None = typer.Option(None, "--exposure-s", help="Exposure time [s] (default 20e-6)."),
     auto_exp: bool = typer.Option(False, "--auto-exposure", help="Per camera, expose the brightest visible LED to 60 % of full well."),
@@ -167,16 +168,22 @@ def render(
     for k, n in enumerate(names):
         sk = replace(sensor, exposure_s=auto_exposure(p, n, T, sensor=sensor)) if auto_exp else sensor
         results.append(render_view(p, n, T, s, sensor=sk, seed=seed + k))
+    def truth_doc(rs):
+        return {"plant": p.name, "time": ts.isoformat(), "pose": note, "T_W_R": T.tolist(),
+                "sun_vector": None if s is None else s.tolist(), "seed": seed,
+                "cameras": {r.camera.name: {"sensor": r.sensor.__dict__,
+                                            "sun_uv": None if r.sun_uv is None else r.sun_uv.tolist(),
+                                            "glints_uv": r.glints_uv.tolist(), "leds": _truth_rows(r)} for r in rs}}
+
+    if frames is not None:
+        frames.mkdir(parents=True, exist_ok=True)
+        for r in results:
+            _write_png(frames / f"{r.camera.name}.png", r.image)
+            (frames / f"{r.camera.name}.truth.json").write_text(_json.dumps(truth_doc([r]), indent=1))
     if output is not None:
         _write_png(output, _contact_sheet(results) if all_cameras else results[0].image)
         truth_path = output.with_suffix(".truth.json")
-        truth_path.write_text(_json.dumps({
-            "plant": p.name, "time": ts.isoformat(), "pose": note, "T_W_R": T.tolist(),
-            "sun_vector": None if s is None else s.tolist(), "seed": seed,
-            "cameras": {r.camera.name: {"sensor": r.sensor.__dict__,
-                                        "sun_uv": None if r.sun_uv is None else r.sun_uv.tolist(),
-                                        "glints_uv": r.glints_uv.tolist(), "leds": _truth_rows(r)} for r in results}},
-            indent=1))
+        truth_path.write_text(_json.dumps(truth_doc(results), indent=1))
     if json:
         print_json({"plant": p.name, "time": ts.isoformat(), "pose": note, "T_W_R": T, "output": str(output) if output else None,
                     "cameras": {r.camera.name: {"sun_uv": r.sun_uv, "glints_uv": r.glints_uv, "leds": _truth_rows(r)}
