@@ -9,7 +9,7 @@ from cabletrack.calibration.intrinsic import (Board, CalibrationError, View, cal
                                               plot_coverage, plot_residuals, projection_std)
 from cabletrack.camera import CameraModel
 from cabletrack.geometry import R_from_rvec, T_from_Rt, transform_points
-from cabletrack.sim.calibration_images import RenderSettings, render_calibration_set
+from cabletrack.sim.calibration_images import RenderSettings, calibration_poses, render_calibration_set
 
 BOARD = Board("chessboard", 9, 6, 0.03)
 TRUTH = {
@@ -163,3 +163,26 @@ def test_dot_grids_detected_and_calibrated(board):
     z = (res.parameters - parameters_from_camera("pinhole", TRUTH["pinhole"])) / res.std
     assert np.all(np.abs(z) < 3), dict(zip(res.parameter_names, np.round(z, 2)))
     assert res.rms_px < 0.05
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("model", ["fisheye", "omnidir"])
+def test_reported_std_matches_monte_carlo(model):
+    """Our covariance (used for fisheye and omnidir) against the scatter of repeated calibrations
+    of the same views with fresh Gaussian detection noise (seeded)."""
+    cam = TRUTH[model]
+    poses = calibration_poses(cam, BOARD, 8, seed=5)
+    clean = np.array([cam.project_camera(transform_points(T, BOARD.object_points()))[0] for T in poses])
+    sigma = 0.1
+    rng = np.random.default_rng(123)
+    est, stds = [], []
+    for _ in range(25):
+        noisy = clean + rng.normal(0.0, sigma, clean.shape)
+        res = calibrate_intrinsics([View(f"v{i}", p) for i, p in enumerate(noisy)], BOARD, model, (640, 480),
+                                   cross_validate=False, reject_outlier_views=False)
+        est.append(res.parameters)
+        stds.append(res.std)
+    mc = np.std(est, axis=0, ddof=1)
+    predicted = np.mean(stds, axis=0)
+    # 25 trials: the sample std is within about +-28 % of the true one at 95 %
+    assert np.all(np.abs(mc / predicted - 1) < 0.4), dict(zip(res.parameter_names, np.round(mc / predicted, 2)))

@@ -711,10 +711,10 @@ def _bundle_refine(model, obj, obs, size, params0, poses0, max_nfev=200):
 
     del rv0
     x0 = np.concatenate([params0, np.zeros(6 * V)])
-    sol = least_squares(fun, x0, jac=jac, method="trf", x_scale="jac", xtol=1e-14, ftol=1e-14, gtol=1e-14,
+    sol = least_squares(fun, x0, jac=jac, method="lm", x_scale="jac", xtol=1e-14, ftol=1e-14, gtol=1e-14,
                         max_nfev=max_nfev)
     params, _, T = unpack(sol.x)
-    info = {"solver": "scipy.optimize.least_squares (trf), analytic Jacobian", "nfev": int(sol.nfev),
+    info = {"solver": "scipy.optimize.least_squares (Levenberg-Marquardt), analytic Jacobian", "nfev": int(sol.nfev),
             "njev": int(sol.njev or 0), "cost": float(sol.cost), "status": int(sol.status), "message": sol.message}
     return params, T, info
 
