@@ -127,3 +127,16 @@ def test_random_inputs_never_nan():
     assert np.all(r.converged), "seed 1234"
     ok = r.converged
     assert np.allclose(r.vertical_force_b[ok] - r.vertical_force_a[ok], W * L0[ok], rtol=1e-10)
+
+
+def test_fast_spans_equal_general():
+    from cabletrack.cdpr.catenary import catenary_spans_fast
+
+    rng = np.random.default_rng(99)
+    H = rng.uniform(50, 20000, 200)
+    VA = rng.uniform(-20000, 5000, 200)
+    L0 = rng.uniform(5, 35, 200)
+    x, z, J = catenary_spans(H, VA, L0, EA, W, jacobian=True)
+    xf, zf, Jf = catenary_spans_fast(H, VA, L0, EA, W)
+    assert np.allclose(xf, x, rtol=1e-13, atol=1e-13) and np.allclose(zf, z, rtol=1e-13, atol=1e-13)
+    assert np.allclose(Jf, J, rtol=1e-9, atol=1e-15)

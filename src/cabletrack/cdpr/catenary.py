@@ -122,6 +122,38 @@ def catenary_spans(horizontal_force, vertical_force_a, unstretched_length, ea, w
     return dx, dz, J
 
 
+def catenary_spans_fast(H, VA, L0, ea: float, w: float):
+    """``catenary_spans(..., jacobian=True)`` for the hot path: H > 0, w > 0, scalar ea and w.
+
+    Same closed forms with fewer temporaries (the forward kinematics calls it every step).
+    Returns dx, dz (...,) [m] and J (..., 2, 3).
+    """
+    inv = 0.0 if np.isinf(ea) else 1.0 / ea
+    VB = VA + w * L0
+    TA = np.sqrt(H * H + VA * VA)
+    TB = np.sqrt(H * H + VB * VB)
+    a, b = VA / H, VB / H
+    same = a * b > 0
+    with np.errstate(invalid="ignore", divide="ignore"):
+        q = (w * L0 / H) * (a + b) / (b * (TA / H) + a * (TB / H))
+    asd = np.where(same, np.arcsinh(np.where(same, q, 0.0)), np.arcsinh(b) - np.arcsinh(a))
+    dT_w = L0 * (VA + VB) / (TA + TB)
+    dx = H * L0 * inv + (H / w) * asd
+    dz = (0.5 * w * L0 * L0 + VA * L0) * inv + dT_w
+    with np.errstate(invalid="ignore", divide="ignore"):
+        hd_same = H * H * (w * L0) * (VB + VA) / ((VB * TA + VA * TB) * TA * TB)
+    hd = np.where(same, hd_same, VB / TB - VA / TA)
+    J = np.empty(np.shape(H) + (2, 3))
+    cross = -H * dT_w / (TA * TB)
+    J[..., 0, 0] = L0 * inv + (asd - hd) / w
+    J[..., 0, 1] = cross
+    J[..., 0, 2] = H * inv + H / TB
+    J[..., 1, 0] = cross
+    J[..., 1, 1] = L0 * inv + hd / w
+    J[..., 1, 2] = (w * L0 + VA) * inv + VB / TB
+    return dx, dz, J
+
+
 @dataclass
 class CatenaryResult:
     """Solution of one or many elastic catenaries (arrays broadcast over the inputs).

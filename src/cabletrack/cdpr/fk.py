@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..geometry import R_from_rvec, skew
-from .catenary import CatenaryResult, catenary_spans, elastic_catenary
+from .catenary import CatenaryResult, catenary_spans, catenary_spans_fast, elastic_catenary
 from .geometry import (EZ, CableRobot, attachment_points_world, chord_tangent, horizontal_frame, pulley_exit,
                        robot_from_plant, spans)
 from .statics import load_wrench
@@ -85,7 +85,7 @@ def cable_state(robot: CableRobot, B, lengths, tangent, tension_exit, *, model="
             beta = 0.5 * np.pi - np.arctan2(VA, H)
             q = 1.0 / (1.0 + TA / ea)
             free = np.maximum(lengths - r * beta * q, 1e-3)
-            out = catenary_spans(H, VA, free, ea, wl, jacobian=jac)
+            out = catenary_spans_fast(H, VA, free, ea, wl)
             rx = out[0] - (D - r * (1.0 - d_z))
             rz = out[1] - (Dz - r * d_h)
             J = out[2]
