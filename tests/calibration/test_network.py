@@ -141,3 +141,29 @@ def test_too_little_overlap_is_named():
     with pytest.raises(CalibrationError, match=r"\['cam3'\] could not be placed") as err:
         calibrate_network(o, intrinsics=rig.intrinsics)
     assert err.value.unplaced == ["cam3"]
+
+
+def test_cli_world_frame_from_jsonl(mosaic, tmp_path):
+    """The CLI path with JSON Lines, intrinsics file, reference CSV and the plant's LED layout."""
+    from cabletrack.camera import cameras_from_plant, read_camera_file, write_camera_file
+    from cabletrack.cli.main import app
+
+    sim = simulate_receiver_observations(mosaic, step="10min", seed=5)
+    obs_path, intr, tg = tmp_path / "day.jsonl", tmp_path / "cams.yaml", tmp_path / "targets.csv"
+    write_jsonl(obs_path, sim.obs)
+    write_camera_file(intr, cameras_from_plant(mosaic))
+    tg.write_text("id,x_m,y_m,z_m,sigma_m\n" + "".join(
+        f"{i},{x[0]:.6f},{x[1]:.6f},{x[2]:.6f},0.001\n" for i, x in zip(sim.target_ids, sim.targets_surveyed_W)))
+    out = tmp_path / "net.yaml"
+    r = CliRunner().invoke(app, ["calib", "extrinsic", "--observations", str(obs_path), "--intrinsics", str(intr),
+                                 "--reference", str(tg), "--plant", "mosaic-30m", "-o", str(out), "--json"])
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.stdout)
+    assert d["frame"] == "world"
+    cams = read_camera_file(out)
+    C = np.array([-c.T_C_W[:3, :3].T @ c.T_C_W[:3, 3] for c in cams])
+    C_true = -np.einsum("nji,nj->ni", sim.T_C_W[:, :3, :3], sim.T_C_W[:, :3, 3])
+    err = np.linalg.norm(C - C_true, axis=1)
+    std = np.linalg.norm(np.array([d["centre_std_m"][c.name] for c in cams]), axis=1)
+    assert err.max() < 0.005 and np.all(err < 4 * std)
+    assert (cams[0].width, cams[0].height) == (mosaic.cameras[0].image_width, mosaic.cameras[0].image_height)

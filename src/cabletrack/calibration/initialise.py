@@ -180,7 +180,8 @@ def initialise_network(obs: Observations, *, intrinsics: dict | None = None, thr
         info["intrinsics"] = "given"
     else:
         if np.any(obs.image_size <= 0):
-            raise ValueError("image sizes are needed to self-calibrate the intrinsics (principal point at the centre)")
+            raise ValueError("the image sizes are unknown (JSON Lines observations do not carry them), and they are "
+                             "needed to self-calibrate the intrinsics: give the intrinsics (--intrinsics cams.yaml)")
         fs, finfo = focal_self_calibration(obs, threshold_px=threshold_px, seed=seed)
         q[:, 0] = fs
         q[:, 1:3] = (obs.image_size - 1) / 2.0

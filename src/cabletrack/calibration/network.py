@@ -6,6 +6,7 @@ docs/calibration-extrinsic.md for the method and the validation.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 from dataclasses import dataclass, field
@@ -130,6 +131,11 @@ def calibrate_network(obs: Observations, *, intrinsics: dict | None = None, free
     if bad:
         raise ValueError(f"free_intrinsics {bad} not in {INTRINSIC_NAMES}")
     obs = obs.merge_repeated()
+    if intr and np.any(obs.image_size <= 0):
+        obs = dataclasses.replace(obs, image_size=obs.image_size.copy())  # the caller's sizes stay as they were
+        for c, n in enumerate(obs.camera_names):
+            if obs.image_size[c, 0] <= 0 and intr[n].width:
+                obs.image_size[c] = (intr[n].width, intr[n].height)
     # points seen by a single camera carry no information
     nview = obs.views_per_point()
     if np.any(nview[obs.point] < 2):
