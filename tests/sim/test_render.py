@@ -160,3 +160,19 @@ def test_twelve_bit_render_is_detected(mosaic):
     vis = L.uv[L.visible]
     for x, y in det.xy:
         assert np.min(np.hypot(vis[:, 0] - x, vis[:, 1] - y)) < 1.5
+
+
+def test_analog_gain_scales_the_codes_and_saturates_earlier(mosaic):
+    T = _pose((0.0, 3.0, 8.0))
+    base = SensorModel(bit_depth=16, hot_pixels=0, black_level_dn=0.0)
+    from dataclasses import replace
+
+    r1 = render_view(mosaic, "nw-high", T, None, sensor=base, scene=DARK, noise=False)
+    r2 = render_view(mosaic, "nw-high", T, None, sensor=replace(base, gain=2.0), scene=DARK, noise=False)
+    # 16-bit rounding of each pixel: sums agree to about a code per lit pixel.
+    lit = r1.image > 0
+    assert r2.image.astype(float).sum() == pytest.approx(2 * r1.image.astype(float).sum(), rel=2e-3)
+    assert lit.sum() > 20
+    assert replace(base, gain=4.0).saturation_e == pytest.approx(base.full_well_e / 4)
+    with pytest.raises(ValueError, match="gain"):
+        render_view(mosaic, "nw-high", T, None, sensor=replace(base, gain=0.0))

@@ -65,12 +65,14 @@ def _save_figure(fig, output: Path) -> None:
     tmp.replace(output)
 
 
-def _sensor(bits: int, exposure_s: float | None):
+def _sensor(bits: int, exposure_s: float | None, gain: float = 1.0):
     from cabletrack.sim.render import SensorModel
 
     if bits not in (8, 12, 16):
         fail(f"--bits must be 8, 12 or 16, got {bits}")
-    kw = {"bit_depth": bits}
+    if not 0.1 <= gain <= 64:
+        fail(f"--gain must be 0.1 to 64, got {gain}")
+    kw = {"bit_depth": bits, "gain": gain}
     if exposure_s is not None:
         if not 0 < exposure_s < 1:
             fail(f"--exposure-s must be in (0, 1) s, got {exposure_s}")
@@ -133,6 +135,7 @@ def render(
     frames: Path | None = typer.Option(None, "--frames", help="Folder to write each camera's raw frame as <camera>.png (with its truth in <camera>.truth.json)."),
     bits: int = typer.Option(8, "--bits", help="Sensor bit depth: 8, 12 or 16."),
     exposure_s: float | None = typer.Option(None, "--exposure-s", help="Exposure time [s] (default 20e-6)."),
+    gain: float = typer.Option(1.0, "--gain", help="Analog gain (1: the full well maps to the largest code)."),
     auto_exp: bool = typer.Option(False, "--auto-exposure", help="Per camera, expose the brightest visible LED to 60 % of full well."),
     no_sun: bool = typer.Option(False, "--no-sun", help="No sun (indoor bench, night): dark sky, stow pose unless --pose."),
     seed: int = typer.Option(0, "--seed", help="Noise seed."),
@@ -162,7 +165,7 @@ def render(
         note = note or "target pose"
     if auto_exp and exposure_s is not None:
         fail("give --exposure-s or --auto-exposure, not both")
-    sensor = _sensor(bits, exposure_s)
+    sensor = _sensor(bits, exposure_s, gain)
     names = [c.name for c in p.cameras] if all_cameras else [camera]
     results = []
     for k, n in enumerate(names):

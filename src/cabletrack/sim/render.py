@@ -70,6 +70,8 @@ class SensorModel:
     filter_bandwidth_m: band-pass filter FWHM [m]. filter_transmission: in band [1].
     quantum_efficiency: at 850 nm [1] (0.3, typical front-illuminated CMOS in the NIR).
     full_well_e: [e-]. read_noise_e: [e-]. black_level_dn: offset [DN]. bit_depth: 8, 12 or 16.
+    gain: analog gain before the converter [1]; at 1 the full well maps to the largest code, above 1
+        the converter saturates first (at max DN / gain of the full well).
     psf_sigma_px: Gaussian core of the lens PSF (diffraction at f/4 and 850 nm gives an Airy core
         of sigma ~0.42 lambda N = 1.4 um = 0.4 px; defocus and aberrations widen it) [px].
     halo_fraction, halo_sigma_px: share of an LED's light in a wide scatter wing, and its sigma.
@@ -89,6 +91,7 @@ class SensorModel:
     filter_transmission: float = 0.9
     quantum_efficiency: float = 0.3
     full_well_e: float = 10000.0
+    gain: float = 1.0
     read_noise_e: float = 10.0
     black_level_dn: float = 4.0
     bit_depth: int = 8
@@ -108,8 +111,13 @@ class SensorModel:
 
     @property
     def electrons_per_dn(self) -> float:
-        """Conversion gain: full well maps to the largest code [e-/DN]."""
-        return self.full_well_e / self.max_dn
+        """Conversion gain: at unit analog gain the full well maps to the largest code [e-/DN]."""
+        return self.full_well_e / self.max_dn / self.gain
+
+    @property
+    def saturation_e(self) -> float:
+        """Signal at which a pixel reads the largest code: full well or converter range [e-]."""
+        return min(self.full_well_e, (self.max_dn - self.black_level_dn) * self.electrons_per_dn)
 
 
 @dataclass(frozen=True)
@@ -522,7 +530,7 @@ def auto_exposure(plant, camera, T_W_R, *, sensor: SensorModel | None = None, sc
     one = replace(sensor, exposure_s=1.0)
     flux = led_flux_e(plant, one, scene, focal, v["distance_m"], np.cos(v["emission_angle_rad"]))[ok]
     core = _centred_peak_fraction(sensor)
-    t = target_fraction * sensor.full_well_e / (core * flux.max())
+    t = target_fraction * sensor.saturation_e / (core * flux.max())
     return float(np.clip(t, *limits_s))
 
 
@@ -560,6 +568,10 @@ def render_view(plant, camera, T_W_R, sun_vector=None, *, sensor: SensorModel | 
     scene = scene or SceneModel()
     if sensor.bit_depth not in (8, 10, 12, 14, 16):
         raise ValueError(f"sensor.bit_depth must be 8, 10, 12, 14 or 16, got {sensor.bit_depth}")
+    for name in ("exposure_s", "gain", "full_well_e", "f_number", "psf_sigma_px"):
+        v = getattr(sensor, name)
+        if not (np.isfinite(v) and v > 0):
+            raise ValueError(f"sensor.{name} must be a positive number, got {v!r}")
     T_W_R = np.asarray(T_W_R, float)
     if T_W_R.shape != (4, 4) or not np.all(np.isfinite(T_W_R)):
         raise ValueError(f"T_W_R must be a finite 4x4 pose, got shape {T_W_R.shape}")
@@ -725,7 +737,7 @@ def render_view(plant, camera, T_W_R, sun_vector=None, *, sensor: SensorModel | 
         yy, xx = np.mgrid[ya:yb, xa:xb]
         shift[i] = np.hypot((c * (xx - uv[i, 0])).sum(), (c * (yy - uv[i, 1])).sum()) / max(flux[i], 1e-9)
         near_sun = sun_uv is not None and np.hypot(*(uv[i] - sun_uv)) < sun_r * 40
-        if shift[i] > clutter_shift_px or near_sun or win.max() >= sensor.full_well_e:
+        if shift[i] > clutter_shift_px or near_sun or win.max() >= sensor.saturation_e:
             if near_sun:
                 clutter[i] = "sun"
             elif body_mask[ya:yb, xa:xb].any():
@@ -736,14 +748,14 @@ def render_view(plant, camera, T_W_R, sun_vector=None, *, sensor: SensorModel | 
                 clutter[i] = "sun smear"
             else:
                 clutter[i] = "structure"
-    saturated = visible & (peak + bg_e >= sensor.full_well_e)
+    saturated = visible & (peak + bg_e >= sensor.saturation_e)
     g = sensor.electrons_per_dn
     pix_noise = np.sqrt(peak + bg_e + sensor.read_noise_e ** 2 + g * g / 12)
     snr = np.where(visible, peak / pix_noise, 0.0)
     well = visible & ~saturated & (clutter == "") & (snr >= 20)
 
     # Sensor.
-    full = img >= np.float32(sensor.full_well_e)  # saturated pixels read the largest code
+    full = img >= np.float32(sensor.saturation_e)  # saturated pixels read the largest code
     if noise:
         img += np.sqrt(img) * rng.standard_normal(img.shape, dtype=np.float32)
         img += np.float32(sensor.read_noise_e) * rng.standard_normal(img.shape, dtype=np.float32)
