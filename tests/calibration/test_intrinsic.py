@@ -1,5 +1,8 @@
 """Intrinsic calibration on rendered images with known truth, and bad inputs."""
 
+import json
+from pathlib import Path
+
 import cv2
 import numpy as np
 import pytest
@@ -186,3 +189,29 @@ def test_reported_std_matches_monte_carlo(model):
     predicted = np.mean(stds, axis=0)
     # 25 trials: the sample std is within about +-28 % of the true one at 95 %
     assert np.all(np.abs(mc / predicted - 1) < 0.4), dict(zip(res.parameter_names, np.round(mc / predicted, 2)))
+
+
+DATA = Path(__file__).resolve().parents[1] / "data" / "calibration"
+
+
+def test_regression_fisheye_solver_throws_from_its_own_start():
+    """tests/data/calibration/fisheye_init_failure.json: 4 good views on which cv2.fisheye.calibrate
+    (5.1.0) throws from its default start; the restart from another focal length calibrates them."""
+    d = json.loads((DATA / "fisheye_init_failure.json").read_text())
+    views = [View(n, np.array(p)) for n, p in d["views"].items()]
+    res = calibrate_intrinsics(views, BOARD, "fisheye", tuple(d["image_size"]), cross_validate=False)
+    assert not res.views_rejected and len(res.views_used) == 4
+    truth = np.r_[np.array(d["truth"]["K"])[[0, 1, 0, 1], [0, 1, 2, 2]], d["truth"]["dist"]]
+    assert np.all(np.abs(res.parameters - truth) < 3 * res.std)
+
+
+def test_regression_dot_grid_in_a_dim_corner():
+    """tests/data/calibration/circles_dark_corner.png: with OpenCV's default blob thresholds one dot
+    vanished and a stray point took its place; every dot is now found, in order, within 0.1 px."""
+    d = json.loads((DATA / "circles_dark_corner.json").read_text())
+    img = cv2.imread(str(DATA / "circles_dark_corner.png"), cv2.IMREAD_GRAYSCALE)
+    pts, why = detect_pattern(img, Board("circles", *d["pattern"], 0.03))
+    assert pts is not None, why
+    truth = np.array(d["points_px"])
+    err = min((pts - truth, pts[::-1] - truth), key=lambda e: np.abs(e).max())
+    assert np.max(np.linalg.norm(err, axis=1)) < 0.1
