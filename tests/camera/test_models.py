@@ -211,3 +211,28 @@ def test_cameras_from_plant_look_at_projects_to_the_principal_point(mosaic, lab)
             assert cam.pose_known and cam.model == pc.model
     one = camera_from_plant(lab.cameras[0])
     assert one.model == "fisheye" and np.allclose(one.dist, lab.cameras[0].distortion_coefficients)
+
+
+def test_within_image_and_in_image():
+    cam = cams()[0].replace(T_C_W=None)
+    # a point on the optical axis lands on the principal point; one far to the side lands outside
+    p = np.array([[0.0, 0.0, 1.0], [0.9, 0.0, 1.0]])
+    uv, valid = cam.project_camera(p)
+    assert valid.all() and uv[1, 0] > cam.width
+    uv2, valid2 = cam.project_camera(p, within_image=True)
+    assert valid2.tolist() == [True, False] and np.isnan(uv2[1]).all()
+    assert cam.in_image(np.array([[-0.5, -0.5], [639.5, 479.5], [639.6, 0.0]])).tolist() == [True, True, False]
+    assert cam.in_image(np.array([[5.0, 5.0]]), margin_px=10).tolist() == [False]
+
+
+def test_replace_and_pose_checks():
+    cam = cams()[2]
+    assert cam.with_pose(np.eye(4)).pose_known and not cam.replace(T_C_W=None).pose_known
+    with pytest.raises(ValueError, match="unknown camera attributes"):
+        cam.replace(focal=3.0)
+    bad = np.eye(4)
+    bad[0, 0] = 2.0
+    with pytest.raises(ValueError, match="not a rotation"):
+        cam.with_pose(bad)
+    with pytest.raises(ValueError, match="theta_max"):
+        cam.replace(theta_max=4.0)
