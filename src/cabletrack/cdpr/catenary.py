@@ -396,6 +396,8 @@ def catenary_from_tension_b(dx, dz, tension_b, ea, weight_per_length, *, initial
     Parameters: dx, dz [m], tension_b [N] (> 0), ea [N], weight_per_length [N/m], all (...,).
     initial: optional (H, V_A, L0). Returns ``(CatenaryResult, info dict)``.
     """
+    fast = np.ndim(ea) == 0 and np.ndim(weight_per_length) == 0 and float(weight_per_length) > 0
+    ea_s, w_s = (float(ea), float(weight_per_length)) if fast else (None, None)
     dx, dz, TBt, ea, w = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in
                                                (dx, dz, tension_b, ea, weight_per_length)))
     shape = dx.shape
@@ -412,15 +414,24 @@ def catenary_from_tension_b(dx, dz, tension_b, ea, weight_per_length, *, initial
     dxs = np.maximum(dx, 1e-12 * chord)  # near-vertical cables: keep a positive span
     it = np.zeros(shape, dtype=int)
     active = np.ones(shape, bool)
-    for _ in range(max_iterations):
-        X, Z, J = catenary_spans(H, VA, L0, ea, w, jacobian=True)
+    polish = False
+    for _ in range(max_iterations + 1):
+        if fast:
+            X, Z, J = catenary_spans_fast(H, VA, L0, ea_s, w_s)
+        else:
+            X, Z, J = catenary_spans(H, VA, L0, ea, w, jacobian=True)
         VB = VA + w * L0
         TB = np.hypot(H, VB)
         r = np.stack([X - dxs, Z - dz, TB - TBt], axis=-1)
         err = np.maximum(np.hypot(r[..., 0], r[..., 1]) / chord, np.abs(r[..., 2]) / TBt)
+        if polish:
+            break
         active = active & (err > tol)
         if not np.any(active):
-            break
+            # one more plain Newton step takes the converged closures to rounding level (a stiff
+            # cable turns a closure error of 1e-12 L0 into ~1e-5 N)
+            polish = True
+            active = np.ones(shape, bool)
         M = np.zeros(shape + (3, 3))
         M[..., :2, :] = J
         TBs = np.where(TB > 0, TB, 1.0)
@@ -436,11 +447,12 @@ def catenary_from_tension_b(dx, dz, tension_b, ea, weight_per_length, *, initial
         VA = VA + t * step[..., 1]
         L0 = L0 + t * step[..., 2]
         it += active
-    res = elastic_catenary(dx, dz, L0, ea, w, initial=(H, VA), tol=tol)
-    res.iterations = res.iterations + it
-    ok = np.abs(res.tension_b - TBt) <= 1e-8 * TBt
-    res.converged = res.converged & ok
-    return res
+    res_m = np.hypot(X - dxs, Z - dz)
+    converged = (res_m <= 1e-10 * chord) & (np.abs(TB - TBt) <= 1e-8 * TBt) & (H > 0)
+    return CatenaryResult(dx=dx, dz=dz, unstretched_length=L0, ea=ea, weight_per_length=w, horizontal_force=H,
+                          vertical_force_a=VA, vertical_force_b=VB, tension_a=np.hypot(H, VA), tension_b=TB,
+                          converged=converged, slack=np.zeros(shape, bool), iterations=it, residual_m=res_m,
+                          reason=np.where(converged, "", "no catenary with this end tension spans the ends"))
 
 
 def straight_inextensible(dx, dz):
