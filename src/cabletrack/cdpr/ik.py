@@ -130,7 +130,7 @@ def inverse_kinematics(plant, T_W_R, *, external_wrench=None, wind_velocity=None
 
     Parameters
     ----------
-    plant : Plant (or CableRobot with ``load`` given as external_wrench only).
+    plant : Plant with a cable robot (its receiver gives the weight and hoses).
     T_W_R : (..., 4, 4) receiver poses in W.
     external_wrench : (..., 6) [N, N m] extra load (force, moment about the receiver origin) in W.
     wind_velocity : (..., 3) [m/s] wind (where the air goes) in W.
@@ -230,7 +230,7 @@ def inverse_kinematics(plant, T_W_R, *, external_wrench=None, wind_velocity=None
     td_reason[act] = "the tension distribution did not settle"
     dx, dz, p, beta, e_h = spans(robot, B, tangent)
     if model == "catenary":
-        cat = catenary_from_tension_b(dx, dz, t, ea, wl, initial=init if model == "catenary" else None)
+        cat = catenary_from_tension_b(dx, dz, t, ea, wl, initial=init)
         F = _forces(cat, e_h)
         free = cat.unstretched_length
         t_exit = cat.tension_a
@@ -251,18 +251,15 @@ def inverse_kinematics(plant, T_W_R, *, external_wrench=None, wind_velocity=None
     res = np.linalg.norm(_cable_wrench(F, b) + w_load, axis=-1)
     feasible = td_feasible.copy()
     reason = td_reason.astype(object)
-    # the exit end may carry a little more than the linearised bound predicted
-    over = np.max(t_exit, axis=-1) > robot.tension_max_n * (1 + 1e-9)
-    short = np.any(L < robot.length_min_m, axis=-1)
-    long_ = np.any(L > robot.length_max_m, axis=-1)
-    for mask, text in ((over, "a cable exceeds tension_max at its exit"),
-                       (short, "a cable is shorter than length_min"), (long_, "a cable is longer than length_max")):
+    # the exit end may carry a little more than the linearised bound predicted; lengths in range
+    checks = (("a cable exceeds tension_max at its exit", t_exit > robot.tension_max_n * (1 + 1e-9)),
+              ("a cable is shorter than length_min", L < robot.length_min_m),
+              ("a cable is longer than length_max", L > robot.length_max_m))
+    for text, per_cable in checks:
+        mask = np.any(per_cable, axis=-1)
         for i in np.where(mask)[0]:
-            names = [robot.names[j] for j in np.where(
-                {"a cable exceeds tension_max at its exit": t_exit[i] > robot.tension_max_n * (1 + 1e-9),
-                 "a cable is shorter than length_min": L[i] < robot.length_min_m,
-                 "a cable is longer than length_max": L[i] > robot.length_max_m}[text])[0]]
-            reason[i] = "; ".join([r for r in (reason[i], f"{text}: {', '.join(names)}") if r])
+            names = ", ".join(robot.names[j] for j in np.where(per_cable[i])[0])
+            reason[i] = "; ".join(x for x in (reason[i], f"{text}: {names}") if x)
         feasible &= ~mask
     if model == "catenary":
         feasible &= np.all(cat.converged, axis=-1)
