@@ -49,7 +49,7 @@ import cv2
 import numpy as np
 
 from cabletrack.camera import CameraModel
-from cabletrack.geometry import T_from_rvec_tvec, rvec_tvec_from_T, skew, transform_points
+from cabletrack.geometry import T_from_rvec_tvec, skew
 
 log = logging.getLogger(__name__)
 
@@ -232,7 +232,6 @@ def _grid_is_smooth(pts: np.ndarray, board: Board, tol: float = 0.25) -> bool:
         d2 = np.linalg.norm(np.diff(g, 2, axis=1), axis=-1)
         checks.append(d2 / np.maximum(np.minimum(d1[:, 1:], d1[:, :-1]), 1e-9))
     step = 2 if board.pattern == "acircles" else 1
-    gc = g[::step] if step == 1 else None
     for start in range(step):
         gc = g[start::step]
         if gc.shape[0] >= 3:
@@ -674,7 +673,6 @@ def _bundle_refine(model, obj, obs, size, params0, poses0, max_nfev=200):
     V, n = obs.shape[:2]
     P = len(params0)
     w, h = size
-    rv0 = np.array([rvec_tvec_from_T(T)[0] for T in poses0])
     tv0 = np.array([T[:3, 3] for T in poses0])
     R0 = poses0[:, :3, :3]
 
@@ -709,7 +707,6 @@ def _bundle_refine(model, obj, obs, size, params0, poses0, max_nfev=200):
         J = np.where(valid[..., None, None], J, 0.0)
         return np.nan_to_num(J.reshape(2 * V * n, -1))
 
-    del rv0
     x0 = np.concatenate([params0, np.zeros(6 * V)])
     sol = least_squares(fun, x0, jac=jac, method="lm", x_scale="jac", xtol=1e-14, ftol=1e-14, gtol=1e-14,
                         max_nfev=max_nfev)
