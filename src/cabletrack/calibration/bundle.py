@@ -4,14 +4,18 @@ Minimises the robust sum of squared, sigma-whitened reprojection errors
 
     sum_k rho( || (pi(q_c, T_C_W,c, X_p) - uv_k) / sigma_k ||^2 )
 
-over every camera pose ``T_C_W`` (rotation vector, translation), every point ``X_p`` and, where
-asked, each camera's focal length, principal point and distortion, with scipy's
-``least_squares`` (trust region reflective, LSMR inner solver) on a sparse Jacobian: analytic
-by default, or finite differences restricted to the Jacobian's sparsity pattern
-(``jac_sparsity``). The projection is OpenCV's pinhole model with radial-tangential distortion
-(k1 k2 p1 p2 k3), written here vectorised with its analytic Jacobian (checked against central
-differences in tests/calibration/test_bundle.py); a pose derivative uses the left Jacobian of
-SO(3): ``d(R(r) v)/dr = -[R v]x J_l(r)``.
+over every camera pose ``T_C_W`` (rotation vector, translation), every structure (a point
+``X_p``, or a rigid body of known layout: one pose per frame of the receiver) and, where asked,
+each camera's focal length, principal point and distortion.
+
+Solver (measured in bench/bench_bundle.py, chosen): Levenberg-Marquardt on the reduced camera
+system (Schur complement over the structure blocks), robust loss by IRLS. scipy's
+``least_squares`` is kept as an option and baseline (analytic sparse Jacobian, finite differences
+over ``jac_sparsity``, or dense): its trust-region reflective method with LSMR stalls on these
+ill-conditioned problems. The projection is OpenCV's pinhole model with radial-tangential
+distortion (k1 k2 p1 p2 k3), written here vectorised with its analytic Jacobian (checked against
+central differences in tests/calibration/test_bundle.py, and against cabletrack.camera); a
+rotation derivative uses the left Jacobian of SO(3): ``d(R(r) v)/dr = -[R v]x J_l(r)``.
 
 Gauge: a self-calibration has no world frame and no scale (7 degrees of freedom). They are fixed
 cleanly by holding the reference camera's pose and one translation component (the largest) of
@@ -34,7 +38,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.optimize import least_squares
 
-from cabletrack.geometry.transforms import R_from_rvec, rvec_from_R, skew
+from cabletrack.geometry.transforms import R_from_rvec, skew
 
 log = logging.getLogger(__name__)
 
