@@ -395,8 +395,9 @@ def _interp_grid(L, grid_px, H, W):
 
 
 def _mirror_glints(plant, cam: CameraModel, s, scene: SceneModel):
-    """Specular points of the sun on the mirror field seen by the camera: (k, 3) points in W and
-    their spread half-angles. Found on a plan grid per zone, then refined by Newton steps in plan."""
+    """Specular points of the sun on the mirror field seen by the camera: a list of (point (3,) in W,
+    angular tolerance [rad] (sun radius plus 3 sigma of the doubled slope error), the zone's sphere
+    radius [m]). Found on a plan grid per zone, then refined by Newton steps in plan."""
     from cabletrack.optics import inward_normals, reflect, surface_points
 
     C = np.asarray(plant.mirror.curvature_center_m, float)
@@ -432,8 +433,8 @@ def _mirror_glints(plant, cam: CameraModel, s, scene: SceneModel):
             e1, p1 = err(x[None])
             rr = np.hypot(*(x - C[:2]))
             if e1[0] < tol and z.inner_radius_m <= rr < z.outer_radius_m:
-                if not any(np.linalg.norm(p1[0] - q) < 0.3 for q, _ in out):
-                    out.append((p1[0], tol))
+                if not any(np.linalg.norm(p1[0] - q) < 0.3 for q, _, _ in out):
+                    out.append((p1[0], tol, z.sphere_radius_m))
     return out
 
 
@@ -617,17 +618,30 @@ def render_view(plant, camera, T_W_R, sun_vector=None, *, sensor: SensorModel | 
     glints = []
     if s is not None and scene.glints:
         L_glint = scene.mirror_reflectance * E_sun / (np.pi * (SUN_ANGULAR_RADIUS_RAD + 2 * scene.facet_slope_error_rad) ** 2)
-        for p, tol in _mirror_glints(plant, cam, s, scene):
+        C = np.asarray(plant.mirror.curvature_center_m, float)
+        for p, tol, rho in _mirror_glints(plant, cam, s, scene):
             uv, ok = cam.project(p[None], within_image=True)
             if not ok[0]:
                 continue
-            d = np.linalg.norm(p - K_W)
-            # The glint's extent: the surface patch whose normals are within tol/2 of the specular one.
-            rho = 15.0
-            half = min(scene.glint_max_px, max(3.0, 0.5 * tol * rho / 2 / d * f_px * 4))
-            ang = float(np.degrees(np.arctan2(*(uv[0] - cam.K[:2, 2])[::-1]))) + 90.0
-            cv2.ellipse(img, (int(uv[0, 0]), int(uv[0, 1])), (int(half), max(2, int(half / 4))), ang, 0, 360,
-                        float(L_glint * e_per_L), thickness=-1)
+            # The glint is the patch of mirror whose reflection of the sun reaches the camera: moving
+            # by dx along a sphere of radius rho turns the reflected ray by 2 dx / rho, so the patch
+            # has a radius tol * rho / 2 on the mirror. Its image is the projection of that disk
+            # (conjugate semi-diameters from two tangent directions), foreshortened at grazing views.
+            n = (C - p) / np.linalg.norm(C - p)
+            t1 = np.cross(n, [0.0, 0.0, 1.0] if abs(n[2]) < 0.9 else [1.0, 0.0, 0.0])
+            t1 /= np.linalg.norm(t1)
+            t2 = np.cross(n, t1)
+            r_p = 0.5 * tol * rho
+            q, okq = cam.project(np.array([p + r_p * t1, p + r_p * t2]))
+            if not okq.all():
+                continue
+            M = (q - uv[0]).T  # columns: image of the two tangent radii [px]
+            U, sv, _ = np.linalg.svd(M)
+            sv = np.minimum(sv, scene.glint_max_px)
+            ang = float(np.degrees(np.arctan2(U[1, 0], U[0, 0])))
+            cv2.ellipse(img, (int(round(uv[0, 0] * 16)), int(round(uv[0, 1] * 16))),
+                        (max(int(round(sv[0] * 16)), 16), max(int(round(sv[1] * 16)), 16)), ang, 0, 360,
+                        float(L_glint * e_per_L), thickness=-1, lineType=cv2.LINE_8, shift=4)
             glints.append(uv[0])
 
     # Towers.
