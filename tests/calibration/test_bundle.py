@@ -182,3 +182,18 @@ def test_robust_loss_resists_outliers():
         res = bundle_adjust(_problem_from_rig(rig), loss=loss, f_scale=2.0, covariance=False)
         errs[loss] = np.abs(res.tvec - tv).max()
     assert errs["huber"] < 0.3 * errs["linear"] and errs["cauchy"] < 0.3 * errs["linear"], errs
+
+
+def test_projection_matches_cabletrack_camera(mosaic):
+    """The bundle adjustment's own vectorised projection equals cabletrack.camera's pinhole model."""
+    from cabletrack.camera import cameras_from_plant
+
+    rng = np.random.default_rng(0)
+    X = rng.uniform([-15, -15, 0], [15, 15, 20], (500, 3))
+    for cam in cameras_from_plant(mosaic):
+        uv, valid = cam.project(X, within_image=True)
+        q, asp = intrinsics_from_K(cam.K, cam.dist)
+        rv, tv = rvec_tvec_from_T(cam.T_C_W)
+        uv2, z = project(q, asp, rv, tv, X)
+        assert valid.sum() > 100
+        np.testing.assert_allclose(uv2[valid], uv[valid], atol=1e-9)
