@@ -50,7 +50,7 @@ def intrinsic(
     pattern: str = typer.Option(..., "--pattern", help="chessboard | circles | acircles"),
     cols: int = typer.Option(..., "--cols", help="Inner corners (or dots) per row, OpenCV's pattern width."),
     rows: int = typer.Option(..., "--rows", help="Inner corners (or dots) per column, OpenCV's pattern height."),
-    spacing_m: float = typer.Option(..., "--spacing-m", help="Square size or dot pitch [m]."),
+    spacing_m: float = typer.Option(..., "--spacing-m", help="Square size or dot pitch \\[m]."),
     model: str = typer.Option("pinhole", "--model", help="pinhole | pinhole8 | fisheye | omnidir"),
     output: Path = typer.Option(..., "-o", "--output", help="Camera file to write (.yaml), OpenCV FileStorage."),
     name: str = typer.Option("camera", "--name", help="Camera name written in the file."),
