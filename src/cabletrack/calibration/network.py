@@ -76,14 +76,15 @@ class NetworkCalibration:
 
 
 def _stats(obs: Observations, used: np.ndarray, e: np.ndarray) -> dict:
-    per = []
+    per, per_rms = [], []
     for c in range(obs.n_cameras):
         m = used & (obs.cam == c)
         per.append(float(np.mean(e[m])) if m.any() else float("nan"))
+        per_rms.append(float(np.sqrt(np.mean(e[m] ** 2))) if m.any() else float("nan"))
     eu = e[used]
     return {"mean_reprojection_px": float(np.mean(eu)), "std_reprojection_px": float(np.std(eu)),
             "rms_reprojection_px": float(np.sqrt(np.mean(eu**2))), "median_reprojection_px": float(np.median(eu)),
-            "max_reprojection_px": float(np.max(eu)), "per_camera_mean_px": per,
+            "max_reprojection_px": float(np.max(eu)), "per_camera_mean_px": per, "per_camera_rms_px": per_rms,
             "observations_used": int(used.sum()), "outliers": int((~used).sum()),
             "points": int(len(np.unique(obs.point[used])))}
 

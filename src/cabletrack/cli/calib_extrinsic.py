@@ -102,6 +102,7 @@ def extrinsic(
             "mean_reprojection_px": st["mean_reprojection_px"], "rms_reprojection_px": st["rms_reprojection_px"],
             "std_reprojection_px": st["std_reprojection_px"], "median_reprojection_px": st["median_reprojection_px"],
             "per_camera_mean_px": dict(zip(res.camera_names, st["per_camera_mean_px"])),
+            "per_camera_rms_px": dict(zip(res.camera_names, st["per_camera_rms_px"])),
             "points": st["points"], "observations_used": st["observations_used"], "outliers": st["outliers"],
             "reference_camera": res.info["reference_camera"],
             "centres": dict(zip(res.camera_names, res.centres.tolist())),
@@ -140,7 +141,7 @@ def _write_network(path: Path, res, obs, observations, fmt, intrinsics, referenc
     cams = []
     obs = res.observations if res.observations is not None else obs
     for k, n in enumerate(res.camera_names):
-        info = {"mean_reprojection_px": res.stats["per_camera_mean_px"][k],
+        info = {"mean_reprojection_px": res.stats["per_camera_mean_px"][k], "rms_px": res.stats["per_camera_rms_px"][k],
                 "observations_used": int(np.sum(res.used & (obs.cam == k)))}
         if res.cov_pose is not None:
             info["pose_covariance"] = res.cov_pose[k]
