@@ -178,17 +178,24 @@ def test_reported_std_matches_monte_carlo(model):
     clean = np.array([cam.project_camera(transform_points(T, BOARD.object_points()))[0] for T in poses])
     sigma = 0.1
     rng = np.random.default_rng(123)
-    est, stds = [], []
+    rays, _ = cam.unproject(np.array([[320.0, 240.0], [150.0, 120.0], [500.0, 380.0]]))
+    est, stds, uvs, uv_std = [], [], [], []
     for _ in range(25):
         noisy = clean + rng.normal(0.0, sigma, clean.shape)
         res = calibrate_intrinsics([View(f"v{i}", p) for i, p in enumerate(noisy)], BOARD, model, (640, 480),
                                    cross_validate=False, reject_outlier_views=False)
         est.append(res.parameters)
         stds.append(res.std)
+        uvs.append(res.camera.project_camera(rays)[0])
+        uv_std.append(projection_std(res.camera, model, res.covariance, rays))
     mc = np.std(est, axis=0, ddof=1)
     predicted = np.mean(stds, axis=0)
     # 25 trials: the sample std is within about +-28 % of the true one at 95 %
     assert np.all(np.abs(mc / predicted - 1) < 0.4), dict(zip(res.parameter_names, np.round(mc / predicted, 2)))
+    # and the projection of fixed rays: scatter radius sqrt(var x + var y) against projection_std
+    uvs = np.array(uvs)
+    mc_uv = np.sqrt(np.var(uvs[..., 0], axis=0, ddof=1) + np.var(uvs[..., 1], axis=0, ddof=1))
+    assert np.all(np.abs(mc_uv / np.mean(uv_std, axis=0) - 1) < 0.4), mc_uv / np.mean(uv_std, axis=0)
 
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "calibration"

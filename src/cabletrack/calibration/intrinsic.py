@@ -483,6 +483,7 @@ class IntrinsicResult:
     residuals: dict[str, np.ndarray]
     cross_validation: dict[str, Any] | None = None
     info: dict[str, Any] = field(default_factory=dict)
+    projection_uncertainty: dict[str, Any] | None = None
 
     @property
     def std_by_name(self) -> dict[str, float]:
@@ -499,6 +500,8 @@ class IntrinsicResult:
             "std": self.std_by_name,
             "views_used": self.views_used, "views_rejected": self.views_rejected,
             "cross_validation": self.cross_validation, "info": self.info,
+            "projection_uncertainty": (None if self.projection_uncertainty is None else
+                                       {k: v for k, v in self.projection_uncertainty.items() if k != "std_px"}),
         }
 
 
@@ -836,9 +839,33 @@ def calibrate_intrinsics(views: Sequence[View], board: Board, model: str, image_
         covariance=cov, views_used=used, views_rejected=rejected,
         poses=dict(zip(used, poses)), observations=dict(zip(used, obs_u)), residuals=dict(zip(used, r)),
         info={**info, "min_views": min_views, "n_points_per_view": board.n_points})
+    if cov is not None and not _inner:
+        result.projection_uncertainty = projection_uncertainty_map(result)
     if cross_validate and not _inner:
         result.cross_validation = _cross_validate(result, board, model, min_views)
     return result
+
+
+def projection_uncertainty_map(result: "IntrinsicResult", grid: tuple[int, int] = (32, 24)) -> dict[str, Any]:
+    """1-sigma projection uncertainty [px] of fixed rays across the image (``projection_std`` on a
+    grid of cell centres): median and max over the cells where points were seen, max over all."""
+    cam = result.camera
+    w, h = cam.image_size
+    gx, gy = grid
+    uv = np.stack(np.meshgrid((np.arange(gx) + 0.5) * w / gx - 0.5, (np.arange(gy) + 0.5) * h / gy - 0.5), -1)
+    rays, ok = cam.unproject(uv)
+    sig = np.where(ok, projection_std(cam, result.model, result.covariance, np.where(ok[..., None], rays, [0, 0, 1.0])),
+                   np.nan)
+    covered = np.zeros((gy, gx), bool)
+    for pts in result.observations.values():
+        ix = np.clip(((pts[:, 0] + 0.5) / w * gx).astype(int), 0, gx - 1)
+        iy = np.clip(((pts[:, 1] + 0.5) / h * gy).astype(int), 0, gy - 1)
+        covered[iy, ix] = True
+    sc = sig[covered & np.isfinite(sig)]
+    sa = sig[np.isfinite(sig)]
+    return {"median_px_covered": float(np.median(sc)) if sc.size else math.nan,
+            "max_px_covered": float(np.max(sc)) if sc.size else math.nan,
+            "max_px": float(np.max(sa)) if sa.size else math.nan, "grid_cells": [gx, gy], "std_px": sig}
 
 
 def _cross_validate(result: IntrinsicResult, board: Board, model: str, min_views: int) -> dict[str, Any]:

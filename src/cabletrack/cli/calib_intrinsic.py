@@ -45,6 +45,11 @@ def _cv_numbers(cv: dict | None) -> dict | None:
     return {k: v for k, v in cv.items() if k != "difference_px"}
 
 
+def summary_pu(res) -> dict | None:
+    pu = res.projection_uncertainty
+    return None if pu is None else {k: v for k, v in pu.items() if k != "std_px"}
+
+
 def intrinsic(
     images: list[Path] = typer.Argument(..., help="Calibration images (any format OpenCV reads)."),
     pattern: str = typer.Option(..., "--pattern", help="chessboard | circles | acircles"),
@@ -105,6 +110,7 @@ def intrinsic(
         "views_used": res.views_used,
         "views_rejected": res.views_rejected,
         "cross_validation": _cv_numbers(res.cross_validation),
+        "projection_uncertainty": summary_pu(res),
         "inputs": {"images": [{"path": str(p), "sha256": _sha256(p)} for p in images if p.is_file()]},
         "settings": {"pattern": pattern, "cols": cols, "rows": rows, "spacing_m": spacing_m, "model": model,
                      "min_views": res.info.get("min_views"), "cross_validate": cross_validate,
@@ -131,6 +137,11 @@ def intrinsic(
     for n, v, s in zip(res.parameter_names, res.parameters, res.std):
         t.add_row(n, f"{v:.6g}", f"{s:.2g}")
     console.print(t)
+    pu = res.projection_uncertainty
+    if pu:
+        console.print(f"projection uncertainty (1 sigma, detection noise): median {pu['median_px_covered']:.3f} px, "
+                      f"max {pu['max_px_covered']:.3f} px where corners were seen; max {pu['max_px']:.3f} px over the "
+                      "whole image", highlight=False)
     cv = res.cross_validation or {}
     if cv.get("done"):
         console.print(f"cross-validation (two halves): max {cv['max_px_covered']:.3f} px, RMS "
