@@ -1,7 +1,6 @@
 """Statics and tension distribution vs independent truths."""
 
 import numpy as np
-import pytest
 from scipy.optimize import minimize
 
 from cabletrack.cdpr.statics import air_density, distribute_tensions, load_wrench, structure_matrix, wind_force

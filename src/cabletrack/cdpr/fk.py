@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..geometry import R_from_rvec, skew
-from .catenary import CatenaryResult, catenary_spans, catenary_spans_fast, elastic_catenary
+from .catenary import CatenaryResult, catenary_spans_fast, elastic_catenary
 from .geometry import (EZ, CableRobot, attachment_points_world, chord_tangent, horizontal_frame, pulley_exit,
                        robot_from_plant, spans)
 from .statics import load_wrench
