@@ -12,7 +12,7 @@ detector, symmetric or asymmetric) -> ``calibrate_intrinsics``:
   that makes the solver fail (ill-conditioned, or a failed initialisation) is found, dropped,
   named in ``views_rejected`` with the solver's message, and the solve is retried. Standard
   deviations from our own Jacobian at the solution.
-- ``omnidir``: our own bundle least squares (scipy's trust-region reflective) on the Scaramuzza
+- ``omnidir``: our own bundle least squares (scipy's Levenberg-Marquardt, analytic Jacobian) on the Scaramuzza
   polynomial model [4] (fx, fy, cx, cy, b2, b3, b4 with zero skew; the stretch term e is fixed at
   0 because d - e is equivalent to a roll of every view), initialised from a fisheye calibration.
 
