@@ -70,9 +70,17 @@ def test_mosaic_network_within_5mm_and_0p1mrad(mosaic):
     assert res.frame == "world"
     assert np.linalg.norm(dC, axis=1).max() < 0.005
     assert np.linalg.norm(dR, axis=1).max() < 1e-4
-    # outliers: nearly all the injected ones are rejected
-    m = sim.obs.merge_repeated()
-    assert res.stats["outliers"] >= 0.9 * sim.outlier.sum() * m.n_obs / sim.obs.n_obs
+    # the injected gross errors on LED observations are all rejected, few good ones are
+    o, m = sim.obs, res.observations
+    key = o.point * o.n_cameras + o.cam
+    mkey = m.point * m.n_cameras + m.cam
+    led = o.point_frame[o.point] >= 0
+    pos = np.searchsorted(mkey, key[led])  # merged observations are sorted by key
+    assert np.array_equal(mkey[pos], key[led])
+    bad_used = res.used[pos[sim.outlier[led]]]
+    assert not bad_used.any()
+    good = pos[~sim.outlier[led]]
+    assert res.used[good].mean() > 0.9  # the rest: frames whose body could not be placed
     assert 0.15 < res.stats["mean_reprojection_px"] < 0.3  # 0.2 px noise: Rayleigh mean 0.25
 
 

@@ -225,6 +225,10 @@ def calibrate_network(obs: Observations, *, intrinsics: dict | None = None, free
     uvp_all[hv] = uvp
     err_px[used] = np.linalg.norm((uvp_all - obs.uv)[used], axis=1)
     stats = _stats(obs, used, err_px)
+    # outliers: observations of an estimated point (or body) rejected by their error; the rest of
+    # the unused ones could not be used at all (single view, frame not placed, never triangulated)
+    stats["outliers"] = int(np.sum(have & ~used))
+    stats["unusable_observations"] = int(np.sum(~have))
     stats["single_view_observations"] = int((~keep_mask).sum())
     npc = 6 + len(free_intrinsics)
     cov_pose = res.cov_cameras[:, :6, :6] if res.cov_cameras is not None else None
