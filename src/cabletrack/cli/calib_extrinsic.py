@@ -104,6 +104,7 @@ def extrinsic(
             "per_camera_mean_px": dict(zip(res.camera_names, st["per_camera_mean_px"])),
             "per_camera_rms_px": dict(zip(res.camera_names, st["per_camera_rms_px"])),
             "points": st["points"], "observations_used": st["observations_used"], "outliers": st["outliers"],
+            "unusable_observations": st["unusable_observations"],
             "reference_camera": res.info["reference_camera"],
             "centres": dict(zip(res.camera_names, res.centres.tolist())),
             "focal_px": dict(zip(res.camera_names, res.K[:, 0, 0].tolist())),
