@@ -391,6 +391,21 @@ class CameraModel:
         P[..., 1, 2] = -y / Zs
         return xy_d, valid, D @ P
 
+    def _distort_xy(self, x, y):
+        """Pinhole distortion of normalised points (x, y) and its 2x2 Jacobian (a b; c d)."""
+        k = self._k
+        p1, p2 = k[2], k[3]
+        r2 = x * x + y * y
+        n, m = _poly(self._num, r2), _poly(self._den, r2)
+        rad = n / m
+        drad = (_poly(_dpoly(self._num), r2) * m - n * _poly(_dpoly(self._den), r2)) / (m * m)
+        xy2 = 2 * x * y
+        xd = x * rad + p1 * xy2 + p2 * (r2 + 2 * x * x)
+        yd = y * rad + p1 * (r2 + 2 * y * y) + p2 * xy2
+        off = xy2 * drad + 2 * p1 * x + 2 * p2 * y
+        return (xd, yd, rad + 2 * x * x * drad + 2 * p1 * y + 6 * p2 * x, off, off,
+                rad + 2 * y * y * drad + 6 * p1 * y + 2 * p2 * x)
+
     def _rho_of_theta(self, theta):
         """Normalised image radius rho(theta) and d rho / d theta for the radial models."""
         if self.model == "fisheye":
@@ -484,12 +499,11 @@ class CameraModel:
             for _ in range(30):
                 if act.size == 0:
                     break
-                pc = np.concatenate([xy[act], np.ones((act.size, 1))], axis=-1)
-                fa, _, D = self._pinhole_distort(pc, True)
-                err = fa - tgt[act]
+                xa, ya = xy[act, 0], xy[act, 1]
+                ex, ey, a, b, c, d = self._distort_xy(xa, ya)
+                err = np.stack([ex, ey], axis=-1) - tgt[act]
                 done = np.max(np.abs(err), axis=-1) <= thr[act]
                 conv[act[done]] = True
-                a, b, c, d = D[:, 0, 0], D[:, 0, 1], D[:, 1, 0], D[:, 1, 1]
                 det = a * d - b * c
                 with np.errstate(divide="ignore", invalid="ignore"):
                     sx = (d * err[:, 0] - b * err[:, 1]) / det
