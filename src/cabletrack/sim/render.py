@@ -353,7 +353,8 @@ def _camera_of(plant, camera):
     return camera_from_plant(camera), camera
 
 
-def _background(cam: CameraModel, s, scene: SceneModel, grid_px: int, band_nm: float, fov_mask=None):
+def _background(cam: CameraModel, s, scene: SceneModel, grid_px: int, band_nm: float, field_xy=(0.0, 0.0),
+                field_radius_m: float = 15.0):
     """In-band radiance [W m^-2 sr^-1] over the frame from a coarse grid of rays."""
     H, W = cam.height, cam.width
     gx = np.arange(0, W + grid_px, grid_px, dtype=float)
@@ -377,12 +378,12 @@ def _background(cam: CameraModel, s, scene: SceneModel, grid_px: int, band_nm: f
     with np.errstate(divide="ignore", invalid="ignore"):
         t = np.where(down, -centre[2] / rays[..., 2], np.nan)
     hit = centre[None, None] + t[..., None] * rays
-    r_plan = np.hypot(hit[..., 0], hit[..., 1])
+    r_plan = np.hypot(hit[..., 0] - field_xy[0], hit[..., 1] - field_xy[1])
     sun_up = 0.0 if s is None else max(float(s[2]), 0.0)
     ground = scene.ground_albedo * E_sun * sun_up / np.pi
     refl = rays * np.array([1.0, 1.0, -1.0])
     mirror = scene.mirror_reflectance * sky(refl)
-    L = np.where(down, np.where(r_plan <= 15.0 * 1.0, mirror, ground), L)
+    L = np.where(down, np.where(r_plan <= field_radius_m, mirror, ground), L)
     return _interp_grid(L.astype(np.float32), grid_px, H, W)
 
 
@@ -595,7 +596,8 @@ def render_view(plant, camera, T_W_R, sun_vector=None, *, sensor: SensorModel | 
     K_W = -cam.T_C_W[:3, :3].T @ cam.T_C_W[:3, 3]
     rng = np.random.default_rng(seed)
 
-    img = (_background(cam, s, scene, grid_px, band_nm) * e_per_L).astype(np.float32)
+    img = (_background(cam, s, scene, grid_px, band_nm, plant.mirror.curvature_center_m[:2],
+                       plant.mirror.outer_radius_m) * e_per_L).astype(np.float32)
 
     # Sun disk (at infinity).
     sun_uv, sun_r = None, 0.0
@@ -669,17 +671,19 @@ def render_view(plant, camera, T_W_R, sun_vector=None, *, sensor: SensorModel | 
         cv2.fillConvexPoly(body_mask, hull, 1)
         L_body = (scene.receiver_reflectance * E_sun * scene.receiver_suns / np.pi) if s is not None else 0.0
         img[body_mask.astype(bool)] = L_body * e_per_L
-        # The coil's highlight: the generator whose normal bisects the camera and the field centre.
+        # The coil's highlight: the generator whose normal bisects the directions to the camera and
+        # to the field's centre (where the concentrated light comes from), in the receiver's plane.
         if s is not None and L_body > 0:
             T_R_W = invert(T_W_R)
             k_R = transform_points(T_R_W, K_W)
-            m_R = transform_points(T_R_W, np.array([0.0, 0.0, 2.0]))
+            field_c = np.asarray(plant.mirror.curvature_center_m, float) * [1.0, 1.0, 0.0]
+            m_R = transform_points(T_R_W, field_c)
             a, b = k_R[:2] / np.linalg.norm(k_R[:2]), m_R[:2] / max(np.linalg.norm(m_R[:2]), 1e-9)
             n = a + b
             if np.linalg.norm(n) > 1e-6:
                 n = n / np.linalg.norm(n) * rad
                 line = transform_points(T_W_R, np.array([[n[0], n[1], -0.8 * half_len], [n[0], n[1], 0.8 * half_len]]))
-                uvl, okl = _polyline(cam, line[0], line[1], 20)
+                uvl, _ = _polyline(cam, line[0], line[1], 20)
                 if len(uvl) >= 2:
                     cv2.polylines(img, [np.round(uvl).astype(np.int32)], False,
                                   float(L_body * scene.receiver_glint_gain * e_per_L), thickness=2)
