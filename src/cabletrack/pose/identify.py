@@ -26,6 +26,7 @@ References
 
 from __future__ import annotations
 
+import copy
 import itertools
 import logging
 import math
@@ -35,7 +36,7 @@ from typing import Sequence
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from cabletrack.geometry.transforms import invert
+from cabletrack.geometry.transforms import invert, skew
 from cabletrack.pose.p3p import p3p
 from cabletrack.pose.scenario import LedLayout, Observations, camera_centres_W, visible_leds
 from cabletrack.pose.solve import PoseResult, SolveInfo, solve_pose
@@ -144,13 +145,14 @@ def associate(cameras: Sequence, layout: LedLayout, T_W_R, blobs: Blobs, *, gate
 
 
 def track(cameras: Sequence, layout: LedLayout, blobs: Blobs, T_W_R_prior, *, gate_px: float = 20.0,
-          refine_gate_px: float = 4.0, consistency_gate_px: float = 60.0, centres_W=None,
-          **solve_kwargs) -> tuple[PoseResult, SolveInfo, dict]:
+          refine_gate_px: float = 4.0, consistency_gate_px: float = 60.0, min_match_fraction: float = 0.5,
+          centres_W=None, **solve_kwargs) -> tuple[PoseResult, SolveInfo, dict]:
     """Identify from a prior pose and solve; then re-identify from the solution and solve again.
 
     A valid solve is then checked for consistency (``unexplained_blobs``): when 3 or more, and at
     least a fifth of the inliers, of the unused blobs sit near predicted LEDs that the pose leaves
-    unexplained, the result is invalid ("inconsistent identification").
+    unexplained, or when fewer than ``min_match_fraction`` of the LEDs it predicts visible (in the
+    cameras that reported blobs) are seen, the result is invalid ("inconsistent identification").
     """
     T = np.asarray(T_W_R_prior, float)
     res = info = stats = None
@@ -191,6 +193,10 @@ def track(cameras: Sequence, layout: LedLayout, blobs: Blobs, T_W_R_prior, *, ga
             res.valid = False
             res.reason = (f"inconsistent identification: {n_un} blobs lie near predicted LEDs that the pose "
                           f"does not explain (a partial fit)")
+        elif res.inlier.sum() < min_match_fraction * n_pred:
+            res.valid = False
+            res.reason = (f"inconsistent identification: only {int(res.inlier.sum())} of the {n_pred} LEDs the pose "
+                          f"predicts visible are seen (a partial fit)")
     return res, info, stats
 
 
@@ -501,8 +507,12 @@ def _cold_start_generalised(cameras, layout, blobs, reps, rots, centres, inlier_
 
 
 def _nearest_symmetric(cameras, layout, blobs, res, rots, R_ref, centres, solve_kwargs):
-    """Among the symmetric equivalents R_W_R @ S of a pose, re-track from the one nearest ``R_ref``,
-    or without a reference the one whose axis points most upward (the sun is above the horizon).
+    """Among the symmetric equivalents R_W_R @ S of a pose, the one nearest ``R_ref``, or without a
+    reference the one whose axis points most upward (the sun is above the horizon).
+
+    The equivalent explains the same blobs with relabelled LEDs; it is re-tracked, and if that
+    fails (a residual test that the relabelling cannot change, or a layout symmetric only to the
+    tolerance) it is built directly: same residuals, covariance carried over.
     """
     R = res.T_W_R[:3, :3]
     if R_ref is not None:
@@ -513,9 +523,23 @@ def _nearest_symmetric(cameras, layout, blobs, res, rots, R_ref, centres, solve_
     if k == 0:
         return res
     S = rots[k]
-    c = layout.positions_m.mean(axis=0)
+    P = layout.positions_m
+    c = P.mean(axis=0)
     T0 = res.T_W_R.copy()
     T0[:3, :3] = R @ S
-    T0[:3, 3] = res.T_W_R[:3, 3] + R @ c - R @ S @ c   # keeps the centroid in place
+    a = R @ c - R @ S @ c
+    T0[:3, 3] = res.T_W_R[:3, 3] + a   # keeps the centroid in place
     res2, _, _ = track(cameras, layout, blobs, T0, gate_px=4.0, centres_W=centres, **solve_kwargs)
-    return res2 if res2.valid else res
+    if res2.valid:
+        return res2
+    # LED j of the new pose sits where LED i of the old one did: S (p_j - c) = p_i - c
+    Q = P - c
+    perm = np.argmin(np.linalg.norm((Q @ S.T)[None, :, :] - Q[:, None, :], axis=-1), axis=1)
+    out = copy.copy(res)
+    out.T_W_R = T0
+    out.led_index = perm[res.led_index]
+    # t' = t + R (c - S c): d t' = d t - [a]x d r, d r unchanged
+    G = np.eye(6)
+    G[3:, :3] = -skew(a)
+    out.covariance = G @ res.covariance @ G.T
+    return out
