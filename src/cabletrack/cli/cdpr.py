@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import typer
 from rich import box
+from rich.markup import escape
 from rich.table import Table
 
 from .common import console, fail, load_plant_or_exit, print_json
@@ -101,7 +102,7 @@ def ik_cmd(
                     f"axis {np.round(T[:3, 2], 3).tolist()}", box=box.SIMPLE_HEAD)
     for col in ("cable", "T attach [N]", "T exit [N]", "L0 [m]", "wrap [mm]", "chord [m]", "free-chord [mm]",
                 "drum [rad]", "sag [m]"):
-        t.add_column(col, justify="right")
+        t.add_column(escape(col), justify="right")
     for c in cables:
         t.add_row(c["name"], f"{c['tension_attachment_n']:.0f}", f"{c['tension_exit_n']:.0f}",
                   f"{c['unstretched_length_m']:.4f}", f"{1000 * c['pulley_wrap_m']:.1f}", f"{c['chord_m']:.4f}",
@@ -161,7 +162,7 @@ def fk_cmd(
     console.print(f"centre {np.round(c, 6).tolist()} m, axis {np.round(f.T_W_R[:3, 2], 6).tolist()}")
     t = Table(box=box.SIMPLE_HEAD)
     for col in ("cable", "T attach [N]", "T exit [N]", "slack"):
-        t.add_column(col, justify="right")
+        t.add_column(escape(col), justify="right")
     for i, n in enumerate(names):
         t.add_row(n, f"{f.tensions[i]:.1f}", f"{f.tension_exit[i]:.1f}", "yes" if f.slack[i] else "")
     console.print(t)
