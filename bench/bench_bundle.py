@@ -138,7 +138,7 @@ def run() -> dict:
             "note": "first 40 frames only: the dense finite-difference baseline is too slow on the whole set",
             "n_obs": int(len(small.cam)), "n_points": int(len(small.X)),
             "schur_lm": _timed(small, loss="huber", f_scale=1.5, max_iter=300),
-            "scipy_dense": _timed(small, loss="huber", f_scale=1.5, solver="scipy-dense", max_iter=40),
+            "scipy_dense": _timed(small, loss="huber", f_scale=1.5, solver="scipy-dense", max_iter=20),
         }
     else:
         out["led_wand_4cam"] = {"skipped": f"{SHARED} is absent"}
