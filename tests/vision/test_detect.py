@@ -206,3 +206,23 @@ def test_on_rendered_frames_across_volume_and_day(mosaic):
     assert res["missed"] == 0, res["cases"]
     assert res["false_blobs"] == 0, res["cases"]
     assert res["rms_px"] < 0.05
+
+
+def test_a_frame_full_of_spots_is_bounded():
+    """Thousands of compact spots (not an NIR LED scene): at most max_candidates are measured, the
+    rest are reported as unmeasured, and each measured one is still a correct centroid."""
+    rng = np.random.default_rng(9)
+    shape = (600, 800)
+    img = np.full(shape, 5.0)
+    gx, gy = np.meshgrid(np.arange(10, 790, 12.0), np.arange(10, 590, 12.0))
+    truth = np.stack([gx.ravel(), gy.ravel()], -1) + rng.uniform(-0.5, 0.5, (gx.size, 2))
+    for u, v in truth:
+        x0, y0 = int(u) - 4, int(v) - 4
+        img[y0:y0 + 9, x0:x0 + 9] += _spot((9, 9), u - x0, v - y0, 800.0, 0.9)
+    frame = np.clip(np.rint(img + rng.normal(0, 1, shape)), 0, 255).astype(np.uint8)
+    det = detect_leds(frame, config=DetectorConfig(max_candidates=500))
+    n_unmeasured = int(np.sum(det.rejected_reason == "unmeasured"))
+    assert len(truth) > 2500 and n_unmeasured >= len(truth) - 500 - 50
+    assert 400 <= len(det) <= 500
+    d = np.hypot(det.x[:, None] - truth[None, :, 0], det.y[:, None] - truth[None, :, 1]).min(axis=1)
+    assert np.sqrt(np.mean(d ** 2) / 2) < 0.05

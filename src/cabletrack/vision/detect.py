@@ -52,7 +52,7 @@ log = logging.getLogger(__name__)
 
 _QUANT_SIGMA = 1 / np.sqrt(12)  # the noise of rounding to integers: the floor of any estimate [DN]
 
-REASONS = ("too_small", "hot_pixel", "low_contrast", "touches_structure", "extended", "saturated_extended", "near_sun", "elongated", "too_wide",
+REASONS = ("too_small", "hot_pixel", "low_contrast", "touches_structure", "unmeasured", "extended", "saturated_extended", "near_sun", "elongated", "too_wide",
            "roi_edge")
 
 
@@ -84,6 +84,9 @@ class DetectorConfig:
         a cable, a fragment of bloom) and is rejected [1].
     electrons_per_dn: sensor conversion gain for the shot-noise term [e-/DN]; None: full_well_e / max DN.
     full_well_e: full-well capacity used when electrons_per_dn is None [e-].
+    max_candidates: most compact components measured per labelled region (the whole frame when it
+        is densely lit), the largest first; the rest are rejected as ``unmeasured`` (a frame full
+        of spots is not an NIR LED scene) [1].
     centroid_floor_px: systematic floor added in quadrature to each centroid sigma [px] (pixel
         response non-uniformity and sampling bias of the windowed centroid; 0.008 px is the bias
         measured on noiseless pixel-integrated Gaussian spots of sigma 0.9 to 1.2 px).
@@ -107,6 +110,7 @@ class DetectorConfig:
     electrons_per_dn: float | None = None
     full_well_e: float = 10000.0
     centroid_floor_px: float = 0.008
+    max_candidates: int = 2000
 
     def validated(self) -> "DetectorConfig":
         for f in fields(self):
@@ -360,7 +364,13 @@ def _measure(img, labels, stats, cents, bg_of, noise_of, sat, cfg: DetectorConfi
     pad = cfg.pad_px
     kernel = np.ones((2 * pad + 1, 2 * pad + 1), np.uint8)
     ring_kernel = np.ones((2 * pad + 7, 2 * pad + 7), np.uint8)
-    for k in np.flatnonzero(~big & ~small & ~long_box):
+    cand = np.flatnonzero(~big & ~small & ~long_box)
+    if len(cand) > cfg.max_candidates:  # a frame that is not an NIR LED scene: bound the work
+        keep = cand[np.argsort(-area[cand], kind="stable")[:cfg.max_candidates]]
+        for k in np.setdiff1d(cand, keep):
+            rejected.append((cents[k + 1][0] + ox, cents[k + 1][1] + oy, int(area[k]), "unmeasured"))
+        cand = np.sort(keep)
+    for k in cand:
         lab = k + 1
         x0, y0 = max(left[k] - pad, 0), max(top[k] - pad, 0)
         x1, y1 = min(left[k] + bw[k] + pad, W), min(top[k] + bh[k] + pad, H)
