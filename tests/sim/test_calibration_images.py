@@ -80,3 +80,21 @@ def test_noise_has_the_rendered_standard_deviation():
     c = render_view(PIN, b, T, st, seed=2).image.astype(float)
     d = (a - c)[:100, :200]  # background only
     assert d.std() == pytest.approx(np.sqrt(2 * (9.0 + 1 / 12)), rel=0.05)
+
+
+def test_written_set_reads_back(tmp_path):
+    import json
+
+    import cv2
+
+    from cabletrack.sim.calibration_images import write_calibration_set
+
+    b = Board("chessboard", 5, 4, 0.1)
+    paths = write_calibration_set(tmp_path, PIN, b, 2, CLEAN, seed=7)
+    truth = json.loads((tmp_path / "truth.json").read_text())
+    assert [p.name for p in paths] == sorted(truth["views"]) and truth["board"]["cols"] == 5
+    img = cv2.imread(str(paths[1]), cv2.IMREAD_GRAYSCALE)
+    T = np.array(truth["views"][paths[1].name]["T_C_B"])
+    again = render_view(PIN, b, T, CLEAN, seed=7 * 1000 + 1)
+    assert np.array_equal(img, again.image)
+    assert np.allclose(truth["views"][paths[1].name]["points_px"], again.points_px)

@@ -217,7 +217,8 @@ def calibration_poses(cam: CameraModel, board: Board, n: int, *, seed: int = 0, 
     The board's centre is aimed at pixels drawn over the image (stratified by view), at a
     distance that makes it ``size_fraction`` of the image width, tilted up to ``max_tilt_rad``
     about random in-plane axes and turned about its normal. Every view keeps the board's outer
-    border inside the image, ``margin_px`` from the edge (so the detectors can see it).
+    border inside the image, ``margin_px`` from the edge (so the detectors can see it); after every
+    100 failed placements of one view its size shrinks by 10 %.
     """
     if n < 1:
         raise ValueError(f"n must be >= 1, got {n}")
@@ -230,7 +231,7 @@ def calibration_poses(cam: CameraModel, board: Board, n: int, *, seed: int = 0, 
     bw = x1 - x0
     cam0 = cam.replace(T_C_W=None)
     poses = []
-    tries = 0
+    tries = fails = 0
     while len(poses) < n:
         tries += 1
         if tries > max_tries:
@@ -245,7 +246,8 @@ def calibration_poses(cam: CameraModel, board: Board, n: int, *, seed: int = 0, 
         ray, ok = cam0.unproject(target)
         if not ok:
             continue
-        frac = rng.uniform(*size_fraction)
+        # a view that keeps failing (a wide lens magnifies the board near the corners) gets smaller
+        frac = rng.uniform(*size_fraction) * 0.9 ** (fails // 100)
         dist = f * bw / (frac * cam.width)
         tilt_axis = rng.normal(size=2)
         tilt_axis = np.append(tilt_axis / np.linalg.norm(tilt_axis), 0.0)
@@ -268,11 +270,13 @@ def calibration_poses(cam: CameraModel, board: Board, n: int, *, seed: int = 0, 
         T = T_from_Rt(R, z * dist - R @ centre_B)
         uv, valid = cam0.project_camera(transform_points(T, outline))
         if not valid.all() or not cam0.in_image(uv, margin_px).all():
+            fails += 1
             continue
         pts_C = transform_points(T, board.object_points())
         if np.any(pts_C[:, 2] <= 0.05 * dist) and cam.model == "pinhole":
             continue
         poses.append(T)
+        fails = 0
     return np.array(poses)
 
 
@@ -281,3 +285,30 @@ def render_calibration_set(cam: CameraModel, board: Board, n: int, settings: Ren
     """``n`` rendered views of the board at poses from ``calibration_poses`` (seeded)."""
     poses = calibration_poses(cam, board, n, seed=seed, **pose_options)
     return [render_view(cam, board, T, settings, seed=seed * 1000 + i) for i, T in enumerate(poses)]
+
+
+def write_calibration_set(folder, cam: CameraModel, board: Board, n: int, settings: RenderSettings | None = None,
+                          *, seed: int = 0, prefix: str = "view", **pose_options) -> list:
+    """Render ``n`` views and write them as PNG files in ``folder``, with ``truth.json`` beside them
+    (the camera, the board, the render settings, the seed, and per image its pose T_C_B and the
+    true feature points [px]): a calibration data set whose answer is known. Returns the image paths."""
+    import json
+    from dataclasses import asdict
+    from pathlib import Path
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    st = settings or RenderSettings()
+    views = render_calibration_set(cam, board, n, st, seed=seed, **pose_options)
+    paths, records = [], {}
+    for i, v in enumerate(views):
+        p = folder / f"{prefix}{i:03d}.png"
+        if not cv2.imwrite(str(p), v.image):
+            raise OSError(f"cannot write {p}")
+        paths.append(p)
+        records[p.name] = {"T_C_B": v.T_C_B.tolist(), "points_px": np.where(v.valid[:, None], v.points_px, None).tolist()}
+    truth = {"camera": {"name": cam.name, "model": cam.model, "image_width": cam.width, "image_height": cam.height,
+                        "camera_matrix": cam.K.tolist(), "distortion_coefficients": cam.dist.tolist()},
+             "board": asdict(board), "settings": asdict(st), "seed": seed, "views": records}
+    (folder / "truth.json").write_text(json.dumps(truth, indent=1))
+    return paths
