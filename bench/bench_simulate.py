@@ -1,11 +1,10 @@
 """A whole day of the twin in fast mode at 5 s steps (mosaic-30m, summer solstice, closed loop).
 
-Ours: wall time of ``run_day`` against the real time it simulates (the aim is 1000 times faster than
-real time). Baseline measured in the same run: the same day's open loop (no pose feedback; it still
-measures, so the difference is the controller's cost), and the share of one step spent in the pose
-measurement (``PoseSensor.measure``: simulate the blobs, identify, solve), the true plant's
-equilibrium (``TruePlant.settle``) and the controller (``TrackingController.step``), timed on 200
-steps of the same day.
+Ours: wall time of ``run_day`` against the real time it simulates (the baseline: the aim is 1000
+times faster than real time). Measured in the same run, to say where the time goes: the share of one
+step spent in the pose measurement (``PoseSensor.measure``: simulate the blobs, identify, solve), the
+true plant's equilibrium (``TruePlant.settle``) and the controller (``TrackingController.step``),
+timed on 200 steps of the same day.
 """
 
 from __future__ import annotations
@@ -54,19 +53,15 @@ def run() -> dict:
     plant = load_plant("mosaic-30m")
     closed = run_day(plant, "2026-06-21", step_s=5.0, mode="fast", seed=0, closed_loop=True)
     sc = closed.summary()
-    opened = run_day(plant, "2026-06-21", step_s=5.0, mode="fast", seed=0, closed_loop=False)
-    so = opened.summary()
     out = {
         "steps": sc["steps"],
         "simulated_time_s": sc["simulated_time_s"],
         "closed_loop_wall_time_s": sc["wall_time_s"],
         "closed_loop_realtime_factor": round(sc["realtime_factor"], 1),
         "closed_loop_ms_per_step": round(1e3 * sc["wall_time_s"] / sc["steps"], 3),
-        "baseline_open_loop_wall_time_s": so["wall_time_s"],
-        "baseline_open_loop_realtime_factor": round(so["realtime_factor"], 1),
+        "baseline_real_time_s": sc["simulated_time_s"],
         "aim_realtime_factor": 1000,
         "position_error_p95_m": sc["position_error_p95_m"],
-        "open_loop_position_error_p95_m": so["position_error_p95_m"],
     }
     out.update({k: round(v, 3) for k, v in _component_times(plant).items()})
     return out
