@@ -134,7 +134,7 @@ def render(
     output: Path | None = typer.Option(None, "-o", "--output", help="PNG to write (the raw frame; with --all a contact sheet)."),
     frames: Path | None = typer.Option(None, "--frames", help="Folder to write each camera's raw frame as <camera>.png (with its truth in <camera>.truth.json)."),
     bits: int = typer.Option(8, "--bits", help="Sensor bit depth: 8, 12 or 16."),
-    exposure_s: float | None = typer.Option(None, "--exposure-s", help="Exposure time [s] (default 20e-6)."),
+    exposure_s: float | None = typer.Option(None, "--exposure-s", help="Exposure time in seconds (default 20e-6)."),
     gain: float = typer.Option(1.0, "--gain", help="Analog gain (1: the full well maps to the largest code)."),
     auto_exp: bool = typer.Option(False, "--auto-exposure", help="Per camera, expose the brightest visible LED to 60 % of full well."),
     no_sun: bool = typer.Option(False, "--no-sun", help="No sun (indoor bench, night): dark sky, stow pose unless --pose."),
