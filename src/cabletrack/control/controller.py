@@ -298,7 +298,8 @@ class TrackingController:
         T_new, lengths, tensions, limited = self._rate_limit(dt, desired)
         self.rate_limited = limited
         self.T_cmd, self.lengths = T_new, lengths
-        if check_pose(self.model, T_new, self.loads, check_lengths=self.check_lengths).safe:
+        # the desired pose was checked by clamp_to_safe; a rate-limited one in between is checked here
+        if (not limited and chk.safe) or check_pose(self.model, T_new, self.loads, check_lengths=self.check_lengths).safe:
             self.T_safe = T_new
         self.t_nominal = tensions
         out = lengths + self.delta
