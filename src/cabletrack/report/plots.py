@@ -35,6 +35,19 @@ def local_hours(result, plant) -> np.ndarray:
     return ((t - day0).total_seconds() / 3600.0).to_numpy()
 
 
+def shade_faults(ax, result, plant) -> None:
+    """Shade the fault windows of a run (settings['faults']) on an axis over local hours, labelled."""
+    h = local_hours(result, plant)
+    if len(h) == 0:
+        return
+    colors = {"camera-lost": "tab:orange", "gust": "tab:cyan", "led-dead": "tab:gray", "bad-measurements": "tab:red"}
+    for f in result.settings.get("faults", []):
+        a = h[0] + f["start_s"] / 3600.0
+        b = min(h[-1], a + (f["duration_s"] if np.isfinite(f["duration_s"]) else 1e9) / 3600.0)
+        ax.axvspan(a, max(b, a + 0.01), color=colors.get(f["kind"], "k"), alpha=0.15, lw=0)
+        ax.text(a, ax.get_ylim()[1], f["kind"], fontsize=7, va="top", rotation=90, color=colors.get(f["kind"], "k"))
+
+
 def _tracking(result):
     a = result.arrays
     return (a["mode"] == "track") & ~a["rate_limited"]
@@ -148,6 +161,8 @@ def fig_errors(closed, plant, opened=None):
         a2.plot(h[m], r.arrays["axis_error_rad"][m] * 1e3, ".", ms=1.5, color=col, label=lab)
     a1.axhline(tol * 1e3, color="k", ls="--", lw=1, label=f"requirement {tol * 1e3:.0f} mm")
     a1.axhline(15, color="gray", ls=":", lw=1, label="aim 15 mm")
+    shade_faults(a1, closed, plant)
+    shade_faults(a2, closed, plant)
     a1.set_ylabel("position error [mm]")
     a2.set_ylabel("axis error [mrad]")
     a2.set_xlabel("local time [h]")
@@ -168,13 +183,15 @@ def fig_measurement(result, plant):
     ax.plot(h[good], a["meas_sigma_m"][good] * 1e3, "-", lw=0.6, color="gray", label="reported sigma (largest axis)")
     bad = a["meas_bad"]
     if bad.any():
-        ax.plot(h[bad], np.minimum(a["measurement_error_m"][bad] * 1e3, 60), "x", color=OPEN, ms=4,
-                label="injected bad poses (clipped at 60)")
+        top = 2.9 * tol * 1e3
+        ax.plot(h[bad], np.minimum(a["measurement_error_m"][bad] * 1e3, top), "x", color=OPEN, ms=4,
+                label=f"injected bad poses (drawn at {top:.0f} mm or below)")
     inv = (~a["meas_valid"]) & (a["mode"] == "track")
     if inv.any():
         ax.plot(h[inv], np.zeros(inv.sum()), "|", color="k", ms=8, label="no valid pose")
     ax.axhline(tol * 1e3, color="k", ls="--", lw=1, label=f"requirement {tol * 1e3:.0f} mm")
     ax.set_ylim(0, max(3 * tol * 1e3, 1))
+    shade_faults(ax, result, plant)
     ax.set_ylabel("[mm]")
     ax.set_xlabel("local time [h]")
     ax.legend(fontsize=8, markerscale=4, ncol=3)
