@@ -50,7 +50,7 @@ def test_bad_input_gives_a_clear_error(tmp_path):
     obs.write_text("not json at all")
     r = runner.invoke(app, ["pose", "solve", "--plant", "mosaic-30m", "--observations", str(obs)])
     assert r.exit_code != 0 and "not JSON" in r.stderr
-    obs.write_text(json.dumps({"time": None, "cameras": {"ne-low": []}}))
+    obs.write_text(json.dumps({"time": None, "cameras": {"e-low": []}}))
     r = runner.invoke(app, ["pose", "solve", "--plant", "mosaic-30m", "--observations", str(obs), "--json"])
     assert r.exit_code == 0 and json.loads(r.stdout)["valid"] is False
     assert "too few LEDs" in json.loads(r.stdout)["reason"]

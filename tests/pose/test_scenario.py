@@ -22,7 +22,7 @@ def test_visibility_cone_and_body(cams, layout):
     """Receiver vertical at (0, 3, 8): the camera at (21, 21, 8) sees the LEDs pointing its way only."""
     T = T_from_Rt(np.eye(3), [0.0, 3.0, 8.0])
     uv, vis = visible_leds(cams, layout, T)
-    c = [k for k, cam in enumerate(cams) if cam.name == "ne-low"][0]
+    c = [k for k, cam in enumerate(cams) if cam.name == "e-low"][0]
     to_cam = np.array([21.0, 18.0, 0.0])
     ang = np.degrees(np.arccos(layout.directions @ to_cam / np.linalg.norm(to_cam)))
     np.testing.assert_array_equal(vis[c], ang < 60.0 - 1e-9)
@@ -32,7 +32,7 @@ def test_visibility_cone_and_body(cams, layout):
     lay = LedLayout(layout.positions_m, layout.directions, np.full(16, np.pi), layout.ids,
                     layout.body_radius_m, layout.body_half_length_m)
     _, vis2 = visible_leds(cams, lay, T)
-    h = [k for k, cam in enumerate(cams) if cam.name == "ne-high"][0]
+    h = [k for k, cam in enumerate(cams) if cam.name == "e-high"][0]
     far_lower = (layout.positions_m[:, 2] < 0) & (layout.directions @ to_cam < -0.5 * np.linalg.norm(to_cam))
     assert far_lower.sum() >= 2
     assert not vis2[h][far_lower].any() and vis2[h][~far_lower & (layout.positions_m[:, 2] > 0)].all()

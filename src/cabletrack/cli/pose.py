@@ -140,7 +140,7 @@ def solve(
 @app.command("from-images")
 def from_images(
     plant: str = typer.Option(..., "--plant", help="Preset or TOML file."),
-    images: list[Path] = typer.Argument(..., help="One frame per camera, named <camera name>.<ext> (e.g. ne-low.png)."),
+    images: list[Path] = typer.Argument(..., help="One frame per camera, named <camera name>.<ext> (e.g. e-low.png)."),
     prior: Path | None = typer.Option(None, "--prior", help="Pose JSON to start tracking from (else cold start)."),
     json: bool = typer.Option(False, "--json", help="The pose result as JSON."),
 ) -> None:
