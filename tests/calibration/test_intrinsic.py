@@ -222,3 +222,18 @@ def test_regression_dot_grid_in_a_dim_corner():
     truth = np.array(d["points_px"])
     err = min((pts - truth, pts[::-1] - truth), key=lambda e: np.abs(e).max())
     assert np.max(np.linalg.norm(err, axis=1)) < 0.1
+
+
+@pytest.mark.slow
+def test_omnidir_calibrates_views_beyond_90_degrees():
+    """A 160-degree-field Scaramuzza camera; one view reaches 95 degrees off axis, where OpenCV's
+    fisheye initialisation cannot go: that view joins the bundle from PnP on the rays."""
+    cam = CameraModel("w", "omnidir", 640, 480, [[150, 0, 321.1], [0, 149.5, 238.6], [0, 0, 1]], [-0.25, 0.0, 0.0])
+    views = render_calibration_set(cam, BOARD, 10, RenderSettings(noise_sigma=NOISE), seed=2)
+    widest = max(np.degrees(np.arccos(cam.unproject(v.points_px)[0][:, 2]).max()) for v in views)
+    assert widest > 90
+    det, rej, size = detect_views([(f"v{i}", v.image) for i, v in enumerate(views)], BOARD)
+    res = calibrate_intrinsics(det, BOARD, "omnidir", size, cross_validate=False)
+    assert not rej and not res.views_rejected and len(res.views_used) == 10
+    z = (res.parameters - parameters_from_camera("omnidir", cam)) / res.std
+    assert np.all(np.abs(z) < 3), dict(zip(res.parameter_names, np.round(z, 2)))

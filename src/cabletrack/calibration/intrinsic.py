@@ -571,6 +571,13 @@ def _fisheye_multistart(obj, obs, size, flags, good_rms_px):
     return best, starts
 
 
+def _widest_first(active, obs, size):
+    """The view indices ordered by how far their points reach from the image centre, widest first."""
+    c = (np.asarray(size, float) - 1) / 2
+    reach = {i: float(np.max(np.linalg.norm(obs[i] - c, axis=1))) for i in active}
+    return sorted(active, key=lambda i: -reach[i])
+
+
 def _calib_fisheye(names, obj, obs, size, min_views, good_rms_px=1.0):
     """cv2.fisheye.calibrate, dropping the views that make it fail, each named with the reason.
 
@@ -598,13 +605,15 @@ def _calib_fisheye(names, obj, obs, size, min_views, good_rms_px=1.0):
             if rms > good_rms_px and len(active) > min_views:
                 # the solver "succeeded" far from a fit: is one view dragging it off?
                 trials = []
-                for i in active:
+                for i in _widest_first(active, obs, size):
                     try:
                         (r_i, *_), _ = _fisheye_multistart(obj, [obs[j] for j in active if j != i], size, flags,
                                                            good_rms_px)
                     except cv2.error:
                         continue
                     trials.append((r_i, i))
+                    if r_i <= good_rms_px:  # found it (widest views are tried first)
+                        break
                 if trials:
                     r_best, i_best = min(trials)
                     if r_best <= good_rms_px or r_best < rms / 3:
@@ -622,9 +631,10 @@ def _calib_fisheye(names, obj, obs, size, min_views, good_rms_px=1.0):
                                                                "(CALIB_CHECK_COND)"})
                 active.remove(bad)
                 continue
-            # a failure that names no view: find the view whose removal lets the solver succeed
+            # a failure that names no view: find the view whose removal lets the solver succeed,
+            # trying first the views that reach furthest from the image centre (the usual culprits)
             culprit = None
-            for i in active:
+            for i in _widest_first(active, obs, size):
                 trial = [j for j in active if j != i]
                 if len(trial) < min_views:
                     break
