@@ -16,8 +16,9 @@ One call per control period (:meth:`TrackingController.step`):
    the axis; spin about the axis is free), both taken against the last command minus the correction
    in it (the target it stood for), so that the winches' slew lag and the sun's motion during a step
    are not errors of the plant. PI law with the integral clamped to
-   ``max_correction_m`` / ``max_correction_rad`` (anti-windup by clamping and by not integrating while
-   the winches are rate-limited), c = kp e + I, I += ki dt e [1].
+   ``max_correction_m`` / ``max_correction_rad`` (anti-windup by clamping; the error is taken against
+   the last command, so a rate-limited slew does not wind it up and the loop learns the plant's
+   offset while slewing), c = kp e + I, I += ki dt e [1].
 4. Commanded pose = target moved by c_p and turned by exp(c_a) about the receiver's centre; kept in the
    safe set (safety.clamp_to_safe, an event when clamped); nominal IK -> unstretched cable lengths.
 5. Rate limits: the step from the last commanded lengths is scaled (one factor for all cables, so that
@@ -206,9 +207,11 @@ class TrackingController:
         e_a = axis_error_vector(meas.T_W_R[:3, 2], self.T_cmd[:3, 2]) - self.c[3:]
         e_a -= np.dot(e_a, a_t) * a_t
         cfg = self.cfg
-        if not self.rate_limited:  # conditional integration (anti-windup, [1] sec. 10.4)
-            self.I_p = _clip_norm(self.I_p + cfg.ki_per_s * dt * e_p, cfg.max_correction_m)
-            self.I_a = _clip_norm(self.I_a + cfg.ki_per_s * dt * e_a, cfg.max_correction_rad)
+        # The error is taken against the last command, so a rate-limited slew does not wind the
+        # integral up: it keeps integrating (and learns the plant's offset on the way); the clamps
+        # bound it ([1] sec. 10.4).
+        self.I_p = _clip_norm(self.I_p + cfg.ki_per_s * dt * e_p, cfg.max_correction_m)
+        self.I_a = _clip_norm(self.I_a + cfg.ki_per_s * dt * e_a, cfg.max_correction_rad)
         self.I_a -= np.dot(self.I_a, a_t) * a_t  # spin about the axis is free: no correction there
         c_p = _clip_norm(cfg.kp * e_p + self.I_p, cfg.max_correction_m)
         c_a = _clip_norm(cfg.kp * e_a + self.I_a, cfg.max_correction_rad)
