@@ -430,10 +430,10 @@ class CameraModel:
         Zpos = np.where(valid & on_axis, Zs, 1.0)
         # rho / r, with its limit drho(0) / Z on the optical axis
         s = np.where(on_axis, drho / Zpos, rho / rs)
-        q = np.stack([np.where(on_axis, 1.0, Xs / rs), np.where(on_axis, 0.0, Ys / rs)], axis=-1)
         xy_d = s[..., None] * np.stack([Xs, Ys], axis=-1)
         if not jac:
             return xy_d, valid, None
+        q = np.stack([np.where(on_axis, 1.0, Xs / rs), np.where(on_axis, 0.0, Ys / rs)], axis=-1)
         n2 = np.where(norm > 0, norm * norm, 1.0)
         a = drho * Zs / n2  # coefficient of q q^T
         qqT = q[..., :, None] * q[..., None, :]
