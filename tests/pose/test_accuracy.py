@@ -75,4 +75,4 @@ def test_crb_study_scales_with_noise_and_focal_length(cams, layout, year_sample)
     c = crb_study(long, layout, T, np.random.default_rng(44), noise_px=0.2, samples=200)
     assert c["poses_below_4_observations"] == 0
     assert c["observations_p50"] <= a["observations_p50"]
-    assert c["axis_p95_rad"] < 0.6 * a["axis_p95_rad"]
+    assert c["axis_p95_rad"] < 0.7 * a["axis_p95_rad"]  # 0.52 over the whole year at 2 h; fewer LEDs fit

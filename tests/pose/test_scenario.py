@@ -3,6 +3,7 @@
 import numpy as np
 
 from cabletrack.pose import segment_hits_cylinder, simulate_observations, visible_leds
+from cabletrack.pose.scenario import camera_centres_W
 from cabletrack.geometry.transforms import T_from_Rt
 
 
@@ -19,21 +20,25 @@ def test_segment_cylinder_analytic_cases():
 
 
 def test_visibility_cone_and_body(cams, layout):
-    """Receiver vertical at (0, 3, 8): the camera at (21, 21, 8) sees the LEDs pointing its way only."""
+    """Receiver vertical at (0, 3, 8): the low camera on the east mast sees the LEDs pointing its way only."""
     T = T_from_Rt(np.eye(3), [0.0, 3.0, 8.0])
     uv, vis = visible_leds(cams, layout, T)
-    c = [k for k, cam in enumerate(cams) if cam.name == "e-low"][0]
-    to_cam = np.array([21.0, 18.0, 0.0])
-    ang = np.degrees(np.arccos(layout.directions @ to_cam / np.linalg.norm(to_cam)))
+    centres = camera_centres_W(cams)
+    c = int(np.argmin(np.linalg.norm(centres - [21.0, 0.0, 8.0], axis=1)))
+    to_cam = centres[c] - [0.0, 3.0, 8.0]
+    assert abs(to_cam[2]) < 1e-9  # a camera at the receiver's height
+    to_cam_led = centres[c] - (layout.positions_m + [0.0, 3.0, 8.0])  # from each LED (R = W here)
+    ang = np.degrees(np.arccos(np.sum(layout.directions * to_cam_led, axis=1) / np.linalg.norm(to_cam_led, axis=1)))
     np.testing.assert_array_equal(vis[c], ang < 60.0 - 1e-9)
     # without the emission cones (half angle 180 deg), the body still hides the far side of the
-    # lower ring from the camera 8 m above the receiver's centre (the lines of sight cross the body)
+    # lower ring from the camera 8 m above the receiver's centre on the same mast (the lines of
+    # sight cross the body)
     from cabletrack.pose import LedLayout
     lay = LedLayout(layout.positions_m, layout.directions, np.full(16, np.pi), layout.ids,
                     layout.body_radius_m, layout.body_half_length_m)
     _, vis2 = visible_leds(cams, lay, T)
-    h = [k for k, cam in enumerate(cams) if cam.name == "e-high"][0]
-    far_lower = (layout.positions_m[:, 2] < 0) & (layout.directions @ to_cam < -0.5 * np.linalg.norm(to_cam))
+    h = int(np.argmin(np.linalg.norm(centres - (centres[c] + [0.0, 0.0, 8.0]), axis=1)))
+    far_lower = (layout.positions_m[:, 2] < 0) & (layout.directions @ to_cam < -0.8 * np.linalg.norm(to_cam))
     assert far_lower.sum() >= 2
     assert not vis2[h][far_lower].any() and vis2[h][~far_lower & (layout.positions_m[:, 2] > 0)].all()
 

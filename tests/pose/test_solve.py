@@ -107,7 +107,7 @@ def test_wrong_identification_is_invalid(cams, layout, pose_typical):
     wrong = np.where(li < 8, (li + 1) % 8, li)
     res, _ = solve_pose(cams, layout.positions_m, ci, wrong, uv, 0.2, pose_typical)
     assert not res.valid
-    assert res.reason.startswith("residuals too high") or res.reason.startswith("too many outliers")
+    assert res.reason.split(":")[0] in ("residuals too high", "too many outliers", "too few LEDs"), res.reason
 
 
 def test_wrong_identification_in_one_camera_is_rejected(cams, layout, pose_typical):

@@ -146,13 +146,15 @@ def associate(cameras: Sequence, layout: LedLayout, T_W_R, blobs: Blobs, *, gate
 
 def track(cameras: Sequence, layout: LedLayout, blobs: Blobs, T_W_R_prior, *, gate_px: float = 20.0,
           refine_gate_px: float = 4.0, consistency_gate_px: float = 60.0, min_match_fraction: float = 0.5,
-          centres_W=None, **solve_kwargs) -> tuple[PoseResult, SolveInfo, dict]:
+          centres_W=None, _retry: bool = True, **solve_kwargs) -> tuple[PoseResult, SolveInfo, dict]:
     """Identify from a prior pose and solve; then re-identify from the solution and solve again.
 
     A valid solve is then checked for consistency (``unexplained_blobs``): when 3 or more, and at
     least a fifth of the inliers, of the unused blobs sit near predicted LEDs that the pose leaves
     unexplained, or when fewer than ``min_match_fraction`` of the LEDs it predicts visible (in the
-    cameras that reported blobs) are seen, the result is invalid ("inconsistent identification").
+    cameras that reported blobs) are seen, the result is invalid ("inconsistent identification");
+    tracking then starts once more from that partial fit (nearer than the prior, when the prior was
+    too far off for the gate) and keeps the new result if it is valid.
     """
     T = np.asarray(T_W_R_prior, float)
     res = info = stats = None
@@ -193,10 +195,17 @@ def track(cameras: Sequence, layout: LedLayout, blobs: Blobs, T_W_R_prior, *, ga
             res.valid = False
             res.reason = (f"inconsistent identification: {n_un} blobs lie near predicted LEDs that the pose "
                           f"does not explain (a partial fit)")
-        elif res.inlier.sum() < min_match_fraction * n_pred:
+        elif res.inlier.sum() < min_match_fraction * n_pred and np.any(layout.half_angle_rad < math.pi / 2):
+            # (only when the layout's emission cones say which LEDs a camera can see)
             res.valid = False
             res.reason = (f"inconsistent identification: only {int(res.inlier.sum())} of the {n_pred} LEDs the pose "
                           f"predicts visible are seen (a partial fit)")
+        if not res.valid and _retry:
+            r2 = track(cameras, layout, blobs, res.T_W_R, gate_px=gate_px, refine_gate_px=refine_gate_px,
+                       consistency_gate_px=consistency_gate_px, min_match_fraction=min_match_fraction,
+                       centres_W=centres_W, _retry=False, **solve_kwargs)
+            if r2[0].valid:
+                return r2
     return res, info, stats
 
 
