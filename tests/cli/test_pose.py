@@ -98,3 +98,31 @@ def test_solve_from_camera_file_and_targets_with_a_prior(tmp_path):
     r = runner.invoke(app, ["pose", "solve", "--cameras", str(tmp_path / "none.yaml"), "--targets", str(leds),
                             "--observations", str(obs)])
     assert r.exit_code != 0 and "Traceback" not in r.output
+
+
+@pytest.mark.slow
+def test_from_images_through_the_renderer_and_detector(tmp_path):
+    """Image mode: frames rendered by cabletrack.sim, LEDs found by cabletrack.vision, pose solved."""
+    import cv2
+
+    from cabletrack.camera import cameras_from_plant
+    from cabletrack.optics import year_trajectory
+    from cabletrack.plant import load_plant
+    from cabletrack.sim.render import render_view
+
+    plant = load_plant("mosaic-30m")
+    _, a = year_trajectory(plant, step="1h")
+    i = 1500
+    paths = []
+    for cam in cameras_from_plant(plant)[::2]:  # the four low cameras
+        frame = render_view(plant, cam, a.T_W_R[i], a.sun_vector[i], seed=1)
+        paths.append(tmp_path / f"{cam.name}.png")
+        cv2.imwrite(str(paths[-1]), frame.image)
+    r = runner.invoke(app, ["pose", "from-images", "--plant", "mosaic-30m", *map(str, paths), "--json"])
+    assert r.exit_code == 0, r.output
+    res = json.loads(r.stdout)
+    assert res["valid"], res
+    sig = np.sqrt(np.diag(res["covariance"])[3:])
+    assert np.all(np.abs(np.subtract(res["position_m"], a.T_W_R[i][:3, 3])) < 5 * sig + 1e-4)
+    r = runner.invoke(app, ["pose", "from-images", "--plant", "mosaic-30m", str(tmp_path / "nobody.png")])
+    assert r.exit_code != 0 and "camera name" in r.stderr
