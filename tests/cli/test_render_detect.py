@@ -11,18 +11,19 @@ from cabletrack.cli.main import app
 
 runner = CliRunner(mix_stderr=False) if "mix_stderr" in CliRunner.__init__.__code__.co_varnames else CliRunner()
 TIME = "2026-02-21T10:00:00Z"
+SUN_TIME = "2026-12-21T11:40:00Z"  # n-low (facing south) has the sun and 4 glints in view: docs/images/detections.png
 
 
 def test_render_then_detect_finds_the_truth(tmp_path):
     view = tmp_path / "view.png"
-    r = runner.invoke(app, ["render", "--plant", "mosaic-30m", "--camera", "nw-low", "--time", TIME, "-o", str(view),
-                            "--json"])
+    r = runner.invoke(app, ["render", "--plant", "mosaic-30m", "--camera", "n-low", "--time", SUN_TIME, "-o",
+                            str(view), "--json"])
     assert r.exit_code == 0, r.stderr
     out = json.loads(r.stdout)
-    leds = out["cameras"]["nw-low"]["leds"]
-    assert out["cameras"]["nw-low"]["sun_uv"] is not None  # the sun is in this view
+    leds = out["cameras"]["n-low"]["leds"]
+    assert out["cameras"]["n-low"]["sun_uv"] is not None  # the sun is in this view
     truth = json.loads(view.with_suffix(".truth.json").read_text())
-    assert truth["cameras"]["nw-low"]["leds"] == leds
+    assert truth["cameras"]["n-low"]["leds"] == leds
     r = runner.invoke(app, ["detect", str(view), "--json"])
     assert r.exit_code == 0, r.stderr
     blobs = json.loads(r.stdout)[0]["blobs"]
@@ -65,7 +66,7 @@ def test_render_all_and_coverage(tmp_path):
     frac = np.array(cov["fraction_seen"])
     assert frac.shape == (8, 16) and np.all((frac >= 0) & (frac <= 1))
     assert png.stat().st_size > 5_000
-    # Independent check of one entry: count the times nw-low sees LED 3 with the library directly.
+    # Independent check of one entry: count the times n-low sees LED 3 with the library directly.
     from cabletrack.camera import camera_from_plant
     from cabletrack.optics import day_trajectory
     from cabletrack.plant import load_plant
@@ -73,7 +74,7 @@ def test_render_all_and_coverage(tmp_path):
 
     p = load_plant("mosaic-30m")
     times, a = day_trajectory(p, "2026-02-21", "2h")
-    cam = camera_from_plant(p.camera("nw-low"))
+    cam = camera_from_plant(p.camera("n-low"))
     seen = 0
     for T in a.T_W_R:
         v = led_visibility(p, cam, T)
@@ -85,10 +86,10 @@ def test_render_all_and_coverage(tmp_path):
 
 @pytest.mark.parametrize("args, message", [
     (["render", "--plant", "mosaic-30m", "--camera", "zz", "--time", TIME, "-o", "x.png"], "unknown camera"),
-    (["render", "--plant", "mosaic-30m", "--camera", "nw-low", "--time", "2026-02-21T10:00"], "offset"),
-    (["render", "--plant", "mosaic-30m", "--camera", "nw-low", "--time", TIME, "--pose", "1,2"], "3 or 6"),
-    (["render", "--plant", "mosaic-30m", "--camera", "nw-low", "--time", TIME, "--bits", "9"], "--bits"),
-    (["render", "--plant", "nope", "--camera", "nw-low", "--time", TIME], "nope"),
+    (["render", "--plant", "mosaic-30m", "--camera", "n-low", "--time", "2026-02-21T10:00"], "offset"),
+    (["render", "--plant", "mosaic-30m", "--camera", "n-low", "--time", TIME, "--pose", "1,2"], "3 or 6"),
+    (["render", "--plant", "mosaic-30m", "--camera", "n-low", "--time", TIME, "--bits", "9"], "--bits"),
+    (["render", "--plant", "nope", "--camera", "n-low", "--time", TIME], "nope"),
 ])
 def test_render_errors(args, message):
     r = runner.invoke(app, args)
@@ -106,7 +107,7 @@ def test_detect_errors(tmp_path):
 
 
 def test_render_with_a_given_pose():
-    r = runner.invoke(app, ["render", "--plant", "mosaic-30m", "--camera", "se-high", "--time", TIME,
+    r = runner.invoke(app, ["render", "--plant", "mosaic-30m", "--camera", "s-high", "--time", TIME,
                             "--pose", "1,2,9,0,90,0", "--json"])
     assert r.exit_code == 0, r.stderr
     T = np.array(json.loads(r.stdout)["T_W_R"])
@@ -116,13 +117,13 @@ def test_render_with_a_given_pose():
 
 def test_render_scan_and_accuracy(tmp_path):
     r = runner.invoke(app, ["render", "scan", "--plant", "mosaic-30m", "--date", "2026-02-21", "--start", "11:00",
-                            "--end", "11:00", "--camera", "nw-low", "--json"])
+                            "--end", "11:00", "--camera", "n-low", "--json"])
     assert r.exit_code == 0, r.stderr
     out = json.loads(r.stdout)
     assert out["frames"] == 1 and out["missed"] == 0 and out["false_blobs"] == 0
     assert out["well_exposed"] == 0 or out["rms_px_per_axis"] < 0.05
     png = tmp_path / "acc.png"
-    r = runner.invoke(app, ["render", "accuracy", "--plant", "mosaic-30m", "--camera", "nw-high", "--time",
+    r = runner.invoke(app, ["render", "accuracy", "--plant", "mosaic-30m", "--camera", "n-high", "--time",
                             "2026-02-21T09:00:00Z", "--seeds", "1", "-o", str(png), "--json"])
     assert r.exit_code == 0, r.stderr
     bins = json.loads(r.stdout)["bins"]

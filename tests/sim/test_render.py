@@ -33,9 +33,9 @@ def test_led_flux_follows_the_camera_equation(mosaic):
     the sum over the visible LEDs of I(theta) A_ap / d^2 T QE t / (h c / lambda), in DN times the gain."""
     sensor = SensorModel(hot_pixels=0, black_level_dn=0.0, bit_depth=16)
     T = _pose((0.0, 3.0, 8.0))
-    r = render_view(mosaic, "ne-low", T, None, sensor=sensor, scene=DARK, noise=False)
+    r = render_view(mosaic, "e-low", T, None, sensor=sensor, scene=DARK, noise=False)
     L = r.leds
-    pc = mosaic.camera("ne-low")
+    pc = mosaic.camera("e-low")
     a_ap = np.pi * (pc.focal_length_m / (2 * sensor.f_number)) ** 2
     photon = 6.62607015e-34 * 299792458.0 / 850e-9
     m = np.array([np.log(0.5) / np.log(np.cos(np.radians(l.half_angle_deg))) for l in mosaic.receiver.leds])
@@ -69,7 +69,7 @@ def test_receiver_body_hides_an_led_behind_it(mosaic):
     data = mosaic.model_dump()
     data["receiver"]["leds"][8].update(position_m=(0.0, 0.2, -2.1), direction=(0.0, 0.0, 1.0))
     plant = plant_from_dict(data)
-    cam = camera_from_plant(plant.camera("ne-low"))
+    cam = camera_from_plant(plant.camera("e-low"))
     K = -cam.T_C_W[:3, :3].T @ cam.T_C_W[:3, 3]
     c = np.array([0.0, 3.0, 8.0])
     to_cam = (K - c) / np.linalg.norm(K - c)
@@ -83,10 +83,10 @@ def test_receiver_body_hides_an_led_behind_it(mosaic):
 
 
 def test_sun_in_view_is_a_saturated_disk_with_the_right_size(mosaic):
-    s = sun_vector_at(mosaic, "2026-12-21T13:00:00Z")
+    s = sun_vector_at(mosaic, "2026-12-21T11:00:00Z")  # winter sun low in the SSE, in n-low (facing south), no cable across it
     T, note = receiver_pose(mosaic, s)
     assert note == ""
-    r = render_view(mosaic, "ne-low", T, s, seed=3)
+    r = render_view(mosaic, "n-low", T, s, seed=3)
     assert r.sun_uv is not None
     u, v = np.round(r.sun_uv).astype(int)
     cam = r.camera
@@ -105,8 +105,9 @@ def test_noise_and_quantisation_statistics(mosaic):
     sensor = SensorModel(bit_depth=12, hot_pixels=0)
     T = _pose((0.0, 3.0, 8.0))
     sky = SceneModel(glints=False, sky_radiance_w_m2_sr_nm=2.0)  # a bright sky: shot noise matters
-    r = render_view(mosaic, "ne-low", T, None, sensor=sensor, scene=sky, seed=5)
-    r0 = render_view(mosaic, "ne-low", T, None, sensor=sensor, scene=sky, noise=False)
+    # s-high: the patch (top left) is open sky, crossed by no cable or tower.
+    r = render_view(mosaic, "s-high", T, None, sensor=sensor, scene=sky, seed=5)
+    r0 = render_view(mosaic, "s-high", T, None, sensor=sensor, scene=sky, noise=False)
     patch = r.image[50:250, 50:450].astype(float)
     mean0 = r0.image[50:250, 50:450].astype(float).mean()
     g = sensor.electrons_per_dn
@@ -120,11 +121,11 @@ def test_noise_and_quantisation_statistics(mosaic):
 
 def test_bad_inputs_raise(mosaic):
     with pytest.raises(ValueError, match="T_W_R"):
-        render_view(mosaic, "ne-low", np.eye(3), None)
+        render_view(mosaic, "e-low", np.eye(3), None)
     with pytest.raises(ValueError, match="unknown camera"):
         render_view(mosaic, "nope", np.eye(4), None)
     with pytest.raises(ValueError, match="unit vector"):
-        render_view(mosaic, "ne-low", np.eye(4), [0.0, 0.0, 2.0])
+        render_view(mosaic, "e-low", np.eye(4), [0.0, 0.0, 2.0])
 
 
 def test_auto_exposure_puts_the_brightest_led_at_the_target(mosaic):
@@ -132,11 +133,11 @@ def test_auto_exposure_puts_the_brightest_led_at_the_target(mosaic):
 
     T = _pose((0.0, 3.0, 8.0))
     sensor = SensorModel(bit_depth=12, hot_pixels=0)
-    t = auto_exposure(mosaic, "nw-high", T, sensor=sensor, scene=DARK, target_fraction=0.5)
+    t = auto_exposure(mosaic, "n-high", T, sensor=sensor, scene=DARK, target_fraction=0.5)
     assert 1e-7 < t < 1e-3
     from dataclasses import replace
 
-    r = render_view(mosaic, "nw-high", T, None, sensor=replace(sensor, exposure_s=t), scene=DARK, noise=False)
+    r = render_view(mosaic, "n-high", T, None, sensor=replace(sensor, exposure_s=t), scene=DARK, noise=False)
     L = r.leds
     # The brightest spot's peak, wherever it falls on the pixel grid, is within the range of a
     # pixel-centred spot (the target) and one centred on a pixel corner.
@@ -149,7 +150,7 @@ def test_twelve_bit_render_is_detected(mosaic):
 
     s = sun_vector_at(mosaic, "2026-02-21T10:00:00Z")
     T, _ = receiver_pose(mosaic, s)
-    r = render_view(mosaic, "nw-low", T, s, sensor=SensorModel(bit_depth=12), seed=2)
+    r = render_view(mosaic, "n-low", T, s, sensor=SensorModel(bit_depth=12), seed=2)
     det = detect_leds(r.image)
     assert det.info.bit_depth == 12 and det.info.saturation_dn == 4095
     L = r.leds
@@ -167,12 +168,14 @@ def test_analog_gain_scales_the_codes_and_saturates_earlier(mosaic):
     base = SensorModel(bit_depth=16, hot_pixels=0, black_level_dn=0.0)
     from dataclasses import replace
 
-    r1 = render_view(mosaic, "nw-high", T, None, sensor=base, scene=DARK, noise=False)
-    r2 = render_view(mosaic, "nw-high", T, None, sensor=replace(base, gain=2.0), scene=DARK, noise=False)
+    # s-high, 25 m from the LEDs: the brightest peak is below half the full well, so that at gain 2
+    # nothing saturates and the codes double.
+    r1 = render_view(mosaic, "s-high", T, None, sensor=base, scene=DARK, noise=False)
+    r2 = render_view(mosaic, "s-high", T, None, sensor=replace(base, gain=2.0), scene=DARK, noise=False)
     # 16-bit rounding of each pixel: sums agree to about a code per lit pixel.
     lit = r1.image > 0
     assert r2.image.astype(float).sum() == pytest.approx(2 * r1.image.astype(float).sum(), rel=2e-3)
     assert lit.sum() > 20
     assert replace(base, gain=4.0).saturation_e == pytest.approx(base.full_well_e / 4)
     with pytest.raises(ValueError, match="gain"):
-        render_view(mosaic, "nw-high", T, None, sensor=replace(base, gain=0.0))
+        render_view(mosaic, "s-high", T, None, sensor=replace(base, gain=0.0))

@@ -10,7 +10,7 @@ def test_error_vs_snr_on_rendered_frames(mosaic):
     s = sun_vector_at(mosaic, "2026-02-21T09:00:00Z")
     T, note = receiver_pose(mosaic, s)
     assert note == ""
-    res = centroid_error_vs_snr(mosaic, "nw-high", T, s, scales=[0.03, 0.1, 0.3, 1.0], n_seeds=2, seed=3)
+    res = centroid_error_vs_snr(mosaic, "n-high", T, s, scales=[0.03, 0.1, 0.3, 1.0], n_seeds=2, seed=3)
     snr, found, err, sig = res["snr"], res["found"], res["error_px"], res["sigma_px"]
     good = snr >= 20
     assert good.sum() >= 10

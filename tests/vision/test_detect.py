@@ -199,9 +199,11 @@ def test_on_rendered_frames_across_volume_and_day(mosaic):
     days and eight cameras is `cabletrack render scan` (docs/vision.md)."""
     from cabletrack.sim.render_accuracy import detection_scan
 
-    times = pd.DatetimeIndex(["2026-12-21 09:30", "2026-12-21 13:00", "2026-02-21 10:00", "2026-03-21 09:00",
-                              "2026-03-21 15:00"], tz="UTC")
-    res = detection_scan(mosaic, times, ["nw-low", "ne-low"], seed=100)
+    # n-low faces south (the winter sun in view, glints of the field near noon), e-low west (the
+    # equinox sun in view late in the afternoon): the sun is in 3 of these frames, glints in 4.
+    times = pd.DatetimeIndex(["2026-12-21 10:00", "2026-12-21 12:00", "2026-02-21 12:00", "2026-03-21 14:00",
+                              "2026-03-21 16:00"], tz="UTC")
+    res = detection_scan(mosaic, times, ["n-low", "e-low"], seed=100)
     assert res["sun_frames"] >= 3 and res["glint_frames"] >= 3 and res["well_exposed"] >= 25, res
     assert res["missed"] == 0, res["cases"]
     assert res["false_blobs"] == 0, res["cases"]
