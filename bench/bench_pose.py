@@ -73,9 +73,9 @@ def _ms(tc) -> dict:
 
 def run() -> dict:
     from cabletrack.pose import estimate_pose, pose_error, solve_pose, symmetry_rotations
+    from cabletrack.pose.scenario import identified_observations
 
     plant, cams, layout, frames = _frames(40)
-    names = {c.name: i for i, c in enumerate(cams)}
     out = {"frames": len(frames), "cameras": len(cams), "leds": len(layout.positions_m),
            "noise_px": 0.2, "spurious_per_camera": 1.0}
 
@@ -85,16 +85,7 @@ def run() -> dict:
     def ours_cold(f):
         return estimate_pose(cams, None, f[2], None, layout=layout, sigma_px=0.2)[0]
 
-    def identified(obs):
-        ci, li, uv = [], [], []
-        for n, u in obs.uv.items():
-            m = obs.truth_led[n] >= 0
-            ci.append(np.full(int(m.sum()), names[n]))
-            li.append(obs.truth_led[n][m])
-            uv.append(u[m])
-        return np.concatenate(ci), np.concatenate(li), np.vstack(uv)
-
-    ids = [identified(f[2]) for f in frames]
+    ids = [identified_observations(cams, f[2]) for f in frames]
 
     def ours_known(k):
         ci, li, uv = ids[k]

@@ -4,20 +4,8 @@ import numpy as np
 import pytest
 
 from cabletrack.pose import simulate_observations
-from cabletrack.pose.scenario import LedLayout
+from cabletrack.pose.scenario import LedLayout, identified_observations as identified
 from cabletrack.pose.solve import _Problem, crb_covariance, exp_so3, nees, pose_error, solve_pose
-
-
-def identified(cams, obs):
-    """(camera_index, led_index, uv) of the true LED blobs of simulated observations."""
-    names = {c.name: i for i, c in enumerate(cams)}
-    ci, li, uv = [], [], []
-    for n, u in obs.uv.items():
-        m = obs.truth_led[n] >= 0
-        ci.append(np.full(int(m.sum()), names[n]))
-        li.append(obs.truth_led[n][m])
-        uv.append(u[m])
-    return np.concatenate(ci), np.concatenate(li), np.vstack(uv)
 
 
 def offset(T, dr, dt):

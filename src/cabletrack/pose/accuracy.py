@@ -24,7 +24,7 @@ from typing import Sequence
 import numpy as np
 
 from cabletrack.geometry.transforms import T_from_Rt, rotation_between
-from cabletrack.pose.scenario import LedLayout, simulate_observations
+from cabletrack.pose.scenario import LedLayout, identified_observations, simulate_observations
 from cabletrack.pose.solve import crb_covariance, exp_so3, nees, pose_error
 
 
@@ -146,9 +146,7 @@ def accuracy_study(cameras_true: Sequence, layout: LedLayout, T_W_R, rng: np.ran
                                   **estimate_kwargs)
         reason[i] = res.reason
         # CRB of the same geometry: the LEDs that were actually seen, the true cameras
-        names = {c.name: j for j, c in enumerate(cameras_true)}
-        ci = np.concatenate([np.full(int((obs.truth_led[n] >= 0).sum()), names[n]) for n in obs.uv])
-        li = np.concatenate([obs.truth_led[n][obs.truth_led[n] >= 0] for n in obs.uv])
+        ci, li, _ = identified_observations(cameras_true, obs)
         nobs[i] = len(li)
         if len(li) >= 3:
             crb = crb_covariance(cameras_true, layout.positions_m, ci, li, noise_px, T)

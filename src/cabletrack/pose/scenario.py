@@ -204,6 +204,19 @@ def simulate_observations(cameras: Sequence, layout: LedLayout, T_W_R, rng: np.r
     return out
 
 
+def identified_observations(cameras: Sequence, obs: Observations):
+    """The true LED blobs of simulated observations, flattened: camera_index (n,), led_index (n,),
+    uv (n, 2) [px] (spurious blobs left out), ready for ``solve_pose`` or ``crb_covariance``."""
+    names = {c.name: i for i, c in enumerate(cameras)}
+    ci, li, uv = [np.zeros(0, int)], [np.zeros(0, int)], [np.zeros((0, 2))]
+    for n, u in obs.uv.items():
+        m = obs.truth_led[n] >= 0
+        ci.append(np.full(int(m.sum()), names[n]))
+        li.append(obs.truth_led[n][m])
+        uv.append(u[m])
+    return np.concatenate(ci), np.concatenate(li), np.vstack(uv)
+
+
 def simulate_trajectory(cameras: Sequence, layout: LedLayout, T_W_R_seq, rng: np.random.Generator,
                         *, times=None, **kwargs) -> list[Observations]:
     """Observations along a sequence of poses (n, 4, 4); ``kwargs`` as ``simulate_observations``."""

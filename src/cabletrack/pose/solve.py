@@ -269,21 +269,17 @@ def solve_pose(cameras: Sequence, led_positions_R, camera_index, led_index, uv, 
     prob = _Problem(cameras, P_all, ci, li, uv, sigma)
     R, t = T0[:3, :3].copy(), T0[:3, 3].copy()
 
-    def robust_cost(r, valid, mask):
-        s2 = np.where(valid & mask, np.sum(r * r, axis=1), 0.0)
-        w, rho = _robust_weights(s2, loss, loss_scale)
-        w = np.where(valid & mask, w, 0.0)
-        return float(np.sum(np.where(valid & mask, rho, 0.0))), w
+    def cost_weights(r, valid, mask, robust):
+        """The (robust) cost and the IRLS weights of the observations in ``mask`` that project."""
+        use = valid & mask
+        s2 = np.where(use, np.sum(np.nan_to_num(r) ** 2, axis=1), 0.0)
+        w, rho = _robust_weights(s2, loss if robust else "linear", loss_scale)
+        return float(np.sum(np.where(use, rho, 0.0))), np.where(use, w, 0.0)
 
     def lm(R, t, mask, robust, iters):
-        nonlocal loss
         lam = 1e-6
         r, valid, J = prob.evaluate(R, t)
-        if robust:
-            cost, w = robust_cost(r, valid, mask)
-        else:
-            w = (valid & mask).astype(float)
-            cost = float(np.sum(w * np.sum(np.nan_to_num(r) ** 2, axis=1)))
+        cost, w = cost_weights(r, valid, mask, robust)
         it, stop = 0, "max iterations"
         for it in range(1, iters + 1):
             rr = np.nan_to_num(r) * np.sqrt(w)[:, None]
@@ -301,11 +297,7 @@ def solve_pose(cameras: Sequence, led_positions_R, camera_index, led_index, uv, 
                     continue
                 R1, t1 = exp_so3(dx[:3]) @ R, t + dx[3:]
                 r1, valid1, J1 = prob.evaluate(R1, t1)
-                if robust:
-                    c1, w1 = robust_cost(r1, valid1, mask)
-                else:
-                    w1 = (valid1 & mask).astype(float)
-                    c1 = float(np.sum(w1 * np.sum(np.nan_to_num(r1) ** 2, axis=1)))
+                c1, w1 = cost_weights(r1, valid1, mask, robust)
                 if c1 <= cost and np.sum(valid1 & mask) >= np.sum(valid & mask):
                     improved = True
                     rel = (cost - c1) / max(cost, 1e-300)
