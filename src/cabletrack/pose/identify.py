@@ -222,9 +222,11 @@ def unexplained_blobs(cameras: Sequence, layout: LedLayout, blobs: Blobs, res: P
     used_b = np.zeros(len(blobs.uv), bool)
     used = set()
     if res.blob_index is not None and len(res.blob_index):
-        bi = res.blob_index[res.inlier]
+        # assigned blobs count as explained, outliers too (their residual is within the gate; a
+        # calibration error or a blend makes them, not a partial fit)
+        bi = res.blob_index
         used_b[bi] = True
-        used = set(zip(blobs.camera_index[bi].tolist(), res.led_index[res.inlier].tolist()))
+        used = set(zip(blobs.camera_index[bi].tolist(), res.led_index.tolist()))
     n = 0
     n_pred = 0
     for c in np.unique(blobs.camera_index):
