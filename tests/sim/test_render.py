@@ -83,7 +83,7 @@ def test_receiver_body_hides_an_led_behind_it(mosaic):
 
 
 def test_sun_in_view_is_a_saturated_disk_with_the_right_size(mosaic):
-    s = sun_vector_at(mosaic, "2026-12-21T11:00:00Z")  # winter sun low in the SSE, in n-low (facing south), no cable across it
+    s = sun_vector_at(mosaic, "2026-12-21T11:00:00Z")  # low SSE sun in n-low, no cable across it
     T, note = receiver_pose(mosaic, s)
     assert note == ""
     r = render_view(mosaic, "n-low", T, s, seed=3)
