@@ -84,6 +84,7 @@ def detection_figure(image, detections, *, truth_uv=None, width_px: int = 900, z
         def pt(x, y):
             return int(round((x - ox + 0.5) * sc - 0.5)), int(round((y - oy + 0.5) * sc - 0.5))
 
+        placed = []  # label boxes (x0, y0, x1, y1) already drawn: a label that would overlap one is left out
         for x, y, why in zip(detections.rejected_x, detections.rejected_y, detections.rejected_reason):
             if why in quiet:
                 continue
@@ -92,8 +93,15 @@ def detection_figure(image, detections, *, truth_uv=None, width_px: int = 900, z
                 cv2.rectangle(panel, (u - r_blob - 3, v - r_blob - 3), (u + r_blob + 3, v + r_blob + 3), (0, 150, 255), 1,
                               cv2.LINE_AA)
                 if label:
-                    cv2.putText(panel, f"rejected: {why}", (u + r_blob + 6, v + 4), cv2.FONT_HERSHEY_SIMPLEX, 0.45,
-                                (0, 150, 255), 1, cv2.LINE_AA)
+                    text = f"rejected: {why}"
+                    (tw, th), _ = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, 0.45, 1)
+                    # Right of the box, or left of it where the text would run off the panel.
+                    tx = u + r_blob + 6 if u + r_blob + 6 + tw < panel.shape[1] else u - r_blob - 6 - tw
+                    box = (tx, v + 4 - th, tx + tw, v + 6)
+                    if any(box[0] < b[2] and b[0] < box[2] and box[1] < b[3] and b[1] < box[3] for b in placed):
+                        continue
+                    placed.append(box)
+                    cv2.putText(panel, text, (tx, v + 4), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 150, 255), 1, cv2.LINE_AA)
         if truth_uv is not None:
             for x, y in np.asarray(truth_uv, float).reshape(-1, 2):
                 if np.isfinite(x):
