@@ -3,7 +3,7 @@ camera and LED, the fraction of a day it is seen.
 
 The plain form renders (a typer callback with ``invoke_without_command=True``)::
 
-    cabletrack render --plant mosaic-30m --camera ne-low --time 2026-03-21T13:00:00Z -o view.png
+    cabletrack render --plant mosaic-30m --camera n-low --time 2026-12-21T11:40:00Z -o view.png
     cabletrack render --plant mosaic-30m --all --time 2026-03-21T13:00:00Z -o sheet.png
     cabletrack render coverage --plant mosaic-30m --date 2026-03-21 -o coverage.png
 """
