@@ -148,9 +148,10 @@ def test_auto_exposure_puts_the_brightest_led_at_the_target(mosaic):
 def test_twelve_bit_render_is_detected(mosaic):
     from cabletrack.vision import detect_leds
 
-    s = sun_vector_at(mosaic, "2026-02-21T10:00:00Z")
+    s = sun_vector_at(mosaic, "2026-12-21T11:40:00Z")  # sun + 4 glints in n-low (docs/vision.md figure)
     T, _ = receiver_pose(mosaic, s)
     r = render_view(mosaic, "n-low", T, s, sensor=SensorModel(bit_depth=12), seed=2)
+    assert r.sun_uv is not None and len(r.glints_uv) >= 1
     det = detect_leds(r.image)
     assert det.info.bit_depth == 12 and det.info.saturation_dn == 4095
     L = r.leds
