@@ -18,7 +18,8 @@ One call per control period (:meth:`TrackingController.step`):
    are not errors of the plant. PI law with the integral clamped to
    ``max_correction_m`` / ``max_correction_rad`` (anti-windup by clamping; the error is taken against
    the last command, so a rate-limited slew does not wind it up and the loop learns the plant's
-   offset while slewing), c = kp e + I, I += ki dt e [1].
+   offset while slewing), c = kp e + I, I += min(ki dt, 0.5) e [1] (the cap keeps long control
+   periods from making the discrete loop ring).
 4. Commanded pose = target moved by c_p and turned by exp(c_a) about the receiver's centre; kept in the
    safe set (safety.clamp_to_safe, an event when clamped); nominal IK -> unstretched cable lengths.
 5. Rate limits: the step from the last commanded lengths is scaled (one factor for all cables, so that
@@ -55,6 +56,9 @@ from cabletrack.geometry import axis_angle_error
 
 from .plant_model import CableRobotModel, Loads, _rodrigues, wind_drag
 from .safety import check_pose, clamp_to_safe, interpolate_pose, stow_pose
+
+
+MAX_STEP_GAIN = 0.5  # largest integral gain per control step (ki dt) [1]
 
 
 @dataclass(frozen=True)
@@ -210,8 +214,11 @@ class TrackingController:
         # The error is taken against the last command, so a rate-limited slew does not wind the
         # integral up: it keeps integrating (and learns the plant's offset on the way); the clamps
         # bound it ([1] sec. 10.4).
-        self.I_p = _clip_norm(self.I_p + cfg.ki_per_s * dt * e_p, cfg.max_correction_m)
-        self.I_a = _clip_norm(self.I_a + cfg.ki_per_s * dt * e_a, cfg.max_correction_rad)
+        # Per-step integral gain ki dt, capped at MAX_STEP_GAIN so that a long control period (60 s
+        # image-mode runs) does not make the discrete loop ring (poles of [[-(kp+g), 1], [-g, 1]]).
+        g = min(cfg.ki_per_s * dt, MAX_STEP_GAIN)
+        self.I_p = _clip_norm(self.I_p + g * e_p, cfg.max_correction_m)
+        self.I_a = _clip_norm(self.I_a + g * e_a, cfg.max_correction_rad)
         self.I_a -= np.dot(self.I_a, a_t) * a_t  # spin about the axis is free: no correction there
         c_p = _clip_norm(cfg.kp * e_p + self.I_p, cfg.max_correction_m)
         c_a = _clip_norm(cfg.kp * e_a + self.I_a, cfg.max_correction_rad)
