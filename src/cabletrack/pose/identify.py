@@ -145,7 +145,7 @@ def associate(cameras: Sequence, layout: LedLayout, T_W_R, blobs: Blobs, *, gate
 
 
 def track(cameras: Sequence, layout: LedLayout, blobs: Blobs, T_W_R_prior, *, gate_px: float = 20.0,
-          refine_gate_px: float = 4.0, consistency_gate_px: float = 60.0, min_match_fraction: float = 0.5,
+          refine_gate_px: float = 4.0, consistency_gate_px: float = 60.0, min_match_fraction: float = 0.6,
           centres_W=None, _retry: bool = True, **solve_kwargs) -> tuple[PoseResult, SolveInfo, dict]:
     """Identify from a prior pose and solve; then re-identify from the solution and solve again.
 
