@@ -194,3 +194,22 @@ def test_an_irregular_layout_fixes_the_spin(cams, layout, year_poses):
     assert res.valid and info["spin_ambiguity_rad"] == 0.0
     e = pose_error(res.T_W_R, T)
     assert e["rotation_rad"] < 0.005 and e["position_m"] < 0.005
+
+
+def test_regression_end_swap_is_never_valid(cams, layout):
+    """tests/data/pose/cold_start_end_swap.json: a frame whose correct fit narrowly fails the
+    chi-square test, where a fit of one ring as the other (4.2 m along the axis) was once valid."""
+    import json
+    from pathlib import Path
+
+    from cabletrack.pose.io import observations_from_json
+
+    doc = json.loads((Path(__file__).parents[1] / "data" / "pose" / "cold_start_end_swap.json").read_text())
+    T = np.array(doc["T_W_R"])
+    obs = observations_from_json(doc["observations"])
+    res, info = estimate_pose(cams, None, obs, None, layout=layout, sigma_px=0.2)
+    if res.valid:
+        e = equivalent_error(res.T_W_R, T, symmetry_rotations(layout), layout)
+        assert e["position_m"] < 0.01 and e["rotation_rad"] < 0.005
+    else:
+        assert res.reason.split(":")[0] in ("residuals too high", "inconsistent identification")
