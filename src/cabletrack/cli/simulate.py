@@ -164,8 +164,11 @@ def simulate(
         fail(str(err))
     if json:
         print_json({k: v for k, v in summary.items() if k not in ("events", "open_loop_events", "twin", "settings")})
-        return
-    print_summary(summary)
+    else:
+        print_summary(summary)
+    stopped = [e["message"] for e in summary.get("events", []) if e["kind"] == "run-stopped"]
+    if stopped:
+        fail(f"the run stopped before the end ({stopped[0]}); {out} holds what it simulated", code=1)
 
 
 def register(app: typer.Typer) -> None:
