@@ -276,5 +276,12 @@ def accuracy(
                   f"{1e3 * m['crb_axis_rad']['p95']:.3f}", f"{1e3 * m['spin_error_rad']['p95']:.3f}",
                   f"{m['nees_mean']:.2f}", f"{m['position_efficiency']:.2f}")
     console.print(t)
+    for k in studies:
+        reasons = {}
+        for r, n in out[k]["invalid_reasons"].items():
+            key = r.split(":")[0]
+            reasons[key] = reasons.get(key, 0) + n
+        if reasons:
+            console.print(f"{k}: invalid: " + ", ".join(f"{r} x{n}" for r, n in sorted(reasons.items())), highlight=False)
     if plot is not None:
         console.print(f"plot: {plot}")
