@@ -186,3 +186,67 @@ def test_fk_without_prior_and_from_far_prior(mosaic, ik_random):
     stow[:3, 3] = mosaic.receiver.stow_position_m
     f = forward_kinematics(mosaic, r.unstretched_lengths[ok], stow, max_iterations=60)
     assert np.abs(f.T_W_R[f.converged] - T[ok][f.converged]).max() < 1e-6
+
+
+def test_per_cable_properties_equal_the_plant_when_all_equal(mosaic):
+    """Per-cable EA / linear mass arrays, all equal, give what a plant with that rope gives."""
+    from cabletrack.plant import plant_from_dict
+
+    d = mosaic.model_dump()
+    d["cable"]["ea_n"] = 0.8 * mosaic.cable.ea_n
+    d["cable"]["linear_mass_kg_per_m"] = 1.1 * mosaic.cable.linear_mass_kg_per_m
+    other = plant_from_dict(d)
+    m = len(mosaic.cables)
+    kw = dict(ea_n=np.full(m, other.cable.ea_n), linear_mass_kg_per_m=np.full(m, other.cable.linear_mass_kg_per_m))
+    T = _random_poses(mosaic, 4, np.random.default_rng(SEED + 7))
+    a, b = inverse_kinematics(other, T), inverse_kinematics(mosaic, T, **kw)
+    assert np.abs(a.unstretched_lengths - b.unstretched_lengths).max() < 1e-9
+    assert np.abs(a.tensions - b.tensions).max() < 1e-6
+    # and it differs from the plant's own rope (the override is used)
+    assert np.abs(inverse_kinematics(mosaic, T).unstretched_lengths - b.unstretched_lengths).max() > 1e-3
+    fa = forward_kinematics(other, a.unstretched_lengths, T)
+    fb = forward_kinematics(mosaic, a.unstretched_lengths, T, **kw)
+    assert np.abs(fa.T_W_R - fb.T_W_R).max() < 1e-9
+    Ka = stiffness(other, T[0], a.unstretched_lengths[0]).K
+    Kb = stiffness(mosaic, T[0], a.unstretched_lengths[0], **kw).K
+    assert np.allclose(Ka, Kb, rtol=1e-9, atol=1e-6)
+    with pytest.raises(ValueError, match="ea_n"):
+        inverse_kinematics(mosaic, T, ea_n=np.ones(m - 1))
+
+
+def test_ik_fk_round_trip_with_unequal_cables(mosaic):
+    """IK then FK with per-cable EA (+-20 %) and linear mass (+-10 %) returns the pose; the nominal
+    rope's FK for the same lengths does not (the differences matter at the mm level)."""
+    rng = np.random.default_rng(SEED + 8)
+    m = len(mosaic.cables)
+    ea = mosaic.cable.ea_n * (1 + 0.2 * rng.uniform(-1, 1, m))
+    lm = mosaic.cable.linear_mass_kg_per_m * (1 + 0.1 * rng.uniform(-1, 1, m))
+    T = _random_poses(mosaic, 12, rng)
+    r = inverse_kinematics(mosaic, T, ea_n=ea, linear_mass_kg_per_m=lm)
+    ok = r.feasible
+    assert ok.sum() >= 4
+    assert r.residual_n[ok].max() < 1e-6
+    f = forward_kinematics(mosaic, r.unstretched_lengths[ok], T[ok], ea_n=ea, linear_mass_kg_per_m=lm)
+    assert f.converged.all()
+    assert np.abs(f.T_W_R[:, :3, 3] - T[ok, :3, 3]).max() < 1e-6
+    assert np.abs(f.T_W_R[:, :3, :3] - T[ok, :3, :3]).max() < 1e-6
+    f0 = forward_kinematics(mosaic, r.unstretched_lengths[ok], T[ok])
+    assert np.linalg.norm(f0.T_W_R[:, :3, 3] - T[ok, :3, 3], axis=-1).max() > 1e-4
+
+
+def test_ik_warm_start_gives_the_cold_solution(mosaic):
+    """IK warm-started from a nearby pose's result converges to the same lengths and tensions."""
+    T = _random_poses(mosaic, 6, np.random.default_rng(SEED + 9))
+    cold = inverse_kinematics(mosaic, T)
+    near = T.copy()
+    near[:, :3, 3] += 0.01
+    prev = inverse_kinematics(mosaic, near)
+    warm = inverse_kinematics(mosaic, T, warm_start=prev)
+    ok = cold.feasible
+    assert ok.sum() >= 2
+    assert np.array_equal(warm.feasible, cold.feasible)
+    assert np.abs(warm.unstretched_lengths[ok] - cold.unstretched_lengths[ok]).max() < 1e-8
+    assert np.abs(warm.tensions[ok] - cold.tensions[ok]).max() < 1e-2
+    assert warm.residual_n[ok].max() < 1e-6
+    with pytest.raises(ValueError, match="warm_start"):
+        inverse_kinematics(mosaic, T[:2], warm_start=prev)

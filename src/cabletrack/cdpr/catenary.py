@@ -123,12 +123,17 @@ def catenary_spans(horizontal_force, vertical_force_a, unstretched_length, ea, w
 
 
 def catenary_spans_fast(H, VA, L0, ea: float, w: float):
-    """``catenary_spans(..., jacobian=True)`` for the hot path: H > 0, w > 0, scalar ea and w.
+    """``catenary_spans(..., jacobian=True)`` for the hot path: H > 0, w > 0; ea and w scalars or
+    arrays broadcasting against H (e.g. (m,) per cable).
 
     Same closed forms with fewer temporaries (the forward kinematics calls it every step).
     Returns dx, dz (...,) [m] and J (..., 2, 3).
     """
-    inv = 0.0 if np.isinf(ea) else 1.0 / ea
+    if np.ndim(ea) == 0:
+        inv = 0.0 if np.isinf(ea) else 1.0 / ea
+    else:
+        ea = np.asarray(ea, dtype=float)
+        inv = np.where(np.isinf(ea), 0.0, 1.0 / ea)
     VB = VA + w * L0
     TA = np.sqrt(H * H + VA * VA)
     TB = np.sqrt(H * H + VB * VB)
@@ -396,10 +401,13 @@ def catenary_from_tension_b(dx, dz, tension_b, ea, weight_per_length, *, initial
     Parameters: dx, dz [m], tension_b [N] (> 0), ea [N], weight_per_length [N/m], all (...,).
     initial: optional (H, V_A, L0). Returns ``(CatenaryResult, info dict)``.
     """
-    fast = np.ndim(ea) == 0 and np.ndim(weight_per_length) == 0 and float(weight_per_length) > 0
-    ea_s, w_s = (float(ea), float(weight_per_length)) if fast else (None, None)
+    fast = bool(np.all(np.asarray(weight_per_length) > 0))
+    scalar = np.ndim(ea) == 0 and np.ndim(weight_per_length) == 0
+    ea_s, w_s = (float(ea), float(weight_per_length)) if scalar else (None, None)
     dx, dz, TBt, ea, w = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in
                                                (dx, dz, tension_b, ea, weight_per_length)))
+    if not scalar:
+        ea_s, w_s = ea, w
     shape = dx.shape
     chord = np.hypot(dx, dz)
     inv_ea = np.where(np.isinf(ea), 0.0, 1.0 / ea)

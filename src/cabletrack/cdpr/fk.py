@@ -211,7 +211,8 @@ class FKResult:
 
 def forward_kinematics(plant, unstretched_lengths, prior_T_W_R=None, *, external_wrench=None, wind_velocity=None,
                        model: str = "catenary", tol_n: float = 1e-7, max_iterations: int = 40,
-                       warm_start: "FKResult | None" = None, fallback: bool = True) -> FKResult:
+                       warm_start: "FKResult | None" = None, fallback: bool = True, ea_n=None,
+                       linear_mass_kg_per_m=None) -> FKResult:
     """Equilibrium pose of the receiver for given unstretched cable lengths and loads.
 
     Parameters
@@ -227,15 +228,18 @@ def forward_kinematics(plant, unstretched_lengths, prior_T_W_R=None, *, external
     warm_start : the previous step's FKResult (same batch shape): its cable states start the
         catenary solves (saves the cold start; the prior pose is still ``prior_T_W_R``).
     fallback : where Newton fails from the prior, retry once from geometric_prior(prior).
+    ea_n : optional (m,) [N] per-cable axial stiffness (default: ``plant.cable.ea_n`` for all).
+    linear_mass_kg_per_m : optional (m,) [kg/m] per-cable linear mass (default: the plant's).
 
     Returns FKResult; ``converged`` False with a ``reason`` when Newton did not reach tol_n.
     """
+    props = dict(ea_n=ea_n, linear_mass_kg_per_m=linear_mass_kg_per_m)
     if prior_T_W_R is None:
         prior_T_W_R = geometric_prior(plant, unstretched_lengths)
         fallback = False
     res = _forward_kinematics(plant, unstretched_lengths, prior_T_W_R, external_wrench=external_wrench,
                               wind_velocity=wind_velocity, model=model, tol_n=tol_n, max_iterations=max_iterations,
-                              warm_start=warm_start)
+                              warm_start=warm_start, **props)
     bad = ~np.asarray(res.converged)
     if fallback and np.any(bad):
         L = np.broadcast_to(np.asarray(unstretched_lengths, float), bad.shape + (np.shape(unstretched_lengths)[-1],))
@@ -244,7 +248,7 @@ def forward_kinematics(plant, unstretched_lengths, prior_T_W_R=None, *, external
         G = geometric_prior(plant, L[bad], P[bad])
         r2 = _forward_kinematics(plant, L[bad], G, external_wrench=sel(external_wrench),
                                  wind_velocity=sel(wind_velocity), model=model, tol_n=tol_n,
-                                 max_iterations=max_iterations)
+                                 max_iterations=max_iterations, **props)
         better = np.asarray(r2.converged).reshape(-1)
         flat_bad = np.flatnonzero(bad.reshape(-1))[better]
         nb = bad.size
@@ -269,11 +273,11 @@ def forward_kinematics(plant, unstretched_lengths, prior_T_W_R=None, *, external
 
 def _forward_kinematics(plant, unstretched_lengths, prior_T_W_R, *, external_wrench=None, wind_velocity=None,
                         model: str = "catenary", tol_n: float = 1e-7, max_iterations: int = 40,
-                        warm_start: "FKResult | None" = None) -> FKResult:
+                        warm_start: "FKResult | None" = None, ea_n=None, linear_mass_kg_per_m=None) -> FKResult:
     """Newton from the given prior (see forward_kinematics)."""
     if model not in FK_MODELS:
         raise ValueError(f"model must be one of {FK_MODELS}, got {model!r}")
-    robot = robot_from_plant(plant)
+    robot = robot_from_plant(plant, ea_n=ea_n, linear_mass_kg_per_m=linear_mass_kg_per_m)
     L = np.asarray(unstretched_lengths, dtype=float)
     T0 = np.asarray(prior_T_W_R, dtype=float)
     if L.shape[-1:] != (robot.n_cables,):

@@ -34,7 +34,8 @@ class CableRobot:
     """The cable robot of a plant as arrays (SI units).
 
     exits_m (m, 3) [m] in W; attachments_m (m, 3) [m] in R; pulley_radius_m (m,) [m];
-    ea_n [N]; weight_per_length_n_m [N/m]; tension_min_n, tension_max_n [N];
+    ea_n [N] and weight_per_length_n_m [N/m]: one value for all cables, or (m,) per cable
+    (``robot_from_plant(..., ea_n=, linear_mass_kg_per_m=)``); tension_min_n, tension_max_n [N];
     length_min_m, length_max_m [m]; drum_radius_m [m]; names (m,) str.
     """
 
@@ -42,8 +43,8 @@ class CableRobot:
     exits_m: np.ndarray
     attachments_m: np.ndarray
     pulley_radius_m: np.ndarray
-    ea_n: float
-    weight_per_length_n_m: float
+    ea_n: float | np.ndarray
+    weight_per_length_n_m: float | np.ndarray
     tension_min_n: float
     tension_max_n: float
     length_min_m: float
@@ -60,22 +61,42 @@ class CableRobot:
         return CableRobot(**d)
 
 
-def robot_from_plant(plant) -> CableRobot:
-    """The arrays of a plant's cable robot; ValueError if the plant has no cables."""
+def robot_from_plant(plant, *, ea_n=None, linear_mass_kg_per_m=None) -> CableRobot:
+    """The arrays of a plant's cable robot; ValueError if the plant has no cables.
+
+    ea_n : optional (m,) [N] per-cable axial stiffness overriding ``plant.cable.ea_n``.
+    linear_mass_kg_per_m : optional (m,) [kg/m] per-cable mass per unstretched length overriding
+        ``plant.cable.linear_mass_kg_per_m`` (a plant file has one rope type; a twin's true
+        cables differ from each other). Both broadcast over the cables in the vectorised models.
+    """
     if isinstance(plant, CableRobot):
-        return plant
-    if not getattr(plant, "cables", None):
-        raise ValueError(f"plant {getattr(plant, 'name', plant)!r} has no cables (a bench without a robot?)")
-    c = plant.cable
-    return CableRobot(
-        names=tuple(k.name for k in plant.cables),
-        exits_m=plant.exit_points_m,
-        attachments_m=plant.attachment_points_m,
-        pulley_radius_m=np.array([k.pulley_radius_m for k in plant.cables], dtype=float),
-        ea_n=float(c.ea_n), weight_per_length_n_m=float(c.linear_mass_kg_per_m * G0),
-        tension_min_n=float(c.tension_min_n), tension_max_n=float(c.tension_max_n),
-        length_min_m=float(c.length_min_m), length_max_m=float(c.length_max_m),
-        drum_radius_m=float(plant.winch.drum_radius_m))
+        robot = plant
+    else:
+        if not getattr(plant, "cables", None):
+            raise ValueError(f"plant {getattr(plant, 'name', plant)!r} has no cables (a bench without a robot?)")
+        c = plant.cable
+        robot = CableRobot(
+            names=tuple(k.name for k in plant.cables),
+            exits_m=plant.exit_points_m,
+            attachments_m=plant.attachment_points_m,
+            pulley_radius_m=np.array([k.pulley_radius_m for k in plant.cables], dtype=float),
+            ea_n=float(c.ea_n), weight_per_length_n_m=float(c.linear_mass_kg_per_m * G0),
+            tension_min_n=float(c.tension_min_n), tension_max_n=float(c.tension_max_n),
+            length_min_m=float(c.length_min_m), length_max_m=float(c.length_max_m),
+            drum_radius_m=float(plant.winch.drum_radius_m))
+    kw = {}
+    for name, v, field_, scale, bound in (("ea_n", ea_n, "ea_n", 1.0, "> 0"),
+                                          ("linear_mass_kg_per_m", linear_mass_kg_per_m,
+                                           "weight_per_length_n_m", G0, "> 0")):
+        if v is None:
+            continue
+        a = np.asarray(v, dtype=float)
+        if a.shape != (robot.n_cables,):
+            raise ValueError(f"{name} must have shape ({robot.n_cables},) (one per cable), got {a.shape}")
+        if not np.all(a > 0):
+            raise ValueError(f"{name} must be {bound} for every cable, got {a.tolist()}")
+        kw[field_] = a * scale
+    return robot.with_(**kw) if kw else robot
 
 
 def attachment_points_world(robot: CableRobot, T_W_R) -> np.ndarray:

@@ -125,7 +125,8 @@ def _tension_bounds(robot: CableRobot, B, tangent):
 
 def inverse_kinematics(plant, T_W_R, *, external_wrench=None, wind_velocity=None, model: str = "catenary",
                        tension_reference=None, method: str = "qp", tol_n: float = 1e-3,
-                       max_iterations: int = 200) -> IKResult:
+                       max_iterations: int = 200, ea_n=None, linear_mass_kg_per_m=None,
+                       warm_start: "IKResult | None" = None) -> IKResult:
     """Inverse kinematics of the cable robot at poses T_W_R (..., 4, 4) (docs/conventions.md).
 
     Parameters
@@ -139,6 +140,11 @@ def inverse_kinematics(plant, T_W_R, *, external_wrench=None, wind_velocity=None
     method : tension distribution, "qp" (continuous) or "closed_form".
     tol_n : stop when no tension changes by more than this between iterations [N]; the
         equilibrium residual is then far smaller (it is second order in the change).
+    ea_n : optional (m,) [N] per-cable axial stiffness (default: ``plant.cable.ea_n`` for all).
+    linear_mass_kg_per_m : optional (m,) [kg/m] per-cable linear mass (default: the plant's).
+    warm_start : an IKResult of a nearby pose (same batch shape, model "catenary"; e.g. the
+        previous control step's): its tensions, tangents and catenaries start the SQP instead of
+        the straight-cable pass, which saves most iterations along a trajectory.
 
     Returns IKResult; infeasible poses are flagged elementwise (feasible False, reason), never NaN.
     """
@@ -147,7 +153,7 @@ def inverse_kinematics(plant, T_W_R, *, external_wrench=None, wind_velocity=None
     T = np.asarray(T_W_R, dtype=float)
     if T.shape[-2:] != (4, 4):
         raise ValueError(f"T_W_R must have shape (..., 4, 4), got {T.shape}")
-    robot = robot_from_plant(plant)
+    robot = robot_from_plant(plant, ea_n=ea_n, linear_mass_kg_per_m=linear_mass_kg_per_m)
     batch = T.shape[:-2]
     Tf = T.reshape(-1, 4, 4)
     n = Tf.shape[0]
@@ -175,7 +181,19 @@ def inverse_kinematics(plant, T_W_R, *, external_wrench=None, wind_velocity=None
     act = np.arange(n)  # poses still iterating
     last_change = np.full(n, np.inf)
     cat = None
-    for k in range(max_iterations):
+    warm = warm_start is not None and model == "catenary" and warm_start.catenary is not None
+    if warm:
+        ws_t = np.asarray(warm_start.tensions, float)
+        if ws_t.size != n * m:
+            raise ValueError(f"warm_start must be an IKResult of {n} pose(s) of {m} cables, got tensions of "
+                             f"shape {ws_t.shape}")
+        t = ws_t.reshape(n, m).copy()
+        dz_t = np.clip(np.asarray(warm_start.tangent_exit, float)[..., 2].reshape(n, m), -1.0, 1.0)
+        tangent = np.stack([np.sqrt(1.0 - dz_t * dz_t), dz_t], axis=-1)
+        c = warm_start.catenary
+        init = tuple(np.asarray(x, float).reshape(n, m).copy()
+                     for x in (c.horizontal_force, c.vertical_force_a, c.unstretched_length))
+    for k in range(1 if warm else 0, max_iterations):
         Ba, ba, tan_k = B[act], b[act], tangent[act]
         dx, dz, p, beta, e_h = spans(robot, Ba, tan_k)
         if model == "catenary" and k > 0:
@@ -184,7 +202,7 @@ def inverse_kinematics(plant, T_W_R, *, external_wrench=None, wind_velocity=None
             # Equilibrium holds to second order in the step at once; the remaining iterations
             # only settle the choice within the null space (linear convergence).
             ta = t[act]
-            cat = catenary_from_tension_b(dx, dz, ta, ea, wl, initial=tuple(x[act] for x in init) if k > 1 else None)
+            cat = catenary_from_tension_b(dx, dz, ta, ea, wl, initial=tuple(x[act] for x in init) if (k > 1 or warm) else None)
             for x, v in zip(init, (cat.horizontal_force, cat.vertical_force_a, cat.unstretched_length)):
                 x[act] = v
             f0 = _forces(cat, e_h)
@@ -241,7 +259,7 @@ def inverse_kinematics(plant, T_W_R, *, external_wrench=None, wind_velocity=None
     else:
         cat = None
         chord = np.hypot(dx, dz)
-        free = chord / (1.0 + t / ea) if np.isfinite(ea) else chord
+        free = chord / (1.0 + t / ea)  # = chord for the inextensible cable (ea = inf)
         F = -t[..., None] * (dx[..., None] * e_h + dz[..., None] * EZ) / chord[..., None]
         t_exit = t_att = t
         Hf = t * dx / chord

@@ -47,21 +47,25 @@ class StiffnessResult:
         return np.linalg.solve(self.K, np.concatenate([M, F], -1)[..., None])[..., 0]
 
 
-def stiffness(plant, T_W_R, unstretched_lengths=None, *, model: str = "catenary", ik_result=None) -> StiffnessResult:
+def stiffness(plant, T_W_R, unstretched_lengths=None, *, model: str = "catenary", ik_result=None, ea_n=None,
+              linear_mass_kg_per_m=None) -> StiffnessResult:
     """6x6 stiffness of the receiver at poses T_W_R (..., 4, 4).
 
     unstretched_lengths (..., m) [m]: the cables' lengths; by default those of the inverse
     kinematics at T_W_R (the robot holding that pose). ik_result: an IKResult to take them from.
+    ea_n (m,) [N], linear_mass_kg_per_m (m,) [kg/m]: optional per-cable properties overriding
+    the plant's (as in inverse_kinematics / forward_kinematics).
     """
     from .ik import inverse_kinematics
 
-    robot = robot_from_plant(plant)
+    robot = robot_from_plant(plant, ea_n=ea_n, linear_mass_kg_per_m=linear_mass_kg_per_m)
     T = np.asarray(T_W_R, dtype=float)
     batch = T.shape[:-2]
     Tf = T.reshape(-1, 4, 4)
     n = Tf.shape[0]
     if unstretched_lengths is None:
-        ik = ik_result if ik_result is not None else inverse_kinematics(plant, Tf, model=model)
+        ik = ik_result if ik_result is not None else inverse_kinematics(plant, Tf, model=model, ea_n=ea_n,
+                                                                           linear_mass_kg_per_m=linear_mass_kg_per_m)
         L = np.asarray(ik.unstretched_lengths).reshape(n, -1)
     else:
         L = np.broadcast_to(np.asarray(unstretched_lengths, float), batch + (robot.n_cables,)).reshape(n, -1)
