@@ -40,7 +40,7 @@ def _save_arrays(path: Path, r) -> None:
 
 def run_simulation(plant, date: str, *, step_s: float, mode: str, seed: int, open_loop: bool, out: Path,
                    faults: bool = False, wind_m_s: float = 5.0, start=None, duration_s=None,
-                   show_progress: bool = True, kinematics: str = "straight") -> dict:
+                   show_progress: bool = True, kinematics: str = "catenary") -> dict:
     """Run the closed loop (and the open loop on the same seed), write summary.json and report.html.
 
     Returns the summary dict. A run that fails half way keeps what it wrote (summary.json is written
@@ -120,7 +120,7 @@ def simulate(
     wind: float = typer.Option(5.0, "--wind", help="Mean wind speed \\[m/s]."),
     start: str | None = typer.Option(None, "--start", help="Start at this local time HH:MM instead of the day's window (with --hours)."),
     hours: float | None = typer.Option(None, "--hours", help="With --start: duration \\[h]."),
-    kinematics: str = typer.Option("straight", "--kinematics", help="Cable model of the controller and the true plant: straight (elastic, fast) or catenary (cdpr, with sag; about 100x slower)."),
+    kinematics: str = typer.Option("catenary", "--kinematics", help="Cable model of the controller and the true plant: catenary (default; cdpr's elastic catenary with sag and pulleys) or straight (straight elastic cables: ignores sag, which changes lengths by up to 0.4 m at mosaic-30m; about 10x faster)."),
     out: Path = typer.Option(..., "--out", help="Output folder: summary.json and report.html."),
     json: bool = typer.Option(False, "--json", help="Print summary.json's figures on stdout."),
 ) -> None:

@@ -31,9 +31,11 @@ One call per control period (:meth:`TrackingController.step`):
    winches' load cells close a tension loop in the null space of the wrench matrix: with
    N the orthonormal null-space basis (n x (n - 6)) at the commanded pose, the tension error
    e = t_measured - t_nominal is projected, e_0 = N N^T e, and the per-cable length offset is
-   integrated, delta += g_t (L0 / EA) e_0 (a cable pulling too hard is paid out). A length change along
-   (L0 / EA) e_0 changes the tensions by -e_0 and, to first order, not the pose (A e_0 = 0), so this
-   loop and the pose loop do not fight ([2] sec. 8.3, hybrid position-force control).
+   integrated, delta += g_t c e_0 (a cable pulling too hard is paid out), c = -dL0/dT the cables'
+   compliance at fixed ends (the model's: L0 / EA for straight cables, the catenary's with sag; the
+   wrench matrix likewise has the catenaries' end tangents). A length change along c e_0 changes the
+   tensions by -e_0 and, to first order, not the pose (A e_0 = 0), so this loop and the pose loop do
+   not fight ([2] sec. 8.3, hybrid position-force control).
 
 The open loop is the same controller with ``closed_loop=False``: steps 2-3 are skipped (c = 0); the
 tension loop (a winch-level function) stays.
@@ -255,8 +257,8 @@ class TrackingController:
         _, _, Vt = np.linalg.svd(A)
         N = Vt[6:].T
         e0 = N @ (N.T @ (t - self.t_nominal))
-        L0 = self.lengths
-        self.delta = self.delta + self.tension_gain * (L0 / self.ea) * e0
+        c = self.model.compliance(self.T_cmd, self.lengths) if hasattr(self.model, "compliance") else self.lengths / self.ea
+        self.delta = self.delta + self.tension_gain * c * e0
 
     def retension(self, tensions_n) -> np.ndarray:
         """The winches' inner tension loop between two control periods: update the null-space length

@@ -2,12 +2,12 @@
 
 One small interface, :class:`CableRobotModel`, with ``ik`` (pose -> unstretched lengths, tensions) and
 ``fk`` (unstretched lengths + loads -> equilibrium pose, tensions). The controller uses it on the
-NOMINAL plant (its model of the world); the twin uses it on the TRUE plant (the world). The built-in
-implementation is the straight elastic cable (each cable a linear spring of stiffness EA / L0 between its
-exit point and its attachment, no sag): it is what a controller needs (sag changes lengths by a few mm
-at this scale, see the cdpr package's closing note) and fast enough for every step of a day.
-``cabletrack.cdpr`` (the elastic catenary, by its own engineer) is used instead when it provides the
-calls named in :func:`cdpr_backend`.
+NOMINAL plant (its model of the world); the twin uses it on the TRUE plant (the world). Two
+implementations: :class:`CatenaryRobotModel` (``cabletrack.cdpr``: elastic catenary cables with
+swivelling pulleys; the default of the twin and the controller, since at mosaic-30m sag changes the
+unstretched lengths by up to 0.43 m, docs/cdpr.md) and :class:`CableRobotModel` (straight elastic
+cables, each a linear spring of stiffness EA / L0 between its exit point and its attachment; no sag,
+about ten times faster: the ``straight`` option).
 
 Frames and notation: docs/conventions.md. Wrenches are (force (3) [N], moment about the receiver's centre
 (3) [N m]) in W.
@@ -204,6 +204,10 @@ class CableRobotModel:
             reason = f"cable lengths {L0.min():.2f}..{L0.max():.2f} m outside [{lo}, {hi}] m"
         return IKResult(L0, t, d, reason == "", reason)
 
+    def compliance(self, T_W_R, lengths_m) -> np.ndarray:
+        """(n,) rope to pay out per unit tension drop at a fixed pose [m/N]: -dL0/dT = L0 / EA (Hooke)."""
+        return np.asarray(lengths_m, dtype=float) / self.ea
+
     # forward kinematics -----------------------------------------------------------------------
     def _residual(self, T, L0, loads):
         rb, u, d = self.geometry(T)
@@ -328,36 +332,100 @@ def pose_from_center_axis(center_m, axis, spin_from=None) -> np.ndarray:
 
 class CatenaryRobotModel:
     """The same interface as :class:`CableRobotModel` on ``cabletrack.cdpr`` (elastic catenary cables,
-    swivelling pulleys): slower (about 0.1 s a call) but with sag, for validating the straight model.
+    swivelling pulleys): the model with sag, which the controller's nominal model and the twin's true
+    plant use by default (sag changes the unstretched lengths by up to 0.43 m at mosaic-30m,
+    docs/cdpr.md).
 
+    plant: the Plant (its exits, hoses and rope); ea_n (n,) [N] and linear_mass_kg_per_m (n,) [kg/m]:
+    optional per-cable rope properties overriding the plant's one rope type (the twin's true cables).
     The plant's own loads (weight, hoses) come from the plant (cdpr's ``load_wrench``); of a
     :class:`Loads` only ``force_W`` (the wind) is passed on, as an external wrench at the centre.
-    The wrench matrix for the tension loop is the straight model's (chord directions).
+    For the tension loop, ``wrench_matrix`` and ``compliance`` are the catenaries' (at fixed ends) at
+    the last IK's pose, else the straight model's.
+
+    Speed along a trajectory: each call warm-starts cdpr from the previous call's solution (FK: the
+    cables' catenary states; IK: tensions, tangents and catenaries), and the last IK is reused when
+    the same pose and load are asked again (the safety check and the rate limit ask for the same pose).
     """
 
-    def __init__(self, plant):
+    def __init__(self, plant, *, ea_n=None, linear_mass_kg_per_m=None):
         from cabletrack import cdpr
 
         self.cdpr = cdpr
         self.plant = plant
-        self.straight = CableRobotModel(plant)
+        self.straight = CableRobotModel(plant, ea_n=ea_n)
         self.ea = self.straight.ea
         self.n = self.straight.n
         self.t_min, self.t_max = self.straight.t_min, self.straight.t_max
+        self.props = {"ea_n": None if ea_n is None else np.asarray(ea_n, dtype=float),
+                      "linear_mass_kg_per_m": None if linear_mass_kg_per_m is None
+                      else np.asarray(linear_mass_kg_per_m, dtype=float)}
+        self._ik_last = None  # (T, force, cdpr IKResult, IKResult, derivatives or None)
+        self._fk_last = None  # cdpr FKResult
+
+    def _derivatives(self, T):
+        """At the last IK's pose T (4, 4), for each cable with both ends fixed: d(force on the receiver)/
+        d(tension at the attachment) (n, 3) [1] and d(unstretched length)/d(tension) (n,) [m/N], from the
+        catenary's closure Jacobian; None when the last IK was elsewhere."""
+        last = self._ik_last
+        if last is None or not np.array_equal(last[0], T):
+            return None
+        if last[4] is None:
+            r = last[2]
+            c = r.catenary
+            H, VA, L0, w = c.horizontal_force, c.vertical_force_a, c.unstretched_length, c.weight_per_length
+            _, _, J = self.cdpr.catenary_spans(H, VA, L0, c.ea, w, jacobian=True)
+            VB = VA + w * L0
+            TB = np.hypot(H, VB)
+            M = np.zeros(H.shape + (3, 3))  # d(dx, dz, T_B)/d(H, V_A, L0)
+            M[..., :2, :] = J
+            M[..., 2, 0], M[..., 2, 1], M[..., 2, 2] = H / TB, VB / TB, w * VB / TB
+            e3 = np.zeros(H.shape + (3, 1))
+            e3[..., 2, 0] = 1.0
+            d = np.linalg.solve(M, e3)[..., 0]  # d(H, V_A, L0)/dT_B
+            e_h = np.asarray(r.e_h, float)
+            dF = -(d[:, 0:1] * e_h + (d[:, 1] + w * d[:, 2])[:, None] * np.array([0.0, 0.0, 1.0]))
+            self._ik_last = last[:4] + ((dF, d[:, 2]),)
+        return self._ik_last[4]
 
     def wrench_matrix(self, T_W_R):
-        return self.straight.wrench_matrix(T_W_R)
+        """(6, n) wrench on the receiver of unit tension increases at T_W_R (4, 4) with the lengths
+        adjusted so that the cable ends stay put: the catenaries' dF/dT (their tangents turn as the sag
+        changes) when the last IK was at this pose, else the chord directions (the straight model's)."""
+        T = np.asarray(T_W_R, dtype=float)
+        der = self._derivatives(T)
+        if der is None:
+            return self.straight.wrench_matrix(T)
+        rb = np.asarray(self._ik_last[2].attachment_points_m, float) - T[:3, 3]
+        return np.vstack([der[0].T, _cross(rb, der[0]).T])
+
+    def compliance(self, T_W_R, lengths_m) -> np.ndarray:
+        """(n,) -dL0/dT at the attachment with both ends fixed [m/N]: the catenary's (sag and stretch)
+        when the last IK was at T_W_R (4, 4), else Hooke's L0 / EA."""
+        der = self._derivatives(np.asarray(T_W_R, dtype=float))
+        return self.straight.compliance(T_W_R, lengths_m) if der is None else -der[1]
 
     def _wrench(self, loads):
         return np.concatenate([np.asarray(loads.force_W, dtype=float), np.zeros(3)])
 
     def ik(self, T_W_R, loads: Loads) -> IKResult:
-        r = self.cdpr.inverse_kinematics(self.plant, T_W_R, external_wrench=self._wrench(loads))
-        return IKResult(np.asarray(r.unstretched_lengths, float), np.asarray(r.tensions, float),
-                        np.asarray(r.chord_lengths, float), bool(r.feasible), str(r.reason) if not r.feasible else "")
+        T = np.asarray(T_W_R, dtype=float)
+        f = np.asarray(loads.force_W, dtype=float)
+        last = self._ik_last
+        if last is not None and np.array_equal(last[0], T) and np.array_equal(last[1], f):
+            return last[3]
+        warm = last[2] if last is not None and bool(last[2].feasible) else None
+        r = self.cdpr.inverse_kinematics(self.plant, T, external_wrench=self._wrench(loads), warm_start=warm,
+                                         **self.props)
+        out = IKResult(np.asarray(r.unstretched_lengths, float), np.asarray(r.tensions, float),
+                       np.asarray(r.chord_lengths, float), bool(r.feasible), str(r.reason) if not r.feasible else "")
+        self._ik_last = (T.copy(), f.copy(), r, out, None)
+        return out
 
     def fk(self, lengths_m, loads: Loads, T_prior, *, tol_n: float = 1e-6, max_iterations: int = 30) -> FKResult:
         r = self.cdpr.forward_kinematics(self.plant, lengths_m, T_prior, external_wrench=self._wrench(loads),
-                                         max_iterations=max_iterations)
+                                         max_iterations=max_iterations, warm_start=self._fk_last, **self.props)
+        if bool(r.converged):
+            self._fk_last = r
         return FKResult(np.asarray(r.T_W_R, float), np.asarray(r.tensions, float), bool(r.converged),
                         int(r.iterations), float(r.residual_force_n), str(r.reason))

@@ -122,7 +122,7 @@ def day_window(plant, date, step_s: float, margin_s: float = 900.0):
 def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast", seed: int = 0,
             closed_loop: bool = True, errors: TwinErrors = TwinErrors(), wind: WindSpec = WindSpec(),
             faults: list[Fault] | str | None = None, start=None, duration_s: float | None = None,
-            noise_px: float = 0.2, spurious: float = 0.5, tension_iterations: int = 1, kinematics: str = "straight",
+            noise_px: float = 0.2, spurious: float = 0.5, tension_iterations: int = 1, kinematics: str = "catenary",
             progress=None) -> DayResult:
     """Simulate a day (or a window of it) of the tracker on the twin.
 
@@ -133,9 +133,10 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
     faults.default_faults) or None; start: a timezone-aware time to start at instead of the day's window
     (with duration_s [s]) for short runs; tension_iterations: passes of the winches' inner tension loop
     per control period (it runs much faster than the pose loop); progress: callable(done, total)
-    called every step; kinematics: 'straight' (straight elastic cables, fast) or 'catenary'
-    (cabletrack.cdpr's elastic catenary with pulleys for both the controller's model and the true
-    plant, about 100 times slower).
+    called every step; kinematics: 'catenary' (default: cabletrack.cdpr's elastic catenary with
+    pulleys for both the controller's nominal model and the true plant, whose cables keep their own EA
+    and linear mass) or 'straight' (straight elastic cables for both: ignores sag, which at mosaic-30m
+    changes the unstretched lengths by up to 0.43 m; about ten times faster).
 
     Returns a DayResult; a KeyboardInterrupt or an error mid-way returns what was simulated so far with
     ``finished=False`` and the reason in the events.
@@ -290,8 +291,9 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
         "seed": seed, "closed_loop": closed_loop, "errors": asdict(errors), "wind": asdict(wind),
         "faults": [asdict(f) for f in faults], "noise_px": noise_px, "spurious_per_camera": spurious,
         "controller": plant.controller.model_dump(), "sensor_backend": sensor.backend,
-        "kinematics": {"straight": "straight elastic cables (cabletrack.control.plant_model)",
-                       "catenary": "elastic catenary with pulleys (cabletrack.cdpr)"}[kinematics],
+        "kinematics": {"straight": "straight elastic cables, no sag (cabletrack.control.plant_model)",
+                       "catenary": "elastic catenary with pulleys (cabletrack.cdpr), per-cable EA and linear "
+                                   "mass in the true plant"}[kinematics],
         "start": times[0].isoformat() if len(times) else None, "versions": _versions(),
     }
     events.sort(key=lambda e: e.t_s)

@@ -136,14 +136,17 @@ class TruePlant:
     plant: the nominal Plant; errors: TwinErrors; rng: numpy Generator (the errors are drawn at once,
     so the same seed gives the same true plant).
 
+    kinematics: 'catenary' (default: cabletrack.cdpr's elastic catenary with pulleys, every cable with
+    its own EA and linear mass) or 'straight' (straight elastic cables: no sag, faster).
+
     Attributes (arrays over cables or cameras): exit_points_m (n, 3) [m], ea_n (n,) [N],
-    linear_mass_kg_per_m (n,) [kg/m] (recorded; the straight-cable model has no sag),
+    linear_mass_kg_per_m (n,) [kg/m] (the straight-cable model has no sag and ignores it),
     drum_radius_m (n,) [m], homing_offset_m (n,) [m], hose_forces_W (h, 3) [N],
     camera_T_C_W (c, 4, 4) true extrinsics; calibrated ones are the plant's.
     """
 
     def __init__(self, plant, errors: TwinErrors = TwinErrors(), rng: np.random.Generator | None = None, *,
-                 kinematics: str = "straight"):
+                 kinematics: str = "catenary"):
         rng = np.random.default_rng(0) if rng is None else rng
         self.plant, self.errors = plant, errors
         n = len(plant.cables)
@@ -177,7 +180,8 @@ class TruePlant:
             self.model = CableRobotModel(plant, exit_points_m=self.exit_points_m, ea_n=self.ea_n)
         else:
             self.true_plant = self._true_plant_description()
-            self.model = CatenaryRobotModel(self.true_plant)
+            self.model = CatenaryRobotModel(self.true_plant, ea_n=self.ea_n,
+                                            linear_mass_kg_per_m=self.linear_mass_kg_per_m)
             self.loads = Loads(nominal.mass_kg, nominal.center_of_mass_R)  # hoses are in the true plant
         # The winches were homed at the stow pose: there the commanded and true lengths agree up to
         # the homing offset; away from it the drum radius error accumulates.
@@ -187,15 +191,13 @@ class TruePlant:
         self.home_lengths_m = nominal_model.ik(stow, Loads.from_plant(plant)).lengths_m
 
     def _true_plant_description(self):
-        """A Plant with the true exit points, hoses, and the cables' mean EA and linear mass (the
-        plant file has one rope type: per-cable EA and mass differences are averaged here)."""
+        """A Plant with the true exit points and hoses (the per-cable EA and linear mass are passed to
+        the catenary model as arrays: the plant file has one rope type)."""
         from cabletrack.plant import plant_from_dict
 
         d = self.plant.model_dump()
         for c, e in zip(d["cables"], self.exit_points_m):
             c["exit_m"] = tuple(float(x) for x in e)
-        d["cable"]["ea_n"] = float(np.mean(self.ea_n))
-        d["cable"]["linear_mass_kg_per_m"] = float(np.mean(self.linear_mass_kg_per_m))
         for h, f in zip(d["receiver"]["hoses"], self.hose_forces_W):
             h["force_n"] = tuple(float(x) for x in f)
         d["name"] = self.plant.name + " (true)"
