@@ -31,7 +31,8 @@ def equivalent_error(T_est, T_true, rots, layout):
     return best
 
 
-def test_symmetry_of_the_preset_and_of_a_broken_layout(layout):
+def test_symmetry_of_regular_rings_and_of_a_broken_layout(symmetric_layout):
+    layout = symmetric_layout
     rots = symmetry_rotations(layout)
     assert len(rots) == 16  # 8 turns about the axis and 8 end-swapping half turns
     assert sum(abs(S[2, 2] - 1) < 1e-9 for S in rots) == 8
@@ -39,6 +40,38 @@ def test_symmetry_of_the_preset_and_of_a_broken_layout(layout):
     P[0] = [0.50, 0.20, 2.1]  # one LED moved: no symmetry left
     lay = LedLayout(P, layout.directions, layout.half_angle_rad, layout.ids)
     assert len(symmetry_rotations(lay)) == 1
+
+
+def test_the_preset_has_no_symmetry_and_a_regular_proxy(layout, make_rings):
+    """mosaic-30m's 32 LEDs: irregular rings (no symmetry); the cold start's proxy is the two
+    regular rings of 16 nearest them, symmetric under 32 rotations, each LED moved along its ring
+    by its offset (at most 3 degrees)."""
+    from cabletrack.pose.identify import regular_proxy
+
+    assert len(layout.ids) == 32
+    assert len(symmetry_rotations(layout)) == 1
+    proxy, rots = regular_proxy(layout)
+    assert len(rots) == 32 and len(symmetry_rotations(proxy)) == 32
+    assert sum(abs(S[2, 2] - 1) < 1e-9 for S in rots) == 16
+    # each ring's LEDs move by their offset from the regular 22.5 degree steps, less the ring's
+    # mean offset (the proxy's phase is the circular mean)
+    th = np.degrees(np.arctan2(layout.positions_m[:, 1], layout.positions_m[:, 0]))
+    thp = np.degrees(np.arctan2(proxy.positions_m[:, 1], proxy.positions_m[:, 0]))
+    for ring in (slice(0, 16), slice(16, 32)):
+        off = (th[ring] - th[ring][0] + 180.0) % 22.5
+        off = np.where(off > 11.25, off - 22.5, off)
+        moved = (thp[ring] - th[ring] + 180.0) % 360.0 - 180.0
+        np.testing.assert_allclose(moved, -(off - off.mean()), atol=1e-3)
+        assert 1.0 < np.abs(off - off.mean()).max() < 22.5 / 4
+    np.testing.assert_allclose(proxy.positions_m[:, 2], layout.positions_m[:, 2])
+    np.testing.assert_allclose(np.linalg.norm(proxy.positions_m[:, :2], axis=1), 0.55, atol=1e-4)
+    # offsets beyond a quarter step (5.6 degrees for rings of 16): no proxy
+    off = np.zeros(32)
+    off[3] = 1.0
+    assert len(regular_proxy(make_rings(n=16, offsets_deg=off))[1]) == 32
+    off[3] = 6.0
+    assert regular_proxy(make_rings(n=16, offsets_deg=off)) is None
+    assert regular_proxy(make_rings(n=16)) is None  # already symmetric
 
 
 def test_tracking_with_spurious_blobs_identifies_every_led(cams, layout, year_poses):
@@ -53,7 +86,11 @@ def test_tracking_with_spurious_blobs_identifies_every_led(cams, layout, year_po
         assert info["mode"] == "tracking"
         truth = np.concatenate([obs.truth_led[c.name] for c in cams])
         assigned = truth[res.blob_index]
-        np.testing.assert_array_equal(assigned, res.led_index)  # no spurious blob, no swap
+        # no spurious blob, no swap among the blobs the pose uses; with 32 LEDs a spurious blob can
+        # fall within the 4 px gate of an LED predicted at its cone's edge but not seen: the solve
+        # must then reject it as an outlier
+        np.testing.assert_array_equal(assigned[res.inlier], res.led_index[res.inlier])
+        assert (~res.inlier).sum() <= 2
         assert res.inlier.sum() >= 0.9 * (truth >= 0).sum()
         assert pose_error(res.T_W_R, T)["position_m"] < 5 * math.sqrt(np.trace(res.covariance[3:, 3:]))
 
@@ -96,7 +133,7 @@ def test_cold_start_with_few_leds_in_one_camera(cams, layout, year_poses):
     assert res.valid, res.reason
     e = equivalent_error(res.T_W_R, T, symmetry_rotations(layout), layout)
     assert e["position_m"] < 5 * math.sqrt(np.trace(res.covariance[3:, 3:]))
-    assert info["spin_ambiguity_rad"] == pytest.approx(math.pi / 4)
+    assert info["spin_ambiguity_rad"] == 0.0  # the preset's irregular rings: no symmetry
 
 
 def test_spin_reference_resolves_the_symmetry(cams, layout, year_poses):
@@ -153,7 +190,8 @@ def test_bad_input(cams, layout, year_poses):
 def test_cold_start_with_two_blobs_per_camera(cams, layout, year_poses):
     """No camera holds 3 blobs (2 in each of 3 cameras, the others blinded): generalised P3P across
     cameras. A valid result is consistent with its covariance (modulo symmetry); otherwise it says
-    why: ambiguous, or a partial fit (most of the LEDs the pose predicts are missing, as here)."""
+    why: ambiguous, a partial fit (most of the LEDs the pose predicts are missing, as here), or a
+    wrong identification caught by the residual test."""
     rng = np.random.default_rng(27)
     rots = symmetry_rotations(layout)
     n_valid = n_invalid = 0
@@ -171,14 +209,18 @@ def test_cold_start_with_two_blobs_per_camera(cams, layout, year_poses):
             sig = np.sqrt(np.trace(res.covariance[3:, 3:]))
             assert e["position_m"] < 5 * sig, f"seed 27, pose {i}"
         else:
+            # (with 32 LEDs the hypotheses come from the regular proxy: a wrong equivalent is
+            # caught by the residual test)
             assert res.reason.split(":")[0] in ("ambiguous identification", "no identification hypothesis explains the blobs",
-                                                "inconsistent identification"), res.reason
+                                                "inconsistent identification", "residuals too high"), res.reason
             n_invalid += 1
     assert n_valid + n_invalid == 5
 
 
-def test_an_irregular_layout_fixes_the_spin(cams, layout, year_poses):
-    """Rings with irregular spacing: no symmetry, the cold start gives the full rotation."""
+def test_an_irregular_layout_fixes_the_spin(cams, symmetric_layout, year_poses):
+    """Rings with irregular spacing (the regular rings of 8, each LED moved by up to 8.6 degrees):
+    no symmetry, the cold start gives the full rotation."""
+    layout = symmetric_layout
     P = layout.positions_m.copy()
     D = layout.directions.copy()
     rng = np.random.default_rng(28)
@@ -196,9 +238,11 @@ def test_an_irregular_layout_fixes_the_spin(cams, layout, year_poses):
     assert e["rotation_rad"] < 0.005 and e["position_m"] < 0.005
 
 
-def test_regression_end_swap_is_never_valid(cams, layout):
+def test_regression_end_swap_is_never_valid(cams, symmetric_layout):
     """tests/data/pose/cold_start_end_swap.json: a frame whose correct fit narrowly fails the
-    chi-square test, where a fit of one ring as the other (4.2 m along the axis) was once valid."""
+    chi-square test, where a fit of one ring as the other (4.2 m along the axis) was once valid.
+    (Recorded with the first mosaic-30m layout, the regular rings of 8.)"""
+    layout = symmetric_layout
     import json
     from pathlib import Path
 

@@ -34,7 +34,7 @@ def test_visibility_cone_and_body(cams, layout):
     # lower ring from the camera 8 m above the receiver's centre on the same mast (the lines of
     # sight cross the body)
     from cabletrack.pose import LedLayout
-    lay = LedLayout(layout.positions_m, layout.directions, np.full(16, np.pi), layout.ids,
+    lay = LedLayout(layout.positions_m, layout.directions, np.full(len(layout.ids), np.pi), layout.ids,
                     layout.body_radius_m, layout.body_half_length_m)
     _, vis2 = visible_leds(cams, lay, T)
     h = int(np.argmin(np.linalg.norm(centres - (centres[c] + [0.0, 0.0, 8.0]), axis=1)))

@@ -92,7 +92,8 @@ def test_wrong_identification_is_invalid(cams, layout, pose_typical):
     """The sun-end ring's ids shifted by one step, the other ring's kept: no rigid pose fits."""
     obs = simulate_observations(cams, layout, pose_typical, np.random.default_rng(5), noise_px=0.2)
     ci, li, uv = identified(cams, obs)
-    wrong = np.where(li < 8, (li + 1) % 8, li)
+    n = len(layout.ids) // 2   # LEDs per ring: the sun end ring has ids 0 .. n-1
+    wrong = np.where(li < n, (li + 1) % n, li)
     res, _ = solve_pose(cams, layout.positions_m, ci, wrong, uv, 0.2, pose_typical)
     assert not res.valid
     assert res.reason.split(":")[0] in ("residuals too high", "too many outliers", "too few LEDs"), res.reason
@@ -104,7 +105,8 @@ def test_wrong_identification_in_one_camera_is_rejected(cams, layout, pose_typic
     ci, li, uv = identified(cams, obs)
     wrong = li.copy()
     m = ci == 0
-    wrong[m] = np.where(li[m] < 8, (li[m] + 1) % 8, 8 + (li[m] - 8 + 1) % 8)
+    n = len(layout.ids) // 2   # LEDs per ring
+    wrong[m] = np.where(li[m] < n, (li[m] + 1) % n, n + (li[m] - n + 1) % n)
     res, _ = solve_pose(cams, layout.positions_m, ci, wrong, uv, 0.2, pose_typical)
     assert res.valid, res.reason
     assert not res.inlier[m].any() and res.inlier[~m].all()

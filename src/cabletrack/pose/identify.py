@@ -97,14 +97,35 @@ def blobs_from_observations(cameras: Sequence, observations: Observations, sigma
     return Blobs(np.concatenate(ci).astype(int), np.vstack(uvs), np.concatenate(sig), np.concatenate(ids), rejected)
 
 
+def _common_shift(diff, gate_px: float, align_px: float) -> np.ndarray:
+    """The 2D shift (2,) [px] among the blob-minus-prediction vectors ``diff`` (b, l, 2) within
+    ``gate_px`` that the most other vectors lie within ``align_px`` of (mean of those, ties to the
+    smaller shift); zero when no shift explains more pairs than none does."""
+    v = diff.reshape(-1, 2)
+    v = v[np.linalg.norm(v, axis=1) <= gate_px]
+    if len(v) < 2:
+        return np.zeros(2)
+    near = np.linalg.norm(v[:, None, :] - v[None, :, :], axis=-1) < align_px
+    count = near.sum(axis=1) - 1e-6 * np.linalg.norm(v, axis=1)
+    k = int(np.argmax(count))
+    n0 = int(np.sum(np.linalg.norm(v, axis=1) < align_px))
+    if near[k].sum() <= n0:
+        return np.zeros(2)
+    return v[near[k]].mean(axis=0)
+
+
 def associate(cameras: Sequence, layout: LedLayout, T_W_R, blobs: Blobs, *, gate_px: float,
               ambiguity_ratio: float = 1.5, ambiguity_margin_px: float = 2.0,
-              cone_margin_rad: float = math.radians(5.0), centres_W=None):
+              cone_margin_rad: float = math.radians(5.0), centres_W=None, align_px: float = 0.0):
     """Blob-to-LED assignment from a pose, per camera (optimal assignment, gated, ambiguity check).
 
     A pair at distance d whose runner-up is nearer than ``ambiguity_ratio * d + ambiguity_margin_px``
     is dropped as ambiguous, unless that would leave fewer than 4 pairs in all (then all pairs are
     kept: the robust solve, its residual test and the consistency check judge them).
+    ``align_px`` > 0: the predictions of each camera are first shifted by the image translation that
+    brings the most blob-LED pairs within ``align_px`` [px] of each other (a prior off by some cm
+    moves all of a camera's LEDs alike; LEDs 10 px apart would otherwise be assigned to their
+    neighbours).
     Returns (blob_index (k,), led_index (k,), n_ambiguous).
     """
     lay = LedLayout(layout.positions_m, layout.directions, layout.half_angle_rad + cone_margin_rad,
@@ -117,7 +138,10 @@ def associate(cameras: Sequence, layout: LedLayout, T_W_R, blobs: Blobs, *, gate
         leds = np.flatnonzero(vis[c])
         if len(leds) == 0 or len(idx) == 0:
             continue
-        D = np.linalg.norm(blobs.uv[idx][:, None, :] - uv_pred[c, leds][None, :, :], axis=-1)  # (b, l)
+        diff = blobs.uv[idx][:, None, :] - uv_pred[c, leds][None, :, :]                         # (b, l, 2)
+        if align_px > 0:
+            diff = diff - _common_shift(diff, gate_px, align_px)
+        D = np.linalg.norm(diff, axis=-1)                                                          # (b, l)
         C = np.where(D <= gate_px, D, BIG)
         rows, cols = linear_sum_assignment(C)
         d = D[rows, cols]
@@ -146,7 +170,8 @@ def associate(cameras: Sequence, layout: LedLayout, T_W_R, blobs: Blobs, *, gate
 
 def track(cameras: Sequence, layout: LedLayout, blobs: Blobs, T_W_R_prior, *, gate_px: float = 20.0,
           refine_gate_px: float = 4.0, consistency_gate_px: float = 60.0, min_match_fraction: float = 0.6,
-          centres_W=None, _retry: bool = True, **solve_kwargs) -> tuple[PoseResult, SolveInfo, dict]:
+          centres_W=None, align_px: float = 2.0, _retry: bool = True,
+          **solve_kwargs) -> tuple[PoseResult, SolveInfo, dict]:
     """Identify from a prior pose and solve; then re-identify from the solution and solve again.
 
     A valid solve is then checked for consistency (``unexplained_blobs``): when 3 or more, and at
@@ -154,7 +179,8 @@ def track(cameras: Sequence, layout: LedLayout, blobs: Blobs, T_W_R_prior, *, ga
     unexplained, or when fewer than ``min_match_fraction`` of the LEDs it predicts visible (in the
     cameras that reported blobs) are seen, the result is invalid ("inconsistent identification");
     tracking then starts once more from that partial fit (nearer than the prior, when the prior was
-    too far off for the gate) and keeps the new result if it is valid.
+    too far off for the gate) and keeps the new result if it is valid. The wide-gate assignments
+    first align each camera's predictions to its blobs (``associate``'s ``align_px`` [px]).
     """
     T = np.asarray(T_W_R_prior, float)
     res = info = stats = None
@@ -165,7 +191,8 @@ def track(cameras: Sequence, layout: LedLayout, blobs: Blobs, T_W_R_prior, *, ga
     k = 0
     while k < len(gates):
         gate = gates[k]
-        b, l, amb = associate(cameras, layout, T, blobs, gate_px=gate, centres_W=centres_W)
+        b, l, amb = associate(cameras, layout, T, blobs, gate_px=gate, centres_W=centres_W,
+                              align_px=align_px if gate > refine_gate_px else 0.0)
         st = {"assigned": int(len(b)), "ambiguous": int(amb), "gate_px": gate}
         key = (tuple(b), tuple(l))
         if key == prev:
@@ -293,6 +320,79 @@ def _orbit_representatives(layout: LedLayout, rots: np.ndarray) -> list[int]:
     return reps
 
 
+def regular_proxy(layout: LedLayout, max_offset_rad: float = math.radians(6.0), tol_m: float = 1e-3):
+    """The symmetric layout nearest an irregular one, for the cold start's hypotheses.
+
+    LEDs on rings (same height and radius within ``tol_m``, n >= 3 per ring) whose angles are at
+    most ``max_offset_rad`` (and less than a quarter step) off a regular n-gon are moved onto it
+    (positions and directions turned about z_R); the ids stay. Returns (proxy LedLayout, its
+    symmetry rotations) when the proxy has more symmetry than the layout, else None. An irregular
+    spacing thus fixes the spin without multiplying the cold start's P3P hypotheses by the
+    symmetry order: hypotheses come from the proxy (modulo its symmetry), and the verification
+    picks the equivalent that the real layout explains.
+    """
+    P, Dd = layout.positions_m, layout.directions
+    if len(P) < 6:
+        return None
+    r = np.hypot(P[:, 0], P[:, 1])
+    th = np.arctan2(P[:, 1], P[:, 0])
+    Pp, Dp = P.copy(), Dd.copy()
+    used = np.zeros(len(P), bool)
+    for i in range(len(P)):
+        if used[i]:
+            continue
+        ring = np.flatnonzero((np.abs(P[:, 2] - P[i, 2]) < tol_m) & (np.abs(r - r[i]) < tol_m) & ~used)
+        used[ring] = True
+        n = len(ring)
+        if n < 3 or r[i] < 10 * tol_m:
+            return None
+        ring = ring[np.argsort(th[ring])]
+        step = 2 * math.pi / n
+        phase = np.angle(np.mean(np.exp(1j * (th[ring] - step * np.arange(n)))))
+        target = phase + step * np.arange(n)
+        d = np.angle(np.exp(1j * (target - th[ring])))
+        if np.max(np.abs(d)) > min(max_offset_rad, step / 4):
+            return None
+        c, s_ = np.cos(d), np.sin(d)
+        Rz = np.zeros((n, 3, 3))
+        Rz[:, 0, 0], Rz[:, 0, 1], Rz[:, 1, 0], Rz[:, 1, 1], Rz[:, 2, 2] = c, -s_, s_, c, 1.0
+        Pp[ring] = np.einsum("nij,nj->ni", Rz, P[ring])
+        Dp[ring] = np.einsum("nij,nj->ni", Rz, Dd[ring])
+    proxy = LedLayout(Pp, Dp, layout.half_angle_rad, layout.ids, layout.body_radius_m, layout.body_half_length_m)
+    rots = symmetry_rotations(proxy)
+    if len(rots) <= len(symmetry_rotations(layout, tol_m)):
+        return None
+    return proxy, rots
+
+
+_SYM_CACHE: dict = {}
+
+
+def _symmetries(layout: LedLayout):
+    """(symmetry rotations, hypothesis layout, its rotations) of a layout, cached by its LEDs: the
+    layout itself, or its ``regular_proxy`` when the layout has no symmetry of its own."""
+    key = (layout.positions_m.tobytes(), layout.directions.tobytes(), layout.half_angle_rad.tobytes(),
+           float(layout.body_radius_m), float(layout.body_half_length_m))
+    if key not in _SYM_CACHE:
+        rots = symmetry_rotations(layout)
+        hyp, hrots = layout, rots
+        if len(rots) == 1 and (px := regular_proxy(layout)) is not None:
+            hyp, hrots = px
+        if len(_SYM_CACHE) > 16:
+            _SYM_CACHE.clear()
+        _SYM_CACHE[key] = (rots, hyp, hrots)
+    return _SYM_CACHE[key]
+
+
+def _equivalents(T0, rots, c):
+    """Poses (k, 4, 4) T0 with R @ S (S in rots), the centroid c [m] of the LEDs kept in place."""
+    out = np.repeat(np.asarray(T0, float)[None], len(rots), axis=0)
+    R = T0[:3, :3]
+    out[:, :3, :3] = R @ rots
+    out[:, :3, 3] = T0[:3, 3] + R @ c - np.einsum("kij,j->ki", out[:, :3, :3], c)
+    return out
+
+
 def covisible_triples(layout: LedLayout, representatives: list[int] | None = None) -> np.ndarray:
     """Ordered LED triples (k, 3) that one camera can see together (pairwise cone overlap).
 
@@ -317,11 +417,13 @@ def covisible_triples(layout: LedLayout, representatives: list[int] | None = Non
     return np.array(out, int).reshape(-1, 3)
 
 
-def _score_all_cameras(cameras, layout: LedLayout, blobs: Blobs, R, t, inlier_px, cone_margin_rad):
+def _score_all_cameras(cameras, layout: LedLayout, blobs: Blobs, R, t, inlier_px, cone_margin_rad, soft=False):
     """Blobs explained by each hypothesis pose R_W_R (H, 3, 3), t (H, 3) over all cameras: (H,) counts.
 
     In every camera a blob counts once and an LED once (the smaller of the two one-sided counts);
     LEDs facing away from a camera (beyond the cone plus margin) or outside its image do not count.
+    ``soft``: each predicted LED counts 1 - (d / inlier_px)^2 for its nearest blob at d < inlier_px
+    [px] instead (float counts; tells apart poses whose LEDs are all within the gate).
     """
     from cabletrack.pose._project import projector_for
 
@@ -330,7 +432,7 @@ def _score_all_cameras(cameras, layout: LedLayout, blobs: Blobs, R, t, inlier_px
     pW = np.einsum("hij,mj->hmi", R, P) + t[:, None, :]                      # (H, m, 3)
     dW = np.einsum("hij,mj->hmi", R, Dd)
     cos_lim = np.cos(layout.half_angle_rad + cone_margin_rad)[None]
-    count = np.zeros(len(R), int)
+    count = np.zeros(len(R), float if soft else int)
     for c in np.unique(blobs.camera_index):
         uvb = blobs.uv[blobs.of_camera(c)]
         to_cam = proj.centres[c] - pW
@@ -338,13 +440,44 @@ def _score_all_cameras(cameras, layout: LedLayout, blobs: Blobs, R, t, inlier_px
         uv, valid = proj.project(np.full(pW.shape[0] * pW.shape[1], c), pW.reshape(-1, 3), within_image=True)
         vis = valid.reshape(pW.shape[:2]) & (cosang >= cos_lim)
         uv = np.where(vis[..., None], uv.reshape(pW.shape[:2] + (2,)), 1e9)
-        near = np.linalg.norm(uv[:, :, None, :] - uvb[None, None, :, :], axis=-1) < inlier_px   # (H, m, b)
+        dist = np.linalg.norm(uv[:, :, None, :] - uvb[None, None, :, :], axis=-1)              # (H, m, b)
+        if soft:
+            count += np.sum(np.clip(1.0 - (dist.min(axis=2) / inlier_px) ** 2, 0.0, None), axis=1)
+            continue
+        near = dist < inlier_px
         count += np.minimum(near.any(axis=1).sum(axis=1), near.any(axis=2).sum(axis=1))
     return count
 
 
+def _verification_starts(cameras, layout, hyp, hrots, blobs, T0, inlier_px, centres, solve_kwargs, keep: int = 2,
+                         proxy_sigma_px: float = 4.0, strict: bool = True) -> list:
+    """Poses (4, 4) to verify a hypothesis T0 from by tracking with the layout.
+
+    T0 itself when it came from the layout. From a proxy (``regular_proxy``): T0 is first tracked
+    with the proxy, the blobs' sigmas raised to ``proxy_sigma_px`` [px] (the proxy's LEDs are off
+    by the irregular offsets), which fixes the pose modulo the proxy's symmetry; then the ``keep``
+    equivalents T @ S (S in ``hrots``) that the real layout's LEDs explain best (soft score within
+    2 ``inlier_px``). None when the proxy track fails (a wrong hypothesis), unless not ``strict``
+    (few blobs, where a partial fit is normal): then from the proxy track's pose, or T0.
+    """
+    if hyp is layout:
+        return [T0]
+    pb = Blobs(blobs.camera_index, blobs.uv, np.maximum(blobs.sigma_px, proxy_sigma_px), blobs.ids)
+    rp, _, _ = track(cameras, hyp, pb, T0, gate_px=15.0, refine_gate_px=3 * proxy_sigma_px, centres_W=centres,
+                     **solve_kwargs)
+    finite = bool(np.all(np.isfinite(rp.T_W_R)))
+    if not rp.valid and (strict or not finite):
+        if strict:
+            return []
+    E = _equivalents(rp.T_W_R if finite else T0, hrots, hyp.positions_m.mean(axis=0))
+    sc = _score_all_cameras(cameras, layout, blobs, E[:, :3, :3], E[:, :3, 3], 2 * inlier_px, math.radians(5.0),
+                            soft=True)
+    return list(E[np.argsort(-sc, kind="stable")[:keep]])
+
+
 def cold_start(cameras: Sequence, layout: LedLayout, blobs: Blobs, *, max_cameras: int = 8,
                max_blobs_per_camera: int = 14, top_hypotheses: int = 8, inlier_px: float = 4.0,
+               max_scored: int = 512, max_batch: int = 4096,
                spin_reference=None, centres_W=None, **solve_kwargs) -> tuple[PoseResult, SolveInfo, dict]:
     """Identify and solve without a prior pose (see the module docstring).
 
@@ -352,14 +485,15 @@ def cold_start(cameras: Sequence, layout: LedLayout, blobs: Blobs, *, max_camera
     kinematics) used to choose among the poses that the layout's symmetry makes indistinguishable.
     Returns (PoseResult, SolveInfo, stats) with stats["hypotheses"], stats["symmetry_order"].
     """
-    rots = symmetry_rotations(layout)
-    reps = _orbit_representatives(layout, rots)
-    triples = covisible_triples(layout, reps)
-    P = layout.positions_m
+    rots, hyp, hrots = _symmetries(layout)
+    reps = _orbit_representatives(hyp, hrots)
+    triples = covisible_triples(hyp, reps)
+    P = hyp.positions_m
     counts = np.bincount(blobs.camera_index, minlength=len(cameras))
     # cameras with few blobs first: fewer triples, and fewer of them spurious
     order = [int(c) for c in np.argsort(counts, kind="stable") if counts[c] >= 3][:max_cameras]
-    stats = {"hypotheses": 0, "symmetry_order": int(len(rots)), "cameras_tried": 0}
+    stats = {"hypotheses": 0, "symmetry_order": int(len(rots)), "cameras_tried": 0,
+             "hypothesis_symmetry_order": int(len(hrots))}
     best = None
     centres = camera_centres_W(cameras) if centres_W is None else centres_W
     need = min(10, 0.5 * len(blobs.uv))
@@ -372,45 +506,68 @@ def cold_start(cameras: Sequence, layout: LedLayout, blobs: Blobs, *, max_camera
         if len(idx) < 3:
             continue
         stats["cameras_tried"] += 1
-        btr = np.array(list(itertools.combinations(range(len(idx)), 3)), int)       # (nb, 3)
-        nb, nt = len(btr), len(triples)
-        bt = np.repeat(btr, nt, axis=0)
-        lt = np.tile(triples, (nb, 1))
-        Rs, ts, oks = p3p(rays[bt], P[lt])
-        Rs, ts = Rs[oks], ts[oks]
-        stats["hypotheses"] += int(len(Rs))
-        if len(Rs) == 0:
-            continue
+        btr_all = np.array(list(itertools.combinations(range(len(idx)), 3)), int)       # (nb, 3)
+        nt = len(triples)
+        # blob triples in batches of about max_batch hypotheses, spread over the blobs (a fixed
+        # shuffle): a batch with one triple of true LEDs is usually enough, so the next is not needed
+        if len(btr_all) * nt > max_batch:
+            btr_all = btr_all[np.random.default_rng(0).permutation(len(btr_all))]
+        per = max(1, max_batch // max(nt, 1))
         T_W_C = invert(np.asarray(cam.T_C_W, float))
-        RW = np.einsum("ij,hjk->hik", T_W_C[:3, :3], Rs)
-        tW = ts @ T_W_C[:3, :3].T + T_W_C[:3, 3]
-        score = np.concatenate([_score_all_cameras(cameras, layout, blobs, RW[s:s + 1024], tW[s:s + 1024], inlier_px,
-                                                   math.radians(5.0)) for s in range(0, len(RW), 1024)])
-        cand = np.argsort(-score, kind="stable")
-        tried = 0
+        gate = inlier_px if hyp is layout else 2 * inlier_px
         seen_T = []
-        for h in cand:
-            if score[h] < 4 or tried >= top_hypotheses:
-                break
-            T0 = np.eye(4)
-            T0[:3, :3], T0[:3, 3] = RW[h], tW[h]
-            if any(np.linalg.norm(T0[:3, 3] - s_[:3, 3]) < 0.05 and np.linalg.norm(T0[:3, :3] - s_[:3, :3]) < 0.02
-                   for s_ in seen_T):
+        for b0 in range(0, len(btr_all), per):
+            btr = btr_all[b0:b0 + per]
+            nb = len(btr)
+            bt = np.repeat(btr, nt, axis=0)
+            lt = np.tile(triples, (nb, 1))
+            Rs, ts, oks = p3p(rays[bt], P[lt])
+            Rs, ts = Rs[oks], ts[oks]
+            stats["hypotheses"] += int(len(Rs))
+            if len(Rs) == 0:
                 continue
-            seen_T.append(T0)
-            tried += 1
-            res, info, st = track(cameras, layout, blobs, T0, gate_px=15.0, centres_W=centres, **solve_kwargs)
-            key = (res.valid, int(res.inlier.sum()), -res.chi2 if np.isfinite(res.chi2) else -np.inf)
-            if best is None or key > best[0]:
-                best = (key, res, info, st)
-            if res.valid and key[1] >= need and st.get("match_fraction", 0) >= 0.7:
-                done = True
+            RW = np.einsum("ij,hjk->hik", T_W_C[:3, :3], Rs)
+            tW = ts @ T_W_C[:3, :3].T + T_W_C[:3, 3]
+            if len(RW) > max_scored:
+                # first the blobs of this camera only (a right hypothesis explains most of them), then
+                # the best max_scored over all cameras
+                ic = blobs.of_camera(c)
+                own_blobs = Blobs(blobs.camera_index[ic], blobs.uv[ic], blobs.sigma_px[ic], blobs.ids[ic])
+                own = np.concatenate([_score_all_cameras(cameras, hyp, own_blobs, RW[s:s + 4096], tW[s:s + 4096],
+                                                         gate, math.radians(5.0)) for s in range(0, len(RW), 4096)])
+                sel = np.argsort(-own, kind="stable")[:max_scored]
+                RW, tW = RW[sel], tW[sel]
+            score = np.concatenate([_score_all_cameras(cameras, hyp, blobs, RW[s:s + 1024], tW[s:s + 1024], gate,
+                                                       math.radians(5.0)) for s in range(0, len(RW), 1024)])
+            cand = np.argsort(-score, kind="stable")
+            tried = 0
+            for h in cand:
+                if score[h] < 4 or tried >= top_hypotheses:
+                    break
+                T0 = np.eye(4)
+                T0[:3, :3], T0[:3, 3] = RW[h], tW[h]
+                if any(np.linalg.norm(T0[:3, 3] - s_[:3, 3]) < 0.05 and np.linalg.norm(T0[:3, :3] - s_[:3, :3]) < 0.02
+                       for s_ in seen_T):
+                    continue
+                seen_T.append(T0)
+                tried += 1
+                for T1 in _verification_starts(cameras, layout, hyp, hrots, blobs, T0, inlier_px, centres, solve_kwargs):
+                    res, info, st = track(cameras, layout, blobs, T1, gate_px=15.0, centres_W=centres, **solve_kwargs)
+                    key = (res.valid, int(res.inlier.sum()), -res.chi2 if np.isfinite(res.chi2) else -np.inf)
+                    if best is None or key > best[0]:
+                        best = (key, res, info, st)
+                    if res.valid and key[1] >= need and st.get("match_fraction", 0) >= 0.7:
+                        done = True
+                        break
+                if done:
+                    break
+            if done:
                 break
         if done:
             break
     if (best is None or not best[1].valid) and 4 <= len(blobs.uv) and len(np.unique(blobs.camera_index)) >= 2:
         g = _cold_start_generalised(cameras, layout, blobs, reps, rots, centres, inlier_px, top_hypotheses,
-                                    solve_kwargs)
+                                    solve_kwargs, hyp=hyp, hrots=hrots)
         if g is not None:
             stats["hypotheses"] += g[3].pop("hypotheses", 0)
             stats["generalised"] = True
@@ -433,7 +590,7 @@ def cold_start(cameras: Sequence, layout: LedLayout, blobs: Blobs, *, max_camera
 
 
 def _cold_start_generalised(cameras, layout, blobs, reps, rots, centres, inlier_px, top_hypotheses, solve_kwargs,
-                            max_blobs: int = 8):
+                            max_blobs: int = 8, hyp=None, hrots=None):
     """Cold start when no camera holds 3 usable blobs: generalised P3P (PoseLib's gp3p [Nister and
     Stewenius 2007]) over blob triples from different cameras, rays in W from the camera centres.
 
@@ -457,8 +614,10 @@ def _cold_start_generalised(cameras, layout, blobs, reps, rots, centres, inlier_
     rays_W = np.array(rays_W)[np.array(ok_all, bool)]
     if len(idx) < 4:
         return None
-    m = len(layout.positions_m)
-    P = layout.positions_m
+    hyp = layout if hyp is None else hyp
+    hrots = rots if hrots is None else hrots
+    m = len(hyp.positions_m)
+    P = hyp.positions_m
     led_triples = [(i, j, k) for i in reps for j in range(m) for k in range(m) if len({i, j, k}) == 3]
     Rs, ts = [], []
     n_h = 0
@@ -476,7 +635,8 @@ def _cold_start_generalised(cameras, layout, blobs, reps, rots, centres, inlier_
     if not Rs:
         return None
     Rs, ts = np.array(Rs), np.array(ts)
-    score = np.concatenate([_score_all_cameras(cameras, layout, blobs, Rs[s:s + 1024], ts[s:s + 1024], inlier_px,
+    score = np.concatenate([_score_all_cameras(cameras, hyp, blobs, Rs[s:s + 1024], ts[s:s + 1024],
+                                               inlier_px if hyp is layout else 2 * inlier_px,
                                                math.radians(5.0)) for s in range(0, len(Rs), 1024)])
     cand = np.argsort(-score, kind="stable")
     results = []
@@ -489,17 +649,20 @@ def _cold_start_generalised(cameras, layout, blobs, reps, rots, centres, inlier_
         if any(np.linalg.norm(T0[:3, 3] - s_[:3, 3]) < 0.05 and np.linalg.norm(T0[:3, :3] - s_[:3, :3]) < 0.02 for s_ in seen):
             continue
         seen.append(T0)
-        res, info, st = track(cameras, layout, blobs, T0, gate_px=15.0, centres_W=centres, **solve_kwargs)
-        results.append((res, info, st))
+        for T1 in _verification_starts(cameras, layout, hyp, hrots, blobs, T0, inlier_px, centres, solve_kwargs,
+                                      keep=2, strict=False):
+            res, info, st = track(cameras, layout, blobs, T1, gate_px=15.0, centres_W=centres, **solve_kwargs)
+            results.append((res, info, st))
     valid = [r for r in results if r[0].valid]
     if not valid:
         if not results:
             return None
-        r = results[0]
+        # the best-scored hypothesis's reason, unless another one says more than "too few LEDs"
+        r = next((r for r in results if not r[0].reason.startswith("too few LEDs")), results[0])
         return ((False, int(r[0].inlier.sum()), -np.inf), r[0], r[1], {**r[2], "hypotheses": n_h})
     top = max(int(r[0].inlier.sum()) for r in valid)
     valid = [r for r in valid if int(r[0].inlier.sum()) == top]
-    c = P.mean(axis=0)
+    c = layout.positions_m.mean(axis=0)
 
     def same(Ta, Tb):
         for S in rots:
