@@ -64,7 +64,7 @@ def test_render_all_and_coverage(tmp_path):
     assert r.exit_code == 0, r.stderr
     cov = json.loads(r.stdout)
     frac = np.array(cov["fraction_seen"])
-    assert frac.shape == (8, 16) and np.all((frac >= 0) & (frac <= 1))
+    assert frac.shape == (8, 32) and np.all((frac >= 0) & (frac <= 1))  # 8 cameras, the preset's 32 LEDs
     assert png.stat().st_size > 5_000
     # Independent check of one entry: count the times n-low sees LED 3 with the library directly.
     from cabletrack.camera import camera_from_plant
