@@ -1,4 +1,4 @@
-"""Pose per frame on mosaic-30m (8 cameras, 16 LEDs): tracking and cold start, against PoseLib.
+"""Pose per frame on mosaic-30m (8 cameras, the preset's 32 LEDs): tracking and cold start, against PoseLib.
 
 Frames: receiver poses of the year's trajectory, 0.2 px centroid noise, 1 spurious blob per camera
 on average. Ours: ``estimate_pose`` with a prior (the truth moved by 5 cm and 10 mrad per axis:
@@ -99,7 +99,7 @@ def run() -> dict:
     rots = symmetry_rotations(layout)
 
     def err(res_list, spin_free=False):
-        pe, ae, ok = [], [], 0
+        pe, ae, re_, ok = [], [], [], 0
         for r, f in zip(res_list, frames):
             if not r.valid:
                 continue
@@ -107,13 +107,17 @@ def run() -> dict:
             e = pose_error(r.T_W_R, f[0])
             pe.append(e["position_m"])
             ae.append(e["axis_rad"])
+            re_.append(e["rotation_rad"])
         return {"valid": ok, "position_p95_mm": round(1e3 * float(np.percentile(pe, 95)), 3) if pe else None,
-                "axis_p95_mrad": round(1e3 * float(np.percentile(ae, 95)), 3) if ae else None}
+                "axis_p95_mrad": round(1e3 * float(np.percentile(ae, 95)), 3) if ae else None,
+                "rotation_p95_mrad": round(1e3 * float(np.percentile(re_, 95)), 3) if re_ else None}
 
     out["ours_tracking"] = {**_ms(t_t), **err(res_t)}
     out["ours_solve_known_ids"] = {**_ms(t_k), **err(res_k)}
     out["ours_cold_start"] = {**_ms(t_c), **err(res_c), "symmetry_order": int(len(rots)),
-                              "note": "position and axis compared; spin known modulo 45 deg (layout symmetry)"}
+                              "note": ("full rotation compared (no layout symmetry)" if len(rots) == 1 else
+                                       f"spin known modulo {360 // sum(abs(S[2, 2] - 1) < 1e-6 for S in rots)} deg "
+                                       "(layout symmetry): compare position and axis")}
 
     try:
         import poselib
