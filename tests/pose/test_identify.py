@@ -257,3 +257,18 @@ def test_regression_end_swap_is_never_valid(cams, symmetric_layout):
         assert e["position_m"] < 0.01 and e["rotation_rad"] < 0.005
     else:
         assert res.reason.split(":")[0] in ("residuals too high", "inconsistent identification")
+
+
+def test_common_shift_recovers_a_translation_of_the_predictions():
+    """Blobs = predictions shifted by (6.5, -4) px (every LED seen, 10 px apart, plus a spurious
+    blob): the shift is recovered to the mean of the noise; a zero shift stays zero."""
+    from cabletrack.pose.identify import _common_shift
+
+    rng = np.random.default_rng(29)
+    pred = np.stack([np.arange(12) * 10.0, np.zeros(12)], axis=1)
+    shift = np.array([6.5, -4.0])
+    blobs = np.vstack([pred + shift + rng.normal(0, 0.2, (12, 2)), [[300.0, 40.0]]])
+    diff = blobs[:, None, :] - pred[None, :, :]
+    np.testing.assert_allclose(_common_shift(diff, 20.0, 2.0), shift, atol=0.15)
+    blobs0 = pred + rng.normal(0, 0.2, (12, 2))
+    assert np.linalg.norm(_common_shift(blobs0[:, None, :] - pred[None], 20.0, 2.0)) < 0.15

@@ -9,8 +9,11 @@ from the solved pose with a tight gate.
 Cold start: per camera with at least three blobs, minimal P3P hypotheses (``cabletrack.pose.p3p``)
 for triples of blobs against triples of LEDs that one camera can see together (their emission cones
 overlap), modulo the layout's own symmetry (rotations about the receiver axis that map the LEDs onto
-themselves; the preset's two rings of 8 are symmetric under 45 degree turns and under half turns
-that swap the ends, which the LEDs alone cannot tell apart). Cameras with few blobs are tried first
+themselves; two regular rings of 8 offset half a step, mosaic-30m's first layout, are symmetric
+under 45 degree turns and under half turns that swap the ends, which the LEDs alone cannot tell
+apart). A layout without symmetry but near a symmetric one (the preset's irregular rings of 16)
+takes its hypotheses from that regular proxy, modulo the proxy's symmetry, and the verification
+picks the equivalent that the real LEDs explain (``regular_proxy``). Cameras with few blobs are tried first
 (fewer triples, fewer spurious ones). Each hypothesis is scored by the blobs it explains over all
 cameras, the best few are verified by tracking and solving, and the first valid solve that
 explains enough blobs wins. A wrong hypothesis fails the solve's chi-square test. Among the
@@ -272,7 +275,7 @@ def symmetry_rotations(layout: LedLayout, tol_m: float = 1e-3) -> np.ndarray:
     """Rotations S (k, 3, 3) about the layout's centroid that map the LEDs (positions and
     directions) onto themselves: poses ``R`` and ``R @ S`` give the same set of world LEDs.
 
-    Always contains the identity first. The preset's two rings of 8 LEDs, offset half a step, are
+    Always contains the identity first. Two regular rings of 8 LEDs, offset half a step, are
     symmetric under 16 such rotations (8 turns about the axis and 8 half turns that swap the two
     ends): from the LEDs alone the spin is known modulo 45 degrees and the axis up to its sign.
     """
