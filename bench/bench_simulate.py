@@ -22,7 +22,7 @@ import numpy as np
 
 def _component_times(plant, kinematics: str, n: int = 200) -> dict:
     from cabletrack.control.controller import TrackingController
-    from cabletrack.control.plant_model import CatenaryRobotModel
+    from cabletrack.control.plant_model import nominal_catenary_model
     from cabletrack.optics import day_trajectory
     from cabletrack.sim.sensor import PoseSensor
     from cabletrack.sim.twin import TruePlant, TwinErrors
@@ -32,7 +32,7 @@ def _component_times(plant, kinematics: str, n: int = 200) -> dict:
     rng = np.random.default_rng(0)
     twin = TruePlant(plant, TwinErrors(), rng, kinematics=kinematics)
     sensor = PoseSensor(plant, twin.camera_T_C_W, rng)
-    model = CatenaryRobotModel(plant) if kinematics == "catenary" else None
+    model = nominal_catenary_model(plant) if kinematics == "catenary" else None
     ctrl = TrackingController(plant, check_lengths=False, model=model)
     for k in range(40):  # slew to the trajectory first
         cmd = ctrl.step(k * 5.0, T[0], True, None, np.zeros(3))

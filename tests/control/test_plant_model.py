@@ -1,6 +1,7 @@
 """The controller's cable robot model: IK/FK round trips, the analytic stiffness, loads and drag."""
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from cabletrack.control.plant_model import (GRAVITY_M_S2, CableRobotModel, Loads, _perturb, air_density,
@@ -100,3 +101,26 @@ def test_catenary_adapter_round_trip_and_sag_lengthens_less(mosaic):
     assert np.linalg.norm(fk.T_W_R[:3, 3] - T[:3, 3]) < 1e-5
     d = ik.lengths_m - straight.ik(T, loads).lengths_m
     assert np.all(np.abs(d) < 0.5)
+
+
+def test_nominal_catenary_model_plans_tensions_with_a_margin(mosaic):
+    """A low-sun aim pose (2026-06-21 19:00 local): cdpr's distribution holds a cable at tension_min;
+    the controller's nominal model plans every tension at least tension_min above it, and its
+    tension-loop compliance is the catenary's (larger than Hooke's L0 / EA: sag adds to stretch)."""
+    from cabletrack.control.plant_model import CatenaryRobotModel, nominal_catenary_model
+    from cabletrack.optics import trajectory
+
+    times = pd.DatetimeIndex([pd.Timestamp("2026-06-21 19:00", tz=mosaic.site.timezone)])
+    _, a = trajectory(mosaic, times, trackable_only=False)
+    T = a.T_W_R[0]
+    loads = Loads.from_plant(mosaic)
+    tmin = mosaic.cable.tension_min_n
+    plain = CatenaryRobotModel(mosaic).ik(T, loads)
+    assert plain.feasible and plain.tensions_n.min() == pytest.approx(tmin, abs=1.0)
+    m = nominal_catenary_model(mosaic)
+    ik = m.ik(T, loads)
+    assert ik.feasible and ik.tensions_n.min() >= 2 * tmin - 1.0
+    c = m.compliance(T, ik.lengths_m)
+    assert np.all(c > ik.lengths_m / m.ea)
+    with pytest.raises(ValueError, match="tension_margin_n"):
+        CatenaryRobotModel(mosaic, tension_margin_n=-1.0)

@@ -337,7 +337,11 @@ class CatenaryRobotModel:
     docs/cdpr.md).
 
     plant: the Plant (its exits, hoses and rope); ea_n (n,) [N] and linear_mass_kg_per_m (n,) [kg/m]:
-    optional per-cable rope properties overriding the plant's one rope type (the twin's true cables).
+    optional per-cable rope properties overriding the plant's one rope type (the twin's true cables);
+    tension_margin_n [N]: the IK distributes the tensions within [tension_min + margin, tension_max]
+    (and reports a pose infeasible outside them), so that the real plant's tensions, which differ
+    from the model's by a few hundred newtons (hoses, ropes, exits), stay above tension_min; see
+    :func:`nominal_catenary_model`.
     The plant's own loads (weight, hoses) come from the plant (cdpr's ``load_wrench``); of a
     :class:`Loads` only ``force_W`` (the wind) is passed on, as an external wrench at the centre.
     For the tension loop, ``wrench_matrix`` and ``compliance`` are the catenaries' (at fixed ends) at
@@ -348,11 +352,21 @@ class CatenaryRobotModel:
     the same pose and load are asked again (the safety check and the rate limit ask for the same pose).
     """
 
-    def __init__(self, plant, *, ea_n=None, linear_mass_kg_per_m=None):
+    def __init__(self, plant, *, ea_n=None, linear_mass_kg_per_m=None, tension_margin_n: float = 0.0):
         from cabletrack import cdpr
 
+        if not (np.isfinite(tension_margin_n) and tension_margin_n >= 0):
+            raise ValueError(f"tension_margin_n must be a finite number >= 0 [N], got {tension_margin_n}")
         self.cdpr = cdpr
         self.plant = plant
+        self.tension_margin_n = float(tension_margin_n)
+        self.plan_plant = plant
+        if tension_margin_n > 0:
+            from cabletrack.plant import plant_from_dict
+
+            d = plant.model_dump()
+            d["cable"]["tension_min_n"] = plant.cable.tension_min_n + tension_margin_n
+            self.plan_plant = plant_from_dict(d)
         self.straight = CableRobotModel(plant, ea_n=ea_n)
         self.ea = self.straight.ea
         self.n = self.straight.n
@@ -415,7 +429,7 @@ class CatenaryRobotModel:
         if last is not None and np.array_equal(last[0], T) and np.array_equal(last[1], f):
             return last[3]
         warm = last[2] if last is not None and bool(last[2].feasible) else None
-        r = self.cdpr.inverse_kinematics(self.plant, T, external_wrench=self._wrench(loads), warm_start=warm,
+        r = self.cdpr.inverse_kinematics(self.plan_plant, T, external_wrench=self._wrench(loads), warm_start=warm,
                                          **self.props)
         out = IKResult(np.asarray(r.unstretched_lengths, float), np.asarray(r.tensions, float),
                        np.asarray(r.chord_lengths, float), bool(r.feasible), str(r.reason) if not r.feasible else "")
@@ -429,3 +443,12 @@ class CatenaryRobotModel:
             self._fk_last = r
         return FKResult(np.asarray(r.T_W_R, float), np.asarray(r.tensions, float), bool(r.converged),
                         int(r.iterations), float(r.residual_force_n), str(r.reason))
+
+
+def nominal_catenary_model(plant) -> CatenaryRobotModel:
+    """The controller's nominal model of a plant: the elastic catenary with the plant file's rope, its
+    tensions planned at least ``tension_min`` above ``tension_min`` (margin = tension_min: at
+    mosaic-30m, 500 N). Measured on the twin at mosaic-30m with the default errors: without the margin
+    the cdpr distribution holds the low-sun poses' slack-side cables at exactly tension_min and the
+    true ones sit 100 to 260 N below it; with it every pose of both solstices stays feasible."""
+    return CatenaryRobotModel(plant, tension_margin_n=plant.cable.tension_min_n)
