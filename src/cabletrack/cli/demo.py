@@ -2,8 +2,8 @@
 
 The twin's default cable model is the elastic catenary (cabletrack.cdpr), about 31 ms a step on the
 2-core machine: the whole day at the controller's 5 s period, closed and open loop, takes about
-10 min, so the demo runs the whole day at 15 s steps (about 3 min) and says so; ``--step 5s`` gives
-the full-rate day (the figures of docs/simulation.md).
+10 min, so the demo runs the whole day at 15 s steps (2 min 19 s measured, with a full-day run in
+parallel) and says so; ``--step 5s`` gives the full-rate day (the figures of docs/simulation.md).
 """
 
 from __future__ import annotations
@@ -16,12 +16,12 @@ from .common import console, fail, load_plant_or_exit, print_json
 
 DEMO_PLANT = "mosaic-30m"
 DEMO_DATE = "2026-06-21"
-DEMO_STEP = "15s"  # the whole day, closed and open loop, in about 3 min with the catenary
+DEMO_STEP = "15s"  # the whole day, closed and open loop, in about 2.5 min with the catenary
 
 
 def demo(
     out: Path = typer.Option(Path("out/demo"), "--out", help="Output folder."),
-    step: str = typer.Option(DEMO_STEP, "--step", help="Control period (15s keeps the whole day, closed and open loop, to about 3 min; 5s is the controller's period, about 10 min)."),
+    step: str = typer.Option(DEMO_STEP, "--step", help="Control period (15s keeps the whole day, closed and open loop, to about 2.5 min; 5s is the controller's period, about 10 min)."),
     kinematics: str = typer.Option("catenary", "--kinematics", help="catenary (default, with sag) or straight (no sag, faster)."),
     seed: int = typer.Option(0, "--seed", help="Seed of the twin."),
     json: bool = typer.Option(False, "--json", help="Machine-readable summary on stdout."),
