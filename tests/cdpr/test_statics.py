@@ -73,3 +73,22 @@ def test_load_wrench_weight_hoses_and_wind(mosaic):
     rho = mosaic.site.pressure_pa / (287.05 * (mosaic.site.temperature_c + 273.15))
     assert np.isclose(air_density(mosaic.site), rho)
     assert np.allclose(f, [0.5 * rho * rec.drag_coefficient * rec.length_m * rec.diameter_m * 225, 0, 0])
+
+
+def test_wind_force_cross_flow_principle(mosaic):
+    """Along the axis only the end face drags; at 45 deg each part drags with its own area
+    (0.5 rho Cd A |v_part| v_part, the cross-flow principle), so the force is not along the wind."""
+    rec = mosaic.receiver
+    q = 0.5 * air_density(mosaic.site) * rec.drag_coefficient
+    end_area = np.pi * rec.diameter_m ** 2 / 4
+    side_area = rec.length_m * rec.diameter_m
+    assert np.allclose(wind_force(mosaic, [0, 0, 1.0], [0, 0, -10.0]), [0, 0, -q * end_area * 100])
+    s = 10.0 / np.sqrt(2)
+    f = wind_force(mosaic, [0, 0, 1.0], [s, 0, s])
+    assert np.allclose(f, [q * side_area * s * s, 0, q * end_area * s * s])
+    # vectorised over poses and winds, and no force without wind
+    axes = np.tile([0, 0, 1.0], (3, 1))
+    winds = np.array([[15.0, 0, 0], [0, 0, -10.0], [0, 0, 0]])
+    fs = wind_force(mosaic, axes, winds)
+    assert fs.shape == (3, 3) and np.allclose(fs[2], 0)
+    assert np.allclose(fs[1], [0, 0, -q * end_area * 100])

@@ -76,7 +76,9 @@ def test_wind_drag_cross_flow(mosaic):
     f = wind_drag(mosaic, T, v)
     expected = 0.5 * air_density(mosaic.site) * r.drag_coefficient * r.diameter_m * r.length_m * 100.0
     assert f[0] == pytest.approx(expected, rel=1e-12) and abs(f[1]) < 1e-12
-    assert np.allclose(wind_drag(mosaic, T, [0.0, 0.0, 10.0]), 0.0)  # along the axis: no cross flow
+    # along the axis only the end face drags (no cross flow)
+    end = 0.5 * air_density(mosaic.site) * r.drag_coefficient * np.pi * r.diameter_m ** 2 / 4 * 100.0
+    assert np.allclose(wind_drag(mosaic, T, [0.0, 0.0, 10.0]), [0.0, 0.0, end])
     # 1.2 kg/m^3 is the textbook sea-level value; 420 m and 13 C give a little less.
     assert 1.1 < air_density(mosaic.site) < 1.2
 

@@ -47,20 +47,25 @@ def air_density(site) -> float:
 
 
 def wind_force(plant, axis_W, wind_velocity_W) -> np.ndarray:
-    """Drag on the receiver: F = 0.5 rho Cd A_p |v| v, (..., 3) [N] in W.
+    """Drag on the receiver, (..., 3) [N] in W, by the cross-flow principle.
 
     axis_W (..., 3): receiver axis (unit) in W; wind_velocity_W (..., 3) [m/s] (where the air
-    goes). A_p = L D |sin(theta)| + (pi D^2 / 4) |cos(theta)| is the receiver's area projected
-    along the wind, theta the angle between wind and axis.
+    goes). The wind is split into its parts across (v_n) and along (v_a) the axis; each drives its
+    own drag: F = 1/2 rho Cd (L D |v_n| v_n + (pi D^2 / 4) |v_a| v_a), Cd the receiver's
+    ``drag_coefficient`` for both (Hoerner gives 0.8 to 1.0 for the flat end of a short cylinder,
+    1.0 to 1.2 across it). The one drag law of cabletrack: the workspace check, the controller's
+    feed-forward and the twin's true wind all use it.
+
+    Reference: S. F. Hoerner, "Fluid-Dynamic Drag", 1965, ch. 3 (inclined cylinders) and 3-12 (ends).
     """
     rec = plant.receiver
     v = np.asarray(wind_velocity_W, dtype=float)
     a = np.asarray(axis_W, dtype=float)
-    speed = np.linalg.norm(v, axis=-1)
-    cos = np.abs(np.einsum("...i,...i->...", a, v)) / np.where(speed > 0, speed, 1.0)
-    sin = np.sqrt(np.clip(1.0 - cos * cos, 0.0, 1.0))
-    area = rec.length_m * rec.diameter_m * sin + 0.25 * np.pi * rec.diameter_m ** 2 * cos
-    return (0.5 * air_density(plant.site) * rec.drag_coefficient * area * speed)[..., None] * v
+    v_a = np.sum(v * a, axis=-1, keepdims=True) * a
+    v_n = v - v_a
+    side = rec.length_m * rec.diameter_m * np.linalg.norm(v_n, axis=-1, keepdims=True) * v_n
+    end = 0.25 * np.pi * rec.diameter_m ** 2 * np.linalg.norm(v_a, axis=-1, keepdims=True) * v_a
+    return 0.5 * air_density(plant.site) * rec.drag_coefficient * (side + end)
 
 
 def load_wrench(plant, T_W_R, *, wind_velocity=None, external_wrench=None) -> np.ndarray:

@@ -27,7 +27,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from cabletrack.geometry import T_from_Rt
+from cabletrack.cdpr.statics import air_density, wind_force
+from cabletrack.geometry import T_from_Rt, skew
 
 log = logging.getLogger(__name__)
 
@@ -71,24 +72,10 @@ class Loads:
         return np.concatenate([f, m])
 
 
-R_DRY_AIR_J_KG_K = 287.05
-
-
-def air_density(site) -> float:
-    """Dry-air density [kg/m^3] from the site's pressure [Pa] and temperature [degC] (ideal gas)."""
-    return site.pressure_pa / (R_DRY_AIR_J_KG_K * (site.temperature_c + 273.15))
-
-
 def wind_drag(plant, T_W_R, wind_W) -> np.ndarray:
-    """Drag (..., 3) [N] on the receiver for wind velocities (..., 3) [m/s] in W, by the cross-flow
-    principle: F = 1/2 rho Cd D L |v_perp| v_perp, v_perp the wind across the receiver's axis
-    (S. F. Hoerner, "Fluid-Dynamic Drag", 1965, ch. 3)."""
-    r = plant.receiver
-    axis = np.asarray(T_W_R)[..., :3, 2]
-    v = np.asarray(wind_W, dtype=float)
-    v_perp = v - np.sum(v * axis, axis=-1, keepdims=True) * axis
-    q = 0.5 * air_density(plant.site) * r.drag_coefficient * r.diameter_m * r.length_m
-    return q * np.linalg.norm(v_perp, axis=-1, keepdims=True) * v_perp
+    """Drag (..., 3) [N] on the receiver at poses T_W_R (..., 4, 4) for wind velocities (..., 3) [m/s]
+    in W: ``cabletrack.cdpr.wind_force`` on the poses' axes (cross-flow principle)."""
+    return wind_force(plant, np.asarray(T_W_R)[..., :3, 2], wind_W)
 
 
 @dataclass(frozen=True)
@@ -121,10 +108,6 @@ def _cross(a, b):
     a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
     b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
     return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
-
-
-def _skew(v):
-    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
 
 class CableRobotModel:
@@ -232,17 +215,17 @@ class CableRobotModel:
         uu = u[:, :, None] * u[:, None, :]
         Ki = (np.where(taut, self.ea / L0, 0.0)[:, None, None] * uu
               + (t / d)[:, None, None] * (np.eye(3) - uu))
-        S = _skew_many(rb)
-        F = _skew_many(t[:, None] * u)
+        S = skew(rb)
+        F = skew(t[:, None] * u)
         J = np.zeros((6, 6))
         J[:3, 3:] = -Ki.sum(axis=0)
         J[:3, :3] = (Ki @ S).sum(axis=0)
         J[3:, 3:] = -(S @ Ki).sum(axis=0)
         J[3:, :3] = (F @ S + S @ Ki @ S).sum(axis=0)
         g = np.array([0.0, 0.0, -loads.mass_kg * GRAVITY_M_S2])
-        J[3:, :3] += _skew(g) @ _skew(R @ loads.center_of_mass_R)
+        J[3:, :3] += skew(g) @ skew(R @ loads.center_of_mass_R)
         for h, fh in zip(loads.hose_points_R, loads.hose_forces_W):
-            J[3:, :3] += _skew(fh) @ _skew(R @ h)
+            J[3:, :3] += skew(fh) @ skew(R @ h)
         return -J
 
     def fk(self, lengths_m, loads: Loads, T_prior, *, tol_n: float = 1e-6, max_iterations: int = 30) -> FKResult:
@@ -278,18 +261,10 @@ class CableRobotModel:
         return FKResult(T, t, False, max_iterations, norm, "not converged")
 
 
-def _skew_many(v):
-    """(n, 3, 3) skew matrices of (n, 3) vectors."""
-    S = np.zeros((len(v), 3, 3))
-    S[:, 0, 1], S[:, 0, 2], S[:, 1, 2] = -v[:, 2], v[:, 1], -v[:, 0]
-    S[:, 1, 0], S[:, 2, 0], S[:, 2, 1] = v[:, 2], -v[:, 1], v[:, 0]
-    return S
-
-
 def _rodrigues(r):
     """Rotation matrix (3, 3) of one rotation vector (3,) [rad] (Rodrigues' formula, no scipy overhead)."""
     th = float(np.sqrt(r @ r))
-    K = _skew(r)
+    K = skew(r)
     if th < 1e-8:
         return np.eye(3) + K + 0.5 * K @ K
     return np.eye(3) + (np.sin(th) / th) * K + ((1.0 - np.cos(th)) / th**2) * (K @ K)

@@ -15,8 +15,8 @@ per axis (left perturbation of T_C_W).
 
 Wind: a mean speed and direction plus gusts as a first-order (Ornstein-Uhlenbeck) filtered noise per
 component, time constant L_u / U, standard deviations I_u U (along) and 0.8 I_u U (across) [1]; the
-drag on the receiver by the cross-flow principle [2]: F = 1/2 rho Cd D L |v_perp| v_perp, with v_perp
-the wind's component across the receiver's axis and rho from the site's pressure and temperature.
+drag on the receiver is ``cabletrack.cdpr.wind_force`` (cross-flow principle [2]: the wind across the
+axis on the side, the wind along it on the end face; rho from the site's pressure and temperature).
 
 References
 ----------
@@ -40,7 +40,7 @@ from cabletrack.control.plant_model import (CableRobotModel, CatenaryRobotModel,
 
 KINEMATICS = ("straight", "catenary")
 
-wind_force = wind_drag  # the twin's drag is the model's: the cross-flow principle [2]
+wind_force = wind_drag  # the twin's true drag is the one drag law, cdpr.wind_force, on the pose's axis
 __all__ = ["TwinErrors", "WindSpec", "TruePlant", "wind_series", "wind_force", "air_density", "cable_temperature_c"]
 
 
