@@ -126,3 +126,32 @@ def test_axis_error_vector_is_the_smallest_rotation():
     v = axis_error_vector(a, b)
     assert np.allclose(v, [0.0, 0.1, 0.0], atol=1e-15)
     assert np.allclose(R_from_rvec(v) @ a, b)
+
+
+def test_tension_guard_acts_only_outside_its_band_and_in_the_null_space(mosaic):
+    """The winches' tension loop: tensions inside [tension_min + margin/2, tension_max] are left alone;
+    a cable below the band is raised into it by a change that carries the same load (A dt = 0, so the
+    receiver does not move), and the others change as little as that allows."""
+    from cabletrack.control.plant_model import nominal_catenary_model
+
+    model = nominal_catenary_model(mosaic)
+    ctrl = TrackingController(mosaic, model=model)
+    T = ctrl.T_cmd
+    ik = model.ik(T, ctrl.loads)
+    A = model.wrench_matrix(T)
+    t = ik.tensions_n
+    assert np.array_equal(ctrl.tension_setpoint(A, t), t)
+    floor = mosaic.cable.tension_min_n + 0.5 * model.tension_margin_n
+    # push cable 0 below the band along a null-space direction (the same load, redistributed)
+    _, _, Vt = np.linalg.svd(A)
+    n = Vt[6:].T @ (Vt[6:] @ np.eye(len(t))[0])
+    low = t - (t[0] - (floor - 200.0)) / n[0] * n
+    assert low[0] < floor and np.allclose(A @ low, A @ t, atol=1e-6 * np.abs(t).max())
+    t_set = ctrl.tension_setpoint(A, low)
+    assert t_set.min() >= floor - 1e-6
+    assert np.allclose(A @ t_set, A @ low, atol=1e-6 * np.abs(t).max())
+    assert t_set[0] == pytest.approx(floor, abs=1.0)  # raised just to the band, not further
+    # and the loop pays the cable in: a shorter commanded length for the slack one
+    before = ctrl.delta.copy()
+    ctrl.regulate_tensions(low)
+    assert ctrl.delta[0] < before[0]

@@ -126,3 +126,18 @@ def test_nominal_catenary_model_plans_tensions_with_a_margin(mosaic):
     assert np.all(c > ik.lengths_m / m.ea)
     with pytest.raises(ValueError, match="tension_margin_n"):
         CatenaryRobotModel(mosaic, tension_margin_n=-1.0)
+
+
+def test_margin_falls_back_to_the_plants_bounds(mosaic):
+    """A margin that cannot be kept (a 500 N band under tension_max) is a preference, not a limit: the
+    IK plans within the plant's own bounds instead, the same plan as without the margin."""
+    from cabletrack.control.plant_model import CatenaryRobotModel
+
+    T = stow_pose(mosaic)
+    loads = Loads.from_plant(mosaic)
+    cab = mosaic.cable
+    plain = CatenaryRobotModel(mosaic).ik(T, loads)
+    tight = CatenaryRobotModel(mosaic, tension_margin_n=cab.tension_max_n - cab.tension_min_n - 500.0).ik(T, loads)
+    assert plain.feasible and tight.feasible
+    assert np.allclose(tight.lengths_m, plain.lengths_m, atol=1e-6)
+    assert cab.tension_min_n - 1.0 <= tight.tensions_n.min() and tight.tensions_n.max() <= cab.tension_max_n + 1.0

@@ -28,10 +28,11 @@ One call per control period (:meth:`TrackingController.step`):
 
 6. Internal forces (both loops): 8 cables hold 6 degrees of freedom, so millimetre errors in the
    geometry change the tensions a lot (EA / L is about 0.4 N/um here) without moving the receiver. The
-   winches' load cells close a tension loop in the null space of the wrench matrix: with
-   N the orthonormal null-space basis (n x (n - 6)) at the commanded pose, the tension error
-   e = t_measured - t_nominal is projected, e_0 = N N^T e, and the per-cable length offset is
-   integrated, delta += g_t c e_0 (a cable pulling too hard is paid out), c = -dL0/dT the cables'
+   winches' load cells close a guard loop in the null space of the wrench matrix: the tension error
+   is e_0 = t_measured - t_set, t_set the load the cables now carry (-A t_measured) distributed
+   nearest t_measured within the band [tension_min + half the nominal margin, tension_max]
+   (``tension_setpoint``: e_0 is in the null space of the wrench matrix, and zero while every
+   tension is in the band); the per-cable length offset is integrated, delta += g_t c e_0 (a cable pulling too hard is paid out), c = -dL0/dT the cables'
    compliance at fixed ends (the model's: L0 / EA for straight cables, the catenary's with sag; the
    wrench matrix likewise has the catenaries' end tangents). A length change along c e_0 changes the
    tensions by -e_0 and, to first order, not the pose (A e_0 = 0), so this loop and the pose loop do
@@ -54,6 +55,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from cabletrack.cdpr.statics import distribute_tensions
 from cabletrack.geometry import axis_angle_error
 
 from .plant_model import CableRobotModel, Loads, _rodrigues, wind_drag
@@ -254,11 +256,30 @@ class TrackingController:
         if t.shape != self.delta.shape or not np.all(np.isfinite(t)):
             return
         A = self.model.wrench_matrix(self.T_cmd)
-        _, _, Vt = np.linalg.svd(A)
-        N = Vt[6:].T
-        e0 = N @ (N.T @ (t - self.t_nominal))
+        e0 = t - self.tension_setpoint(A, t)
         c = self.model.compliance(self.T_cmd, self.lengths) if hasattr(self.model, "compliance") else self.lengths / self.ea
         self.delta = self.delta + self.tension_gain * c * e0
+
+    def tension_setpoint(self, A, t) -> np.ndarray:
+        """Tensions (n,) [N] the loop steers the measured ones t (n,) to: the distribution of the load the
+        cables now carry (w = -A t) nearest t itself within the guard band [tension_min + half the
+        nominal model's margin, tension_max] (else [tension_min, tension_max]). It differs from t by a
+        null-space vector only (A t_set = A t), so the receiver does not move, and it equals t while
+        every tension is inside the band: the loop is a guard that acts only when a cable nears slack
+        or overload. Steering continuously toward the plan instead (t - N N^T (t - t_nominal)) moved
+        the receiver by centimetres at low sun on the catenary twin and made the loops diverge
+        (2026-12-21 afternoon): the length change c e_0 is only null if the compliance c is right, and
+        a sagging cable's compliance goes with 1/T^3, so at low tension the model's is far off."""
+        cable = self.plant.cable
+        floor = cable.tension_min_n + 0.5 * float(getattr(self.model, "tension_margin_n", 0.0))
+        if floor <= t.min() and t.max() <= cable.tension_max_n:
+            return t
+        w = -A @ t
+        for lo in dict.fromkeys((floor, cable.tension_min_n)):
+            res = distribute_tensions(A, w, lo, cable.tension_max_n, t_ref=t)
+            if res.feasible:
+                return res.tensions
+        return t
 
     def retension(self, tensions_n) -> np.ndarray:
         """The winches' inner tension loop between two control periods: update the null-space length

@@ -314,7 +314,7 @@ class CatenaryRobotModel:
     plant: the Plant (its exits, hoses and rope); ea_n (n,) [N] and linear_mass_kg_per_m (n,) [kg/m]:
     optional per-cable rope properties overriding the plant's one rope type (the twin's true cables);
     tension_margin_n [N]: the IK distributes the tensions within [tension_min + margin, tension_max]
-    (and reports a pose infeasible outside them), so that the real plant's tensions, which differ
+    where it can, else within [tension_min, tension_max] (infeasible only outside those), so that the real plant's tensions, which differ
     from the model's by a few hundred newtons (hoses, ropes, exits), stay above tension_min; see
     :func:`nominal_catenary_model`.
     The plant's own loads (weight, hoses) come from the plant (cdpr's ``load_wrench``); of a
@@ -406,6 +406,11 @@ class CatenaryRobotModel:
         warm = last[2] if last is not None and bool(last[2].feasible) else None
         r = self.cdpr.inverse_kinematics(self.plan_plant, T, external_wrench=self._wrench(loads), warm_start=warm,
                                          **self.props)
+        if not bool(r.feasible) and self.plan_plant is not self.plant:
+            # the margin is a preference, the plant's bounds are the limit: where the margin cannot be
+            # kept (low winter sun at mosaic-30m), plan within [tension_min, tension_max]
+            r = self.cdpr.inverse_kinematics(self.plant, T, external_wrench=self._wrench(loads), warm_start=warm,
+                                             **self.props)
         out = IKResult(np.asarray(r.unstretched_lengths, float), np.asarray(r.tensions, float),
                        np.asarray(r.chord_lengths, float), bool(r.feasible), str(r.reason) if not r.feasible else "")
         self._ik_last = (T.copy(), f.copy(), r, out, None)
@@ -425,5 +430,7 @@ def nominal_catenary_model(plant) -> CatenaryRobotModel:
     tensions planned at least ``tension_min`` above ``tension_min`` (margin = tension_min: at
     mosaic-30m, 500 N). Measured on the twin at mosaic-30m with the default errors: without the margin
     the cdpr distribution holds the low-sun poses' slack-side cables at exactly tension_min and the
-    true ones sit 100 to 260 N below it; with it every pose of both solstices stays feasible."""
+    true ones sit 100 to 260 N below it. Where the margin cannot be kept (about 10 minutes of the
+    December 21 afternoon, with the loop's correction and the wind) the plan falls back to the plant's
+    own bounds rather than declaring the pose unsafe."""
     return CatenaryRobotModel(plant, tension_margin_n=plant.cable.tension_min_n)
