@@ -1,9 +1,9 @@
 """`cabletrack demo`: the summer solstice on mosaic-30m, closed loop against open loop, into ./out/demo.
 
-The twin's default cable model is the elastic catenary (cabletrack.cdpr), about 31 ms a step on the
+The twin's default cable model is the elastic catenary (cabletrack.cdpr), about 23 ms a step on the
 2-core machine: the whole day at the controller's 5 s period, closed and open loop, takes about
-10 min, so the demo runs the whole day at 15 s steps (2 min 19 s measured, with a full-day run in
-parallel) and says so; ``--step 5s`` gives the full-rate day (the figures of docs/simulation.md).
+6 to 8 min, so the demo runs the whole day at 15 s steps (2 min 25 s measured from a fresh clone,
+2026-12-17) and says so; ``--step 5s`` gives the full-rate day (the figures of docs/simulation.md).
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ DEMO_STEP = "15s"  # the whole day, closed and open loop, in about 2.5 min with 
 
 def demo(
     out: Path = typer.Option(Path("out/demo"), "--out", help="Output folder."),
-    step: str = typer.Option(DEMO_STEP, "--step", help="Control period (15s keeps the whole day, closed and open loop, to about 2.5 min; 5s is the controller's period, about 10 min)."),
+    step: str = typer.Option(DEMO_STEP, "--step", help="Control period (15s keeps the whole day, closed and open loop, to about 2.5 min; 5s is the controller's period, about 6 to 8 min)."),
     kinematics: str = typer.Option("catenary", "--kinematics", help="catenary (default, with sag) or straight (no sag, faster)."),
     seed: int = typer.Option(0, "--seed", help="Seed of the twin."),
     json: bool = typer.Option(False, "--json", help="Machine-readable summary on stdout."),
