@@ -32,9 +32,10 @@ One call per control period (:meth:`TrackingController.step`):
    is e_0 = t_measured - t_set, t_set the load the cables now carry (-A t_measured) distributed
    nearest t_measured within the band [tension_min + half the nominal margin, tension_max]
    (``tension_setpoint``: e_0 is in the null space of the wrench matrix, and zero while every
-   tension is in the band); the per-cable length offset is integrated, delta += g_t c e_0 (a cable pulling too hard is paid out), c = -dL0/dT the cables'
-   compliance at fixed ends (the model's: L0 / EA for straight cables, the catenary's with sag; the
-   wrench matrix likewise has the catenaries' end tangents). A length change along c e_0 changes the
+   tension is in the band); the per-cable length offset is integrated, delta += g_t c e_0 (a cable
+   pulling too hard is paid out), c = -dL0/dT the cables' compliance at fixed ends (the model's:
+   L0 / EA for straight cables, the catenary's with sag; the wrench matrix likewise has the
+   catenaries' end tangents). A length change along c e_0 changes the
    tensions by -e_0 and, to first order, not the pose (A e_0 = 0), so this loop and the pose loop do
    not fight ([2] sec. 8.3, hybrid position-force control).
 
@@ -160,7 +161,6 @@ class TrackingController:
         self.clamped = False
         self.tension_gain = tension_gain
         self.delta = np.zeros(len(self.lengths))
-        self.t_nominal = ik.tensions_n
         self.ea = self.model.ea
 
     # ------------------------------------------------------------------------------------------
@@ -266,7 +266,7 @@ class TrackingController:
         nominal model's margin, tension_max] (else [tension_min, tension_max]). It differs from t by a
         null-space vector only (A t_set = A t), so the receiver does not move, and it equals t while
         every tension is inside the band: the loop is a guard that acts only when a cable nears slack
-        or overload. Steering continuously toward the plan instead (t - N N^T (t - t_nominal)) moved
+        or overload. Steering continuously toward the plan t_plan instead (t - N N^T (t - t_plan)) moved
         the receiver by centimetres at low sun on the catenary twin and made the loops diverge
         (2026-12-21 afternoon): the length change c e_0 is only null if the compliance c is right, and
         a sagging cable's compliance goes with 1/T^3, so at low tension the model's is far off."""
@@ -334,7 +334,6 @@ class TrackingController:
         # the desired pose was checked by clamp_to_safe; a rate-limited one in between is checked here
         if (not limited and chk.safe) or check_pose(self.model, T_new, self.loads, check_lengths=self.check_lengths).safe:
             self.T_safe = T_new
-        self.t_nominal = tensions
         out = lengths + self.delta
         return Command(mode, T_new, out, out / self.r_drum, tensions, self.c.copy(), limited, used, events)
 

@@ -314,8 +314,8 @@ class CatenaryRobotModel:
     plant: the Plant (its exits, hoses and rope); ea_n (n,) [N] and linear_mass_kg_per_m (n,) [kg/m]:
     optional per-cable rope properties overriding the plant's one rope type (the twin's true cables);
     tension_margin_n [N]: the IK distributes the tensions within [tension_min + margin, tension_max]
-    where it can, else within [tension_min, tension_max] (infeasible only outside those), so that the real plant's tensions, which differ
-    from the model's by a few hundred newtons (hoses, ropes, exits), stay above tension_min; see
+    where it can, else within [tension_min, tension_max] (infeasible only outside those), so that
+    the real plant's tensions, which differ from the model's by a few hundred newtons (hoses, ropes, exits), stay above tension_min; see
     :func:`nominal_catenary_model`.
     The plant's own loads (weight, hoses) come from the plant (cdpr's ``load_wrench``); of a
     :class:`Loads` only ``force_W`` (the wind) is passed on, as an external wrench at the centre.
@@ -404,13 +404,12 @@ class CatenaryRobotModel:
         if last is not None and np.array_equal(last[0], T) and np.array_equal(last[1], f):
             return last[3]
         warm = last[2] if last is not None and bool(last[2].feasible) else None
-        r = self.cdpr.inverse_kinematics(self.plan_plant, T, external_wrench=self._wrench(loads), warm_start=warm,
-                                         **self.props)
+        kw = dict(external_wrench=self._wrench(loads), warm_start=warm, **self.props)
+        r = self.cdpr.inverse_kinematics(self.plan_plant, T, **kw)
         if not bool(r.feasible) and self.plan_plant is not self.plant:
             # the margin is a preference, the plant's bounds are the limit: where the margin cannot be
             # kept (low winter sun at mosaic-30m), plan within [tension_min, tension_max]
-            r = self.cdpr.inverse_kinematics(self.plant, T, external_wrench=self._wrench(loads), warm_start=warm,
-                                             **self.props)
+            r = self.cdpr.inverse_kinematics(self.plant, T, **kw)
         out = IKResult(np.asarray(r.unstretched_lengths, float), np.asarray(r.tensions, float),
                        np.asarray(r.chord_lengths, float), bool(r.feasible), str(r.reason) if not r.feasible else "")
         self._ik_last = (T.copy(), f.copy(), r, out, None)
