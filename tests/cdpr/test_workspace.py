@@ -48,3 +48,32 @@ def test_spin_pose_turns_about_own_axis():
     T[:3, :3] = np.array([[0, 0, 1.0], [0, 1.0, 0], [-1.0, 0, 0]])
     S = spin_pose(T, 0.3)
     assert np.allclose(S[:3, 2], T[:3, 2]) and np.isclose(S[:3, 0] @ T[:3, 0], np.cos(0.3))
+
+
+def test_prestress_capacity_is_the_highest_floor_that_is_feasible(mosaic):
+    from cabletrack.cdpr.workspace import prestress_capacity
+    from cabletrack.plant import plant_from_dict
+
+    _, a = year_trajectory(mosaic, step="29h")
+    T = a.T_W_R[::40][:4]
+    r = prestress_capacity(mosaic, T)
+    assert np.all(np.isfinite(r.capacity_n)) and np.all(r.capacity_n >= mosaic.cable.tension_min_n)
+
+    def feasible_with_floor(k, floor):  # independent of the floor argument: a plant with that tension_min
+        d = mosaic.model_dump()
+        d["cable"]["tension_min_n"] = float(floor)
+        return bool(inverse_kinematics(plant_from_dict(d), T[k]).feasible)
+
+    for k, c in enumerate(r.capacity_n):
+        assert feasible_with_floor(k, c)
+        assert c > 0.5 * mosaic.cable.tension_max_n - 2 * r.resolution_n or not feasible_with_floor(k, c + 2 * r.resolution_n)
+        assert r.tensions_n[k].min() >= c - 1e-6
+
+
+def test_prestress_capacity_is_nan_where_tension_min_cannot_be_kept(mosaic):
+    from cabletrack.cdpr.workspace import prestress_capacity
+
+    T = np.eye(4)
+    T[:3, 3] = np.asarray(mosaic.cables[0].exit_m) + np.array([0.5, 0.5, -1.5])  # beside a tower top
+    r = prestress_capacity(mosaic, T[None])
+    assert np.isnan(r.capacity_n[0])

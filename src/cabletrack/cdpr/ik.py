@@ -126,7 +126,7 @@ def _tension_bounds(robot: CableRobot, B, tangent):
 def inverse_kinematics(plant, T_W_R, *, external_wrench=None, wind_velocity=None, model: str = "catenary",
                        tension_reference=None, method: str = "qp", tol_n: float = 1e-3,
                        max_iterations: int = 200, ea_n=None, linear_mass_kg_per_m=None,
-                       warm_start: "IKResult | None" = None) -> IKResult:
+                       warm_start: "IKResult | None" = None, tension_floor_n=None) -> IKResult:
     """Inverse kinematics of the cable robot at poses T_W_R (..., 4, 4) (docs/conventions.md).
 
     Parameters
@@ -145,6 +145,8 @@ def inverse_kinematics(plant, T_W_R, *, external_wrench=None, wind_velocity=None
     warm_start : an IKResult of a nearby pose (same batch shape, model "catenary"; e.g. the
         previous control step's): its tensions, tangents and catenaries start the SQP instead of
         the straight-cable pass, which saves most iterations along a trajectory.
+    tension_floor_n : optional lower tension bound [N], a scalar or one per pose (...,), instead of
+        ``plant.cable.tension_min_n`` (workspace.prestress_capacity bisects on it).
 
     Returns IKResult; infeasible poses are flagged elementwise (feasible False, reason), never NaN.
     """
@@ -170,6 +172,9 @@ def inverse_kinematics(plant, T_W_R, *, external_wrench=None, wind_velocity=None
         wl = 0.0
     tangent = chord_tangent(robot, B)
     lo, hi = _tension_bounds(robot, B, tangent)
+    if tension_floor_n is not None:
+        floor = np.broadcast_to(np.asarray(tension_floor_n, float), batch).reshape(n, 1)
+        lo = np.broadcast_to(floor, lo.shape).copy()
     t_ref = (0.5 * (lo + hi) if tension_reference is None
              else np.broadcast_to(np.asarray(tension_reference, float), lo.shape))
     m = robot.n_cables

@@ -173,3 +173,52 @@ def slice_poses(plant, x, y, z: float):
     axis /= np.linalg.norm(axis, axis=-1, keepdims=True)
     R = rotation_between(np.broadcast_to([0.0, 0.0, 1.0], axis.shape), axis)
     return X, Y, T_from_Rt(R, p)
+
+
+@dataclass
+class PrestressResult:
+    """Prestress capacity of poses (n,): capacity_n (n,) the highest floor [N] that every cable's
+    tension can be kept at or above while the cables balance the load (no wind), to within
+    ``resolution_n``; NaN where not even ``tension_min_n`` can be kept. tensions_n (n, m) [N]: the
+    distribution at that floor."""
+
+    capacity_n: np.ndarray
+    tensions_n: np.ndarray
+    resolution_n: float
+
+
+def prestress_capacity(plant, T_W_R, *, iterations: int = 10, external_wrench=None, chunk: int = 2000) -> PrestressResult:
+    """How much prestress the cables can hold at poses T_W_R (n, 4, 4): bisection on the tension floor
+    of the catenary IK between ``tension_min_n`` and half of ``tension_max_n``.
+
+    Why: wrench feasibility only asks for tensions above ``tension_min_n``; a pose where the slack-side
+    ropes cannot be held much above it has them sagging (1.4 kN on 30 m of 1.05 kg/m rope sags about
+    0.9 m), and a real rope's mass and stiffness errors then move the receiver by centimetres and tilt
+    it (docs/simulation.md, December 21 afternoon). A low capacity marks the poses a tower layout
+    serves badly.
+    """
+    T = np.asarray(T_W_R, dtype=float).reshape(-1, 4, 4)
+    if iterations < 1:
+        raise ValueError(f"iterations must be >= 1, got {iterations}")
+    if len(T) > chunk:
+        parts = [prestress_capacity(plant, T[i:i + chunk], iterations=iterations, chunk=chunk,
+                                    external_wrench=None if external_wrench is None else
+                                    np.broadcast_to(external_wrench, (len(T), 6))[i:i + chunk])
+                 for i in range(0, len(T), chunk)]
+        return PrestressResult(np.concatenate([p.capacity_n for p in parts]),
+                               np.concatenate([p.tensions_n for p in parts]), parts[0].resolution_n)
+    tmin, tmax = plant.cable.tension_min_n, plant.cable.tension_max_n
+    lo = np.full(len(T), float(tmin))
+    hi = np.full(len(T), 0.5 * tmax)
+    base = inverse_kinematics(plant, T, external_wrench=external_wrench)
+    ok = np.asarray(base.feasible, bool)
+    best = np.asarray(base.tensions, float).copy()
+    for _ in range(iterations):
+        mid = 0.5 * (lo + hi)
+        r = inverse_kinematics(plant, T, external_wrench=external_wrench, tension_floor_n=mid)
+        f = np.asarray(r.feasible, bool)
+        lo = np.where(f, mid, lo)
+        hi = np.where(f, hi, mid)
+        best[f] = np.asarray(r.tensions, float)[f]
+    cap = np.where(ok, lo, np.nan)
+    return PrestressResult(cap, best, float((0.5 * tmax - tmin) / 2 ** iterations))

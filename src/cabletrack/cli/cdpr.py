@@ -184,6 +184,8 @@ def workspace_cmd(
     spin_deg: float = typer.Option(0.0, "--spin-deg", help="Constant spin of the receiver about its axis added to the aim pose [deg]."),
     exact: bool = typer.Option(False, "--exact", help="Full catenary IK per wind direction (slower)."),
     plot: Path | None = typer.Option(None, "--plot", help="Write a PNG: feasible region slices with the year's trajectory."),
+    prestress: bool = typer.Option(False, "--prestress", help="Also the prestress capacity of every pose (no wind): the "
+                                   "highest floor all cables can be held at (about 2 min for a year at 15 min)."),
     json: bool = typer.Option(False, "--json", help="Machine-readable summary with feasible_fraction."),
 ) -> None:
     """Wrench feasibility of the year's trajectory (every trackable sun position) under wind from any direction."""
@@ -211,6 +213,8 @@ def workspace_cmd(
                "tension_limits_n": [p.cable.tension_min_n, p.cable.tension_max_n],
                "failures": [{"time": times[i].isoformat(), "center_m": y["T_W_R"][i, :3, 3], "reason": r.reason[i]}
                             for i in bad[:50]]}
+    if prestress and y["n_poses"]:
+        summary["prestress"] = _prestress_summary(p, times, y["T_W_R"])
     if plot is not None:
         from cabletrack.cdpr.workspace_plot import plot_workspace, workspace_maps
         from cabletrack.sun import solar_position
@@ -234,5 +238,35 @@ def workspace_cmd(
                       f"{summary['tension_max_n']:.0f} N (limit {p.cable.tension_max_n:.0f})")
     for f in summary["failures"][:10]:
         console.print(f"  {f['time']}: {f['reason']}")
+    if "prestress" in summary:
+        ps = summary["prestress"]
+        console.print(f"prestress capacity (highest floor for every cable, no wind, +-{ps['resolution_n']:.0f} N): "
+                      f"min {ps['min_n']:.0f} N, p5 {ps['p5_n']:.0f} N, median {ps['median_n']:.0f} N")
+        for w in ps["lowest"][:5]:
+            console.print(f"  {w['time']}: {w['capacity_n']:.0f} N")
     if plot is not None:
         console.print(f"plot: {plot}")
+
+
+def _prestress_summary(p, times, T_W_R) -> dict:
+    """Prestress capacity over the poses: min, p5, median, and the lowest local times."""
+    from cabletrack.cdpr.workspace import prestress_capacity
+
+    r = prestress_capacity(p, T_W_R)
+    cap = r.capacity_n
+    ok = np.isfinite(cap)
+    order = np.argsort(np.where(ok, cap, -np.inf))
+    local = times.tz_convert(p.site.timezone)
+    lowest, seen = [], set()
+    for i in order:  # the lowest pose of each of the worst days
+        day = local[i].date()
+        if day in seen:
+            continue
+        seen.add(day)
+        lowest.append({"time": local[i].isoformat(), "capacity_n": float(cap[i]) if ok[i] else None})
+        if len(lowest) == 10:
+            break
+    c = cap[ok]
+    return {"min_n": float(c.min()) if len(c) else None, "p5_n": float(np.percentile(c, 5)) if len(c) else None,
+            "median_n": float(np.median(c)) if len(c) else None, "n_below_tension_min": int((~ok).sum()),
+            "resolution_n": r.resolution_n, "lowest": lowest}
