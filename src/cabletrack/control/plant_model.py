@@ -335,13 +335,6 @@ class CatenaryRobotModel:
         self.cdpr = cdpr
         self.plant = plant
         self.tension_margin_n = float(tension_margin_n)
-        self.plan_plant = plant
-        if tension_margin_n > 0:
-            from cabletrack.plant import plant_from_dict
-
-            d = plant.model_dump()
-            d["cable"]["tension_min_n"] = plant.cable.tension_min_n + tension_margin_n
-            self.plan_plant = plant_from_dict(d)
         self.straight = CableRobotModel(plant, ea_n=ea_n)
         self.ea = self.straight.ea
         self.n = self.straight.n
@@ -405,8 +398,10 @@ class CatenaryRobotModel:
             return last[3]
         warm = last[2] if last is not None and bool(last[2].feasible) else None
         kw = dict(external_wrench=self._wrench(loads), warm_start=warm, **self.props)
-        r = self.cdpr.inverse_kinematics(self.plan_plant, T, **kw)
-        if not bool(r.feasible) and self.plan_plant is not self.plant:
+        margin = self.tension_margin_n > 0
+        floor = self.plant.cable.tension_min_n + self.tension_margin_n if margin else None
+        r = self.cdpr.inverse_kinematics(self.plant, T, tension_floor_n=floor, **kw)
+        if not bool(r.feasible) and margin:
             # the margin is a preference, the plant's bounds are the limit: where the margin cannot be
             # kept (low winter sun at mosaic-30m), plan within [tension_min, tension_max]
             r = self.cdpr.inverse_kinematics(self.plant, T, **kw)
