@@ -56,6 +56,14 @@ def wind_directions(n_directions: int) -> np.ndarray:
     return np.stack([np.sin(th), np.cos(th), np.zeros_like(th)], -1)
 
 
+def _chunks(T, external_wrench, chunk: int):
+    """Poses (n, 4, 4) and their external wrenches (n, 6) or None, in pieces of at most ``chunk`` poses
+    (the batched IK's arrays grow with the batch)."""
+    w = None if external_wrench is None else np.broadcast_to(external_wrench, (len(T), 6))
+    for i in range(0, len(T), chunk):
+        yield T[i:i + chunk], None if w is None else w[i:i + chunk]
+
+
 def wrench_feasible(plant, T_W_R, *, wind_speed_m_s=None, n_directions: int = 16, external_wrench=None,
                     exact: bool = False, chunk: int = 2000) -> FeasibilityResult:
     """Whether the robot holds poses T_W_R (n, 4, 4) against wind from any horizontal direction.
@@ -67,10 +75,9 @@ def wrench_feasible(plant, T_W_R, *, wind_speed_m_s=None, n_directions: int = 16
         raise ValueError(f"n_directions must be at least 3, got {n_directions}")
     T = np.asarray(T_W_R, dtype=float).reshape(-1, 4, 4)
     if len(T) > chunk:
-        parts = [wrench_feasible(plant, T[i:i + chunk], wind_speed_m_s=wind_speed_m_s, n_directions=n_directions,
-                                 external_wrench=None if external_wrench is None else
-                                 np.broadcast_to(external_wrench, (len(T), 6))[i:i + chunk],
-                                 exact=exact, chunk=chunk) for i in range(0, len(T), chunk)]
+        parts = [wrench_feasible(plant, Tk, wind_speed_m_s=wind_speed_m_s, n_directions=n_directions,
+                                 external_wrench=wk, exact=exact, chunk=chunk)
+                 for Tk, wk in _chunks(T, external_wrench, chunk)]
         cat = lambda name: np.concatenate([getattr(p, name) for p in parts])  # noqa: E731
         return FeasibilityResult(**{k: cat(k) for k in ("feasible", "margin_n", "reason", "worst_wind_deg",
                                                         "tension_max_n", "length_min_m", "length_max_m")},
@@ -201,10 +208,8 @@ def prestress_capacity(plant, T_W_R, *, iterations: int = 10, external_wrench=No
     if iterations < 1:
         raise ValueError(f"iterations must be >= 1, got {iterations}")
     if len(T) > chunk:
-        parts = [prestress_capacity(plant, T[i:i + chunk], iterations=iterations, chunk=chunk,
-                                    external_wrench=None if external_wrench is None else
-                                    np.broadcast_to(external_wrench, (len(T), 6))[i:i + chunk])
-                 for i in range(0, len(T), chunk)]
+        parts = [prestress_capacity(plant, Tk, iterations=iterations, external_wrench=wk, chunk=chunk)
+                 for Tk, wk in _chunks(T, external_wrench, chunk)]
         return PrestressResult(np.concatenate([p.capacity_n for p in parts]),
                                np.concatenate([p.tensions_n for p in parts]), parts[0].resolution_n)
     tmin, tmax = plant.cable.tension_min_n, plant.cable.tension_max_n
