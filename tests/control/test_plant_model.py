@@ -141,3 +141,28 @@ def test_margin_falls_back_to_the_plants_bounds(mosaic):
     assert plain.feasible and tight.feasible
     assert np.allclose(tight.lengths_m, plain.lengths_m, atol=1e-6)
     assert cab.tension_min_n - 1.0 <= tight.tensions_n.min() and tight.tensions_n.max() <= cab.tension_max_n + 1.0
+
+
+def test_straight_model_margin_and_its_fallback(mosaic):
+    """The straight model's margin: where the plain distribution sits at tension_min (a morning aim
+    pose, 2026-08-31 09:00 local), the nominal model plans every tension at least tension_min above it
+    and still balances the loads; a margin that cannot be kept falls back to the bounds."""
+    from cabletrack.control.plant_model import nominal_straight_model
+    from cabletrack.optics import trajectory
+
+    loads = Loads.from_plant(mosaic)
+    tmin, tmax = mosaic.cable.tension_min_n, mosaic.cable.tension_max_n
+    _, a = trajectory(mosaic, pd.DatetimeIndex([pd.Timestamp("2026-08-31 07:00", tz="UTC")]), trackable_only=False)
+    T = a.T_W_R[0]
+    plain = CableRobotModel(mosaic).ik(T, loads)
+    assert plain.feasible and plain.tensions_n.min() == pytest.approx(tmin, abs=1.0)
+    m = nominal_straight_model(mosaic)
+    ik = m.ik(T, loads)
+    A = m.wrench_matrix(T)
+    assert ik.feasible and ik.tensions_n.min() >= 2 * tmin - 1.0
+    assert np.linalg.norm(A @ ik.tensions_n + loads.wrench(T)) < 1.0
+    tight = CableRobotModel(mosaic, tension_margin_n=tmax - tmin - 500.0).ik(T, loads)
+    assert tight.feasible and tight.tensions_n.min() >= tmin - 1e-6
+    assert np.linalg.norm(A @ tight.tensions_n + loads.wrench(T)) < 1.0
+    with pytest.raises(ValueError, match="tension_margin_n"):
+        CableRobotModel(mosaic, tension_margin_n=tmax)

@@ -116,10 +116,12 @@ class CableRobotModel:
     plant: a cabletrack Plant with cables; ``exit_points_m`` and per-cable ``ea_n`` may be overridden
     (the twin's true plant): exit_points_m (n, 3) [m], ea_n (n,) [N], tension_ref_n: tension the
     distribution aims for [N] (default: geometric mean of the bounds, a compromise between stiffness
-    and margin).
+    and margin); tension_margin_n [N]: the distribution stays at least this far above tension_min
+    where it can (a nominal model's margin for the true plant's errors; see
+    :func:`nominal_straight_model`), else within the plant's own bounds.
     """
 
-    def __init__(self, plant, *, exit_points_m=None, ea_n=None, tension_ref_n=None):
+    def __init__(self, plant, *, exit_points_m=None, ea_n=None, tension_ref_n=None, tension_margin_n: float = 0.0):
         if not plant.has_cable_robot:
             raise ValueError(f"plant {plant.name!r} has no cables; a cable robot model needs them")
         self.plant = plant
@@ -132,6 +134,10 @@ class CableRobotModel:
         self.t_min = plant.cable.tension_min_n
         self.t_max = plant.cable.tension_max_n
         self.t_ref = float(np.sqrt(self.t_min * self.t_max)) if tension_ref_n is None else float(tension_ref_n)
+        if not (np.isfinite(tension_margin_n) and 0 <= tension_margin_n < self.t_max - self.t_min):
+            raise ValueError(f"tension_margin_n must be >= 0 and below tension_max - tension_min "
+                             f"({self.t_max - self.t_min:.0f} N), got {tension_margin_n}")
+        self.tension_margin_n = float(tension_margin_n)
         self.length_range = (plant.cable.length_min_m, plant.cable.length_max_m)
         self.n = n
 
@@ -154,21 +160,26 @@ class CableRobotModel:
         """Tensions (n,) [N] balancing the loads, closest to the reference tension; and a reason ('' if ok).
 
         Minimum-norm deviation from t_ref (the closed-form fast path, [2] sec. 4.3); when that leaves the
-        bounds, a bounded least-squares with the balance as a heavily weighted constraint.
+        bounds [tension_min + margin, tension_max], a bounded least-squares with the balance as a heavily
+        weighted constraint; where the margin cannot be kept, the same within [tension_min, tension_max].
         """
         A = self.wrench_matrix(T_W_R)
         w = loads.wrench(T_W_R)
         t0 = np.full(self.n, self.t_ref)
         t = t0 + np.linalg.lstsq(A, -w - A @ t0, rcond=None)[0]
-        if np.all(t >= self.t_min - 1e-6) and np.all(t <= self.t_max + 1e-6):
+        floor = self.t_min + self.tension_margin_n
+        if np.all(t >= floor - 1e-6) and np.all(t <= self.t_max + 1e-6):
             return t, ""
         from scipy.optimize import lsq_linear
 
         k = 1e3
-        sol = lsq_linear(np.vstack([k * A, np.eye(self.n) / self.t_ref]),
-                         np.concatenate([-k * w, t0 / self.t_ref]), bounds=(self.t_min, self.t_max))
-        t = sol.x
-        res = np.linalg.norm(A @ t + w)
+        for lower in dict.fromkeys((floor, self.t_min)):  # the margin is a preference, the bounds the limit
+            sol = lsq_linear(np.vstack([k * A, np.eye(self.n) / self.t_ref]),
+                             np.concatenate([-k * w, t0 / self.t_ref]), bounds=(lower, self.t_max))
+            t = sol.x
+            res = np.linalg.norm(A @ t + w)
+            if res <= 1.0:
+                break
         if res > 1.0:
             lo = [i for i in range(self.n) if t[i] <= self.t_min * 1.001]
             hi = [i for i in range(self.n) if t[i] >= self.t_max * 0.999]
@@ -417,6 +428,14 @@ class CatenaryRobotModel:
             self._fk_last = r
         return FKResult(np.asarray(r.T_W_R, float), np.asarray(r.tensions, float), bool(r.converged),
                         int(r.iterations), float(r.residual_force_n), str(r.reason))
+
+
+def nominal_straight_model(plant) -> CableRobotModel:
+    """The controller's straight-cable model of a plant, with the same margin as
+    :func:`nominal_catenary_model` (tension_min above tension_min): without it the distribution holds
+    slack-side cables at exactly tension_min and the true plant's, with its errors, a few N below
+    (mosaic-30m near the stow pose, lower exits at 10 m)."""
+    return CableRobotModel(plant, tension_margin_n=plant.cable.tension_min_n)
 
 
 def nominal_catenary_model(plant) -> CatenaryRobotModel:
