@@ -61,12 +61,15 @@ def test_bad_input_gives_a_clear_error(tmp_path):
 def test_accuracy_table_and_plot(tmp_path):
     png = tmp_path / "acc.png"
     r = runner.invoke(app, ["pose", "accuracy", "--plant", "mosaic-30m", "--step", "61h", "--grid", "2",
-                            "--plot", str(png), "--json"])
+                            "--reachable-grid", "5", "--plot", str(png), "--json"])
     assert r.exit_code == 0, r.output
     out = json.loads(r.stdout)
     assert out["year"]["valid"] == out["year"]["poses"] > 0
+    assert 0 < out["volume"]["poses"] < 125 and out["settings"]["reachable_grid"] == 5
     assert out["year"]["position_error_m"]["p95"] < 0.005
     assert png.stat().st_size > 10_000
+    r = runner.invoke(app, ["pose", "accuracy", "--plant", "mosaic-30m", "--reachable-grid", "1"])
+    assert r.exit_code != 0 and "--reachable-grid" in r.stderr
 
 
 def test_solve_from_camera_file_and_targets_with_a_prior(tmp_path):

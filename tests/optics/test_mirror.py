@@ -60,3 +60,16 @@ def test_zone_incidence_at_zenith_is_asin_r_over_rho(mosaic):
     p = surface_points(c, zone.sphere_radius_m, [[zone.outer_radius_m, 0.0]])
     theta = np.arccos(cos_incidence([0, 0, 1.0], inward_normals(c, zone.sphere_radius_m, p)))
     assert theta[0] == pytest.approx(np.arcsin(zone.outer_radius_m / zone.sphere_radius_m), abs=1e-12)
+
+
+def test_field_height_is_each_zones_sphere_and_the_ground_outside(mosaic):
+    from cabletrack.optics import field_height
+
+    m = mosaic.mirror
+    c = np.array(m.curvature_center_m)
+    xy = np.array([[0.0, 0.0], [3.0, 4.0], [0.0, 14.99], [-20.0, 0.0]]) + c[:2]
+    rho = {z.name: z.sphere_radius_m for z in m.zones}
+    want = [c[2] - rho["cap"], c[2] - np.sqrt(rho["cap"] ** 2 - 25.0),
+            c[2] - np.sqrt(rho["ring-2"] ** 2 - 14.99 ** 2), 0.0]
+    np.testing.assert_allclose(field_height(m, xy), want, atol=1e-12)
+    assert field_height(m, xy[None]).shape == (1, 4)

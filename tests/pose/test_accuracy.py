@@ -76,3 +76,23 @@ def test_crb_study_scales_with_noise_and_focal_length(cams, layout, year_sample)
     assert c["poses_below_4_observations"] == 0
     assert c["observations_p50"] <= a["observations_p50"]
     assert c["axis_p95_rad"] < 0.7 * a["axis_p95_rad"]  # 0.52 over the whole year at 2 h; fewer LEDs fit
+
+
+def test_reachable_grid_is_the_held_part_of_the_box(mosaic):
+    """The working volume: a subset of the box's grid, none at the upper exits' height (no cable can
+    pull up there), and growing when the wind it must hold against drops (a limit case)."""
+    from cabletrack.pose.accuracy import reachable_grid_poses
+
+    box = grid_poses(mosaic, (5, 5, 5))
+    held = reachable_grid_poses(mosaic, (5, 5, 5))
+    calm = reachable_grid_poses(mosaic, (5, 5, 5), wind_speed_m_s=0.0)
+    key = lambda T: {tuple(np.round(t[:3, 3], 9)) for t in T}  # noqa: E731
+    assert 0 < len(held) < len(box) and key(held) <= key(box)
+    top = max(c.exit_m[2] for c in mosaic.cables)
+    assert np.all(held[:, 2, 3] < top)
+    assert key(held) <= key(calm)
+    # the receiver's ends clear the field: the mirror end of an aimed receiver is the lower one
+    from cabletrack.optics import field_height
+
+    low_end = held[:, :3, 3] - 0.5 * mosaic.receiver.length_m * held[:, :3, 2]
+    assert np.all(low_end[:, 2] - field_height(mosaic.mirror, low_end[:, :2]) >= 0.5 * mosaic.receiver.diameter_m)

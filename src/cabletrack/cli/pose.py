@@ -12,7 +12,7 @@ from rich import box
 from rich.markup import escape
 from rich.table import Table
 
-from .common import console, fail, load_plant_or_exit, print_json
+from .common import console, err_console, fail, load_plant_or_exit, print_json
 
 app = typer.Typer(no_args_is_help=True, help="Receiver pose: LED identification, multi-camera solve, accuracy.")
 
@@ -223,23 +223,32 @@ def accuracy(
     plant: str = typer.Option(..., "--plant", help="Preset or TOML file."),
     noise_px: float = typer.Option(0.2, "--noise-px", help="Centroid noise per axis [px]."),
     step: str = typer.Option("2h", "--step", help="Step of the year's trajectory."),
-    grid: int = typer.Option(5, "--grid", help="Grid points per axis of the working volume."),
+    grid: int = typer.Option(5, "--grid", help="Grid points per axis of the plant's workspace box."),
+    reachable_grid: int = typer.Option(9, "--reachable-grid",
+                                       help="Grid points per axis for the working volume: the box's poses "
+                                            "the robot holds against the design wind (0: skip)."),
     calibration_error: bool = typer.Option(False, "--calibration-error",
                                            help="Cameras off by 3 mm and 0.1 mrad (per axis, 1 sigma)."),
     seed: int = typer.Option(0, "--seed", help="Random seed."),
     plot: Path | None = typer.Option(None, "--plot", help="PNG of the accuracy map."),
     json: bool = typer.Option(False, "--json", help="Machine-readable summaries."),
 ) -> None:
-    """Accuracy map: p50/p95/max position and orientation error vs the Cramer-Rao bound, NEES."""
+    """Accuracy map: p50/p95/max position and orientation error vs the Cramer-Rao bound, NEES.
+
+    Three sets of true poses: the year's trajectories, a grid of the workspace box, and the working
+    volume (a finer grid of the box kept where the robot holds the aimed receiver)."""
     from cabletrack.camera import cameras_from_plant
     from cabletrack.optics import year_trajectory
     from cabletrack.pose import LedLayout
-    from cabletrack.pose.accuracy import accuracy_study, grid_poses, perturb_cameras, plot_accuracy
+    from cabletrack.pose.accuracy import (accuracy_study, grid_poses, perturb_cameras, plot_accuracy,
+                                          reachable_grid_poses)
 
     if not noise_px > 0:
         fail(f"--noise-px must be positive, got {noise_px}")
     if grid < 2:
         fail(f"--grid must be 2 or more, got {grid}")
+    if reachable_grid == 1 or reachable_grid < 0:
+        fail(f"--reachable-grid must be 0 (skip) or 2 or more, got {reachable_grid}")
     p = load_plant_or_exit(plant)
     cams = cameras_from_plant(p)
     if not cams:
@@ -255,11 +264,21 @@ def accuracy(
     studies = {"year": accuracy_study(cams, layout, a.T_W_R, rng, cameras_used=used, noise_px=noise_px, camera_pose_sigma=sig),
                "grid": accuracy_study(cams, layout, grid_poses(p, (grid, grid, grid)), rng, cameras_used=used,
                                       noise_px=noise_px, camera_pose_sigma=sig)}
+    if reachable_grid:
+        T_reach = reachable_grid_poses(p, (reachable_grid,) * 3)
+        if len(T_reach):
+            studies["volume"] = accuracy_study(cams, layout, T_reach, rng, cameras_used=used, noise_px=noise_px,
+                                                  camera_pose_sigma=sig)
+        else:
+            err_console.print(f"no pose of the {reachable_grid}^3 grid is wrench-feasible: the reachable set is empty",
+                              highlight=False)
     out = {k: s.summary() for k, s in studies.items()}
     out["settings"] = {"plant": p.name, "noise_px": noise_px, "step": step, "grid": grid,
+                       "reachable_grid": reachable_grid,
                        "calibration_error": calibration_error, "seed": seed}
     if plot is not None:
-        plot_accuracy(studies["year"], plot, f"{p.name}: year ({step}), {noise_px} px")
+        names = {"year": f"year ({step})", "volume": f"working volume ({reachable_grid}^3 grid, held poses)"}
+        plot_accuracy({names[k]: s for k, s in studies.items() if k in names}, plot, f"{p.name}: {noise_px} px")
     if json:
         print_json(out)
         return

@@ -29,6 +29,19 @@ def surface_points(center, sphere_radius, plan_xy) -> np.ndarray:
     return np.concatenate([xy, z[..., None]], axis=-1)
 
 
+def field_height(mirror, plan_xy) -> np.ndarray:
+    """Height (...) [m] of the mirror field's surface above plan positions (..., 2) in W: the zone's
+    sphere within its annulus, the ground (0) outside the field."""
+    c = np.asarray(mirror.curvature_center_m, dtype=float)
+    xy = np.asarray(plan_xy, dtype=float)
+    r = np.linalg.norm(xy - c[:2], axis=-1)
+    z = np.zeros(r.shape)
+    for zone in mirror.zones:
+        inside = (r >= zone.inner_radius_m) & (r <= zone.outer_radius_m)
+        z = np.where(inside, surface_points(c, zone.sphere_radius_m, xy)[..., 2], z)
+    return z
+
+
 def inward_normals(center, sphere_radius, points) -> np.ndarray:
     """Unit normals (..., 3) of the sphere at ``points``, pointing toward the centre (the reflecting side)."""
     return (np.asarray(center, dtype=float) - np.asarray(points, dtype=float)) / sphere_radius

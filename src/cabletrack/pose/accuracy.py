@@ -46,6 +46,27 @@ def grid_poses(plant, n=(5, 5, 5), *, min_elevation_deg: float | None = None) ->
     return T_from_Rt(rotation_between(np.array([0.0, 0.0, 1.0]), a), P)
 
 
+def reachable_grid_poses(plant, n=(9, 9, 9), *, wind_speed_m_s: float | None = None) -> np.ndarray:
+    """The poses of ``grid_poses(plant, n)`` where the receiver can be: the working volume.
+
+    The workspace box of the plant bounds the concept; the receiver, aimed, can be in only a part of
+    it. A pose is kept when the cable robot holds it (``cdpr.wrench_feasible`` against the wind
+    ``wind_speed_m_s``, default the site's design wind, from any horizontal direction: not at the
+    upper exits' height, where no cable pulls up, nor far from the towers) and the receiver's axis,
+    sampled from end to end, stays at least its radius above the mirror field and the ground.
+    """
+    from cabletrack.cdpr.workspace import wrench_feasible
+    from cabletrack.optics import field_height
+
+    T = grid_poses(plant, n)
+    s = np.linspace(-0.5, 0.5, 9) * plant.receiver.length_m
+    axis_points = T[:, None, :3, 3] + s[None, :, None] * T[:, None, :3, 2]
+    clear = np.all(axis_points[..., 2] - field_height(plant.mirror, axis_points[..., :2])
+                   >= 0.5 * plant.receiver.diameter_m, axis=1)
+    T = T[clear]
+    return T[wrench_feasible(plant, T, wind_speed_m_s=wind_speed_m_s).feasible]
+
+
 def perturb_cameras(cameras: Sequence, rng: np.random.Generator, *, position_sigma_m: float = 0.003,
                     rotation_sigma_rad: float = 1e-4) -> list:
     """Cameras as a calibration would give them: each centre moved by N(0, position_sigma_m^2) per
@@ -169,29 +190,34 @@ def accuracy_study(cameras_true: Sequence, layout: LedLayout, T_W_R, rng: np.ran
                          reported_position_m=out["rep"], reason=reason.astype(str))
 
 
-def plot_accuracy(study: AccuracyStudy, path, title: str = "") -> None:
-    """A PNG: position error and its CRB against height, and a plan view coloured by position error."""
+def plot_accuracy(studies, path, title: str = "") -> None:
+    """A PNG, one row per study (an AccuracyStudy or a dict name -> AccuracyStudy): position error and
+    its CRB against height, and a plan view coloured by position error (invalid poses as red x)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    P = study.T_W_R_true[:, :3, 3]
-    v = study.valid
-    fig, ax = plt.subplots(1, 2, figsize=(11, 4.5))
-    ax[0].scatter(P[v, 2], 1e3 * study.position_error_m[v], s=6, label="error")
-    ax[0].scatter(P[v, 2], 1e3 * study.crb_position_m[v], s=6, label="CRB (1 sigma, 3D)")
-    ax[0].set_xlabel("receiver centre height z [m]")
-    ax[0].set_ylabel("position [mm]")
-    ax[0].legend()
-    sc = ax[1].scatter(P[v, 0], P[v, 1], c=1e3 * study.position_error_m[v], s=12, cmap="viridis")
-    if (~v).any():
-        ax[1].scatter(P[~v, 0], P[~v, 1], marker="x", c="r", s=20, label="invalid")
-        ax[1].legend()
-    fig.colorbar(sc, ax=ax[1], label="position error [mm]")
-    ax[1].set_xlabel("x (east) [m]")
-    ax[1].set_ylabel("y (north) [m]")
-    ax[1].set_aspect("equal")
+    if isinstance(studies, AccuracyStudy):
+        studies = {"": studies}
+    fig, axes = plt.subplots(len(studies), 2, figsize=(11, 4.5 * len(studies)), squeeze=False)
+    for ax, (name, study) in zip(axes, studies.items()):
+        P = study.T_W_R_true[:, :3, 3]
+        v = study.valid
+        ax[0].scatter(P[v, 2], 1e3 * study.position_error_m[v], s=6, label="error")
+        ax[0].scatter(P[v, 2], 1e3 * study.crb_position_m[v], s=6, label="CRB (1 sigma, 3D)")
+        ax[0].set_xlabel("receiver centre height z [m]")
+        ax[0].set_ylabel("position [mm]")
+        ax[0].set_title(name)
+        ax[0].legend()
+        sc = ax[1].scatter(P[v, 0], P[v, 1], c=1e3 * study.position_error_m[v], s=12, cmap="viridis")
+        if (~v).any():
+            ax[1].scatter(P[~v, 0], P[~v, 1], marker="x", c="r", s=20, label="invalid")
+            ax[1].legend()
+        fig.colorbar(sc, ax=ax[1], label="position error [mm]")
+        ax[1].set_xlabel("x (east) [m]")
+        ax[1].set_ylabel("y (north) [m]")
+        ax[1].set_aspect("equal")
     fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
