@@ -201,8 +201,8 @@ def prestress_capacity(plant, T_W_R, *, iterations: int = 10, external_wrench=No
     Why: wrench feasibility only asks for tensions above ``tension_min_n``; a pose where the slack-side
     ropes cannot be held much above it has them sagging (1.4 kN on 30 m of 1.05 kg/m rope sags about
     0.8 m, w L^2 / 8H), and a real rope's mass and stiffness errors then move the receiver by centimetres and tilt
-    it (docs/simulation.md, December 21 afternoon). A low capacity marks the poses a tower layout
-    serves badly.
+    it (docs/simulation.md: mosaic-30m's December 21 afternoon with its first, 12 m lower exits,
+    1.26 kN). A low capacity marks the poses a tower layout serves badly.
     """
     T = np.asarray(T_W_R, dtype=float).reshape(-1, 4, 4)
     if iterations < 1:

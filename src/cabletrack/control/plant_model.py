@@ -414,7 +414,7 @@ class CatenaryRobotModel:
         r = self.cdpr.inverse_kinematics(self.plant, T, tension_floor_n=floor, **kw)
         if not bool(r.feasible) and margin:
             # the margin is a preference, the plant's bounds are the limit: where the margin cannot be
-            # kept (low winter sun at mosaic-30m), plan within [tension_min, tension_max]
+            # kept (mosaic-30m's winter afternoons with its first, 12 m lower exits), plan within the bounds
             r = self.cdpr.inverse_kinematics(self.plant, T, **kw)
         out = IKResult(np.asarray(r.unstretched_lengths, float), np.asarray(r.tensions, float),
                        np.asarray(r.chord_lengths, float), bool(r.feasible), str(r.reason) if not r.feasible else "")
@@ -443,7 +443,7 @@ def nominal_catenary_model(plant) -> CatenaryRobotModel:
     tensions planned at least ``tension_min`` above ``tension_min`` (margin = tension_min: at
     mosaic-30m, 500 N). Measured on the twin at mosaic-30m with the default errors: without the margin
     the cdpr distribution holds the low-sun poses' slack-side cables at exactly tension_min and the
-    true ones sit 100 to 260 N below it. Where the margin cannot be kept (about 10 minutes of the
-    December 21 afternoon, with the loop's correction and the wind) the plan falls back to the plant's
+    true ones sit 100 to 260 N below it. Where the margin cannot be kept (with the first layout's 12 m lower
+    exits, about 10 minutes of the December 21 afternoon) the plan falls back to the plant's
     own bounds rather than declaring the pose unsafe."""
     return CatenaryRobotModel(plant, tension_margin_n=plant.cable.tension_min_n)
