@@ -24,6 +24,20 @@ def test_year_sample_meets_the_requirements_and_is_consistent(cams, layout, year
     np.testing.assert_allclose(st.reported_position_m, st.crb_position_m, rtol=0.05)
 
 
+def test_working_volume_meets_the_requirements(mosaic, cams, layout):
+    """Every pose of the working volume (a 7^3 grid of the box, kept where the robot holds the aimed
+    receiver clear of the field) is measured, 3 mm p95 and 0.5 mrad axis p95, NEES about 6."""
+    from cabletrack.pose.accuracy import reachable_grid_poses
+
+    T = reachable_grid_poses(mosaic, (7, 7, 7))
+    st = accuracy_study(cams, layout, T, np.random.default_rng(45), noise_px=0.2)
+    s = st.summary()
+    assert s["valid"] == s["poses"] > 40
+    assert s["position_error_m"]["p95"] < 0.003
+    assert s["axis_error_rad"]["p95"] < 0.0005
+    assert 4.0 < s["nees_mean"] < 8.0  # 6 for 6 dof; sd of the mean about 0.5 with ~50 poses
+
+
 @pytest.mark.slow
 def test_calibration_errors_stay_within_10_mm(cams, layout, year_sample):
     rng = np.random.default_rng(42)
