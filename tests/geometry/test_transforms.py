@@ -78,3 +78,14 @@ def test_shape_errors_name_the_shape():
         invert(np.eye(3))
     with pytest.raises(ValueError):
         T_from_Rt(np.eye(2), [0, 0, 0])
+
+
+def test_cross_matches_numpy_and_broadcasts():
+    from cabletrack.geometry import cross
+
+    rng = np.random.default_rng(7)
+    a, b = rng.normal(size=(5, 8, 3)), rng.normal(size=(8, 3))
+    np.testing.assert_allclose(cross(a, b), np.cross(a, b), rtol=0, atol=1e-14)
+    ex, ey, ez = np.eye(3)
+    np.testing.assert_array_equal(cross(ex, ey), ez)  # right-handed
+    assert cross([1.0, 2.0, 3.0], [[0.0, 0.0, 1.0]]).shape == (1, 3)

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..geometry import R_from_rvec, skew
+from ..geometry import R_from_rvec, cross, skew
 from .catenary import CatenaryResult, catenary_spans_fast, elastic_catenary
 from .geometry import (EZ, CableRobot, attachment_points_world, chord_tangent, horizontal_frame, pulley_exit,
                        robot_from_plant, spans)
@@ -299,7 +299,7 @@ def _forward_kinematics(plant, unstretched_lengths, prior_T_W_R, *, external_wre
         b = B - t[:, None, :]
         st = cable_state(robot, B, L, tangent, t_exit, model=model, init=init)
         w = load_wrench(plant, Tm, wind_velocity=wind, external_wrench=ext)
-        g = np.concatenate([st.forces.sum(-2), np.cross(b, st.forces).sum(-2)], -1) + w
+        g = np.concatenate([st.forces.sum(-2), cross(b, st.forces).sum(-2)], -1) + w
         return st, g, b
 
     B0 = attachment_points_world(robot, T)

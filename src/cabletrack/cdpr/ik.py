@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..geometry import cross
 from .catenary import CatenaryResult, catenary_from_tension_b, catenary_spans
 from .geometry import (EZ, CableRobot, attachment_points_world, chord_tangent, drum_angles, plane_to_world,
                        robot_from_plant, spans)
@@ -112,7 +113,7 @@ def _force_derivative(cat: CatenaryResult, e_h):
 
 
 def _cable_wrench(F, b):
-    return np.concatenate([F.sum(axis=-2), np.cross(b, F).sum(axis=-2)], axis=-1)
+    return np.concatenate([F.sum(axis=-2), cross(b, F).sum(axis=-2)], axis=-1)
 
 
 def _tension_bounds(robot: CableRobot, B, tangent):

@@ -36,6 +36,7 @@ from itertools import combinations
 
 import numpy as np
 
+from ..geometry import cross
 from .catenary import G0
 
 R_AIR = 287.05  # specific gas constant of dry air [J/(kg K)]
@@ -83,11 +84,11 @@ def load_wrench(plant, T_W_R, *, wind_velocity=None, external_wrench=None) -> np
     fg = np.array([0.0, 0.0, -rec.mass_kg * G0])
     c = R @ np.asarray(rec.center_of_mass_m, dtype=float)
     F = F + fg
-    M = M + np.cross(c, fg)
+    M = M + cross(c, fg)
     for h in rec.hoses:
         fh = np.asarray(h.force_n, dtype=float)
         F = F + fh
-        M = M + np.cross(R @ np.asarray(h.attachment_m, dtype=float), fh)
+        M = M + cross(R @ np.asarray(h.attachment_m, dtype=float), fh)
     if wind_velocity is not None:
         F = F + wind_force(plant, R[..., :, 2], wind_velocity)
     w = np.concatenate([F, M], axis=-1)
@@ -103,7 +104,7 @@ def structure_matrix(directions, arms) -> np.ndarray:
     """A = [u; b x u], (..., 6, m), from unit force directions u and arms b, both (..., m, 3)."""
     u = np.asarray(directions, dtype=float)
     b = np.asarray(arms, dtype=float)
-    return np.swapaxes(np.concatenate([u, np.cross(b, u)], axis=-1), -1, -2)
+    return np.swapaxes(np.concatenate([u, cross(b, u)], axis=-1), -1, -2)
 
 
 @dataclass

@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from cabletrack.cdpr.statics import air_density, wind_force
-from cabletrack.geometry import T_from_Rt, skew
+from cabletrack.geometry import T_from_Rt, cross, skew
 
 log = logging.getLogger(__name__)
 
@@ -66,9 +66,9 @@ class Loads:
         R = T_W_R[:3, :3]
         g = np.array([0.0, 0.0, -self.mass_kg * GRAVITY_M_S2])
         f = g + self.hose_forces_W.sum(axis=0) + self.force_W
-        m = _cross(R @ self.center_of_mass_R, g)
+        m = cross(R @ self.center_of_mass_R, g)
         if len(self.hose_points_R):
-            m = m + _cross(self.hose_points_R @ R.T, self.hose_forces_W).sum(axis=0)
+            m = m + cross(self.hose_points_R @ R.T, self.hose_forces_W).sum(axis=0)
         return np.concatenate([f, m])
 
 
@@ -101,13 +101,6 @@ class FKResult:
     iterations: int
     residual_n: float
     reason: str
-
-
-def _cross(a, b):
-    """Cross products of (..., 3) arrays (np.cross without its overhead, for the hot loop)."""
-    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
-    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
-    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
 
 
 class CableRobotModel:
@@ -153,7 +146,7 @@ class CableRobotModel:
     def wrench_matrix(self, T_W_R) -> np.ndarray:
         """(6, n) structure matrix: column i is the wrench of unit tension in cable i ([1] Eq. 2)."""
         rb, u, _ = self.geometry(T_W_R)
-        return np.vstack([u.T, _cross(rb, u).T])
+        return np.vstack([u.T, cross(rb, u).T])
 
     # inverse kinematics -----------------------------------------------------------------------
     def tensions(self, T_W_R, loads: Loads):
@@ -207,7 +200,7 @@ class CableRobotModel:
         rb, u, d = self.geometry(T)
         t = self.ea * (d - L0) / L0
         t = np.where(t > 0, t, 0.0)  # a slack cable pushes nothing
-        A = np.vstack([u.T, _cross(rb, u).T])
+        A = np.vstack([u.T, cross(rb, u).T])
         return A @ t + loads.wrench(T), t
 
     def stiffness(self, T_W_R, L0, loads: Loads) -> np.ndarray:
@@ -390,7 +383,7 @@ class CatenaryRobotModel:
         if der is None:
             return self.straight.wrench_matrix(T)
         rb = np.asarray(self._ik_last[2].attachment_points_m, float) - T[:3, 3]
-        return np.vstack([der[0].T, _cross(rb, der[0]).T])
+        return np.vstack([der[0].T, cross(rb, der[0]).T])
 
     def compliance(self, T_W_R, lengths_m) -> np.ndarray:
         """(n,) -dL0/dT at the attachment with both ends fixed [m/N]: the catenary's (sag and stretch)

@@ -8,6 +8,7 @@ from .transforms import (
     T_from_rvec_tvec,
     axis_angle_error,
     compose,
+    cross,
     invert,
     quat_xyzw_from_R,
     rotate_vectors,
@@ -20,6 +21,6 @@ from .transforms import (
 
 __all__ = [
     "R_from_quat_xyzw", "R_from_rvec", "Rt_from_T", "T_from_Rt", "T_from_rvec_tvec",
-    "axis_angle_error", "compose", "invert", "quat_xyzw_from_R", "rotate_vectors",
+    "axis_angle_error", "compose", "cross", "invert", "quat_xyzw_from_R", "rotate_vectors",
     "rotation_between", "rvec_from_R", "rvec_tvec_from_T", "skew", "transform_points",
 ]

@@ -18,6 +18,16 @@ def _as_array(x, last: int, name: str) -> np.ndarray:
     return a
 
 
+def cross(a, b) -> np.ndarray:
+    """Cross products of (..., 3) arrays, broadcast like ``np.cross`` but without its axis handling:
+    about 5x faster for the small arrays of the statics and kinematics loops."""
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
 def T_from_Rt(R, t) -> np.ndarray:
     """Homogeneous transform from rotation matrices (..., 3, 3) and translations (..., 3) [m]."""
     R = np.asarray(R, dtype=float)
