@@ -226,7 +226,8 @@ def accuracy(
     grid: int = typer.Option(5, "--grid", help="Grid points per axis of the plant's workspace box."),
     reachable_grid: int = typer.Option(9, "--reachable-grid",
                                        help="Grid points per axis for the working volume: the box's poses "
-                                            "the robot holds against the design wind (0: skip)."),
+                                            "the robot holds against the design wind, clear of the "
+                                            "mirror field (0: skip)."),
     calibration_error: bool = typer.Option(False, "--calibration-error",
                                            help="Cameras off by 3 mm and 0.1 mrad (per axis, 1 sigma)."),
     seed: int = typer.Option(0, "--seed", help="Random seed."),
@@ -270,7 +271,8 @@ def accuracy(
             studies["volume"] = accuracy_study(cams, layout, T_reach, rng, cameras_used=used, noise_px=noise_px,
                                                   camera_pose_sigma=sig)
         else:
-            err_console.print(f"no pose of the {reachable_grid}^3 grid is wrench-feasible: the reachable set is empty",
+            err_console.print(f"no pose of the {reachable_grid}^3 grid is held by the robot clear of the field: "
+                              "the working volume is empty",
                               highlight=False)
     out = {k: s.summary() for k, s in studies.items()}
     out["settings"] = {"plant": p.name, "noise_px": noise_px, "step": step, "grid": grid,

@@ -440,3 +440,13 @@ def nominal_catenary_model(plant) -> CatenaryRobotModel:
     exits, about 10 minutes of the December 21 afternoon) the plan falls back to the plant's
     own bounds rather than declaring the pose unsafe."""
     return CatenaryRobotModel(plant, tension_margin_n=plant.cable.tension_min_n)
+
+
+def nominal_model(plant, kinematics: str = "catenary"):
+    """The controller's nominal model for a cable model name: 'catenary' (:func:`nominal_catenary_model`)
+    or 'straight' (:func:`nominal_straight_model`)."""
+    if kinematics == "catenary":
+        return nominal_catenary_model(plant)
+    if kinematics == "straight":
+        return nominal_straight_model(plant)
+    raise ValueError(f"kinematics must be 'catenary' or 'straight', got {kinematics!r}")

@@ -29,7 +29,7 @@ import numpy as np
 import pandas as pd
 
 from cabletrack.control.controller import Event, TrackingController
-from cabletrack.control.plant_model import nominal_catenary_model, nominal_straight_model
+from cabletrack.control.plant_model import nominal_model
 from cabletrack.control.safety import stow_pose
 
 from .faults import Fault, default_faults, state_at
@@ -176,8 +176,7 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
         faults = default_faults(plant, t_s[tr[0]], t_s[tr[-1]]) if len(tr) else []
     faults = list(faults or [])
     sensor = PoseSensor(plant, true.camera_T_C_W, rng_sensor, mode=mode, noise_px=noise_px, spurious=spurious)
-    model = nominal_catenary_model(plant) if kinematics == "catenary" else nominal_straight_model(plant)
-    ctrl = TrackingController(plant, closed_loop=closed_loop, check_lengths=False, model=model)
+    ctrl = TrackingController(plant, closed_loop=closed_loop, check_lengths=False, model=nominal_model(plant, kinematics))
 
     nc = len(plant.cables)
     A = {

@@ -35,8 +35,7 @@ import numpy as np
 import pandas as pd
 
 from cabletrack.control.plant_model import (CableRobotModel, CatenaryRobotModel, Loads, _perturb, air_density,
-                                            nominal_catenary_model, nominal_straight_model,
-                                            wind_drag)
+                                            nominal_model, wind_drag)
 
 KINEMATICS = ("straight", "catenary")
 
@@ -188,8 +187,7 @@ class TruePlant:
         # the homing offset; away from it the drum radius error accumulates.
         stow = np.eye(4)
         stow[:3, 3] = plant.receiver.stow_position_m
-        nominal_model = nominal_straight_model(plant) if kinematics == "straight" else nominal_catenary_model(plant)
-        self.home_lengths_m = nominal_model.ik(stow, Loads.from_plant(plant)).lengths_m
+        self.home_lengths_m = nominal_model(plant, kinematics).ik(stow, Loads.from_plant(plant)).lengths_m
 
     def _true_plant_description(self):
         """A Plant with the true exit points and hoses (the per-cable EA and linear mass are passed to
