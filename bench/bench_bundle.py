@@ -101,7 +101,8 @@ def _mosaic_problems(n_frames: int, seed: int = 0):
     rb = np.zeros((len(tb), 3))
     rb[:len(frames)] = rvec_from_R(R_from_rvec(rng.normal(scale=1e-3, size=(len(frames), 3))) @ T_W_R[:, :3, :3])
     lay = plant.led_positions_m
-    local = np.where(led[o.point][:, None], lay[np.clip(o.point_id[o.point], 0, len(lay) - 1)], 0.0)
+    num = o.point_id.astype(int)  # the simulation's ids are integers: LED rows, targets from 1000
+    local = np.where(led[o.point][:, None], lay[np.clip(num[o.point], 0, len(lay) - 1)], 0.0)
     body = np.zeros(len(tb), bool)
     body[:len(frames)] = True
     bod = BundleProblem(o.cam, s_of, o.uv, o.sigma_px, rv0, tv0, tb, q, asp, (), (0,), None, body=body, body_rvec=rb,
@@ -116,9 +117,10 @@ def _frame_poses(sim, plant, frames):
     o = sim.obs
     L = plant.led_positions_m
     out = np.zeros((len(frames), 4, 4))
+    num = o.point_id.astype(int)  # the simulation's ids are integers
     for j, f in enumerate(frames):
-        p = np.flatnonzero((o.point_frame == f) & (o.point_id < len(L)))
-        _, R, t = umeyama(L[o.point_id[p]], sim.X_W[p], with_scale=False)
+        p = np.flatnonzero((o.point_frame == f) & (num < len(L)))
+        _, R, t = umeyama(L[num[p]], sim.X_W[p], with_scale=False)
         out[j, :3, :3], out[j, :3, 3], out[j, 3, 3] = R, t, 1.0
     return out
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from cabletrack.calibration.datum import (Similarity, apply_similarity_to_poses, fit_similarity, network_to_world,
-                                          read_reference_targets, similarity_from_wand_and_ground, umeyama)
+                                          similarity_from_wand_and_ground, umeyama)
 from cabletrack.geometry.transforms import R_from_rvec, rvec_from_R
 
 
@@ -96,14 +96,3 @@ def test_wand_and_ground():
     # distances preserved: same shape as W up to a rigid motion
     np.testing.assert_allclose(np.linalg.norm(Y[:, None] - Y[None], axis=-1),
                                np.linalg.norm(XW[:, None] - XW[None], axis=-1), atol=1e-9)
-
-
-def test_read_reference_targets(tmp_path):
-    p = tmp_path / "t.csv"
-    p.write_text("id,x_m,y_m,z_m,sigma_m\n1,1.0,2.0,3.0,0.002\n2,4,5,6,\n")
-    ref = read_reference_targets(p)
-    np.testing.assert_allclose(ref[1][0], [1, 2, 3])
-    assert ref[1][1] == 0.002 and ref[2][1] == 0.001
-    p.write_text("id,x,y,z\n1,1,2,3\n")
-    with pytest.raises(ValueError, match="header"):
-        read_reference_targets(p)

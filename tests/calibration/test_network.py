@@ -8,7 +8,8 @@ import pytest
 from typer.testing import CliRunner
 
 from cabletrack.calibration.network import CalibrationError, calibrate_network
-from cabletrack.calibration.observations import read_mcsc, write_jsonl
+from cabletrack.calibration.observations import read_mcsc
+from cabletrack.exchange.observations import write_observations
 from cabletrack.calibration.synthetic import ring_rig, simulate_receiver_observations
 from cabletrack.geometry.transforms import R_from_rvec, rvec_from_R
 
@@ -103,7 +104,7 @@ def _isolate(o, cam, keep=0):
     k = np.flatnonzero(o.cam == cam)[keep:]
     o.point[k] = o.n_points + np.arange(len(k))
     o.point_frame = np.concatenate([o.point_frame, 10_000 + np.arange(len(k))])
-    o.point_id = np.concatenate([o.point_id, np.zeros(len(k), int)])
+    o.point_id = np.concatenate([o.point_id, np.full(len(k), "0")])
     return o
 
 
@@ -136,7 +137,7 @@ def test_cli_extrinsic(shared_data, tmp_path):
     # a failing run (a camera with no overlap) names the camera and leaves the good file alone
     o = _isolate(ring_rig(n_cameras=3, n_points=60, seed=1).obs, 2)
     bad = tmp_path / "bad.jsonl"
-    write_jsonl(bad, o)
+    write_observations(bad, o.to_frames())
     r = CliRunner().invoke(app, ["calib", "extrinsic", "--observations", str(bad), "-o", str(out)])
     assert r.exit_code != 0
     assert "cam2" in r.output and "Traceback" not in r.output
@@ -158,7 +159,7 @@ def test_cli_world_frame_from_jsonl(mosaic, tmp_path):
 
     sim = simulate_receiver_observations(mosaic, step="10min", seed=5)
     obs_path, intr, tg = tmp_path / "day.jsonl", tmp_path / "cams.yaml", tmp_path / "targets.csv"
-    write_jsonl(obs_path, sim.obs)
+    write_observations(obs_path, sim.obs.to_frames())
     write_camera_file(intr, cameras_from_plant(mosaic))
     tg.write_text("id,x_m,y_m,z_m,sigma_m\n" + "".join(
         f"{i},{x[0]:.6f},{x[1]:.6f},{x[2]:.6f},0.001\n" for i, x in zip(sim.target_ids, sim.targets_surveyed_W)))

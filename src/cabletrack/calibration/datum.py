@@ -264,35 +264,3 @@ def similarity_from_wand_and_ground(X_N, wand_pairs, wand_length_m, ground_idx, 
     t = -s * R @ g0
     return Similarity(s, R, t, None, float("nan"), None,
                       {"method": "wand-and-ground", "wand_length_std_rel": float(np.std(d) / np.mean(d))})
-
-
-def read_reference_targets(path, *, default_sigma_m: float = 0.001) -> dict:
-    """Reference targets from a CSV with header ``id,x_m,y_m,z_m`` and an optional ``sigma_m``
-    column (survey standard deviation per axis [m], default ``default_sigma_m``).
-
-    Returns dict id -> (xyz (3,) [m], sigma [m]).
-    """
-    import csv
-    from pathlib import Path
-
-    path = Path(path)
-    with path.open(newline="") as fh:
-        reader = csv.DictReader(fh)
-        heads = [h.strip() for h in (reader.fieldnames or [])]
-        if heads[:4] != ["id", "x_m", "y_m", "z_m"]:
-            raise ValueError(f"{path}: the header must start 'id,x_m,y_m,z_m' (optionally ',sigma_m'), got {heads}")
-        out = {}
-        for k, row in enumerate(reader, start=2):
-            row = {str(a).strip(): b for a, b in row.items()}
-            try:
-                i = int(row["id"])
-                xyz = np.array([float(row["x_m"]), float(row["y_m"]), float(row["z_m"])])
-                sig = float(row["sigma_m"]) if row.get("sigma_m") not in (None, "") else default_sigma_m
-            except (TypeError, ValueError):
-                raise ValueError(f"{path}, line {k}: expected an integer id and numbers, got {row}") from None
-            if not np.all(np.isfinite(xyz)) or not sig > 0:
-                raise ValueError(f"{path}, line {k}: positions must be finite and sigma_m positive, got {row}")
-            if i in out:
-                raise ValueError(f"{path}, line {k}: duplicate target id {i}")
-            out[i] = (xyz, sig)
-    return out

@@ -30,7 +30,7 @@ import numpy as np
 from scipy.optimize import minimize_scalar
 
 from cabletrack.calibration.bundle import BundleProblem, bundle_adjust, intrinsics_from_K, project
-from cabletrack.calibration.observations import Observations
+from cabletrack.calibration.observations import ObservationSet
 from cabletrack.geometry.transforms import R_from_rvec, rvec_from_R
 
 log = logging.getLogger(__name__)
@@ -97,7 +97,7 @@ def _mendonca_cost(F, fi, fj, ci, cj) -> float:
     return float((s[0] - s[1]) / (s[0] + s[1]))
 
 
-def focal_self_calibration(obs: Observations, *, min_common: int = 30, threshold_px: float = 2.0,
+def focal_self_calibration(obs: ObservationSet, *, min_common: int = 30, threshold_px: float = 2.0,
                            seed: int = 0) -> tuple[np.ndarray, dict]:
     """Focal lengths (n_cam,) [px] from fundamental matrices, square pixels, principal point at the centre.
 
@@ -154,7 +154,7 @@ def _reproj_err(rv, tv, q, asp, X, obs_uv, cam, pt):
     return np.where(z > 0, e, np.inf)
 
 
-def initialise_network(obs: Observations, *, intrinsics: dict | None = None, threshold_px: float = 3.0,
+def initialise_network(obs: ObservationSet, *, intrinsics: dict | None = None, threshold_px: float = 3.0,
                        min_points: int = 12, refine_each_step: bool = True, seed: int = 0) -> InitResult:
     """Initial poses (reference camera at the origin, first baseline 1) and points.
 

@@ -16,7 +16,8 @@ import numpy as np
 from cabletrack.calibration.bundle import INTRINSIC_NAMES, BundleProblem, BundleResult, bundle_adjust, project
 from cabletrack.calibration.datum import NetworkInWorld, network_to_world
 from cabletrack.calibration.initialise import InitResult, initialise_network
-from cabletrack.calibration.observations import Observations
+from cabletrack.calibration.observations import ObservationSet
+from cabletrack.exchange.targets import id_key, target_id
 from cabletrack.geometry.transforms import R_from_rvec, T_from_rvec_tvec, rvec_from_R
 
 log = logging.getLogger(__name__)
@@ -62,7 +63,7 @@ class NetworkCalibration:
     world: NetworkInWorld | None = None
     bundle: BundleResult | None = None
     info: dict = field(default_factory=dict)
-    observations: Observations | None = None
+    observations: ObservationSet | None = None
 
     @property
     def T_C_W(self) -> np.ndarray:
@@ -75,7 +76,7 @@ class NetworkCalibration:
         return -np.einsum("nji,nj->ni", R_from_rvec(self.rvec), self.tvec)
 
 
-def _stats(obs: Observations, used: np.ndarray, e: np.ndarray) -> dict:
+def _stats(obs: ObservationSet, used: np.ndarray, e: np.ndarray) -> dict:
     per, per_rms = [], []
     for c in range(obs.n_cameras):
         m = used & (obs.cam == c)
@@ -89,7 +90,7 @@ def _stats(obs: Observations, used: np.ndarray, e: np.ndarray) -> dict:
             "points": int(len(np.unique(obs.point[used])))}
 
 
-def calibrate_network(obs: Observations, *, intrinsics: dict | None = None, free_intrinsics=None,
+def calibrate_network(obs: ObservationSet, *, intrinsics: dict | None = None, free_intrinsics=None,
                       reference: dict | None = None, threshold_px: float | None = None, outlier_sigmas: float = 5.0,
                       min_outlier_px: float = 1.5, max_passes: int = 3, loss: str = "huber",
                       min_points: int = 12, layout: dict | None = None, seed: int = 0) -> NetworkCalibration:
@@ -99,20 +100,20 @@ def calibrate_network(obs: Observations, *, intrinsics: dict | None = None, free
     ----------
     obs : observations (points with frame-synchronous identities; static targets by id). A point
         seen several times by one camera (a static target in every frame) is merged first
-        (Observations.merge_repeated); the result's per-observation arrays refer to the merged set.
+        (ObservationSet.merge_repeated); the result's per-observation arrays refer to the merged set.
     intrinsics : dict camera name -> Intrinsics, or None to self-calibrate (then also
         ``obs.intrinsics`` is tried).
     free_intrinsics : intrinsic parameters estimated per camera in the final bundle adjustment
         (names from INTRINSIC_NAMES); default SELF_CAL_INTRINSICS when self-calibrating, none when
         the intrinsics are given.
-    reference : dict target id -> (xyz_W (3,) [m], sigma_m) of surveyed reference targets (static
+    reference : dict target id (str or int) -> (xyz_W (3,) [m], sigma_m) of surveyed reference targets (static
         ids in ``obs``), or None: the result stays in the network frame.
     threshold_px : RANSAC / initial outlier threshold [px]; default 3 with known intrinsics, 10
         when self-calibrating (no distortion model yet: MultiCamSelfCal's Initial-Tolerance).
     outlier_sigmas : after each bundle adjustment, observations with an error above this many
         robust standard deviations (1.4826 MAD per axis, times sqrt(chi2_2 quantile)) are dropped.
     min_outlier_px : the outlier threshold never goes below this [px].
-    layout : dict LED id -> (3,) position in the body frame [m] of a rigid body seen in every frame
+    layout : dict LED id (str or int) -> (3,) position in the body frame [m] of a rigid body seen in every frame
         (the receiver's LED layout, ``plant.led_positions_m``), or None. With a layout, each frame
         is one rigid body (6 unknowns instead of 3 per LED): the scale is known, the cameras that
         see different LEDs of one body are tied together, and the datum fits no scale.
@@ -122,6 +123,9 @@ def calibrate_network(obs: Observations, *, intrinsics: dict | None = None, free
     CalibrationError naming the cameras that could not be placed (too little overlap).
     """
     t0 = time.perf_counter()
+    # ids are strings (an integer key reads as its decimal string, as in the files)
+    reference = {target_id(i): v for i, v in reference.items()} if reference else reference
+    layout = {target_id(i): v for i, v in layout.items()} if layout else layout
     intr = intrinsics if intrinsics is not None else (obs.intrinsics or None)
     if intr and not all(n in intr for n in obs.camera_names):
         missing = [n for n in obs.camera_names if n not in intr]
@@ -180,7 +184,7 @@ def calibrate_network(obs: Observations, *, intrinsics: dict | None = None, free
         info.update(scale_camera=obs.camera_names[scale_cam], scale_axis=scale_axis)
     used = inl & (st.of_obs >= 0) & np.isfinite(st.t[np.maximum(st.of_obs, 0), 0])
     passes = []
-    ref_ids = sorted(reference) if reference else []
+    ref_ids = sorted(reference, key=id_key) if reference else []
     res: BundleResult | None = None
     for k in range(max_passes):
         used = st.usable(obs, used)
@@ -291,13 +295,13 @@ class _Structure:
         return X
 
 
-def _points_structure(obs: Observations, X0) -> _Structure:
-    static = {int(obs.point_id[p]): int(p) for p in np.flatnonzero(obs.point_frame < 0)}
+def _points_structure(obs: ObservationSet, X0) -> _Structure:
+    static = {str(obs.point_id[p]): int(p) for p in np.flatnonzero(obs.point_frame < 0)}
     return _Structure(obs.point.copy(), X0.copy(), np.zeros_like(X0), np.zeros(obs.n_points, bool),
                       np.zeros((obs.n_obs, 3)), static, np.arange(obs.n_points))
 
 
-def _bodies_structure(obs: Observations, X0, layout: dict):
+def _bodies_structure(obs: ObservationSet, X0, layout: dict):
     """Rigid bodies for the frames whose LEDs are in ``layout`` (id -> (3,) body coordinates [m]).
 
     Each frame's pose and the network's scale come from Umeyama fits of the layout to the LEDs
@@ -306,7 +310,7 @@ def _bodies_structure(obs: Observations, X0, layout: dict):
     """
     from cabletrack.calibration.datum import umeyama
 
-    ids = np.array(sorted(layout), dtype=int)
+    ids = np.array(sorted(layout), dtype=str)
     L = np.array([layout[i] for i in ids], float)
     size = float(np.sqrt(np.mean(np.sum((L - L.mean(0)) ** 2, axis=1))))
     pf, pid = obs.point_frame, obs.point_id
@@ -350,15 +354,15 @@ def _bodies_structure(obs: Observations, X0, layout: dict):
     fs = np.array([frame_struct.get(int(f), -1) for f in pf[obs.point[ko]]], dtype=int)
     of_obs[ko] = fs
     local[ko] = L[np.searchsorted(ids, pid[obs.point[ko]])]
-    static = {int(pid[p]): int(point_struct[p]) for p in static_pts}
+    static = {str(pid[p]): int(point_struct[p]) for p in static_pts}
     info = {"frames_as_bodies": n_b, "frames_dropped": int(len(frames) - n_b), "initial_scale": k}
     return _Structure(of_obs, t, r, body, local, static, point_struct), k, info
 
 
-def _apply_reference(out: NetworkCalibration, obs: Observations, st: _Structure, reference: dict,
+def _apply_reference(out: NetworkCalibration, obs: ObservationSet, st: _Structure, reference: dict,
                      res: BundleResult, npc: int, sidx: np.ndarray, *, with_scale: bool) -> None:
     ids, XW, sd, kept = [], [], [], []
-    for i in sorted(reference):
+    for i in sorted(reference, key=id_key):
         if i not in st.static:
             continue
         s = st.static[i]

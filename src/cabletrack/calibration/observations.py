@@ -1,17 +1,20 @@
-"""Multi-camera point observations for the network's self-calibration, and their file formats.
+"""A whole recording's multi-camera point observations, for the network's self-calibration.
 
-An :class:`Observations` holds every 2-D detection as one row of flat arrays (camera index,
-point index, pixel coordinates, sigma): the form a bundle adjustment works on. A *point* is one
-physical 3-D point: one LED in one frame (a moving LED or the receiver's LEDs, identified by
-``(frame, id)``), or one fixed target seen in every frame (identified by ``id`` alone, a
-*static* id: reference targets).
+An :class:`ObservationSet` holds every 2-D detection of a recording as one row of flat arrays
+(camera index, point index, pixel coordinates, sigma): the form a bundle adjustment works on. A
+*point* is one physical 3-D point: one LED in one frame (a moving LED or the receiver's LEDs,
+identified by ``(frame, id)``), or one fixed target seen in every frame (identified by ``id``
+alone, a *static* id: reference targets). Ids are strings (``T01``, ``led7``; integers read as
+their decimal strings, :func:`cabletrack.exchange.targets.target_id`).
 
-Formats read and written:
+Sources:
 
-- JSON Lines (DESIGN.md): one frame per line, ``{"time": ISO-8601 or null, "cameras":
-  {"<name>": [[x, y], [x, y, sigma_px], [x, y, sigma_px or null, id], ...]}}``. Blobs without an
-  id are usable only when each camera sees at most one blob in that frame (a single LED wand);
-  other id-less blobs cannot be matched across cameras and are counted as skipped.
+- Frames (:class:`cabletrack.exchange.observations.Observations`, read from the observations
+  JSON / JSON Lines of DESIGN.md by :func:`cabletrack.exchange.observations.read_observations`):
+  :meth:`ObservationSet.from_frames`. Blobs without an id are usable only when their camera sees
+  at most one id-less blob in that frame (a single LED wand); other id-less blobs cannot be matched
+  across cameras, and blobs with a null coordinate cannot be used: both are counted as skipped.
+  :meth:`ObservationSet.to_frames` gives the frames back (for the same writer).
 - MultiCamSelfCal (Svoboda, Martinec, Pajdla, "A convenient multi-camera self-calibration for
   virtual environments", PRESENCE 14(4), 2005): a folder with ``points.dat`` (3 rows per camera:
   x, y, 1; one column per frame; NaN where unseen), ``IdMat.dat`` (1 = seen), ``Res.dat`` (width,
@@ -25,18 +28,19 @@ Pixel coordinates follow docs/conventions.md (origin at the centre of the top-le
 
 from __future__ import annotations
 
-import json
 import logging
-import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from cabletrack.exchange.observations import NO_ID, Observations, read_observations
+from cabletrack.exchange.targets import id_key, target_id
+
 log = logging.getLogger(__name__)
 
-__all__ = ["Observations", "Intrinsics", "read_jsonl", "write_jsonl", "read_mcsc", "read_observations"]
+__all__ = ["ObservationSet", "Intrinsics", "read_mcsc", "read_rad", "read_observation_set"]
 
 
 @dataclass
@@ -50,8 +54,8 @@ class Intrinsics:
 
 
 @dataclass
-class Observations:
-    """Flat table of 2-D observations of 3-D points by named cameras.
+class ObservationSet:
+    """Flat table of a recording's 2-D observations of 3-D points by named cameras.
 
     Attributes
     ----------
@@ -62,7 +66,8 @@ class Observations:
     uv : (n_obs, 2) float [px], observed pixel coordinates.
     sigma_px : (n_obs,) float [px], standard deviation per axis (1 where not given).
     point_frame : (n_points,) int, frame index of each point (-1 for a static target).
-    point_id : (n_points,) int, LED or target id of each point (-1 when the blob had no id).
+    point_id : (n_points,) str, LED or target id of each point (``NO_ID``, the empty string, when
+        the blob had none).
     times : list of str or None, one per frame.
     intrinsics : dict name -> Intrinsics, where known (from the input; may be empty).
     source : dict, where the observations came from (recorded in outputs).
@@ -86,12 +91,15 @@ class Observations:
         self.uv = np.asarray(self.uv, dtype=float).reshape(-1, 2)
         self.sigma_px = np.asarray(self.sigma_px, dtype=float)
         self.point_frame = np.asarray(self.point_frame, dtype=int)
-        self.point_id = np.asarray(self.point_id, dtype=int)
+        self.point_id = np.asarray(self.point_id).astype(str)
         self.image_size = np.asarray(self.image_size, dtype=int).reshape(-1, 2)
         n = len(self.cam)
         for name in ("point", "uv", "sigma_px"):
             if len(getattr(self, name)) != n:
-                raise ValueError(f"Observations.{name} has {len(getattr(self, name))} rows, expected {n} (one per observation)")
+                raise ValueError(f"ObservationSet.{name} has {len(getattr(self, name))} rows, expected {n} (one per observation)")
+        if len(self.point_id) != len(self.point_frame):
+            raise ValueError(f"ObservationSet.point_id has {len(self.point_id)} entries, expected {len(self.point_frame)} "
+                             "(one per point)")
         if len(self.image_size) != len(self.camera_names):
             raise ValueError(f"image_size has {len(self.image_size)} rows, expected {len(self.camera_names)} (one per camera)")
         if n and (self.cam.min() < 0 or self.cam.max() >= len(self.camera_names)):
@@ -111,22 +119,93 @@ class Observations:
     def n_obs(self) -> int:
         return len(self.cam)
 
-    def subset(self, keep: np.ndarray) -> "Observations":
+    @classmethod
+    def from_frames(cls, frames, *, static_ids=(), camera_names=None, image_size=None, source=None,
+                    intrinsics=None) -> "ObservationSet":
+        """The recording of a sequence of frames (``Observations``, frame index = position).
+
+        Parameters
+        ----------
+        frames : iterable of Observations.
+        static_ids : ids of fixed targets: all their observations, in every frame, are one point.
+        camera_names : optional order of the cameras (default: order of first appearance); a frame
+            naming another camera raises ``ValueError``.
+        image_size : optional dict name -> (width, height) [px].
+        source : dict recorded as ``source`` (``skipped_blobs`` is added).
+        """
+        names: list[str] = list(camera_names or [])
+        index = {n: i for i, n in enumerate(names)}
+        f_, c_, id_, uv_, s_, times = [], [], [], [], [], []
+        skipped = 0
+        for f, fr in enumerate(frames):
+            times.append(fr.time)
+            for name, uv in fr.uv.items():
+                if name not in index:
+                    if camera_names is not None:
+                        raise ValueError(f"frame {f}: unknown camera {name!r}; expected one of {names}")
+                    index[name] = len(names)
+                    names.append(name)
+                uv = np.asarray(uv, float).reshape(-1, 2)
+                sig = np.asarray(fr.sigma_px.get(name, np.full(len(uv), np.nan)), float).reshape(-1)
+                ids = np.asarray(fr.ids[name]).astype(str) if name in fr.ids else np.full(len(uv), NO_ID)
+                if len(sig) != len(uv) or len(ids) != len(uv):
+                    raise ValueError(f"frame {f}, camera {name!r}: sigma_px and ids must have one entry per blob ({len(uv)})")
+                no_id = ids == NO_ID
+                keep = np.all(np.isfinite(uv), axis=1) & ~(no_id & (no_id.sum() > 1))
+                skipped += int(len(uv) - keep.sum())
+                f_.append(np.full(int(keep.sum()), f))
+                c_.append(np.full(int(keep.sum()), index[name]))
+                id_.append(ids[keep])
+                uv_.append(uv[keep])
+                s_.append(sig[keep])
+        if skipped:
+            log.warning("%s: %d blobs were skipped (without identities in a camera with several such blobs, "
+                        "or with a null coordinate)", (source or {}).get("path", "observations"), skipped)
+        sizes = np.zeros((len(names), 2), dtype=int)
+        for n, wh in (image_size or {}).items():
+            if n in index:
+                sizes[index[n]] = wh
+        cat = (lambda a, empty: np.concatenate(a) if a else empty)
+        return _build(names, sizes, cat(f_, np.zeros(0, int)), cat(c_, np.zeros(0, int)),
+                      cat(id_, np.zeros(0, str)), cat(uv_, np.zeros((0, 2))), cat(s_, np.zeros(0)), times,
+                      static_ids, {**(source or {}), "skipped_blobs": skipped}, intrinsics)
+
+    def to_frames(self) -> list[Observations]:
+        """The frames of this recording (static targets' observations go to frame 0), for
+        :func:`cabletrack.exchange.observations.write_observations`."""
+        n_frames = max(len(self.times), int(self.point_frame.max(initial=-1)) + 1, 1)
+        pf = np.maximum(self.point_frame[self.point], 0)
+        pid = self.point_id[self.point]
+        frames = []
+        for f in range(n_frames):
+            fr = Observations(uv={}, sigma_px={}, ids={}, time=self.times[f] if f < len(self.times) else None)
+            in_f = pf == f
+            for c in np.unique(self.cam[in_f]):
+                k = np.flatnonzero(in_f & (self.cam == c))
+                name = self.camera_names[c]
+                fr.uv[name] = self.uv[k]
+                fr.sigma_px[name] = self.sigma_px[k]
+                if np.any(pid[k] != NO_ID):
+                    fr.ids[name] = pid[k]
+            frames.append(fr)
+        return frames
+
+    def subset(self, keep: np.ndarray) -> "ObservationSet":
         """Observations with only the rows where ``keep`` (n_obs,) bool is true; points renumbered."""
         keep = np.asarray(keep, dtype=bool)
         used, new_point = np.unique(self.point[keep], return_inverse=True)
-        return Observations(list(self.camera_names), self.image_size.copy(), self.cam[keep], new_point,
-                            self.uv[keep], self.sigma_px[keep], self.point_frame[used], self.point_id[used],
-                            list(self.times), dict(self.intrinsics), dict(self.source))
+        return ObservationSet(list(self.camera_names), self.image_size.copy(), self.cam[keep], new_point,
+                              self.uv[keep], self.sigma_px[keep], self.point_frame[used], self.point_id[used],
+                              list(self.times), dict(self.intrinsics), dict(self.source))
 
-    def every_nth_frame(self, n: int) -> "Observations":
+    def every_nth_frame(self, n: int) -> "ObservationSet":
         """Keep the points of every n-th frame (and every static target)."""
         if n < 1:
             raise ValueError(f"n must be >= 1, got {n}")
         pf = self.point_frame[self.point]
         return self.subset((pf < 0) | (pf % n == 0))
 
-    def merge_repeated(self, *, reject_px: float = 2.0) -> "Observations":
+    def merge_repeated(self, *, reject_px: float = 2.0) -> "ObservationSet":
         """One observation per (point, camera): repeated sightings (a static target seen in every
         frame) become their mean, with sigma / sqrt(n), after dropping those further than
         ``reject_px`` from the group's median. Equivalent, to first order, to keeping them all,
@@ -155,13 +234,13 @@ class Observations:
             sig[g] = 1.0 / np.sqrt(w.sum())
         src = dict(self.source)
         src["merged_from"] = int(len(key))
-        return Observations(list(self.camera_names), self.image_size.copy(), uk % self.n_cameras, uk // self.n_cameras,
-                            uv, sig, self.point_frame.copy(), self.point_id.copy(), list(self.times),
-                            dict(self.intrinsics), src)
+        return ObservationSet(list(self.camera_names), self.image_size.copy(), uk % self.n_cameras,
+                              uk // self.n_cameras, uv, sig, self.point_frame.copy(), self.point_id.copy(),
+                              list(self.times), dict(self.intrinsics), src)
 
-    def static_point(self, target_id: int) -> int:
-        """Index of the static point (fixed target) with that id, or -1."""
-        hit = np.flatnonzero((self.point_frame < 0) & (self.point_id == target_id))
+    def static_point(self, target) -> int:
+        """Index of the static point (fixed target) with that id (str, or int read as its string), or -1."""
+        hit = np.flatnonzero((self.point_frame < 0) & (self.point_id == target_id(target)))
         return int(hit[0]) if len(hit) else -1
 
     def views_per_point(self) -> np.ndarray:
@@ -177,93 +256,40 @@ class Observations:
         return Ai.T @ Ai
 
 
-def _from_records(names, sizes, rows, times, static_ids, source, intrinsics=None) -> Observations:
-    """Build from rows (frame, cam, id, x, y, sigma)."""
-    rows = np.asarray(rows, dtype=float).reshape(-1, 6)
-    frame = rows[:, 0].astype(int)
-    ids = rows[:, 2].astype(int)
-    static = np.isin(ids, np.asarray(sorted(static_ids), dtype=int)) & (ids >= 0) if static_ids else np.zeros(len(rows), bool)
-    key_frame = np.where(static, -1, frame)
-    keys = np.stack([key_frame, ids], axis=1)
-    uniq, point = np.unique(keys, axis=0, return_inverse=True)
-    sigma = rows[:, 5]
-    sigma = np.where(np.isfinite(sigma) & (sigma > 0), sigma, 1.0)
-    return Observations(list(names), np.asarray(sizes, dtype=int).reshape(-1, 2), rows[:, 1].astype(int),
-                        point.ravel(), rows[:, 3:5], sigma, uniq[:, 0], uniq[:, 1], list(times),
-                        dict(intrinsics or {}), dict(source))
+def _build(names, sizes, frame, cam, ids, uv, sigma, times, static_ids, source, intrinsics=None) -> ObservationSet:
+    """An ObservationSet from one row per observation: frame (n,) int, cam (n,) int, ids (n,) str
+    (``NO_ID`` none), uv (n, 2) [px], sigma (n,) [px] (NaN or non-positive: 1 px).
 
-
-def read_jsonl(path, *, static_ids=(), camera_names=None, image_size=None) -> Observations:
-    """Read JSON Lines observations (DESIGN.md), one frame per line.
-
-    Parameters
-    ----------
-    path : file of JSON Lines.
-    static_ids : ids of fixed targets: all their observations, in every frame, are one point.
-    camera_names : optional order of the cameras (default: order of first appearance).
-    image_size : optional dict name -> (width, height) [px].
+    Points are ordered by (frame, id) with static targets first (frame -1) and ids in
+    :func:`~cabletrack.exchange.targets.id_key` order (integer ids by value).
     """
-    path = Path(path)
-    names: list[str] = list(camera_names or [])
-    index = {n: i for i, n in enumerate(names)}
-    rows, times, skipped = [], [], 0
-    with path.open() as fh:
-        for lineno, line in enumerate(fh, 1):
-            line = line.strip()
-            if not line:
-                continue
-            try:
-                rec = json.loads(line)
-            except json.JSONDecodeError as err:
-                raise ValueError(f"{path}:{lineno}: not valid JSON ({err.msg})") from None
-            if not isinstance(rec, dict) or not isinstance(rec.get("cameras"), dict):
-                raise ValueError(f"{path}:{lineno}: expected an object with a 'cameras' mapping, got {line[:80]!r}")
-            f = len(times)
-            times.append(rec.get("time"))
-            for name, blobs in rec["cameras"].items():
-                if name not in index:
-                    if camera_names is not None:
-                        raise ValueError(f"{path}:{lineno}: unknown camera {name!r}; expected one of {names}")
-                    index[name] = len(names)
-                    names.append(name)
-                c = index[name]
-                no_id = [b for b in blobs if len(b) < 4 or b[3] is None]
-                for b in blobs:
-                    if not isinstance(b, (list, tuple)) or not 2 <= len(b) <= 4:
-                        raise ValueError(f"{path}:{lineno}: camera {name!r}: a blob must be [x, y], [x, y, sigma] "
-                                         f"or [x, y, sigma, id], got {b!r}")
-                    has_id = len(b) == 4 and b[3] is not None
-                    if not has_id and len(no_id) > 1:
-                        skipped += 1
-                        continue
-                    sigma = b[2] if len(b) >= 3 and b[2] is not None else math.nan
-                    rows.append((f, c, int(b[3]) if has_id else -1, float(b[0]), float(b[1]), float(sigma)))
-    if skipped:
-        log.warning("%s: %d blobs without identities in frames with several blobs were skipped", path, skipped)
-    sizes = np.zeros((len(names), 2), dtype=int)
-    for n, wh in (image_size or {}).items():
-        if n in index:
-            sizes[index[n]] = wh
-    return _from_records(names, sizes, rows, times, set(static_ids),
-                         {"format": "jsonl", "path": str(path), "skipped_blobs": skipped})
+    ids = np.asarray(ids).astype(str)
+    static = {target_id(i) for i in static_ids}
+    is_static = np.isin(ids, sorted(static)) & (ids != NO_ID) if static else np.zeros(len(ids), bool)
+    key_frame = np.where(is_static, -1, np.asarray(frame, int))
+    u, inv = np.unique(ids, return_inverse=True)
+    order = sorted(range(len(u)), key=lambda k: id_key(str(u[k])))
+    names_sorted = u[order]
+    rank_of_u = np.empty(len(u), int)
+    rank_of_u[order] = np.arange(len(u))
+    id_rank = rank_of_u[inv.ravel()]
+    uniq, point = np.unique(np.stack([key_frame, id_rank], axis=1).reshape(-1, 2), axis=0, return_inverse=True)
+    sigma = np.asarray(sigma, float)
+    sigma = np.where(np.isfinite(sigma) & (sigma > 0), sigma, 1.0)
+    point_id = names_sorted[uniq[:, 1]] if len(uniq) else np.zeros(0, str)
+    return ObservationSet(list(names), np.asarray(sizes, dtype=int).reshape(-1, 2), np.asarray(cam, int),
+                          point.ravel(), uv, sigma, uniq[:, 0], point_id, list(times), dict(intrinsics or {}),
+                          dict(source))
 
 
-def write_jsonl(path, obs: Observations) -> None:
-    """Write observations as JSON Lines (one object per frame; static targets go to frame 0)."""
-    n_frames = max(len(obs.times), int(obs.point_frame.max(initial=-1)) + 1, 1)
-    frames: list[dict] = [dict() for _ in range(n_frames)]
-    pf = obs.point_frame[obs.point]
-    pid = obs.point_id[obs.point]
-    for k in range(obs.n_obs):
-        f = max(int(pf[k]), 0)
-        blob = [float(obs.uv[k, 0]), float(obs.uv[k, 1]), float(obs.sigma_px[k])]
-        if pid[k] >= 0:
-            blob.append(int(pid[k]))
-        frames[f].setdefault(obs.camera_names[obs.cam[k]], []).append(blob)
-    with Path(path).open("w") as fh:
-        for f, cams in enumerate(frames):
-            t = obs.times[f] if f < len(obs.times) else None
-            fh.write(json.dumps({"time": t, "cameras": cams}) + "\n")
+def _from_records(names, sizes, rows, times, static_ids, source, intrinsics=None) -> ObservationSet:
+    """Build from numeric rows (frame, cam, id, x, y, sigma), integer ids (-1: none), as the
+    simulators and the MultiCamSelfCal import produce them."""
+    rows = np.asarray(rows, dtype=float).reshape(-1, 6)
+    num = rows[:, 2].astype(int)
+    ids = np.where(num >= 0, num.astype(str), NO_ID)
+    return _build(names, sizes, rows[:, 0].astype(int), rows[:, 1].astype(int), ids, rows[:, 3:5], rows[:, 5],
+                  times, static_ids, source, intrinsics)
 
 
 def _read_cfg(path: Path) -> dict:
@@ -290,12 +316,12 @@ def read_rad(path) -> Intrinsics:
     return Intrinsics(K=K, dist=dist)
 
 
-def read_mcsc(folder) -> Observations:
+def read_mcsc(folder) -> ObservationSet:
     """Import a MultiCamSelfCal folder (``points.dat``, ``IdMat.dat``, ``Res.dat``, ...).
 
     Every frame's single LED is one point (id 0). ``.rad`` files named by the cfg's ``Basename``
     plus the camera's 1-based index are read as known intrinsics when present. The cfg's
-    ``Use-Nth-Frame`` is recorded in ``source`` but not applied (see Observations.every_nth_frame).
+    ``Use-Nth-Frame`` is recorded in ``source`` but not applied (see ObservationSet.every_nth_frame).
     """
     folder = Path(folder)
     need = ["points.dat", "IdMat.dat", "Res.dat"]
@@ -339,8 +365,11 @@ def read_mcsc(folder) -> Observations:
     return _from_records(names, res[:, :2].astype(int), rows, [None] * n_frames, set(), src, intr)
 
 
-def read_observations(path, *, format: str | None = None, static_ids=()) -> Observations:
-    """Read observations from a MultiCamSelfCal folder (``mcsc``) or a JSON Lines file (``jsonl``).
+def read_observation_set(path, *, format: str | None = None, static_ids=(), camera_names=None,
+                         image_size=None) -> ObservationSet:
+    """A recording from a MultiCamSelfCal folder (``mcsc``) or an observations JSON / JSON Lines file
+    (``jsonl``: :func:`cabletrack.exchange.observations.read_observations`, then
+    :meth:`ObservationSet.from_frames` with ``static_ids``, ``camera_names``, ``image_size``).
 
     ``format`` None guesses: a folder is mcsc, a file is jsonl.
     """
@@ -350,4 +379,7 @@ def read_observations(path, *, format: str | None = None, static_ids=()) -> Obse
         raise ValueError(f"format must be 'mcsc' or 'jsonl', got {format!r}")
     if not path.exists():
         raise ValueError(f"observations not found: {path}")
-    return read_mcsc(path) if fmt == "mcsc" else read_jsonl(path, static_ids=static_ids)
+    if fmt == "mcsc":
+        return read_mcsc(path)
+    return ObservationSet.from_frames(read_observations(path), static_ids=static_ids, camera_names=camera_names,
+                                      image_size=image_size, source={"format": "jsonl", "path": str(path)})

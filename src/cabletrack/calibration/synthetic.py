@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cabletrack.calibration.observations import Intrinsics, Observations
+from cabletrack.calibration.observations import Intrinsics, ObservationSet
 from cabletrack.geometry.transforms import R_from_rvec, compose, rotate_vectors, transform_points
 
 __all__ = ["Simulation", "default_reference_targets", "simulate_receiver_observations"]
@@ -35,7 +35,7 @@ class Simulation:
     """Observations and their truth: T_C_W (n_cam, 4, 4), points X_W (n_points, 3), targets in W
     (true and as surveyed), which observations are outliers, and the cameras' intrinsics."""
 
-    obs: Observations
+    obs: ObservationSet
     T_C_W: np.ndarray
     X_W: np.ndarray
     targets_W: np.ndarray
@@ -130,8 +130,9 @@ def simulate_receiver_observations(plant, *, date="2026-06-21", step="10min", no
     # truth per point
     X = np.zeros((obs.n_points, 3))
     st = obs.point_frame < 0
-    X[st] = tg[obs.point_id[st] - TARGET_ID_BASE]
-    X[~st] = P[obs.point_frame[~st], obs.point_id[~st]]
+    num = obs.point_id.astype(int)  # the simulated ids are integers
+    X[st] = tg[num[st] - TARGET_ID_BASE]
+    X[~st] = P[obs.point_frame[~st], num[~st]]
     # outlier flags follow the row order of _from_records (rows are kept in order)
     surveyed = tg + rng.normal(scale=survey_sigma_m, size=tg.shape)
     return Simulation(obs, np.stack([c.T_C_W for c in cams]), X, tg, surveyed, tids, outlier, intr)
@@ -141,7 +142,7 @@ def simulate_receiver_observations(plant, *, date="2026-06-21", step="10min", no
 class RingRig:
     """A small synthetic network: cameras on a ring looking at the centre, points in a cube."""
 
-    obs: Observations
+    obs: ObservationSet
     T_C_W: np.ndarray
     X_W: np.ndarray
     K: np.ndarray

@@ -39,9 +39,9 @@ def extrinsic(
     Without a datum the result is in the frame of the reference camera with its first baseline of
     length 1; with --reference it is in the world frame W, with each camera's standard deviations.
     """
-    from cabletrack.calibration.datum import read_reference_targets
     from cabletrack.calibration.network import CalibrationError, calibrate_network
-    from cabletrack.calibration.observations import Intrinsics, read_observations
+    from cabletrack.calibration.observations import Intrinsics, read_observation_set
+    from cabletrack.exchange.targets import read_targets
 
     if output.suffix.lower() not in (".yaml", ".yml"):
         fail(f"the output must be a .yaml or .yml camera file, got {output}")
@@ -53,18 +53,16 @@ def extrinsic(
     lay = None
     try:
         if reference is not None:
-            ref = read_reference_targets(reference)
+            ref = read_targets(reference).by_id(default_sigma_m=0.001)
         p = load_plant_or_exit(plant) if plant is not None else None
         if p is not None:
-            lay = {int(i): np.asarray(x) for i, x in zip(p.led_ids, p.led_positions_m)}
+            lay = {str(i): np.asarray(x) for i, x in zip(p.led_ids, p.led_positions_m)}
             if ref is None and p.reference_targets:
-                ref = {t.id: (np.asarray(t.position_m), t.sigma_m) for t in p.reference_targets}
+                ref = {str(t.id): (np.asarray(t.position_m), t.sigma_m) for t in p.reference_targets}
         if layout is not None:
-            from cabletrack.pose.io import read_targets_csv
-
-            ids, pos = read_targets_csv(layout)
-            lay = {int(i): x for i, x in zip(ids, pos)}
-        obs = read_observations(observations, format=fmt, static_ids=tuple(ref) if ref else ())
+            t = read_targets(layout)
+            lay = {str(i): x for i, x in zip(t.ids, t.positions_m)}
+        obs = read_observation_set(observations, format=fmt, static_ids=tuple(ref) if ref else ())
         if every_nth > 1:
             obs = obs.every_nth_frame(every_nth)
         intr = None

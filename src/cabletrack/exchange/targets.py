@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["Targets", "target_id", "read_targets", "write_targets", "HEADER"]
+__all__ = ["Targets", "target_id", "id_key", "read_targets", "write_targets", "HEADER"]
 
 HEADER = ("id", "x_m", "y_m", "z_m")
 _INTEGER = re.compile(r"[+-]?[0-9]+")
@@ -54,6 +54,14 @@ def target_id(value, where: str = "id") -> str:
             raise ValueError(f"{where}: the id is empty")
         return str(int(s)) if _INTEGER.fullmatch(s) else s
     raise ValueError(f"{where}: an id must be a string or an integer, got {value!r}")
+
+
+def id_key(i: str) -> tuple:
+    """Sort key of canonical ids: the empty id (unknown) first, then integer ids by value, then
+    the other names as text (``sorted(ids, key=id_key)``: integer ids keep their numeric order)."""
+    if i == "":
+        return (0, 0, "")
+    return (1, int(i), "") if _INTEGER.fullmatch(i) else (2, 0, i)
 
 
 @dataclass(frozen=True)
