@@ -21,7 +21,8 @@ def _frames(n: int, seed: int = 0):
     from cabletrack.camera import cameras_from_plant
     from cabletrack.optics import year_trajectory
     from cabletrack.plant import load_plant
-    from cabletrack.pose import LedLayout, simulate_observations
+    from cabletrack.pose import LedLayout
+    from cabletrack.sim.observations import simulate_observations
     from cabletrack.pose.solve import exp_so3
 
     plant = load_plant("mosaic-30m")
@@ -73,7 +74,7 @@ def _ms(tc) -> dict:
 
 def run() -> dict:
     from cabletrack.pose import estimate_pose, pose_error, solve_pose, symmetry_rotations
-    from cabletrack.pose.scenario import identified_observations
+    from cabletrack.sim.observations import identified_observations
 
     plant, cams, layout, frames = _frames(40)
     out = {"frames": len(frames), "cameras": len(cams), "leds": len(layout.positions_m),

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from cabletrack.optics import year_trajectory
-from cabletrack.pose import (LedLayout, Observations, estimate_pose, pose_error, simulate_observations,
-                             symmetry_rotations)
+from cabletrack.pose import LedLayout, Observations, estimate_pose, pose_error, symmetry_rotations
 from cabletrack.pose.solve import exp_so3
+from cabletrack.sim.observations import simulate_observations
 
 
 @pytest.fixture(scope="module")

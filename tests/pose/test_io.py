@@ -5,7 +5,8 @@ import json
 import numpy as np
 import pytest
 
-from cabletrack.pose import PoseResult, simulate_observations
+from cabletrack.pose import PoseResult
+from cabletrack.sim.observations import simulate_observations
 from cabletrack.pose.io import (observations_from_json, observations_to_json, pose_from_json, read_observations,
                                 read_pose, read_targets_csv, write_observations, write_pose_result, write_targets_csv)
 

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from cabletrack.pose import simulate_observations
-from cabletrack.pose.scenario import LedLayout, identified_observations as identified
+from cabletrack.pose.layout import LedLayout
+from cabletrack.sim.observations import identified_observations as identified, simulate_observations
 from cabletrack.pose.solve import _Problem, crb_covariance, exp_so3, nees, pose_error, solve_pose
 
 

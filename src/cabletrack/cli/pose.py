@@ -147,7 +147,7 @@ def from_images(
     """Detect the LED blobs in the frames, identify them and solve the pose."""
     from cabletrack.pose import estimate_pose
     from cabletrack.pose.io import read_pose
-    from cabletrack.pose.scenario import observations_from_images
+    from cabletrack.pose import observations_from_images
 
     p, cams, layout = _setup(plant, None, None)
     names = {c.name for c in cams}
@@ -189,7 +189,8 @@ def simulate(
     """Fast-mode observations of the receiver at its aim pose(s), for trying `pose solve`."""
     from cabletrack.camera import cameras_from_plant
     from cabletrack.optics import trajectory
-    from cabletrack.pose import LedLayout, PoseResult, simulate_trajectory
+    from cabletrack.pose import LedLayout, PoseResult
+    from cabletrack.sim.observations import simulate_trajectory
     from cabletrack.pose.io import write_observations
 
     from .times import times_from_options
@@ -241,8 +242,8 @@ def accuracy(
     from cabletrack.camera import cameras_from_plant
     from cabletrack.optics import year_trajectory
     from cabletrack.pose import LedLayout
-    from cabletrack.pose.accuracy import (accuracy_study, grid_poses, perturb_cameras, plot_accuracy,
-                                          reachable_grid_poses)
+    from cabletrack.report.pose_accuracy import plot_accuracy
+    from cabletrack.sim.accuracy import accuracy_study, grid_poses, perturb_cameras, reachable_grid_poses
 
     if not noise_px > 0:
         fail(f"--noise-px must be positive, got {noise_px}")

@@ -4,10 +4,12 @@ Main entry points:
 
 - ``estimate_pose(cameras, led_positions_R, observations, prior=None, ...) -> (PoseResult, info)``:
   identify (tracking from ``prior`` or cold start) and solve, over any subset of cameras.
-- ``simulate_observations(cameras, layout_or_plant, T_W_R, rng, noise_px=0.2, spurious=0.0, ...)``:
-  fast-mode blobs of the receiver's LEDs through the cameras; ``render_observations`` renders and
-  detects instead (image mode).
+- ``observations_from_images(cameras, images)``: detect the blobs of one frame per camera.
+- ``visible_leds(cameras, layout, T_W_R)``: which LEDs each camera should see, and where.
 - ``solve_pose`` (identified observations -> pose), ``crb_covariance``, ``pose_error``, ``nees``.
+
+pose is measurement only: simulated observations and accuracy studies are in ``cabletrack.sim``
+(``sim.observations.simulate_observations``, ``sim.accuracy.accuracy_study``).
 """
 
 from __future__ import annotations
@@ -19,14 +21,14 @@ import numpy as np
 
 from cabletrack.pose.identify import (Blobs, associate, blobs_from_observations, cold_start,
                                       symmetry_rotations, track)
-from cabletrack.pose.scenario import (LedLayout, Observations, as_layout, render_observations, segment_hits_cylinder,
-                                      simulate_observations, simulate_trajectory, visible_leds)
+from cabletrack.pose.layout import LedLayout, Observations, as_layout, observations_from_images
+from cabletrack.pose.visibility import segment_hits_cylinder, visible_leds
 from cabletrack.pose.solve import PoseResult, SolveInfo, crb_covariance, nees, pose_error, solve_pose
 
-__all__ = ["estimate_pose", "PoseResult", "SolveInfo", "LedLayout", "Observations", "simulate_observations",
-           "simulate_trajectory", "visible_leds", "solve_pose", "crb_covariance", "pose_error", "nees",
+__all__ = ["estimate_pose", "PoseResult", "SolveInfo", "LedLayout", "Observations", "observations_from_images",
+           "visible_leds", "solve_pose", "crb_covariance", "pose_error", "nees",
            "associate", "track", "cold_start", "symmetry_rotations", "blobs_from_observations", "Blobs",
-           "segment_hits_cylinder", "as_layout", "render_observations"]
+           "segment_hits_cylinder", "as_layout"]
 
 
 def estimate_pose(cameras: Sequence, led_positions_R, observations: Observations, prior=None, *,

@@ -41,7 +41,8 @@ from scipy.optimize import linear_sum_assignment
 
 from cabletrack.geometry.transforms import invert, skew
 from cabletrack.pose.p3p import p3p
-from cabletrack.pose.scenario import LedLayout, Observations, camera_centres_W, visible_leds
+from cabletrack.pose.layout import LedLayout, Observations, camera_centres_W
+from cabletrack.pose.visibility import visible_leds
 from cabletrack.pose.solve import PoseResult, SolveInfo, solve_pose
 
 log = logging.getLogger(__name__)

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from cabletrack.geometry.transforms import R_from_quat_xyzw, T_from_Rt
-from cabletrack.pose.scenario import Observations
+from cabletrack.pose.layout import Observations
 
 
 def read_targets_csv(path) -> tuple[np.ndarray, np.ndarray]:

@@ -2,7 +2,7 @@
 
 Fast mode: the LEDs are projected through the TRUE cameras (calibration errors included) with
 centroid noise, occlusion by the receiver's body and spurious blobs
-(``cabletrack.pose.simulate_observations``); the pose is then estimated with the CALIBRATED cameras,
+(``cabletrack.sim.observations.simulate_observations``); the pose is then estimated with the CALIBRATED cameras,
 starting from the controller's prediction (``cabletrack.pose.estimate_pose`` when the pose package
 provides it: identification and solve; otherwise ``cabletrack.pose.solve_pose`` on the simulated
 blobs' true identities, spurious blobs excluded, which is the tracking case with a perfect
@@ -10,7 +10,7 @@ identification). Faults act here: a lost camera gives no blobs, a dead LED is no
 measurements replaces the estimate by a confident wrong pose.
 
 Image mode (``mode='images'``): the frames are rendered and the blobs detected
-(``cabletrack.pose.observations_from_images`` with ``cabletrack.sim.render``), when those exist.
+(``cabletrack.sim.render`` and ``cabletrack.vision.detect_leds``), when those exist.
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ import logging
 import numpy as np
 
 from cabletrack.control.controller import Measurement
+from cabletrack.sim.observations import simulate_observations
 
 log = logging.getLogger(__name__)
 
@@ -67,8 +68,8 @@ class PoseSensor:
             id_map = np.flatnonzero(keep)
         else:
             id_map = np.arange(len(layout.ids))
-        obs = self.pose.simulate_observations(self.true, layout, T_true, self.rng, noise_px=self.noise_px,
-                                              spurious=self.spurious)
+        obs = simulate_observations(self.true, layout, T_true, self.rng, noise_px=self.noise_px,
+                                    spurious=self.spurious)
         for name in lost_cameras:
             obs.uv[name] = np.zeros((0, 2))
             obs.sigma_px[name] = np.zeros(0)

@@ -1,9 +1,9 @@
-"""Tests of cabletrack.pose.scenario: ray-cylinder occlusion, LED visibility, simulated noise."""
+"""Tests of cabletrack.pose.layout and cabletrack.pose.visibility: ray-cylinder occlusion, LED visibility."""
 
 import numpy as np
 
-from cabletrack.pose import segment_hits_cylinder, simulate_observations, visible_leds
-from cabletrack.pose.scenario import camera_centres_W
+from cabletrack.pose import segment_hits_cylinder, visible_leds
+from cabletrack.pose.layout import camera_centres_W
 from cabletrack.geometry.transforms import T_from_Rt
 
 
@@ -41,17 +41,3 @@ def test_visibility_cone_and_body(cams, layout):
     far_lower = (layout.positions_m[:, 2] < 0) & (layout.directions @ to_cam < -0.8 * np.linalg.norm(to_cam))
     assert far_lower.sum() >= 2
     assert not vis2[h][far_lower].any() and vis2[h][~far_lower & (layout.positions_m[:, 2] > 0)].all()
-
-
-def test_simulated_noise_and_truth(cams, layout, pose_typical):
-    rng = np.random.default_rng(13)
-    uv_true, vis = visible_leds(cams, layout, pose_typical)
-    res = []
-    for _ in range(50):
-        obs = simulate_observations(cams, layout, pose_typical, rng, noise_px=0.3, spurious=1.0)
-        for k, cam in enumerate(cams):
-            t = obs.truth_led[cam.name]
-            assert set(t[t >= 0]) <= set(np.flatnonzero(vis[k]))
-            res.append(obs.uv[cam.name][t >= 0] - uv_true[k, t[t >= 0]])
-    res = np.vstack(res)
-    assert abs(res.std() - 0.3) < 0.02 and abs(res.mean()) < 0.02

@@ -1,4 +1,4 @@
-"""Accuracy of the pose measurement over the working volume and along the year's trajectories.
+"""Accuracy studies of the pose measurement over the working volume and along the year's trajectories.
 
 For each true pose: simulate the blobs (fast mode), estimate the pose by tracking from a perturbed
 prior through the cameras as calibrated (exact, or with calibration errors), and compare with the
@@ -24,8 +24,11 @@ from typing import Sequence
 import numpy as np
 
 from cabletrack.geometry.transforms import T_from_Rt, rotation_between
-from cabletrack.pose.scenario import LedLayout, identified_observations, simulate_observations
+from cabletrack.pose import estimate_pose
+from cabletrack.pose.layout import LedLayout
 from cabletrack.pose.solve import crb_covariance, exp_so3, nees, pose_error
+from cabletrack.pose.visibility import visible_leds
+from cabletrack.sim.observations import identified_observations, simulate_observations
 
 
 def grid_poses(plant, n=(5, 5, 5), *, min_elevation_deg: float | None = None) -> np.ndarray:
@@ -147,8 +150,6 @@ def accuracy_study(cameras_true: Sequence, layout: LedLayout, T_W_R, rng: np.ran
     camera_pose_sigma : optional (rotation [rad], position [m]) calibration sigmas folded into the
         reported covariance (see ``solve_pose``).
     """
-    from cabletrack.pose import estimate_pose
-
     T_all = np.asarray(T_W_R, float).reshape(-1, 4, 4)
     cams_est = list(cameras_true if cameras_used is None else cameras_used)
     k = len(T_all)
@@ -190,40 +191,6 @@ def accuracy_study(cameras_true: Sequence, layout: LedLayout, T_W_R, rng: np.ran
                          reported_position_m=out["rep"], reason=reason.astype(str))
 
 
-def plot_accuracy(studies, path, title: str = "") -> None:
-    """A PNG, one row per study (an AccuracyStudy or a dict name -> AccuracyStudy): position error and
-    its CRB against height, and a plan view coloured by position error (invalid poses as red x)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    if isinstance(studies, AccuracyStudy):
-        studies = {"": studies}
-    fig, axes = plt.subplots(len(studies), 2, figsize=(11, 4.5 * len(studies)), squeeze=False)
-    for ax, (name, study) in zip(axes, studies.items()):
-        P = study.T_W_R_true[:, :3, 3]
-        v = study.valid
-        ax[0].scatter(P[v, 2], 1e3 * study.position_error_m[v], s=6, label="error")
-        ax[0].scatter(P[v, 2], 1e3 * study.crb_position_m[v], s=6, label="CRB (1 sigma, 3D)")
-        ax[0].set_xlabel("receiver centre height z [m]")
-        ax[0].set_ylabel("position [mm]")
-        ax[0].set_title(name)
-        ax[0].legend()
-        sc = ax[1].scatter(P[v, 0], P[v, 1], c=1e3 * study.position_error_m[v], s=12, cmap="viridis")
-        if (~v).any():
-            ax[1].scatter(P[~v, 0], P[~v, 1], marker="x", c="r", s=20, label="invalid")
-            ax[1].legend()
-        fig.colorbar(sc, ax=ax[1], label="position error [mm]")
-        ax[1].set_xlabel("x (east) [m]")
-        ax[1].set_ylabel("y (north) [m]")
-        ax[1].set_aspect("equal")
-    fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-
-
 def crb_study(cameras: Sequence, layout: LedLayout, T_W_R, rng: np.random.Generator, *, noise_px: float = 0.2,
               samples: int = 50) -> dict:
     """What a layout can reach at best: the Cramer-Rao bound along poses (k, 4, 4), no estimation.
@@ -233,8 +200,6 @@ def crb_study(cameras: Sequence, layout: LedLayout, T_W_R, rng: np.random.Genera
     the draws are pooled. Returns p95 of both, the median number of observations per pose and how
     many poses have fewer than 4. Cheap enough to compare lens, camera and LED layouts.
     """
-    from cabletrack.pose.scenario import visible_leds
-
     ax, pe, nobs, few = [], [], [], 0
     for T in np.asarray(T_W_R, float).reshape(-1, 4, 4):
         _, vis = visible_leds(cameras, layout, T)

@@ -1,10 +1,10 @@
-"""Tests of cabletrack.pose.accuracy on mosaic-30m (a sample of the year; the full map is the CLI's)."""
+"""Tests of cabletrack.sim.accuracy on mosaic-30m (a sample of the year; the full map is the CLI's)."""
 
 import numpy as np
 import pytest
 
 from cabletrack.optics import year_trajectory
-from cabletrack.pose.accuracy import accuracy_study, grid_poses, perturb_cameras
+from cabletrack.sim.accuracy import accuracy_study, grid_poses, perturb_cameras
 
 
 @pytest.fixture(scope="module")
@@ -27,7 +27,7 @@ def test_year_sample_meets_the_requirements_and_is_consistent(cams, layout, year
 def test_working_volume_meets_the_requirements(mosaic, cams, layout):
     """Every pose of the working volume (a 7^3 grid of the box, kept where the robot holds the aimed
     receiver clear of the field) is measured, 3 mm p95 and 0.5 mrad axis p95, NEES about 6."""
-    from cabletrack.pose.accuracy import reachable_grid_poses
+    from cabletrack.sim.accuracy import reachable_grid_poses
 
     T = reachable_grid_poses(mosaic, (7, 7, 7))
     st = accuracy_study(cams, layout, T, np.random.default_rng(45), noise_px=0.2)
@@ -76,7 +76,7 @@ def test_grid_poses_aim_at_the_centre_of_curvature(mosaic):
 
 def test_crb_study_scales_with_noise_and_focal_length(cams, layout, year_sample):
     """The bound is linear in the pixel noise, and doubling the focal length is the same as halving it."""
-    from cabletrack.pose.accuracy import crb_study
+    from cabletrack.sim.accuracy import crb_study
 
     T = year_sample[::4]
     a = crb_study(cams, layout, T, np.random.default_rng(44), noise_px=0.2, samples=200)
@@ -95,7 +95,7 @@ def test_crb_study_scales_with_noise_and_focal_length(cams, layout, year_sample)
 def test_reachable_grid_is_the_held_part_of_the_box(mosaic):
     """The working volume: a subset of the box's grid, none at the upper exits' height (no cable can
     pull up there), and growing when the wind it must hold against drops (a limit case)."""
-    from cabletrack.pose.accuracy import reachable_grid_poses
+    from cabletrack.sim.accuracy import reachable_grid_poses
 
     box = grid_poses(mosaic, (5, 5, 5))
     held = reachable_grid_poses(mosaic, (5, 5, 5))

@@ -1,0 +1,99 @@
+"""The receiver's LED layout and one frame of blob observations, as the pose measurement sees them.
+
+``LedLayout``: the LEDs (positions, emission directions and cones, ids) and the occluding body, in R.
+``Observations``: the blobs of one frame per camera. ``observations_from_images`` detects the blobs
+of real (or rendered) frames with ``cabletrack.vision``. The rule of which LED a camera sees is in
+``cabletrack.pose.visibility``; simulated observations are in ``cabletrack.sim.observations``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+from cabletrack.geometry.transforms import invert
+
+
+@dataclass
+class LedLayout:
+    """The receiver's LEDs and body, in R.
+
+    positions_m (m, 3) [m], directions (m, 3) unit, half_angle_rad (m,) [rad], ids (m,) int,
+    body_radius_m and body_half_length_m: the cylinder (axis z_R, centred on the origin) that
+    occludes [m]; zero radius for no occlusion.
+    """
+
+    positions_m: np.ndarray
+    directions: np.ndarray
+    half_angle_rad: np.ndarray
+    ids: np.ndarray
+    body_radius_m: float = 0.0
+    body_half_length_m: float = 0.0
+
+    @classmethod
+    def from_plant(cls, plant) -> "LedLayout":
+        leds = plant.receiver.leds
+        return cls(positions_m=plant.led_positions_m, directions=plant.led_directions,
+                   half_angle_rad=np.radians([l.half_angle_deg for l in leds]),
+                   ids=plant.led_ids, body_radius_m=plant.receiver.diameter_m / 2,
+                   body_half_length_m=plant.receiver.length_m / 2)
+
+
+def as_layout(layout_or_plant) -> "LedLayout":
+    """A ``LedLayout`` from itself or from a plant (``LedLayout.from_plant``)."""
+    if isinstance(layout_or_plant, LedLayout):
+        return layout_or_plant
+    if hasattr(layout_or_plant, "receiver") and hasattr(layout_or_plant, "led_positions_m"):
+        return LedLayout.from_plant(layout_or_plant)
+    raise ValueError(f"expected a LedLayout or a Plant, got {type(layout_or_plant).__name__}")
+
+
+@dataclass
+class Observations:
+    """The blobs of one frame, per camera name (no identities unless ``ids`` given).
+
+    uv: name -> (k, 2) blob centres [px]; sigma_px: name -> (k,) per-axis sigma [px] (NaN: unknown);
+    ids: name -> (k,) LED index (-1 unknown) when identities are known; time: ISO-8601 or None;
+    truth_led: name -> (k,) the true LED index of simulated blobs (-1 spurious); not used by the
+    estimator and not written to files.
+    """
+
+    uv: dict[str, np.ndarray]
+    sigma_px: dict[str, np.ndarray] = field(default_factory=dict)
+    ids: dict[str, np.ndarray] = field(default_factory=dict)
+    time: str | None = None
+    truth_led: dict[str, np.ndarray] = field(default_factory=dict)
+
+    @property
+    def n_blobs(self) -> int:
+        return int(sum(len(v) for v in self.uv.values()))
+
+
+def camera_centres_W(cameras: Sequence) -> np.ndarray:
+    """(c, 3) projection centres of cameras in W [m]."""
+    return np.array([invert(np.asarray(c.T_C_W, float))[:3, 3] for c in cameras])
+
+
+def observations_from_images(cameras: Sequence, images: dict, *, time: str | None = None,
+                             **detect_kwargs) -> Observations:
+    """Image mode: detect LED blobs with ``cabletrack.vision.detect_leds`` in one frame per camera.
+
+    ``images`` maps a camera name to a frame (H, W) uint8/uint16 array or an image file path.
+    Unknown camera names raise ``ValueError``; so do unreadable files and frames of the wrong size.
+    """
+    from cabletrack.vision import detect_leds, load_frame
+
+    by_name = {c.name: c for c in cameras}
+    out = Observations(uv={}, sigma_px={}, time=time)
+    for name, img in images.items():
+        if name not in by_name:
+            raise ValueError(f"unknown camera {name!r}; the cameras are {sorted(by_name)}")
+        cam = by_name[name]
+        if not isinstance(img, np.ndarray):
+            img = load_frame(img)
+        det = detect_leds(img, expected_shape=(cam.height, cam.width), **detect_kwargs)
+        out.uv[name] = np.column_stack([np.asarray(det.x, float), np.asarray(det.y, float)]).reshape(-1, 2)
+        out.sigma_px[name] = np.asarray(det.sigma_px, float).reshape(-1)
+    return out
