@@ -76,12 +76,12 @@ def test_solve_from_camera_file_and_targets_with_a_prior(tmp_path):
     """--cameras network.yaml --targets leds.csv (no emission cones known) and --prior pose.json."""
     from cabletrack.camera import cameras_from_plant, write_camera_file
     from cabletrack.plant import load_plant
-    from cabletrack.pose.io import write_targets_csv
+    from cabletrack.exchange.targets import write_targets
 
     plant = load_plant("mosaic-30m")
     net, leds, obs, truth = (tmp_path / n for n in ("network.yaml", "leds.csv", "obs.json", "truth.jsonl"))
     write_camera_file(net, cameras_from_plant(plant))
-    write_targets_csv(leds, plant.led_ids, plant.led_positions_m)
+    write_targets(leds, plant.led_ids, plant.led_positions_m)
     r = runner.invoke(app, ["pose", "simulate", "--plant", "mosaic-30m", "--time", "2026-09-01T15:00:00+02:00",
                             "--seed", "5", "-o", str(obs), "--truth", str(truth)])
     assert r.exit_code == 0, r.output

@@ -121,3 +121,19 @@ def test_load_errors(tmp_path):
     bad.write_text("name = ")
     with pytest.raises(PlantError, match="not valid TOML"):
         load_plant(bad)
+
+
+def test_led_and_target_ids_are_strings(mosaic_dict, lab):
+    """The presets' integer ids read as their decimal strings; named ids are kept; duplicates refused."""
+    assert [l["id"] for l in mosaic_dict["receiver"]["leds"]][:3] == [0, 1, 2]  # integers in the file
+    p = plant_from_dict(copy.deepcopy(mosaic_dict), "test.toml")
+    assert p.led_ids.tolist()[:3] == ["0", "1", "2"] and p.led_ids.dtype.kind == "U"
+    assert all(isinstance(t.id, str) for t in lab.reference_targets)
+    d = copy.deepcopy(mosaic_dict)
+    for k, led in enumerate(d["receiver"]["leds"]):
+        led["id"] = f"led{k}"
+    assert plant_from_dict(d, "test.toml").led_ids.tolist()[:2] == ["led0", "led1"]
+    d["receiver"]["leds"][1]["id"] = " led0"
+    assert "LED ids must be unique" in _errors(d)
+    d["receiver"]["leds"][1]["id"] = ""
+    assert "the id is empty" in _errors(d)

@@ -246,7 +246,7 @@ def test_regression_end_swap_is_never_valid(cams, symmetric_layout):
     import json
     from pathlib import Path
 
-    from cabletrack.pose.io import observations_from_json
+    from cabletrack.exchange.observations import observations_from_json
 
     doc = json.loads((Path(__file__).parents[1] / "data" / "pose" / "cold_start_end_swap.json").read_text())
     T = np.array(doc["T_W_R"])
@@ -272,3 +272,30 @@ def test_common_shift_recovers_a_translation_of_the_predictions():
     np.testing.assert_allclose(_common_shift(diff, 20.0, 2.0), shift, atol=0.15)
     blobs0 = pred + rng.normal(0, 0.2, (12, 2))
     assert np.linalg.norm(_common_shift(blobs0[:, None, :] - pred[None], 20.0, 2.0)) < 0.15
+
+
+def test_named_led_ids_read_from_a_file(tmp_path, cams, layout, year_poses):
+    """LEDs named by strings (``led7``) or integers (``7``) identify the same blobs: the observations
+    file's ids are matched to the layout's ids, whatever their order; an id not in the layout is
+    rejected as an unknown LED."""
+    from cabletrack.exchange.observations import read_observations, write_observations
+
+    T = year_poses[len(year_poses) // 2]
+    obs = simulate_observations(cams, layout, T, np.random.default_rng(8), noise_px=0.2)
+    perm = np.random.default_rng(9).permutation(len(layout.ids))  # the file lists the LEDs in another order
+    named = LedLayout(layout.positions_m[perm], layout.directions[perm], layout.half_angle_rad[perm],
+                      np.array([f"led{i}" for i in layout.ids[perm]]), layout.body_radius_m, layout.body_half_length_m)
+    results = []
+    for lay, name_of in ((layout, lambda i: int(layout.ids[i])), (named, lambda i: f"led{layout.ids[i]}")):
+        obs.ids = {n: np.array(["" if i < 0 else str(name_of(i)) for i in t]) for n, t in obs.truth_led.items()}
+        p = tmp_path / "obs.json"
+        write_observations(p, [obs])
+        frame = read_observations(p)[0]
+        res, info = estimate_pose(cams, None, frame, T, layout=lay, sigma_px=0.2)
+        assert res.valid and info["mode"] == "known ids", info
+        results.append(res.T_W_R)
+    np.testing.assert_allclose(results[1], results[0], atol=1e-9)
+    n = next(iter(frame.ids))
+    frame.ids[n] = np.where(frame.ids[n] == "", "", "no-such-led")
+    _, info = estimate_pose(cams, None, frame, T, layout=named, sigma_px=0.2)
+    assert info["rejected_blobs"]["unknown LED id"] == int(np.sum(frame.ids[n] != ""))

@@ -41,3 +41,16 @@ def test_visibility_cone_and_body(cams, layout):
     far_lower = (layout.positions_m[:, 2] < 0) & (layout.directions @ to_cam < -0.8 * np.linalg.norm(to_cam))
     assert far_lower.sum() >= 2
     assert not vis2[h][far_lower].any() and vis2[h][~far_lower & (layout.positions_m[:, 2] > 0)].all()
+
+
+def test_layout_ids_are_strings_and_rows_are_found():
+    from cabletrack.pose import LedLayout
+    import pytest
+
+    P = np.zeros((3, 3))
+    lay = LedLayout(P, P, np.ones(3), [0, 7, 12])  # integer ids read as their decimal strings
+    assert lay.ids.tolist() == ["0", "7", "12"]
+    np.testing.assert_array_equal(lay.row_of(["12", "", "0", "3", "7"]), [2, -1, 0, -2, 1])
+    assert LedLayout(P, P, np.ones(3), ["T01", "led7", " 007 "]).ids.tolist() == ["T01", "led7", "7"]
+    with pytest.raises(ValueError, match="unique"):
+        LedLayout(P, P, np.ones(3), ["7", 7, "a"])

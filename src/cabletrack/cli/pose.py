@@ -34,9 +34,10 @@ def _setup(plant: str | None, cameras: Path | None, targets: Path | None):
 
             cams = cameras_from_plant(p)
         if targets is not None:
-            from cabletrack.pose.io import read_targets_csv
+            from cabletrack.exchange.targets import read_targets
 
-            ids, pos = read_targets_csv(targets)
+            t = read_targets(targets)
+            ids, pos = t.ids, t.positions_m
             if len(pos) < 4:
                 fail(f"{targets}: at least 4 LEDs are needed, got {len(pos)}")
             if p is not None and len(pos) == len(p.led_positions_m) and np.array_equal(ids, p.led_ids):
@@ -99,14 +100,14 @@ def solve(
     Each valid pose is the prior of the next frame (tracking); an invalid one starts a cold start.
     """
     from cabletrack.pose import estimate_pose
-    from cabletrack.pose.io import read_observations, read_pose
+    from cabletrack.exchange.observations import read_observations
+    from cabletrack.pose.io import read_pose
 
     if not sigma_px > 0:
         fail(f"--sigma-px must be positive, got {sigma_px}")
     p, cams, layout = _setup(plant, cameras, targets)
-    id_to_index = {int(i): k for k, i in enumerate(layout.ids)}
     try:
-        frames = read_observations(observations, id_to_index=id_to_index)
+        frames = read_observations(observations)
         T_prior = read_pose(prior) if prior is not None else None
     except (ValueError, OSError) as err:
         fail(str(err))
@@ -191,7 +192,7 @@ def simulate(
     from cabletrack.optics import trajectory
     from cabletrack.pose import LedLayout, PoseResult
     from cabletrack.sim.observations import simulate_trajectory
-    from cabletrack.pose.io import write_observations
+    from cabletrack.exchange.observations import write_observations
 
     from .times import times_from_options
 
@@ -203,7 +204,7 @@ def simulate(
     cams = cameras_from_plant(p)
     frames = simulate_trajectory(cams, LedLayout.from_plant(p), a.T_W_R, np.random.default_rng(seed), times=idx,
                                  noise_px=noise_px, spurious=spurious)
-    write_observations(output, frames)
+    write_observations(output, frames, decimals=4)
     if truth is not None:
         lines = []
         for T in a.T_W_R:

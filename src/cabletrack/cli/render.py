@@ -82,7 +82,7 @@ def _sensor(bits: int, exposure_s: float | None, gain: float = 1.0):
 
 def _truth_rows(r) -> list[dict]:
     L = r.leds
-    return [{"id": int(L.ids[i]), "uv": L.uv[i].tolist(), "visible": bool(L.visible[i]), "hidden_by": str(L.hidden_by[i]),
+    return [{"id": str(L.ids[i]), "uv": L.uv[i].tolist(), "visible": bool(L.visible[i]), "hidden_by": str(L.hidden_by[i]),
              "distance_m": float(L.distance_m[i]), "emission_angle_deg": float(np.degrees(L.emission_angle_rad[i])),
              "peak_dn": float(L.peak_e[i] / r.sensor.electrons_per_dn), "snr": float(L.snr[i]),
              "saturated": bool(L.saturated[i]), "clutter": str(L.clutter[i]), "well_exposed": bool(L.well_exposed[i])}

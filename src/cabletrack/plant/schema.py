@@ -8,12 +8,18 @@ Frames: docs/conventions.md (world W: x east, y north, z up; receiver R: +z towa
 from __future__ import annotations
 
 import math
-from typing import Literal
+from typing import Annotated, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, field_validator, model_validator
+
+from cabletrack.exchange.targets import target_id
 
 Vec3 = tuple[float, float, float]
+
+
+# Target and LED ids are strings (T01, led7); integers read as their decimal strings.
+TargetId = Annotated[str, BeforeValidator(lambda v: target_id(v, "id"))]
 
 
 class _Strict(BaseModel):
@@ -189,7 +195,7 @@ class Hose(_Strict):
 
 
 class Led(_Strict):
-    id: int = Field(ge=0)
+    id: TargetId = Field(description="The LED's name (an integer reads as its decimal string).")
     position_m: Vec3 = Field(description="LED position in R. [m]")
     direction: Vec3 = Field(description="Emission axis (unit vector) in R.")
     half_angle_deg: float = Field(gt=0, le=90, description="Half-intensity half angle of the beam. [deg]")
@@ -217,7 +223,7 @@ class Receiver(_Strict):
     def _unique_leds(self) -> "Receiver":
         ids = [l.id for l in self.leds]
         if len(set(ids)) != len(ids):
-            raise ValueError(f"LED ids must be unique, got {sorted(ids)}")
+            raise ValueError(f"LED ids must be unique, got {ids}")
         return self
 
 
@@ -279,7 +285,7 @@ class Camera(_Strict):
 
 
 class ReferenceTarget(_Strict):
-    id: int = Field(ge=0)
+    id: TargetId = Field(description="The target's name (an integer reads as its decimal string).")
     position_m: Vec3 = Field(description="Surveyed position in W. [m]")
     sigma_m: float = Field(default=0.001, gt=0, description="Survey standard deviation per axis. [m]")
 
@@ -387,7 +393,8 @@ class Plant(_Strict):
 
     @property
     def led_ids(self) -> np.ndarray:
-        return np.array([l.id for l in self.receiver.leds], dtype=int)
+        """(n_leds,) str LED ids."""
+        return np.array([l.id for l in self.receiver.leds], dtype=str)
 
     @property
     def has_cable_robot(self) -> bool:

@@ -21,7 +21,8 @@ import numpy as np
 
 from cabletrack.pose.identify import (Blobs, associate, blobs_from_observations, cold_start,
                                       symmetry_rotations, track)
-from cabletrack.pose.layout import LedLayout, Observations, as_layout, observations_from_images
+from cabletrack.exchange.observations import Observations
+from cabletrack.pose.layout import LedLayout, as_layout, observations_from_images
 from cabletrack.pose.visibility import segment_hits_cylinder, visible_leds
 from cabletrack.pose.solve import PoseResult, SolveInfo, crb_covariance, nees, pose_error, solve_pose
 
@@ -41,7 +42,8 @@ def estimate_pose(cameras: Sequence, led_positions_R, observations: Observations
     ----------
     cameras : sequence of ``cabletrack.camera.CameraModel``; observation keys are their names.
     led_positions_R : (m, 3) LED positions in R [m] (ignored when ``layout`` is given).
-    observations : ``Observations`` of one frame (per camera name, (k, 2) blobs [px]).
+    observations : ``Observations`` of one frame (per camera name, (k, 2) blobs [px]); their ids,
+        where given, name LEDs of ``layout`` (without a layout, ``"0"`` .. the rows of ``led_positions_R``).
     prior : (4, 4) predicted pose T_W_R for tracking, or None for a cold start.
     layout : the LEDs' directions, cones and the occluding body (a ``LedLayout`` or the plant);
         without it every LED is taken as visible from everywhere (no occlusion).
@@ -67,7 +69,7 @@ def estimate_pose(cameras: Sequence, led_positions_R, observations: Observations
             raise ValueError(f"led_positions_R must have shape (m >= 4, 3), got {P.shape}")
         layout = LedLayout(P, np.zeros_like(P), np.full(len(P), np.pi), np.arange(len(P)))
         # Direction zero and a half angle of pi: cos(angle) >= -1 always holds, so all are visible.
-    blobs = blobs_from_observations(cameras, observations, sigma_px, len(layout.positions_m))
+    blobs = blobs_from_observations(cameras, observations, sigma_px, layout)
     info = {"rejected_blobs": blobs.rejected, "blobs": int(len(blobs.uv))}
     known = blobs.ids >= 0
     if prior is not None:

@@ -41,7 +41,8 @@ from scipy.optimize import linear_sum_assignment
 
 from cabletrack.geometry.transforms import invert, skew
 from cabletrack.pose.p3p import p3p
-from cabletrack.pose.layout import LedLayout, Observations, camera_centres_W
+from cabletrack.exchange.observations import Observations
+from cabletrack.pose.layout import LedLayout, camera_centres_W
 from cabletrack.pose.visibility import visible_leds
 from cabletrack.pose.solve import PoseResult, SolveInfo, solve_pose
 
@@ -55,7 +56,7 @@ class Blobs:
     camera_index: np.ndarray        # (n,) int
     uv: np.ndarray                  # (n, 2) [px]
     sigma_px: np.ndarray            # (n,) [px]
-    ids: np.ndarray                 # (n,) int, -1 unknown
+    ids: np.ndarray                 # (n,) int, the LED's row in the layout, -1 unknown
     rejected: dict = field(default_factory=dict)   # reason -> count
 
     def of_camera(self, c: int) -> np.ndarray:
@@ -63,11 +64,11 @@ class Blobs:
 
 
 def blobs_from_observations(cameras: Sequence, observations: Observations, sigma_px: float,
-                            n_leds: int) -> Blobs:
-    """Check a frame's blobs against the cameras and flatten them.
+                            layout: LedLayout) -> Blobs:
+    """Check a frame's blobs against the cameras and flatten them, ids as rows of ``layout``.
 
     Unknown camera names raise ``ValueError``; NaN blobs and blobs outside the image are dropped and
-    counted in ``rejected`` (they cannot be LEDs), as are ids outside [0, n_leds).
+    counted in ``rejected`` (they cannot be LEDs), as are blobs whose id is not in the layout.
     """
     names = {c.name: i for i, c in enumerate(cameras)}
     unknown = sorted(set(observations.uv) - set(names))
@@ -81,13 +82,12 @@ def blobs_from_observations(cameras: Sequence, observations: Observations, sigma
         uv = np.asarray(uv, float).reshape(-1, 2)
         s = np.asarray(observations.sigma_px.get(name, np.full(len(uv), np.nan)), float).reshape(-1)
         s = np.where(np.isfinite(s) & (s > 0), s, sigma_px)
-        d = np.asarray(observations.ids.get(name, np.full(len(uv), -1)), float).reshape(-1)
+        d = layout.row_of(observations.ids[name]) if name in observations.ids else np.full(len(uv), -1)
         if len(s) != len(uv) or len(d) != len(uv):
             raise ValueError(f"camera {name!r}: sigma_px/ids must have one entry per blob ({len(uv)})")
         finite = np.all(np.isfinite(uv), axis=1)
         inside = finite & (uv[:, 0] > -0.5) & (uv[:, 0] < cam.width - 0.5) & (uv[:, 1] > -0.5) & (uv[:, 1] < cam.height - 0.5)
-        d = np.where(np.isfinite(d), d, -1).astype(int)
-        badid = (d >= n_leds) | (d < -1)
+        badid = d < -1
         for reason, m in (("not finite", ~finite), ("outside the image", finite & ~inside), ("unknown LED id", inside & badid)):
             if m.any():
                 rejected[reason] = rejected.get(reason, 0) + int(m.sum())

@@ -1,18 +1,21 @@
 """The receiver's LED layout and one frame of blob observations, as the pose measurement sees them.
 
 ``LedLayout``: the LEDs (positions, emission directions and cones, ids) and the occluding body, in R.
-``Observations``: the blobs of one frame per camera. ``observations_from_images`` detects the blobs
+The blobs of one frame are ``cabletrack.exchange.observations.Observations`` (the class the
+observations files are read into); ``observations_from_images`` detects the blobs
 of real (or rendered) frames with ``cabletrack.vision``. The rule of which LED a camera sees is in
 ``cabletrack.pose.visibility``; simulated observations are in ``cabletrack.sim.observations``.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
 
+from cabletrack.exchange.observations import Observations
+from cabletrack.exchange.targets import target_id
 from cabletrack.geometry.transforms import invert
 
 
@@ -20,9 +23,11 @@ from cabletrack.geometry.transforms import invert
 class LedLayout:
     """The receiver's LEDs and body, in R.
 
-    positions_m (m, 3) [m], directions (m, 3) unit, half_angle_rad (m,) [rad], ids (m,) int,
+    positions_m (m, 3) [m], directions (m, 3) unit, half_angle_rad (m,) [rad], ids (m,) str, unique
+    (integers given read as their decimal strings, ``cabletrack.exchange.targets.target_id``),
     body_radius_m and body_half_length_m: the cylinder (axis z_R, centred on the origin) that
-    occludes [m]; zero radius for no occlusion.
+    occludes [m]; zero radius for no occlusion. Observations name LEDs by id; the estimator works
+    with their rows in this layout (``row_of``).
     """
 
     positions_m: np.ndarray
@@ -31,6 +36,17 @@ class LedLayout:
     ids: np.ndarray
     body_radius_m: float = 0.0
     body_half_length_m: float = 0.0
+
+    def __post_init__(self) -> None:
+        self.ids = np.array([target_id(i, "LED id") for i in np.asarray(self.ids, dtype=object).reshape(-1)], dtype=str)
+        if len(set(self.ids.tolist())) != len(self.ids):
+            raise ValueError(f"LED ids must be unique, got {self.ids.tolist()}")
+
+    def row_of(self, ids) -> np.ndarray:
+        """Rows (k,) int in this layout of LED ids (k,) str; -1 for ``NO_ID`` (unknown), -2 for an id
+        that is not in the layout."""
+        index = {i: k for k, i in enumerate(self.ids.tolist())}
+        return np.array([-1 if i == "" else index.get(i, -2) for i in np.asarray(ids).astype(str).tolist()], dtype=int)
 
     @classmethod
     def from_plant(cls, plant) -> "LedLayout":
@@ -48,27 +64,6 @@ def as_layout(layout_or_plant) -> "LedLayout":
     if hasattr(layout_or_plant, "receiver") and hasattr(layout_or_plant, "led_positions_m"):
         return LedLayout.from_plant(layout_or_plant)
     raise ValueError(f"expected a LedLayout or a Plant, got {type(layout_or_plant).__name__}")
-
-
-@dataclass
-class Observations:
-    """The blobs of one frame, per camera name (no identities unless ``ids`` given).
-
-    uv: name -> (k, 2) blob centres [px]; sigma_px: name -> (k,) per-axis sigma [px] (NaN: unknown);
-    ids: name -> (k,) LED index (-1 unknown) when identities are known; time: ISO-8601 or None;
-    truth_led: name -> (k,) the true LED index of simulated blobs (-1 spurious); not used by the
-    estimator and not written to files.
-    """
-
-    uv: dict[str, np.ndarray]
-    sigma_px: dict[str, np.ndarray] = field(default_factory=dict)
-    ids: dict[str, np.ndarray] = field(default_factory=dict)
-    time: str | None = None
-    truth_led: dict[str, np.ndarray] = field(default_factory=dict)
-
-    @property
-    def n_blobs(self) -> int:
-        return int(sum(len(v) for v in self.uv.values()))
 
 
 def camera_centres_W(cameras: Sequence) -> np.ndarray:

@@ -13,19 +13,21 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from cabletrack.exchange.targets import target_id
+
 KINDS = ("camera-lost", "gust", "led-dead", "bad-measurements")
 
 
 @dataclass(frozen=True)
 class Fault:
     """kind: one of KINDS; start_s [s from the run's start]; duration_s [s] (inf: to the end);
-    camera: camera name (camera-lost); led_id (led-dead); speed_m_s (gust) [m/s]; offset_m (bad) [m]."""
+    camera: camera name (camera-lost); led_id (led-dead; str, an int reads as its string); speed_m_s (gust) [m/s]; offset_m (bad) [m]."""
 
     kind: str
     start_s: float
     duration_s: float
     camera: str = ""
-    led_id: int = -1
+    led_id: str = ""
     speed_m_s: float = 0.0
     offset_m: float = 0.5
 
@@ -34,6 +36,8 @@ class Fault:
             raise ValueError(f"fault kind must be one of {KINDS}, got {self.kind!r}")
         if not self.duration_s > 0:
             raise ValueError(f"fault duration_s must be > 0, got {self.duration_s}")
+        if self.led_id != "":
+            object.__setattr__(self, "led_id", target_id(self.led_id, "fault led_id"))
 
     def active(self, t_s: float) -> bool:
         return self.start_s <= t_s < self.start_s + self.duration_s
@@ -87,6 +91,6 @@ def default_faults(plant, track_start_s: float, track_end_s: float) -> list[Faul
     return [
         Fault("camera-lost", at(0.20), 600.0, camera=cam),
         Fault("bad-measurements", at(0.35), 60.0, offset_m=0.5),
-        Fault("led-dead", at(0.50), float("inf"), led_id=int(plant.led_ids[0])),
+        Fault("led-dead", at(0.50), float("inf"), led_id=str(plant.led_ids[0])),
         Fault("gust", at(0.70), 120.0, speed_m_s=1.4 * plant.site.design_wind_m_s),
     ]

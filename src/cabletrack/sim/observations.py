@@ -14,7 +14,8 @@ from typing import Sequence
 
 import numpy as np
 
-from cabletrack.pose.layout import LedLayout, Observations, as_layout, observations_from_images
+from cabletrack.exchange.observations import Observations
+from cabletrack.pose.layout import LedLayout, as_layout, observations_from_images
 from cabletrack.pose.visibility import visible_leds
 
 

@@ -106,7 +106,7 @@ def detection_scan(plant, times, cameras=None, *, sensor: SensorModel | None = N
                     errs.append([det.x[j] - L.uv[i, 0], det.y[j] - L.uv[i, 1]])
                 else:
                     out["missed"] += 1
-                    cases.append((t.isoformat(), name, f"missed LED {int(L.ids[i])}", *L.uv[i]))
+                    cases.append((t.isoformat(), name, f"missed LED {L.ids[i]}", *L.uv[i]))
             uv = L.uv[L.visible]
             for x, y in det.xy:
                 if not len(uv) or np.min(np.hypot(uv[:, 0] - x, uv[:, 1] - y)) > false_px:

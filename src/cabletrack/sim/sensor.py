@@ -20,6 +20,7 @@ import logging
 import numpy as np
 
 from cabletrack.control.controller import Measurement
+from cabletrack.exchange.targets import target_id
 from cabletrack.sim.observations import simulate_observations
 
 log = logging.getLogger(__name__)
@@ -85,7 +86,7 @@ class PoseSensor:
         """Image mode: render each true camera's frame (dead LEDs dark) and detect the blobs."""
         plant = self.plant
         if dead_leds:  # a dead LED emits nothing: render a receiver without it
-            leds = [l for l in plant.receiver.leds if l.id not in set(dead_leds)]
+            leds = [l for l in plant.receiver.leds if l.id not in dead_leds]
             plant = plant.model_copy(update={"receiver": plant.receiver.model_copy(update={"leds": leds})})
         obs = self.pose.Observations(uv={}, sigma_px={})
         self._frame += 1
@@ -106,6 +107,7 @@ class PoseSensor:
         sun_vector (3,) for image mode's rendering (None: night sky).
 
         Returns (Measurement, info dict with n_cameras, n_leds and rms_px)."""
+        dead_leds = {target_id(i, "dead LED id") for i in dead_leds}
         if self.mode == "images":
             obs = self._observe_images(T_true, dead_leds, lost_cameras, sun_vector)
         else:
