@@ -152,3 +152,8 @@ def test_merge_repeated_is_weighted_mean():
 def test_bad_indices():
     with pytest.raises(ValueError, match="camera index"):
         ObservationSet(["a"], [[10, 10]], [1], [0], [[1, 2]], [1.0], [0], ["0"])
+
+
+def test_integer_point_ids_read_as_strings():
+    o = ObservationSet(["a"], [[10, 10]], [0, 0], [0, 1], [[1, 2], [3, 4]], [1.0, 1.0], [0, 0], [7, -1])
+    assert o.point_id.tolist() == ["7", ""]

@@ -91,7 +91,9 @@ class ObservationSet:
         self.uv = np.asarray(self.uv, dtype=float).reshape(-1, 2)
         self.sigma_px = np.asarray(self.sigma_px, dtype=float)
         self.point_frame = np.asarray(self.point_frame, dtype=int)
-        self.point_id = np.asarray(self.point_id).astype(str)
+        pid = np.asarray(self.point_id)
+        # integer ids (-1: none), as the simulators give them, read as their decimal strings
+        self.point_id = np.where(pid >= 0, pid.astype(str), NO_ID) if pid.dtype.kind in "iu" else pid.astype(str)
         self.image_size = np.asarray(self.image_size, dtype=int).reshape(-1, 2)
         n = len(self.cam)
         for name in ("point", "uv", "sigma_px"):
@@ -132,6 +134,7 @@ class ObservationSet:
             naming another camera raises ``ValueError``.
         image_size : optional dict name -> (width, height) [px].
         source : dict recorded as ``source`` (``skipped_blobs`` is added).
+        intrinsics : optional dict name -> Intrinsics known with the recording.
         """
         names: list[str] = list(camera_names or [])
         index = {n: i for i, n in enumerate(names)}
