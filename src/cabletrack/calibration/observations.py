@@ -34,6 +34,8 @@ from pathlib import Path
 
 import numpy as np
 
+from cabletrack.exchange.atomic import atomic_path
+
 log = logging.getLogger(__name__)
 
 __all__ = ["Observations", "Intrinsics", "read_jsonl", "write_jsonl", "read_mcsc", "read_observations"]
@@ -260,7 +262,7 @@ def write_jsonl(path, obs: Observations) -> None:
         if pid[k] >= 0:
             blob.append(int(pid[k]))
         frames[f].setdefault(obs.camera_names[obs.cam[k]], []).append(blob)
-    with Path(path).open("w") as fh:
+    with atomic_path(path) as tmp, tmp.open("w") as fh:
         for f, cams in enumerate(frames):
             t = obs.times[f] if f < len(obs.times) else None
             fh.write(json.dumps({"time": t, "cameras": cams}) + "\n")

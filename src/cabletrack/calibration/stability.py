@@ -22,6 +22,7 @@ import numpy as np
 import pandas as pd
 
 from cabletrack.camera import CameraModel, camera_from_plant, read_camera_file
+from cabletrack.exchange.atomic import atomic_path
 
 log = logging.getLogger(__name__)
 
@@ -196,5 +197,6 @@ def plot_stability(result: StabilityResult, path, *, limits_px: tuple[float, flo
     ax.set_title(f"camera {result.info.get('camera', '')}: stability across sessions")
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(str(path), dpi=100)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=100)
     return Path(path)

@@ -18,13 +18,13 @@ the file's comment says so.
 from __future__ import annotations
 
 import math
-import os
 from pathlib import Path
 from typing import Any, Iterable
 
 import cv2
 import numpy as np
 
+from cabletrack.exchange.atomic import atomic_path
 from cabletrack.geometry import T_from_rvec_tvec, rvec_tvec_from_T
 
 from .models import CameraModel
@@ -64,7 +64,12 @@ def write_camera_file(path, cameras, extra: dict[str, Any] | None = None) -> Pat
     clash = set(extra) & (_CAMERA_KEYS | {"cameras"})
     if clash:
         raise ValueError(f"extra keys {sorted(clash)} would overwrite camera keys")
-    tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}{path.suffix}")
+    with atomic_path(path) as tmp:
+        _write_file(tmp, path, cams, single, extra)
+    return path
+
+
+def _write_file(tmp: Path, path: Path, cams, single: bool, extra: dict) -> None:
     fs = cv2.FileStorage(str(tmp), cv2.FILE_STORAGE_WRITE)
     if not fs.isOpened():
         raise OSError(f"cannot write camera file {str(path)!r}")
@@ -83,13 +88,8 @@ def write_camera_file(path, cameras, extra: dict[str, Any] | None = None) -> Pat
             fs.endWriteStruct()
         for k, v in extra.items():
             _write_value(fs, k, v)
-    except Exception:
+    finally:
         fs.release()
-        tmp.unlink(missing_ok=True)
-        raise
-    fs.release()
-    os.replace(tmp, path)
-    return path
 
 
 def _write_camera(fs, cam: CameraModel, inside_seq: bool) -> None:

@@ -11,6 +11,8 @@ from rich import box
 from rich.markup import escape
 from rich.table import Table
 
+from cabletrack.exchange.atomic import atomic_path
+
 from .common import console, fail, load_plant_or_exit, print_json
 
 
@@ -210,7 +212,5 @@ def _plot(path: Path, res) -> None:
     ax.set_title(f"camera network ({res.frame} frame): mean reprojection {res.stats['mean_reprojection_px']:.3f} px")
     ax.legend(loc="upper left", fontsize=8)
     fig.tight_layout()
-    tmp = path.with_name(f".{path.stem}.tmp.png")
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    tmp.replace(path)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110)

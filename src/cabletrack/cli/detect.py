@@ -9,6 +9,8 @@ from rich import box
 from rich.markup import escape
 from rich.table import Table
 
+from cabletrack.exchange.atomic import atomic_path, write_json
+
 from .common import console, fail, print_json
 
 
@@ -61,13 +63,10 @@ def detect(
                 fail(f"--truth {truth}: not a one-camera truth file written by `cabletrack render -o` ({err})")
         pic = detection_figure(load_frame(images[0]), out[0][1], truth_uv=uv, width_px=width_px, title=title)
         draw.parent.mkdir(parents=True, exist_ok=True)
-        tmp = draw.with_name(draw.stem + ".tmp" + draw.suffix)
-        if not cv2.imwrite(str(tmp), pic, [cv2.IMWRITE_PNG_COMPRESSION, 9]):
-            fail(f"cannot write {draw} (use a .png name)")
-        tmp.replace(draw)
+        with atomic_path(draw) as tmp:
+            if not cv2.imwrite(str(tmp), pic, [cv2.IMWRITE_PNG_COMPRESSION, 9]):
+                fail(f"cannot write {draw} (use a .png name)")
     if obs is not None:
-        import json as _json
-
         names = list(camera) if camera else [p.stem for p in images]
         if len(names) != len(images) or len(set(names)) != len(names):
             fail(f"--camera must name each image once, in order: {len(images)} images, got {names}")
@@ -79,9 +78,7 @@ def detect(
         doc = {"time": when, "cameras": {n: [[round(float(x), 4), round(float(y), 4), round(float(sg), 5)]
                                              for x, y, sg in zip(d.x, d.y, d.sigma_px)] for n, (_, d) in zip(names, out)}}
         obs.parent.mkdir(parents=True, exist_ok=True)
-        tmp = obs.with_name(obs.name + ".tmp")
-        tmp.write_text(_json.dumps(doc) + "\n")
-        tmp.replace(obs)
+        write_json(obs, doc, indent=None)
     if json:
         print_json([{"image": str(p), "blobs": d.to_records(), "rejected": d.info.rejected_counts,
                      "background_dn": d.info.background_dn, "noise_dn": d.info.noise_dn, "bit_depth": d.info.bit_depth}

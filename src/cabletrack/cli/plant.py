@@ -8,6 +8,7 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
+from cabletrack.exchange.atomic import write_text
 from cabletrack.plant import PRESETS, preset_text
 
 from .common import console, fail, load_plant_or_exit, print_json
@@ -101,5 +102,5 @@ def export(name: str = typer.Argument(..., help=f"Preset: {', '.join(PRESETS)}."
         return
     if output.exists() and not force:
         fail(f"{output} exists; pass --force to overwrite it")
-    output.write_text(text, encoding="utf-8")
+    write_text(output, text)
     console.print(f"wrote {output}")

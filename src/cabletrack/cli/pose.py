@@ -12,6 +12,8 @@ from rich import box
 from rich.markup import escape
 from rich.table import Table
 
+from cabletrack.exchange.atomic import write_text
+
 from .common import console, err_console, fail, load_plant_or_exit, print_json
 
 app = typer.Typer(no_args_is_help=True, help="Receiver pose: LED identification, multi-camera solve, accuracy.")
@@ -210,7 +212,7 @@ def simulate(
             r.valid = True
             d = r.to_json()
             lines.append(_json.dumps({k: d[k] for k in ("position_m", "quaternion_xyzw", "rotation_matrix")}))
-        truth.write_text("\n".join(lines) + "\n")
+        write_text(truth, "\n".join(lines) + "\n")
     summary = {"frames": len(frames), "output": str(output), "blobs": [f.n_blobs for f in frames]}
     if json:
         print_json(summary)

@@ -10,7 +10,6 @@ The plain form renders (a typer callback with ``invoke_without_command=True``)::
 
 from __future__ import annotations
 
-import json as _json
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +17,8 @@ import typer
 from rich import box
 from rich.markup import escape
 from rich.table import Table
+
+from cabletrack.exchange.atomic import atomic_path, write_json
 
 from .common import console, fail, load_plant_or_exit, print_json
 
@@ -56,13 +57,9 @@ def _check_camera(p, name: str) -> None:
 
 def _save_figure(fig, output: Path) -> None:
     """Write a matplotlib figure as PNG through a temporary file (a failure never clobbers output)."""
-    import matplotlib.pyplot as plt
-
     output.parent.mkdir(parents=True, exist_ok=True)
-    tmp = output.with_name(output.stem + ".tmp.png")
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    tmp.replace(output)
+    with atomic_path(output) as tmp:
+        fig.savefig(tmp, dpi=110)
 
 
 def _sensor(bits: int, exposure_s: float | None, gain: float = 1.0):
@@ -93,10 +90,9 @@ def _write_png(path: Path, img: np.ndarray) -> None:
     import cv2
 
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.stem + ".tmp" + path.suffix)
-    if not cv2.imwrite(str(tmp), img):
-        fail(f"cannot write {path} (unsupported extension? use .png)")
-    tmp.replace(path)
+    with atomic_path(path) as tmp:
+        if not cv2.imwrite(str(tmp), img):
+            fail(f"cannot write {path} (unsupported extension? use .png)")
 
 
 def _contact_sheet(results, cols: int = 4, scale: float = 0.25) -> np.ndarray:
@@ -182,11 +178,11 @@ def render(
         frames.mkdir(parents=True, exist_ok=True)
         for r in results:
             _write_png(frames / f"{r.camera.name}.png", r.image)
-            (frames / f"{r.camera.name}.truth.json").write_text(_json.dumps(truth_doc([r]), indent=1))
+            write_json(frames / f"{r.camera.name}.truth.json", truth_doc([r]), indent=1, final_newline=False)
     if output is not None:
         _write_png(output, _contact_sheet(results) if all_cameras else results[0].image)
         truth_path = output.with_suffix(".truth.json")
-        truth_path.write_text(_json.dumps(truth_doc(results), indent=1))
+        write_json(truth_path, truth_doc(results), indent=1, final_newline=False)
     if json:
         print_json({"plant": p.name, "time": ts.isoformat(), "pose": note, "T_W_R": T, "output": str(output) if output else None,
                     "cameras": {r.camera.name: {"sun_uv": r.sun_uv, "glints_uv": r.glints_uv, "leds": _truth_rows(r)}

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import json as _json
-import os
 import re
 from pathlib import Path
 
 import typer
+
+from cabletrack.exchange.atomic import atomic_path, write_json
 
 from .common import console, err_console, fail, load_plant_or_exit, print_json, _jsonable
 
@@ -24,18 +24,15 @@ def parse_step(step: str) -> float:
 
 
 def _write_json_atomic(path: Path, data) -> None:
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(_json.dumps(_jsonable(data), indent=2) + "\n", encoding="utf-8")
-    os.replace(tmp, path)
+    write_json(path, _jsonable(data))
 
 
 def _save_arrays(path: Path, r) -> None:
     """The run's arrays (see cabletrack.sim.runner.ARRAYS) and its UTC times, as a numpy .npz."""
     import numpy as np
 
-    tmp = path.with_name(path.stem + ".tmp.npz")
-    np.savez_compressed(tmp, times_utc=r.times.strftime("%Y-%m-%dT%H:%M:%SZ").to_numpy(dtype=str), **r.arrays)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        np.savez_compressed(tmp, times_utc=r.times.strftime("%Y-%m-%dT%H:%M:%SZ").to_numpy(dtype=str), **r.arrays)
 
 
 def run_simulation(plant, date: str, *, step_s: float, mode: str, seed: int, open_loop: bool, out: Path,

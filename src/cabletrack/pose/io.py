@@ -13,11 +13,11 @@ from __future__ import annotations
 import csv
 import json
 import math
-import os
 from pathlib import Path
 
 import numpy as np
 
+from cabletrack.exchange.atomic import write_text
 from cabletrack.geometry.transforms import R_from_quat_xyzw, T_from_Rt
 from cabletrack.pose.scenario import Observations
 
@@ -180,9 +180,7 @@ def read_pose(path) -> np.ndarray:
 
 
 def _atomic_write(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    write_text(path, text)
 
 
 def write_pose_result(path, result, extra: dict | None = None) -> None:

@@ -9,10 +9,11 @@ from __future__ import annotations
 
 import html
 import json
-import os
 from pathlib import Path
 
 import numpy as np
+
+from cabletrack.exchange.atomic import write_text
 
 from . import plots
 
@@ -142,7 +143,4 @@ def write_report(path, plant, closed, opened=None, **kwargs) -> Path:
     """Write the report to ``path`` atomically (temporary file, then rename). Returns the path."""
     path = Path(path)
     text = render_report(plant, closed, opened, **kwargs)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, path)
-    return path
+    return write_text(path, text)

@@ -10,6 +10,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from cabletrack.exchange.atomic import atomic_path  # noqa: E402
+
 
 def plot_sun_and_aim(times, aim_result, plant, path, title: str = "") -> Path:
     """Write a PNG: left, the sun's elevation against azimuth (trackable part bold); right, the
@@ -56,6 +58,6 @@ def plot_sun_and_aim(times, aim_result, plant, path, title: str = "") -> Path:
     fig.suptitle(title or f"{plant.name}: sun and aim, {local[0].strftime('%Y-%m-%d')}")
     fig.tight_layout()
     path = Path(path)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110)
     return path

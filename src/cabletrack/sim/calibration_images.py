@@ -28,6 +28,7 @@ import numpy as np
 
 from cabletrack.calibration.intrinsic import Board
 from cabletrack.camera import CameraModel
+from cabletrack.exchange.atomic import atomic_path, write_json
 from cabletrack.geometry import R_from_rvec, T_from_Rt, invert, transform_points
 
 
@@ -292,7 +293,6 @@ def write_calibration_set(folder, cam: CameraModel, board: Board, n: int, settin
     """Render ``n`` views and write them as PNG files in ``folder``, with ``truth.json`` beside them
     (the camera, the board, the render settings, the seed, and per image its pose T_C_B and the
     true feature points [px]): a calibration data set whose answer is known. Returns the image paths."""
-    import json
     from dataclasses import asdict
     from pathlib import Path
 
@@ -303,12 +303,13 @@ def write_calibration_set(folder, cam: CameraModel, board: Board, n: int, settin
     paths, records = [], {}
     for i, v in enumerate(views):
         p = folder / f"{prefix}{i:03d}.png"
-        if not cv2.imwrite(str(p), v.image):
-            raise OSError(f"cannot write {p}")
+        with atomic_path(p) as tmp:
+            if not cv2.imwrite(str(tmp), v.image):
+                raise OSError(f"cannot write {p}")
         paths.append(p)
         records[p.name] = {"T_C_B": v.T_C_B.tolist(), "points_px": np.where(v.valid[:, None], v.points_px, None).tolist()}
     truth = {"camera": {"name": cam.name, "model": cam.model, "image_width": cam.width, "image_height": cam.height,
                         "camera_matrix": cam.K.tolist(), "distortion_coefficients": cam.dist.tolist()},
              "board": asdict(board), "settings": asdict(st), "seed": seed, "views": records}
-    (folder / "truth.json").write_text(json.dumps(truth, indent=1))
+    write_json(folder / "truth.json", truth, indent=1, final_newline=False)
     return paths
