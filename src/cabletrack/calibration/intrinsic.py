@@ -48,6 +48,7 @@ from typing import Any, Sequence
 import cv2
 import numpy as np
 
+from cabletrack.calibration.errors import CalibrationError  # noqa: F401 (importable from here too)
 from cabletrack.camera import CameraModel
 from cabletrack.geometry import T_from_rvec_tvec, skew
 
@@ -61,10 +62,6 @@ PARAMETER_NAMES = {
     "fisheye": ["fx", "fy", "cx", "cy", "k1", "k2", "k3", "k4"],
     "omnidir": ["fx", "fy", "cx", "cy", "b2", "b3", "b4"],
 }
-
-
-class CalibrationError(ValueError):
-    """A calibration that cannot be done with the data given (the message says why)."""
 
 
 # ---------------------------------------------------------------------------- board

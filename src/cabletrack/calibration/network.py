@@ -15,6 +15,7 @@ import numpy as np
 
 from cabletrack.calibration.bundle import INTRINSIC_NAMES, BundleProblem, BundleResult, bundle_adjust, project
 from cabletrack.calibration.datum import NetworkInWorld, network_to_world
+from cabletrack.calibration.errors import CalibrationError
 from cabletrack.calibration.initialise import InitResult, initialise_network
 from cabletrack.calibration.observations import Observations
 from cabletrack.geometry.transforms import R_from_rvec, T_from_rvec_tvec, rvec_from_R
@@ -24,14 +25,6 @@ log = logging.getLogger(__name__)
 __all__ = ["CalibrationError", "NetworkCalibration", "calibrate_network", "SELF_CAL_INTRINSICS"]
 
 SELF_CAL_INTRINSICS = ("f", "cx", "cy", "k1", "k2")
-
-
-class CalibrationError(ValueError):
-    """The network cannot be calibrated; ``unplaced`` names the cameras that could not be placed."""
-
-    def __init__(self, message: str, unplaced=()):
-        super().__init__(message)
-        self.unplaced = list(unplaced)
 
 
 @dataclass
