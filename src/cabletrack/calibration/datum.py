@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from cabletrack.geometry.alignment import umeyama  # noqa: F401 (importable from here too)
 from cabletrack.geometry.transforms import R_from_rvec, rvec_from_R
 
 __all__ = ["Similarity", "umeyama", "fit_similarity", "NetworkInWorld", "network_to_world",
@@ -48,29 +49,6 @@ class Similarity:
     def apply(self, X) -> np.ndarray:
         """Map points (..., 3) from the network frame to W [m]."""
         return self.s * np.einsum("ij,...j->...i", self.R, np.asarray(X, float)) + self.t
-
-
-def umeyama(src, dst, *, with_scale: bool = True) -> tuple[float, np.ndarray, np.ndarray]:
-    """Least-squares similarity ``dst ~ s R src + t`` (Umeyama 1991, Eqs. 40-42).
-
-    src, dst : (n, 3) corresponding points, n >= 3 not collinear. Returns s [1], R (3, 3), t (3,).
-    """
-    src = np.asarray(src, float)
-    dst = np.asarray(dst, float)
-    if src.shape != dst.shape or src.ndim != 2 or src.shape[1] != 3 or len(src) < 3:
-        raise ValueError(f"src and dst must both be (n >= 3, 3), got {src.shape} and {dst.shape}")
-    mu_s, mu_d = src.mean(0), dst.mean(0)
-    a, b = src - mu_s, dst - mu_d
-    var_s = np.mean(np.sum(a * a, axis=1))
-    C = b.T @ a / len(src)  # Eq. 38
-    U, D, Vt = np.linalg.svd(C)
-    S = np.eye(3)
-    if np.linalg.det(U) * np.linalg.det(Vt) < 0:
-        S[2, 2] = -1.0  # Eq. 39
-    R = U @ S @ Vt  # Eq. 40
-    s = float(np.trace(np.diag(D) @ S) / var_s) if with_scale else 1.0  # Eq. 42
-    t = mu_d - s * R @ mu_s  # Eq. 41
-    return s, R, t
 
 
 def _sim_params(s, R, t, R0) -> np.ndarray:

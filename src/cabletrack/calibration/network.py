@@ -297,7 +297,7 @@ def _bodies_structure(obs: Observations, X0, layout: dict):
     triangulated in the initialisation; frames with fewer than 3 triangulated LEDs, or a poor fit
     (rms above 5 % of the layout's size), are dropped.
     """
-    from cabletrack.calibration.datum import umeyama
+    from cabletrack.geometry import umeyama
 
     ids = np.array(sorted(layout), dtype=int)
     L = np.array([layout[i] for i in ids], float)
@@ -311,7 +311,7 @@ def _bodies_structure(obs: Observations, X0, layout: dict):
         if len(pts) < 3:
             continue
         Lf = L[np.searchsorted(ids, pid[pts])]
-        s, R, t = umeyama(Lf, X0[pts])
+        s, R, t = umeyama(Lf, X0[pts], degenerate="nan")  # LEDs on one line: NaN rms, frame dropped
         rms = np.sqrt(np.mean(np.sum((X0[pts] - (s * Lf @ R.T + t)) ** 2, axis=1)))
         if rms < 0.05 * size * s:
             fits[int(f)] = (s, R, t)

@@ -24,3 +24,7 @@ __all__ = [
     "axis_angle_error", "compose", "cross", "invert", "quat_xyzw_from_R", "rotate_vectors",
     "rotation_between", "rvec_from_R", "rvec_tvec_from_T", "skew", "transform_points",
 ]
+
+from .alignment import kabsch, umeyama  # noqa: E402
+
+__all__ += ["kabsch", "umeyama"]

@@ -21,20 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-
-def _kabsch(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """R (N, 3, 3), t (N, 3) with B ~ R A + t for point sets (N, k, 3)."""
-    ca, cb = A.mean(axis=1), B.mean(axis=1)
-    H = np.einsum("nki,nkj->nij", A - ca[:, None], B - cb[:, None])
-    U, _, Vt = np.linalg.svd(H)
-    d = np.sign(np.linalg.det(np.einsum("nij,njk->nik", np.swapaxes(Vt, 1, 2), np.swapaxes(U, 1, 2))))
-    D = np.zeros_like(H)
-    D[:, 0, 0] = 1
-    D[:, 1, 1] = 1
-    D[:, 2, 2] = d
-    R = np.swapaxes(Vt, 1, 2) @ D @ np.swapaxes(U, 1, 2)
-    t = cb - np.einsum("nij,nj->ni", R, ca)
-    return R, t
+from cabletrack.geometry.alignment import kabsch
 
 
 def p3p(rays: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -100,7 +87,8 @@ def p3p(rays: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, n
     S = np.stack([s1, s2, s3], axis=-1)                        # (N, 4, 3)
     S = np.where(ok[..., None], S, 1.0)
     Xc = S[..., None] * j[:, None, :, :]                        # (N, 4, 3, 3)
-    R, t = _kabsch(np.broadcast_to(P[:, None], Xc.shape).reshape(-1, 3, 3), Xc.reshape(-1, 3, 3))
+    # spurious and failed roots are rejected below by the triangle test, so degenerate sets need no check here
+    R, t = kabsch(np.broadcast_to(P[:, None], Xc.shape).reshape(-1, 3, 3), Xc.reshape(-1, 3, 3), degenerate="ignore")
     R = R.reshape(N, 4, 3, 3)
     t = t.reshape(N, 4, 3)
     # Reject solutions whose distances do not reproduce the triangle (spurious roots).
