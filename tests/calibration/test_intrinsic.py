@@ -9,7 +9,7 @@ import pytest
 
 from cabletrack.calibration.intrinsic import (Board, CalibrationError, View, calibrate_intrinsics, compare_projections,
                                               detect_pattern, detect_views, intrinsic_covariance, parameters_from_camera,
-                                              plot_coverage, plot_residuals, projection_std)
+                                              projection_std)
 from cabletrack.camera import CameraModel
 from cabletrack.geometry import R_from_rvec, T_from_Rt, transform_points
 from cabletrack.sim.calibration_images import RenderSettings, calibration_poses, render_calibration_set
@@ -87,7 +87,7 @@ def test_our_covariance_matches_opencv_std_devs():
     assert s2 == pytest.approx(res.rms_px ** 2 * n / (2 * n - 9 - 6 * obs.shape[0]), rel=1e-6)
 
 
-def test_cross_validation_and_plots(tmp_path):
+def test_cross_validation():
     _, det, _, size = rendered("fisheye")
     res = calibrate_intrinsics(det, BOARD, "fisheye", size, cross_validate=True)
     cv = res.cross_validation
@@ -95,10 +95,6 @@ def test_cross_validation_and_plots(tmp_path):
     # two halves of clean data agree to a fraction of a pixel where corners were seen
     assert cv["rms_px_covered_rotation_fitted"] <= cv["rms_px_covered"] + 1e-12
     assert cv["max_px_covered_rotation_fitted"] < 0.5
-    for fn, name in ((plot_coverage, "cov.png"), (plot_residuals, "res.png")):
-        p = fn(res, tmp_path / name)
-        img = cv2.imread(str(p))
-        assert img is not None and img.shape[0] > 100
 
 
 def test_compare_projections_of_a_shifted_principal_point():

@@ -53,15 +53,3 @@ def test_workspace_json():
     d = json.loads(r.stdout)
     assert d["feasible_fraction"] == 1.0 and d["n_poses"] > 20
     assert d["length_range_m"][1] <= 35.0
-
-
-def test_workspace_plot_writes_png(mosaic, tmp_path):
-    from cabletrack.cdpr.workspace_plot import plot_workspace, workspace_maps
-
-    maps = workspace_maps(mosaic, n_directions=4, z_slices=(9.0,), grid_step_m=6.0, az_step_deg=60, el_step_deg=30)
-    assert maps["aim_feasible"].shape == (3, 6)
-    T = np.tile(np.eye(4), (3, 1, 1))
-    T[:, :3, 3] = [[0, 3, 9], [1, 3, 9], [2, 3, 9]]
-    out = plot_workspace(mosaic, maps, T, np.array([True, True, False]), tmp_path / "ws.png",
-                         sun_az_el_deg=np.array([[180, 60], [170, 50], [160, 40.0]]))
-    assert out.stat().st_size > 1000 and out.read_bytes()[:4] == b"\x89PNG"

@@ -178,10 +178,7 @@ def _write_network(path: Path, res, obs, observations, fmt, intrinsics, referenc
 
 
 def _plot(path: Path, res) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure  # not pyplot: the backend of a caller's session stays
 
     from cabletrack.geometry.transforms import R_from_rvec
 
@@ -192,7 +189,7 @@ def _plot(path: Path, res) -> None:
     C = res.centres
     R = R_from_rvec(res.rvec)
     span = float(np.ptp(np.vstack([X, T, C]), axis=0).max())
-    fig = plt.figure(figsize=(8, 7))
+    fig = Figure(figsize=(8, 7))
     ax = fig.add_subplot(projection="3d")
     if len(X):
         ax.scatter(X[:, 0], X[:, 1], X[:, 2], s=1, c="0.5", alpha=0.5, label=f"{len(X)} points")

@@ -67,7 +67,8 @@ def intrinsic(
 ) -> None:
     """Calibrate one camera's intrinsics from images of a chessboard or a dot grid."""
     from cabletrack.calibration.intrinsic import (CALIBRATION_MODELS, Board, CalibrationError, calibrate_intrinsics,
-                                                  detect_views, plot_coverage, plot_residuals)
+                                                  detect_views)
+    from cabletrack.report.calibration_plots import plot_coverage, plot_residuals
     from cabletrack.camera import write_camera_file
 
     if model not in CALIBRATION_MODELS:

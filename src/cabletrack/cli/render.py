@@ -247,12 +247,10 @@ def coverage(
                     hidden_counts[c][key] = hidden_counts[c].get(key, 0) + 1
     frac = seen / len(times)
     if output is not None:
-        import matplotlib
+        from matplotlib.figure import Figure
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        fig, ax = plt.subplots(figsize=(10, 4.2))
+        fig = Figure(figsize=(10, 4.2))
+        ax = fig.subplots()
         im = ax.imshow(100 * frac, vmin=0, vmax=100, cmap="viridis", aspect="auto")
         ax.set_xticks(range(len(p.led_ids)), [str(i) for i in p.led_ids])
         ax.set_yticks(range(len(cams)), [c.name for c in cams])
@@ -309,14 +307,12 @@ def accuracy(
     rows = [dict(zip(("snr_lo", "snr_hi", "n", "found_fraction", "rms_error_px", "rms_reported_sigma_px"), b))
             for b in res["bins"]]
     if output is not None:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
+        from matplotlib.figure import Figure
 
         ok = res["found"]
         e = np.hypot(*res["error_px"][ok].T) / np.sqrt(2)
-        fig, ax = plt.subplots(figsize=(6.5, 4))
+        fig = Figure(figsize=(6.5, 4))
+        ax = fig.subplots()
         ax.loglog(res["snr"][ok], e, ".", ms=3, alpha=0.5, label="|error| / sqrt 2 per LED")
         mid = [np.sqrt(max(r["snr_lo"], 3) * min(r["snr_hi"], 400)) for r in rows]
         ax.loglog(mid, [r["rms_error_px"] for r in rows], "o-", label="RMS error per axis")

@@ -1,4 +1,4 @@
-"""Figures of a simulated day (matplotlib, Agg backend): each function returns a Figure.
+"""Figures of a simulated day: each function returns a matplotlib Figure.
 
 Inputs are ``cabletrack.sim.runner.DayResult`` records (closed loop, and optionally the open loop on
 the same seed drawn beside it) and the nominal plant. Times are drawn in the site's local time [h].
@@ -9,11 +9,8 @@ from __future__ import annotations
 import base64
 import io
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import numpy as np
+from matplotlib.figure import Figure  # not pyplot: no backend is chosen, a notebook's stays as it was
 
 CLOSED, OPEN = "#1f77b4", "#d62728"
 
@@ -22,7 +19,6 @@ def png_base64(fig, dpi: int = 90) -> str:
     """The figure as a base64 PNG string (for an <img src="data:image/png;base64,...">); closes it."""
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight")
-    plt.close(fig)
     return base64.b64encode(buf.getvalue()).decode("ascii")
 
 
@@ -60,7 +56,8 @@ def fig_sun_path(result, plant):
     ax_ = a["target_axis"]
     el = np.degrees(np.arcsin(np.clip(ax_[:, 2], -1, 1)))
     az = np.degrees(np.arctan2(ax_[:, 0], ax_[:, 1])) % 360
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 3.6))
+    fig = Figure(figsize=(11, 3.6))
+    a1, a2 = fig.subplots(1, 2)
     a1.plot(h, el, color="orange", label="elevation")
     a1b = a1.twinx()
     a1b.plot(h, az, color="gray", ls="--", label="azimuth")
@@ -89,7 +86,7 @@ def fig_sun_path(result, plant):
 def fig_plant_3d(result, plant):
     """3D view: towers, cables at three instants, the receiver's trajectory, the field's rim, the box."""
     a = result.arrays
-    fig = plt.figure(figsize=(8, 7))
+    fig = Figure(figsize=(8, 7))
     ax = fig.add_subplot(111, projection="3d")
     for t in plant.towers:
         b = np.asarray(t.base_m)
@@ -130,7 +127,8 @@ def fig_cables(result, plant):
     """Commanded cable lengths and true tensions over the run, with the tension bounds."""
     a = result.arrays
     h = local_hours(result, plant)
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(11, 6), sharex=True)
+    fig = Figure(figsize=(11, 6))
+    a1, a2 = fig.subplots(2, 1, sharex=True)
     names = [c.name for c in plant.cables]
     for i, n in enumerate(names):
         a1.plot(h, a["lengths_m"][:, i], lw=0.9, label=n)
@@ -151,7 +149,8 @@ def fig_cables(result, plant):
 def fig_errors(closed, plant, opened=None):
     """Position error (with the tolerance line) and axis error over the run; open loop beside."""
     tol = closed.settings["controller"]["position_tolerance_m"]
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(11, 6), sharex=True)
+    fig = Figure(figsize=(11, 6))
+    a1, a2 = fig.subplots(2, 1, sharex=True)
     for r, col, lab in ((opened, OPEN, "open loop"), (closed, CLOSED, "closed loop")):
         if r is None:
             continue
@@ -177,7 +176,8 @@ def fig_measurement(result, plant):
     a = result.arrays
     tol = result.settings["controller"]["measurement_tolerance_m"]
     h = local_hours(result, plant)
-    fig, ax = plt.subplots(figsize=(11, 3.4))
+    fig = Figure(figsize=(11, 3.4))
+    ax = fig.subplots()
     good = a["meas_valid"] & ~a["meas_bad"]
     ax.plot(h[good], a["measurement_error_m"][good] * 1e3, ".", ms=1.5, color=CLOSED, label="measurement error")
     ax.plot(h[good], a["meas_sigma_m"][good] * 1e3, "-", lw=0.6, color="gray", label="reported sigma (largest axis)")
@@ -203,7 +203,8 @@ def fig_measurement(result, plant):
 def fig_histograms(closed, plant, opened=None):
     """Histograms of the position error (closed vs open loop) and of the measurement error."""
     tol = closed.settings["controller"]["position_tolerance_m"]
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 3.6))
+    fig = Figure(figsize=(11, 3.6))
+    a1, a2 = fig.subplots(1, 2)
     for r, col, lab in ((opened, OPEN, "open loop"), (closed, CLOSED, "closed loop")):
         if r is None:
             continue
@@ -231,7 +232,8 @@ def fig_environment(result, plant):
     """Wind speed (and the design wind), drag on the receiver and the cables' temperature."""
     a = result.arrays
     h = local_hours(result, plant)
-    fig, a1 = plt.subplots(figsize=(11, 3.2))
+    fig = Figure(figsize=(11, 3.2))
+    a1 = fig.subplots()
     a1.plot(h, np.linalg.norm(a["wind_m_s"], axis=1), lw=0.6, color="teal", label="wind speed [m/s]")
     a1.axhline(plant.site.design_wind_m_s, color="teal", ls="--", lw=1, label="design wind (stow)")
     a1.plot(h, np.linalg.norm(a["wind_force_n"], axis=1) / 10, lw=0.6, color="purple", label="drag / 10 [N]")

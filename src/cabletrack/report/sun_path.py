@@ -1,16 +1,14 @@
-"""The sun's path over a day and the receiver's aim, as one figure (matplotlib, Agg)."""
+"""The sun's path over a day and the receiver's aim, as one figure (a matplotlib Figure, no backend chosen)."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
+from matplotlib.patches import Circle
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from cabletrack.exchange.atomic import atomic_path  # noqa: E402
+from cabletrack.exchange.atomic import atomic_path
 
 
 def plot_sun_and_aim(times, aim_result, plant, path, title: str = "") -> Path:
@@ -25,7 +23,8 @@ def plot_sun_and_aim(times, aim_result, plant, path, title: str = "") -> Path:
     el = np.degrees(aim_result.elevation_rad)
     ok = aim_result.trackable
     local = times.tz_convert(plant.site.timezone)
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(12, 5))
+    fig = Figure(figsize=(12, 5))
+    ax1, ax2 = fig.subplots(1, 2)
     up = el > 0
     ax1.plot(az[up], el[up], ".", color="0.7", ms=3, label="sun above the horizon")
     ax1.plot(az[ok], el[ok], ".", color="tab:orange", ms=5, label="trackable")
@@ -42,7 +41,7 @@ def plot_sun_and_aim(times, aim_result, plant, path, title: str = "") -> Path:
 
     c = np.asarray(plant.mirror.curvature_center_m)
     for zone in plant.mirror.zones:
-        ax2.add_patch(plt.Circle(c[:2], zone.outer_radius_m, fill=False, color="tab:blue", lw=0.8))
+        ax2.add_patch(Circle(c[:2], zone.outer_radius_m, fill=False, color="tab:blue", lw=0.8))
     for tower in plant.towers:
         ax2.plot(*tower.base_m[:2], "ks", ms=6)
         ax2.annotate(tower.name, tower.base_m[:2], textcoords="offset points", xytext=(4, 4), fontsize=7)

@@ -1,12 +1,12 @@
-"""Plot of the wrench-feasible workspace with the year's trajectory (PNG, matplotlib Agg)."""
+"""Plot of the wrench-feasible workspace with the year's trajectory (PNG; a matplotlib Figure, no backend chosen)."""
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
+
+from cabletrack.exchange.atomic import atomic_path
 
 
 def workspace_maps(plant, *, n_directions: int = 8, z_slices=(7.0, 10.0), grid_step_m: float = 1.0,
@@ -16,7 +16,7 @@ def workspace_maps(plant, *, n_directions: int = 8, z_slices=(7.0, 10.0), grid_s
     Returns arrays: az_deg, el_deg, aim_margin_n (rows elevation, columns azimuth), aim_feasible;
     and per slice z: X, Y, margin_n, feasible (poses with the axis toward the centre of curvature).
     """
-    from .workspace import aim_pose_grid, slice_poses, wrench_feasible
+    from cabletrack.cdpr.workspace import aim_pose_grid, slice_poses, wrench_feasible
 
     el_min = plant.aim.min_elevation_deg
     az, el, T = aim_pose_grid(plant, np.arange(0.0, 360.0, az_step_deg), np.arange(el_min, 90.0, el_step_deg))
@@ -41,14 +41,12 @@ def plot_workspace(plant, maps: dict, trajectory_T_W_R, trajectory_feasible, pat
     trajectory_T_W_R (n, 4, 4); trajectory_feasible (n,) bool; sun_az_el_deg (n, 2) for the aim map.
     The file is written to a temporary name and renamed, so a failure never replaces a good plot.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
 
     path = Path(path)
     n_sl = len(maps["slices"])
-    fig, axes = plt.subplots(1, 1 + n_sl, figsize=(5.5 * (1 + n_sl), 5.0))
+    fig = Figure(figsize=(5.5 * (1 + n_sl), 5.0))
+    axes = fig.subplots(1, 1 + n_sl, squeeze=False)[0]
     ax = axes[0]
     ax.pcolormesh(maps["az_deg"], maps["el_deg"], maps["aim_feasible"].astype(float), cmap="RdYlGn", vmin=0, vmax=1,
                   shading="nearest", alpha=0.6)
@@ -81,13 +79,6 @@ def plot_workspace(plant, maps: dict, trajectory_T_W_R, trajectory_feasible, pat
     fig.suptitle(title)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(suffix=".png", dir=path.parent)
-    os.close(fd)
-    try:
+    with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=110)
-        os.replace(tmp, path)
-    finally:
-        plt.close(fig)
-        if os.path.exists(tmp):
-            os.remove(tmp)
     return path

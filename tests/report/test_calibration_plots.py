@@ -1,0 +1,28 @@
+"""The intrinsic calibration's figures: PNG files that OpenCV reads back, written atomically."""
+
+import cv2
+import pytest
+
+from cabletrack.calibration.intrinsic import Board, calibrate_intrinsics, detect_views
+from cabletrack.camera import CameraModel
+from cabletrack.report.calibration_plots import plot_coverage, plot_residuals
+from cabletrack.sim.calibration_images import RenderSettings, render_calibration_set
+
+BOARD = Board("chessboard", 9, 6, 0.03)
+CAM = CameraModel("t", "pinhole", 640, 480, [[520, 0, 322.3], [0, 518, 241.7], [0, 0, 1]],
+                  [-0.28, 0.09, 0.0008, -0.0005, -0.012])
+
+
+@pytest.fixture(scope="module")
+def result():
+    views = render_calibration_set(CAM, BOARD, 6, RenderSettings(noise_sigma=2.0), seed=3)
+    det, _, size = detect_views([(f"v{i}", v.image) for i, v in enumerate(views)], BOARD)
+    return calibrate_intrinsics(det, BOARD, "pinhole", size, cross_validate=False)
+
+
+@pytest.mark.parametrize("fn", [plot_coverage, plot_residuals])
+def test_plot_writes_a_png(result, fn, tmp_path):
+    p = fn(result, tmp_path / "plot.png")
+    img = cv2.imread(str(p))
+    assert img is not None and img.shape[0] > 100
+    assert sorted(q.name for q in tmp_path.iterdir()) == ["plot.png"]  # no temporary left behind
