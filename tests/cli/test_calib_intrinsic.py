@@ -47,9 +47,10 @@ def test_intrinsic_json_and_file(images, tmp_path):
     # the file: read by cv2.FileStorage and cabletrack, with the same numbers, and its record
     fs = cv2.FileStorage(str(out), cv2.FILE_STORAGE_READ)
     assert np.array_equal(fs.getNode("camera_matrix").mat(), K)
-    assert fs.getNode("settings").getNode("pattern").string() == "chessboard"
-    assert fs.getNode("versions").getNode("opencv").string() == cv2.__version__
-    assert fs.getNode("inputs").getNode("images").size() == 7
+    prov = fs.getNode("provenance")
+    assert prov.getNode("settings").getNode("pattern").string() == "chessboard"
+    assert prov.getNode("versions").getNode("opencv").string() == cv2.__version__
+    assert prov.getNode("inputs").size() == 7 and len(prov.getNode("inputs").at(0).getNode("sha256").string()) == 64
     fs.release()
     (cam,) = read_camera_file(out)
     assert cam.info["rms_px"] == pytest.approx(data["rms_px"], rel=1e-12)

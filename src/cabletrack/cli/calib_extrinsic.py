@@ -137,8 +137,8 @@ def extrinsic(
 
 def _write_network(path: Path, res, obs, observations, fmt, intrinsics, reference, layout, plant) -> None:
     """Write with cabletrack.camera.write_camera_file (temp file + rename: a failure leaves any old file)."""
-    import cabletrack
     from cabletrack.camera import CameraModel, write_camera_file
+    from cabletrack.exchange.provenance import provenance
     from cabletrack.geometry.transforms import T_from_rvec_tvec
 
     cams = []
@@ -167,11 +167,13 @@ def _write_network(path: Path, res, obs, observations, fmt, intrinsics, referenc
              "per_camera_mean_px": np.asarray(res.stats["per_camera_mean_px"]),
              "observations_used": res.stats["observations_used"], "outliers": res.stats["outliers"],
              "points": res.stats["points"],
-             "inputs": {"observations": str(observations), "format": str(fmt or obs.source.get("format")),
-                        "intrinsics": str(intrinsics or "self-calibrated"), "reference": str(reference or ""),
-                        "layout": str(layout or (f"plant {plant}" if plant else "")),
-                        "free_intrinsics": ",".join(res.free_intrinsics) or "none"},
-             "software": {"cabletrack": cabletrack.__version__, "method": "cabletrack.calibration.network.calibrate_network"}}
+             "provenance": provenance(
+                 settings={"format": str(fmt or obs.source.get("format")),
+                           "intrinsics": str(intrinsics or "self-calibrated"), "reference": str(reference or ""),
+                           "layout": str(layout or (f"plant {plant}" if plant else "")),
+                           "free_intrinsics": ",".join(res.free_intrinsics) or "none",
+                           "method": "cabletrack.calibration.network.calibrate_network"},
+                 inputs=[observations, intrinsics, reference, layout, plant])}
     if res.world is not None:
         extra["datum_target_rms_m"] = res.world.similarity.rms_m
     write_camera_file(path, cams, extra=extra)

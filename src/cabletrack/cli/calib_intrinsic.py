@@ -2,41 +2,17 @@
 
 from __future__ import annotations
 
-import datetime as _dt
-import hashlib
 import logging
-import platform
 from pathlib import Path
 from typing import Any, Optional
 
 import typer
 
 from cabletrack.cli.common import console, err_console, fail, load_plant_or_exit, print_json
+from cabletrack.exchange.provenance import provenance
 
 log = logging.getLogger(__name__)
 
-
-def _versions() -> dict[str, str]:
-    import cv2
-    import numpy
-    import scipy
-
-    try:
-        from importlib.metadata import version
-
-        ct = version("cabletrack")
-    except Exception:  # not installed as a distribution
-        ct = "unknown"
-    return {"cabletrack": ct, "opencv": cv2.__version__, "numpy": numpy.__version__, "scipy": scipy.__version__,
-            "python": platform.python_version()}
-
-
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def _cv_numbers(cv: dict | None) -> dict | None:
@@ -112,12 +88,11 @@ def intrinsic(
         "views_rejected": res.views_rejected,
         "cross_validation": _cv_numbers(res.cross_validation),
         "projection_uncertainty": summary_pu(res),
-        "inputs": {"images": [{"path": str(p), "sha256": _sha256(p)} for p in images if p.is_file()]},
-        "settings": {"pattern": pattern, "cols": cols, "rows": rows, "spacing_m": spacing_m, "model": model,
-                     "min_views": res.info.get("min_views"), "cross_validate": cross_validate,
-                     "solver": res.info.get("solver", "")},
-        "versions": _versions(),
-        "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "provenance": provenance(
+            settings={"pattern": pattern, "cols": cols, "rows": rows, "spacing_m": spacing_m, "model": model,
+                      "min_views": res.info.get("min_views"), "cross_validate": cross_validate,
+                      "solver": res.info.get("solver", "")},
+            inputs=[p for p in images if p.is_file()]),
     }
     try:
         write_camera_file(output, res.camera, extra=extra)

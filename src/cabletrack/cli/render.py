@@ -19,6 +19,7 @@ from rich.markup import escape
 from rich.table import Table
 
 from cabletrack.exchange.atomic import atomic_path, write_json
+from cabletrack.exchange.provenance import provenance
 
 from .common import console, fail, load_plant_or_exit, print_json
 
@@ -167,12 +168,17 @@ def render(
     for k, n in enumerate(names):
         sk = replace(sensor, exposure_s=auto_exposure(p, n, T, sensor=sensor)) if auto_exp else sensor
         results.append(render_view(p, n, T, s, sensor=sk, seed=seed + k))
+    prov = provenance(settings={"plant": p.name, "time": ts.isoformat(), "pose": note, "seed": seed,
+                                "sensor": sensor.__dict__, "auto_exposure": auto_exp, "sun": not no_sun},
+                      inputs=[plant])
+
     def truth_doc(rs):
         return {"plant": p.name, "time": ts.isoformat(), "pose": note, "T_W_R": T.tolist(),
                 "sun_vector": None if s is None else s.tolist(), "seed": seed,
                 "cameras": {r.camera.name: {"sensor": r.sensor.__dict__,
                                             "sun_uv": None if r.sun_uv is None else r.sun_uv.tolist(),
-                                            "glints_uv": r.glints_uv.tolist(), "leds": _truth_rows(r)} for r in rs}}
+                                            "glints_uv": r.glints_uv.tolist(), "leds": _truth_rows(r)} for r in rs},
+                "provenance": prov}
 
     if frames is not None:
         frames.mkdir(parents=True, exist_ok=True)

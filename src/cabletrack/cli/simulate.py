@@ -8,6 +8,7 @@ from pathlib import Path
 import typer
 
 from cabletrack.exchange.atomic import atomic_path, write_json
+from cabletrack.exchange.provenance import provenance
 
 from .common import console, err_console, fail, load_plant_or_exit, print_json, _jsonable
 
@@ -37,9 +38,10 @@ def _save_arrays(path: Path, r) -> None:
 
 def run_simulation(plant, date: str, *, step_s: float, mode: str, seed: int, open_loop: bool, out: Path,
                    faults: bool = False, wind_m_s: float = 5.0, start=None, duration_s=None,
-                   show_progress: bool = True, kinematics: str = "catenary") -> dict:
+                   show_progress: bool = True, kinematics: str = "catenary", plant_source: str | None = None) -> dict:
     """Run the closed loop (and the open loop on the same seed), write summary.json and report.html.
 
+    ``plant_source`` (the preset's name or the TOML file) goes into the summary's provenance.
     Returns the summary dict. A run that fails half way keeps what it wrote (summary.json is written
     after the closed loop, again after the open loop, then the report)."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
@@ -53,6 +55,9 @@ def run_simulation(plant, date: str, *, step_s: float, mode: str, seed: int, ope
     summary: dict = {"inputs": {"plant": plant.name, "date": date, "step_s": step_s, "mode": mode, "seed": seed,
                                 "open_loop_alongside": open_loop, "faults": faults, "wind_mean_m_s": wind_m_s,
                                 "kinematics": kinematics}}
+    summary["provenance"] = provenance(settings={**summary["inputs"], "start": None if start is None else str(start),
+                                                 "duration_s": duration_s},
+                                       inputs=[plant_source or plant.name])
     runs = [("closed", True)] + ([("open", False)] if open_loop else [])
     results = {}
     with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total} steps"),
@@ -156,7 +161,7 @@ def simulate(
     try:
         summary = run_simulation(p, date, step_s=step_s, mode=mode, seed=seed, open_loop=open_loop, out=out,
                                  faults=faults, wind_m_s=wind, start=t0, duration_s=dur, show_progress=not json,
-                                 kinematics=kinematics)
+                                 kinematics=kinematics, plant_source=plant)
     except ValueError as err:
         fail(str(err))
     if json:

@@ -31,6 +31,7 @@ import pandas as pd
 from cabletrack.control.controller import Event, TrackingController
 from cabletrack.control.plant_model import nominal_model
 from cabletrack.control.safety import stow_pose
+from cabletrack.exchange.provenance import versions as _versions
 
 from .faults import Fault, default_faults, state_at
 from .sensor import PoseSensor
@@ -85,22 +86,6 @@ ARRAYS = {
     "position_error_m": "|true - target centre| [m]", "axis_error_rad": "true vs target axis [rad]",
     "measurement_error_m": "|measured - true centre| [m]",
 }
-
-
-def _versions() -> dict:
-    import platform
-
-    import numpy
-    import scipy
-
-    out = {"python": platform.python_version(), "numpy": numpy.__version__, "scipy": scipy.__version__}
-    try:
-        from importlib.metadata import version
-
-        out["cabletrack"] = version("cabletrack")
-    except Exception:  # pragma: no cover
-        out["cabletrack"] = "unknown"
-    return out
 
 
 def day_window(plant, date, step_s: float, margin_s: float = 900.0):
