@@ -26,3 +26,18 @@ def test_plot_writes_a_png(result, fn, tmp_path):
     img = cv2.imread(str(p))
     assert img is not None and img.shape[0] > 100
     assert sorted(q.name for q in tmp_path.iterdir()) == ["plot.png"]  # no temporary left behind
+
+
+def test_stability_plot_writes_a_png(tmp_path):
+    import numpy as np
+
+    from cabletrack.calibration.stability import StabilityResult
+    from cabletrack.report.calibration_plots import plot_stability
+
+    res = StabilityResult(["a", "b"], [None, None], np.array([20.0, 50.0]), np.array([0.0, 0.3]),
+                          np.array([0.0, 0.05]), np.array([0.0, 0.1]), np.array([0.0, 0.02]), np.array([10, 10]),
+                          {"camera": "cam1"})
+    p = plot_stability(res, tmp_path / "st.png")
+    img = cv2.imread(str(p))
+    assert img is not None and img.shape[1] > 100
+    assert sorted(q.name for q in tmp_path.iterdir()) == ["st.png"]

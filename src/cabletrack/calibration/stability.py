@@ -22,7 +22,6 @@ import numpy as np
 import pandas as pd
 
 from cabletrack.camera import CameraModel, camera_from_plant, read_camera_file
-from cabletrack.exchange.atomic import atomic_path
 
 log = logging.getLogger(__name__)
 
@@ -174,29 +173,3 @@ def stability_study(reference_path, sessions_csv, plant, camera_name: str, *, st
                      "leds": int(len(plant.led_positions_m))})
     return res
 
-
-def plot_stability(result: StabilityResult, path, *, limits_px: tuple[float, float] | None = (0.35, 0.07)) -> Path:
-    """PNG: max and RMS differences in x and y against housing temperature; ``limits_px`` (x, y)
-    draws the maxima judged good enough (0.35 px in x, 0.07 px in y over a summer to 56 degC)."""
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(9, 5))
-    ax = fig.add_subplot(1, 1, 1)
-    T = result.housing_temperature_c
-    ax.plot(T, result.max_dx_px, "o", label="max |dx|")
-    ax.plot(T, result.max_dy_px, "s", label="max |dy|")
-    ax.plot(T, result.rms_dx_px, "o", mfc="none", label="RMS dx")
-    ax.plot(T, result.rms_dy_px, "s", mfc="none", label="RMS dy")
-    if limits_px:
-        ax.axhline(limits_px[0], ls="--", c="C0", lw=0.8, label=f"{limits_px[0]} px (x)")
-        ax.axhline(limits_px[1], ls="--", c="C1", lw=0.8, label=f"{limits_px[1]} px (y)")
-    for t, y, s in zip(T, result.max_dx_px, result.sessions):
-        ax.annotate(s, (t, y), fontsize=7, xytext=(3, 3), textcoords="offset points")
-    ax.set_xlabel("housing temperature [degC]")
-    ax.set_ylabel("projection difference from the reference [px]")
-    ax.set_title(f"camera {result.info.get('camera', '')}: stability across sessions")
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=100)
-    return Path(path)

@@ -139,7 +139,8 @@ def stability(
     as_json: bool = typer.Option(False, "--json", help="Machine-readable output."),
 ) -> None:
     """Compare calibration sessions of one camera with a reference, over the plant's LED trajectory."""
-    from cabletrack.calibration.stability import plot_stability, stability_study
+    from cabletrack.calibration.stability import stability_study
+    from cabletrack.report.calibration_plots import plot_stability
 
     p = load_plant_or_exit(plant)
     try:

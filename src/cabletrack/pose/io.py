@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cabletrack.exchange.atomic import write_text
+from cabletrack.exchange.atomic import atomic_path, write_text
 from cabletrack.geometry.transforms import R_from_quat_xyzw, T_from_Rt
 from cabletrack.pose.scenario import Observations
 
@@ -47,7 +47,7 @@ def read_targets_csv(path) -> tuple[np.ndarray, np.ndarray]:
 
 def write_targets_csv(path, ids, positions_m) -> None:
     """Write a target layout CSV (``id,x_m,y_m,z_m``)."""
-    with Path(path).open("w", newline="") as f:
+    with atomic_path(path) as tmp, tmp.open("w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["id", "x_m", "y_m", "z_m"])
         for i, p in zip(np.asarray(ids, int), np.asarray(positions_m, float).reshape(-1, 3)):

@@ -1,4 +1,5 @@
-"""Figures of an intrinsic calibration: where the board was seen, and the residuals (PNG files).
+"""Figures of a camera calibration: where the board was seen, the residuals, the stability across
+sessions (PNG files).
 
 Made on a ``matplotlib.figure.Figure`` (no pyplot), so no backend is chosen and a notebook's stays.
 """
@@ -11,9 +12,10 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from cabletrack.calibration.intrinsic import IntrinsicResult
+from cabletrack.calibration.stability import StabilityResult
 from cabletrack.exchange.atomic import atomic_path
 
-__all__ = ["plot_coverage", "plot_residuals"]
+__all__ = ["plot_coverage", "plot_residuals", "plot_stability"]
 
 
 def plot_coverage(result: IntrinsicResult, path, grid: tuple[int, int] = (32, 24)) -> Path:
@@ -63,6 +65,31 @@ def plot_residuals(result: IntrinsicResult, path) -> Path:
     ax2.set_xlabel("residual [px]")
     ax2.set_ylabel("points")
     ax2.legend()
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=100)
+    return Path(path)
+
+
+def plot_stability(result: StabilityResult, path, *, limits_px: tuple[float, float] | None = (0.35, 0.07)) -> Path:
+    """PNG: max and RMS differences in x and y against housing temperature; ``limits_px`` (x, y)
+    draws the maxima judged good enough (0.35 px in x, 0.07 px in y over a summer to 56 degC)."""
+    fig = Figure(figsize=(9, 5))
+    ax = fig.add_subplot(1, 1, 1)
+    T = result.housing_temperature_c
+    ax.plot(T, result.max_dx_px, "o", label="max |dx|")
+    ax.plot(T, result.max_dy_px, "s", label="max |dy|")
+    ax.plot(T, result.rms_dx_px, "o", mfc="none", label="RMS dx")
+    ax.plot(T, result.rms_dy_px, "s", mfc="none", label="RMS dy")
+    if limits_px:
+        ax.axhline(limits_px[0], ls="--", c="C0", lw=0.8, label=f"{limits_px[0]} px (x)")
+        ax.axhline(limits_px[1], ls="--", c="C1", lw=0.8, label=f"{limits_px[1]} px (y)")
+    for t, y, s in zip(T, result.max_dx_px, result.sessions):
+        ax.annotate(s, (t, y), fontsize=7, xytext=(3, 3), textcoords="offset points")
+    ax.set_xlabel("housing temperature [degC]")
+    ax.set_ylabel("projection difference from the reference [px]")
+    ax.set_title(f"camera {result.info.get('camera', '')}: stability across sessions")
+    ax.legend(fontsize=8)
     fig.tight_layout()
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=100)
