@@ -15,6 +15,7 @@ import numpy as np
 
 from cabletrack.calibration.bundle import INTRINSIC_NAMES, BundleProblem, BundleResult, bundle_adjust, project
 from cabletrack.calibration.datum import NetworkInWorld, network_to_world
+from cabletrack.calibration.errors import CalibrationError
 from cabletrack.calibration.initialise import InitResult, initialise_network
 from cabletrack.calibration.observations import ObservationSet
 from cabletrack.exchange.targets import id_key, target_id
@@ -25,14 +26,6 @@ log = logging.getLogger(__name__)
 __all__ = ["CalibrationError", "NetworkCalibration", "calibrate_network", "SELF_CAL_INTRINSICS"]
 
 SELF_CAL_INTRINSICS = ("f", "cx", "cy", "k1", "k2")
-
-
-class CalibrationError(ValueError):
-    """The network cannot be calibrated; ``unplaced`` names the cameras that could not be placed."""
-
-    def __init__(self, message: str, unplaced=()):
-        super().__init__(message)
-        self.unplaced = list(unplaced)
 
 
 @dataclass
@@ -308,7 +301,7 @@ def _bodies_structure(obs: ObservationSet, X0, layout: dict):
     triangulated in the initialisation; frames with fewer than 3 triangulated LEDs, or a poor fit
     (rms above 5 % of the layout's size), are dropped.
     """
-    from cabletrack.calibration.datum import umeyama
+    from cabletrack.geometry import umeyama
 
     ids = np.array(sorted(layout), dtype=str)
     L = np.array([layout[i] for i in ids], float)
@@ -322,7 +315,7 @@ def _bodies_structure(obs: ObservationSet, X0, layout: dict):
         if len(pts) < 3:
             continue
         Lf = L[np.searchsorted(ids, pid[pts])]
-        s, R, t = umeyama(Lf, X0[pts])
+        s, R, t = umeyama(Lf, X0[pts], degenerate="nan")  # LEDs on one line: NaN rms, frame dropped
         rms = np.sqrt(np.mean(np.sum((X0[pts] - (s * Lf @ R.T + t)) ** 2, axis=1)))
         if rms < 0.05 * size * s:
             fits[int(f)] = (s, R, t)

@@ -11,6 +11,8 @@ from rich import box
 from rich.markup import escape
 from rich.table import Table
 
+from cabletrack.exchange.atomic import atomic_path
+
 from .common import console, fail, load_plant_or_exit, print_json
 
 
@@ -133,8 +135,8 @@ def extrinsic(
 
 def _write_network(path: Path, res, obs, observations, fmt, intrinsics, reference, layout, plant) -> None:
     """Write with cabletrack.camera.write_camera_file (temp file + rename: a failure leaves any old file)."""
-    import cabletrack
     from cabletrack.camera import CameraModel, write_camera_file
+    from cabletrack.exchange.provenance import provenance
     from cabletrack.geometry.transforms import T_from_rvec_tvec
 
     cams = []
@@ -163,21 +165,20 @@ def _write_network(path: Path, res, obs, observations, fmt, intrinsics, referenc
              "per_camera_mean_px": np.asarray(res.stats["per_camera_mean_px"]),
              "observations_used": res.stats["observations_used"], "outliers": res.stats["outliers"],
              "points": res.stats["points"],
-             "inputs": {"observations": str(observations), "format": str(fmt or obs.source.get("format")),
-                        "intrinsics": str(intrinsics or "self-calibrated"), "reference": str(reference or ""),
-                        "layout": str(layout or (f"plant {plant}" if plant else "")),
-                        "free_intrinsics": ",".join(res.free_intrinsics) or "none"},
-             "software": {"cabletrack": cabletrack.__version__, "method": "cabletrack.calibration.network.calibrate_network"}}
+             "provenance": provenance(
+                 settings={"format": str(fmt or obs.source.get("format")),
+                           "intrinsics": str(intrinsics or "self-calibrated"), "reference": str(reference or ""),
+                           "layout": str(layout or (f"plant {plant}" if plant else "")),
+                           "free_intrinsics": ",".join(res.free_intrinsics) or "none",
+                           "method": "cabletrack.calibration.network.calibrate_network"},
+                 inputs=[observations, intrinsics, reference, layout, plant])}
     if res.world is not None:
         extra["datum_target_rms_m"] = res.world.similarity.rms_m
     write_camera_file(path, cams, extra=extra)
 
 
 def _plot(path: Path, res) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure  # not pyplot: the backend of a caller's session stays
 
     from cabletrack.geometry.transforms import R_from_rvec
 
@@ -188,7 +189,7 @@ def _plot(path: Path, res) -> None:
     C = res.centres
     R = R_from_rvec(res.rvec)
     span = float(np.ptp(np.vstack([X, T, C]), axis=0).max())
-    fig = plt.figure(figsize=(8, 7))
+    fig = Figure(figsize=(8, 7))
     ax = fig.add_subplot(projection="3d")
     if len(X):
         ax.scatter(X[:, 0], X[:, 1], X[:, 2], s=1, c="0.5", alpha=0.5, label=f"{len(X)} points")
@@ -208,7 +209,5 @@ def _plot(path: Path, res) -> None:
     ax.set_title(f"camera network ({res.frame} frame): mean reprojection {res.stats['mean_reprojection_px']:.3f} px")
     ax.legend(loc="upper left", fontsize=8)
     fig.tight_layout()
-    tmp = path.with_name(f".{path.stem}.tmp.png")
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    tmp.replace(path)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110)

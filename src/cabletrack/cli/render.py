@@ -10,7 +10,6 @@ The plain form renders (a typer callback with ``invoke_without_command=True``)::
 
 from __future__ import annotations
 
-import json as _json
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +17,9 @@ import typer
 from rich import box
 from rich.markup import escape
 from rich.table import Table
+
+from cabletrack.exchange.atomic import atomic_path, write_json
+from cabletrack.exchange.provenance import provenance
 
 from .common import console, fail, load_plant_or_exit, print_json
 
@@ -56,13 +58,9 @@ def _check_camera(p, name: str) -> None:
 
 def _save_figure(fig, output: Path) -> None:
     """Write a matplotlib figure as PNG through a temporary file (a failure never clobbers output)."""
-    import matplotlib.pyplot as plt
-
     output.parent.mkdir(parents=True, exist_ok=True)
-    tmp = output.with_name(output.stem + ".tmp.png")
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    tmp.replace(output)
+    with atomic_path(output) as tmp:
+        fig.savefig(tmp, dpi=110)
 
 
 def _sensor(bits: int, exposure_s: float | None, gain: float = 1.0):
@@ -93,10 +91,9 @@ def _write_png(path: Path, img: np.ndarray) -> None:
     import cv2
 
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.stem + ".tmp" + path.suffix)
-    if not cv2.imwrite(str(tmp), img):
-        fail(f"cannot write {path} (unsupported extension? use .png)")
-    tmp.replace(path)
+    with atomic_path(path) as tmp:
+        if not cv2.imwrite(str(tmp), img):
+            fail(f"cannot write {path} (unsupported extension? use .png)")
 
 
 def _contact_sheet(results, cols: int = 4, scale: float = 0.25) -> np.ndarray:
@@ -171,22 +168,27 @@ def render(
     for k, n in enumerate(names):
         sk = replace(sensor, exposure_s=auto_exposure(p, n, T, sensor=sensor)) if auto_exp else sensor
         results.append(render_view(p, n, T, s, sensor=sk, seed=seed + k))
+    prov = provenance(settings={"plant": p.name, "time": ts.isoformat(), "pose": note, "seed": seed,
+                                "sensor": sensor.__dict__, "auto_exposure": auto_exp, "sun": not no_sun},
+                      inputs=[plant])
+
     def truth_doc(rs):
         return {"plant": p.name, "time": ts.isoformat(), "pose": note, "T_W_R": T.tolist(),
                 "sun_vector": None if s is None else s.tolist(), "seed": seed,
                 "cameras": {r.camera.name: {"sensor": r.sensor.__dict__,
                                             "sun_uv": None if r.sun_uv is None else r.sun_uv.tolist(),
-                                            "glints_uv": r.glints_uv.tolist(), "leds": _truth_rows(r)} for r in rs}}
+                                            "glints_uv": r.glints_uv.tolist(), "leds": _truth_rows(r)} for r in rs},
+                "provenance": prov}
 
     if frames is not None:
         frames.mkdir(parents=True, exist_ok=True)
         for r in results:
             _write_png(frames / f"{r.camera.name}.png", r.image)
-            (frames / f"{r.camera.name}.truth.json").write_text(_json.dumps(truth_doc([r]), indent=1))
+            write_json(frames / f"{r.camera.name}.truth.json", truth_doc([r]), indent=1, final_newline=False)
     if output is not None:
         _write_png(output, _contact_sheet(results) if all_cameras else results[0].image)
         truth_path = output.with_suffix(".truth.json")
-        truth_path.write_text(_json.dumps(truth_doc(results), indent=1))
+        write_json(truth_path, truth_doc(results), indent=1, final_newline=False)
     if json:
         print_json({"plant": p.name, "time": ts.isoformat(), "pose": note, "T_W_R": T, "output": str(output) if output else None,
                     "cameras": {r.camera.name: {"sun_uv": r.sun_uv, "glints_uv": r.glints_uv, "leds": _truth_rows(r)}
@@ -251,12 +253,10 @@ def coverage(
                     hidden_counts[c][key] = hidden_counts[c].get(key, 0) + 1
     frac = seen / len(times)
     if output is not None:
-        import matplotlib
+        from matplotlib.figure import Figure
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        fig, ax = plt.subplots(figsize=(10, 4.2))
+        fig = Figure(figsize=(10, 4.2))
+        ax = fig.subplots()
         im = ax.imshow(100 * frac, vmin=0, vmax=100, cmap="viridis", aspect="auto")
         ax.set_xticks(range(len(p.led_ids)), [str(i) for i in p.led_ids])
         ax.set_yticks(range(len(cams)), [c.name for c in cams])
@@ -313,14 +313,12 @@ def accuracy(
     rows = [dict(zip(("snr_lo", "snr_hi", "n", "found_fraction", "rms_error_px", "rms_reported_sigma_px"), b))
             for b in res["bins"]]
     if output is not None:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
+        from matplotlib.figure import Figure
 
         ok = res["found"]
         e = np.hypot(*res["error_px"][ok].T) / np.sqrt(2)
-        fig, ax = plt.subplots(figsize=(6.5, 4))
+        fig = Figure(figsize=(6.5, 4))
+        ax = fig.subplots()
         ax.loglog(res["snr"][ok], e, ".", ms=3, alpha=0.5, label="|error| / sqrt 2 per LED")
         mid = [np.sqrt(max(r["snr_lo"], 3) * min(r["snr_hi"], 400)) for r in rows]
         ax.loglog(mid, [r["rms_error_px"] for r in rows], "o-", label="RMS error per axis")

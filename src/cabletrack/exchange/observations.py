@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cabletrack.exchange.atomic import write_text
 from cabletrack.exchange.targets import target_id
 
 __all__ = ["Observations", "observations_from_json", "observations_to_json", "read_observations",
@@ -162,4 +163,4 @@ def write_observations(path, frames, *, decimals: int | None = None) -> None:
         text = json.dumps(observations_to_json(frames[0], decimals=decimals))
     else:
         text = "\n".join(json.dumps(observations_to_json(f, decimals=decimals)) for f in frames)
-    path.write_text(text + "\n")
+    write_text(path, text + "\n")

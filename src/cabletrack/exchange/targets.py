@@ -30,6 +30,8 @@ from pathlib import Path
 
 import numpy as np
 
+from cabletrack.exchange.atomic import atomic_path
+
 __all__ = ["Targets", "target_id", "id_key", "read_targets", "write_targets", "HEADER"]
 
 HEADER = ("id", "x_m", "y_m", "z_m")
@@ -148,7 +150,7 @@ def write_targets(path, ids, positions_m, sigma_m=None) -> None:
     if not np.all(np.isfinite(P)):
         raise ValueError("write_targets: positions must be finite")
     S = None if sigma_m is None else np.broadcast_to(np.asarray(sigma_m, float), (len(P),))
-    with Path(path).open("w", newline="") as fh:
+    with atomic_path(path) as tmp, tmp.open("w", newline="") as fh:
         w = csv.writer(fh, lineterminator="\n")
         w.writerow([*HEADER, "sigma_m"] if S is not None else HEADER)
         for k, (i, p) in enumerate(zip(names, P)):

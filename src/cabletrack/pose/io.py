@@ -9,11 +9,11 @@ The target layout CSV and the observations JSON / JSON Lines are read and writte
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import numpy as np
 
+from cabletrack.exchange.atomic import write_text
 from cabletrack.geometry.transforms import R_from_quat_xyzw, T_from_Rt
 
 
@@ -49,12 +49,6 @@ def read_pose(path) -> np.ndarray:
     return pose_from_json(doc, where=str(path))
 
 
-def _atomic_write(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 def write_pose_result(path, result, extra: dict | None = None) -> None:
     """Write a pose result JSON. A failed result never overwrites an existing file's valid pose."""
     path = Path(path)
@@ -67,4 +61,4 @@ def write_pose_result(path, result, extra: dict | None = None) -> None:
                 raise ValueError(f"{path} holds a valid pose; not overwriting it with an invalid one ({result.reason})")
         except json.JSONDecodeError:
             pass
-    _atomic_write(path, json.dumps(doc, indent=2) + "\n")
+    write_text(path, json.dumps(doc, indent=2) + "\n")
