@@ -2,21 +2,9 @@
 
 import numpy as np
 
-from cabletrack.pose import segment_hits_cylinder, visible_leds
+from cabletrack.pose import visible_leds
 from cabletrack.pose.layout import camera_centres_W
 from cabletrack.geometry.transforms import T_from_Rt
-
-
-def test_segment_cylinder_analytic_cases():
-    r, h = 0.4, 2.0
-    a = np.array([[1.0, 0, 0], [1.0, 0.5, 0], [1.0, 0, 0], [0, 0, 3], [0.5, 0, 2.1], [0.3, 0, 2.5]])
-    b = np.array([[-1.0, 0, 0], [-1.0, 0.5, 0], [0.6, 0, 0], [0, 0, -3], [0.5, 0, -2.1], [0.3, 0, 2.1]])
-    # through the middle; beside it (0.5 > r); stopping short; along the axis through both caps;
-    # parallel to the axis outside the radius; ending just above the cap
-    expected = [True, False, False, True, False, False]
-    np.testing.assert_array_equal(segment_hits_cylinder(a, b, r, h), expected)
-    # grazing at exactly the radius does not hit (tangent: zero-length chord)
-    assert not segment_hits_cylinder([1.0, 0.4, 0], [-1.0, 0.4, 0], r, h)
 
 
 def test_visibility_cone_and_body(cams, layout):

@@ -3,8 +3,10 @@
 The receiver's LEDs (``plant.led_positions_m``) move along a day's trajectory
 (``cabletrack.optics.day_trajectory``) with a random spin about the receiver's axis (a free
 degree of freedom) and a few centimetres of positioning error; fixed reference targets stand
-around the field. A LED is seen when it is in front of the camera, inside the image and facing
-the camera within its half angle; pixel noise is Gaussian, outliers are gross offsets.
+around the field. A LED is seen by the rule of ``cabletrack.camera.visibility`` (the pose's and the
+simulated observations' too): the camera within its half-intensity cone, the sight line clear of the
+receiver's body, the point in front of the camera and inside its image; pixel noise is Gaussian,
+outliers are gross offsets.
 """
 
 from __future__ import annotations
@@ -14,7 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from cabletrack.calibration.observations import Intrinsics, Observations
-from cabletrack.geometry.transforms import R_from_rvec, compose, rotate_vectors, transform_points
+from cabletrack.camera.visibility import emitter_visibility
+from cabletrack.geometry.transforms import R_from_rvec, compose, invert, transform_points
 
 __all__ = ["Simulation", "default_reference_targets", "simulate_receiver_observations"]
 
@@ -91,7 +94,6 @@ def simulate_receiver_observations(plant, *, date="2026-06-21", step="10min", no
     half = np.deg2rad(np.array([l.half_angle_deg for l in plant.receiver.leds]))
     n_l = len(leds_R)
     P = transform_points(T[:, None], leds_R[None])  # (n_f, n_l, 3)
-    D = rotate_vectors(T[:, None], dirs_R[None])
     tg = default_reference_targets() if targets_W is None else np.asarray(targets_W, float)
     n_t = len(tg)
     rows = []  # (frame, cam, id, x, y, sigma)
@@ -99,10 +101,11 @@ def simulate_receiver_observations(plant, *, date="2026-06-21", step="10min", no
     for c, cam in enumerate(cams):
         uv, valid = cam.project(P.reshape(-1, 3), within_image=True)
         centre = -cam.T_C_W[:3, :3].T @ cam.T_C_W[:3, 3]
-        to_cam = centre - P.reshape(-1, 3)
-        to_cam /= np.linalg.norm(to_cam, axis=1, keepdims=True)
-        facing = np.einsum("ij,ij->i", D.reshape(-1, 3), to_cam) > np.cos(np.tile(half, n_f))
-        ok = valid & facing
+        centre_R = transform_points(invert(T), centre)  # (n_f, 3): the camera seen from each frame's R
+        seen = emitter_visibility(centre_R[:, None], leds_R[None], dirs_R[None], np.cos(half)[None],
+                                  body_radius_m=plant.receiver.diameter_m / 2,
+                                  body_half_length_m=plant.receiver.length_m / 2)
+        ok = valid & seen.visible.reshape(-1)
         idx = np.flatnonzero(ok)
         f, l = np.divmod(idx, n_l)
         rows.append(np.stack([f, np.full(len(f), c), l, uv[idx, 0], uv[idx, 1], np.full(len(f), noise_px)], axis=1))

@@ -22,13 +22,13 @@ import numpy as np
 from cabletrack.pose.identify import (Blobs, associate, blobs_from_observations, cold_start,
                                       symmetry_rotations, track)
 from cabletrack.pose.layout import LedLayout, Observations, as_layout, observations_from_images
-from cabletrack.pose.visibility import segment_hits_cylinder, visible_leds
+from cabletrack.pose.visibility import visible_leds
 from cabletrack.pose.solve import PoseResult, SolveInfo, crb_covariance, nees, pose_error, solve_pose
 
 __all__ = ["estimate_pose", "PoseResult", "SolveInfo", "LedLayout", "Observations", "observations_from_images",
            "visible_leds", "solve_pose", "crb_covariance", "pose_error", "nees",
            "associate", "track", "cold_start", "symmetry_rotations", "blobs_from_observations", "Blobs",
-           "segment_hits_cylinder", "as_layout"]
+           "as_layout"]
 
 
 def estimate_pose(cameras: Sequence, led_positions_R, observations: Observations, prior=None, *,

@@ -24,9 +24,10 @@ Radiometry: a surface of radiance L [W m^-2 sr^-1] in the filter band gives each
 ``L * A_ap * Omega_pix * T * QE * t / (h c / lambda)`` electrons, with ``A_ap * Omega_pix =
 pi p^2 / (4 N^2)`` (p pixel pitch, N f-number): the camera equation, e.g. [1] ch. 4.
 An LED of intensity I at distance d gives ``I * A_ap / d^2 * T * QE * t / (h c / lambda)``.
-The LED is hidden (not drawn) when the line of sight meets the receiver's own body (a finite
-cylinder), a cable (within its radius plus 10 mm) or a tower; it is also marked when it faces away
-(theta >= 90 deg), is behind the camera, or is outside the image. The truth also says when an LED
+The LED is hidden (not drawn) by the one visibility rule (``cabletrack.camera.visibility``: facing
+the camera, theta < 90 deg, the package's physical emission; the line of sight clear of the
+receiver's own body, a finite cylinder; in front of the camera and inside the image) and by what
+only the scene knows: a cable (within its radius plus 10 mm) or a tower. The truth also says when an LED
 lies on clutter (the sun, its bloom or smear, a glint, the lit receiver body) that the detector
 cannot separate it from.
 
@@ -51,6 +52,7 @@ import numpy as np
 from scipy.special import erf
 
 from cabletrack.camera import CameraModel, camera_from_plant
+from cabletrack.camera.visibility import emitter_visibility
 from cabletrack.geometry import invert, transform_points
 
 log = logging.getLogger(__name__)
@@ -280,29 +282,6 @@ def _segment_distance(p0, p1, q0, q1):
     return np.linalg.norm(cp - cq, axis=-1), s
 
 
-def _hits_cylinder(k_R, l_R, radius, half_length, t_max=1.0 - 1e-6):
-    """Whether segments k_R -> l_R (n, 3) in the cylinder's frame (axis z, centred) meet the solid cylinder."""
-    d = l_R - k_R
-    a = d[:, 0] ** 2 + d[:, 1] ** 2
-    b = 2 * (k_R[:, 0] * d[:, 0] + k_R[:, 1] * d[:, 1])
-    c = k_R[:, 0] ** 2 + k_R[:, 1] ** 2 - radius ** 2
-    disc = b * b - 4 * a * c
-    with np.errstate(invalid="ignore", divide="ignore"):
-        sq = np.sqrt(np.maximum(disc, 0))
-        t1 = np.where(a > 1e-15, (-b - sq) / (2 * a), np.where(c <= 0, -np.inf, np.inf))
-        t2 = np.where(a > 1e-15, (-b + sq) / (2 * a), np.where(c <= 0, np.inf, -np.inf))
-        t1 = np.where((a > 1e-15) & (disc < 0), np.inf, t1)
-        t2 = np.where((a > 1e-15) & (disc < 0), -np.inf, t2)
-        za = np.where(np.abs(d[:, 2]) > 1e-15, (-half_length - k_R[:, 2]) / d[:, 2], -np.inf)
-        zb = np.where(np.abs(d[:, 2]) > 1e-15, (half_length - k_R[:, 2]) / d[:, 2], np.inf)
-    inside_slab = np.abs(k_R[:, 2]) <= half_length
-    z1 = np.where(np.abs(d[:, 2]) > 1e-15, np.minimum(za, zb), np.where(inside_slab, -np.inf, np.inf))
-    z2 = np.where(np.abs(d[:, 2]) > 1e-15, np.maximum(za, zb), np.where(inside_slab, np.inf, -np.inf))
-    lo = np.maximum.reduce([t1, z1, np.zeros_like(t1)])
-    hi = np.minimum.reduce([t2, z2, np.full_like(t1, t_max)])
-    return lo < hi
-
-
 def _polyline(cam: CameraModel, a_W, b_W, n: int = 40):
     """Image polyline (m, 2) of the straight segment a-b in W (only the part in front of the camera)."""
     t = np.linspace(0, 1, n)[:, None]
@@ -469,11 +448,14 @@ def led_visibility(plant, camera, T_W_R, *, scene: SceneModel | None = None) -> 
     hidden = np.full(n, "", dtype=object)
     hidden[~in_img] = "outside_image"
     hidden[depth <= 0] = "behind_camera"
-    hidden[(hidden == "") & (cos_e <= 0)] = "facing_away"
-    T_R_W = invert(T_W_R)
-    k_R = np.broadcast_to(transform_points(T_R_W, K_W), (n, 3))
-    body = _hits_cylinder(np.array(k_R), p_R, rad, half_len)
-    hidden[(hidden == "") & body] = "receiver"
+    # The one visibility rule (cabletrack.camera.visibility) with the LED package's physical
+    # emission, the half space in front of it: the beam pattern dims it toward 90 deg, the
+    # detector decides.
+    k_R = transform_points(invert(T_W_R), K_W)
+    seen = emitter_visibility(k_R[None, :], p_R, plant.led_directions, 0.0, body_radius_m=rad,
+                              body_half_length_m=half_len)
+    hidden[(hidden == "") & ~seen.facing] = "facing_away"
+    hidden[(hidden == "") & seen.occluded] = "receiver"
     if plant.cables:
         dc, _ = _segment_distance(np.broadcast_to(K_W, (n, len(ex_W), 3)), np.broadcast_to(p_W[:, None], (n, len(ex_W), 3)),
                                   np.broadcast_to(ex_W, (n, len(ex_W), 3)), np.broadcast_to(att_W, (n, len(ex_W), 3)))
