@@ -145,9 +145,8 @@ def from_images(
     json: bool = typer.Option(False, "--json", help="The pose result as JSON."),
 ) -> None:
     """Detect the LED blobs in the frames, identify them and solve the pose."""
-    from cabletrack.pose import estimate_pose
+    from cabletrack.pose import estimate_pose, observations_from_images
     from cabletrack.pose.io import read_pose
-    from cabletrack.pose import observations_from_images
 
     p, cams, layout = _setup(plant, None, None)
     names = {c.name for c in cams}
@@ -190,8 +189,8 @@ def simulate(
     from cabletrack.camera import cameras_from_plant
     from cabletrack.optics import trajectory
     from cabletrack.pose import LedLayout, PoseResult
-    from cabletrack.sim.observations import simulate_trajectory
     from cabletrack.pose.io import write_observations
+    from cabletrack.sim.observations import simulate_trajectory
 
     from .times import times_from_options
 
