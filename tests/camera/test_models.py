@@ -236,3 +236,64 @@ def test_replace_and_pose_checks():
         cam.with_pose(bad)
     with pytest.raises(ValueError, match="theta_max"):
         cam.replace(theta_max=4.0)
+
+
+@pytest.mark.parametrize("which", range(4))
+def test_intrinsic_jacobian_matches_central_differences(which):
+    cam = cams()[which]
+    p_W, _ = world_points(cam, 40, 30 + which)
+    uv, valid, Jt = cam.project(p_W, intrinsic_jacobian=True)
+    assert valid.all() and Jt.shape == (40, 2, len(cam.intrinsic_names))
+    th = cam.intrinsics
+    num = np.zeros_like(Jt)
+    for k in range(th.size):
+        h = 1e-6 * max(1.0, abs(th[k]))
+        e = np.zeros(th.size)
+        e[k] = h
+        num[..., k] = (cam.with_intrinsics(th + e).project(p_W)[0] - cam.with_intrinsics(th - e).project(p_W)[0]) / (2 * h)
+    assert np.max(np.abs(Jt - num)) < 1e-5 * max(1.0, np.abs(Jt).max())
+
+
+def test_intrinsic_names_and_round_trip():
+    assert cams()[0].intrinsic_names == ("fx", "fy", "cx", "cy", "skew", "k1", "k2", "p1", "p2", "k3")
+    assert cams()[3].intrinsic_names == ("fx", "fy", "cx", "cy", "skew", "e", "b2", "b3", "b4")
+    for cam in cams():
+        back = cam.with_intrinsics(cam.intrinsics)
+        np.testing.assert_array_equal(back.K, cam.K)
+        np.testing.assert_array_equal(back.dist, cam.dist)
+
+
+def test_centre_W_is_the_projection_centre():
+    for cam in cams():
+        R, t = cam.T_C_W[:3, :3], cam.T_C_W[:3, 3]
+        np.testing.assert_allclose(R @ cam.centre_W + t, 0.0, atol=1e-12)
+
+
+def _mixed_set():
+    return cams() + [cams()[0].with_pose(T_from_rvec_tvec([0.0, 0.3, 0.0], [-0.5, 0.0, 3.0]))]
+
+
+@pytest.mark.parametrize("subset", ["all", "pinhole"])
+def test_camera_set_equals_each_camera_model(subset):
+    """Moved from tests/pose/test_project.py (the pose solver's batched projection)."""
+    from cabletrack.camera import CameraSet
+
+    cs = _mixed_set() if subset == "all" else [c for c in _mixed_set() if c.model == "pinhole"]
+    rng = np.random.default_rng(12)
+    p = np.column_stack([rng.uniform(-3, 3, 600), rng.uniform(-3, 3, 600), rng.uniform(0, 6, 600)])
+    ci = rng.integers(0, len(cs), 600)
+    s = CameraSet(cs)
+    uv, valid, J, Jx, Jt = s.project(ci, p, jacobian=True, within_image=True, pose_jacobian=True,
+                                     intrinsic_jacobian=True)
+    np.testing.assert_allclose(s.centres_W, [c.centre_W for c in cs], atol=1e-12)
+    for c, cam in enumerate(cs):
+        m = ci == c
+        u2, v2, J2, Jx2, Jt2 = cam.project(p[m], jacobians=True, within_image=True, intrinsic_jacobian=True)
+        np.testing.assert_array_equal(valid[m], v2)
+        np.testing.assert_allclose(uv[m][v2], u2[v2], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(J[m][v2], J2[v2], rtol=1e-10, atol=1e-9)
+        np.testing.assert_allclose(Jx[m][v2], Jx2[v2], rtol=1e-10, atol=1e-9)
+        nt = Jt2.shape[-1]
+        np.testing.assert_allclose(Jt[m][v2][..., :nt], Jt2[v2], rtol=1e-10, atol=1e-9)
+        assert np.all(Jt[m][v2][..., nt:] == 0)
+        assert v2.sum() > 5

@@ -8,11 +8,16 @@ from .io import read_camera_file, write_camera_file
 from .models import (
     MODELS,
     CameraModel,
+    CameraSet,
     camera_from_plant,
+    camera_set,
     cameras_from_plant,
+    intrinsic_names,
     matlab_from_omnidir,
     omnidir_from_matlab,
+    project_intrinsics,
 )
 
-__all__ = ["MODELS", "CameraModel", "camera_from_plant", "cameras_from_plant", "matlab_from_omnidir",
-           "omnidir_from_matlab", "read_camera_file", "write_camera_file"]
+__all__ = ["MODELS", "CameraModel", "CameraSet", "camera_from_plant", "camera_set", "cameras_from_plant",
+           "intrinsic_names", "matlab_from_omnidir", "omnidir_from_matlab", "project_intrinsics",
+           "read_camera_file", "write_camera_file"]

@@ -93,12 +93,16 @@ def _dpoly(c: np.ndarray) -> np.ndarray:
     return (c[1:] * np.arange(1, len(c))) if len(c) > 1 else np.zeros(1)
 
 
-def _safe_monotone_solve(f, df, target, lo, hi, x0, tol=1e-15, iters=_NEWTON_ITERS):
+def _safe_monotone_solve(f, df, target, lo, hi, x0, tol=1e-15, iters=_NEWTON_ITERS, rows: bool = False):
     """Solve f(x) = target for increasing f on [lo, hi], elementwise (Newton with bisection safeguard).
 
     Works on the not-yet-converged elements only. Returns (x, converged); ``target`` must lie in
-    [f(lo), f(hi)] for convergence.
+    [f(lo), f(hi)] for convergence. With ``rows``, f and df are called as ``f(x, idx)`` with the
+    flat indices of the elements (per-element coefficients: a stack of cameras).
     """
+    if not rows:
+        f0, df0 = f, df
+        f, df = (lambda x, i: f0(x)), (lambda x, i: df0(x))
     target = np.asarray(target, dtype=float)
     shape = target.shape
     t = target.ravel()
@@ -111,20 +115,226 @@ def _safe_monotone_solve(f, df, target, lo, hi, x0, tol=1e-15, iters=_NEWTON_ITE
         if act.size == 0:
             break
         xa = x[act]
-        fx = f(xa) - t[act]
+        fx = f(xa, act) - t[act]
         done = np.abs(fx) <= thr[act]
         la = np.where(fx < 0, xa, lo[act])
         ha = np.where(fx > 0, xa, hi[act])
         with np.errstate(divide="ignore", invalid="ignore"):
-            xn = xa - fx / df(xa)
+            xn = xa - fx / df(xa, act)
         bad = ~np.isfinite(xn) | (xn <= la) | (xn >= ha)
         xn = np.where(bad, 0.5 * (la + ha), xn)
         x[act] = np.where(done, xa, xn)
         lo[act], hi[act] = la, ha
         act = act[~done]
     with np.errstate(invalid="ignore"):
-        ok = np.abs(f(x) - t) <= 1e-12 * np.maximum(1.0, np.abs(t))
+        ok = np.abs(f(x, np.arange(t.size)) - t) <= 1e-12 * np.maximum(1.0, np.abs(t))
     return x.reshape(shape), ok.reshape(shape)
+
+
+# ---------------------------------------------------------------------- the projection core
+_DIST_NAMES = {"pinhole": ("k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6"),
+               "fisheye": ("k1", "k2", "k3", "k4"),
+               "omnidir": tuple(f"b{k}" for k in range(2, 2 + _OMNIDIR_MAX))}
+_N_LINEAR = {"pinhole": 5, "fisheye": 5, "omnidir": 6}
+
+
+def intrinsic_names(model: str, n_dist: int | None = None) -> tuple[str, ...]:
+    """Names of a model's intrinsic parameter vector, in order.
+
+    ``fx = K[0, 0], fy = K[1, 1], cx = K[0, 2], cy = K[1, 2], skew = K[0, 1]`` [px] (and for
+    ``omnidir`` ``e = K[1, 0]`` [px], MATLAB's stretch), then the distortion coefficients in the
+    model's own order [1]: pinhole ``k1 k2 p1 p2 [k3 [k4 k5 k6]]``, fisheye ``k1 k2 k3 k4``,
+    omnidir ``b2 b3 ...``. ``n_dist`` is the number of coefficients (default: the most).
+    """
+    if model not in MODELS:
+        raise ValueError(f"unknown model {model!r}; expected one of {MODELS}")
+    d = _DIST_NAMES[model]
+    n = len(d) if n_dist is None else int(n_dist)
+    return ("fx", "fy", "cx", "cy", "skew") + (("e",) if model == "omnidir" else ()) + d[:n]
+
+
+def _rowpoly(C: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """sum_k C[:, k] x^k per row (Horner), C (n or 1, m) lowest order first, x (n,)."""
+    out = np.zeros_like(x) + C[:, -1]
+    for k in range(C.shape[1] - 2, -1, -1):
+        out = out * x + C[:, k]
+    return out
+
+
+def _rowdpoly(C: np.ndarray) -> np.ndarray:
+    return C[:, 1:] * np.arange(1, C.shape[1]) if C.shape[1] > 1 else np.zeros((C.shape[0], 1))
+
+
+def project_intrinsics(model: str, theta, p_C, *, limit=None, jacobian: bool = False):
+    """The projection of every camera model: points in C through intrinsic vectors, with Jacobians.
+
+    This is the only place where cabletrack computes distortion; ``CameraModel``, ``CameraSet``,
+    the pose solver, the bundle adjustment and the intrinsic calibration all call it.
+
+    Parameters
+    ----------
+    model : 'pinhole' | 'fisheye' | 'omnidir'
+    theta : (n, m) or (m,) intrinsic vectors (``intrinsic_names(model, m - 5 [- 1])``), one per
+        point or one for all [px, 1].
+    p_C : (n, 3) points in the camera frame [m].
+    limit : (n,) or scalar, the valid field: the largest normalised radius ``r = |(X, Y)| / Z``
+        (pinhole), the largest ray angle ``theta_max`` [rad] (fisheye), the largest normalised
+        sensor radius ``rho_n`` (omnidir, required: it brackets the solve); None: pinhole Z > 0,
+        fisheye theta < pi/2.
+    jacobian : also return d(uv)/d(p_C) (n, 2, 3) [px/m] and d(uv)/d(theta) (n, 2, m).
+
+    Returns
+    -------
+    uv (n, 2) [px], valid (n,) bool[, J_C, J_theta]. ``uv`` and the Jacobians are not masked:
+    where ``valid`` is False they are whatever the model's formula gives (the bundle adjustment
+    keeps them, as any least-squares solver does), or NaN for non-finite input.
+    """
+    p = np.asarray(p_C, dtype=float).reshape(-1, 3)
+    th = np.atleast_2d(np.asarray(theta, dtype=float))
+    nl = _N_LINEAR[model]
+    fx, fy, cx, cy, sk = (th[:, i] for i in range(5))
+    e = th[:, 5] if model == "omnidir" else 0.0
+    D = th[:, nl:]
+    X, Y, Z = p[:, 0], p[:, 1], p[:, 2]
+    finite = np.isfinite(X) & np.isfinite(Y) & np.isfinite(Z)
+    with np.errstate(all="ignore"):
+        if model == "pinhole":
+            xd, yd, valid, Jd, Jk = _pinhole_core(D, X, Y, Z, finite, limit, jacobian)
+        else:
+            xd, yd, valid, Jd, Jk = _radial_core(model, D, X, Y, Z, finite, limit, jacobian)
+        u = fx * xd + sk * yd + cx
+        v = e * xd + fy * yd + cy
+    uv = np.stack([u, v], axis=-1)
+    if not jacobian:
+        return uv, valid
+    n = len(p)
+    A = np.empty((max(n, th.shape[0]), 2, 2))
+    A[:, 0, 0], A[:, 0, 1], A[:, 1, 0], A[:, 1, 1] = fx, sk, e, fy
+    J_C = A @ Jd
+    Jt = np.zeros((n, 2, th.shape[1]))
+    Jt[:, 0, 0] = xd
+    Jt[:, 1, 1] = yd
+    Jt[:, 0, 2] = 1.0
+    Jt[:, 1, 3] = 1.0
+    Jt[:, 0, 4] = yd
+    if model == "omnidir":
+        Jt[:, 1, 5] = xd
+    if Jk is not None and Jk.shape[-1]:
+        Jt[:, :, nl:] = A @ Jk
+    return uv, valid, J_C, Jt
+
+
+def _pinhole_core(D, X, Y, Z, finite, limit, jac):
+    """OpenCV's radial-tangential distortion [1]: normalised (x', y'), validity, d(x', y')/d(p_C), d/d(k)."""
+    nd = D.shape[1]
+    k = np.zeros((D.shape[0], 8))
+    k[:, :nd] = D
+    k1, k2, p1, p2, k3, k4, k5, k6 = k.T
+    zs = np.where(np.abs(Z) < 1e-12, 1e-12, Z)
+    x, y = X / zs, Y / zs
+    r2 = x * x + y * y
+    valid = finite & (Z > 0)
+    if limit is not None:
+        valid &= r2 <= np.asarray(limit, dtype=float) ** 2
+    n = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    m = 1 + r2 * (k4 + r2 * (k5 + r2 * k6))
+    rad = n / m
+    xy2 = 2 * x * y
+    xd = x * rad + p1 * xy2 + p2 * (r2 + 2 * x * x)
+    yd = y * rad + p1 * (r2 + 2 * y * y) + p2 * xy2
+    if not jac:
+        return xd, yd, valid, None, None
+    dn = k1 + r2 * (2 * k2 + 3 * r2 * k3)
+    dm = k4 + r2 * (2 * k5 + 3 * r2 * k6)
+    drad = (dn * m - n * dm) / (m * m)  # d rad / d r2
+    off = xy2 * drad + 2 * p1 * x + 2 * p2 * y
+    iz = 1.0 / zs
+    a = rad + 2 * x * x * drad + 2 * p1 * y + 6 * p2 * x
+    d = rad + 2 * y * y * drad + 6 * p1 * y + 2 * p2 * x
+    J = np.empty((len(x), 2, 3))  # d(x', y')/d(x, y) @ d(x, y)/d(p_C)
+    J[:, 0, 0] = a * iz
+    J[:, 0, 1] = off * iz
+    J[:, 0, 2] = -(a * x + off * y) * iz
+    J[:, 1, 0] = off * iz
+    J[:, 1, 1] = d * iz
+    J[:, 1, 2] = -(off * x + d * y) * iz
+    Jk = np.zeros((len(x), 2, nd))
+    cols = {0: r2 / m, 1: r2 * r2 / m, 4: r2 ** 3 / m, 5: -rad * r2 / m, 6: -rad * r2 ** 2 / m, 7: -rad * r2 ** 3 / m}
+    for i, dr in cols.items():
+        if i < nd:
+            Jk[:, 0, i] = x * dr
+            Jk[:, 1, i] = y * dr
+    if nd >= 4:
+        Jk[:, 0, 2], Jk[:, 1, 2] = xy2, r2 + 2 * y * y
+        Jk[:, 0, 3], Jk[:, 1, 3] = r2 + 2 * x * x, xy2
+    return xd, yd, valid, J, Jk
+
+
+def _radial_core(model, D, X, Y, Z, finite, limit, jac):
+    """The radial models: rho(theta) of the ray angle, (x', y') = rho (X, Y) / |(X, Y)|."""
+    r = np.hypot(X, Y)
+    norm = np.hypot(r, Z)
+    ang = np.arctan2(r, Z)
+    valid = finite & (norm > 0)
+    nrow = max(len(X), D.shape[0])
+    if model == "fisheye":
+        kb = np.ones((D.shape[0], 5))
+        kb[:, 1:1 + D.shape[1]] = D
+        t2 = ang * ang
+        rho = ang * _rowpoly(kb, t2)  # [2] theta_d = theta (1 + k1 theta^2 + ...)
+        drho = _rowpoly(kb * np.arange(1, 10, 2), t2)
+        lim = math.pi / 2 * (1 - 1e-9) if limit is None else np.asarray(limit, dtype=float)
+        valid &= ang <= lim
+    else:
+        if limit is None:
+            raise ValueError("the omnidir projection needs its field limit rho_max (it brackets the solve)")
+        G = np.zeros((D.shape[0], D.shape[1] + 2))
+        G[:, 0] = 1.0
+        G[:, 2:] = D
+        dG = _rowdpoly(G)
+        Gr = np.broadcast_to(G, (nrow, G.shape[1]))
+        dGr = np.broadcast_to(dG, (nrow, dG.shape[1]))
+        lim = np.broadcast_to(np.asarray(limit, dtype=float), (nrow,))
+
+        def f(x, i):
+            return np.arctan2(x, _rowpoly(Gr[i], x))
+
+        def df(x, i):
+            g, dg = _rowpoly(Gr[i], x), _rowpoly(dGr[i], x)
+            return (g - x * dg) / (x * x + g * g)
+
+        idx = np.arange(nrow)
+        t_lim = f(lim, idx)
+        valid &= ang <= t_lim
+        a = np.where(np.isfinite(ang), np.minimum(ang, t_lim), 0.0)
+        x0 = np.minimum(np.tan(np.minimum(a, 1.2)), lim)  # the model is the pinhole near the axis
+        rho, _ = _safe_monotone_solve(f, df, a, 0.0, lim, x0, rows=True)
+        g = _rowpoly(Gr, rho)
+        drho = 1.0 / df(rho, idx)
+    on_axis = r == 0
+    rs = np.where(on_axis, 1.0, r)
+    zpos = np.where(on_axis & (Z > 0), Z, 1.0)
+    s = np.where(on_axis, drho / zpos, rho / rs)  # rho / r, its limit drho(0) / Z on the axis
+    xd, yd = s * X, s * Y
+    if not jac:
+        return xd, yd, valid, None, None
+    q = np.stack([np.where(on_axis, 1.0, X / rs), np.where(on_axis, 0.0, Y / rs)], axis=-1)
+    n2 = np.where(norm > 0, norm * norm, 1.0)
+    a = drho * Z / n2  # coefficient of q q^T
+    qqT = q[:, :, None] * q[:, None, :]
+    J = np.zeros((len(X), 2, 3))
+    J[:, :, :2] = a[:, None, None] * qqT + s[:, None, None] * (np.eye(2) - qqT)
+    J[:, :, 2] = -q * (drho * r / n2)[:, None]
+    nd = D.shape[1]
+    if model == "fisheye":
+        # d rho / d k_i = theta^(2 i + 1), i = 1..4
+        dk = np.stack([ang ** (2 * i + 3) for i in range(nd)], axis=-1) if nd else np.zeros((len(X), 0))
+    else:
+        # rho(b) solves atan2(rho, g(rho; b)) = theta: d rho / d b_k = rho^(k+1) / (rho^2 + g^2) * d rho / d theta
+        dk = np.stack([rho ** (k + 3) / (rho * rho + g * g) * drho for k in range(nd)], axis=-1) \
+            if nd else np.zeros((len(X), 0))
+    Jk = q[:, :, None] * dk[:, None, :]
+    return xd, yd, valid, J, Jk
 
 
 class CameraModel:
@@ -155,6 +365,8 @@ class CameraModel:
             raise ValueError(f"camera {name!r}: K must be a finite 3x3 matrix, got shape {K.shape}")
         if not np.allclose(K[2], [0, 0, 1]):
             raise ValueError(f"camera {name!r}: K's last row must be [0, 0, 1], got {K[2].tolist()}")
+        if model != "omnidir" and K[1, 0] != 0:
+            raise ValueError(f"camera {name!r}: model {model!r} has no K[1, 0] term, got {K[1, 0]}")
         if abs(np.linalg.det(K[:2, :2])) < 1e-12:
             raise ValueError(f"camera {name!r}: K[:2, :2] is singular: {K[:2, :2].tolist()}")
         dist = np.array(dist, dtype=float).ravel()
@@ -196,6 +408,13 @@ class CameraModel:
         self._Ainv = np.linalg.inv(self._A)
         self._c = K[:2, 2].copy()
         self._setup_field()
+        lin = [K[0, 0], K[1, 1], K[0, 2], K[1, 2], K[0, 1]] + ([K[1, 0]] if model == "omnidir" else [])
+        self._theta = np.array(lin + list(dist), dtype=float)
+        self._theta.setflags(write=False)
+        self._limit = {"pinhole": getattr(self, "_r_max", None), "fisheye": self._theta_max,
+                       "omnidir": getattr(self, "_rho_max", None)}[model]
+        if self._limit is not None and not math.isfinite(self._limit):
+            self._limit = None
 
     # ------------------------------------------------------------------ attributes
     name = property(lambda self: self._name)
@@ -207,6 +426,37 @@ class CameraModel:
     T_C_W = property(lambda self: self._T, doc="(4, 4) world-to-camera transform (identity if unknown).")
     pose_known = property(lambda self: self._pose_known)
     image_size = property(lambda self: (self._width, self._height))
+
+    @property
+    def centre_W(self) -> np.ndarray:
+        """(3,) the projection centre in W, ``-R_C_W^T t_C_W`` [m]."""
+        R, t = self._T[:3, :3], self._T[:3, 3]
+        return -R.T @ t
+
+    @property
+    def intrinsics(self) -> np.ndarray:
+        """(m,) the intrinsic parameter vector, named by ``intrinsic_names`` [px, 1]."""
+        return self._theta
+
+    @property
+    def intrinsic_names(self) -> tuple[str, ...]:
+        """Names of ``intrinsics`` (see the module function ``intrinsic_names``)."""
+        return intrinsic_names(self.model, self.dist.size)
+
+    @property
+    def field_limit(self) -> float | None:
+        """The valid field as ``project_intrinsics`` takes it (r_max, theta_max or rho_max), None if unbounded."""
+        return self._limit
+
+    def with_intrinsics(self, theta) -> "CameraModel":
+        """A copy with the intrinsic vector ``theta`` (m,) (``intrinsic_names`` order)."""
+        th = np.asarray(theta, dtype=float).ravel()
+        if th.size != self._theta.size:
+            raise ValueError(f"camera {self.name!r}: {self.model} takes {self._theta.size} intrinsics "
+                             f"{self.intrinsic_names}, got {th.size}")
+        nl = _N_LINEAR[self.model]
+        K = np.array([[th[0], th[4], th[2]], [th[5] if self.model == "omnidir" else 0.0, th[1], th[3]], [0, 0, 1]])
+        return self.replace(K=K, dist=th[nl:])
 
     @property
     def theta_max(self) -> float:
@@ -307,7 +557,7 @@ class CameraModel:
         return (g - rho * dg) / (rho * rho + g * g)
 
     # ------------------------------------------------------------------ projection
-    def project(self, p_W, jacobians: bool = False, *, within_image: bool = False):
+    def project(self, p_W, jacobians: bool = False, *, within_image: bool = False, intrinsic_jacobian: bool = False):
         """Project world points.
 
         Parameters
@@ -316,43 +566,46 @@ class CameraModel:
         jacobians : also return d(uv)/d(p_W) (..., 2, 3) [px/m] and d(uv)/d(pose) (..., 2, 6)
             over the left perturbation (rotation vector [rad], translation [m]) of T_C_W.
         within_image : also mark invalid the points that land outside the image.
+        intrinsic_jacobian : also return d(uv)/d(intrinsics) (..., 2, m) (``intrinsic_names``).
 
         Returns
         -------
-        uv (..., 2) [px], valid (..., ) bool [, J_point (..., 2, 3), J_pose (..., 2, 6)]
+        uv (..., 2) [px], valid (..., ) bool [, J_point (..., 2, 3), J_pose (..., 2, 6)] [, J_intrinsics]
         """
         p_W = _points(p_W)
         R, t = self._T[:3, :3], self._T[:3, 3]
         p_C = p_W @ R.T + t
-        if not jacobians:
-            uv, valid = self.project_camera(p_C, within_image=within_image)
-            return uv, valid
-        uv, valid, J = self.project_camera(p_C, jacobian=True, within_image=within_image)
-        J_point = J @ R
-        # d p_C / d dr = -[R p_W]x ; d p_C / d dt = I
-        Rp = p_C - t
-        J_pose = np.concatenate([-(J @ skew(Rp)), J], axis=-1)
-        return uv, valid, J_point, J_pose
+        if not (jacobians or intrinsic_jacobian):
+            return self.project_camera(p_C, within_image=within_image)
+        uv, valid, J, Jt = self._project(p_C, True, within_image)
+        out = [uv, valid]
+        if jacobians:
+            # d p_C / d dr = -[R p_W]x ; d p_C / d dt = I
+            out += [J @ R, np.concatenate([-(J @ skew(p_C - t)), J], axis=-1)]
+        if intrinsic_jacobian:
+            out.append(Jt)
+        return tuple(out)
 
     def project_camera(self, p_C, jacobian: bool = False, *, within_image: bool = False):
         """Project points given in the camera frame C.
 
         p_C : (..., 3) [m]. Returns uv (..., 2) [px], valid (...,) bool[, J (..., 2, 3) [px/m]].
         """
-        p_C = _points(p_C)
-        if self.model == "pinhole":
-            xy_d, valid, Jd = self._pinhole_distort(p_C, jacobian)
-        else:
-            xy_d, valid, Jd = self._radial_distort(p_C, jacobian)
-        uv = xy_d @ self._A.T + self._c
+        out = self._project(_points(p_C), jacobian, within_image)
+        return out[:3] if jacobian else out[:2]
+
+    def _project(self, p_C, jacobian, within_image):
+        shape = p_C.shape[:-1]
+        out = project_intrinsics(self.model, self._theta, p_C.reshape(-1, 3), limit=self._limit, jacobian=jacobian)
+        uv, valid = out[0].reshape(shape + (2,)), out[1].reshape(shape)
         if within_image:
             valid = valid & self.in_image(uv)
         uv = np.where(valid[..., None], uv, np.nan)
         if not jacobian:
             return uv, valid
-        J = np.einsum("ij,...jk->...ik", self._A, Jd)
-        J = np.where(valid[..., None, None], J, np.nan)
-        return uv, valid, J
+        m = valid[..., None, None]
+        return (uv, valid, np.where(m, out[2].reshape(shape + (2, 3)), np.nan),
+                np.where(m, out[3].reshape(shape + (2, self._theta.size)), np.nan))
 
     def in_image(self, uv, margin_px: float = 0.0) -> np.ndarray:
         """Whether pixels (..., 2) lie inside the image, ``margin_px`` from its border. Returns (...,) bool."""
@@ -360,36 +613,6 @@ class CameraModel:
         with np.errstate(invalid="ignore"):
             return ((uv[..., 0] >= -0.5 + margin_px) & (uv[..., 0] <= self.width - 0.5 - margin_px)
                     & (uv[..., 1] >= -0.5 + margin_px) & (uv[..., 1] <= self.height - 0.5 - margin_px))
-
-    def _pinhole_distort(self, p, jac):
-        X, Y, Z = p[..., 0], p[..., 1], p[..., 2]
-        finite = np.all(np.isfinite(p), axis=-1)
-        front = finite & (Z > 0)
-        Zs = np.where(front, Z, 1.0)
-        x, y = np.where(front, X, 0.0) / Zs, np.where(front, Y, 0.0) / Zs
-        r2 = x * x + y * y
-        valid = front & (r2 <= self._r_max ** 2)
-        k = self._k
-        p1, p2 = k[2], k[3]
-        n, m = _poly(self._num, r2), _poly(self._den, r2)
-        rad = n / m
-        xd = x * rad + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
-        yd = y * rad + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
-        xy_d = np.stack([xd, yd], axis=-1)
-        if not jac:
-            return xy_d, valid, None
-        drad = (_poly(_dpoly(self._num), r2) * m - n * _poly(_dpoly(self._den), r2)) / (m * m)  # d rad / d r2
-        D = np.empty(x.shape + (2, 2))
-        D[..., 0, 0] = rad + 2 * x * x * drad + 2 * p1 * y + 6 * p2 * x
-        D[..., 0, 1] = 2 * x * y * drad + 2 * p1 * x + 2 * p2 * y
-        D[..., 1, 0] = 2 * x * y * drad + 2 * p1 * x + 2 * p2 * y
-        D[..., 1, 1] = rad + 2 * y * y * drad + 6 * p1 * y + 2 * p2 * x
-        P = np.zeros(x.shape + (2, 3))
-        P[..., 0, 0] = 1 / Zs
-        P[..., 1, 1] = 1 / Zs
-        P[..., 0, 2] = -x / Zs
-        P[..., 1, 2] = -y / Zs
-        return xy_d, valid, D @ P
 
     def _distort_xy(self, x, y):
         """Pinhole distortion of normalised points (x, y) and its 2x2 Jacobian (a b; c d)."""
@@ -405,42 +628,6 @@ class CameraModel:
         off = xy2 * drad + 2 * p1 * x + 2 * p2 * y
         return (xd, yd, rad + 2 * x * x * drad + 2 * p1 * y + 6 * p2 * x, off, off,
                 rad + 2 * y * y * drad + 6 * p1 * y + 2 * p2 * x)
-
-    def _rho_of_theta(self, theta):
-        """Normalised image radius rho(theta) and d rho / d theta for the radial models."""
-        if self.model == "fisheye":
-            return self._kb_thetad(theta), self._kb_dthetad(theta)
-        x0 = theta  # the model is the pinhole near the axis; bisection safeguards the rest
-        rho, _ = _safe_monotone_solve(self._om_theta, self._om_dtheta, theta, 0.0, self._rho_max,
-                                      np.minimum(np.tan(np.minimum(x0, 1.2)), self._rho_max))
-        return rho, 1.0 / self._om_dtheta(rho)
-
-    def _radial_distort(self, p, jac):
-        X, Y, Z = p[..., 0], p[..., 1], p[..., 2]
-        finite = np.all(np.isfinite(p), axis=-1)
-        Xs, Ys, Zs = (np.where(finite, a, 0.0) for a in (X, Y, Z))
-        r = np.hypot(Xs, Ys)
-        norm = np.hypot(r, Zs)
-        theta = np.arctan2(r, Zs)
-        valid = finite & (norm > 0) & (theta <= self._theta_max)
-        theta_c = np.where(valid, theta, 0.0)
-        rho, drho = self._rho_of_theta(theta_c)
-        on_axis = r == 0
-        rs = np.where(on_axis, 1.0, r)
-        Zpos = np.where(valid & on_axis, Zs, 1.0)
-        # rho / r, with its limit drho(0) / Z on the optical axis
-        s = np.where(on_axis, drho / Zpos, rho / rs)
-        xy_d = s[..., None] * np.stack([Xs, Ys], axis=-1)
-        if not jac:
-            return xy_d, valid, None
-        q = np.stack([np.where(on_axis, 1.0, Xs / rs), np.where(on_axis, 0.0, Ys / rs)], axis=-1)
-        n2 = np.where(norm > 0, norm * norm, 1.0)
-        a = drho * Zs / n2  # coefficient of q q^T
-        qqT = q[..., :, None] * q[..., None, :]
-        J = np.zeros(theta.shape + (2, 3))
-        J[..., :, :2] = a[..., None, None] * qqT + s[..., None, None] * (np.eye(2) - qqT)
-        J[..., :, 2] = -q * (drho * r / n2)[..., None]
-        return xy_d, valid, J
 
     # ------------------------------------------------------------------ unprojection
     def unproject(self, uv):
@@ -513,7 +700,7 @@ class CameraModel:
                 xy[act] -= step
                 act = act[~done]
             pc = np.concatenate([xy, np.ones((xy.shape[0], 1))], axis=-1)
-            f, _, _ = self._pinhole_distort(pc, False)
+            f = (project_intrinsics("pinhole", [1.0, 1.0, 0.0, 0.0, 0.0, *self.dist], pc)[0])
             conv = np.max(np.abs(f - tgt), axis=-1) < 1e-12 * np.maximum(1.0, rd.ravel())
             xy = xy.reshape(shape)
             inside &= conv.reshape(rd.shape)
@@ -600,3 +787,159 @@ def camera_from_plant(plant_camera) -> CameraModel:
 def cameras_from_plant(plant) -> list[CameraModel]:
     """All cameras of a plant, in the plant's order."""
     return [camera_from_plant(c) for c in plant.cameras]
+
+
+# ---------------------------------------------------------------------- many cameras at once
+class CameraSet:
+    """Cameras projected together: points (n, 3) in W, each through its own camera ``ci`` (n,).
+
+    The hot path of the pose solver (a frame of 8 cameras, every iteration): the parameters of all
+    cameras of one model are stacked and go through ``project_intrinsics`` in one call per model.
+
+    Parameters
+    ----------
+    cameras : sequence of ``CameraModel`` (immutable: a set is valid as long as its cameras).
+
+    Attributes
+    ----------
+    R, t : (n_cam, 3, 3), (n_cam, 3) the cameras' T_C_W; ``centres_W`` (n_cam, 3) [m].
+    """
+
+    def __init__(self, cameras):
+        self.cameras = list(cameras)
+        T = np.array([np.asarray(c.T_C_W, float) for c in self.cameras]).reshape(-1, 4, 4)
+        self.R, self.t = T[:, :3, :3], T[:, :3, 3]
+        self.centres_W = -np.einsum("cji,cj->ci", self.R, self.t)
+        self.size = np.array([[c.width, c.height] for c in self.cameras], float).reshape(-1, 2)
+        self.models = np.array([c.model for c in self.cameras])
+        self.n_intrinsics = np.array([c.intrinsics.size for c in self.cameras], int)
+        self._groups = {}
+        for model in MODELS:
+            idx = np.flatnonzero(self.models == model)
+            if len(idx) == 0:
+                continue
+            m = max(_N_LINEAR[model] + (8 if model == "pinhole" else 0),
+                    max(self.cameras[i].intrinsics.size for i in idx))
+            th = np.zeros((len(idx), m))
+            for j, i in enumerate(idx):
+                th[j, : self.cameras[i].intrinsics.size] = self.cameras[i].intrinsics
+            lim = [self.cameras[i].field_limit for i in idx]
+            lim = np.array([np.inf if x is None else x for x in lim])
+            if model == "fisheye":
+                lim = np.minimum(lim, math.pi / 2 * (1 - 1e-9))
+            self._groups[model] = (idx, th, lim)
+        self._single = len(self._groups) == 1
+        self._cache: dict = {}
+
+    @property
+    def centres(self) -> np.ndarray:
+        """Alias of ``centres_W``."""
+        return self.centres_W
+
+    def __len__(self) -> int:
+        return len(self.cameras)
+
+    def _gather(self, ci):
+        key = ci.tobytes()
+        g = self._cache.get(key)
+        if g is None:
+            if len(self._cache) > 256:
+                self._cache.clear()
+            parts = []
+            for model, (idx, th, lim) in self._groups.items():
+                if self._single:
+                    rows = slice(None)
+                    loc = ci
+                else:
+                    local = np.full(len(self.cameras), -1)
+                    local[idx] = np.arange(len(idx))
+                    rows = np.flatnonzero(local[ci] >= 0)
+                    loc = local[ci[rows]]
+                lim_r = np.where(np.isfinite(lim), lim, 1e300)[loc]
+                parts.append((model, rows, th[loc], lim_r))
+            g = (self.R[ci], self.t[ci], self.size[ci], parts)
+            self._cache[key] = g
+        return g
+
+    def project(self, ci, p_W, jacobian: bool = False, within_image: bool = False, *,
+                pose_jacobian: bool = False, intrinsic_jacobian: bool = False):
+        """Project points through their cameras.
+
+        Parameters
+        ----------
+        ci : (n,) int camera index of every point; p_W : (n, 3) points in W [m].
+        jacobian : also return d(uv)/d(p_W) (n, 2, 3) [px/m].
+        within_image : also mark invalid the points that land outside their image.
+        pose_jacobian : also return d(uv)/d(pose) (n, 2, 6) for the left perturbation of each
+            camera's T_C_W (as ``CameraModel.project``).
+        intrinsic_jacobian : also return d(uv)/d(intrinsics) (n, 2, m_max), each row in its
+            camera's ``intrinsic_names`` order (columns beyond its own vector are zero).
+
+        Returns
+        -------
+        uv (n, 2) [px] (NaN where invalid), valid (n,) [, J_point] [, J_pose] [, J_intrinsics].
+        """
+        ci = np.asarray(ci, int).reshape(-1)
+        p_W = np.asarray(p_W, float).reshape(-1, 3)
+        R, t, s, parts = self._gather(ci)
+        pC = np.einsum("nij,nj->ni", R, p_W) + t
+        any_jac = jacobian or pose_jacobian or intrinsic_jacobian
+        n = len(ci)
+        if self._single:
+            model, _, th, lim = parts[0]
+            out = project_intrinsics(model, th, pC, limit=lim, jacobian=any_jac)
+            uv, valid = out[0], out[1]
+            if any_jac:
+                J_C, J_t = out[2], out[3]
+        else:
+            uv = np.empty((n, 2))
+            valid = np.zeros(n, bool)
+            m_max = max(g[1].shape[1] for g in self._groups.values())
+            J_C = np.empty((n, 2, 3)) if any_jac else None
+            J_t = np.zeros((n, 2, m_max)) if any_jac else None
+            for model, rows, th, lim in parts:
+                if len(rows) == 0:
+                    continue
+                out = project_intrinsics(model, th, pC[rows], limit=lim, jacobian=any_jac)
+                uv[rows], valid[rows] = out[0], out[1]
+                if any_jac:
+                    J_C[rows] = out[2]
+                    J_t[rows, :, : out[3].shape[2]] = out[3]
+        if within_image:
+            u, v = uv[:, 0], uv[:, 1]
+            with np.errstate(invalid="ignore"):
+                valid &= (u >= -0.5) & (u <= s[:, 0] - 0.5) & (v >= -0.5) & (v <= s[:, 1] - 0.5)
+        uv[~valid] = np.nan
+        if not any_jac:
+            return uv, valid
+        res = [uv, valid]
+        if jacobian:
+            Jp = J_C @ R
+            Jp[~valid] = np.nan
+            res.append(Jp)
+        if pose_jacobian:
+            Jx = np.concatenate([-(J_C @ skew(pC - t)), J_C], axis=-1)
+            Jx[~valid] = np.nan
+            res.append(Jx)
+        if intrinsic_jacobian:
+            J_t = J_t[:, :, : self.n_intrinsics.max()].copy()
+            cols = np.arange(J_t.shape[2])[None, None, :] >= self.n_intrinsics[ci][:, None, None]
+            J_t = np.where(cols, 0.0, J_t)
+            J_t[~valid] = np.nan
+            res.append(J_t)
+        return tuple(res)
+
+
+_SETS: dict = {}
+
+
+def camera_set(cameras) -> CameraSet:
+    """A cached ``CameraSet`` for this list of (immutable) camera objects."""
+    key = tuple(id(c) for c in cameras)
+    cs = _SETS.get(key)
+    if cs is None or any(a is not b for a, b in zip(cs.cameras, cameras)):
+        if len(_SETS) > 64:
+            _SETS.clear()
+        cs = CameraSet(cameras)
+        _SETS[key] = cs
+    return cs

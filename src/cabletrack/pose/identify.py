@@ -428,7 +428,7 @@ def _score_all_cameras(cameras, layout: LedLayout, blobs: Blobs, R, t, inlier_px
     ``soft``: each predicted LED counts 1 - (d / inlier_px)^2 for its nearest blob at d < inlier_px
     [px] instead (float counts; tells apart poses whose LEDs are all within the gate).
     """
-    from cabletrack.pose._project import projector_for
+    from cabletrack.camera.models import camera_set as projector_for
 
     proj = projector_for(cameras)
     P, Dd = layout.positions_m, layout.directions
@@ -603,7 +603,7 @@ def _cold_start_generalised(cameras, layout, blobs, reps, rots, centres, inlier_
     """
     import poselib
 
-    from cabletrack.pose._project import projector_for
+    from cabletrack.camera.models import camera_set as projector_for
 
     proj = projector_for(cameras)
     idx = np.arange(len(blobs.uv))[:max_blobs]

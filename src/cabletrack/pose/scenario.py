@@ -17,7 +17,7 @@ from typing import Sequence
 import numpy as np
 
 from cabletrack.geometry.transforms import invert
-from cabletrack.pose._project import projector_for
+from cabletrack.camera.models import camera_set as projector_for
 
 
 @dataclass

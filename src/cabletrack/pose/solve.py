@@ -42,7 +42,7 @@ import numpy as np
 from scipy.stats import chi2 as _chi2
 
 from cabletrack.geometry.transforms import quat_xyzw_from_R, rvec_from_R, skew
-from cabletrack.pose._project import projector_for
+from cabletrack.camera import camera_set
 
 LOSSES = ("huber", "cauchy", "linear")
 _log = logging.getLogger(__name__)
@@ -171,7 +171,7 @@ class _Problem:
         self.uv = uv
         self.sigma = sigma
         self.ci = camera_index
-        self.proj = projector_for(cameras)
+        self.proj = camera_set(cameras)
 
     def evaluate(self, R, t, jac=True):
         RP = self.P @ R.T                             # (n, 3) lever arms in W
