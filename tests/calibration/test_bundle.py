@@ -4,9 +4,10 @@ agreement with scipy's least_squares, rigid bodies, robust loss."""
 import numpy as np
 import pytest
 
-from cabletrack.calibration.bundle import (BundleProblem, _Problem, bundle_adjust, intrinsics_from_K,
-                                           left_jacobian_so3, project)
+from cabletrack.calibration.bundle import (BundleProblem, NetworkIntrinsics, _Problem, bundle_adjust,
+                                           intrinsics_from_K, left_jacobian_so3)
 from cabletrack.calibration.synthetic import ring_rig
+from cabletrack.camera import CameraModel
 from cabletrack.geometry.transforms import R_from_rvec, rvec_from_R, rvec_tvec_from_T
 
 
@@ -20,23 +21,52 @@ def _num_jac(fn, x0, h=1e-6):
     return np.stack(cols, axis=-1)
 
 
-@pytest.mark.parametrize("seed", [0, 1, 2])
-def test_projection_jacobians_central_differences(seed):
+def _one_camera_problem(model, seed, free):
+    """One camera seeing a few points, for the residual Jacobians."""
+    from cabletrack.camera import CameraModel
+
     rng = np.random.default_rng(seed)
-    q = np.array([900.0, 370.0, 240.0, -0.2, 0.08, 0.002, -0.001, -0.01])
-    asp = 1.01
-    rv = rng.normal(size=3) * 0.7
-    tv = rng.normal(size=3)
-    Rt = R_from_rvec(rv)
-    X = Rt.T @ (np.array([0.3, -0.2, 4.0]) + rng.normal(size=3) * 0.3 - tv)  # in front, off axis
-    uv, z, Jp, JX, Jq = project(q, asp, rv, tv, X, jacobians=True)
-    assert z > 0
-    np.testing.assert_allclose(_num_jac(lambda v: project(v, asp, rv, tv, X)[0], q.copy()), Jq, rtol=1e-6, atol=1e-5)
-    np.testing.assert_allclose(_num_jac(lambda v: project(q, asp, rv, tv, v)[0], X.copy()), JX, rtol=1e-6, atol=1e-5)
-    np.testing.assert_allclose(_num_jac(lambda v: project(q, asp, rv, v, X)[0], tv.copy()), Jp[:, 3:], rtol=1e-6,
-                               atol=1e-5)
-    np.testing.assert_allclose(_num_jac(lambda v: project(q, asp, v, tv, X)[0], rv.copy()), Jp[:, :3], rtol=1e-6,
-                               atol=1e-4)
+    K = np.array([[900.0, 0.0, 370.0], [0.0, 909.0, 240.0], [0.0, 0.0, 1.0]])
+    dist = {"pinhole": [-0.2, 0.08, 0.002, -0.001, -0.01], "fisheye": [0.02, -0.005, 0.001, 0.0002],
+            "omnidir": [-0.12, 0.01, 0.003]}[model]
+    if model != "pinhole":
+        K = np.array([[300.0, 0.0, 370.0], [0.0 if model == "fisheye" else -0.9, 301.0, 240.0], [0, 0, 1.0]])
+    cam = CameraModel("c", model, 752, 480, K, dist)
+    rv = rng.normal(size=(1, 3)) * 0.7
+    tv = rng.normal(size=(1, 3))
+    Rt = R_from_rvec(rv[0])
+    X = (np.array([0.3, -0.2, 4.0]) + rng.normal(size=(6, 3)) * 0.3 - tv) @ Rt  # in front, off axis
+    n = len(X)
+    prob = BundleProblem(np.zeros(n, int), np.arange(n), np.zeros((n, 2)), np.ones(n), rv, tv, X, None, None,
+                         free, (), None, cameras=[cam])
+    return prob
+
+
+@pytest.mark.parametrize("model,free", [("pinhole", ("f", "cx", "cy", "k1", "k2", "p1", "p2", "k3")),
+                                        ("pinhole", ("fx", "fy", "skew")),
+                                        ("fisheye", ("f", "cx", "cy", "k1", "k2", "k3", "k4")),
+                                        ("omnidir", ("fx", "fy", "e", "skew", "b2", "b3", "b4"))])
+@pytest.mark.parametrize("seed", [0, 1])
+def test_residual_jacobians_central_differences(model, free, seed):
+    """The bundle's Jacobians over (rotation vector, translation, free intrinsics) and the point."""
+    prob = _one_camera_problem(model, seed, free)
+    P = _Problem(prob)
+    rv, tv, th, Z = prob.rvec.copy(), prob.tvec.copy(), P.intr.theta.copy(), prob.X.copy()
+    r, z, Jc, JX = P.residuals(rv, tv, th, Z, True)
+    assert np.all(z > 0)
+    x0 = np.zeros(6 + len(free))
+
+    def f_cam(x):
+        return P.residuals(rv + x[:3], tv + x[3:6], P.update_intrinsics(th, x[None, 6:]), Z, False)[0].ravel()
+
+    num = _num_jac(f_cam, x0).reshape(len(Z), 2, -1)
+    np.testing.assert_allclose(num, Jc, rtol=1e-6, atol=1e-5 * np.abs(Jc).max())
+    for k in range(len(Z)):
+        def f_pt(v, k=k):
+            Z2 = Z.copy()
+            Z2[k] = v
+            return P.residuals(rv, tv, th, Z2, False)[0][k]
+        np.testing.assert_allclose(_num_jac(f_pt, Z[k].copy()), JX[k], rtol=1e-6, atol=1e-6 * np.abs(JX).max())
 
 
 @pytest.mark.parametrize("r", [[0.0, 0.0, 0.0], [1e-8, -2e-8, 0.0], [0.3, -1.2, 0.5], [0.0, 0.0, 3.0]])
@@ -99,7 +129,7 @@ def test_rigid_body_jacobian_and_recovery():
     for b in range(n_b):
         Xw = (R_from_rvec(rb[b]) @ L.T).T + tb[b]
         for c in range(4):
-            u, z = project(np.tile(q0, (6, 1)), np.full(6, asp), np.tile(rv[c], (6, 1)), np.tile(tv[c], (6, 1)), Xw)
+            u, _ = CameraModel("c", "pinhole", 752, 480, rig.K, rig.dist, rig.T_C_W[c]).project(Xw)
             for k in range(6):
                 cam.append(c)
                 pt.append(b)
@@ -185,7 +215,7 @@ def test_robust_loss_resists_outliers():
 
 
 def test_projection_matches_cabletrack_camera(mosaic):
-    """The bundle adjustment's own vectorised projection equals cabletrack.camera's pinhole model."""
+    """The default (q, aspect) parametrisation projects as cabletrack.camera's pinhole model."""
     from cabletrack.camera import cameras_from_plant
 
     rng = np.random.default_rng(0)
@@ -193,7 +223,8 @@ def test_projection_matches_cabletrack_camera(mosaic):
     for cam in cameras_from_plant(mosaic):
         uv, valid = cam.project(X, within_image=True)
         q, asp = intrinsics_from_K(cam.K, cam.dist)
-        rv, tv = rvec_tvec_from_T(cam.T_C_W)
-        uv2, z = project(q, asp, rv, tv, X)
+        ni = NetworkIntrinsics.from_q(q[None], [asp])
+        T = cam.T_C_W
+        uv2, z = ni.project(ni.theta, np.zeros(len(X), int), np.broadcast_to(T[:3, :3], (len(X), 3, 3)), T[:3, 3], X)
         assert valid.sum() > 100
         np.testing.assert_allclose(uv2[valid], uv[valid], atol=1e-9)

@@ -22,14 +22,15 @@ def test_triangulate_exact():
 
 
 def test_normalise_points_inverts_distortion():
-    from cabletrack.calibration.bundle import intrinsics_from_K, project
+    from cabletrack.calibration.bundle import intrinsics_from_K
+    from cabletrack.camera import CameraModel
 
     K = np.array([[800.0, 0, 375.5], [0, 800.0, 239.5], [0, 0, 1]])
-    q, asp = intrinsics_from_K(K, [-0.25, 0.1, 0.001, -0.002, 0.0])
+    d = [-0.25, 0.1, 0.001, -0.002, 0.0]
+    q, asp = intrinsics_from_K(K, d)
     rng = np.random.default_rng(0)
     xy = rng.uniform(-0.4, 0.3, (100, 2))
-    uv, _ = project(np.tile(q, (100, 1)), np.ones(100), np.zeros((100, 3)), np.zeros((100, 3)),
-                    np.concatenate([xy, np.ones((100, 1))], axis=1))
+    uv, _ = CameraModel("c", "pinhole", 752, 480, K, d).project_camera(np.concatenate([xy, np.ones((100, 1))], axis=1))
     np.testing.assert_allclose(normalise_points(uv, q, asp), xy, atol=1e-9)
 
 

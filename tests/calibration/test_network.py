@@ -40,17 +40,20 @@ def test_led_wand_beats_multicamselfcal(wand):
 
 
 def test_led_wand_errors_reproduce(wand):
-    """The reported errors are the reprojection errors of the returned cameras and points."""
-    from cabletrack.calibration.bundle import project
+    """The reported errors are the reprojection errors of the returned cameras and points
+    (projected independently by cabletrack.camera's model, one camera at a time)."""
+    from cabletrack.camera import CameraModel
+    from cabletrack.geometry import T_from_rvec_tvec
 
     obs, res = wand
-    k = np.flatnonzero(res.used)
-    q = np.concatenate([res.K[:, 0, 0:1], res.K[:, 0, 2:3], res.K[:, 1, 2:3], res.dist], axis=1)
     m = obs.merge_repeated()
-    uv, z = project(q[m.cam[k]], np.ones(len(k)), res.rvec[m.cam[k]], res.tvec[m.cam[k]], res.X[m.point[k]])
-    e = np.linalg.norm(uv - m.uv[k], axis=1)
-    np.testing.assert_allclose(e, res.error_px[k], rtol=1e-9, atol=1e-9)
-    assert e.mean() == pytest.approx(res.stats["mean_reprojection_px"])
+    for c in range(m.n_cameras):
+        k = np.flatnonzero(res.used & (m.cam == c))
+        cam = CameraModel("c", "pinhole", 752, 480, res.K[c], res.dist[c], T_from_rvec_tvec(res.rvec[c], res.tvec[c]))
+        uv, _ = cam.project(res.X[m.point[k]])
+        e = np.linalg.norm(uv - m.uv[k], axis=1)
+        np.testing.assert_allclose(e, res.error_px[k], rtol=1e-9, atol=1e-9)
+    assert np.nanmean(res.error_px[res.used]) == pytest.approx(res.stats["mean_reprojection_px"])
 
 
 def _mosaic_run(plant, seed, step="5min"):

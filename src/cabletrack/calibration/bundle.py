@@ -12,10 +12,14 @@ Solver (measured in bench/bench_bundle.py, chosen): Levenberg-Marquardt on the r
 system (Schur complement over the structure blocks), robust loss by IRLS. scipy's
 ``least_squares`` is kept as an option and baseline (analytic sparse Jacobian, finite differences
 over ``jac_sparsity``, or dense): its trust-region reflective method with LSMR stalls on these
-ill-conditioned problems. The projection is OpenCV's pinhole model with radial-tangential
-distortion (k1 k2 p1 p2 k3), written here vectorised with its analytic Jacobian (checked against
-central differences in tests/calibration/test_bundle.py, and against cabletrack.camera); a
+ill-conditioned problems. The projection is cabletrack.camera's (``project_intrinsics``: pinhole,
+fisheye and omnidir, with the analytic Jacobians over the point, the pose and the intrinsics); a
 rotation derivative uses the left Jacobian of SO(3): ``d(R(r) v)/dr = -[R v]x J_l(r)``.
+
+Intrinsics: each camera has its model's intrinsic vector (``cabletrack.camera.intrinsic_names``)
+and a choice of which of them are refined: names from that list, and ``f`` for the focal length
+at a fixed aspect ``fy / fx``. The default parametrisation of a pinhole network (``q``:
+``INTRINSIC_NAMES`` = f cx cy k1 k2 p1 p2 k3, with ``aspect``) is one such choice.
 
 Gauge: a self-calibration has no world frame and no scale (7 degrees of freedom). They are fixed
 cleanly by holding the reference camera's pose and one translation component (the largest) of
@@ -38,12 +42,13 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.optimize import least_squares
 
+from cabletrack.camera.models import CameraModel, intrinsic_names, project_intrinsics
 from cabletrack.geometry.transforms import R_from_rvec, skew
 
 log = logging.getLogger(__name__)
 
 INTRINSIC_NAMES = ("f", "cx", "cy", "k1", "k2", "p1", "p2", "k3")
-__all__ = ["BundleProblem", "BundleResult", "bundle_adjust", "project", "INTRINSIC_NAMES",
+__all__ = ["BundleProblem", "BundleResult", "NetworkIntrinsics", "bundle_adjust", "INTRINSIC_NAMES",
            "left_jacobian_so3", "intrinsics_from_K"]
 
 
@@ -75,80 +80,82 @@ def intrinsics_from_K(K, dist=None) -> tuple[np.ndarray, float]:
     return q, float(K[1, 1] / K[0, 0])
 
 
-def project(q, aspect, rvec, tvec, X, *, jacobians: bool = False):
-    """Project world points with OpenCV's pinhole + radial-tangential model, elementwise.
+@dataclass
+class NetworkIntrinsics:
+    """The intrinsics of a network's cameras, in the form the one projection core takes.
 
-    Parameters
-    ----------
-    q : (..., 8) intrinsics (f [px], cx [px], cy [px], k1, k2, p1, p2, k3); fy = aspect * f.
-    aspect : (...,) fy / fx [1].
-    rvec, tvec : (..., 3) pose T_C_W: rotation vector [rad], translation [m].
-    X : (..., 3) points in W [m].
-    jacobians : also return d(uv)/d(rvec, tvec) (..., 2, 6), d(uv)/dX (..., 2, 3), d(uv)/dq (..., 2, 8).
-
-    Returns
-    -------
-    uv (..., 2) [px], depth (..., ) z in the camera frame [m] (a point behind the camera has
-    depth <= 0; its uv is meaningless), and the Jacobians when asked.
+    models : (n_cam,) model names; theta : (n_cam, m) intrinsic vectors (each camera's
+    ``intrinsic_names``, zero-padded to the longest); n_theta : (n_cam,) their lengths;
+    limit : (n_cam,) the field limit each model needs (omnidir: rho_max), NaN for none (the
+    bundle does not mask: a pinhole or fisheye point off the field keeps its formula's pixel).
     """
-    q = np.asarray(q, dtype=float)
-    rvec = np.asarray(rvec, dtype=float)
-    R = R_from_rvec(rvec)
-    Jl = left_jacobian_so3(rvec) if jacobians else None
-    return _project_core(q, aspect, R, Jl, np.asarray(tvec, float), np.asarray(X, float), jacobians)
 
+    models: tuple
+    theta: np.ndarray
+    n_theta: np.ndarray
+    limit: np.ndarray
 
-def _project_core(q, aspect, R, Jl, tvec, X, jacobians):
-    """:func:`project` with the rotation matrices R (..., 3, 3) and left Jacobians Jl given."""
-    Xc = np.einsum("...ij,...j->...i", R, X) + tvec
-    z = Xc[..., 2]
-    zs = np.where(np.abs(z) < 1e-12, 1e-12, z)
-    x = Xc[..., 0] / zs
-    y = Xc[..., 1] / zs
-    f, cx, cy, k1, k2, p1, p2, k3 = np.moveaxis(q, -1, 0)
-    fy = f * aspect
-    r2 = x * x + y * y
-    rad = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
-    xd = x * rad + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
-    yd = y * rad + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
-    uv = np.stack([f * xd + cx, fy * yd + cy], axis=-1)
-    if not jacobians:
-        return uv, z
-    drad = k1 + r2 * (2 * k2 + 3 * k3 * r2)
-    dxd_dx = rad + 2 * x * x * drad + 2 * p1 * y + 6 * p2 * x
-    dxd_dy = 2 * x * y * drad + 2 * p1 * x + 2 * p2 * y
-    dyd_dx = 2 * x * y * drad + 2 * p1 * x + 2 * p2 * y
-    dyd_dy = rad + 2 * y * y * drad + 6 * p1 * y + 2 * p2 * x
-    # d(uv)/d(x, y)
-    A = np.stack([np.stack([f * dxd_dx, f * dxd_dy], -1), np.stack([fy * dyd_dx, fy * dyd_dy], -1)], -2)
-    # d(x, y)/dXc
-    iz = 1.0 / zs
-    B = np.zeros(Xc.shape[:-1] + (2, 3))
-    B[..., 0, 0] = iz
-    B[..., 1, 1] = iz
-    B[..., 0, 2] = -x * iz
-    B[..., 1, 2] = -y * iz
-    J_Xc = A @ B  # (..., 2, 3)
-    J_X = J_Xc @ R
-    RX = Xc - tvec
-    J_r = -J_Xc @ skew(RX) @ Jl
-    J_pose = np.concatenate([J_r, J_Xc], axis=-1)
-    Jq = np.zeros(uv.shape[:-1] + (2, 8))
-    Jq[..., 0, 0] = xd
-    Jq[..., 1, 0] = aspect * yd
-    Jq[..., 0, 1] = 1.0
-    Jq[..., 1, 2] = 1.0
-    Jq[..., 0, 3] = f * x * r2
-    Jq[..., 1, 3] = fy * y * r2
-    Jq[..., 0, 4] = f * x * r2**2
-    Jq[..., 1, 4] = fy * y * r2**2
-    Jq[..., 0, 5] = f * 2 * x * y
-    Jq[..., 1, 5] = fy * (r2 + 2 * y * y)
-    Jq[..., 0, 6] = f * (r2 + 2 * x * x)
-    Jq[..., 1, 6] = fy * 2 * x * y
-    Jq[..., 0, 7] = f * x * r2**3
-    Jq[..., 1, 7] = fy * y * r2**3
-    return uv, z, J_pose, J_X, Jq
+    @classmethod
+    def from_q(cls, q, aspect) -> "NetworkIntrinsics":
+        """Pinhole cameras from the default vectors q (n_cam, 8) (``INTRINSIC_NAMES``) and aspects (n_cam,)."""
+        q = np.asarray(q, float).reshape(-1, 8)
+        a = np.asarray(aspect, float).reshape(-1)
+        th = np.column_stack([q[:, 0], q[:, 0] * a, q[:, 1], q[:, 2], np.zeros(len(q)), q[:, 3:8]])
+        return cls(("pinhole",) * len(q), th, np.full(len(q), 10), np.full(len(q), np.nan))
+
+    @classmethod
+    def from_cameras(cls, cameras) -> "NetworkIntrinsics":
+        """From ``CameraModel`` objects (their poses are not used)."""
+        n = np.array([c.intrinsics.size for c in cameras], int)
+        th = np.zeros((len(cameras), int(n.max())))
+        for i, c in enumerate(cameras):
+            th[i, : n[i]] = c.intrinsics
+        lim = np.array([c.field_limit if c.model == "omnidir" else np.nan for c in cameras], float)
+        return cls(tuple(c.model for c in cameras), th, n, lim)
+
+    def q(self) -> np.ndarray:
+        """(n_cam, 8) the default vectors f cx cy k1 k2 p1 p2 k3 (pinhole; NaN rows for other models)."""
+        q = np.full((len(self.models), 8), np.nan)
+        for c, m in enumerate(self.models):
+            if m == "pinhole":
+                t = self.theta[c]
+                q[c, :3] = t[[0, 2, 3]]
+                q[c, 3:] = 0.0
+                nd = min(int(self.n_theta[c]) - 5, 5)
+                q[c, 3:3 + nd] = t[5:5 + nd]
+        return q
+
+    def rows(self, cam):
+        """[(model, observation rows)] of observations made by cameras ``cam`` (n_obs,)."""
+        ms = np.array(self.models)[cam]
+        present = sorted(set(self.models))
+        if len(present) == 1:
+            return [(present[0], slice(None))]
+        return [(m, np.flatnonzero(ms == m)) for m in present]
+
+    def project(self, theta, cam, R, t, X, jacobian: bool = False, intrinsic_jacobian: bool = False, groups=None):
+        """Pixels (n, 2) [px] and depth z (n,) [m] of points X (n, 3) in W through cameras ``cam`` (n,)
+        with T_C_W (R (n, 3, 3), t (n, 3)) and intrinsics ``theta`` (n_cam, m); with ``jacobian``
+        also d(uv)/d(p_C) (n, 2, 3) and (when asked) d(uv)/d(theta) (n, 2, m)."""
+        Xc = np.einsum("...ij,...j->...i", R, X) + t
+        n = len(Xc)
+        uv = np.empty((n, 2))
+        J_C = np.empty((n, 2, 3)) if jacobian else None
+        J_t = np.zeros((n, 2, theta.shape[1])) if jacobian and intrinsic_jacobian else None
+        for model, rows in (groups if groups is not None else self.rows(cam)):
+            c = cam[rows]
+            lim = self.limit[c] if model == "omnidir" else None
+            nt = int(self.n_theta[c].max()) if np.size(c) else 0
+            out = project_intrinsics(model, theta[c, :nt], Xc[rows], limit=lim, jacobian=jacobian,
+                                     intrinsic_jacobian=intrinsic_jacobian)
+            uv[rows] = out[0]
+            if jacobian:
+                J_C[rows] = out[2]
+                if intrinsic_jacobian:
+                    J_t[rows, :, :nt] = out[3]
+        if not jacobian:
+            return uv, Xc[:, 2]
+        return uv, Xc[:, 2], J_C, J_t
 
 
 @dataclass
@@ -157,8 +164,13 @@ class BundleProblem:
 
     cam, point : (n_obs,) int indices; uv (n_obs, 2) [px]; sigma_px (n_obs,) [px].
     rvec, tvec : (n_cam, 3) initial T_C_W [rad], [m]; X : (n_points, 3) initial points.
-    q : (n_cam, 8) intrinsics (INTRINSIC_NAMES); aspect : (n_cam,) fy / fx.
-    free_intrinsics : names in INTRINSIC_NAMES to estimate per camera (others held).
+    q : (n_cam, 8) intrinsics (INTRINSIC_NAMES) of pinhole cameras; aspect : (n_cam,) fy / fx;
+        both None when ``cameras`` are given.
+    free_intrinsics : intrinsics to estimate (others held): one tuple for every camera, or one
+        tuple per camera; names from INTRINSIC_NAMES (with ``q``) or from each camera's
+        ``intrinsic_names`` and ``f`` (fx and fy at a fixed aspect) (with ``cameras``).
+    cameras : (n_cam,) ``CameraModel`` whose models and intrinsics are used (any model; their
+        poses are ignored: rvec, tvec are), or None (pinhole cameras from q and aspect).
     fixed_cameras : camera indices whose pose is held entirely.
     scale_camera : (camera index, translation component) held to fix the scale, or None.
     fixed_points : (n_points,) bool, points held (e.g. surveyed targets), or None.
@@ -185,18 +197,46 @@ class BundleProblem:
     body: np.ndarray | None = None
     body_rvec: np.ndarray | None = None
     local: np.ndarray | None = None
+    cameras: list | None = None
 
     def __post_init__(self) -> None:
-        bad = [n for n in self.free_intrinsics if n not in INTRINSIC_NAMES]
-        if bad:
-            raise ValueError(f"free_intrinsics {bad} not in {INTRINSIC_NAMES}")
+        n_cam = len(self.rvec)
+        per = self.free_per_camera()
+        if len(per) != n_cam:
+            raise ValueError(f"free_intrinsics has {len(per)} entries for {n_cam} cameras")
+        for c, names in enumerate(per):
+            ok = self.accepted_names(c)
+            bad = [n for n in names if n not in ok]
+            if bad:
+                raise ValueError(f"free_intrinsics {bad} of camera {c} not in {ok}")
+
+    def free_per_camera(self) -> list:
+        """The free intrinsics of each camera, a list of n_cam tuples."""
+        f = self.free_intrinsics
+        if len(f) and not isinstance(f[0], str):
+            return [tuple(x) for x in f]
+        return [tuple(f)] * len(self.rvec)
+
+    def accepted_names(self, c: int) -> tuple:
+        if self.cameras is None:
+            return INTRINSIC_NAMES
+        cam = self.cameras[c]
+        return ("f",) + intrinsic_names(cam.model, cam.dist.size)
+
+    def intrinsics(self) -> NetworkIntrinsics:
+        if self.cameras is not None:
+            return NetworkIntrinsics.from_cameras(self.cameras)
+        return NetworkIntrinsics.from_q(self.q, self.aspect)
 
 
 @dataclass
 class BundleResult:
     """Result of :func:`bundle_adjust`.
 
-    rvec, tvec (n_cam, 3); X (n_points, 3); q (n_cam, 8) intrinsics; residual_px (n_obs, 2)
+    rvec, tvec (n_cam, 3); X (n_points, 3); q (n_cam, 8) intrinsics (INTRINSIC_NAMES; NaN rows
+    for cameras that are not pinhole); intrinsics (n_cam, m) every camera's intrinsic vector;
+    cameras: the refined ``CameraModel`` (with their poses) when the problem had cameras, else
+    None; residual_px (n_obs, 2)
     reprojection errors (projected - observed) [px]; info: iterations, cost, status, message,
     time_s, and the variance factor; cov_cameras: (n_cam, 6 + n_free, 6 + n_free) marginal
     covariances over (rotation vector, translation, free intrinsics) in the gauge used (zeros for
@@ -215,6 +255,8 @@ class BundleResult:
     cov_joint: np.ndarray | None = None
     param_index: dict = field(default_factory=dict)
     body_rvec: np.ndarray | None = None
+    intrinsics: np.ndarray | None = None
+    cameras: list | None = None
 
     @property
     def error_px(self) -> np.ndarray:
@@ -252,9 +294,10 @@ class _Problem:
         self.pt = np.asarray(prob.point, int)
         self.n_cam = len(prob.rvec)
         self.n_pt = len(prob.X)
-        self.qi = [INTRINSIC_NAMES.index(n) for n in prob.free_intrinsics]
-        self.npc = 6 + len(self.qi)
+        self.intr = prob.intrinsics()
+        self._setup_intrinsics(prob)
         held = np.zeros((self.n_cam, self.npc), bool)
+        held[:, 6:] = self.pad_q
         for c in prob.fixed_cameras:
             held[c, :6] = True
         if prob.scale_camera is not None:
@@ -293,7 +336,36 @@ class _Problem:
                 if len(both):
                     self.pairs.append((ci, cj, Ag[both, ci], Ag[both, cj]))
         self.w = 1.0 / np.asarray(prob.sigma_px, float)
-        self.aspect = np.asarray(prob.aspect, float)
+        self.groups = self.intr.rows(self.cam)
+
+    def _setup_intrinsics(self, prob: BundleProblem) -> None:
+        """Map of each camera's free intrinsics dq (n_cam, nq) onto its intrinsic vector: M (n_cam, m, nq)."""
+        per = prob.free_per_camera()
+        legacy = {"f": 0, "cx": 2, "cy": 3, "k1": 5, "k2": 6, "p1": 7, "p2": 8, "k3": 9}
+        nq = max((len(p) for p in per), default=0)
+        th = self.intr.theta
+        self.aspect = np.asarray(prob.aspect, float) if prob.cameras is None else th[:, 1] / th[:, 0]
+        self.M = np.zeros((self.n_cam, th.shape[1], nq))
+        self.tie = np.zeros(self.n_cam, bool)
+        self.pad_q = np.ones((self.n_cam, nq), bool)
+        for c, names in enumerate(per):
+            idx = legacy if prob.cameras is None else {n: i for i, n in enumerate(prob.accepted_names(c)[1:])} | {"f": 0}
+            for j, nm in enumerate(names):
+                self.M[c, idx[nm], j] = 1.0
+                if nm == "f":
+                    self.M[c, 1, j] = self.aspect[c]
+                    self.tie[c] = True
+                self.pad_q[c, j] = False
+        self.nq = nq
+        self.npc = 6 + nq
+
+    def update_intrinsics(self, theta, dq):
+        """Intrinsic vectors after the step dq (n_cam, nq) (fy kept at its aspect where f is free)."""
+        if self.nq == 0:
+            return theta
+        t = theta + np.einsum("cmj,cj->cm", self.M, dq)
+        t[self.tie, 1] = self.aspect[self.tie] * t[self.tie, 0]
+        return t
 
     def world_points(self, Z, jac: bool):
         """World points (n_obs, 3) of every observation and d(X_W)/d(structure) (n_obs, 3, b)."""
@@ -313,16 +385,28 @@ class _Problem:
         return Xw, D
 
     def residuals(self, rv, tv, q, Z, jac: bool):
+        """Whitened residuals (n_obs, 2), depths (n_obs,) [, d/d(camera) (n_obs, 2, npc), d/d(structure)]
+        for poses rv, tv (n_cam, 3), intrinsic vectors q (n_cam, m) and structures Z."""
         c = self.cam
         R = R_from_rvec(rv)
-        Jl = left_jacobian_so3(rv)[c] if jac else None
+        Rc = R[c]
         Xw, D = self.world_points(Z, jac)
-        out = _project_core(q[c], self.aspect[c], R[c], Jl, tv[c], Xw, jac)
+        out = self.intr.project(q, c, Rc, tv[c], Xw, jacobian=jac, intrinsic_jacobian=jac and self.nq > 0,
+                                groups=self.groups)
         r = (out[0] - self.p.uv) * self.w[:, None]
         if not jac:
             return r, out[1]
-        _, z, Jpose, JX, Jq = out
-        Jc = np.concatenate([Jpose, Jq[..., self.qi]], axis=-1) * self.w[:, None, None]
+        _, z, J_C, J_t = out
+        Jl = left_jacobian_so3(rv)[c]
+        JX = J_C @ Rc
+        # d p_C / d r = -[R X]x J_l(r)
+        RX = np.einsum("kij,kj->ki", Rc, Xw)
+        Jpose = np.concatenate([-(J_C @ skew(RX)) @ Jl, J_C], axis=-1)
+        if self.nq:
+            Jq = J_t @ self.M[c]
+            Jc = np.concatenate([Jpose, Jq], axis=-1) * self.w[:, None, None]
+        else:
+            Jc = Jpose * self.w[:, None, None]
         Jc = Jc * (~self.held_c[c])[:, None, :]
         if D is not None:
             JX = JX @ D
@@ -419,7 +503,7 @@ def _schur_lm(prob: BundleProblem, P: _Problem, loss: str, c: float, max_iter: i
     problems, DTU, 2004, Eq. 3.15).
     """
     rv, tv = np.array(prob.rvec, float), np.array(prob.tvec, float)
-    q = np.array(prob.q, float)
+    q = P.intr.theta.copy()
     Z = _struct0(prob, P)
     npc, b = P.npc, P.b
     r, z = P.residuals(rv, tv, q, Z, False)
@@ -451,8 +535,8 @@ def _schur_lm(prob: BundleProblem, P: _Problem, loss: str, c: float, max_iter: i
             wsum = np.stack([np.bincount(P.g_struct, weights=wd[:, i], minlength=P.n_pt) for i in range(b)], -1)
             dp = np.einsum("pij,pj->pi", Vinv, bp - wsum)
             dp[P.held_p] = 0.0
-            rv2, tv2, q2 = rv + dc[:, :3], tv + dc[:, 3:6], q.copy()
-            q2[:, P.qi] += dc[:, 6:]
+            rv2, tv2 = rv + dc[:, :3], tv + dc[:, 3:6]
+            q2 = P.update_intrinsics(q, dc[:, 6:])
             Z2 = Z + dp
             r2, _ = P.residuals(rv2, tv2, q2, Z2, False)
             n_evals += 1
@@ -543,7 +627,15 @@ def bundle_adjust(prob: BundleProblem, *, loss: str = "huber", f_scale: float = 
     info.update(n_params=n_params, n_residuals=n_res, chi2=chi2, dof=max(n_res - n_params, 1),
                 behind_camera=int(np.sum(z <= 0)))
     info["variance_factor"] = chi2 / info["dof"]
-    out = BundleResult(rv, tv, X, q, P.aspect.copy(), res_px, info, body_rvec=body_rvec)
+    intr = NetworkIntrinsics(P.intr.models, q, P.intr.n_theta, P.intr.limit)
+    cams = None
+    if prob.cameras is not None:
+        from cabletrack.geometry.transforms import T_from_rvec_tvec
+
+        cams = [cm.with_intrinsics(q[i, : cm.intrinsics.size]).with_pose(T_from_rvec_tvec(rv[i], tv[i]))
+                for i, cm in enumerate(prob.cameras)]
+    out = BundleResult(rv, tv, X, intr.q(), P.aspect.copy(), res_px, info, body_rvec=body_rvec, intrinsics=q,
+                       cameras=cams)
     if covariance:
         _covariance(out, P, rv, tv, q, Z, loss, f_scale, covariance_points)
     return out
@@ -552,19 +644,18 @@ def bundle_adjust(prob: BundleProblem, *, loss: str = "huber", f_scale: float = 
 def _scipy(prob, P: _Problem, loss, c, solver, max_iter, ftol, xtol):
     free_c = ~P.held_c
     free_p = ~P.held_p[:, 0]
-    rv0, tv0, q0, X0 = (np.array(a, float) for a in (prob.rvec, prob.tvec, prob.q, prob.X))
+    rv0, tv0, X0 = (np.array(a, float) for a in (prob.rvec, prob.tvec, prob.X))
+    q0 = P.intr.theta.copy()
 
     def unpack(x):
-        cp = np.concatenate([rv0, tv0, q0[:, P.qi]], axis=1)
+        cp = np.concatenate([rv0, tv0, np.zeros((P.n_cam, P.nq))], axis=1)
         nc = int(free_c.sum())
         cp[free_c] = x[:nc]
         X = X0.copy()
         X[free_p] = x[nc:].reshape(-1, 3)
-        q = q0.copy()
-        q[:, P.qi] = cp[:, 6:]
-        return cp[:, :3], cp[:, 3:6], q, X
+        return cp[:, :3], cp[:, 3:6], P.update_intrinsics(q0, cp[:, 6:]), X
 
-    cp0 = np.concatenate([rv0, tv0, q0[:, P.qi]], axis=1)
+    cp0 = np.concatenate([rv0, tv0, np.zeros((P.n_cam, P.nq))], axis=1)
     x0 = np.concatenate([cp0[free_c], X0[free_p].ravel()])
     ccols = np.full(P.held_c.shape, -1)
     ccols[free_c] = np.arange(int(free_c.sum()))

@@ -29,8 +29,9 @@ import cv2
 import numpy as np
 from scipy.optimize import minimize_scalar
 
-from cabletrack.calibration.bundle import BundleProblem, bundle_adjust, intrinsics_from_K, project
+from cabletrack.calibration.bundle import BundleProblem, NetworkIntrinsics, bundle_adjust, intrinsics_from_K
 from cabletrack.calibration.observations import Observations
+from cabletrack.camera.models import CameraModel
 from cabletrack.geometry.transforms import R_from_rvec, rvec_from_R
 
 log = logging.getLogger(__name__)
@@ -42,7 +43,8 @@ __all__ = ["InitResult", "initialise_network", "triangulate", "focal_self_calibr
 class InitResult:
     """Initial network. rvec, tvec (n_cam, 3) T_C_W (NaN for unplaced cameras); X (n_points, 3)
     (NaN where not triangulated); q (n_cam, 8) intrinsics; aspect (n_cam,); inlier (n_obs,) bool;
-    placed / unplaced camera indices in registration order; info record."""
+    placed / unplaced camera indices in registration order; info record; cameras: the given
+    ``CameraModel`` intrinsics (any model) or None (pinhole, q and aspect)."""
 
     rvec: np.ndarray
     tvec: np.ndarray
@@ -53,6 +55,12 @@ class InitResult:
     placed: list
     unplaced: list
     info: dict = field(default_factory=dict)
+    cameras: list | None = None
+
+    @property
+    def intrinsics(self) -> NetworkIntrinsics:
+        return (NetworkIntrinsics.from_cameras(self.cameras) if self.cameras is not None
+                else NetworkIntrinsics.from_q(self.q, self.aspect))
 
 
 def normalise_points(uv, q, aspect) -> np.ndarray:
@@ -148,8 +156,8 @@ def focal_self_calibration(obs: Observations, *, min_common: int = 30, threshold
                 "cost": float(total(fs))}
 
 
-def _reproj_err(rv, tv, q, asp, X, obs_uv, cam, pt):
-    uv, z = project(q[cam], asp[cam], rv[cam], tv[cam], X[pt])
+def _reproj_err(rv, tv, intr: NetworkIntrinsics, X, obs_uv, cam, pt):
+    uv, z = intr.project(intr.theta, cam, R_from_rvec(rv)[cam], tv[cam], X[pt])
     e = np.linalg.norm(uv - obs_uv, axis=1)
     return np.where(z > 0, e, np.inf)
 
@@ -161,8 +169,9 @@ def initialise_network(obs: Observations, *, intrinsics: dict | None = None, thr
     Parameters
     ----------
     obs : the observations.
-    intrinsics : dict camera name -> Intrinsics (K, dist), for every camera, or None to self-calibrate
-        (square pixels, principal point at the centre, focal length from the fundamental matrices).
+    intrinsics : dict camera name -> Intrinsics (K, dist: pinhole) or ``CameraModel`` (any model),
+        for every camera, or None to self-calibrate (square pixels, principal point at the centre,
+        focal length from the fundamental matrices).
     threshold_px : RANSAC and outlier threshold [px].
     min_points : fewest triangulated points a camera must see to be registered by PnP.
     """
@@ -171,7 +180,20 @@ def initialise_network(obs: Observations, *, intrinsics: dict | None = None, thr
     info: dict = {}
     q = np.zeros((n, 8))
     aspect = np.ones(n)
-    if intrinsics:
+    cameras = None
+    if intrinsics and any(isinstance(v, CameraModel) for v in intrinsics.values()):
+        missing = [c for c in obs.camera_names if c not in intrinsics]
+        if missing:
+            raise ValueError(f"intrinsics missing for cameras {missing}")
+        cameras = [_as_camera(name, intrinsics[name]) for name in obs.camera_names]
+        q[:] = np.nan
+        for c, cam in enumerate(cameras):
+            if cam.model == "pinhole":
+                q[c], aspect[c] = intrinsics_from_K(cam.K, cam.dist)
+            else:
+                aspect[c] = cam.K[1, 1] / cam.K[0, 0]
+        info["intrinsics"] = "given"
+    elif intrinsics:
         missing = [c for c in obs.camera_names if c not in intrinsics]
         if missing:
             raise ValueError(f"intrinsics missing for cameras {missing}")
@@ -190,8 +212,15 @@ def initialise_network(obs: Observations, *, intrinsics: dict | None = None, thr
     xn = np.zeros((obs.n_obs, 2))
     for c in range(n):
         m = obs.cam == c
-        xn[m] = normalise_points(obs.uv[m], q[c], aspect[c])
-    f_mean = float(np.mean(q[:, 0]))
+        if cameras is None:
+            xn[m] = normalise_points(obs.uv[m], q[c], aspect[c])
+        else:
+            rays, _ = cameras[c].unproject(obs.uv[m])
+            with np.errstate(invalid="ignore", divide="ignore"):
+                xn[m] = rays[:, :2] / rays[:, 2:3]
+    intr = (NetworkIntrinsics.from_cameras(cameras) if cameras is not None
+            else NetworkIntrinsics.from_q(q, aspect))
+    f_mean = float(np.mean(intr.theta[:, 0]))
     thr_n = threshold_px / f_mean
 
     A = np.full((obs.n_points, n), -1, dtype=int)
@@ -232,7 +261,7 @@ def initialise_network(obs: Observations, *, intrinsics: dict | None = None, thr
         X = Xn
         # reject: large reprojection error or behind a camera
         mm = np.flatnonzero(m & np.isfinite(X[obs.point, 0]))
-        e = _reproj_err(np.nan_to_num(rvec), ts, q, aspect, X, obs.uv[mm], obs.cam[mm], obs.point[mm])
+        e = _reproj_err(np.nan_to_num(rvec), ts, intr, X, obs.uv[mm], obs.cam[mm], obs.point[mm])
         bad = ~(e < threshold_px)
         inlier[mm[bad]] = False
         # points left with < 2 inlier views among placed cameras become unknown
@@ -250,8 +279,10 @@ def initialise_network(obs: Observations, *, intrinsics: dict | None = None, thr
         cmap[cams] = np.arange(len(cams))
         other = [c for c in cams if c != i0]
         prob = BundleProblem(cmap[obs.cam[m]], pidx.ravel(), obs.uv[m], np.ones(int(m.sum())), rvec[cams], tvec[cams],
-                             X[used], q[cams], aspect[cams], (), (int(cmap[i0]),),
-                             (int(cmap[j0]), int(np.argmax(np.abs(tvec[j0])))) if len(other) else None)
+                             X[used], None if cameras else q[cams], None if cameras else aspect[cams], (),
+                             (int(cmap[i0]),),
+                             (int(cmap[j0]), int(np.argmax(np.abs(tvec[j0])))) if len(other) else None,
+                             cameras=[cameras[i] for i in cams] if cameras else None)
         r = bundle_adjust(prob, loss="huber", f_scale=1.0, max_iter=20, covariance=False, ftol=1e-6)
         rvec[cams], tvec[cams] = r.rvec, r.tvec
         X[used] = r.X
@@ -289,4 +320,12 @@ def initialise_network(obs: Observations, *, intrinsics: dict | None = None, thr
             retriangulate()
     info["placed_order"] = [obs.camera_names[c] for c in placed]
     info["outliers"] = int(np.sum(~inlier & np.isin(obs.cam, placed)))
-    return InitResult(rvec, tvec, X, q, aspect, inlier, placed, unplaced, info)
+    return InitResult(rvec, tvec, X, q, aspect, inlier, placed, unplaced, info, cameras)
+
+
+def _as_camera(name: str, v) -> CameraModel:
+    """A CameraModel for the intrinsics ``v`` (a CameraModel, or pinhole Intrinsics K, dist)."""
+    if isinstance(v, CameraModel):
+        return v
+    w, h = (v.width or 1), (v.height or 1)
+    return CameraModel(name, "pinhole", w, h, v.K, v.dist)

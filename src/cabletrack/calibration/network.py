@@ -13,7 +13,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from cabletrack.calibration.bundle import INTRINSIC_NAMES, BundleProblem, BundleResult, bundle_adjust, project
+from cabletrack.calibration.bundle import (INTRINSIC_NAMES, BundleProblem, BundleResult, NetworkIntrinsics,
+                                           bundle_adjust)
 from cabletrack.calibration.datum import NetworkInWorld, network_to_world
 from cabletrack.calibration.initialise import InitResult, initialise_network
 from cabletrack.calibration.observations import Observations
@@ -43,7 +44,10 @@ class NetworkCalibration:
     K (n_cam, 3, 3), dist (n_cam, 5); X (n_points, 3) points in the output frame (NaN where
     unused); used (n_obs,) bool observations kept; error_px (n_obs,) reprojection error norms
     (NaN where unused), both over ``observations`` (the input with repeated sightings merged); stats; cov_pose (n_cam, 6, 6) in the output frame; intrinsics_std
-    (n_cam, n_free); world: NetworkInWorld or None; bundle: the final BundleResult; info.
+    (n_cam, n_free); world: NetworkInWorld or None; bundle: the final BundleResult; info;
+    cameras: the calibrated ``CameraModel`` (network frame) when the intrinsics were given as
+    cameras (any model), else None. For a fisheye or omnidir camera ``dist`` holds its model's
+    coefficients (zero-padded).
     """
 
     camera_names: list
@@ -63,6 +67,7 @@ class NetworkCalibration:
     bundle: BundleResult | None = None
     info: dict = field(default_factory=dict)
     observations: Observations | None = None
+    cameras: list | None = None
 
     @property
     def T_C_W(self) -> np.ndarray:
@@ -100,10 +105,11 @@ def calibrate_network(obs: Observations, *, intrinsics: dict | None = None, free
     obs : observations (points with frame-synchronous identities; static targets by id). A point
         seen several times by one camera (a static target in every frame) is merged first
         (Observations.merge_repeated); the result's per-observation arrays refer to the merged set.
-    intrinsics : dict camera name -> Intrinsics, or None to self-calibrate (then also
-        ``obs.intrinsics`` is tried).
+    intrinsics : dict camera name -> Intrinsics (pinhole) or ``CameraModel`` (pinhole, fisheye,
+        omnidir), or None to self-calibrate (then also ``obs.intrinsics`` is tried).
     free_intrinsics : intrinsic parameters estimated per camera in the final bundle adjustment
-        (names from INTRINSIC_NAMES); default SELF_CAL_INTRINSICS when self-calibrating, none when
+        (names from INTRINSIC_NAMES, or with CameraModel intrinsics each camera's
+        ``intrinsic_names`` and ``f``); default SELF_CAL_INTRINSICS when self-calibrating, none when
         the intrinsics are given.
     reference : dict target id -> (xyz_W (3,) [m], sigma_m) of surveyed reference targets (static
         ids in ``obs``), or None: the result stays in the network frame.
@@ -128,7 +134,8 @@ def calibrate_network(obs: Observations, *, intrinsics: dict | None = None, free
         raise ValueError(f"intrinsics are given for some cameras but not for {missing}")
     if free_intrinsics is None:
         free_intrinsics = () if intr else SELF_CAL_INTRINSICS
-    bad = [n for n in free_intrinsics if n not in INTRINSIC_NAMES]
+    as_cameras = bool(intr) and any(hasattr(v, "intrinsic_names") for v in intr.values())
+    bad = [] if as_cameras else [n for n in free_intrinsics if n not in INTRINSIC_NAMES]
     if bad:
         raise ValueError(f"free_intrinsics {bad} not in {INTRINSIC_NAMES}")
     obs = obs.merge_repeated()
@@ -167,6 +174,8 @@ def calibrate_network(obs: Observations, *, intrinsics: dict | None = None, free
     ref_cam, scale_cam = init.placed[0], init.placed[1]
     scale_axis = int(np.argmax(np.abs(init.tvec[scale_cam])))
     rvec, tvec, q = init.rvec.copy(), init.tvec.copy(), init.q.copy()
+    cams = init.cameras
+    nintr = init.intrinsics
     info = {"init": init.info, "reference_camera": obs.camera_names[ref_cam], "init_time_s": t_init}
     st = _points_structure(obs, X0)
     if layout:
@@ -188,14 +197,17 @@ def calibrate_network(obs: Observations, *, intrinsics: dict | None = None, free
         targets = [int(np.searchsorted(sidx, st.static[i])) for i in ref_ids
                    if i in st.static and st.static[i] in sidx]
         prob = BundleProblem(obs.cam[used], s_of.ravel(), obs.uv[used], obs.sigma_px[used], rvec, tvec,
-                             np.nan_to_num(st.t[sidx]), q, init.aspect, tuple(free_intrinsics), (ref_cam,), scale,
+                             np.nan_to_num(st.t[sidx]), None if cams else q, None if cams else init.aspect,
+                             tuple(free_intrinsics), (ref_cam,), scale,
                              body=st.body[sidx] if st.body.any() else None,
                              body_rvec=st.r[sidx] if st.body.any() else None,
-                             local=st.local[used] if st.body.any() else None)
+                             local=st.local[used] if st.body.any() else None, cameras=cams)
         last = k == max_passes - 1
         res = bundle_adjust(prob, loss=loss, covariance=True, covariance_points=targets or None,
                             ftol=1e-9 if k else 1e-6)
         rvec, tvec, q = res.rvec, res.tvec, res.q
+        cams = res.cameras
+        nintr = NetworkIntrinsics(nintr.models, res.intrinsics, nintr.n_theta, nintr.limit)
         st.t[sidx] = res.X
         if res.body_rvec is not None:
             st.r[sidx] = res.body_rvec
@@ -205,7 +217,8 @@ def calibrate_network(obs: Observations, *, intrinsics: dict | None = None, free
         err = np.full(obs.n_obs, np.inf)
         hv = np.flatnonzero(have)
         Xw = st.world(hv)
-        uvp, z = project(q[obs.cam[hv]], init.aspect[obs.cam[hv]], rvec[obs.cam[hv]], tvec[obs.cam[hv]], Xw)
+        ch = obs.cam[hv]
+        uvp, z = nintr.project(nintr.theta, ch, R_from_rvec(rvec)[ch], tvec[ch], Xw)
         e = np.linalg.norm((uvp - obs.uv[hv]) / obs.sigma_px[hv, None], axis=1)
         err[hv] = np.where(z > 0, e, np.inf)
         r = ((uvp - obs.uv[hv]) / obs.sigma_px[hv, None])[used[hv]]
@@ -235,13 +248,20 @@ def calibrate_network(obs: Observations, *, intrinsics: dict | None = None, free
     intr_std = (np.sqrt(np.einsum("cii->ci", res.cov_cameras[:, 6:, 6:])) if res.cov_cameras is not None
                 and len(free_intrinsics) else None)
     K = np.zeros((obs.n_cameras, 3, 3))
-    K[:, 0, 0] = q[:, 0]
-    K[:, 1, 1] = q[:, 0] * init.aspect
-    K[:, 0, 2], K[:, 1, 2], K[:, 2, 2] = q[:, 1], q[:, 2], 1.0
-    dist = q[:, 3:8]
+    if cams is None:
+        K[:, 0, 0] = q[:, 0]
+        K[:, 1, 1] = q[:, 0] * init.aspect
+        K[:, 0, 2], K[:, 1, 2], K[:, 2, 2] = q[:, 1], q[:, 2], 1.0
+        dist = q[:, 3:8]
+    else:
+        K[:] = [c.K for c in cams]
+        nd = max(c.dist.size for c in cams)
+        dist = np.zeros((obs.n_cameras, nd))
+        for i, c in enumerate(cams):
+            dist[i, : c.dist.size] = c.dist
     X_out = st.points_out(obs)
     out = NetworkCalibration(list(obs.camera_names), rvec, tvec, K, dist, X_out, used, err_px, stats, cov_pose,
-                             intr_std, tuple(free_intrinsics), "network", None, res, info)
+                             intr_std, tuple(free_intrinsics), "network", None, res, info, cameras=cams)
     if reference:
         _apply_reference(out, obs, st, reference, res, npc, sidx, with_scale=not layout)
     out.info["total_time_s"] = time.perf_counter() - t0

@@ -165,7 +165,7 @@ def _rowdpoly(C: np.ndarray) -> np.ndarray:
     return C[:, 1:] * np.arange(1, C.shape[1]) if C.shape[1] > 1 else np.zeros((C.shape[0], 1))
 
 
-def project_intrinsics(model: str, theta, p_C, *, limit=None, jacobian: bool = False):
+def project_intrinsics(model: str, theta, p_C, *, limit=None, jacobian: bool = False, intrinsic_jacobian: bool = True):
     """The projection of every camera model: points in C through intrinsic vectors, with Jacobians.
 
     This is the only place where cabletrack computes distortion; ``CameraModel``, ``CameraSet``,
@@ -182,6 +182,7 @@ def project_intrinsics(model: str, theta, p_C, *, limit=None, jacobian: bool = F
         sensor radius ``rho_n`` (omnidir, required: it brackets the solve); None: pinhole Z > 0,
         fisheye theta < pi/2.
     jacobian : also return d(uv)/d(p_C) (n, 2, 3) [px/m] and d(uv)/d(theta) (n, 2, m).
+    intrinsic_jacobian : with ``jacobian``, whether d(uv)/d(theta) is computed (else None).
 
     Returns
     -------
@@ -211,6 +212,8 @@ def project_intrinsics(model: str, theta, p_C, *, limit=None, jacobian: bool = F
     A = np.empty((max(n, th.shape[0]), 2, 2))
     A[:, 0, 0], A[:, 0, 1], A[:, 1, 0], A[:, 1, 1] = fx, sk, e, fy
     J_C = A @ Jd
+    if not intrinsic_jacobian:
+        return uv, valid, J_C, None
     Jt = np.zeros((n, 2, th.shape[1]))
     Jt[:, 0, 0] = xd
     Jt[:, 1, 1] = yd
