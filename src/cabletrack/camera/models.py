@@ -191,29 +191,30 @@ def project_intrinsics(model: str, theta, p_C, *, limit=None, jacobian: bool = F
     keeps them, as any least-squares solver does), or NaN for non-finite input.
     """
     p = np.asarray(p_C, dtype=float).reshape(-1, 3)
-    th = np.atleast_2d(np.asarray(theta, dtype=float))
+    pr = theta if isinstance(theta, _Prepared) else _Prepared(model, theta)
+    fx, fy, cx, cy, sk, e = pr.lin
     nl = _N_LINEAR[model]
-    fx, fy, cx, cy, sk = (th[:, i] for i in range(5))
-    e = th[:, 5] if model == "omnidir" else 0.0
-    D = th[:, nl:]
     X, Y, Z = p[:, 0], p[:, 1], p[:, 2]
-    finite = np.isfinite(X) & np.isfinite(Y) & np.isfinite(Z)
-    with np.errstate(all="ignore"):
-        if model == "pinhole":
-            xd, yd, valid, Jd, Jk = _pinhole_core(D, X, Y, Z, finite, limit, jacobian)
-        else:
-            xd, yd, valid, Jd, Jk = _radial_core(model, D, X, Y, Z, finite, limit, jacobian)
+    finite = np.isfinite(X + Y + Z)  # false where any is NaN or infinite
+    if model == "pinhole":
+        # no error state needed: the depth is clamped away from zero, NaN propagates silently
+        xd, yd, valid, Jd, Jk = _pinhole_core(pr, X, Y, Z, finite, limit, jacobian, jacobian and intrinsic_jacobian)
         u = fx * xd + sk * yd + cx
-        v = e * xd + fy * yd + cy
+        v = fy * yd + cy
+    else:
+        with np.errstate(all="ignore"):
+            xd, yd, valid, Jd, Jk = _radial_core(model, pr.D, X, Y, Z, finite, limit, jacobian)
+            u = fx * xd + sk * yd + cx
+            v = (e * xd + fy * yd + cy) if model == "omnidir" else fy * yd + cy
     uv = np.stack([u, v], axis=-1)
     if not jacobian:
         return uv, valid
     n = len(p)
-    A = np.empty((max(n, th.shape[0]), 2, 2))
-    A[:, 0, 0], A[:, 0, 1], A[:, 1, 0], A[:, 1, 1] = fx, sk, e, fy
+    A = pr.A if pr.A.shape[0] == n or pr.A.shape[0] == 1 else np.broadcast_to(pr.A, (n, 2, 2))
     J_C = A @ Jd
     if not intrinsic_jacobian:
         return uv, valid, J_C, None
+    th = pr.theta
     Jt = np.zeros((n, 2, th.shape[1]))
     Jt[:, 0, 0] = xd
     Jt[:, 1, 1] = yd
@@ -227,12 +228,29 @@ def project_intrinsics(model: str, theta, p_C, *, limit=None, jacobian: bool = F
     return uv, valid, J_C, Jt
 
 
-def _pinhole_core(D, X, Y, Z, finite, limit, jac):
+class _Prepared:
+    """Intrinsic vectors (n, m) split into the contiguous columns the core uses (a camera set caches them)."""
+
+    def __init__(self, model: str, theta):
+        th = np.atleast_2d(np.asarray(theta, dtype=float))
+        self.theta = th
+        nl = _N_LINEAR[model]
+        col = [np.ascontiguousarray(th[:, i]) for i in range(th.shape[1])]
+        zero = np.zeros(th.shape[0])
+        self.lin = (col[0], col[1], col[2], col[3], col[4], col[5] if model == "omnidir" else zero)
+        self.D = th[:, nl:]
+        self.nd = th.shape[1] - nl
+        if model == "pinhole":
+            self.k = col[nl:] + [zero] * (8 - self.nd)
+        A = np.empty((th.shape[0], 2, 2))
+        A[:, 0, 0], A[:, 0, 1], A[:, 1, 0], A[:, 1, 1] = self.lin[0], self.lin[4], self.lin[5], self.lin[1]
+        self.A = A
+
+
+def _pinhole_core(pr, X, Y, Z, finite, limit, jac, jk=True):
     """OpenCV's radial-tangential distortion [1]: normalised (x', y'), validity, d(x', y')/d(p_C), d/d(k)."""
-    nd = D.shape[1]
-    k = np.zeros((D.shape[0], 8))
-    k[:, :nd] = D
-    k1, k2, p1, p2, k3, k4, k5, k6 = k.T
+    nd = pr.nd
+    k1, k2, p1, p2, k3, k4, k5, k6 = pr.k
     zs = np.where(np.abs(Z) < 1e-12, 1e-12, Z)
     x, y = X / zs, Y / zs
     r2 = x * x + y * y
@@ -261,6 +279,8 @@ def _pinhole_core(D, X, Y, Z, finite, limit, jac):
     J[:, 1, 0] = off * iz
     J[:, 1, 1] = d * iz
     J[:, 1, 2] = -(off * x + d * y) * iz
+    if not jk:
+        return xd, yd, valid, J, None
     Jk = np.zeros((len(x), 2, nd))
     cols = {0: r2 / m, 1: r2 * r2 / m, 4: r2 ** 3 / m, 5: -rad * r2 / m, 6: -rad * r2 ** 2 / m, 7: -rad * r2 ** 3 / m}
     for i, dr in cols.items():
@@ -414,6 +434,7 @@ class CameraModel:
         lin = [K[0, 0], K[1, 1], K[0, 2], K[1, 2], K[0, 1]] + ([K[1, 0]] if model == "omnidir" else [])
         self._theta = np.array(lin + list(dist), dtype=float)
         self._theta.setflags(write=False)
+        self._prep = _Prepared(model, self._theta)
         self._limit = {"pinhole": getattr(self, "_r_max", None), "fisheye": self._theta_max,
                        "omnidir": getattr(self, "_rho_max", None)}[model]
         if self._limit is not None and not math.isfinite(self._limit):
@@ -599,7 +620,7 @@ class CameraModel:
 
     def _project(self, p_C, jacobian, within_image):
         shape = p_C.shape[:-1]
-        out = project_intrinsics(self.model, self._theta, p_C.reshape(-1, 3), limit=self._limit, jacobian=jacobian)
+        out = project_intrinsics(self.model, self._prep, p_C.reshape(-1, 3), limit=self._limit, jacobian=jacobian)
         uv, valid = out[0].reshape(shape + (2,)), out[1].reshape(shape)
         if within_image:
             valid = valid & self.in_image(uv)
@@ -859,7 +880,7 @@ class CameraSet:
                     rows = np.flatnonzero(local[ci] >= 0)
                     loc = local[ci[rows]]
                 lim_r = np.where(np.isfinite(lim), lim, 1e300)[loc]
-                parts.append((model, rows, th[loc], lim_r))
+                parts.append((model, rows, _Prepared(model, th[loc]), lim_r))
             g = (self.R[ci], self.t[ci], self.size[ci], parts)
             self._cache[key] = g
         return g
@@ -890,7 +911,7 @@ class CameraSet:
         n = len(ci)
         if self._single:
             model, _, th, lim = parts[0]
-            out = project_intrinsics(model, th, pC, limit=lim, jacobian=any_jac)
+            out = project_intrinsics(model, th, pC, limit=lim, jacobian=any_jac, intrinsic_jacobian=intrinsic_jacobian)
             uv, valid = out[0], out[1]
             if any_jac:
                 J_C, J_t = out[2], out[3]
@@ -899,15 +920,17 @@ class CameraSet:
             valid = np.zeros(n, bool)
             m_max = max(g[1].shape[1] for g in self._groups.values())
             J_C = np.empty((n, 2, 3)) if any_jac else None
-            J_t = np.zeros((n, 2, m_max)) if any_jac else None
+            J_t = np.zeros((n, 2, m_max)) if intrinsic_jacobian else None
             for model, rows, th, lim in parts:
                 if len(rows) == 0:
                     continue
-                out = project_intrinsics(model, th, pC[rows], limit=lim, jacobian=any_jac)
+                out = project_intrinsics(model, th, pC[rows], limit=lim, jacobian=any_jac,
+                                         intrinsic_jacobian=intrinsic_jacobian)
                 uv[rows], valid[rows] = out[0], out[1]
                 if any_jac:
                     J_C[rows] = out[2]
-                    J_t[rows, :, : out[3].shape[2]] = out[3]
+                    if intrinsic_jacobian:
+                        J_t[rows, :, : out[3].shape[2]] = out[3]
         if within_image:
             u, v = uv[:, 0], uv[:, 1]
             with np.errstate(invalid="ignore"):
