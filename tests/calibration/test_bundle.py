@@ -228,3 +228,116 @@ def test_projection_matches_cabletrack_camera(mosaic):
         uv2, z = ni.project(ni.theta, np.zeros(len(X), int), np.broadcast_to(T[:3, :3], (len(X), 3, 3)), T[:3, 3], X)
         assert valid.sum() > 100
         np.testing.assert_allclose(uv2[valid], uv[valid], atol=1e-9)
+
+# ---------------------------------------------------------------- lab-1to15: fisheye and omnidir networks
+WAND_LOCAL = np.array([[-0.25, 0.0, 0.0], [0.0, 0.0, 0.0], [0.15, 0.08, 0.0]])  # a 3-LED wand, a bent bar [m]
+
+
+def _omnidir_like(cam):
+    """An omnidir camera of about the same field as a fisheye one: Scaramuzza's g(rho) = rho / tan(theta)
+    fitted (least squares, b2 b3 b4) to the fisheye's theta(rho) up to 85 degrees."""
+    from cabletrack.camera import CameraModel
+
+    th = np.linspace(1e-3, np.radians(85), 200)
+    rho = cam.project_camera(np.stack([np.sin(th), 0 * th, np.cos(th)], 1))[0][:, 0] - cam.K[0, 2]
+    rho = rho / cam.K[0, 0]
+    g = rho / np.tan(th)
+    A = np.stack([rho**2, rho**3, rho**4], 1)
+    b = np.linalg.lstsq(A, g - 1, rcond=None)[0]
+    return CameraModel(cam.name, "omnidir", cam.width, cam.height, cam.K, b, cam.T_C_W)
+
+
+def _lab_wand(lab, model, seed, n_frames=250, noise_px=0.15):
+    """Simulated wand frames in lab-1to15's 2 x 1.4 x 1 m volume seen by its 4 cameras, and the
+    bundle problem started from the truth perturbed (2 cm, 10 mrad cameras; 1 cm, 20 mrad wand)."""
+    from cabletrack.camera import cameras_from_plant
+
+    cams = cameras_from_plant(lab)
+    if model == "omnidir":
+        cams = [_omnidir_like(c) for c in cams]
+    rng = np.random.default_rng(seed)
+    lo, hi = np.array(lab.workspace.min_m), np.array(lab.workspace.max_m)
+    tb = rng.uniform(lo + 0.1, hi - 0.1, (n_frames, 3))
+    rb = rng.normal(size=(n_frames, 3))
+    cam, pt, uv, loc = [], [], [], []
+    for b in range(n_frames):
+        Xw = WAND_LOCAL @ R_from_rvec(rb[b]).T + tb[b]
+        for c, cm in enumerate(cams):
+            u, ok = cm.project(Xw, within_image=True)
+            for k in np.flatnonzero(ok):
+                cam.append(c), pt.append(b), uv.append(u[k]), loc.append(WAND_LOCAL[k])
+    uv = np.array(uv) + rng.normal(scale=noise_px, size=(len(uv), 2))
+    rv, tv = rvec_tvec_from_T(np.stack([c.T_C_W for c in cams]))
+    rv0 = rvec_from_R(R_from_rvec(rng.normal(scale=0.01, size=rv.shape)) @ R_from_rvec(rv))
+    tv0 = tv + rng.normal(scale=0.02, size=tv.shape)
+    rv0[0], tv0[0] = rv[0], tv[0]  # the datum: camera 0 held at its true pose (the wand gives the scale)
+    rb0 = rvec_from_R(R_from_rvec(rng.normal(scale=0.02, size=rb.shape)) @ R_from_rvec(rb))
+    n = len(cam)
+    prob = BundleProblem(np.array(cam), np.array(pt), uv, np.full(n, noise_px), rv0, tv0,
+                         tb + rng.normal(scale=0.01, size=tb.shape), None, None, (), (0,), None,
+                         body=np.ones(n_frames, bool), body_rvec=rb0, local=np.array(loc), cameras=cams)
+    return cams, prob
+
+
+def _pose_errors(res, cams):
+    """Per camera: centre error [m], orientation error [rad], and e (6,) in the covariance's parameters."""
+    out = []
+    for c, cm in enumerate(cams):
+        R_t, t_t = cm.T_C_W[:3, :3], cm.T_C_W[:3, 3]
+        R_e = R_from_rvec(res.rvec[c])
+        dr = rvec_from_R(R_e @ R_t.T)  # left perturbation of R_C_W
+        # the covariance is over the rotation vector r (R(r + d) = exp([J_l(r) d]x) R(r)) and t
+        d = np.linalg.solve(left_jacobian_so3(res.rvec[c]), dr)
+        e = np.concatenate([d, res.tvec[c] - t_t])
+        centre_e = -R_e.T @ res.tvec[c] + R_t.T @ t_t
+        out.append((np.linalg.norm(centre_e), np.linalg.norm(dr), e))
+    return out
+
+
+@pytest.mark.parametrize("model", ["fisheye", "omnidir"])
+def test_lab_wand_network_within_1mm_and_0p5mrad_with_consistent_std(lab, model):
+    """lab-1to15's 4 cameras (fisheye as the preset; omnidir fitted to them) from a simulated
+    3-LED wand, 0.15 px noise, intrinsics known: every camera centre within 1 mm and orientation
+    within 0.5 mrad of the truth in the datum of the problem (camera 0 held at its true pose, the
+    wand's layout giving the scale), and the reported covariances agree with the errors: the
+    normalised squared errors of the 3 free camera poses over 4 seeds (72 degrees of freedom)
+    average 1 per degree of freedom within the chi-square's 3-sigma band."""
+    nees, worst_c, worst_r = [], 0.0, 0.0
+    for seed in range(4):
+        cams, prob = _lab_wand(lab, model, seed)
+        res = bundle_adjust(prob, loss="linear")
+        assert res.info["success"], res.info["message"]
+        assert res.cameras[1].model == model
+        for c, (ec, er, e) in enumerate(_pose_errors(res, cams)):
+            worst_c, worst_r = max(worst_c, ec), max(worst_r, er)
+            if c:
+                nees.append(e @ np.linalg.solve(res.cov_cameras[c][:6, :6], e))
+    assert worst_c < 1e-3 and worst_r < 0.5e-3, (worst_c, worst_r)
+    dof = 6 * len(nees)
+    band = 3 * np.sqrt(2.0 / dof)
+    assert abs(np.sum(nees) / dof - 1.0) < band, (np.sum(nees) / dof, nees)
+
+
+def test_lab_wand_fisheye_with_intrinsics_refined(lab):
+    """The same network with every camera's focal length, principal point and k1 k2 refined
+    (started 1 % and 3 px off): the intrinsics and the poses come back to within 4 sigma of
+    their reported standard deviations, the centres within 2 mm (the orientations are now tied
+    to the principal points, 0.1 px of which is 0.3 mrad at f = 323 px)."""
+    cams, prob = _lab_wand(lab, "fisheye", 11, n_frames=400)
+    rng = np.random.default_rng(5)
+    start = [c.with_intrinsics(c.intrinsics + np.r_[c.K[0, 0] * 0.01, c.K[1, 1] * 0.01, rng.normal(0, 3, 2),
+                                                    0.0, 0.002, -0.001, 0.0, 0.0]) for c in cams]
+    prob.cameras = start
+    prob.free_intrinsics = ("f", "cx", "cy", "k1", "k2")
+    res = bundle_adjust(prob, loss="linear")
+    assert res.info["success"], res.info["message"]
+    names = ("fx", "cx", "cy", "k1", "k2")
+    for c, cm in enumerate(cams):
+        got = dict(zip(res.cameras[c].intrinsic_names, res.cameras[c].intrinsics))
+        true = dict(zip(cm.intrinsic_names, cm.intrinsics))
+        std = np.sqrt(np.diag(res.cov_cameras[c])[6:])
+        err = np.array([got[n] - true[n] for n in names])
+        assert np.all(np.abs(err) < 4 * std), (c, err, std)
+    for c, (ec, er, e) in enumerate(_pose_errors(res, cams)):
+        std = np.sqrt(np.diag(res.cov_cameras[c])[:6])
+        assert ec < 2e-3 and np.all(np.abs(e) <= 4 * std + 1e-12), (c, ec, e, std)
