@@ -4,10 +4,10 @@ agreement with scipy's least_squares, rigid bodies, robust loss."""
 import numpy as np
 import pytest
 
-from cabletrack.calibration.bundle import (BundleProblem, NetworkIntrinsics, _Problem, bundle_adjust,
-                                           intrinsics_from_K, left_jacobian_so3)
+from cabletrack.calibration.bundle import BundleProblem, NetworkIntrinsics, _Problem, bundle_adjust, intrinsics_from_K
 from cabletrack.calibration.synthetic import ring_rig
 from cabletrack.camera import CameraModel
+from cabletrack.geometry import left_jacobian_so3
 from cabletrack.geometry.transforms import R_from_rvec, rvec_from_R, rvec_tvec_from_T
 
 
@@ -67,18 +67,6 @@ def test_residual_jacobians_central_differences(model, free, seed):
             Z2[k] = v
             return P.residuals(rv, tv, th, Z2, False)[0][k]
         np.testing.assert_allclose(_num_jac(f_pt, Z[k].copy()), JX[k], rtol=1e-6, atol=1e-6 * np.abs(JX).max())
-
-
-@pytest.mark.parametrize("r", [[0.0, 0.0, 0.0], [1e-8, -2e-8, 0.0], [0.3, -1.2, 0.5], [0.0, 0.0, 3.0]])
-def test_left_jacobian(r):
-    r = np.array(r)
-    J = left_jacobian_so3(r)
-    # R(r + d) R(r)^T = exp([J d]x) for small d: check column by column
-    for i in range(3):
-        d = np.zeros(3)
-        d[i] = 1e-6
-        w = rvec_from_R(R_from_rvec(r + d) @ R_from_rvec(r).T)
-        np.testing.assert_allclose(w / 1e-6, J[:, i], atol=1e-6)
 
 
 def _problem_from_rig(rig, *, perturb=0.0, seed=0, free=(), bodies=False):

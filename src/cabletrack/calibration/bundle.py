@@ -43,30 +43,15 @@ import scipy.sparse as sp
 from scipy.optimize import least_squares
 
 from cabletrack.camera.models import CameraModel, intrinsic_names, project_intrinsics
+from cabletrack.geometry.robust import robust_loss as _robust
+from cabletrack.geometry.so3 import left_jacobian_so3
 from cabletrack.geometry.transforms import R_from_rvec, skew
 
 log = logging.getLogger(__name__)
 
 INTRINSIC_NAMES = ("f", "cx", "cy", "k1", "k2", "p1", "p2", "k3")
 __all__ = ["BundleProblem", "BundleResult", "NetworkIntrinsics", "bundle_adjust", "INTRINSIC_NAMES",
-           "left_jacobian_so3", "intrinsics_from_K"]
-
-
-def left_jacobian_so3(r: np.ndarray) -> np.ndarray:
-    """Left Jacobian of SO(3), (..., 3, 3), of rotation vectors r (..., 3) [rad].
-
-    ``R(r + d) = exp([J_l(r) d]x) R(r)`` to first order (Barfoot, State Estimation for Robotics,
-    2017, Eq. 7.77a).
-    """
-    r = np.asarray(r, dtype=float)
-    th = np.linalg.norm(r, axis=-1)[..., None, None]
-    S = skew(r)
-    S2 = S @ S
-    small = th < 1e-6
-    ths = np.where(small, 1.0, th)
-    a = np.where(small, 0.5 - th**2 / 24, (1 - np.cos(ths)) / ths**2)
-    b = np.where(small, 1.0 / 6 - th**2 / 120, (ths - np.sin(ths)) / ths**3)
-    return np.eye(3) + a * S + b * S2
+           "intrinsics_from_K"]
 
 
 def intrinsics_from_K(K, dist=None) -> tuple[np.ndarray, float]:
@@ -262,22 +247,6 @@ class BundleResult:
     def error_px(self) -> np.ndarray:
         """(n_obs,) reprojection error norms [px]."""
         return np.linalg.norm(self.residual_px, axis=-1)
-
-
-def _robust(e2: np.ndarray, loss: str, c: float):
-    """Robust cost rho(e2) and IRLS weight rho'(e2) of squared whitened errors e2 (n,), scale c [sigma]."""
-    if loss == "linear":
-        return e2, np.ones_like(e2)
-    if loss == "huber":
-        e = np.sqrt(e2)
-        inl = e <= c
-        return np.where(inl, e2, 2 * c * e - c * c), np.where(inl, 1.0, c / np.maximum(e, 1e-300))
-    if loss == "cauchy":
-        return c * c * np.log1p(e2 / c**2), 1.0 / (1.0 + e2 / c**2)
-    if loss == "soft_l1":
-        z = e2 / c**2
-        return 2 * c * c * (np.sqrt(1 + z) - 1), 1.0 / np.sqrt(1 + z)
-    raise ValueError(f"loss must be one of 'linear', 'huber', 'soft_l1', 'cauchy', got {loss!r}")
 
 
 class _Problem:

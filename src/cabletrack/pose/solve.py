@@ -41,6 +41,8 @@ from typing import Sequence
 import numpy as np
 from scipy.stats import chi2 as _chi2
 
+from cabletrack.geometry.robust import robust_loss
+from cabletrack.geometry.so3 import exp_so3  # noqa: F401  (also imported from here by callers)
 from cabletrack.geometry.transforms import quat_xyzw_from_R, rvec_from_R, skew
 from cabletrack.camera import camera_set
 
@@ -53,15 +55,6 @@ _OUTLIER_SIGMA = math.sqrt(float(_chi2.ppf(1 - 1e-4, 2)))  # 0.9999 quantile of 
 def chi2_threshold(alpha: float, dof: int) -> float:
     """The chi-square quantile ``1 - alpha`` with ``dof`` degrees of freedom (cached)."""
     return float(_chi2.ppf(1 - alpha, dof))
-
-
-def exp_so3(w: np.ndarray) -> np.ndarray:
-    """Rotation matrix (3, 3) of a rotation vector (3,) [rad] (Rodrigues, safe near zero)."""
-    th = float(np.linalg.norm(w))
-    K = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
-    if th < 1e-8:
-        return np.eye(3) + K + 0.5 * K @ K
-    return np.eye(3) + math.sin(th) / th * K + (1.0 - math.cos(th)) / th**2 * K @ K
 
 
 @dataclass
@@ -145,21 +138,6 @@ class SolveInfo:
     condition: float = float("nan")
     chi2_threshold: float = float("nan")
     extra: dict = field(default_factory=dict)
-
-
-def _robust_weights(s2: np.ndarray, loss: str, k: float) -> tuple[np.ndarray, np.ndarray]:
-    """IRLS weights and rho for squared normalised residual norms ``s2`` (per observation)."""
-    if loss == "linear":
-        return np.ones_like(s2), s2
-    if loss == "huber":
-        s = np.sqrt(s2)
-        w = np.where(s <= k, 1.0, k / np.maximum(s, 1e-300))
-        rho = np.where(s <= k, s2, 2.0 * k * s - k * k)
-        return w, rho
-    # cauchy
-    w = 1.0 / (1.0 + s2 / (k * k))
-    rho = k * k * np.log1p(s2 / (k * k))
-    return w, rho
 
 
 class _Problem:
@@ -273,7 +251,7 @@ def solve_pose(cameras: Sequence, led_positions_R, camera_index, led_index, uv, 
         """The (robust) cost and the IRLS weights of the observations in ``mask`` that project."""
         use = valid & mask
         s2 = np.where(use, np.sum(np.nan_to_num(r) ** 2, axis=1), 0.0)
-        w, rho = _robust_weights(s2, loss if robust else "linear", loss_scale)
+        rho, w = robust_loss(s2, loss if robust else "linear", loss_scale)
         return float(np.sum(np.where(use, rho, 0.0))), np.where(use, w, 0.0)
 
     def lm(R, t, mask, robust, iters):
