@@ -49,7 +49,7 @@ import cv2
 import numpy as np
 
 from cabletrack.camera import CameraModel
-from cabletrack.geometry import T_from_rvec_tvec, skew
+from cabletrack.geometry import T_from_rvec_tvec, left_jacobian_so3, skew
 
 log = logging.getLogger(__name__)
 
@@ -359,62 +359,15 @@ def parameters_from_camera(model: str, cam: CameraModel) -> np.ndarray:
 def project_with_intrinsic_jacobian(cam: CameraModel, model: str, p_C: np.ndarray):
     """uv (n, 2), valid (n,), J_point (n, 2, 3), J_intr (n, 2, P) for the calibration parameters.
 
-    Analytic derivatives of the projection with respect to ``PARAMETER_NAMES[model]`` (zero skew).
+    The camera model's own derivatives (``CameraModel.project_camera(..., intrinsic_jacobian=True)``)
+    taken at the columns of ``PARAMETER_NAMES[model]`` (zero skew).
     """
-    uv, valid, Jp = cam.project_camera(p_C, jacobian=True)
-    n = p_C.shape[0]
-    P = len(PARAMETER_NAMES[model])
-    J = np.zeros((n, 2, P))
-    fx, fy = cam.K[0, 0], cam.K[1, 1]
-    X, Y, Z = p_C[:, 0], p_C[:, 1], p_C[:, 2]
-    xy_d = (uv - cam.K[:2, 2]) / [fx, fy]
-    J[:, 0, 0] = xy_d[:, 0]
-    J[:, 1, 1] = xy_d[:, 1]
-    J[:, 0, 2] = 1.0
-    J[:, 1, 3] = 1.0
-    F = np.array([fx, fy])
-    if model.startswith("pinhole"):
-        x, y = X / Z, Y / Z
-        r2 = x * x + y * y
-        d = np.zeros(8)
-        d[: cam.dist.size] = cam.dist
-        m = 1 + d[5] * r2 + d[6] * r2 ** 2 + d[7] * r2 ** 3
-        num = 1 + d[0] * r2 + d[1] * r2 ** 2 + d[4] * r2 ** 3
-        xy = np.stack([x, y], axis=1)
-        cols = {"k1": xy * (r2 / m)[:, None], "k2": xy * (r2 ** 2 / m)[:, None], "k3": xy * (r2 ** 3 / m)[:, None],
-                "k4": -xy * (num * r2 / m ** 2)[:, None], "k5": -xy * (num * r2 ** 2 / m ** 2)[:, None],
-                "k6": -xy * (num * r2 ** 3 / m ** 2)[:, None],
-                "p1": np.stack([2 * x * y, r2 + 2 * y * y], axis=1),
-                "p2": np.stack([r2 + 2 * x * x, 2 * x * y], axis=1)}
-    else:
-        r = np.hypot(X, Y)
-        rs = np.where(r > 0, r, 1.0)
-        q = np.stack([np.where(r > 0, X / rs, 0.0), np.where(r > 0, Y / rs, 0.0)], axis=1)
-        theta = np.arctan2(r, Z)
-        if model == "fisheye":
-            cols = {f"k{i}": q * (theta ** (2 * i + 1))[:, None] for i in range(1, 5)}
-        else:
-            rho = np.hypot(xy_d[:, 0], xy_d[:, 1])
-            g = np.polyval(np.r_[cam.dist[::-1], 0.0, 1.0], rho)
-            dth = cam._om_dtheta(rho)
-            cols = {}
-            for k, nm in enumerate(PARAMETER_NAMES["omnidir"][4:], start=2):
-                cols[nm] = q * (rho / (rho * rho + g * g) * rho ** k / dth)[:, None]
-    for i, nm in enumerate(PARAMETER_NAMES[model][4:], start=4):
-        J[:, :, i] = cols[nm] * F
-    J[~valid] = np.nan
-    return uv, valid, Jp, J
-
-
-def _left_jacobian(w: np.ndarray) -> np.ndarray:
-    """SO(3) left Jacobians (..., 3, 3) of rotation vectors w (..., 3)."""
-    th = np.linalg.norm(w, axis=-1)[..., None, None]
-    W = skew(w)
-    small = th < 1e-8
-    ths = np.where(small, 1.0, th)
-    a = np.where(small, 0.5, (1 - np.cos(ths)) / ths ** 2)
-    b = np.where(small, 1.0 / 6, (ths - np.sin(ths)) / ths ** 3)
-    return np.eye(3) + a * W + b * (W @ W)
+    names = cam.intrinsic_names
+    if any(nm not in names for nm in PARAMETER_NAMES[model]):  # fewer coefficients than the parameter set
+        cam = camera_from_parameters(model, parameters_from_camera(model, cam), cam.width, cam.height, cam.name)
+        names = cam.intrinsic_names
+    uv, valid, Jp, Jt = cam.project_camera(p_C, jacobian=True, intrinsic_jacobian=True)
+    return uv, valid, Jp, Jt[:, :, [names.index(nm) for nm in PARAMETER_NAMES[model]]]
 
 
 def _residuals_and_jacobian(cam, model, obj, obs, T_C_B):
@@ -712,7 +665,7 @@ def _bundle_refine(model, obj, obs, size, params0, poses0, max_nfev=200):
         cam = camera_from_parameters(model, params, w, h)
         _, valid, Ji, Jx = _residuals_and_jacobian(cam, model, obj, obs, T)
         Jx = Jx.copy()
-        Jx[..., :3] = Jx[..., :3] @ _left_jacobian(dw[:, :3])[:, None]
+        Jx[..., :3] = Jx[..., :3] @ left_jacobian_so3(dw[:, :3])[:, None]
         J = np.zeros((V, n, 2, P + 6 * V))
         J[..., :P] = Ji
         for v in range(V):

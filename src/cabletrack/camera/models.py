@@ -610,13 +610,15 @@ class CameraModel:
             out.append(Jt)
         return tuple(out)
 
-    def project_camera(self, p_C, jacobian: bool = False, *, within_image: bool = False):
+    def project_camera(self, p_C, jacobian: bool = False, *, within_image: bool = False,
+                       intrinsic_jacobian: bool = False):
         """Project points given in the camera frame C.
 
-        p_C : (..., 3) [m]. Returns uv (..., 2) [px], valid (...,) bool[, J (..., 2, 3) [px/m]].
+        p_C : (..., 3) [m]. Returns uv (..., 2) [px], valid (...,) bool[, J (..., 2, 3) [px/m]]
+        [, d(uv)/d(intrinsics) (..., 2, m) (``intrinsic_names``)].
         """
-        out = self._project(_points(p_C), jacobian, within_image)
-        return out[:3] if jacobian else out[:2]
+        out = self._project(_points(p_C), jacobian or intrinsic_jacobian, within_image)
+        return tuple(out[:2]) + ((out[2],) if jacobian else ()) + ((out[3],) if intrinsic_jacobian else ())
 
     def _project(self, p_C, jacobian, within_image):
         shape = p_C.shape[:-1]
