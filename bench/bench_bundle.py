@@ -53,11 +53,11 @@ def _timed(prob, **kw):
     from cabletrack.calibration.bundle import bundle_adjust
 
     t0 = time.perf_counter()
-    r = bundle_adjust(prob, covariance=False, **kw)
+    r, info = bundle_adjust(prob, covariance=False, **kw)
     dt = time.perf_counter() - t0
     e = r.error_px
-    return {"time_s": round(dt, 3), "iterations": r.info["iterations"], "mean_px": round(float(e.mean()), 5),
-            "cost": float(r.info["chi2"]) / 2, "message": r.info["message"]}
+    return {"time_s": round(dt, 3), "iterations": info.iterations, "mean_px": round(float(e.mean()), 5),
+            "cost": float(info.chi2) / 2, "message": info.stop}
 
 
 def _mosaic_problems(n_frames: int, seed: int = 0):

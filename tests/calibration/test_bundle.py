@@ -91,8 +91,8 @@ def _problem_from_rig(rig, *, perturb=0.0, seed=0, free=(), bodies=False):
 def test_exact_recovery_points_and_intrinsics():
     rig = ring_rig(n_cameras=4, n_points=150, dist=(-0.15, 0.05, 0.0, 0.0, 0.0), seed=3)
     prob = _problem_from_rig(rig, perturb=1.0, free=("f", "cx", "cy", "k1", "k2"))
-    res = bundle_adjust(prob, loss="linear", max_iter=100, ftol=1e-15)
-    assert res.info["success"]
+    res, res_info = bundle_adjust(prob, loss="linear", max_iter=100, ftol=1e-15)
+    assert res_info.success
     assert np.max(res.error_px) < 1e-6
     rv, tv = rvec_tvec_from_T(rig.T_C_W)
     np.testing.assert_allclose(res.tvec, tv, atol=1e-7)
@@ -143,7 +143,7 @@ def test_rigid_body_jacobian_and_recovery():
     rv2 = rv + rng.normal(scale=0.01, size=rv.shape)
     tv2 = tv + rng.normal(scale=0.05, size=tv.shape)
     rv2[0], tv2[0] = rv[0], tv[0]
-    res = bundle_adjust(mk(rv2, tv2, tb + 0.03, rb + 0.02), loss="linear", ftol=1e-15, max_iter=100)
+    res, res_info = bundle_adjust(mk(rv2, tv2, tb + 0.03, rb + 0.02), loss="linear", ftol=1e-15, max_iter=100)
     assert np.max(res.error_px) < 1e-6
     np.testing.assert_allclose(res.tvec, tv, atol=1e-7)
     np.testing.assert_allclose(res.body_rvec, rb, atol=1e-7)
@@ -160,7 +160,7 @@ def test_covariance_matches_monte_carlo():
         rig.obs.uv = rig.obs.uv + rng.normal(scale=sigma, size=rig.obs.uv.shape)
         rig.obs.sigma_px = np.full(rig.obs.n_obs, sigma)
         prob = _problem_from_rig(rig)
-        res = bundle_adjust(prob, loss="linear")
+        res, res_info = bundle_adjust(prob, loss="linear")
         est.append(np.concatenate([res.rvec[2], res.tvec[2], res.rvec[3], res.tvec[3]]))
         covs.append(res.cov_cameras[2])
     est = np.array(est)
@@ -178,11 +178,11 @@ def test_covariance_matches_monte_carlo():
 def test_scipy_solvers_agree():
     rig = ring_rig(n_cameras=3, n_points=15, noise_px=0.3, seed=5)
     prob = _problem_from_rig(rig, perturb=0.3, seed=2)
-    a = bundle_adjust(prob, loss="linear", ftol=1e-14)
-    b = bundle_adjust(prob, loss="linear", solver="scipy", max_iter=500, ftol=1e-14, xtol=1e-14)
-    c = bundle_adjust(prob, loss="linear", solver="scipy-dense", max_iter=200, ftol=1e-14, xtol=1e-14)
-    for other in (b, c):
-        assert other.info["chi2"] == pytest.approx(a.info["chi2"], rel=1e-6)
+    a, a_info = bundle_adjust(prob, loss="linear", ftol=1e-14)
+    b, b_info = bundle_adjust(prob, loss="linear", solver="scipy", max_iter=500, ftol=1e-14, xtol=1e-14)
+    c, c_info = bundle_adjust(prob, loss="linear", solver="scipy-dense", max_iter=200, ftol=1e-14, xtol=1e-14)
+    for other, other_info in ((b, b_info), (c, c_info)):
+        assert other_info.chi2 == pytest.approx(a_info.chi2, rel=1e-6)
         np.testing.assert_allclose(other.tvec, a.tvec, atol=1e-6)
     with pytest.raises(ValueError, match="solver"):
         bundle_adjust(prob, solver="ceres")
@@ -197,7 +197,7 @@ def test_robust_loss_resists_outliers():
     _, tv = rvec_tvec_from_T(rig.T_C_W)
     errs = {}
     for loss in ("linear", "huber", "cauchy"):
-        res = bundle_adjust(_problem_from_rig(rig), loss=loss, f_scale=2.0, covariance=False)
+        res, res_info = bundle_adjust(_problem_from_rig(rig), loss=loss, f_scale=2.0, covariance=False)
         errs[loss] = np.abs(res.tvec - tv).max()
     assert errs["huber"] < 0.3 * errs["linear"] and errs["cauchy"] < 0.3 * errs["linear"], errs
 
@@ -293,8 +293,8 @@ def test_lab_wand_network_within_1mm_and_0p5mrad_with_consistent_std(lab, model)
     nees, worst_c, worst_r = [], 0.0, 0.0
     for seed in range(4):
         cams, prob = _lab_wand(lab, model, seed)
-        res = bundle_adjust(prob, loss="linear")
-        assert res.info["success"], res.info["message"]
+        res, res_info = bundle_adjust(prob, loss="linear")
+        assert res_info.success, res_info.stop
         assert res.cameras[1].model == model
         for c, (ec, er, e) in enumerate(_pose_errors(res, cams)):
             worst_c, worst_r = max(worst_c, ec), max(worst_r, er)
@@ -317,8 +317,8 @@ def test_lab_wand_fisheye_with_intrinsics_refined(lab):
                                                     0.0, 0.002, -0.001, 0.0, 0.0]) for c in cams]
     prob.cameras = start
     prob.free_intrinsics = ("f", "cx", "cy", "k1", "k2")
-    res = bundle_adjust(prob, loss="linear")
-    assert res.info["success"], res.info["message"]
+    res, res_info = bundle_adjust(prob, loss="linear")
+    assert res_info.success, res_info.stop
     names = ("fx", "cx", "cy", "k1", "k2")
     for c, cm in enumerate(cams):
         got = dict(zip(res.cameras[c].intrinsic_names, res.cameras[c].intrinsics))

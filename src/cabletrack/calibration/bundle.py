@@ -50,7 +50,7 @@ from cabletrack.geometry.transforms import R_from_rvec, skew
 log = logging.getLogger(__name__)
 
 INTRINSIC_NAMES = ("f", "cx", "cy", "k1", "k2", "p1", "p2", "k3")
-__all__ = ["BundleProblem", "BundleResult", "NetworkIntrinsics", "bundle_adjust", "INTRINSIC_NAMES",
+__all__ = ["BundleProblem", "BundleResult", "BundleInfo", "NetworkIntrinsics", "bundle_adjust", "INTRINSIC_NAMES",
            "intrinsics_from_K"]
 
 
@@ -222,8 +222,7 @@ class BundleResult:
     for cameras that are not pinhole); intrinsics (n_cam, m) every camera's intrinsic vector;
     cameras: the refined ``CameraModel`` (with their poses) when the problem had cameras, else
     None; residual_px (n_obs, 2)
-    reprojection errors (projected - observed) [px]; info: iterations, cost, status, message,
-    time_s, and the variance factor; cov_cameras: (n_cam, 6 + n_free, 6 + n_free) marginal
+    reprojection errors (projected - observed) [px]; cov_cameras: (n_cam, 6 + n_free, 6 + n_free) marginal
     covariances over (rotation vector, translation, free intrinsics) in the gauge used (zeros for
     held parameters), or None; cov_joint: the full covariance over the camera parameters and the
     points asked for (see ``param_index``), or None.
@@ -235,7 +234,6 @@ class BundleResult:
     q: np.ndarray
     aspect: np.ndarray
     residual_px: np.ndarray
-    info: dict
     cov_cameras: np.ndarray | None = None
     cov_joint: np.ndarray | None = None
     param_index: dict = field(default_factory=dict)
@@ -247,6 +245,35 @@ class BundleResult:
     def error_px(self) -> np.ndarray:
         """(n_obs,) reprojection error norms [px]."""
         return np.linalg.norm(self.residual_px, axis=-1)
+
+
+@dataclass
+class BundleInfo:
+    """How a bundle adjustment went (the second of ``bundle_adjust``'s ``(result, info)``).
+
+    iterations; cost: final robust cost (half the sum of rho); stop: why it stopped; time_s [s];
+    success; status (0 iteration limit, 1 converged, 2 no further decrease; scipy's for scipy);
+    function_evaluations; solver; loss; n_params, n_residuals, chi2 (sum of squared whitened
+    residuals), dof, variance_factor (chi2 / dof, scales the covariance); behind_camera (number
+    of observations whose point is behind its camera); final_lambda (schur-lm's damping).
+    """
+
+    iterations: int
+    cost: float
+    stop: str
+    time_s: float
+    success: bool
+    status: int = 0
+    function_evaluations: int = 0
+    solver: str = ""
+    loss: str = ""
+    n_params: int = 0
+    n_residuals: int = 0
+    chi2: float = float("nan")
+    dof: int = 0
+    variance_factor: float = float("nan")
+    behind_camera: int = 0
+    final_lambda: float = float("nan")
 
 
 class _Problem:
@@ -545,7 +572,7 @@ def _schur_lm(prob: BundleProblem, P: _Problem, loss: str, c: float, max_iter: i
 
 def bundle_adjust(prob: BundleProblem, *, loss: str = "huber", f_scale: float = 1.5, solver: str = "schur-lm",
                   max_iter: int = 50, ftol: float = 1e-9, xtol: float = 1e-12, covariance: bool = True,
-                  covariance_points=None) -> BundleResult:
+                  covariance_points=None) -> tuple[BundleResult, BundleInfo]:
     """Run the bundle adjustment.
 
     Parameters
@@ -566,7 +593,7 @@ def bundle_adjust(prob: BundleProblem, *, loss: str = "huber", f_scale: float = 
 
     Returns
     -------
-    BundleResult: refined parameters, residuals [px], info record, covariances.
+    (BundleResult, BundleInfo): refined parameters, residuals [px] and covariances; how it went.
     """
     solvers = ("schur-lm", "scipy", "scipy-sparse-fd", "scipy-dense")
     if solver not in solvers:
@@ -596,6 +623,8 @@ def bundle_adjust(prob: BundleProblem, *, loss: str = "huber", f_scale: float = 
     info.update(n_params=n_params, n_residuals=n_res, chi2=chi2, dof=max(n_res - n_params, 1),
                 behind_camera=int(np.sum(z <= 0)))
     info["variance_factor"] = chi2 / info["dof"]
+    info["stop"] = info.pop("message")
+    info = BundleInfo(**info)
     intr = NetworkIntrinsics(P.intr.models, q, P.intr.n_theta, P.intr.limit)
     cams = None
     if prob.cameras is not None:
@@ -603,11 +632,11 @@ def bundle_adjust(prob: BundleProblem, *, loss: str = "huber", f_scale: float = 
 
         cams = [cm.with_intrinsics(q[i, : cm.intrinsics.size]).with_pose(T_from_rvec_tvec(rv[i], tv[i]))
                 for i, cm in enumerate(prob.cameras)]
-    out = BundleResult(rv, tv, X, intr.q(), P.aspect.copy(), res_px, info, body_rvec=body_rvec, intrinsics=q,
+    out = BundleResult(rv, tv, X, intr.q(), P.aspect.copy(), res_px, body_rvec=body_rvec, intrinsics=q,
                        cameras=cams)
     if covariance:
-        _covariance(out, P, rv, tv, q, Z, loss, f_scale, covariance_points)
-    return out
+        _covariance(out, P, rv, tv, q, Z, loss, f_scale, covariance_points, info.variance_factor)
+    return out, info
 
 
 def _scipy(prob, P: _Problem, loss, c, solver, max_iter, ftol, xtol):
@@ -657,7 +686,7 @@ def _scipy(prob, P: _Problem, loss, c, solver, max_iter, ftol, xtol):
                           "status": int(sol.status), "message": str(sol.message), "success": bool(sol.status > 0)}
 
 
-def _covariance(out: BundleResult, P: _Problem, rv, tv, q, X, loss, c, keep_points) -> None:
+def _covariance(out: BundleResult, P: _Problem, rv, tv, q, X, loss, c, keep_points, s2: float) -> None:
     """Covariance by the Schur complement (Triggs et al. 2000, Sec. 6): Sigma_cc = S^-1,
     Sigma_cp = -S^-1 W V^-1, Sigma_pp = V^-1 + V^-1 W^T S^-1 W V^-1, times the variance factor.
     Robust weights at the solution are kept (down-weighted observations count less)."""
@@ -674,7 +703,6 @@ def _covariance(out: BundleResult, P: _Problem, rv, tv, q, X, loss, c, keep_poin
     hc = P.held_c.ravel()
     Scc[hc, :] = 0.0
     Scc[:, hc] = 0.0
-    s2 = out.info["variance_factor"]
     npc = P.npc
     keep = np.asarray([] if keep_points is None else keep_points, dtype=int)
     nk = len(keep)

@@ -283,7 +283,7 @@ def initialise_network(obs: Observations, *, intrinsics: dict | None = None, thr
                              (int(cmap[i0]),),
                              (int(cmap[j0]), int(np.argmax(np.abs(tvec[j0])))) if len(other) else None,
                              cameras=[cameras[i] for i in cams] if cameras else None)
-        r = bundle_adjust(prob, loss="huber", f_scale=1.0, max_iter=20, covariance=False, ftol=1e-6)
+        r, _ = bundle_adjust(prob, loss="huber", f_scale=1.0, max_iter=20, covariance=False, ftol=1e-6)
         rvec[cams], tvec[cams] = r.rvec, r.tvec
         X[used] = r.X
 

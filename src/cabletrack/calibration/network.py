@@ -203,7 +203,7 @@ def calibrate_network(obs: Observations, *, intrinsics: dict | None = None, free
                              body_rvec=st.r[sidx] if st.body.any() else None,
                              local=st.local[used] if st.body.any() else None, cameras=cams)
         last = k == max_passes - 1
-        res = bundle_adjust(prob, loss=loss, covariance=True, covariance_points=targets or None,
+        res, ba_info = bundle_adjust(prob, loss=loss, covariance=True, covariance_points=targets or None,
                             ftol=1e-9 if k else 1e-6)
         rvec, tvec, q = res.rvec, res.tvec, res.q
         cams = res.cameras
@@ -226,8 +226,8 @@ def calibrate_network(obs: Observations, *, intrinsics: dict | None = None, free
         thr = max(outlier_sigmas * sig, min_outlier_px / float(np.median(obs.sigma_px)))
         new_used = have & (err < thr)
         passes.append({"robust_sigma": sig, "threshold": float(thr), "kept": int(new_used.sum()),
-                       "ba_iterations": res.info["iterations"], "ba_time_s": res.info["time_s"],
-                       "ba_message": res.info["message"]})
+                       "ba_iterations": ba_info.iterations, "ba_time_s": ba_info.time_s,
+                       "ba_message": ba_info.stop})
         if np.array_equal(new_used, used) or last:
             break
         used = new_used
