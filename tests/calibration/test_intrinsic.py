@@ -54,7 +54,11 @@ def _detection_rms(views, det):
 def test_calibration_recovers_truth_within_3_sigma(model):
     views, det, rej, size = rendered(model)
     assert not rej and len(det) == 8
-    res = calibrate_intrinsics(det, BOARD, model, size, cross_validate=False)
+    res, info = calibrate_intrinsics(det, BOARD, model, size, cross_validate=False)
+    # (result, info): the info's cost is half the sum of squared residuals of the result
+    ssq = sum(float(np.sum(r ** 2)) for r in res.residuals.values())
+    assert info.cost == pytest.approx(0.5 * ssq, rel=1e-9) and info.views_used == len(res.views_used) == 8
+    assert info.time_s > 0 and info.stop
     truth = parameters_from_camera(model, TRUTH[model])
     z = (res.parameters - truth) / res.std
     if model == "pinhole8":
@@ -78,7 +82,7 @@ def test_calibration_recovers_truth_within_3_sigma(model):
 
 def test_our_covariance_matches_opencv_std_devs():
     _, det, _, size = rendered("pinhole")
-    res = calibrate_intrinsics(det, BOARD, "pinhole", size, cross_validate=False)
+    res, _ = calibrate_intrinsics(det, BOARD, "pinhole", size, cross_validate=False)
     obs = np.array([res.observations[n] for n in res.views_used])
     poses = np.array([res.poses[n] for n in res.views_used])
     cov, s2 = intrinsic_covariance(res.camera, "pinhole", BOARD, obs, poses)
@@ -89,7 +93,7 @@ def test_our_covariance_matches_opencv_std_devs():
 
 def test_cross_validation_and_plots(tmp_path):
     _, det, _, size = rendered("fisheye")
-    res = calibrate_intrinsics(det, BOARD, "fisheye", size, cross_validate=True)
+    res, _ = calibrate_intrinsics(det, BOARD, "fisheye", size, cross_validate=True)
     cv = res.cross_validation
     assert cv["done"] and set(cv["halves"][0]).isdisjoint(cv["halves"][1])
     # two halves of clean data agree to a fraction of a pixel where corners were seen
@@ -146,7 +150,7 @@ def test_views_that_break_the_fisheye_solver_are_named_and_dropped():
     flat, _ = TRUTH["fisheye"].project_camera(transform_points(T, BOARD.object_points()))
     # a view whose points are scrambled: no board pose explains it
     scrambled = det[0].points_px[rng.permutation(BOARD.n_points)]
-    res = calibrate_intrinsics(list(det) + [View("flat", flat), View("scrambled", scrambled)], BOARD, "fisheye",
+    res, _ = calibrate_intrinsics(list(det) + [View("flat", flat), View("scrambled", scrambled)], BOARD, "fisheye",
                                size, cross_validate=False)
     reasons = {r["view"]: r["reason"] for r in res.views_rejected}
     assert set(reasons) == {"flat", "scrambled"} and "edge-on" in reasons["flat"]
@@ -162,7 +166,7 @@ def test_dot_grids_detected_and_calibrated(board):
     # every dot in the board's order (or its 180-degree turn for the symmetric grid): centres
     # within 0.1 px of the projected dot centres (the rest is the perspective bias of circles)
     assert _detection_rms(views, det) < 0.06
-    res = calibrate_intrinsics(det, board, "pinhole", size, cross_validate=False)
+    res, _ = calibrate_intrinsics(det, board, "pinhole", size, cross_validate=False)
     z = (res.parameters - parameters_from_camera("pinhole", TRUTH["pinhole"])) / res.std
     assert np.all(np.abs(z) < 3), dict(zip(res.parameter_names, np.round(z, 2)))
     assert res.rms_px < 0.05
@@ -182,7 +186,7 @@ def test_reported_std_matches_monte_carlo(model):
     est, stds, uvs, uv_std = [], [], [], []
     for _ in range(25):
         noisy = clean + rng.normal(0.0, sigma, clean.shape)
-        res = calibrate_intrinsics([View(f"v{i}", p) for i, p in enumerate(noisy)], BOARD, model, (640, 480),
+        res, _ = calibrate_intrinsics([View(f"v{i}", p) for i, p in enumerate(noisy)], BOARD, model, (640, 480),
                                    cross_validate=False, reject_outlier_views=False)
         est.append(res.parameters)
         stds.append(res.std)
@@ -206,7 +210,7 @@ def test_regression_fisheye_solver_throws_from_its_own_start():
     (5.1.0) throws from its default start; the restart from another focal length calibrates them."""
     d = json.loads((DATA / "fisheye_init_failure.json").read_text())
     views = [View(n, np.array(p)) for n, p in d["views"].items()]
-    res = calibrate_intrinsics(views, BOARD, "fisheye", tuple(d["image_size"]), cross_validate=False)
+    res, _ = calibrate_intrinsics(views, BOARD, "fisheye", tuple(d["image_size"]), cross_validate=False)
     assert not res.views_rejected and len(res.views_used) == 4
     truth = np.r_[np.array(d["truth"]["K"])[[0, 1, 0, 1], [0, 1, 2, 2]], d["truth"]["dist"]]
     assert np.all(np.abs(res.parameters - truth) < 3 * res.std)
@@ -233,7 +237,7 @@ def test_omnidir_calibrates_views_beyond_90_degrees():
     widest = max(np.degrees(np.arccos(cam.unproject(v.points_px)[0][:, 2]).max()) for v in views)
     assert widest > 90
     det, rej, size = detect_views([(f"v{i}", v.image) for i, v in enumerate(views)], BOARD)
-    res = calibrate_intrinsics(det, BOARD, "omnidir", size, cross_validate=False)
+    res, _ = calibrate_intrinsics(det, BOARD, "omnidir", size, cross_validate=False)
     assert not rej and not res.views_rejected and len(res.views_used) == 10
     z = (res.parameters - parameters_from_camera("omnidir", cam)) / res.std
     assert np.all(np.abs(z) < 3), dict(zip(res.parameter_names, np.round(z, 2)))

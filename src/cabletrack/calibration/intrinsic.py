@@ -41,6 +41,7 @@ from __future__ import annotations
 import logging
 import math
 import re
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Sequence
@@ -682,10 +683,51 @@ def _bundle_refine(model, obj, obs, size, params0, poses0, max_nfev=200):
     return params, T, info
 
 
+@dataclass
+class IntrinsicInfo:
+    """How an intrinsic calibration went (the second of ``calibrate_intrinsics``'s ``(result, info)``).
+
+    iterations: function evaluations of the last solver (0 where OpenCV does not say); cost: half
+    the sum of squared residuals of the views used [px^2]; stop: why the last solver stopped;
+    time_s [s]; solver: the last solver's name; views_used, views_rejected: counts.
+    """
+
+    iterations: int
+    cost: float
+    stop: str
+    time_s: float
+    solver: str = ""
+    views_used: int = 0
+    views_rejected: int = 0
+
+
 def calibrate_intrinsics(views: Sequence[View], board: Board, model: str, image_size: tuple[int, int], *,
                          name: str = "camera", min_views: int | None = None, reject_outlier_views: bool = True,
-                         cross_validate: bool = True, rejected: Sequence[dict] = (),
-                         _inner: bool = False) -> IntrinsicResult:
+                         cross_validate: bool = True,
+                         rejected: Sequence[dict] = ()) -> tuple[IntrinsicResult, IntrinsicInfo]:
+    """Calibrate one camera from detected views: ``(IntrinsicResult, IntrinsicInfo)``.
+
+    Parameters as ``_calibrate_intrinsics``; the result's ``info`` dict is the solver's record
+    written into the camera file, the returned info says how the solve went.
+    """
+    t0 = time.perf_counter()
+    res = _calibrate_intrinsics(views, board, model, image_size, name=name, min_views=min_views,
+                                reject_outlier_views=reject_outlier_views, cross_validate=cross_validate,
+                                rejected=rejected)
+    rec = res.info.get("refinement", res.info)
+    n_used = sum(len(r) for r in res.residuals.values())
+    cost = 0.5 * float(res.rms_px ** 2 * n_used) if math.isfinite(res.rms_px) else math.inf
+    info = IntrinsicInfo(iterations=int(rec.get("nfev", 0)), cost=cost,
+                         stop=str(rec.get("message", "converged (OpenCV's termination criteria)")),
+                         time_s=time.perf_counter() - t0, solver=str(rec.get("solver", "")),
+                         views_used=len(res.views_used), views_rejected=len(res.views_rejected))
+    return res, info
+
+
+def _calibrate_intrinsics(views: Sequence[View], board: Board, model: str, image_size: tuple[int, int], *,
+                          name: str = "camera", min_views: int | None = None, reject_outlier_views: bool = True,
+                          cross_validate: bool = True, rejected: Sequence[dict] = (),
+                          _inner: bool = False) -> IntrinsicResult:
     """Calibrate one camera from detected views.
 
     views : detected board points per image (``detect_views``)
@@ -777,9 +819,9 @@ def calibrate_intrinsics(views: Sequence[View], board: Board, model: str, image_
                                                f"{med:.3f} px" if np.isfinite(per_view[i]) else
                      "outlier view: the solution puts some of its points outside the model's valid field"}
                     for i in out]
-            return calibrate_intrinsics(keep, board, model, (w, h), name=name, min_views=min_views,
-                                        reject_outlier_views=False, cross_validate=cross_validate,
-                                        rejected=rejected + more)
+            return _calibrate_intrinsics(keep, board, model, (w, h), name=name, min_views=min_views,
+                                         reject_outlier_views=False, cross_validate=cross_validate,
+                                         rejected=rejected + more)
     if not valid.all():
         raise CalibrationError(f"the {model} solution puts {int((~valid).sum())} detected points outside its "
                                "valid field: the calibration diverged (is the model right for this lens? "
@@ -841,8 +883,8 @@ def _cross_validate(result: IntrinsicResult, board: Board, model: str, min_views
     for half in halves:
         vs = [View(nm, result.observations[nm]) for nm in half]
         try:
-            res = calibrate_intrinsics(vs, board, model, result.camera.image_size, min_views=min_views,
-                                       reject_outlier_views=False, cross_validate=False, _inner=True)
+            res = _calibrate_intrinsics(vs, board, model, result.camera.image_size, min_views=min_views,
+                                        reject_outlier_views=False, cross_validate=False, _inner=True)
         except CalibrationError as err:
             return {"done": False, "reason": f"a half failed to calibrate: {err}"}
         cams.append(res.camera)

@@ -86,8 +86,8 @@ def intrinsic(
     if size is None:
         fail(f"none of the {len(images)} images could be read")
     try:
-        res = calibrate_intrinsics(views, board, model, size, name=name, min_views=min_views,
-                                   cross_validate=cross_validate, rejected=rejected)
+        res, _ = calibrate_intrinsics(views, board, model, size, name=name, min_views=min_views,
+                                      cross_validate=cross_validate, rejected=rejected)
     except CalibrationError as err:
         msg = str(err)
         if output.exists():
