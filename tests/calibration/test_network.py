@@ -178,3 +178,38 @@ def test_cli_world_frame_from_jsonl(mosaic, tmp_path):
     std = np.linalg.norm(np.array([d["centre_std_m"][c.name] for c in cams]), axis=1)
     assert err.max() < 0.005 and np.all(err < 4 * std)
     assert (cams[0].width, cams[0].height) == (mosaic.cameras[0].image_width, mosaic.cameras[0].image_height)
+
+
+def test_lab_fisheye_network_end_to_end(lab):
+    """calibrate_network with lab-1to15's fisheye cameras given as camera models (initialisation
+    on unprojected rays, bundle adjustment with the fisheye model, the wand as a rigid body of
+    known layout): mean reprojection error at the noise level, and after the best rigid fit of
+    the network frame to the truth (Kabsch) the camera centres within 1 mm."""
+    from cabletrack.calibration.observations import Observations
+    from cabletrack.camera import cameras_from_plant
+
+    cams = cameras_from_plant(lab)
+    rng = np.random.default_rng(21)
+    local = np.array([[-0.25, 0.0, 0.0], [0.0, 0.0, 0.0], [0.15, 0.08, 0.0]])
+    lo, hi = np.array(lab.workspace.min_m), np.array(lab.workspace.max_m)
+    cam, point, uv = [], [], []
+    n_frames = 200
+    for f in range(n_frames):
+        X = local @ R_from_rvec(rng.normal(size=3)).T + rng.uniform(lo + 0.1, hi - 0.1)
+        for c, cm in enumerate(cams):
+            u, ok = cm.project(X, within_image=True)
+            for k in np.flatnonzero(ok):
+                cam.append(c), point.append(3 * f + k), uv.append(u[k])
+    uv = np.array(uv) + rng.normal(scale=0.15, size=(len(uv), 2))
+    obs = Observations([c.name for c in cams], [[c.width, c.height] for c in cams], cam, point, uv,
+                       np.full(len(cam), 0.15), np.repeat(np.arange(n_frames), 3), np.tile(np.arange(3), n_frames))
+    res = calibrate_network(obs, intrinsics={c.name: c for c in cams}, layout=dict(enumerate(local)))
+    assert [c.model for c in res.cameras] == ["fisheye"] * 4
+    assert res.stats["mean_reprojection_px"] < 0.25
+    est = res.centres
+    true = np.array([c.centre_W for c in cams])
+    a, b = est - est.mean(0), true - true.mean(0)
+    U, _, Vt = np.linalg.svd(a.T @ b)
+    D = np.diag([1, 1, np.sign(np.linalg.det(U @ Vt))])
+    fit = a @ (U @ D @ Vt) + true.mean(0)
+    assert np.max(np.linalg.norm(fit - true, axis=1)) < 1e-3

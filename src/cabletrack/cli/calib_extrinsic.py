@@ -72,10 +72,9 @@ def extrinsic(
             from cabletrack.camera import read_camera_file
 
             cams = read_camera_file(intrinsics)
-            bad = [c.name for c in cams if c.model != "pinhole"]
-            if bad:
-                fail(f"{intrinsics}: cameras {bad} are not pinhole; the bundle adjustment handles the pinhole model only")
-            intr = {c.name: Intrinsics(np.array(c.K), np.array(c.dist), c.width, c.height) for c in cams}
+            # pinhole cameras as before; fisheye and omnidir ones as camera models (the bundle takes every model)
+            intr = {c.name: Intrinsics(np.array(c.K), np.array(c.dist), c.width, c.height) if c.model == "pinhole"
+                    else c for c in cams}
             missing = [n for n in obs.camera_names if n not in intr]
             if missing:
                 fail(f"{intrinsics} has no intrinsics for cameras {missing} (it has {sorted(intr)})")
@@ -155,8 +154,8 @@ def _write_network(path: Path, res, obs, observations, fmt, intrinsics, referenc
         W, H = (int(v) for v in obs.image_size[k])
         if W <= 0 or H <= 0:
             W, H = int(round(2 * res.K[k, 0, 2] + 1)), int(round(2 * res.K[k, 1, 2] + 1))
-        cams.append(CameraModel(n, "pinhole", W, H, res.K[k], res.dist[k], T_from_rvec_tvec(res.rvec[k], res.tvec[k]),
-                                info=info))
+        model, dist = ("pinhole", res.dist[k]) if res.cameras is None else (res.cameras[k].model, res.cameras[k].dist)
+        cams.append(CameraModel(n, model, W, H, res.K[k], dist, T_from_rvec_tvec(res.rvec[k], res.tvec[k]), info=info))
     extra = {"frame": res.frame,
              "frame_note": ("world frame W (docs/conventions.md) from the reference targets" if res.frame == "world" else
                             f"frame of camera {res.info['reference_camera']}, scale: first baseline = 1 (no datum)"),
