@@ -22,7 +22,7 @@ def _frames(n: int, seed: int = 0):
     from cabletrack.optics import year_trajectory
     from cabletrack.plant import load_plant
     from cabletrack.pose import LedLayout, simulate_observations
-    from cabletrack.pose.solve import exp_so3
+    from cabletrack.geometry import exp_so3
 
     plant = load_plant("mosaic-30m")
     cams = cameras_from_plant(plant)

@@ -5,7 +5,8 @@ import pytest
 
 from cabletrack.pose import simulate_observations
 from cabletrack.pose.scenario import LedLayout, identified_observations as identified
-from cabletrack.pose.solve import _Problem, crb_covariance, exp_so3, nees, pose_error, solve_pose
+from cabletrack.geometry import exp_so3
+from cabletrack.pose.solve import _Problem, crb_covariance, nees, pose_error, solve_pose
 
 
 def offset(T, dr, dt):
@@ -42,7 +43,7 @@ def test_exact_at_zero_noise_from_a_far_prior(cams, layout, pose_typical):
     assert res.valid, res.reason
     assert e["position_m"] < 1e-7 and e["rotation_rad"] < 1e-8
     assert res.rms_px < 1e-5
-    assert info.stop == "converged"
+    assert info.stop == "converged" and info.time_s > 0
 
 
 def test_covariance_matches_monte_carlo(cams, layout, pose_typical):

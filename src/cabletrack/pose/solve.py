@@ -35,6 +35,7 @@ from __future__ import annotations
 import functools
 import logging
 import math
+import time
 from dataclasses import dataclass, field
 from typing import Sequence
 
@@ -129,11 +130,12 @@ class PoseResult:
 
 @dataclass
 class SolveInfo:
-    """How the solve went: iterations, final cost, why it stopped, the checks' numbers."""
+    """How the solve went: iterations, final cost, why it stopped, time [s], the checks' numbers."""
 
     iterations: int = 0
     cost: float = float("nan")
     stop: str = ""
+    time_s: float = 0.0
     outliers: int = 0
     condition: float = float("nan")
     chi2_threshold: float = float("nan")
@@ -220,6 +222,16 @@ def solve_pose(cameras: Sequence, led_positions_R, camera_index, led_index, uv, 
     """
     if loss not in LOSSES:
         raise ValueError(f"loss must be one of {LOSSES}, got {loss!r}")
+    t_start = time.perf_counter()
+    res, info = _solve_pose(cameras, led_positions_R, camera_index, led_index, uv, sigma_px, T_W_R_init, loss,
+                            loss_scale, outlier_sigma, max_iterations, alpha, max_condition, min_observations,
+                            camera_pose_sigma)
+    info.time_s = time.perf_counter() - t_start
+    return res, info
+
+
+def _solve_pose(cameras, led_positions_R, camera_index, led_index, uv, sigma_px, T_W_R_init, loss, loss_scale,
+                outlier_sigma, max_iterations, alpha, max_condition, min_observations, camera_pose_sigma):
     P_all = np.asarray(led_positions_R, float)
     ci = np.asarray(camera_index, int).reshape(-1)
     li = np.asarray(led_index, int).reshape(-1)
