@@ -45,9 +45,15 @@ OpenCV's, x right, y down, z forward; pixels have their origin at the centre of 
     stops increasing, and no further than 4 times the image's largest normalised radius (beyond
     it the polynomial is an extrapolation).
 
+One projection core, ``project_intrinsics(model, theta, p_C)``, computes every model's pixels and
+Jacobians from an intrinsic vector ``theta`` (``intrinsic_names``: fx fy cx cy skew [e], then the
+coefficients above), batched over points and cameras (one vector per point); ``CameraModel``
+(one camera) and ``CameraSet`` (many, grouped by model) call it, and so do the pose solver, the
+bundle adjustment and the intrinsic calibration.
+
 Jacobians: ``J_point`` is d(u, v)/d(p_W) (..., 2, 3) [px/m]; ``J_pose`` is d(u, v)/d(dr, dt)
 (..., 2, 6) for the left perturbation of T_C_W, ``R_C_W = exp([dr]x) R_hat``, ``t_C_W = t_hat + dt``
-(docs/conventions.md), in [px/rad] and [px/m].
+(docs/conventions.md), in [px/rad] and [px/m]; ``J_intrinsics`` is d(u, v)/d(theta) (..., 2, m).
 
 Points outside the valid field (behind the camera, beyond the field limit, at the projection
 centre, non-finite) get ``valid = False`` and NaN pixels and Jacobians.
