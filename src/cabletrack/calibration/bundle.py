@@ -344,10 +344,12 @@ class _Problem:
         self.M = np.zeros((self.n_cam, th.shape[1], nq))
         self.tie = np.zeros(self.n_cam, bool)
         self.pad_q = np.ones((self.n_cam, nq), bool)
+        self.qcol = np.zeros((self.n_cam, nq), int)  # the intrinsic each free parameter is (f: fx)
         for c, names in enumerate(per):
             idx = legacy if prob.cameras is None else {n: i for i, n in enumerate(prob.accepted_names(c)[1:])} | {"f": 0}
             for j, nm in enumerate(names):
                 self.M[c, idx[nm], j] = 1.0
+                self.qcol[c, j] = idx[nm]
                 if nm == "f":
                     self.M[c, 1, j] = self.aspect[c]
                     self.tie[c] = True
@@ -644,16 +646,17 @@ def _scipy(prob, P: _Problem, loss, c, solver, max_iter, ftol, xtol):
     free_p = ~P.held_p[:, 0]
     rv0, tv0, X0 = (np.array(a, float) for a in (prob.rvec, prob.tvec, prob.X))
     q0 = P.intr.theta.copy()
+    v0 = np.take_along_axis(q0, P.qcol, axis=1)  # the free intrinsics' values (scipy scales x by them)
 
     def unpack(x):
-        cp = np.concatenate([rv0, tv0, np.zeros((P.n_cam, P.nq))], axis=1)
+        cp = np.concatenate([rv0, tv0, v0], axis=1)
         nc = int(free_c.sum())
         cp[free_c] = x[:nc]
         X = X0.copy()
         X[free_p] = x[nc:].reshape(-1, 3)
-        return cp[:, :3], cp[:, 3:6], P.update_intrinsics(q0, cp[:, 6:]), X
+        return cp[:, :3], cp[:, 3:6], P.update_intrinsics(q0, cp[:, 6:] - v0), X
 
-    cp0 = np.concatenate([rv0, tv0, np.zeros((P.n_cam, P.nq))], axis=1)
+    cp0 = np.concatenate([rv0, tv0, v0], axis=1)
     x0 = np.concatenate([cp0[free_c], X0[free_p].ravel()])
     ccols = np.full(P.held_c.shape, -1)
     ccols[free_c] = np.arange(int(free_c.sum()))
