@@ -707,8 +707,17 @@ def calibrate_intrinsics(views: Sequence[View], board: Board, model: str, image_
                          rejected: Sequence[dict] = ()) -> tuple[IntrinsicResult, IntrinsicInfo]:
     """Calibrate one camera from detected views: ``(IntrinsicResult, IntrinsicInfo)``.
 
-    Parameters as ``_calibrate_intrinsics``; the result's ``info`` dict is the solver's record
-    written into the camera file, the returned info says how the solve went.
+    views : detected board points per image (``detect_views``)
+    model : 'pinhole' (5 coefficients) | 'pinhole8' (rational, 8) | 'fisheye' | 'omnidir'
+    image_size : (width, height) [px]
+    min_views : fewest usable views accepted (default 3 for pinhole, 4 otherwise)
+    reject_outlier_views : drop, once, views whose RMS exceeds 3 x the median and 0.5 px
+    cross_validate : calibrate two disjoint halves and compare them (needs 2 x min_views views)
+    rejected : records of views already rejected upstream (detection), carried into the result
+
+    The result's ``info`` dict is the solvers' record written into the camera file; the returned
+    ``IntrinsicInfo`` says how the solve went. Raises CalibrationError (too few views, solver
+    failure that no view explains, wrong model).
     """
     t0 = time.perf_counter()
     res = _calibrate_intrinsics(views, board, model, image_size, name=name, min_views=min_views,
