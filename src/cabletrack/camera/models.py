@@ -241,16 +241,23 @@ class _Prepared:
         th = np.atleast_2d(np.asarray(theta, dtype=float))
         self.theta = th
         nl = _N_LINEAR[model]
-        col = [np.ascontiguousarray(th[:, i]) for i in range(th.shape[1])]
+        col = [th[:, i] for i in range(th.shape[1])]  # views: a bundle prepares fresh vectors every call
         zero = np.zeros(th.shape[0])
         self.lin = (col[0], col[1], col[2], col[3], col[4], col[5] if model == "omnidir" else zero)
         self.D = th[:, nl:]
         self.nd = th.shape[1] - nl
         if model == "pinhole":
             self.k = col[nl:] + [zero] * (8 - self.nd)
-        A = np.empty((th.shape[0], 2, 2))
-        A[:, 0, 0], A[:, 0, 1], A[:, 1, 0], A[:, 1, 1] = self.lin[0], self.lin[4], self.lin[5], self.lin[1]
-        self.A = A
+        self._A = None
+
+    @property
+    def A(self) -> np.ndarray:
+        """(n, 2, 2) the upper-left block of K (only the Jacobians need it)."""
+        if self._A is None:
+            A = np.empty((self.theta.shape[0], 2, 2))
+            A[:, 0, 0], A[:, 0, 1], A[:, 1, 0], A[:, 1, 1] = self.lin[0], self.lin[4], self.lin[5], self.lin[1]
+            self._A = A
+        return self._A
 
 
 def _pinhole_core(pr, X, Y, Z, finite, limit, jac, jk=True):
