@@ -21,9 +21,9 @@ def _frames(n: int, seed: int = 0):
     from cabletrack.camera import cameras_from_plant
     from cabletrack.optics import year_trajectory
     from cabletrack.plant import load_plant
+    from cabletrack.geometry import exp_so3
     from cabletrack.pose import LedLayout
     from cabletrack.sim.observations import simulate_observations
-    from cabletrack.pose.solve import exp_so3
 
     plant = load_plant("mosaic-30m")
     cams = cameras_from_plant(plant)

@@ -3,7 +3,7 @@
 import numpy as np
 
 from cabletrack.pose import visible_leds
-from cabletrack.pose.layout import camera_centres_W
+from cabletrack.camera import camera_set
 from cabletrack.geometry.transforms import T_from_Rt
 
 
@@ -11,7 +11,7 @@ def test_visibility_cone_and_body(cams, layout):
     """Receiver vertical at (0, 3, 8): the low camera on the east mast sees the LEDs pointing its way only."""
     T = T_from_Rt(np.eye(3), [0.0, 3.0, 8.0])
     uv, vis = visible_leds(cams, layout, T)
-    centres = camera_centres_W(cams)
+    centres = camera_set(cams).centres_W
     c = int(np.argmin(np.linalg.norm(centres - [21.0, 0.0, 8.0], axis=1)))
     to_cam = centres[c] - [0.0, 3.0, 8.0]
     assert abs(to_cam[2]) < 1e-9  # a camera at the receiver's height

@@ -39,10 +39,11 @@ from typing import Sequence
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from cabletrack.camera.models import camera_set
 from cabletrack.geometry.transforms import invert, skew
 from cabletrack.pose.p3p import p3p
 from cabletrack.exchange.observations import Observations
-from cabletrack.pose.layout import LedLayout, camera_centres_W
+from cabletrack.pose.layout import LedLayout
 from cabletrack.pose.visibility import visible_leds
 from cabletrack.pose.solve import PoseResult, SolveInfo, solve_pose
 
@@ -429,9 +430,8 @@ def _score_all_cameras(cameras, layout: LedLayout, blobs: Blobs, R, t, inlier_px
     ``soft``: each predicted LED counts 1 - (d / inlier_px)^2 for its nearest blob at d < inlier_px
     [px] instead (float counts; tells apart poses whose LEDs are all within the gate).
     """
-    from cabletrack.pose._project import projector_for
 
-    proj = projector_for(cameras)
+    proj = camera_set(cameras)
     P, Dd = layout.positions_m, layout.directions
     pW = np.einsum("hij,mj->hmi", R, P) + t[:, None, :]                      # (H, m, 3)
     dW = np.einsum("hij,mj->hmi", R, Dd)
@@ -439,7 +439,7 @@ def _score_all_cameras(cameras, layout: LedLayout, blobs: Blobs, R, t, inlier_px
     count = np.zeros(len(R), float if soft else int)
     for c in np.unique(blobs.camera_index):
         uvb = blobs.uv[blobs.of_camera(c)]
-        to_cam = proj.centres[c] - pW
+        to_cam = proj.centres_W[c] - pW
         cosang = np.sum(dW * to_cam, axis=-1) / np.maximum(np.linalg.norm(to_cam, axis=-1), 1e-12)
         uv, valid = proj.project(np.full(pW.shape[0] * pW.shape[1], c), pW.reshape(-1, 3), within_image=True)
         vis = valid.reshape(pW.shape[:2]) & (cosang >= cos_lim)
@@ -499,7 +499,7 @@ def cold_start(cameras: Sequence, layout: LedLayout, blobs: Blobs, *, max_camera
     stats = {"hypotheses": 0, "symmetry_order": int(len(rots)), "cameras_tried": 0,
              "hypothesis_symmetry_order": int(len(hrots))}
     best = None
-    centres = camera_centres_W(cameras) if centres_W is None else centres_W
+    centres = camera_set(cameras).centres_W if centres_W is None else centres_W
     need = min(10, 0.5 * len(blobs.uv))
     done = False
     for c in order:
@@ -604,9 +604,8 @@ def _cold_start_generalised(cameras, layout, blobs, reps, rots, centres, inlier_
     """
     import poselib
 
-    from cabletrack.pose._project import projector_for
 
-    proj = projector_for(cameras)
+    proj = camera_set(cameras)
     idx = np.arange(len(blobs.uv))[:max_blobs]
     rays_W, ok_all = [], []
     for b in idx:

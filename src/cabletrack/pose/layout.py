@@ -16,7 +16,6 @@ import numpy as np
 
 from cabletrack.exchange.observations import Observations
 from cabletrack.exchange.targets import target_id
-from cabletrack.geometry.transforms import invert
 
 
 @dataclass
@@ -64,11 +63,6 @@ def as_layout(layout_or_plant) -> "LedLayout":
     if hasattr(layout_or_plant, "receiver") and hasattr(layout_or_plant, "led_positions_m"):
         return LedLayout.from_plant(layout_or_plant)
     raise ValueError(f"expected a LedLayout or a Plant, got {type(layout_or_plant).__name__}")
-
-
-def camera_centres_W(cameras: Sequence) -> np.ndarray:
-    """(c, 3) projection centres of cameras in W [m]."""
-    return np.array([invert(np.asarray(c.T_C_W, float))[:3, 3] for c in cameras])
 
 
 def observations_from_images(cameras: Sequence, images: dict, *, time: str | None = None,

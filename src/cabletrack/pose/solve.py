@@ -35,14 +35,17 @@ from __future__ import annotations
 import functools
 import logging
 import math
+import time
 from dataclasses import dataclass, field
 from typing import Sequence
 
 import numpy as np
 from scipy.stats import chi2 as _chi2
 
+from cabletrack.geometry.robust import robust_loss
+from cabletrack.geometry.so3 import exp_so3
 from cabletrack.geometry.transforms import quat_xyzw_from_R, rvec_from_R, skew
-from cabletrack.pose._project import projector_for
+from cabletrack.camera import camera_set
 
 LOSSES = ("huber", "cauchy", "linear")
 _log = logging.getLogger(__name__)
@@ -53,15 +56,6 @@ _OUTLIER_SIGMA = math.sqrt(float(_chi2.ppf(1 - 1e-4, 2)))  # 0.9999 quantile of 
 def chi2_threshold(alpha: float, dof: int) -> float:
     """The chi-square quantile ``1 - alpha`` with ``dof`` degrees of freedom (cached)."""
     return float(_chi2.ppf(1 - alpha, dof))
-
-
-def exp_so3(w: np.ndarray) -> np.ndarray:
-    """Rotation matrix (3, 3) of a rotation vector (3,) [rad] (Rodrigues, safe near zero)."""
-    th = float(np.linalg.norm(w))
-    K = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
-    if th < 1e-8:
-        return np.eye(3) + K + 0.5 * K @ K
-    return np.eye(3) + math.sin(th) / th * K + (1.0 - math.cos(th)) / th**2 * K @ K
 
 
 @dataclass
@@ -136,30 +130,16 @@ class PoseResult:
 
 @dataclass
 class SolveInfo:
-    """How the solve went: iterations, final cost, why it stopped, the checks' numbers."""
+    """How the solve went: iterations, final cost, why it stopped, time [s], the checks' numbers."""
 
     iterations: int = 0
     cost: float = float("nan")
     stop: str = ""
+    time_s: float = 0.0
     outliers: int = 0
     condition: float = float("nan")
     chi2_threshold: float = float("nan")
     extra: dict = field(default_factory=dict)
-
-
-def _robust_weights(s2: np.ndarray, loss: str, k: float) -> tuple[np.ndarray, np.ndarray]:
-    """IRLS weights and rho for squared normalised residual norms ``s2`` (per observation)."""
-    if loss == "linear":
-        return np.ones_like(s2), s2
-    if loss == "huber":
-        s = np.sqrt(s2)
-        w = np.where(s <= k, 1.0, k / np.maximum(s, 1e-300))
-        rho = np.where(s <= k, s2, 2.0 * k * s - k * k)
-        return w, rho
-    # cauchy
-    w = 1.0 / (1.0 + s2 / (k * k))
-    rho = k * k * np.log1p(s2 / (k * k))
-    return w, rho
 
 
 class _Problem:
@@ -171,7 +151,7 @@ class _Problem:
         self.uv = uv
         self.sigma = sigma
         self.ci = camera_index
-        self.proj = projector_for(cameras)
+        self.proj = camera_set(cameras)
 
     def evaluate(self, R, t, jac=True):
         RP = self.P @ R.T                             # (n, 3) lever arms in W
@@ -242,6 +222,16 @@ def solve_pose(cameras: Sequence, led_positions_R, camera_index, led_index, uv, 
     """
     if loss not in LOSSES:
         raise ValueError(f"loss must be one of {LOSSES}, got {loss!r}")
+    t_start = time.perf_counter()
+    res, info = _solve_pose(cameras, led_positions_R, camera_index, led_index, uv, sigma_px, T_W_R_init, loss,
+                            loss_scale, outlier_sigma, max_iterations, alpha, max_condition, min_observations,
+                            camera_pose_sigma)
+    info.time_s = time.perf_counter() - t_start
+    return res, info
+
+
+def _solve_pose(cameras, led_positions_R, camera_index, led_index, uv, sigma_px, T_W_R_init, loss, loss_scale,
+                outlier_sigma, max_iterations, alpha, max_condition, min_observations, camera_pose_sigma):
     P_all = np.asarray(led_positions_R, float)
     ci = np.asarray(camera_index, int).reshape(-1)
     li = np.asarray(led_index, int).reshape(-1)
@@ -273,7 +263,7 @@ def solve_pose(cameras: Sequence, led_positions_R, camera_index, led_index, uv, 
         """The (robust) cost and the IRLS weights of the observations in ``mask`` that project."""
         use = valid & mask
         s2 = np.where(use, np.sum(np.nan_to_num(r) ** 2, axis=1), 0.0)
-        w, rho = _robust_weights(s2, loss if robust else "linear", loss_scale)
+        rho, w = robust_loss(s2, loss if robust else "linear", loss_scale)
         return float(np.sum(np.where(use, rho, 0.0))), np.where(use, w, 0.0)
 
     def lm(R, t, mask, robust, iters):

@@ -12,7 +12,7 @@ from typing import Sequence
 import numpy as np
 
 from cabletrack.camera.visibility import emitter_visibility
-from cabletrack.pose._project import projector_for
+from cabletrack.camera.models import camera_set
 from cabletrack.pose.layout import LedLayout
 
 
@@ -36,7 +36,7 @@ def visible_leds(cameras: Sequence, layout: LedLayout, T_W_R, *, occlusion: bool
     R, t = T[:3, :3], T[:3, 3]
     P = layout.positions_m
     pW = P @ R.T + t
-    centres = projector_for(cameras).centres if centres_W is None else centres_W
+    centres = camera_set(cameras).centres_W if centres_W is None else centres_W
     c_R = (centres - t) @ R                               # camera centres in R (c, 3)
     seen = emitter_visibility(c_R[:, None, :], P[None, :, :], layout.directions[None, :, :],
                               np.cos(layout.half_angle_rad)[None, :],
@@ -44,7 +44,7 @@ def visible_leds(cameras: Sequence, layout: LedLayout, T_W_R, *, occlusion: bool
                               body_half_length_m=layout.body_half_length_m)
     nc, m = len(cameras), len(P)
     ci = np.repeat(np.arange(nc), m)
-    u, v = projector_for(cameras).project(ci, np.tile(pW, (nc, 1)), within_image=True)
+    u, v = camera_set(cameras).project(ci, np.tile(pW, (nc, 1)), within_image=True)
     uv = u.reshape(nc, m, 2)
     vis = v.reshape(nc, m) & seen.visible
     return uv, vis

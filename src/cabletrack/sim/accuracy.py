@@ -26,7 +26,8 @@ import numpy as np
 from cabletrack.geometry.transforms import T_from_Rt, rotation_between
 from cabletrack.pose import estimate_pose
 from cabletrack.pose.layout import LedLayout
-from cabletrack.pose.solve import crb_covariance, exp_so3, nees, pose_error
+from cabletrack.geometry import exp_so3
+from cabletrack.pose.solve import crb_covariance, nees, pose_error
 from cabletrack.pose.visibility import visible_leds
 from cabletrack.sim.observations import identified_observations, simulate_observations
 
