@@ -22,7 +22,7 @@ PUBLISHED_PER_CAMERA_PX = [0.69, 0.70, 0.78, 0.53]
 @pytest.fixture(scope="module")
 def wand(shared_data):
     obs = read_mcsc(shared_data / "led-wand-4cam")
-    return obs, calibrate_network(obs)
+    return obs, calibrate_network(obs)[0]
 
 
 def test_led_wand_beats_multicamselfcal(wand):
@@ -61,7 +61,7 @@ def _mosaic_run(plant, seed, step="5min"):
     sim = simulate_receiver_observations(plant, step=step, seed=seed)
     ref = {int(i): (sim.targets_surveyed_W[k], 0.001) for k, i in enumerate(sim.target_ids)}
     layout = {int(i): x for i, x in zip(plant.led_ids, plant.led_positions_m)}
-    res = calibrate_network(sim.obs, reference=ref, layout=layout)
+    res, _ = calibrate_network(sim.obs, reference=ref, layout=layout)
     C_true = -np.einsum("nji,nj->ni", sim.T_C_W[:, :3, :3], sim.T_C_W[:, :3, 3])
     dC = res.centres - C_true
     dR = rvec_from_R(R_from_rvec(res.rvec) @ np.swapaxes(sim.T_C_W[:, :3, :3], 1, 2))
@@ -204,7 +204,7 @@ def test_lab_fisheye_network_end_to_end(lab):
     uv = np.array(uv) + rng.normal(scale=0.15, size=(len(uv), 2))
     obs = ObservationSet([c.name for c in cams], [[c.width, c.height] for c in cams], cam, point, uv,
                          np.full(len(cam), 0.15), np.repeat(np.arange(n_frames), 3), np.tile(np.arange(3), n_frames))
-    res = calibrate_network(obs, intrinsics={c.name: c for c in cams}, layout=dict(enumerate(local)))
+    res, _ = calibrate_network(obs, intrinsics={c.name: c for c in cams}, layout=dict(enumerate(local)))
     assert [c.model for c in res.cameras] == ["fisheye"] * 4
     assert res.stats["mean_reprojection_px"] < 0.25
     est = res.centres

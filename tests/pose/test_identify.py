@@ -1,4 +1,5 @@
-"""Tests of cabletrack.pose.identify and estimate_pose: tracking, cold start, symmetry, bad input."""
+"""Tests of the identification (cabletrack.pose.blobs, association, symmetry, cold_start) and estimate_pose:
+tracking, cold start, symmetry, bad input."""
 
 import math
 
@@ -46,7 +47,7 @@ def test_the_preset_has_no_symmetry_and_a_regular_proxy(layout, make_rings):
     """mosaic-30m's 32 LEDs: irregular rings (no symmetry); the cold start's proxy is the two
     regular rings of 16 nearest them, symmetric under 32 rotations, each LED moved along its ring
     by its offset (at most 3 degrees)."""
-    from cabletrack.pose.identify import regular_proxy
+    from cabletrack.pose.symmetry import regular_proxy
 
     assert len(layout.ids) == 32
     assert len(symmetry_rotations(layout)) == 1
@@ -262,7 +263,7 @@ def test_regression_end_swap_is_never_valid(cams, symmetric_layout):
 def test_common_shift_recovers_a_translation_of_the_predictions():
     """Blobs = predictions shifted by (6.5, -4) px (every LED seen, 10 px apart, plus a spurious
     blob): the shift is recovered to the mean of the noise; a zero shift stays zero."""
-    from cabletrack.pose.identify import _common_shift
+    from cabletrack.pose.association import _common_shift
 
     rng = np.random.default_rng(29)
     pred = np.stack([np.arange(12) * 10.0, np.zeros(12)], axis=1)

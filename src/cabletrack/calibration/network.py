@@ -9,7 +9,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -38,7 +38,9 @@ class NetworkCalibration:
     K (n_cam, 3, 3), dist (n_cam, 5); X (n_points, 3) points in the output frame (NaN where
     unused); used (n_obs,) bool observations kept; error_px (n_obs,) reprojection error norms
     (NaN where unused), both over ``observations`` (the input with repeated sightings merged); stats; cov_pose (n_cam, 6, 6) in the output frame; intrinsics_std
-    (n_cam, n_free); world: NetworkInWorld or None; bundle: the final BundleResult; info;
+    (n_cam, n_free); world: NetworkInWorld or None; bundle: the final BundleResult;
+    reference_camera: the camera that holds the network frame; datum: how the world frame was
+    fixed (method, targets, target_rms_m, scale, similarity_std), None without reference targets;
     cameras: the calibrated ``CameraModel`` (network frame) when the intrinsics were given as
     cameras (any model), else None. For a fisheye or omnidir camera ``dist`` holds its model's
     coefficients (zero-padded).
@@ -59,7 +61,8 @@ class NetworkCalibration:
     frame: str
     world: NetworkInWorld | None = None
     bundle: BundleResult | None = None
-    info: dict = field(default_factory=dict)
+    reference_camera: str = ""
+    datum: dict | None = None
     observations: ObservationSet | None = None
     cameras: list | None = None
 
@@ -91,7 +94,7 @@ def _stats(obs: ObservationSet, used: np.ndarray, e: np.ndarray) -> dict:
 def calibrate_network(obs: ObservationSet, *, intrinsics: dict | None = None, free_intrinsics=None,
                       reference: dict | None = None, threshold_px: float | None = None, outlier_sigmas: float = 5.0,
                       min_outlier_px: float = 1.5, max_passes: int = 3, loss: str = "huber",
-                      min_points: int = 12, layout: dict | None = None, seed: int = 0) -> NetworkCalibration:
+                      min_points: int = 12, layout: dict | None = None, seed: int = 0) -> tuple[NetworkCalibration, dict]:
     """Self-calibrate a camera network from point observations.
 
     Parameters
@@ -116,6 +119,11 @@ def calibrate_network(obs: ObservationSet, *, intrinsics: dict | None = None, fr
         (the receiver's LED layout, ``plant.led_positions_m``), or None. With a layout, each frame
         is one rigid body (6 unknowns instead of 3 per LED): the scale is known, the cameras that
         see different LEDs of one body are tied together, and the datum fits no scale.
+
+    Returns
+    -------
+    (NetworkCalibration, info): ``info`` is how the run went (the initialisation's record, the
+    outlier passes with their bundle-adjustment iterations, times [s], the rigid bodies used).
 
     Raises
     ------
@@ -173,7 +181,7 @@ def calibrate_network(obs: ObservationSet, *, intrinsics: dict | None = None, fr
     rvec, tvec, q = init.rvec.copy(), init.tvec.copy(), init.q.copy()
     cams = init.cameras
     nintr = init.intrinsics
-    info = {"init": init.info, "reference_camera": obs.camera_names[ref_cam], "init_time_s": t_init}
+    info = {"init": init.info, "init_time_s": t_init}
     st = _points_structure(obs, X0)
     if layout:
         st, k_scale, binfo = _bodies_structure(obs, X0, layout)
@@ -258,12 +266,13 @@ def calibrate_network(obs: ObservationSet, *, intrinsics: dict | None = None, fr
             dist[i, : c.dist.size] = c.dist
     X_out = st.points_out(obs)
     out = NetworkCalibration(list(obs.camera_names), rvec, tvec, K, dist, X_out, used, err_px, stats, cov_pose,
-                             intr_std, tuple(free_intrinsics), "network", None, res, info, cameras=cams)
+                             intr_std, tuple(free_intrinsics), "network", None, res,
+                             reference_camera=obs.camera_names[ref_cam], cameras=cams)
     if reference:
         _apply_reference(out, obs, st, reference, res, npc, sidx, with_scale=not layout)
-    out.info["total_time_s"] = time.perf_counter() - t0
+    info["total_time_s"] = time.perf_counter() - t0
     out.observations = obs
-    return out
+    return out, info
 
 
 class _Structure:
@@ -403,6 +412,6 @@ def _apply_reference(out: NetworkCalibration, obs: ObservationSet, st: _Structur
     out.rvec, out.tvec = w.rvec, w.tvec
     out.cov_pose = w.cov_pose
     out.frame = "world"
-    out.info["datum"] = {"method": "reference targets (Umeyama 1991)" + ("" if with_scale else ", rigid: scale from the layout"),
-                         "targets": ids, "target_rms_m": sim.rms_m, "scale": sim.s,
-                         "similarity_std": np.sqrt(np.diag(sim.cov)).tolist() if sim.cov is not None else None}
+    out.datum = {"method": "reference targets (Umeyama 1991)" + ("" if with_scale else ", rigid: scale from the layout"),
+                 "targets": ids, "target_rms_m": sim.rms_m, "scale": sim.s,
+                 "similarity_std": np.sqrt(np.diag(sim.cov)).tolist() if sim.cov is not None else None}

@@ -84,7 +84,7 @@ def extrinsic(
         fail(f"{observations}: no observations")
     t0 = time.perf_counter()
     try:
-        res = calibrate_network(obs, intrinsics=intr, reference=ref, layout=lay, threshold_px=threshold_px)
+        res, _ = calibrate_network(obs, intrinsics=intr, reference=ref, layout=lay, threshold_px=threshold_px)
     except CalibrationError as err:
         fail(str(err))
     except ValueError as err:
@@ -104,14 +104,14 @@ def extrinsic(
             "per_camera_rms_px": dict(zip(res.camera_names, st["per_camera_rms_px"])),
             "points": st["points"], "observations_used": st["observations_used"], "outliers": st["outliers"],
             "unusable_observations": st["unusable_observations"],
-            "reference_camera": res.info["reference_camera"],
+            "reference_camera": res.reference_camera,
             "centres": dict(zip(res.camera_names, res.centres.tolist())),
             "focal_px": dict(zip(res.camera_names, res.K[:, 0, 0].tolist())),
             "time_s": elapsed, "output": str(output)}
     if res.world is not None:
         data["centre_std_m"] = dict(zip(res.camera_names, res.world.centre_std_m.tolist()))
         data["rotation_std_rad"] = dict(zip(res.camera_names, res.world.rotation_std_rad.tolist()))
-        data["datum"] = res.info["datum"]
+        data["datum"] = res.datum
     if plot is not None:
         data["plot"] = str(plot)
     if as_json:
@@ -158,7 +158,7 @@ def _write_network(path: Path, res, obs, observations, fmt, intrinsics, referenc
         cams.append(CameraModel(n, model, W, H, res.K[k], dist, T_from_rvec_tvec(res.rvec[k], res.tvec[k]), info=info))
     extra = {"frame": res.frame,
              "frame_note": ("world frame W (docs/conventions.md) from the reference targets" if res.frame == "world" else
-                            f"frame of camera {res.info['reference_camera']}, scale: first baseline = 1 (no datum)"),
+                            f"frame of camera {res.reference_camera}, scale: first baseline = 1 (no datum)"),
              "mean_reprojection_px": res.stats["mean_reprojection_px"],
              "rms_px": res.stats["rms_reprojection_px"],
              "per_camera_mean_px": np.asarray(res.stats["per_camera_mean_px"]),

@@ -19,12 +19,14 @@ from typing import Sequence
 
 import numpy as np
 
-from cabletrack.pose.identify import (Blobs, associate, blobs_from_observations, cold_start,
-                                      symmetry_rotations, track)
 from cabletrack.exchange.observations import Observations
+from cabletrack.pose.association import associate, track
+from cabletrack.pose.blobs import Blobs, blobs_from_observations
+from cabletrack.pose.cold_start import cold_start
 from cabletrack.pose.layout import LedLayout, as_layout, observations_from_images
-from cabletrack.pose.visibility import visible_leds
 from cabletrack.pose.solve import PoseResult, SolveInfo, crb_covariance, nees, pose_error, solve_pose
+from cabletrack.pose.symmetry import symmetry_rotations
+from cabletrack.pose.visibility import visible_leds
 
 __all__ = ["estimate_pose", "PoseResult", "SolveInfo", "LedLayout", "Observations", "observations_from_images",
            "visible_leds", "solve_pose", "crb_covariance", "pose_error", "nees",
@@ -86,12 +88,14 @@ def estimate_pose(cameras: Sequence, led_positions_R, observations: Observations
     else:
         res = None
         if prior is not None:
-            res, si, st = track(cameras, layout, blobs, prior, gate_px=gate_px, **solve_kwargs)
+            res, si = track(cameras, layout, blobs, prior, gate_px=gate_px, **solve_kwargs)
+            st = si.extra
             info.update(st)
             info["mode"] = "tracking"
         if res is None or (not res.valid and cold_start_on_failure):
             ref = spin_reference if spin_reference is not None else (None if prior is None else prior[:3, :3])
-            res2, si2, st2 = cold_start(cameras, layout, blobs, spin_reference=ref, **solve_kwargs)
+            res2, si2 = cold_start(cameras, layout, blobs, spin_reference=ref, **solve_kwargs)
+            st2 = si2.extra
             if res is None or res2.valid or not np.all(np.isfinite(res.T_W_R)):
                 res, si = res2, si2
                 info.update(st2)

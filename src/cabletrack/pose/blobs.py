@@ -1,0 +1,68 @@
+"""The blobs of one frame as the identification takes them: checked against the cameras and flattened.
+
+Blobs of unknown cameras raise; blobs that cannot be LEDs (not finite, outside the image, an id
+the layout does not have) are dropped and counted by reason.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+from cabletrack.exchange.observations import Observations
+from cabletrack.pose.layout import LedLayout
+
+
+
+@dataclass
+class Blobs:
+    """The valid blobs of one frame, flattened over cameras (after input checks)."""
+
+    camera_index: np.ndarray        # (n,) int
+    uv: np.ndarray                  # (n, 2) [px]
+    sigma_px: np.ndarray            # (n,) [px]
+    ids: np.ndarray                 # (n,) int, the LED's row in the layout, -1 unknown
+    rejected: dict = field(default_factory=dict)   # reason -> count
+
+    def of_camera(self, c: int) -> np.ndarray:
+        return np.flatnonzero(self.camera_index == c)
+
+
+def blobs_from_observations(cameras: Sequence, observations: Observations, sigma_px: float,
+                            layout: LedLayout) -> Blobs:
+    """Check a frame's blobs against the cameras and flatten them, ids as rows of ``layout``.
+
+    Unknown camera names raise ``ValueError``; NaN blobs and blobs outside the image are dropped and
+    counted in ``rejected`` (they cannot be LEDs), as are blobs whose id is not in the layout.
+    """
+    names = {c.name: i for i, c in enumerate(cameras)}
+    unknown = sorted(set(observations.uv) - set(names))
+    if unknown:
+        raise ValueError(f"unknown camera name(s) {unknown} in the observations; the cameras are {sorted(names)}")
+    ci, uvs, sig, ids = [], [], [], []
+    rejected: dict[str, int] = {}
+    for name, uv in observations.uv.items():
+        c = names[name]
+        cam = cameras[c]
+        uv = np.asarray(uv, float).reshape(-1, 2)
+        s = np.asarray(observations.sigma_px.get(name, np.full(len(uv), np.nan)), float).reshape(-1)
+        s = np.where(np.isfinite(s) & (s > 0), s, sigma_px)
+        d = layout.row_of(observations.ids[name]) if name in observations.ids else np.full(len(uv), -1)
+        if len(s) != len(uv) or len(d) != len(uv):
+            raise ValueError(f"camera {name!r}: sigma_px/ids must have one entry per blob ({len(uv)})")
+        finite = np.all(np.isfinite(uv), axis=1)
+        inside = finite & (uv[:, 0] > -0.5) & (uv[:, 0] < cam.width - 0.5) & (uv[:, 1] > -0.5) & (uv[:, 1] < cam.height - 0.5)
+        badid = d < -1
+        for reason, m in (("not finite", ~finite), ("outside the image", finite & ~inside), ("unknown LED id", inside & badid)):
+            if m.any():
+                rejected[reason] = rejected.get(reason, 0) + int(m.sum())
+        keep = inside & ~badid
+        ci.append(np.full(int(keep.sum()), c))
+        uvs.append(uv[keep])
+        sig.append(s[keep])
+        ids.append(d[keep])
+    if not ci:
+        return Blobs(np.zeros(0, int), np.zeros((0, 2)), np.zeros(0), np.zeros(0, int), rejected)
+    return Blobs(np.concatenate(ci).astype(int), np.vstack(uvs), np.concatenate(sig), np.concatenate(ids), rejected)
