@@ -734,18 +734,7 @@ def _calibrate_intrinsics(views: Sequence[View], board: Board, model: str, image
                           name: str = "camera", min_views: int | None = None, reject_outlier_views: bool = True,
                           cross_validate: bool = True, rejected: Sequence[dict] = (),
                           _inner: bool = False) -> IntrinsicResult:
-    """Calibrate one camera from detected views.
-
-    views : detected board points per image (``detect_views``)
-    model : 'pinhole' (5 coefficients) | 'pinhole8' (rational, 8) | 'fisheye' | 'omnidir'
-    image_size : (width, height) [px]
-    min_views : fewest usable views accepted (default 3 for pinhole, 4 otherwise)
-    reject_outlier_views : drop, once, views whose RMS exceeds 3 x the median and 0.5 px
-    cross_validate : calibrate two disjoint halves and compare them (needs 2 x min_views views)
-    rejected : records of views already rejected upstream (detection), carried into the result
-
-    Raises CalibrationError (too few views, solver failure that no view explains, wrong model).
-    """
+    """The solve of :func:`calibrate_intrinsics` (same parameters); returns the result alone."""
     if model not in CALIBRATION_MODELS:
         raise ValueError(f"unknown calibration model {model!r}; expected one of {CALIBRATION_MODELS}")
     w, h = (int(image_size[0]), int(image_size[1]))

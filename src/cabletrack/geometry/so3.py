@@ -12,38 +12,18 @@ References
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 
-from cabletrack.geometry.transforms import rvec_from_R, skew
+from cabletrack.geometry.transforms import R_from_rvec, rvec_from_R, skew
 
 __all__ = ["exp_so3", "log_so3", "left_jacobian_so3"]
 
-_SMALL = 1e-6
+_SMALL = 1e-6  # below it, series (truncation error below 1e-24)
 
 
-def exp_so3(w) -> np.ndarray:
-    """Rotation matrices (..., 3, 3) of rotation vectors w (..., 3) [rad] (Rodrigues [1], Eq. 7.11).
-
-    Series near zero angle (below 1e-6 rad: the truncation error is below 1e-24).
-    """
-    w = np.asarray(w, dtype=float)
-    if w.shape == (3,):  # the pose solver's hot path: one vector, scalar maths
-        th = math.sqrt(float(w @ w))
-        K = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
-        if th < _SMALL:
-            return np.eye(3) + K + 0.5 * K @ K
-        return np.eye(3) + math.sin(th) / th * K + (1.0 - math.cos(th)) / th**2 * K @ K
-    if w.shape[-1:] != (3,):
-        raise ValueError(f"rotation vectors must have shape (..., 3), got {w.shape}")
-    th = np.linalg.norm(w, axis=-1)[..., None, None]
-    K = skew(w)
-    small = th < _SMALL
-    ths = np.where(small, 1.0, th)
-    a = np.where(small, 1.0 - th**2 / 6, np.sin(ths) / ths)
-    b = np.where(small, 0.5 - th**2 / 24, (1.0 - np.cos(ths)) / ths**2)
-    return np.eye(3) + a * K + b * (K @ K)
+# The exponential map is Rodrigues' formula: one implementation, under both names.
+exp_so3 = R_from_rvec
 
 
 def log_so3(R) -> np.ndarray:

@@ -7,6 +7,8 @@ so that they broadcast over arrays of poses; rotation vectors are axis * angle [
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy.spatial.transform import Rotation
 
@@ -50,11 +52,32 @@ def Rt_from_T(T) -> tuple[np.ndarray, np.ndarray]:
     return T[..., :3, :3], T[..., :3, 3]
 
 
+_SMALL_ANGLE = 1e-6
+
+
 def R_from_rvec(rvec) -> np.ndarray:
-    """Rotation matrices (..., 3, 3) from rotation vectors (..., 3) [rad] (Rodrigues)."""
-    rvec = _as_array(rvec, 3, "rvec")
-    flat = Rotation.from_rotvec(rvec.reshape(-1, 3)).as_matrix()
-    return flat.reshape(rvec.shape[:-1] + (3, 3))
+    """Rotation matrices (..., 3, 3) from rotation vectors (..., 3) [rad]: Rodrigues' formula, the
+    exponential map of SO(3) (``cabletrack.geometry.exp_so3`` is this function).
+
+    ``R = I + sin(th)/th K + (1 - cos(th))/th^2 K^2`` with ``K = [rvec]x``, ``th = |rvec|``
+    (T. D. Barfoot, "State Estimation for Robotics", 2017, Eq. 7.11); the series below 1e-6 rad
+    (truncation error below 1e-24).
+    """
+    w = np.asarray(rvec, dtype=float)
+    if w.shape == (3,):  # the pose solver's hot path: one vector, scalar maths
+        th = math.sqrt(float(w @ w))
+        K = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+        if th < _SMALL_ANGLE:
+            return np.eye(3) + K + 0.5 * K @ K
+        return np.eye(3) + math.sin(th) / th * K + (1.0 - math.cos(th)) / th**2 * K @ K
+    w = _as_array(w, 3, "rvec")
+    th = np.linalg.norm(w, axis=-1)[..., None, None]
+    K = skew(w)
+    small = th < _SMALL_ANGLE
+    ths = np.where(small, 1.0, th)
+    a = np.where(small, 1.0 - th**2 / 6, np.sin(ths) / ths)
+    b = np.where(small, 0.5 - th**2 / 24, (1.0 - np.cos(ths)) / ths**2)
+    return np.eye(3) + a * K + b * (K @ K)
 
 
 def rvec_from_R(R) -> np.ndarray:
