@@ -1,0 +1,363 @@
+"""The telemetry database: the record of the plant, one row per cycle and one per event (SQLite, WAL).
+
+Schema (version :data:`SCHEMA_VERSION`)::
+
+    meta(key TEXT PRIMARY KEY, value TEXT)   schema_version, created_utc, provenance (JSON),
+                                             cables (JSON list of names: the order of the arrays)
+    cycles(cycle INTEGER PRIMARY KEY,        0, 1, 2, ... contiguous within a database
+           time_utc TEXT,                    ISO-8601 with microseconds, UTC
+           state TEXT,                       IDLE | TRACKING | HOLD | STOW | ESTOP
+           target_x_m .. target_z_m, target_qx .. target_qw     target pose T_W_R (NULL: none)
+           measured_valid INTEGER, measured_x_m .. measured_qw  measured pose T_W_R (NULL: none)
+           measured_covariance TEXT,         JSON 6x6 over (rotation vector, translation) [rad, m]
+           commands_m TEXT,                  JSON list: cable length set-points, one per cable [m]
+           drum_angles_rad TEXT,             JSON list, one per cable, or NULL (not measured) [rad]
+           tensions_n TEXT,                  JSON list, one per cable, or NULL (not measured) [N]
+           latency_s TEXT)                   JSON object: stage name -> latency of this cycle [s]
+    events(event INTEGER PRIMARY KEY, time_utc TEXT, cycle INTEGER, kind TEXT, from_state TEXT,
+           to_state TEXT, reason TEXT)
+
+The 6x6 covariance is one JSON text, not 21 upper-triangle columns: it reads back with one
+``json.loads`` and stays queryable in SQL (``json_extract(measured_covariance, '$[3][3]')``), and the
+arrays whose length is the plant's cable count use the same form. Poses are a position and a unit
+quaternion (x, y, z, w: scipy's order), so a row reads without the package.
+
+Crash safety: the database is in WAL mode with ``synchronous=NORMAL`` and every cycle is its own
+transaction (or a bounded batch of ``batch`` cycles). SQLite then guarantees (https://sqlite.org/wal.html,
+https://sqlite.org/pragma.html#pragma_synchronous) that the file is never corrupt, whatever kills the
+writer: a committed transaction survives a crash of the process (``kill -9``) in full, so at most the
+cycles not yet committed are lost (the one being written, or the open batch); after a power loss or
+an operating-system crash, the transactions since the last WAL sync may roll back, never more, and
+the file is still consistent. ``synchronous="FULL"`` makes each commit durable against power loss too,
+at the cost of one fsync per cycle.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import math
+import sqlite3
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Iterable, Mapping
+
+import numpy as np
+from cabletrack.exchange.provenance import provenance as _provenance
+from cabletrack.geometry.transforms import quat_xyzw_from_R
+
+from .states import Event
+
+__all__ = ["SCHEMA_VERSION", "TelemetryError", "CycleRecord", "TelemetryWriter", "read_meta", "read_cycles",
+           "read_events", "schema_version"]
+
+SCHEMA_VERSION = 1
+
+_POSE = ("x_m", "y_m", "z_m", "qx", "qy", "qz", "qw")
+_SCHEMA = f"""
+CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS cycles (
+    cycle INTEGER PRIMARY KEY,
+    time_utc TEXT NOT NULL,
+    state TEXT NOT NULL,
+    {", ".join(f"target_{c} REAL" for c in _POSE)},
+    measured_valid INTEGER,
+    {", ".join(f"measured_{c} REAL" for c in _POSE)},
+    measured_covariance TEXT,
+    commands_m TEXT,
+    drum_angles_rad TEXT,
+    tensions_n TEXT,
+    latency_s TEXT
+);
+CREATE TABLE IF NOT EXISTS events (
+    event INTEGER PRIMARY KEY,
+    time_utc TEXT NOT NULL,
+    cycle INTEGER,
+    kind TEXT NOT NULL,
+    from_state TEXT,
+    to_state TEXT,
+    reason TEXT
+);
+CREATE INDEX IF NOT EXISTS events_time ON events(time_utc);
+"""
+_CYCLE_COLUMNS = (["cycle", "time_utc", "state"] + [f"target_{c}" for c in _POSE] + ["measured_valid"]
+                  + [f"measured_{c}" for c in _POSE]
+                  + ["measured_covariance", "commands_m", "drum_angles_rad", "tensions_n", "latency_s"])
+_INSERT_CYCLE = f"INSERT INTO cycles ({', '.join(_CYCLE_COLUMNS)}) VALUES ({', '.join('?' * len(_CYCLE_COLUMNS))})"
+_INSERT_EVENT = "INSERT INTO events (time_utc, cycle, kind, from_state, to_state, reason) VALUES (?, ?, ?, ?, ?, ?)"
+
+
+class TelemetryError(ValueError):
+    """A telemetry database that cannot be used (newer schema, not a telemetry database, bad record)."""
+
+
+@dataclass
+class CycleRecord:
+    """One cycle. time: timezone-aware; state: the state's name; target_T_W_R, measured_T_W_R: (4, 4)
+    poses or None; measured_valid: the pose's verdict (None: no pose this cycle); measured_covariance:
+    (6, 6) over (rotation vector, translation) [rad, m] or None; commands_m: (n_cables,) length
+    set-points [m]; drum_angles_rad, tensions_n: (n_cables,) where measured, else None [rad], [N];
+    latency_s: stage -> latency [s]."""
+
+    time: _dt.datetime
+    state: str
+    target_T_W_R: np.ndarray | None = None
+    measured_T_W_R: np.ndarray | None = None
+    measured_valid: bool | None = None
+    measured_covariance: np.ndarray | None = None
+    commands_m: np.ndarray | None = None
+    drum_angles_rad: np.ndarray | None = None
+    tensions_n: np.ndarray | None = None
+    latency_s: Mapping[str, float] = field(default_factory=dict)
+
+
+def _utc_text(t: _dt.datetime) -> str:
+    if t.tzinfo is None:
+        raise TelemetryError(f"telemetry times must be timezone-aware, got {t!r}")
+    return t.astimezone(_dt.timezone.utc).isoformat(timespec="microseconds")
+
+
+def _pose_columns(T, what: str) -> list:
+    if T is None:
+        return [None] * 7
+    T = np.asarray(T, float)
+    if T.shape != (4, 4):
+        raise TelemetryError(f"{what} must be a (4, 4) pose, got shape {T.shape}")
+    return [*map(float, T[:3, 3]), *map(float, quat_xyzw_from_R(T[:3, :3]))]
+
+
+def _json_array(a, what: str, shape: tuple | None = None):
+    if a is None:
+        return None
+    a = np.asarray(a, float)
+    if shape is not None and a.shape != shape:
+        raise TelemetryError(f"{what} must have shape {shape}, got {a.shape}")
+    # NaN is not JSON: null stands for it
+    return json.dumps(np.where(np.isfinite(a), a, None).tolist() if a.size else a.tolist(), allow_nan=False)
+
+
+def _connect(path, *, readonly: bool) -> sqlite3.Connection:
+    if readonly:
+        p = Path(path)
+        if not p.is_file():
+            raise TelemetryError(f"no telemetry database {str(path)!r}")
+        con = sqlite3.connect(f"{p.resolve().as_uri()}?mode=ro", uri=True, timeout=10)
+    else:
+        con = sqlite3.connect(str(path), timeout=10, isolation_level=None)  # transactions by hand
+    return con
+
+
+def _meta(con: sqlite3.Connection, source: str) -> dict[str, str]:
+    try:
+        return dict(con.execute("SELECT key, value FROM meta").fetchall())
+    except sqlite3.DatabaseError as err:
+        raise TelemetryError(f"{source}: not a cabletrack telemetry database ({err})") from None
+
+
+def _check_version(meta: Mapping[str, str], source: str) -> int:
+    try:
+        v = int(meta["schema_version"])
+    except (KeyError, ValueError):
+        raise TelemetryError(f"{source}: not a cabletrack telemetry database (no schema_version in its meta "
+                             f"table)") from None
+    if v > SCHEMA_VERSION:
+        raise TelemetryError(f"{source}: written with telemetry schema version {v}, newer than the version "
+                             f"{SCHEMA_VERSION} this cabletrack reads; read it with a newer cabletrack")
+    return v
+
+
+def schema_version(path) -> int:
+    """The schema version of a telemetry database (raises TelemetryError if it is not one)."""
+    con = _connect(path, readonly=True)
+    try:
+        return _check_version(_meta(con, str(path)), str(path))
+    finally:
+        con.close()
+
+
+class TelemetryWriter:
+    """Writes cycles and events to a telemetry database (created if absent, appended to if present).
+
+    path: the database file; cables: the names of the cables, the order of the per-cable arrays
+    (stored in meta on creation; an existing database must have the same); settings, inputs: what
+    the provenance records (:func:`cabletrack.exchange.provenance.provenance`); batch: cycles per
+    transaction (1: every cycle is committed as it is written; at most ``batch`` cycles are lost
+    to a crash); synchronous: ``"NORMAL"`` (crash-safe) or ``"FULL"`` (also durable against power loss).
+    Use as a context manager, or call :meth:`close`.
+    """
+
+    def __init__(self, path, *, cables: Iterable[str] = (), settings: Mapping | None = None,
+                 inputs: Iterable = (), command: str | None = None, batch: int = 1,
+                 synchronous: str = "NORMAL"):
+        if not isinstance(batch, int) or not 1 <= batch <= 1000:
+            raise ValueError(f"batch must be an integer from 1 to 1000 cycles per transaction, got {batch!r}")
+        if synchronous not in ("NORMAL", "FULL"):
+            raise ValueError(f"synchronous must be 'NORMAL' or 'FULL', got {synchronous!r}")
+        self.path, self.batch, self.cables = Path(path), batch, list(cables)
+        self._con = _connect(self.path, readonly=False)
+        try:
+            self._open(settings, inputs, command, synchronous)
+        except BaseException:
+            self._con.close()
+            raise
+        self._pending = 0
+
+    def _open(self, settings, inputs, command, synchronous) -> None:
+        con, source = self._con, str(self.path)
+        if con.execute("PRAGMA journal_mode=WAL").fetchone()[0].lower() != "wal":
+            raise TelemetryError(f"{source}: cannot use write-ahead logging (WAL) here")
+        con.execute(f"PRAGMA synchronous={synchronous}")
+        tables = {r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+        if tables:
+            meta = _meta(con, source)
+            _check_version(meta, source)
+            stored = json.loads(meta.get("cables", "[]"))
+            if self.cables and stored != self.cables:
+                raise TelemetryError(f"{source}: holds cables {stored}, this run has {self.cables}")
+            self.cables = stored
+        else:
+            prov = _provenance(command=command, settings=settings, inputs=inputs)
+            con.execute("BEGIN")
+            for stmt in _SCHEMA.split(";"):
+                if stmt.strip():
+                    con.execute(stmt)
+            con.executemany("INSERT INTO meta (key, value) VALUES (?, ?)", [
+                ("schema_version", str(SCHEMA_VERSION)), ("created_utc", prov["created_utc"]),
+                ("provenance", json.dumps(prov)), ("cables", json.dumps(self.cables))])
+            con.execute("COMMIT")
+        row = con.execute("SELECT MAX(cycle) FROM cycles").fetchone()
+        self.next_cycle = 0 if row[0] is None else int(row[0]) + 1
+
+    def _begin(self) -> None:
+        if not self._con.in_transaction:
+            self._con.execute("BEGIN")
+
+    def _row(self, rec: CycleRecord, cycle: int) -> list:
+        n = len(self.cables) if self.cables else None
+        per_cable = lambda a, what: _json_array(a, what, None if n is None else (n,))  # noqa: E731
+        valid = None if rec.measured_valid is None else int(bool(rec.measured_valid))
+        lat = {str(k): float(v) for k, v in dict(rec.latency_s).items()}
+        if not all(math.isfinite(v) and v >= 0 for v in lat.values()):
+            raise TelemetryError(f"latencies must be finite and >= 0 [s], got {lat}")
+        return [cycle, _utc_text(rec.time), str(rec.state), *_pose_columns(rec.target_T_W_R, "target_T_W_R"),
+                valid, *_pose_columns(rec.measured_T_W_R, "measured_T_W_R"),
+                _json_array(rec.measured_covariance, "measured_covariance", (6, 6)),
+                per_cable(rec.commands_m, "commands_m"), per_cable(rec.drum_angles_rad, "drum_angles_rad"),
+                per_cable(rec.tensions_n, "tensions_n"), json.dumps(lat)]
+
+    def write_cycle(self, rec: CycleRecord) -> int:
+        """Write one cycle; returns its number. Committed at once when ``batch`` is 1, else when the
+        batch is full (or at :meth:`flush` / :meth:`close`)."""
+        cycle = self.next_cycle
+        row = self._row(rec, cycle)  # checked before the transaction is touched
+        self._begin()
+        self._con.execute(_INSERT_CYCLE, row)
+        self.next_cycle += 1
+        self._pending += 1
+        if self._pending >= self.batch:
+            self.flush()
+        return cycle
+
+    def write_event(self, event: Event, *, cycle: int | None = None) -> None:
+        """Write one event (committed with the current batch; at once when ``batch`` is 1)."""
+        self._begin()
+        self._con.execute(_INSERT_EVENT, (_utc_text(event.time), cycle, event.kind, event.from_state,
+                                          event.to_state, event.reason))
+        self._pending += 1
+        if self._pending >= self.batch:
+            self.flush()
+
+    def flush(self) -> None:
+        """Commit what is written."""
+        if self._con.in_transaction:
+            self._con.execute("COMMIT")
+        self._pending = 0
+
+    def last_cycle(self) -> dict | None:
+        """The last committed cycle as a dict of its columns (decoded as :func:`read_cycles` does), or
+        None in an empty database: where a restart resumes from."""
+        cur = self._con.execute(f"SELECT {', '.join(_CYCLE_COLUMNS)} FROM cycles ORDER BY cycle DESC LIMIT 1")
+        row = cur.fetchone()
+        return None if row is None else _decode(dict(zip(_CYCLE_COLUMNS, row)))
+
+    def close(self) -> None:
+        """Commit and close (a WAL checkpoint folds the log into the database)."""
+        if self._con is None:
+            return
+        try:
+            self.flush()
+            self._con.execute("PRAGMA wal_checkpoint(TRUNCATE)")
+        finally:
+            self._con.close()
+            self._con = None
+
+    def __enter__(self) -> "TelemetryWriter":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _array(text):
+    if not isinstance(text, str):  # NULL (pandas may give NaN for it)
+        return None
+    return np.array(json.loads(text), dtype=float)  # null (NaN written) reads back as NaN
+
+
+def _decode(row: dict) -> dict:
+    for k in ("measured_covariance", "commands_m", "drum_angles_rad", "tensions_n"):
+        row[k] = _array(row[k])
+    row["latency_s"] = json.loads(row["latency_s"]) if row["latency_s"] else {}
+    if row["measured_valid"] is not None:
+        row["measured_valid"] = bool(row["measured_valid"])
+    return row
+
+
+def read_meta(path) -> dict:
+    """The meta table: schema_version (int), created_utc (str), provenance (dict), cables (list)."""
+    con = _connect(path, readonly=True)
+    try:
+        meta = _meta(con, str(path))
+    finally:
+        con.close()
+    out: dict = dict(meta)
+    out["schema_version"] = _check_version(meta, str(path))
+    for k in ("provenance", "cables"):
+        if k in out:
+            out[k] = json.loads(out[k])
+    return out
+
+
+def _read_table(path, sql: str):
+    import pandas as pd  # the writer (in the cycle's process) does not need pandas
+
+    con = _connect(path, readonly=True)
+    try:
+        _check_version(_meta(con, str(path)), str(path))
+        df = pd.read_sql_query(sql, con)
+    finally:
+        con.close()
+    df["time_utc"] = pd.to_datetime(df["time_utc"], utc=True, format="ISO8601")
+    return df
+
+
+def read_cycles(path):
+    """The cycles as a pandas DataFrame, one row per cycle in order, with the columns of the schema:
+    ``time_utc`` as UTC datetimes, the JSON columns as numpy arrays (``measured_covariance`` (6, 6),
+    the per-cable ones (n_cables,); None where not recorded) and ``latency_s`` as dicts.
+    Refuses (TelemetryError) a database of a newer schema."""
+    df = _read_table(path, f"SELECT {', '.join(_CYCLE_COLUMNS)} FROM cycles ORDER BY cycle")
+    for k in ("measured_covariance", "commands_m", "drum_angles_rad", "tensions_n"):
+        df[k] = [_array(v) for v in df[k]]
+    df["latency_s"] = [json.loads(v) if isinstance(v, str) else {} for v in df["latency_s"]]
+    df["measured_valid"] = df["measured_valid"].astype("boolean")
+    return df
+
+
+def read_events(path):
+    """The events as a pandas DataFrame in order (event, time_utc, cycle, kind, from_state, to_state,
+    reason). Refuses (TelemetryError) a database of a newer schema."""
+    df = _read_table(path, "SELECT event, time_utc, cycle, kind, from_state, to_state, reason FROM events "
+                           "ORDER BY event")
+    df["cycle"] = df["cycle"].astype("Int64")
+    return df
