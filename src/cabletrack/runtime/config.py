@@ -1,0 +1,288 @@
+"""The run configuration (``run.toml``): a pydantic schema, validated before anything starts.
+
+An invalid file gets an error that names each key, its value and what was expected, as plant files
+do; then :func:`resolve` checks the file against its plant (the cameras named must be the plant's,
+drives need a cable robot) and fills the defaults that come from the plant. Relative paths are
+relative to the folder of the file. Every key has a default, so ``default_config(plant, backend)``
+is a whole configuration (``cabletrack run --plant P --backend twin``). Example::
+
+    plant = "mosaic-30m"
+    speed = 60                     # 1: real time; > 1 or "max": faster (twin and replay only)
+    start_utc = 2026-06-21T12:00:00Z
+    end_utc = 2026-06-21T13:00:00Z
+    cameras = []                   # empty: all of the plant's
+
+    [backend]
+    frames = "twin"                # twin | replay
+    drives = "twin"                # twin | none (the measuring system alone)
+    weather = "twin"               # twin | replay
+
+    [replay]
+    frames = "day.jsonl"           # an observations JSON Lines file, or a folder of images
+    timestamps = "timestamps.csv"  # in the folder of images
+    weather = "wind.csv"           # time_utc,speed_m_s[,direction_deg]
+
+    [rates]
+    frame_rate_hz = 10.0
+    control_period_s = 5.0         # default: the plant's controller.step_s
+
+    [grouping]
+    by = "frame_id"                # frame_id | timestamp
+    tolerance_s = 0.025            # default: a quarter of the frame period
+    deadline_s = 0.15              # default: 1.5 frame periods
+
+    [timeouts]
+    camera_missing_frames = 3      # a camera is lost after this many frame periods without a frame
+    pose_s = 30.0                  # no valid pose for this long: STOW
+    hold_s = 60.0                  # HOLD for longer than this: STOW
+    drive_s = 1.0                  # no drive feedback for this long: ESTOP
+    weather_s = 60.0               # no wind reading for this long: STOW
+    calm_s = 600.0                 # after a gust, calm for this long before resuming
+    wind_resume_fraction = 0.8     # calm: at or below this fraction of the design wind
+
+    [states]
+    elevation_hysteresis_deg = 1.0 # the sun must be this much above the plant's minimum to resume
+    safe_state = "STOW"            # where the service brings the receiver before it exits
+
+    [telemetry]
+    path = "telemetry.sqlite"
+    batch = 1                      # cycles per transaction: at most this many lost to a crash
+    synchronous = "NORMAL"         # NORMAL (crash-safe) | FULL (also durable against power loss)
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import math
+import tomllib
+from pathlib import Path
+from typing import Literal, Union
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from cabletrack.plant import Plant, PlantError, load_plant
+
+__all__ = ["RunConfigError", "RunConfig", "Backends", "Replay", "Rates", "Grouping", "Timeouts", "States",
+           "Telemetry", "run_config_from_dict", "load_run_config", "resolve", "default_config"]
+
+# backends that only simulate or replay, so that time may run faster than the wall's
+_NOT_LIVE = {"twin", "replay", "none"}
+
+
+class RunConfigError(ValueError):
+    """A run configuration that cannot be used; the message names each key, its value and what was expected."""
+
+
+class _Strict(BaseModel):
+    """Unknown keys are errors (a typo is caught before the service starts)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class Backends(_Strict):
+    frames: Literal["twin", "replay"] = Field("twin", description="Where frames come from.")
+    drives: Literal["twin", "none"] = Field("twin", description="Where set-points go; none: measuring only.")
+    weather: Literal["twin", "replay"] = Field("twin", description="Where wind readings come from.")
+
+
+class Replay(_Strict):
+    frames: str | None = Field(None, description="Observations JSON Lines file, or a folder of images.")
+    timestamps: str = Field("timestamps.csv", description="The timestamps file in the folder of images.")
+    weather: str | None = Field(None, description="Wind CSV: time_utc,speed_m_s[,direction_deg].")
+
+
+class Rates(_Strict):
+    frame_rate_hz: float = Field(10.0, gt=0, le=1000, description="Frame rate of the cameras. [Hz]")
+    control_period_s: float | None = Field(None, gt=0, le=60, description="Control period; default the plant's. [s]")
+
+
+class Grouping(_Strict):
+    by: Literal["frame_id", "timestamp"] = "frame_id"
+    tolerance_s: float | None = Field(None, gt=0, description="Spread of one trigger's timestamps. [s]")
+    deadline_s: float | None = Field(None, gt=0, description="How long a frame set waits for its cameras. [s]")
+
+
+class Timeouts(_Strict):
+    camera_missing_frames: int = Field(3, ge=1, le=1000)
+    pose_s: float = Field(30.0, gt=0, description="No valid pose for this long stows. [s]")
+    hold_s: float = Field(60.0, gt=0, description="HOLD longer than this stows. [s]")
+    drive_s: float = Field(1.0, gt=0, description="No drive feedback for this long is ESTOP. [s]")
+    weather_s: float = Field(60.0, gt=0, description="No wind reading for this long stows. [s]")
+    calm_s: float = Field(600.0, ge=0, description="Calm needed after a gust before resuming. [s]")
+    wind_resume_fraction: float = Field(0.8, gt=0, le=1, description="Calm: at most this fraction of the design wind. [1]")
+
+
+class States(_Strict):
+    elevation_hysteresis_deg: float = Field(1.0, ge=0, le=10, description="Resume margin above the minimum elevation. [deg]")
+    safe_state: Literal["STOW", "HOLD"] = Field("STOW", description="Where the receiver goes before the service exits.")
+
+
+class Telemetry(_Strict):
+    path: str = "telemetry.sqlite"
+    batch: int = Field(1, ge=1, le=1000, description="Cycles per transaction.")
+    synchronous: Literal["NORMAL", "FULL"] = "NORMAL"
+
+
+class RunConfig(_Strict):
+    plant: str = Field(description="A preset name or a plant TOML file.")
+    speed: Union[Literal["max"], float] = Field(1.0, description="1: real time; > 1 faster; max: as fast as the sources.")
+    start_utc: _dt.datetime | None = Field(None, description="Start of the run (twin: default now; replay: skip to).")
+    end_utc: _dt.datetime | None = Field(None, description="End of the run (default: run until stopped or the recording ends).")
+    cameras: list[str] = Field(default_factory=list, description="Cameras to use; empty: all of the plant's.")
+    backend: Backends = Backends()
+    replay: Replay = Replay()
+    rates: Rates = Rates()
+    grouping: Grouping = Grouping()
+    timeouts: Timeouts = Timeouts()
+    states: States = States()
+    telemetry: Telemetry = Telemetry()
+
+    @field_validator("speed", mode="before")
+    @classmethod
+    def _speed(cls, v):
+        if v == "max":
+            return v
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
+            raise ValueError("expected a number > 0 (1 is real time) or 'max'")
+        return float(v)
+
+    @field_validator("start_utc", "end_utc")
+    @classmethod
+    def _aware(cls, v):
+        if v is not None and v.tzinfo is None:
+            raise ValueError("the time must carry its UTC offset, e.g. 2026-06-21T12:00:00Z")
+        return None if v is None else v.astimezone(_dt.timezone.utc)
+
+    @field_validator("cameras")
+    @classmethod
+    def _unique(cls, v):
+        if len(set(v)) != len(v):
+            raise ValueError(f"camera names must be unique, got {v}")
+        return v
+
+    @model_validator(mode="after")
+    def _consistent(self) -> "RunConfig":
+        b = self.backend
+        live = sorted({b.frames, b.drives, b.weather} - _NOT_LIVE)
+        if self.speed != 1 and live:
+            raise ValueError(f"speed {self.speed!r}: only twin and replay backends run faster than real time, "
+                             f"and {live} is live")
+        if b.frames == "replay" and not self.replay.frames:
+            raise ValueError("backend.frames = 'replay' needs replay.frames (an observations file or a folder of images)")
+        if b.weather == "replay" and not self.replay.weather:
+            raise ValueError("backend.weather = 'replay' needs replay.weather (a wind CSV file)")
+        if b.frames == "replay" and b.drives == "twin":
+            raise ValueError("backend.drives = 'twin' with backend.frames = 'replay': the recorded frames do not see "
+                             "the twin's receiver; use drives = 'none' to measure a recording")
+        if self.start_utc and self.end_utc and self.end_utc <= self.start_utc:
+            raise ValueError(f"end_utc ({self.end_utc.isoformat()}) must be after start_utc ({self.start_utc.isoformat()})")
+        return self
+
+    @property
+    def frame_period_s(self) -> float:
+        """1 / frame rate. [s]"""
+        return 1.0 / self.rates.frame_rate_hz
+
+    @property
+    def tolerance_s(self) -> float:
+        """Grouping tolerance: given, or a quarter of the frame period. [s]"""
+        return self.grouping.tolerance_s or 0.25 * self.frame_period_s
+
+    @property
+    def deadline_s(self) -> float:
+        """Grouping deadline: given, or 1.5 frame periods. [s]"""
+        return self.grouping.deadline_s or 1.5 * self.frame_period_s
+
+
+def _format(err: ValidationError, source: str) -> str:
+    lines = [f"{source}: {err.error_count()} problem(s) in the run configuration:"]
+    for e in err.errors():
+        loc = [str(p) for p in e["loc"] if not str(p).startswith(("literal[", "float", "function-"))]
+        key = ".".join(loc) or "(top level)"
+        msg = e["msg"].removeprefix("Value error, ")
+        if e["type"] == "extra_forbidden":
+            msg = "unknown key (a typo, or a unit suffix other than the schema's, e.g. _s, _hz, _deg)"
+        value = e.get("input")
+        shown = "" if e["type"] == "missing" or isinstance(value, dict) else f" = {value!r}"
+        lines.append(f"  - {key}{shown}: {msg}")
+    return "\n".join(dict.fromkeys(lines))  # a union's two branches may say the same
+
+
+def _resolve_paths(cfg: RunConfig, base: Path) -> RunConfig:
+    def p(v):
+        return v if v is None or Path(v).is_absolute() else str(base / v)
+
+    plant = cfg.plant if not cfg.plant.endswith(".toml") else p(cfg.plant)
+    return cfg.model_copy(update={
+        "plant": plant,
+        "replay": cfg.replay.model_copy(update={"frames": p(cfg.replay.frames), "weather": p(cfg.replay.weather)}),
+        "telemetry": cfg.telemetry.model_copy(update={"path": p(cfg.telemetry.path)})})
+
+
+def run_config_from_dict(data: dict, source: str = "<dict>", *, base_dir=None) -> RunConfig:
+    """Validate a run configuration given as a dict (as parsed from TOML); relative paths are made
+    relative to ``base_dir`` when given. Raises RunConfigError naming each key, value and expectation."""
+    try:
+        cfg = RunConfig.model_validate(data)
+    except ValidationError as err:
+        raise RunConfigError(_format(err, source)) from None
+    return cfg if base_dir is None else _resolve_paths(cfg, Path(base_dir))
+
+
+def load_run_config(path) -> RunConfig:
+    """A run configuration from a TOML file (paths in it relative to its folder)."""
+    path = Path(path)
+    if not path.is_file():
+        raise RunConfigError(f"no run configuration {str(path)!r}")
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as err:
+        raise RunConfigError(f"{path}: not valid TOML: {err}") from None
+    return run_config_from_dict(data, str(path), base_dir=path.parent)
+
+
+def resolve(cfg: RunConfig) -> tuple[RunConfig, Plant]:
+    """Check a configuration against its plant and fill the plant's defaults (all cameras, the
+    control period); returns the filled configuration and the plant. Raises RunConfigError before
+    anything starts: an unknown plant or camera, drives without a cable robot, a recording that is
+    not there."""
+    try:
+        plant = load_plant(cfg.plant)
+    except PlantError as err:
+        raise RunConfigError(f"plant = {cfg.plant!r}: {err}") from None
+    names = [c.name for c in plant.cameras]
+    unknown = [c for c in cfg.cameras if c not in names]
+    if unknown:
+        raise RunConfigError(f"cameras = {cfg.cameras}: unknown camera(s) {unknown}; the plant {plant.name!r} "
+                             f"has {names}")
+    cameras = list(cfg.cameras) or names
+    if not cameras:
+        raise RunConfigError(f"plant = {cfg.plant!r}: the plant has no cameras to run with")
+    if cfg.backend.drives != "none" and not plant.has_cable_robot:
+        raise RunConfigError(f"backend.drives = {cfg.backend.drives!r}: the plant {plant.name!r} has no cable robot; "
+                             f"use drives = 'none'")
+    for key, path in (("replay.frames", cfg.replay.frames if cfg.backend.frames == "replay" else None),
+                      ("replay.weather", cfg.replay.weather if cfg.backend.weather == "replay" else None)):
+        if path is not None and not Path(path).exists():
+            raise RunConfigError(f"{key} = {path!r}: no such file or folder")
+    period = cfg.rates.control_period_s or plant.controller.step_s
+    filled = cfg.model_copy(update={"cameras": cameras,
+                                    "rates": cfg.rates.model_copy(update={"control_period_s": period})})
+    return filled, plant
+
+
+def default_config(plant: str, backend: Literal["twin", "replay"] = "twin", *, start_utc=None, end_utc=None,
+                   replay_frames=None, replay_weather=None, speed: float | str = 1.0) -> RunConfig:
+    """The configuration of ``cabletrack run --plant P --backend B``: every default of the schema.
+    ``twin``: frames, drives and weather of the twin (from ``start_utc``, default now); ``replay``: frames from
+    ``replay_frames``, no drives, weather from ``replay_weather`` if given (else the twin's)."""
+    if backend == "twin":
+        b = {"frames": "twin", "drives": "twin", "weather": "twin"}
+    elif backend == "replay":
+        b = {"frames": "replay", "drives": "none", "weather": "replay" if replay_weather else "twin"}
+    else:
+        raise RunConfigError(f"backend {backend!r}: expected 'twin' or 'replay'")
+    data = {"plant": plant, "speed": speed, "backend": b,
+            "replay": {k: v for k, v in (("frames", replay_frames), ("weather", replay_weather)) if v is not None}}
+    data.update({k: v for k, v in (("start_utc", start_utc), ("end_utc", end_utc)) if v is not None})
+    return run_config_from_dict(data, f"--plant {plant} --backend {backend}")
