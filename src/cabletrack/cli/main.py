@@ -33,6 +33,7 @@ _GROUPS = [
     ("cabletrack.cli.pose", "app", "pose"),
     ("cabletrack.cli.simulate", "register", None),
     ("cabletrack.cli.demo", "register", None),
+    ("cabletrack.cli.telemetry", "app", "telemetry"),
 ]
 
 for _module, _attr, _name in _GROUPS:
