@@ -101,7 +101,7 @@ def test_wind_reading_missing_and_nan():
     d = WindWatchdog(T0, design_wind_m_s=15, calm_s=0, timeout_s=10)
     assert d.health(at(10)).ok and d.health(at(10.5)).reason == "no wind reading for 10.5 s (limit 10 s)"
     d.wind(WindReading(at(11), math.nan))  # a broken anemometer is a doubt
-    assert not d.health(at(11)).ok
+    assert d.health(at(11)).reason.startswith("a wind reading that is not a number")
     d.wind(WindReading(at(12), 3))
     assert d.health(at(12)).ok  # calm_s = 0: the first calm reading resumes
 

@@ -170,8 +170,10 @@ class WindWatchdog:
         if self.gust is None:
             return Health("wind", True, Action.STOW)
         calm = 0.0 if self.calm_since is None else _age(self.last.time, self.calm_since)
+        what = ("a wind reading that is not a number" if math.isnan(self.gust) else
+                f"wind {self.gust:.3g} m/s above the design wind {self.design:g} m/s")
         return Health("wind", False, Action.STOW,
-                      f"wind {self.gust:.3g} m/s above the design wind {self.design:g} m/s; calm (<= "
+                      f"{what}; calm (<= "
                       f"{self.resume_m_s:.3g} m/s) for {calm:.3g} of the {self.calm_s:g} s needed")
 
 
