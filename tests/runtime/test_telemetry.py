@@ -5,7 +5,6 @@ a newer schema refused, bad records refused before they touch the file."""
 from __future__ import annotations
 
 import datetime as dt
-import json
 import os
 import selectors
 import signal
