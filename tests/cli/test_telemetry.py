@@ -48,6 +48,7 @@ def test_summary_errors(tmp_path):
     con.commit()
     con.close()
     r = runner.invoke(app, ["telemetry", "summary", str(db)])
-    assert r.exit_code == 2 and "newer than" in r.stderr and "schema version 2" in r.stderr
+    err = " ".join(r.stderr.split())  # the console wraps long lines
+    assert r.exit_code == 2 and "schema version 2, newer than the version 1" in err
     r = runner.invoke(app, ["telemetry", "summary", str(tmp_path / "absent.sqlite")])
-    assert r.exit_code == 2 and "no telemetry database" in r.stderr
+    assert r.exit_code == 2 and "no telemetry database" in " ".join(r.stderr.split())
