@@ -49,6 +49,6 @@ def test_summary_errors(tmp_path):
     con.close()
     r = runner.invoke(app, ["telemetry", "summary", str(db)])
     err = " ".join(r.stderr.split())  # the console wraps long lines
-    assert r.exit_code == 2 and "schema version 2, newer than the version 1" in err
+    assert r.exit_code == 2 and f"schema version {SCHEMA_VERSION + 1}, newer than the version {SCHEMA_VERSION}" in err
     r = runner.invoke(app, ["telemetry", "summary", str(tmp_path / "absent.sqlite")])
     assert r.exit_code == 2 and "no telemetry database" in " ".join(r.stderr.split())
