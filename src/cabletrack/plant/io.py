@@ -17,17 +17,22 @@ class PlantError(ValueError):
     """A plant file that cannot be used; the message names each key, its value and what was expected."""
 
 
-def _format_validation_error(err: ValidationError, source: str) -> str:
-    lines = [f"{source}: {err.error_count()} problem(s) in the plant description:"]
+def format_validation_error(err: ValidationError, source: str, *, what: str = "the plant description",
+                            unit_suffixes: str = "_m, _kg, _n, _pa, _deg") -> str:
+    """One line per problem of a schema-validated file (plants, run configurations): the key, the value
+    and what was expected. ``what`` names the document, ``unit_suffixes`` the schema's key suffixes."""
+    lines = [f"{source}: {err.error_count()} problem(s) in {what}:"]
     for e in err.errors():
-        key = ".".join(str(p) for p in e["loc"]) or "(top level)"
+        # a union's branches add their type tags to the location: the key is what the user wrote
+        loc = [str(p) for p in e["loc"] if not str(p).startswith(("literal[", "float", "function-"))]
+        key = ".".join(loc) or "(top level)"
         msg = e["msg"].removeprefix("Value error, ")
         if e["type"] == "extra_forbidden":
-            msg = "unknown key (a typo, or a unit suffix other than the schema's, e.g. _m, _kg, _n, _pa, _deg)"
+            msg = f"unknown key (a typo, or a unit suffix other than the schema's, e.g. {unit_suffixes})"
         value = e.get("input")
-        shown = "" if e["type"] in ("missing",) or isinstance(value, dict) else f" = {value!r}"
+        shown = "" if e["type"] == "missing" or isinstance(value, dict) else f" = {value!r}"
         lines.append(f"  - {key}{shown}: {msg}")
-    return "\n".join(lines)
+    return "\n".join(dict.fromkeys(lines))  # a union's two branches may say the same
 
 
 def plant_from_dict(data: dict, source: str = "<dict>") -> Plant:
@@ -35,7 +40,7 @@ def plant_from_dict(data: dict, source: str = "<dict>") -> Plant:
     try:
         return Plant.model_validate(data)
     except ValidationError as err:
-        raise PlantError(_format_validation_error(err, source)) from None
+        raise PlantError(format_validation_error(err, source)) from None
 
 
 def preset_path(name: str):

@@ -61,6 +61,7 @@ from typing import Literal, Union
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from cabletrack.plant import Plant, PlantError, load_plant
+from cabletrack.plant.io import format_validation_error
 
 __all__ = ["RunConfigError", "RunConfig", "Backends", "Replay", "Rates", "Grouping", "Timeouts", "States",
            "Telemetry", "run_config_from_dict", "load_run_config", "resolve", "default_config"]
@@ -194,20 +195,6 @@ class RunConfig(_Strict):
         return self.grouping.deadline_s or 1.5 * self.frame_period_s
 
 
-def _format(err: ValidationError, source: str) -> str:
-    lines = [f"{source}: {err.error_count()} problem(s) in the run configuration:"]
-    for e in err.errors():
-        loc = [str(p) for p in e["loc"] if not str(p).startswith(("literal[", "float", "function-"))]
-        key = ".".join(loc) or "(top level)"
-        msg = e["msg"].removeprefix("Value error, ")
-        if e["type"] == "extra_forbidden":
-            msg = "unknown key (a typo, or a unit suffix other than the schema's, e.g. _s, _hz, _deg)"
-        value = e.get("input")
-        shown = "" if e["type"] == "missing" or isinstance(value, dict) else f" = {value!r}"
-        lines.append(f"  - {key}{shown}: {msg}")
-    return "\n".join(dict.fromkeys(lines))  # a union's two branches may say the same
-
-
 def _resolve_paths(cfg: RunConfig, base: Path) -> RunConfig:
     def p(v):
         return v if v is None or Path(v).is_absolute() else str(base / v)
@@ -225,7 +212,8 @@ def run_config_from_dict(data: dict, source: str = "<dict>", *, base_dir=None) -
     try:
         cfg = RunConfig.model_validate(data)
     except ValidationError as err:
-        raise RunConfigError(_format(err, source)) from None
+        raise RunConfigError(format_validation_error(err, source, what="the run configuration",
+                                                     unit_suffixes="_s, _hz, _deg")) from None
     return cfg if base_dir is None else _resolve_paths(cfg, Path(base_dir))
 
 
