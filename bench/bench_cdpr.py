@@ -46,8 +46,9 @@ def run() -> dict:
         f, iters = None, []
         t0 = time.perf_counter()
         for i in range(1, len(T5)):
-            f = forward_kinematics(plant, Lm[i], T5[i - 1] if f is None else f.T_W_R, model=model, warm_start=f)
-            iters.append(int(f.iterations))
+            f, info = forward_kinematics(plant, Lm[i], T5[i - 1] if f is None else f.T_W_R, model=model,
+                                         warm_start=f)
+            iters.append(int(info.iterations))
         out[f"fk_{model}_5s_steps_per_pose_ms"] = 1e3 * (time.perf_counter() - t0) / (len(T5) - 1)
         out[f"fk_{model}_5s_steps_mean_iterations"] = float(np.mean(iters))
     # FK per pose from the 5 min earlier pose (cold start), and batched over the day
@@ -57,14 +58,14 @@ def run() -> dict:
         t0 = time.perf_counter()
         iters = []
         for i in idx:
-            f = forward_kinematics(plant, Lm[i], T[i - 1], model=model)
-            iters.append(int(f.iterations))
+            f, info = forward_kinematics(plant, Lm[i], T[i - 1], model=model)
+            iters.append(int(info.iterations))
         out[f"fk_{model}_5min_prior_cold_per_pose_ms"] = 1e3 * (time.perf_counter() - t0) / len(idx)
         out[f"fk_{model}_5min_prior_mean_iterations"] = float(np.mean(iters))
         t0 = time.perf_counter()
-        f = forward_kinematics(plant, Lm[1:], T[:-1], model=model)
+        f, info = forward_kinematics(plant, Lm[1:], T[:-1], model=model)
         out[f"fk_{model}_batched_day_s"] = time.perf_counter() - t0
-        out[f"fk_{model}_batched_converged_fraction"] = float(np.mean(f.converged))
+        out[f"fk_{model}_batched_converged_fraction"] = float(np.mean(info.converged))
         out[f"fk_{model}_round_trip_max_error_m"] = float(np.abs(f.T_W_R[:, :3, 3] - T[1:, :3, 3]).max())
     # what sag and stretch do to the lengths over the day
     st = inverse_kinematics(plant, T, model="straight").unstretched_lengths

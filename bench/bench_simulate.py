@@ -3,8 +3,8 @@
 Ours: wall time of ``run_day`` with the default cable model (``kinematics="catenary"``: cdpr's
 elastic catenary with pulleys for the controller's nominal model and the true plant, per-cable EA and
 linear mass) against the real time it simulates (the aim is 1000 times faster than real time).
-Baseline, measured in the same run: the same day with straight elastic cables (``"straight"``, no
-sag, the previous default). To say where the time goes, the share of one step spent in the pose
+Baseline, measured in the same run: the same day with straight elastic cables (``"straight"``:
+cdpr's straight elastic cables with the pulleys, no sag, the previous default). To say where the time goes, the share of one step spent in the pose
 measurement (``PoseSensor.measure``: simulate the blobs, identify, solve), the true plant's
 equilibrium (``TruePlant.settle``) and the controller (``TrackingController.step``), timed on 200
 steps of the same day for both models.
@@ -22,7 +22,7 @@ import numpy as np
 
 def _component_times(plant, kinematics: str, n: int = 200) -> dict:
     from cabletrack.control.controller import TrackingController
-    from cabletrack.control.plant_model import nominal_catenary_model
+    from cabletrack.control.nominal import nominal_model
     from cabletrack.optics import day_trajectory
     from cabletrack.sim.sensor import PoseSensor
     from cabletrack.sim.twin import TruePlant, TwinErrors
@@ -32,18 +32,17 @@ def _component_times(plant, kinematics: str, n: int = 200) -> dict:
     rng = np.random.default_rng(0)
     twin = TruePlant(plant, TwinErrors(), rng, kinematics=kinematics)
     sensor = PoseSensor(plant, twin.camera_T_C_W, rng)
-    model = nominal_catenary_model(plant) if kinematics == "catenary" else None
-    ctrl = TrackingController(plant, check_lengths=False, model=model)
+    ctrl = TrackingController(plant, check_lengths=False, model=nominal_model(plant, kinematics))
     for k in range(40):  # slew to the trajectory first
         cmd = ctrl.step(k * 5.0, T[0], True, None, np.zeros(3))
-    res, _ = twin.settle(cmd.lengths_m, 20.0, np.zeros(3), cmd.T_cmd)
+    res, _, _ = twin.settle(cmd.lengths_m, 20.0, np.zeros(3), cmd.T_cmd)
     t_ctrl = t_fk = t_pose = 0.0
     meas = None
     for k in range(len(T)):
         t0 = time.perf_counter()
-        cmd = ctrl.step(200 + k * 5.0, T[k], True, meas, np.array([5.0, 0.0, 0.0]), res.tensions_n)
+        cmd = ctrl.step(200 + k * 5.0, T[k], True, meas, np.array([5.0, 0.0, 0.0]), res.tensions)
         t1 = time.perf_counter()
-        res, _ = twin.settle(cmd.lengths_m, 20.0, np.array([5.0, 0.0, 0.0]), res.T_W_R)
+        res, _, _ = twin.settle(cmd.lengths_m, 20.0, np.array([5.0, 0.0, 0.0]), res.T_W_R)
         t2 = time.perf_counter()
         meas, _ = sensor.measure(res.T_W_R, cmd.T_cmd)
         t3 = time.perf_counter()

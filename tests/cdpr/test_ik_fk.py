@@ -86,12 +86,12 @@ def test_ik_fk_round_trip(mosaic, ik_random):
     prior = Tb.copy()
     prior[:, :3, :3] = R_from_rvec(rng.normal(size=(len(Tb), 3)) * 0.005) @ Tb[:, :3, :3]
     prior[:, :3, 3] += rng.normal(size=(len(Tb), 3)) * 0.03
-    f = forward_kinematics(mosaic, r.unstretched_lengths[bal], prior)
-    assert f.converged.all(), f.reason
+    f, info = forward_kinematics(mosaic, r.unstretched_lengths[bal], prior)
+    assert info.converged.all(), info.reason
     assert np.abs(f.T_W_R[:, :3, 3] - Tb[:, :3, 3]).max() < 1e-6
     dR = np.einsum("nij,nkj->nik", f.T_W_R[:, :3, :3], Tb[:, :3, :3])
     assert np.linalg.norm(rvec_from_R(dR), axis=-1).max() < 1e-6
-    assert f.residual_force_n.max() < 1e-6 and f.residual_moment_nm.max() < 1e-6
+    assert info.residual_force_n.max() < 1e-6 and info.residual_moment_nm.max() < 1e-6
     assert np.allclose(f.tensions, r.tensions[bal], rtol=1e-6)
 
 
@@ -101,10 +101,10 @@ def test_fk_reports_failure(mosaic):
     r = inverse_kinematics(mosaic, T)
     prior = T.copy()
     prior[:3, 3] += [0.3, -0.2, 0.1]
-    f = forward_kinematics(mosaic, r.unstretched_lengths, prior, max_iterations=1)
-    assert not f.converged and f.reason != ""
-    f = forward_kinematics(mosaic, r.unstretched_lengths, prior)
-    assert f.converged and np.allclose(f.T_W_R, T, atol=1e-7)
+    f, info = forward_kinematics(mosaic, r.unstretched_lengths, prior, max_iterations=1)
+    assert not info.converged and info.reason != "" and info.iterations == 1
+    f, info = forward_kinematics(mosaic, r.unstretched_lengths, prior)
+    assert info.converged and info.reason == "" and np.allclose(f.T_W_R, T, atol=1e-7)
 
 
 def test_wrench_jacobian_central_differences(mosaic, ik_random):
@@ -147,14 +147,14 @@ def test_stiffness_predicts_fk_under_small_load(mosaic):
     dF, dM = np.array([40.0, -25.0, 30.0]), np.array([10.0, 15.0, -8.0])
     pred = K.displacement(dF, dM)
     ext = np.concatenate([dF, dM])
-    f = forward_kinematics(mosaic, r.unstretched_lengths, T, external_wrench=ext)
-    assert f.converged
+    f, info = forward_kinematics(mosaic, r.unstretched_lengths, T, external_wrench=ext)
+    assert info.converged
     dt = f.T_W_R[:3, 3] - T[:3, 3]
     dr = rvec_from_R(f.T_W_R[:3, :3] @ T[:3, :3].T)
     moved = np.concatenate([dr, dt])
     assert np.linalg.norm(moved - pred) < 0.01 * np.linalg.norm(pred)
     # and linearity: half the load, half the motion (to second order)
-    f2 = forward_kinematics(mosaic, r.unstretched_lengths, T, external_wrench=0.5 * ext)
+    f2, _ = forward_kinematics(mosaic, r.unstretched_lengths, T, external_wrench=0.5 * ext)
     dt2 = f2.T_W_R[:3, 3] - T[:3, 3]
     assert np.allclose(dt2, 0.5 * dt, rtol=0.02, atol=1e-7)
     assert K.min_eigenvalue_n_m > 0
@@ -169,9 +169,9 @@ def test_fk_warm_start_equals_cold_start(mosaic):
     L = inverse_kinematics(mosaic, T).unstretched_lengths
     f = None
     for i in range(1, len(T)):
-        cold = forward_kinematics(mosaic, L[i], T[i - 1])
-        f = forward_kinematics(mosaic, L[i], T[i - 1] if f is None else f.T_W_R, warm_start=f)
-        assert f.converged and cold.converged
+        cold, ci = forward_kinematics(mosaic, L[i], T[i - 1])
+        f, fi = forward_kinematics(mosaic, L[i], T[i - 1] if f is None else f.T_W_R, warm_start=f)
+        assert fi.converged and ci.converged
         assert np.allclose(f.T_W_R, cold.T_W_R, atol=1e-9) and np.allclose(f.T_W_R, T[i], atol=1e-7)
 
 
@@ -180,12 +180,12 @@ def test_fk_without_prior_and_from_far_prior(mosaic, ik_random):
     falls back to it, and an unstable equilibrium is never reported as converged."""
     T, r = ik_random
     ok = np.where(r.feasible)[0][:6]
-    f = forward_kinematics(mosaic, r.unstretched_lengths[ok])
-    assert f.converged.all() and np.abs(f.T_W_R - T[ok]).max() < 1e-6
+    f, info = forward_kinematics(mosaic, r.unstretched_lengths[ok])
+    assert info.converged.all() and np.abs(f.T_W_R - T[ok]).max() < 1e-6
     stow = np.eye(4)
     stow[:3, 3] = mosaic.receiver.stow_position_m
-    f = forward_kinematics(mosaic, r.unstretched_lengths[ok], stow, max_iterations=60)
-    assert np.abs(f.T_W_R[f.converged] - T[ok][f.converged]).max() < 1e-6
+    f, info = forward_kinematics(mosaic, r.unstretched_lengths[ok], stow, max_iterations=60)
+    assert np.abs(f.T_W_R[info.converged] - T[ok][info.converged]).max() < 1e-6
 
 
 def test_per_cable_properties_equal_the_plant_when_all_equal(mosaic):
@@ -204,8 +204,8 @@ def test_per_cable_properties_equal_the_plant_when_all_equal(mosaic):
     assert np.abs(a.tensions - b.tensions).max() < 1e-6
     # and it differs from the plant's own rope (the override is used)
     assert np.abs(inverse_kinematics(mosaic, T).unstretched_lengths - b.unstretched_lengths).max() > 1e-3
-    fa = forward_kinematics(other, a.unstretched_lengths, T)
-    fb = forward_kinematics(mosaic, a.unstretched_lengths, T, **kw)
+    fa, _ = forward_kinematics(other, a.unstretched_lengths, T)
+    fb, _ = forward_kinematics(mosaic, a.unstretched_lengths, T, **kw)
     assert np.abs(fa.T_W_R - fb.T_W_R).max() < 1e-9
     Ka = stiffness(other, T[0], a.unstretched_lengths[0]).K
     Kb = stiffness(mosaic, T[0], a.unstretched_lengths[0], **kw).K
@@ -226,11 +226,11 @@ def test_ik_fk_round_trip_with_unequal_cables(mosaic):
     ok = r.feasible
     assert ok.sum() >= 4
     assert r.residual_n[ok].max() < 1e-6
-    f = forward_kinematics(mosaic, r.unstretched_lengths[ok], T[ok], ea_n=ea, linear_mass_kg_per_m=lm)
-    assert f.converged.all()
+    f, info = forward_kinematics(mosaic, r.unstretched_lengths[ok], T[ok], ea_n=ea, linear_mass_kg_per_m=lm)
+    assert info.converged.all()
     assert np.abs(f.T_W_R[:, :3, 3] - T[ok, :3, 3]).max() < 1e-6
     assert np.abs(f.T_W_R[:, :3, :3] - T[ok, :3, :3]).max() < 1e-6
-    f0 = forward_kinematics(mosaic, r.unstretched_lengths[ok], T[ok])
+    f0, _ = forward_kinematics(mosaic, r.unstretched_lengths[ok], T[ok])
     assert np.linalg.norm(f0.T_W_R[:, :3, 3] - T[ok, :3, 3], axis=-1).max() > 1e-4
 
 

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from cabletrack.control.controller import Measurement, TrackingController, axis_error_vector
-from cabletrack.control.plant_model import pose_from_center_axis
+from cabletrack.optics.aim import pose_from_center_axis
 from cabletrack.control.safety import stow_pose
 from cabletrack.geometry import R_from_rvec
 
@@ -132,14 +132,13 @@ def test_tension_guard_acts_only_outside_its_band_and_in_the_null_space(mosaic):
     """The winches' tension loop: tensions inside [tension_min + margin/2, tension_max] are left alone;
     a cable below the band is raised into it by a change that carries the same load (A dt = 0, so the
     receiver does not move), and the others change as little as that allows."""
-    from cabletrack.control.plant_model import nominal_catenary_model
-
-    model = nominal_catenary_model(mosaic)
-    ctrl = TrackingController(mosaic, model=model)
+    ctrl = TrackingController(mosaic)  # the nominal model: control.nominal_model's catenary
+    model = ctrl.model
+    assert model.kinematics == "catenary"
     T = ctrl.T_cmd
-    ik = model.ik(T, ctrl.loads)
+    ik = model.ik(T, ctrl.force_W)
     A = model.wrench_matrix(T)
-    t = ik.tensions_n
+    t = ik.tensions
     assert np.array_equal(ctrl.tension_setpoint(A, t), t)
     floor = mosaic.cable.tension_min_n + 0.5 * model.tension_margin_n
     # push cable 0 below the band along a null-space direction (the same load, redistributed)

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from cabletrack.control.plant_model import pose_from_center_axis
+from cabletrack.optics.aim import pose_from_center_axis
 from cabletrack.sim.sensor import PoseSensor
 from cabletrack.sim.twin import TruePlant, TwinErrors
 

@@ -4,7 +4,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from cabletrack.control.plant_model import CableRobotModel, Loads
+from cabletrack import cdpr
+from cabletrack.cdpr.model import CableRobotModel
 from cabletrack.control.safety import stow_pose
 from cabletrack.sim.twin import TruePlant, TwinErrors, WindSpec, cable_temperature_c, wind_series
 
@@ -78,21 +79,20 @@ def test_wind_statistics_and_correlation():
 def test_calm_twin_without_errors_holds_the_commanded_pose(mosaic):
     t = TruePlant(mosaic, TwinErrors.none(), np.random.default_rng(0), kinematics="straight")
     T = stow_pose(mosaic)
-    L = CableRobotModel(mosaic).ik(T, Loads.from_plant(mosaic)).lengths_m
-    res, f = t.settle(L, mosaic.site.temperature_c, np.zeros(3), T)
-    assert res.converged and np.allclose(f, 0)
+    L = CableRobotModel(mosaic, kinematics="straight").ik(T, np.zeros(3)).unstretched_lengths
+    res, info, f = t.settle(L, mosaic.site.temperature_c, np.zeros(3), T)
+    assert info.converged and np.allclose(f, 0)
     assert np.linalg.norm(res.T_W_R[:3, 3] - T[:3, 3]) < 1e-7
 
 
 def test_wind_displaces_the_receiver_as_the_stiffness_says(mosaic):
     t = TruePlant(mosaic, TwinErrors.none(), np.random.default_rng(0), kinematics="straight")
     T = stow_pose(mosaic)
-    loads = Loads.from_plant(mosaic)
-    m = CableRobotModel(mosaic)
-    L = m.ik(T, loads).lengths_m
+    L = CableRobotModel(mosaic, kinematics="straight").ik(T, np.zeros(3)).unstretched_lengths
     wind = np.array([6.0, 0.0, 0.0])
-    res, f = t.settle(L, mosaic.site.temperature_c, wind, T)
-    dx = np.linalg.solve(m.stiffness(T, L, loads), np.concatenate([f, np.zeros(3)]))
+    res, info, f = t.settle(L, mosaic.site.temperature_c, wind, T)
+    assert info.converged
+    dx = cdpr.stiffness(mosaic, T, L, model="elastic").displacement(force_n=f)
     assert np.allclose(res.T_W_R[:3, 3] - T[:3, 3], dx[3:], rtol=2e-2, atol=1e-8)
     assert res.T_W_R[0, 3] > T[0, 3]  # pushed downwind
 
@@ -100,8 +100,6 @@ def test_wind_displaces_the_receiver_as_the_stiffness_says(mosaic):
 def test_catenary_twin_keeps_each_cables_ea_and_linear_mass(mosaic):
     """The default (catenary) true plant: lengths from cdpr's IK with the twin's own per-cable EA and
     linear mass hold the pose; the same pose's lengths for the nominal rope (one EA, one mass) do not."""
-    from cabletrack import cdpr
-
     e = TwinErrors(0, 0.2, 0.1, 0, 0, 0, 0, 0, 0, 0.0)  # only the ropes differ
     t = TruePlant(mosaic, e, np.random.default_rng(3))
     assert t.kinematics == "catenary"
@@ -109,11 +107,11 @@ def test_catenary_twin_keeps_each_cables_ea_and_linear_mass(mosaic):
     T = stow_pose(mosaic)
     T[:3, 3] += [1.0, 2.0, 1.0]
     L = cdpr.inverse_kinematics(mosaic, T, ea_n=t.ea_n, linear_mass_kg_per_m=t.linear_mass_kg_per_m).unstretched_lengths
-    res, _ = t.settle(L, mosaic.site.temperature_c, np.zeros(3), T)
-    assert res.converged and np.linalg.norm(res.T_W_R[:3, 3] - T[:3, 3]) < 1e-6
+    res, info, _ = t.settle(L, mosaic.site.temperature_c, np.zeros(3), T)
+    assert info.converged and np.linalg.norm(res.T_W_R[:3, 3] - T[:3, 3]) < 1e-6
     L_nominal = cdpr.inverse_kinematics(mosaic, T).unstretched_lengths
-    res, _ = t.settle(L_nominal, mosaic.site.temperature_c, np.zeros(3), T)
-    assert res.converged and np.linalg.norm(res.T_W_R[:3, 3] - T[:3, 3]) > 1e-4
+    res, info, _ = t.settle(L_nominal, mosaic.site.temperature_c, np.zeros(3), T)
+    assert info.converged and np.linalg.norm(res.T_W_R[:3, 3] - T[:3, 3]) > 1e-4
 
 
 def test_bad_error_sizes_raise():

@@ -186,33 +186,44 @@ def _load_terms(plant, R):
 
 @dataclass
 class FKResult:
-    """Equilibrium poses (...,) with their info record.
+    """Equilibrium poses (...,): the result of forward_kinematics (its FKInfo says how it was found).
 
     T_W_R (..., 4, 4); tensions (..., m) [N] at the attachments; tension_exit (..., m) [N];
-    converged (...,) bool; iterations (...,); residual_force_n (...,) [N]; residual_moment_nm
-    (...,) [N m]; reason (...,) str, empty when converged; slack (..., m) bool;
-    jacobian (..., 6, 6): d(wrench)/d(pose) at the solution (minus the stiffness matrix).
-    cable_init, tangent: the cables' solved states, for ``warm_start`` of the next call.
+    slack (..., m) bool; jacobian (..., 6, 6): d(wrench)/d(pose) at the solution (minus the
+    stiffness matrix). cable_init, tangent: the cables' solved states, for ``warm_start`` of the
+    next call.
     """
 
     T_W_R: np.ndarray
     tensions: np.ndarray
     tension_exit: np.ndarray
-    converged: np.ndarray
-    iterations: np.ndarray
-    residual_force_n: np.ndarray
-    residual_moment_nm: np.ndarray
-    reason: np.ndarray
     slack: np.ndarray
     jacobian: np.ndarray
     cable_init: tuple | None = None
     tangent: np.ndarray | None = None
 
 
+@dataclass
+class FKInfo:
+    """How forward_kinematics stopped, per pose (...,): converged bool (a stable equilibrium with
+    every cable taut); balanced bool (a stable equilibrium, slack cables or not: the receiver hangs on
+    the taut ones, as a real plant does until its tensions are regulated); iterations (Newton steps);
+    residual_force_n [N] and residual_moment_nm [N m]: the imbalance left; reason str, empty when
+    converged (else why it stopped: not converged, a slack cable, an unstable equilibrium, no
+    equilibrium near the prior)."""
+
+    converged: np.ndarray
+    balanced: np.ndarray
+    iterations: np.ndarray
+    residual_force_n: np.ndarray
+    residual_moment_nm: np.ndarray
+    reason: np.ndarray
+
+
 def forward_kinematics(plant, unstretched_lengths, prior_T_W_R=None, *, external_wrench=None, wind_velocity=None,
                        model: str = "catenary", tol_n: float = 1e-7, max_iterations: int = 40,
                        warm_start: "FKResult | None" = None, fallback: bool = True, ea_n=None,
-                       linear_mass_kg_per_m=None) -> FKResult:
+                       linear_mass_kg_per_m=None) -> tuple[FKResult, FKInfo]:
     """Equilibrium pose of the receiver for given unstretched cable lengths and loads.
 
     Parameters
@@ -231,35 +242,38 @@ def forward_kinematics(plant, unstretched_lengths, prior_T_W_R=None, *, external
     ea_n : optional (m,) [N] per-cable axial stiffness (default: ``plant.cable.ea_n`` for all).
     linear_mass_kg_per_m : optional (m,) [kg/m] per-cable linear mass (default: the plant's).
 
-    Returns FKResult; ``converged`` False with a ``reason`` when Newton did not reach tol_n.
+    Returns (FKResult, FKInfo), as the estimators of cabletrack do; ``info.converged`` False with
+    an ``info.reason`` when Newton did not reach tol_n.
     """
     props = dict(ea_n=ea_n, linear_mass_kg_per_m=linear_mass_kg_per_m)
     if prior_T_W_R is None:
         prior_T_W_R = geometric_prior(plant, unstretched_lengths)
         fallback = False
-    res = _forward_kinematics(plant, unstretched_lengths, prior_T_W_R, external_wrench=external_wrench,
+    res, info = _forward_kinematics(plant, unstretched_lengths, prior_T_W_R, external_wrench=external_wrench,
                               wind_velocity=wind_velocity, model=model, tol_n=tol_n, max_iterations=max_iterations,
                               warm_start=warm_start, **props)
-    bad = ~np.asarray(res.converged)
+    bad = ~np.asarray(info.converged)
     if fallback and np.any(bad):
         L = np.broadcast_to(np.asarray(unstretched_lengths, float), bad.shape + (np.shape(unstretched_lengths)[-1],))
         P = np.broadcast_to(np.asarray(prior_T_W_R, float), bad.shape + (4, 4))
         sel = lambda x: None if x is None else np.broadcast_to(np.asarray(x, float), bad.shape + np.shape(x)[-1:])[bad]  # noqa: E731
         G = geometric_prior(plant, L[bad], P[bad])
-        r2 = _forward_kinematics(plant, L[bad], G, external_wrench=sel(external_wrench),
+        r2, i2 = _forward_kinematics(plant, L[bad], G, external_wrench=sel(external_wrench),
                                  wind_velocity=sel(wind_velocity), model=model, tol_n=tol_n,
                                  max_iterations=max_iterations, **props)
-        better = np.asarray(r2.converged).reshape(-1)
+        better = np.asarray(i2.converged).reshape(-1)
         flat_bad = np.flatnonzero(bad.reshape(-1))[better]
         nb = bad.size
-        for name in ("T_W_R", "tensions", "tension_exit", "converged", "iterations", "residual_force_n",
-                     "residual_moment_nm", "reason", "slack", "jacobian", "tangent"):
-            a = np.array(getattr(res, name), copy=True)
-            af = a.reshape((nb,) + a.shape[bad.ndim:])
-            src = np.asarray(getattr(r2, name))
-            af[flat_bad] = src.reshape((-1,) + src.shape[1:] if src.ndim > bad.ndim else (-1,))[better] \
-                if src.ndim else src
-            setattr(res, name, af.reshape(a.shape))
+        for dst, new, names in ((res, r2, ("T_W_R", "tensions", "tension_exit", "slack", "jacobian", "tangent")),
+                                (info, i2, ("converged", "balanced", "iterations", "residual_force_n", "residual_moment_nm",
+                                            "reason"))):
+            for name in names:
+                a = np.array(getattr(dst, name), copy=True)
+                af = a.reshape((nb,) + a.shape[bad.ndim:])
+                src = np.asarray(getattr(new, name))
+                af[flat_bad] = src.reshape((-1,) + src.shape[1:] if src.ndim > bad.ndim else (-1,))[better] \
+                    if src.ndim else src
+                setattr(dst, name, af.reshape(a.shape))
         if res.cable_init is not None and r2.cable_init is not None:
             ci = []
             for x, y in zip(res.cable_init, r2.cable_init):
@@ -267,13 +281,14 @@ def forward_kinematics(plant, unstretched_lengths, prior_T_W_R=None, *, external
                 xf[flat_bad] = np.asarray(y)[better]
                 ci.append(xf.reshape(np.shape(x)))
             res.cable_init = tuple(ci)
-        res.iterations = np.asarray(res.iterations)
-    return res
+        info.iterations = np.asarray(info.iterations)
+    return res, info
 
 
 def _forward_kinematics(plant, unstretched_lengths, prior_T_W_R, *, external_wrench=None, wind_velocity=None,
                         model: str = "catenary", tol_n: float = 1e-7, max_iterations: int = 40,
-                        warm_start: "FKResult | None" = None, ea_n=None, linear_mass_kg_per_m=None) -> FKResult:
+                        warm_start: "FKResult | None" = None, ea_n=None,
+                        linear_mass_kg_per_m=None) -> tuple[FKResult, FKInfo]:
     """Newton from the given prior (see forward_kinematics)."""
     if model not in FK_MODELS:
         raise ValueError(f"model must be one of {FK_MODELS}, got {model!r}")
@@ -347,7 +362,8 @@ def _forward_kinematics(plant, unstretched_lengths, prior_T_W_R, *, external_wre
         it += ~done
     rf = np.linalg.norm(g[:, :3], axis=-1)
     rm = np.linalg.norm(g[:, 3:], axis=-1)
-    converged = (rf < tol_n * 10) & (rm < tol_n * 10) & ~np.any(st.slack, axis=-1)
+    balanced = (rf < tol_n * 10) & (rm < tol_n * 10)
+    converged = balanced & ~np.any(st.slack, axis=-1)
     reason = np.where(converged, "", np.where(np.any(st.slack, axis=-1), "a cable is slack at the solution",
                                              "Newton did not reach the equilibrium tolerance"))
     reason = np.where((~converged) & (rf > 1.0), "no equilibrium found near the prior pose", reason)
@@ -358,15 +374,17 @@ def _forward_kinematics(plant, unstretched_lengths, prior_T_W_R, *, external_wre
     stable = np.linalg.eigvalsh(0.5 * (K + np.swapaxes(K, -1, -2)))[:, 0] > 0
     unstable = converged & ~stable
     converged &= stable
+    balanced &= stable
     reason = np.where(unstable, "an unstable equilibrium (the receiver would not stay there)", reason)
     Tm = np.zeros((n, 4, 4))
     Tm[:, :3, :3], Tm[:, :3, 3], Tm[:, 3, 3] = R, t, 1.0
     sh = lambda x: x.reshape(batch + x.shape[1:])  # noqa: E731
-    return FKResult(T_W_R=sh(Tm), tensions=sh(st.tension_attachment), tension_exit=sh(st.tension_exit),
-                    converged=sh(converged), iterations=sh(it), residual_force_n=sh(rf), residual_moment_nm=sh(rm),
-                    reason=sh(reason.astype(str)), slack=sh(st.slack), jacobian=sh(J),
-                    cable_init=None if st.catenary is None else tuple(sh(x) for x in _init(st)),
-                    tangent=sh(st.tangent))
+    return (FKResult(T_W_R=sh(Tm), tensions=sh(st.tension_attachment), tension_exit=sh(st.tension_exit),
+                     slack=sh(st.slack), jacobian=sh(J),
+                     cable_init=None if st.catenary is None else tuple(sh(x) for x in _init(st)),
+                     tangent=sh(st.tangent)),
+            FKInfo(converged=sh(converged), balanced=sh(balanced), iterations=sh(it), residual_force_n=sh(rf), residual_moment_nm=sh(rm),
+                   reason=sh(reason.astype(str))))
 
 
 def geometric_prior(plant, unstretched_lengths, start_T_W_R=None) -> np.ndarray:

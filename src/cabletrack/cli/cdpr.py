@@ -145,16 +145,16 @@ def fk_cmd(
 
         T0 = geometric_prior(p, L)
     v = None if wind is None else _floats(wind, 3, "--wind")
-    f = forward_kinematics(p, L, T0, model=model, wind_velocity=v)
+    f, info = forward_kinematics(p, L, T0, model=model, wind_velocity=v)
     names = [c.name for c in p.cables]
-    out = {"plant": p.name, "model": model, "converged": bool(f.converged), "reason": str(f.reason),
-           "iterations": int(f.iterations), "residual_force_n": float(f.residual_force_n),
-           "residual_moment_nm": float(f.residual_moment_nm), "pose": _pose_dict(f.T_W_R),
+    out = {"plant": p.name, "model": model, "converged": bool(info.converged), "reason": str(info.reason),
+           "iterations": int(info.iterations), "residual_force_n": float(info.residual_force_n),
+           "residual_moment_nm": float(info.residual_moment_nm), "pose": _pose_dict(f.T_W_R),
            "cables": [{"name": n, "tension_attachment_n": f.tensions[i], "tension_exit_n": f.tension_exit[i],
                        "slack": bool(f.slack[i])} for i, n in enumerate(names)]}
     if json:
         print_json(out)
-        if not f.converged:
+        if not info.converged:
             raise typer.Exit(1)
         return
     c = f.T_W_R[:3, 3]
@@ -166,11 +166,11 @@ def fk_cmd(
     for i, n in enumerate(names):
         t.add_row(n, f"{f.tensions[i]:.1f}", f"{f.tension_exit[i]:.1f}", "yes" if f.slack[i] else "")
     console.print(t)
-    if f.converged:
-        console.print(f"converged in {int(f.iterations)} iterations; residual {float(f.residual_force_n):.1e} N, "
-                      f"{float(f.residual_moment_nm):.1e} N m")
+    if info.converged:
+        console.print(f"converged in {int(info.iterations)} iterations; residual {float(info.residual_force_n):.1e} N, "
+                      f"{float(info.residual_moment_nm):.1e} N m")
     else:
-        console.print(f"NOT converged: {f.reason}")
+        console.print(f"NOT converged: {info.reason}")
         raise typer.Exit(1)
 
 

@@ -1,17 +1,16 @@
-"""The closed-loop controller, its model of the cable robot, and the safety limits.
+"""The closed-loop controller and the safety limits (the cable robot model is cdpr's).
 
 - ``TrackingController`` (controller.py): target pose -> nominal IK -> rate-limited cable commands;
   the measured pose closes the loop on position and axis (PI with anti-windup), measurement gating,
   a null-space tension loop, stow at sunset and in high wind.
-- ``CableRobotModel``, ``Loads``, ``wind_drag`` (plant_model.py): straight elastic cables, IK, FK,
-  analytic stiffness.
+- ``nominal_model`` (nominal.py): the one place that chooses the controller's model of the plant
+  (``cabletrack.cdpr.CableRobotModel``, catenary by default).
 - ``check_pose``, ``clamp_to_safe``, ``stow_pose`` (safety.py): the safe set and how a command stays in it.
 """
 
 from .controller import Command, Event, Measurement, TrackingController, axis_error_vector
-from .plant_model import CableRobotModel, FKResult, IKResult, Loads, air_density, pose_from_center_axis, wind_drag
+from .nominal import nominal_model
 from .safety import SafetyCheck, check_pose, clamp_to_safe, interpolate_pose, stow_pose
 
-__all__ = ["Command", "Event", "Measurement", "TrackingController", "axis_error_vector", "CableRobotModel",
-           "FKResult", "IKResult", "Loads", "air_density", "pose_from_center_axis", "wind_drag", "SafetyCheck",
-           "check_pose", "clamp_to_safe", "interpolate_pose", "stow_pose"]
+__all__ = ["Command", "Event", "Measurement", "TrackingController", "axis_error_vector", "nominal_model",
+           "SafetyCheck", "check_pose", "clamp_to_safe", "interpolate_pose", "stow_pose"]

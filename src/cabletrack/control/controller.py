@@ -56,10 +56,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from cabletrack.cdpr.statics import distribute_tensions
-from cabletrack.geometry import axis_angle_error
+from cabletrack.cdpr.model import RobotModel
+from cabletrack.cdpr.statics import distribute_tensions, wind_force
+from cabletrack.geometry import axis_angle_error, skew
 
-from .plant_model import CableRobotModel, Loads, _rodrigues, wind_drag
+from .nominal import nominal_model
 from .safety import check_pose, clamp_to_safe, interpolate_pose, stow_pose
 
 
@@ -125,18 +126,18 @@ def axis_error_vector(a_from, a_to) -> np.ndarray:
 
 class TrackingController:
     """The tracker (see the module docstring). plant: the nominal Plant; closed_loop: use measurements;
-    model: the nominal CableRobotModel (default: built from the plant); check_lengths: include the
-    drums' length range in the safe set; wind_resume_s: calm time before leaving a wind stow [s]."""
+    model: the nominal model, a :class:`cabletrack.cdpr.RobotModel` (default: ``nominal_model(plant)``,
+    the one place that chooses it: the catenary); check_lengths: include the drums' length range in
+    the safe set; wind_resume_s: calm time before leaving a wind stow [s]."""
 
-    def __init__(self, plant, *, closed_loop: bool = True, model: CableRobotModel | None = None,
+    def __init__(self, plant, *, closed_loop: bool = True, model: RobotModel | None = None,
                  check_lengths: bool = True, wind_resume_s: float = 600.0, reacquire_after: int = 6,
                  tension_gain: float = 0.5):
         self.plant = plant
         self.cfg = plant.controller
         self.closed_loop = closed_loop
-        self.model = CableRobotModel(plant) if model is None else model
-        self.base_loads = Loads.from_plant(plant)
-        self.loads = self.base_loads
+        self.model = nominal_model(plant) if model is None else model
+        self.force_W = np.zeros(3)  # the wind's drag on the commanded pose [N], fed forward to the IK
         self.check_lengths = check_lengths
         self.wind_resume_s = wind_resume_s
         self.reacquire_after = reacquire_after
@@ -144,10 +145,10 @@ class TrackingController:
         self.a_max = plant.winch.max_accel_m_s2
         self.r_drum = plant.winch.drum_radius_m
         T0 = stow_pose(plant)
-        ik = self.model.ik(T0, self.loads)
+        ik = self.model.ik(T0, self.force_W)
         self.T_cmd = T0
         self.T_safe = T0
-        self.lengths = ik.lengths_m
+        self.lengths = ik.unstretched_lengths
         self.velocity = np.zeros(len(self.lengths))
         self.I_p = np.zeros(3)
         self.I_a = np.zeros(3)
@@ -161,7 +162,6 @@ class TrackingController:
         self.clamped = False
         self.tension_gain = tension_gain
         self.delta = np.zeros(len(self.lengths))
-        self.ea = self.model.ea
 
     # ------------------------------------------------------------------------------------------
     def predicted_center(self) -> np.ndarray:
@@ -257,7 +257,7 @@ class TrackingController:
             return
         A = self.model.wrench_matrix(self.T_cmd)
         e0 = t - self.tension_setpoint(A, t)
-        c = self.model.compliance(self.T_cmd, self.lengths) if hasattr(self.model, "compliance") else self.lengths / self.ea
+        c = self.model.compliance(self.T_cmd, self.lengths)
         self.delta = self.delta + self.tension_gain * c * e0
 
     def tension_setpoint(self, A, t) -> np.ndarray:
@@ -271,7 +271,7 @@ class TrackingController:
         (2026-12-21 afternoon): the length change c e_0 is only null if the compliance c is right, and
         a sagging cable's compliance goes with 1/T^3, so at low tension the model's is far off."""
         cable = self.plant.cable
-        floor = cable.tension_min_n + 0.5 * float(getattr(self.model, "tension_margin_n", 0.0))
+        floor = cable.tension_min_n + 0.5 * float(self.model.tension_margin_n)
         if floor <= t.min() and t.max() <= cable.tension_max_n:
             return t
         w = -A @ t
@@ -306,7 +306,7 @@ class TrackingController:
         if wind_W is not None:
             wind_W = np.asarray(wind_W, dtype=float)
             wind_m_s = float(np.linalg.norm(wind_W))
-            self.loads = self.base_loads.with_force(wind_drag(self.plant, self.T_cmd, wind_W))
+            self.force_W = wind_force(self.plant, self.T_cmd[:3, 2], wind_W)
         self._wind_mode(t_s, wind_m_s, events)
         track = bool(trackable) and not self.wind_stowed
         used = False
@@ -323,7 +323,7 @@ class TrackingController:
             mode = "stow"
             if self.missing_since is not None:
                 self.missing_since = None
-        desired, s, chk = clamp_to_safe(self.model, self.T_safe, desired, self.loads, check_lengths=self.check_lengths)
+        desired, s, chk = clamp_to_safe(self.model, self.T_safe, desired, self.force_W, check_lengths=self.check_lengths)
         if s < 1.0 and not self.clamped:
             events.append(Event(t_s, "clamped", f"{mode} pose unsafe ({chk.reason}): clamped to the nearest "
                                                  f"safe pose, {s:.0%} of the way from the last safe command"))
@@ -332,14 +332,14 @@ class TrackingController:
         self.rate_limited = limited
         self.T_cmd, self.lengths = T_new, lengths
         # the desired pose was checked by clamp_to_safe; a rate-limited one in between is checked here
-        if (not limited and chk.safe) or check_pose(self.model, T_new, self.loads, check_lengths=self.check_lengths).safe:
+        if (not limited and chk.safe) or check_pose(self.model, T_new, self.force_W, check_lengths=self.check_lengths).safe:
             self.T_safe = T_new
         out = lengths + self.delta
         return Command(mode, T_new, out, out / self.r_drum, tensions, self.c.copy(), limited, used, events)
 
     def _rate_limit(self, dt, desired):
-        ik = self.model.ik(desired, self.loads)
-        v_d = (ik.lengths_m - self.lengths) / dt
+        ik = self.model.ik(desired, self.force_W)
+        v_d = (ik.unstretched_lengths - self.lengths) / dt
         lo, hi = 0.0, 1.0
         for vd, v in zip(v_d, self.velocity):
             if abs(vd) < 1e-12:
@@ -350,11 +350,20 @@ class TrackingController:
         s = float(np.clip(hi if hi >= lo else lo, 0.0, 1.0))
         if s >= 1.0 - 1e-9:
             self.velocity = v_d
-            return desired, ik.lengths_m, ik.tensions_n, False
+            return desired, ik.unstretched_lengths, ik.tensions, False
         T = interpolate_pose(self.T_cmd, desired, s)
-        ik = self.model.ik(T, self.loads)
-        self.velocity = (ik.lengths_m - self.lengths) / dt
-        return T, ik.lengths_m, ik.tensions_n, True
+        ik = self.model.ik(T, self.force_W)
+        self.velocity = (ik.unstretched_lengths - self.lengths) / dt
+        return T, ik.unstretched_lengths, ik.tensions, True
+
+
+def _rodrigues(r):
+    """Rotation matrix (3, 3) of one rotation vector (3,) [rad] (Rodrigues' formula, no scipy overhead)."""
+    th = float(np.sqrt(r @ r))
+    K = skew(r)
+    if th < 1e-8:
+        return np.eye(3) + K + 0.5 * K @ K
+    return np.eye(3) + (np.sin(th) / th) * K + ((1.0 - np.cos(th)) / th**2) * (K @ K)
 
 
 def _clip_norm(v, limit):

@@ -15,7 +15,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
-from .plant_model import CableRobotModel, Loads
+from cabletrack.cdpr.model import RobotModel
+
+LENGTH_REASONS = ("a cable is shorter than length_min", "a cable is longer than length_max")
 
 
 @dataclass(frozen=True)
@@ -35,19 +37,23 @@ def stow_pose(plant) -> np.ndarray:
     return T
 
 
-def check_pose(model: CableRobotModel, T_W_R, loads: Loads, *, check_lengths: bool = True) -> SafetyCheck:
-    """Whether a pose is in the safe set of the nominal model (workspace, tensions, lengths)."""
+def check_pose(model: RobotModel, T_W_R, force_W, *, check_lengths: bool = True) -> SafetyCheck:
+    """Whether a pose (4, 4) is in the safe set of the nominal model (workspace, tensions, lengths)
+    under the plant's loads plus force_W (3,) [N] at the receiver's centre; check_lengths False
+    leaves the drums' length range out (the pose stays safe when only lengths are out of range)."""
     ws = model.plant.workspace
-    ik = model.ik(T_W_R, loads)
+    ik = model.ik(T_W_R, force_W)
+    t, L = ik.tensions, ik.unstretched_lengths
     p = T_W_R[:3, 3]
     if not ws.contains(p):
         return SafetyCheck(False, f"centre {np.round(p, 3).tolist()} m outside the workspace "
-                                  f"{list(ws.min_m)}..{list(ws.max_m)} m", ik.tensions_n, ik.lengths_m)
-    if not ik.feasible:
-        lengths_only = ik.reason.startswith("cable lengths")
+                                  f"{list(ws.min_m)}..{list(ws.max_m)} m", t, L)
+    if not bool(ik.feasible):
+        reason = str(ik.reason)
+        lengths_only = all(part.split(":")[0] in LENGTH_REASONS for part in reason.split("; "))
         if check_lengths or not lengths_only:
-            return SafetyCheck(False, ik.reason, ik.tensions_n, ik.lengths_m)
-    return SafetyCheck(True, "", ik.tensions_n, ik.lengths_m)
+            return SafetyCheck(False, reason, t, L)
+    return SafetyCheck(True, "", t, L)
 
 
 def interpolate_pose(T_a, T_b, s: float) -> np.ndarray:
@@ -59,7 +65,7 @@ def interpolate_pose(T_a, T_b, s: float) -> np.ndarray:
     return T
 
 
-def clamp_to_safe(model: CableRobotModel, T_safe, T_target, loads: Loads, *, iterations: int = 12,
+def clamp_to_safe(model: RobotModel, T_safe, T_target, force_W, *, iterations: int = 12,
                   check_lengths: bool = True):
     """The farthest safe pose on the path from a safe pose toward a target, by bisection.
 
@@ -67,13 +73,13 @@ def clamp_to_safe(model: CableRobotModel, T_safe, T_target, loads: Loads, *, ite
     target itself is safe. The path is assumed to leave the safe set once (the set is locally convex
     along it); the bisection keeps the last safe point it found.
     """
-    target = check_pose(model, T_target, loads, check_lengths=check_lengths)
+    target = check_pose(model, T_target, force_W, check_lengths=check_lengths)
     if target.safe:
         return np.array(T_target, dtype=float), 1.0, target
     lo, hi = 0.0, 1.0
     for _ in range(iterations):
         mid = 0.5 * (lo + hi)
-        if check_pose(model, interpolate_pose(T_safe, T_target, mid), loads, check_lengths=check_lengths).safe:
+        if check_pose(model, interpolate_pose(T_safe, T_target, mid), force_W, check_lengths=check_lengths).safe:
             lo = mid
         else:
             hi = mid

@@ -49,6 +49,19 @@ class AimResult:
         return AimResult(**{k: (v[mask] if k != "curvature_center_m" else v) for k, v in self.__dict__.items()})
 
 
+def pose_from_center_axis(center_m, axis, spin_from=None) -> np.ndarray:
+    """(4, 4) pose with its origin at center (3,) [m] and +z_R along axis (3,) (any length): the
+    smallest rotation from +z_W, as :func:`aim` turns the receiver, or from ``spin_from``'s (4, 4)
+    z axis when given, so that the spin follows that pose."""
+    a = np.asarray(axis, dtype=float)
+    a = a / np.linalg.norm(a)
+    if spin_from is None:
+        R = rotation_between(np.array([0.0, 0.0, 1.0]), a)
+    else:
+        R = rotation_between(spin_from[:3, 2], a) @ spin_from[:3, :3]
+    return T_from_Rt(R, np.asarray(center_m, dtype=float))
+
+
 def aim(plant, sun_vectors) -> AimResult:
     """Target receiver poses and trackability for sun vectors (n, 3) or (3,) in W.
 

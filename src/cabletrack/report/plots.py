@@ -109,7 +109,7 @@ def fig_plant_3d(result, plant):
         picks = trk[[0, len(trk) // 2, -1]]
         attach = plant.attachment_points_m
         for k, col in zip(picks, ("tab:orange", "tab:red", "tab:purple")):
-            from cabletrack.control.plant_model import pose_from_center_axis
+            from cabletrack.optics.aim import pose_from_center_axis
 
             T = pose_from_center_axis(a["true_center_m"][k], a["true_axis"][k])
             B = attach @ T[:3, :3].T + T[:3, 3]

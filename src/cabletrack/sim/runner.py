@@ -29,7 +29,7 @@ import numpy as np
 import pandas as pd
 
 from cabletrack.control.controller import Event, TrackingController
-from cabletrack.control.plant_model import nominal_model
+from cabletrack.control.nominal import nominal_model
 from cabletrack.control.safety import stow_pose
 
 from .faults import Fault, default_faults, state_at
@@ -81,7 +81,7 @@ ARRAYS = {
     "correction": "(n, 6) the loop's correction (position [m], axis [rad])",
     "wind_m_s": "(n, 3) wind velocity [m/s]", "wind_force_n": "(n, 3) drag on the receiver [N]",
     "cable_temperature_c": "cable temperature [degC]", "rate_limited": "the winches' limits cut the step",
-    "fk_converged": "the true plant's equilibrium converged", "safe": "true receiver in the safe set",
+    "fk_converged": "the true plant's equilibrium was found (FKInfo.balanced: slack cables included)", "safe": "true receiver in the safe set",
     "position_error_m": "|true - target centre| [m]", "axis_error_rad": "true vs target axis [rad]",
     "measurement_error_m": "|measured - true centre| [m]",
 }
@@ -135,8 +135,10 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
     per control period (it runs much faster than the pose loop); progress: callable(done, total)
     called every step; kinematics: 'catenary' (default: cabletrack.cdpr's elastic catenary with
     pulleys for both the controller's nominal model and the true plant, whose cables keep their own EA
-    and linear mass) or 'straight' (straight elastic cables for both: ignores sag, which at mosaic-30m
-    changes the unstretched lengths by up to 0.43 m; about ten times faster).
+    and linear mass) or 'straight' (cdpr's straight elastic cables with the same pulleys for both:
+    ignores sag, which at mosaic-30m changes the unstretched lengths by up to 0.43 m; several times
+    faster). Both models come from ``cabletrack.cdpr.CableRobotModel``, the nominal one through
+    ``cabletrack.control.nominal_model``.
 
     Returns a DayResult; a KeyboardInterrupt or an error mid-way returns what was simulated so far with
     ``finished=False`` and the reason in the events.
@@ -207,8 +209,8 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
         cells = None
         for j in range(30):
             cmd = ctrl.step(-(30 - j) * step_s, stow_pose(plant), False, None, np.zeros(3), cells)
-            res, _ = true.settle(cmd.lengths_m, temp[0], np.zeros(3), T_true)
-            T_true, cells = res.T_W_R, load_cells(res.tensions_n)
+            res, _, _ = true.settle(cmd.lengths_m, temp[0], np.zeros(3), T_true)
+            T_true, cells = res.T_W_R, load_cells(res.tensions)
         ctrl.t_last = None
         T_cmd_prev = ctrl.T_cmd
         for k in range(n):
@@ -231,19 +233,19 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
             prior[:3, :3] = cmd.T_cmd[:3, :3] @ T_cmd_prev[:3, :3].T @ T_true[:3, :3]
             prior[:3, 3] = cmd.T_cmd[:3, 3] + (T_true[:3, 3] - T_cmd_prev[:3, 3])
             T_cmd_prev = cmd.T_cmd
-            res, f_wind = true.settle(cmd.lengths_m, temp[k], w, prior, T_fallback=cmd.T_cmd)
+            res, fki, f_wind = true.settle(cmd.lengths_m, temp[k], w, prior, T_fallback=cmd.T_cmd)
             # the winches' inner tension loop runs much faster than the pose loop: a pass per
             # ``tension_iterations``, more (up to 10) while a tension is out of its bounds, as after a
             # long slew step
             for it in range(10):
-                if not res.converged or (it >= tension_iterations and tmin <= res.tensions_n.min()
-                                         and res.tensions_n.max() <= tmax):
+                if not fki.balanced or (it >= tension_iterations and tmin <= res.tensions.min()
+                                          and res.tensions.max() <= tmax):
                     break
-                res, f_wind = true.settle(ctrl.retension(load_cells(res.tensions_n)), temp[k], w, res.T_W_R)
-            if not res.converged:
-                events.append(Event(t_s[k], "fk-failed", f"true plant equilibrium: {res.reason}"))
+                res, fki, f_wind = true.settle(ctrl.retension(load_cells(res.tensions)), temp[k], w, res.T_W_R)
+            if not fki.balanced:
+                events.append(Event(t_s[k], "fk-failed", f"true plant equilibrium: {fki.reason}"))
             T_true = res.T_W_R
-            cells = load_cells(res.tensions_n) if res.converged else None
+            cells = load_cells(res.tensions) if fki.balanced else None
             m, info = sensor.measure(T_true, _predicted(ctrl),
                                      dead_leds=fs.dead_leds, lost_cameras=fs.lost_cameras, bad_offset_m=fs.bad_offset_m,
                                      sun_vector=aimres.sun_vector[k])
@@ -261,16 +263,16 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
                 A["meas_center_m"][k] = m.T_W_R[:3, 3]
                 A["measurement_error_m"][k] = np.linalg.norm(m.T_W_R[:3, 3] - T_true[:3, 3])
             A["lengths_m"][k] = cmd.lengths_m
-            A["tensions_n"][k] = res.tensions_n
+            A["tensions_n"][k] = res.tensions
             A["correction"][k] = cmd.correction
             A["wind_force_n"][k] = f_wind
             A["rate_limited"][k] = cmd.rate_limited
-            A["fk_converged"][k] = res.converged
-            A["safe"][k] = bool(ws.contains(T_true[:3, 3]) and res.tensions_n.min() >= tmin
-                                and res.tensions_n.max() <= tmax)
+            A["fk_converged"][k] = fki.balanced
+            A["safe"][k] = bool(ws.contains(T_true[:3, 3]) and res.tensions.min() >= tmin
+                                and res.tensions.max() <= tmax)
             if not A["safe"][k] and (k == 0 or A["safe"][k - 1]):
                 events.append(Event(t_s[k], "unsafe", "the true receiver left the safe set (tensions "
-                                    f"{res.tensions_n.min():.0f}..{res.tensions_n.max():.0f} N)"))
+                                    f"{res.tensions.min():.0f}..{res.tensions.max():.0f} N)"))
             if cmd.mode == "track":
                 A["position_error_m"][k] = np.linalg.norm(T_true[:3, 3] - aimres.center_m[k])
                 c = np.clip(np.dot(T_true[:3, 2], aimres.axis[k]), -1, 1)
@@ -290,7 +292,7 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
         "seed": seed, "closed_loop": closed_loop, "errors": asdict(errors), "wind": asdict(wind),
         "faults": [asdict(f) for f in faults], "noise_px": noise_px, "spurious_per_camera": spurious,
         "controller": plant.controller.model_dump(), "sensor_backend": sensor.backend,
-        "kinematics": {"straight": "straight elastic cables, no sag (cabletrack.control.plant_model)",
+        "kinematics": {"straight": "straight elastic cables with pulleys, no sag (cabletrack.cdpr)",
                        "catenary": "elastic catenary with pulleys (cabletrack.cdpr), per-cable EA and linear "
                                    "mass in the true plant"}[kinematics],
         "start": times[0].isoformat() if len(times) else None, "versions": _versions(),

@@ -34,13 +34,12 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import pandas as pd
 
-from cabletrack.control.plant_model import (CableRobotModel, CatenaryRobotModel, Loads, _perturb, air_density,
-                                            nominal_model, wind_drag)
+from cabletrack.cdpr.model import KINEMATICS, CableRobotModel
+from cabletrack.cdpr.statics import wind_force
+from cabletrack.control.controller import _rodrigues
+from cabletrack.control.nominal import nominal_model
 
-KINEMATICS = ("straight", "catenary")
-
-wind_force = wind_drag  # the twin's true drag is the one drag law, cdpr.wind_force, on the pose's axis
-__all__ = ["TwinErrors", "WindSpec", "TruePlant", "wind_series", "wind_force", "air_density", "cable_temperature_c"]
+__all__ = ["TwinErrors", "WindSpec", "TruePlant", "wind_series", "cable_temperature_c"]
 
 
 
@@ -137,7 +136,9 @@ class TruePlant:
     so the same seed gives the same true plant).
 
     kinematics: 'catenary' (default: cabletrack.cdpr's elastic catenary with pulleys, every cable with
-    its own EA and linear mass) or 'straight' (straight elastic cables: no sag, faster).
+    its own EA and linear mass) or 'straight' (cdpr's straight elastic cables with the same pulleys:
+    no sag, faster). Both are ``cabletrack.cdpr.CableRobotModel`` on a Plant with the true exit points
+    and hoses (``true_plant``), so the load wrench and the pulleys are cdpr's in both.
 
     Attributes (arrays over cables or cameras): exit_points_m (n, 3) [m], ea_n (n,) [N],
     linear_mass_kg_per_m (n,) [kg/m] (the straight-cable model has no sag and ignores it),
@@ -160,15 +161,14 @@ class TruePlant:
         self.linear_mass_kg_per_m = plant.cable.linear_mass_kg_per_m * u(errors.linear_mass_rel, n)
         self.drum_radius_m = plant.winch.drum_radius_m * u(errors.drum_radius_rel, n)
         self.homing_offset_m = errors.homing_max_m * rng.uniform(-1, 1, n)
-        nominal = Loads.from_plant(plant)
-        self.hose_forces_W = nominal.hose_forces_W * u(errors.hose_rel, nominal.hose_forces_W.shape)
-        self.loads = Loads(nominal.mass_kg, nominal.center_of_mass_R, nominal.hose_points_R, self.hose_forces_W)
+        hoses = np.array([h.force_n for h in plant.receiver.hoses], dtype=float).reshape(-1, 3)
+        self.hose_forces_W = hoses * u(errors.hose_rel, hoses.shape)
         cams = [c.T_C_W for c in plant.cameras]
         self.camera_T_C_W_calibrated = np.array(cams).reshape(-1, 4, 4)
         true = []
         for T in cams:
-            dx = np.concatenate([rng.normal(0, errors.camera_rotation_sigma_rad, 3), np.zeros(3)])
-            T_true = _perturb(T, dx)  # rotate the camera about the world origin ...
+            T_true = np.array(T, dtype=float)  # rotate the camera about the world origin (left perturbation) ...
+            T_true[:3, :3] = _rodrigues(rng.normal(0, errors.camera_rotation_sigma_rad, 3)) @ T[:3, :3]
             c = -T[:3, :3].T @ T[:3, 3] + rng.normal(0, errors.camera_position_sigma_m, 3)
             T_true[:3, 3] = -T_true[:3, :3] @ c  # ... and put its centre where it really is
             true.append(T_true)
@@ -176,18 +176,14 @@ class TruePlant:
         if kinematics not in KINEMATICS:
             raise ValueError(f"kinematics must be one of {KINEMATICS}, got {kinematics!r}")
         self.kinematics = kinematics
-        if kinematics == "straight":
-            self.model = CableRobotModel(plant, exit_points_m=self.exit_points_m, ea_n=self.ea_n)
-        else:
-            self.true_plant = self._true_plant_description()
-            self.model = CatenaryRobotModel(self.true_plant, ea_n=self.ea_n,
-                                            linear_mass_kg_per_m=self.linear_mass_kg_per_m)
-            self.loads = Loads(nominal.mass_kg, nominal.center_of_mass_R)  # hoses are in the true plant
+        self.true_plant = self._true_plant_description()
+        self.model = CableRobotModel(self.true_plant, kinematics=kinematics, ea_n=self.ea_n,
+                                     linear_mass_kg_per_m=self.linear_mass_kg_per_m)
         # The winches were homed at the stow pose: there the commanded and true lengths agree up to
         # the homing offset; away from it the drum radius error accumulates.
         stow = np.eye(4)
         stow[:3, 3] = plant.receiver.stow_position_m
-        self.home_lengths_m = nominal_model(plant, kinematics).ik(stow, Loads.from_plant(plant)).lengths_m
+        self.home_lengths_m = nominal_model(plant, kinematics).ik(stow, np.zeros(3)).unstretched_lengths
 
     def _true_plant_description(self):
         """A Plant with the true exit points and hoses (the per-cable EA and linear mass are passed to
@@ -215,22 +211,23 @@ class TruePlant:
 
         The wind force depends on the pose (its axis); one fixed-point pass on it is enough (the pose
         moves by millimetres). When Newton fails from T_prior it is retried from T_fallback (4, 4)
-        (the commanded pose) with more iterations. Returns the FKResult and the wind force (3,) [N].
+        (the commanded pose) with more iterations. Returns the FKResult, its FKInfo and the wind force
+        (3,) [N].
         """
         L = self.true_lengths(commanded_m, cable_temperature_c)
-        res, f = self._settle(L, wind_W, T_prior, 30)
-        if not res.converged and T_fallback is not None:
-            res2, f2 = self._settle(L, wind_W, T_fallback, 100)
-            if res2.converged or res2.residual_n < res.residual_n:
-                res, f = res2, f2
-        return res, f
+        res, info, f = self._settle(L, wind_W, T_prior, 30)
+        if not info.converged and T_fallback is not None:
+            res2, info2, f2 = self._settle(L, wind_W, T_fallback, 100)
+            if info2.converged or info2.residual_force_n < info.residual_force_n:
+                res, info, f = res2, info2, f2
+        return res, info, f
 
     def _settle(self, L, wind_W, T_prior, iterations):
-        f = wind_force(self.plant, T_prior, wind_W)
-        res = self.model.fk(L, self.loads.with_force(f), T_prior, max_iterations=iterations)
-        f = wind_force(self.plant, res.T_W_R, wind_W)
-        res = self.model.fk(L, self.loads.with_force(f), res.T_W_R, max_iterations=iterations)
-        return res, f
+        f = wind_force(self.plant, np.asarray(T_prior)[..., :3, 2], wind_W)
+        res, _ = self.model.fk(L, f, T_prior, max_iterations=iterations)
+        f = wind_force(self.plant, np.asarray(res.T_W_R)[..., :3, 2], wind_W)
+        res, info = self.model.fk(L, f, res.T_W_R, max_iterations=iterations)
+        return res, info, f
 
     def summary(self) -> dict:
         """The drawn errors, for the report and summary.json."""
