@@ -120,7 +120,7 @@ def simulate(
     wind: float = typer.Option(5.0, "--wind", help="Mean wind speed \\[m/s]."),
     start: str | None = typer.Option(None, "--start", help="Start at this local time HH:MM instead of the day's window (with --hours)."),
     hours: float | None = typer.Option(None, "--hours", help="With --start: duration \\[h]."),
-    kinematics: str = typer.Option("catenary", "--kinematics", help="Cable model of the controller and the true plant: catenary (default; cdpr's elastic catenary with sag and pulleys) or straight (straight elastic cables: ignores sag, which changes lengths by up to 0.4 m at mosaic-30m; about 10x faster)."),
+    kinematics: str = typer.Option("catenary", "--kinematics", help="Cable model of the controller and the true plant: catenary (default; cdpr's elastic catenary with sag and pulleys) or straight (cdpr's straight elastic cables with the same pulleys: ignores sag, which changes lengths by up to 0.4 m at mosaic-30m; several times faster)."),
     out: Path = typer.Option(..., "--out", help="Output folder: summary.json and report.html."),
     json: bool = typer.Option(False, "--json", help="Print summary.json's figures on stdout."),
 ) -> None:

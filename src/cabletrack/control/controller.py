@@ -34,7 +34,7 @@ One call per control period (:meth:`TrackingController.step`):
    (``tension_setpoint``: e_0 is in the null space of the wrench matrix, and zero while every
    tension is in the band); the per-cable length offset is integrated, delta += g_t c e_0 (a cable
    pulling too hard is paid out), c = -dL0/dT the cables' compliance at fixed ends (the model's:
-   L0 / EA for straight cables, the catenary's with sag; the wrench matrix likewise has the
+   L0 / (EA + T) for straight cables, the catenary's with sag; the wrench matrix likewise has the
    catenaries' end tangents). A length change along c e_0 changes the
    tensions by -e_0 and, to first order, not the pose (A e_0 = 0), so this loop and the pose loop do
    not fight ([2] sec. 8.3, hybrid position-force control).
