@@ -174,7 +174,7 @@ class TruePlant:
             true.append(T_true)
         self.camera_T_C_W = np.array(true).reshape(-1, 4, 4)
         if kinematics not in KINEMATICS:
-            raise ValueError(f"kinematics must be one of {KINEMATICS}, got {kinematics!r}")
+            raise ValueError(f"kinematics must be one of {tuple(KINEMATICS)}, got {kinematics!r}")
         self.kinematics = kinematics
         self.true_plant = self._true_plant_description()
         self.model = CableRobotModel(self.true_plant, kinematics=kinematics, ea_n=self.ea_n,
