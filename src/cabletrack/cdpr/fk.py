@@ -139,7 +139,17 @@ def cable_state(robot: CableRobot, B, lengths, tangent, tension_exit, *, model="
         G = np.stack([np.stack([G00, G01], -1), np.stack([G10, G11], -1)], -2)
         return CableState(F, K, cat.tangent_a, cat.tension_a, cat.tension_b, cat.slack | ~cat.converged, cat,
                           p, e_h, free, predictor=(D, Dz, G))
-    # straight elastic cable
+    # straight elastic cable: the pulley exit, the wrap and the tension settle together (a fixed
+    # point contracting by about r / L per pass), so that each pose's state is self-consistent and
+    # Newton on the pose converges as it does with fixed exits
+    for _ in range(4):
+        v = B - p
+        ell = np.linalg.norm(v, axis=-1)
+        T = np.maximum(ea * (ell / free - 1.0), 0.0)
+        dh = np.sum(v * e_h, axis=-1)
+        tangent = np.stack([dh, v[..., 2]], axis=-1) / ell[..., None]
+        dx, dz, p, beta, e_h = spans(robot, B, tangent)
+        free = np.maximum(lengths - robot.pulley_radius_m * beta / (1.0 + T / ea), 1e-3)
     v = B - p
     ell = np.linalg.norm(v, axis=-1)
     u = v / ell[..., None]
@@ -252,7 +262,7 @@ def forward_kinematics(plant, unstretched_lengths, prior_T_W_R=None, *, external
     res, info = _forward_kinematics(plant, unstretched_lengths, prior_T_W_R, external_wrench=external_wrench,
                               wind_velocity=wind_velocity, model=model, tol_n=tol_n, max_iterations=max_iterations,
                               warm_start=warm_start, **props)
-    bad = ~np.asarray(info.converged)
+    bad = ~np.asarray(info.balanced)  # an equilibrium with a slack cable is one: no other start helps
     if fallback and np.any(bad):
         L = np.broadcast_to(np.asarray(unstretched_lengths, float), bad.shape + (np.shape(unstretched_lengths)[-1],))
         P = np.broadcast_to(np.asarray(prior_T_W_R, float), bad.shape + (4, 4))

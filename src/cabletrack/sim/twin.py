@@ -216,7 +216,7 @@ class TruePlant:
         """
         L = self.true_lengths(commanded_m, cable_temperature_c)
         res, info, f = self._settle(L, wind_W, T_prior, 30)
-        if not info.converged and T_fallback is not None:
+        if not info.balanced and T_fallback is not None:
             res2, info2, f2 = self._settle(L, wind_W, T_fallback, 100)
             if info2.converged or info2.residual_force_n < info.residual_force_n:
                 res, info, f = res2, info2, f2
