@@ -250,3 +250,21 @@ def test_ik_warm_start_gives_the_cold_solution(mosaic):
     assert warm.residual_n[ok].max() < 1e-6
     with pytest.raises(ValueError, match="warm_start"):
         inverse_kinematics(mosaic, T[:2], warm_start=prev)
+
+
+def test_fk_info_tells_a_slack_cable_from_a_failure(mosaic):
+    """Paying one cable out until it goes slack: the receiver hangs on the other seven, an equilibrium
+    (FKInfo.balanced) that is not 'converged' (every cable taut) and says why; once slack, more rope
+    changes nothing (the same pose and tensions for 2, 5 and 10 cm)."""
+    T = np.eye(4)
+    T[:3, 3] = np.array(mosaic.receiver.stow_position_m) + [1.0, 2.0, 1.0]
+    r = inverse_kinematics(mosaic, T, model="elastic")
+    out = []
+    for d in (0.02, 0.05, 0.10):
+        L = r.unstretched_lengths.copy()
+        L[4] += d
+        f, info = forward_kinematics(mosaic, L, T, model="elastic")
+        assert info.balanced and not info.converged and "slack" in str(info.reason)
+        assert f.slack[4] and f.tensions[4] == 0 and info.residual_force_n < 1e-6
+        out.append(f)
+    assert np.allclose(out[0].T_W_R, out[2].T_W_R, atol=1e-12) and np.allclose(out[0].tensions, out[2].tensions)
