@@ -58,7 +58,7 @@ import numpy as np
 
 from cabletrack.cdpr.model import RobotModel
 from cabletrack.cdpr.statics import distribute_tensions, wind_force
-from cabletrack.geometry import axis_angle_error, skew
+from cabletrack.geometry import R_from_rvec, axis_angle_error
 
 from .nominal import nominal_model
 from .safety import check_pose, clamp_to_safe, interpolate_pose, stow_pose
@@ -316,7 +316,7 @@ class TrackingController:
                 used = self._correct(dt, target, self._gate(t_s, measurement, events))
             desired = target.copy()
             desired[:3, 3] = target[:3, 3] + self.c[:3]
-            desired[:3, :3] = _rodrigues(self.c[3:]) @ target[:3, :3]
+            desired[:3, :3] = R_from_rvec(self.c[3:]) @ target[:3, :3]
             mode = "track"
         else:
             desired = stow_pose(self.plant)
@@ -355,15 +355,6 @@ class TrackingController:
         ik = self.model.ik(T, self.force_W)
         self.velocity = (ik.unstretched_lengths - self.lengths) / dt
         return T, ik.unstretched_lengths, ik.tensions, True
-
-
-def _rodrigues(r):
-    """Rotation matrix (3, 3) of one rotation vector (3,) [rad] (Rodrigues' formula, no scipy overhead)."""
-    th = float(np.sqrt(r @ r))
-    K = skew(r)
-    if th < 1e-8:
-        return np.eye(3) + K + 0.5 * K @ K
-    return np.eye(3) + (np.sin(th) / th) * K + ((1.0 - np.cos(th)) / th**2) * (K @ K)
 
 
 def _clip_norm(v, limit):

@@ -36,8 +36,8 @@ import pandas as pd
 
 from cabletrack.cdpr.model import KINEMATICS, CableRobotModel
 from cabletrack.cdpr.statics import wind_force
-from cabletrack.control.controller import _rodrigues
 from cabletrack.control.nominal import nominal_model
+from cabletrack.geometry import R_from_rvec
 
 __all__ = ["TwinErrors", "WindSpec", "TruePlant", "wind_series", "cable_temperature_c"]
 
@@ -168,7 +168,7 @@ class TruePlant:
         true = []
         for T in cams:
             T_true = np.array(T, dtype=float)  # rotate the camera about the world origin (left perturbation) ...
-            T_true[:3, :3] = _rodrigues(rng.normal(0, errors.camera_rotation_sigma_rad, 3)) @ T[:3, :3]
+            T_true[:3, :3] = R_from_rvec(rng.normal(0, errors.camera_rotation_sigma_rad, 3)) @ T[:3, :3]
             c = -T[:3, :3].T @ T[:3, 3] + rng.normal(0, errors.camera_position_sigma_m, 3)
             T_true[:3, 3] = -T_true[:3, :3] @ c  # ... and put its centre where it really is
             true.append(T_true)
