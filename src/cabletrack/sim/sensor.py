@@ -3,14 +3,12 @@
 Fast mode: the LEDs are projected through the TRUE cameras (calibration errors included) with
 centroid noise, occlusion by the receiver's body and spurious blobs
 (``cabletrack.sim.observations.simulate_observations``); the pose is then estimated with the CALIBRATED cameras,
-starting from the controller's prediction (``cabletrack.pose.estimate_pose`` when the pose package
-provides it: identification and solve; otherwise ``cabletrack.pose.solve_pose`` on the simulated
-blobs' true identities, spurious blobs excluded, which is the tracking case with a perfect
-identification). Faults act here: a lost camera gives no blobs, a dead LED is not seen, a burst of bad
+starting from the controller's prediction (``cabletrack.pose.estimate_pose``: identification and
+solve, as on the plant). Faults act here: a lost camera gives no blobs, a dead LED is not seen, a burst of bad
 measurements replaces the estimate by a confident wrong pose.
 
 Image mode (``mode='images'``): the frames are rendered and the blobs detected
-(``cabletrack.sim.render`` and ``cabletrack.vision.detect_leds``), when those exist.
+(``cabletrack.sim.render`` and ``cabletrack.vision.detect_leds``).
 """
 
 from __future__ import annotations
@@ -19,9 +17,14 @@ import logging
 
 import numpy as np
 
+from cabletrack.camera import cameras_from_plant
 from cabletrack.control.controller import Measurement
+from cabletrack.exchange.observations import Observations
 from cabletrack.exchange.targets import target_id
+from cabletrack.pose import LedLayout, estimate_pose
 from cabletrack.sim.observations import simulate_observations
+from cabletrack.sim.render import render_view
+from cabletrack.vision import detect_leds
 
 log = logging.getLogger(__name__)
 
@@ -38,32 +41,19 @@ class PoseSensor:
                  noise_px: float = 0.2, spurious: float = 0.5, assumed_sigma_px: float = 0.5):
         if mode not in MODES:
             raise ValueError(f"sensor mode must be one of {MODES}, got {mode!r}")
-        from cabletrack import pose
-        from cabletrack.camera import cameras_from_plant
-
         self.plant, self.rng, self.mode = plant, rng, mode
         self.noise_px, self.spurious, self.assumed_sigma_px = noise_px, spurious, assumed_sigma_px
-        self.pose = pose
         self.calibrated = cameras_from_plant(plant)
         self.true = [c.with_pose(T) for c, T in zip(self.calibrated, camera_T_C_W_true)]
-        self.layout = pose.LedLayout.from_plant(plant)
-        self.has_estimate = hasattr(pose, "estimate_pose")
-        if mode == "images":
-            try:
-                from cabletrack.sim.render import render_view
-                from cabletrack.vision import detect_leds
-            except ImportError:
-                raise ValueError("image mode needs cabletrack.sim.render (the renderer) and "
-                                 "cabletrack.vision.detect_leds, which this installation lacks; use mode='fast'") from None
-            self._render, self._detect = render_view, detect_leds
-            self._frame = 0
-        self.backend = "estimate_pose" if self.has_estimate else "solve_pose (true identities)"
+        self.layout = LedLayout.from_plant(plant)
+        self._frame = 0
+        self.backend = "estimate_pose"
 
     def _observe(self, T_true, dead_leds, lost_cameras):
         layout = self.layout
         if dead_leds:
             keep = ~np.isin(layout.ids, list(dead_leds))
-            layout = self.pose.LedLayout(layout.positions_m[keep], layout.directions[keep],
+            layout = LedLayout(layout.positions_m[keep], layout.directions[keep],
                                          layout.half_angle_rad[keep], layout.ids[keep],
                                          layout.body_radius_m, layout.body_half_length_m)
             id_map = np.flatnonzero(keep)
@@ -88,15 +78,15 @@ class PoseSensor:
         if dead_leds:  # a dead LED emits nothing: render a receiver without it
             leds = [l for l in plant.receiver.leds if l.id not in dead_leds]
             plant = plant.model_copy(update={"receiver": plant.receiver.model_copy(update={"leds": leds})})
-        obs = self.pose.Observations(uv={}, sigma_px={})
+        obs = Observations(uv={}, sigma_px={})
         self._frame += 1
         for k, cam in enumerate(self.true):
             if cam.name in lost_cameras:
                 obs.uv[cam.name], obs.sigma_px[cam.name] = np.zeros((0, 2)), np.zeros(0)
                 continue
             seed = int(self.rng.integers(2**31))
-            img = self._render(plant, cam, T_true, sun_vector, seed=seed).image
-            det = self._detect(img, expected_shape=(cam.height, cam.width))
+            img = render_view(plant, cam, T_true, sun_vector, seed=seed).image
+            det = detect_leds(img, expected_shape=(cam.height, cam.width))
             obs.uv[cam.name] = np.column_stack([det.x, det.y]).reshape(-1, 2)
             obs.sigma_px[cam.name] = np.maximum(np.asarray(det.sigma_px, float), self.assumed_sigma_px)
         return obs
@@ -112,28 +102,14 @@ class PoseSensor:
             obs = self._observe_images(T_true, dead_leds, lost_cameras, sun_vector)
         else:
             obs = self._observe(T_true, dead_leds, lost_cameras)
-        if self.has_estimate or self.mode == "images":
-            res, _ = self.pose.estimate_pose(self.calibrated, self.plant.led_positions_m, obs, prior=T_prior,
-                                             layout=self.layout)
-        else:
-            names = [c.name for c in self.calibrated]
-            ci, li, uv, sg = [], [], [], []
-            for k, n in enumerate(names):
-                lab = obs.truth_led.get(n, np.zeros(0, int))
-                good = lab >= 0
-                ci.append(np.full(good.sum(), k))
-                li.append(lab[good])
-                uv.append(obs.uv[n][good])
-                sg.append(obs.sigma_px[n][good])
-            res, _ = self.pose.solve_pose(self.calibrated, self.plant.led_positions_m, np.concatenate(ci),
-                                          np.concatenate(li), np.concatenate(uv), np.concatenate(sg), T_prior)
+        res, _ = estimate_pose(self.calibrated, self.plant.led_positions_m, obs, prior=T_prior, layout=self.layout)
         T = np.asarray(res.T_W_R, dtype=float)
-        cov = None if getattr(res, "covariance", None) is None else np.asarray(res.covariance, dtype=float)
-        info = {"n_cameras": int(getattr(res, "cameras_used", 0) or 0), "n_leds": int(getattr(res, "leds_used", 0) or 0),
-                "rms_px": float(getattr(res, "rms_px", np.nan) or np.nan), "bad": False}
+        cov = None if res.covariance is None else np.asarray(res.covariance, dtype=float)
+        info = {"n_cameras": int(res.cameras_used), "n_leds": int(res.leds_used), "rms_px": float(res.rms_px),
+                "bad": False}
         if bad_offset_m > 0 and res.valid:
             d = self.rng.standard_normal(3)
             T = T.copy()
             T[:3, 3] += bad_offset_m * d / np.linalg.norm(d)
             info["bad"] = True
-        return Measurement(bool(res.valid), T, cov, "" if res.valid else str(getattr(res, "reason", ""))), info
+        return Measurement(bool(res.valid), T, cov, "" if res.valid else str(res.reason)), info
