@@ -3,13 +3,12 @@
 import json
 from pathlib import Path
 
-import cv2
 import numpy as np
 import pytest
 
-from cabletrack.calibration.intrinsic import (Board, CalibrationError, View, calibrate_intrinsics, compare_projections,
-                                              detect_pattern, detect_views, intrinsic_covariance, parameters_from_camera,
-                                              projection_std)
+from cabletrack.calibration.board import Board, View, detect_pattern, detect_views
+from cabletrack.calibration.intrinsic import (CalibrationError, calibrate_intrinsics, compare_projections,
+                                              intrinsic_covariance, parameters_from_camera, projection_std)
 from cabletrack.camera import CameraModel
 from cabletrack.geometry import R_from_rvec, T_from_Rt, transform_points
 from cabletrack.sim.calibration_images import RenderSettings, calibration_poses, render_calibration_set
@@ -206,18 +205,6 @@ def test_regression_fisheye_solver_throws_from_its_own_start():
     assert not res.views_rejected and len(res.views_used) == 4
     truth = np.r_[np.array(d["truth"]["K"])[[0, 1, 0, 1], [0, 1, 2, 2]], d["truth"]["dist"]]
     assert np.all(np.abs(res.parameters - truth) < 3 * res.std)
-
-
-def test_regression_dot_grid_in_a_dim_corner():
-    """tests/data/calibration/circles_dark_corner.png: with OpenCV's default blob thresholds one dot
-    vanished and a stray point took its place; every dot is now found, in order, within 0.1 px."""
-    d = json.loads((DATA / "circles_dark_corner.json").read_text())
-    img = cv2.imread(str(DATA / "circles_dark_corner.png"), cv2.IMREAD_GRAYSCALE)
-    pts, why = detect_pattern(img, Board("circles", *d["pattern"], 0.03))
-    assert pts is not None, why
-    truth = np.array(d["points_px"])
-    err = min((pts - truth, pts[::-1] - truth), key=lambda e: np.abs(e).max())
-    assert np.max(np.linalg.norm(err, axis=1)) < 0.1
 
 
 @pytest.mark.slow

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from cabletrack.calibration.intrinsic import Board
+from cabletrack.calibration.board import Board
 from cabletrack.camera import CameraModel, camera_from_plant, read_camera_file, write_camera_file
 from cabletrack.cli.main import app
 from cabletrack.sim.calibration_images import render_calibration_set

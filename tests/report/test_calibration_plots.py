@@ -3,7 +3,8 @@
 import cv2
 import pytest
 
-from cabletrack.calibration.intrinsic import Board, calibrate_intrinsics, detect_views
+from cabletrack.calibration.board import Board, detect_views
+from cabletrack.calibration.intrinsic import calibrate_intrinsics
 from cabletrack.camera import CameraModel
 from cabletrack.report.calibration_plots import plot_coverage, plot_residuals
 from cabletrack.sim.calibration_images import RenderSettings, render_calibration_set

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from cabletrack.calibration.intrinsic import Board
+from cabletrack.calibration.board import Board
 from cabletrack.camera import CameraModel
 from cabletrack.geometry import T_from_Rt, transform_points
 from cabletrack.sim.calibration_images import (RenderSettings, board_reflectance, calibration_poses, render_view)

@@ -42,8 +42,8 @@ def intrinsic(
     as_json: bool = typer.Option(False, "--json", help="Machine-readable output."),
 ) -> None:
     """Calibrate one camera's intrinsics from images of a chessboard or a dot grid."""
-    from cabletrack.calibration.intrinsic import (CALIBRATION_MODELS, Board, CalibrationError, calibrate_intrinsics,
-                                                  detect_views)
+    from cabletrack.calibration.board import Board, detect_views
+    from cabletrack.calibration.intrinsic import CALIBRATION_MODELS, CalibrationError, calibrate_intrinsics
     from cabletrack.report.calibration_plots import plot_coverage, plot_residuals
     from cabletrack.camera import write_camera_file
 

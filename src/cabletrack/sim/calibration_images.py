@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from cabletrack.calibration.intrinsic import Board
+from cabletrack.calibration.board import Board
 from cabletrack.camera import CameraModel
 from cabletrack.exchange.atomic import atomic_path, write_json
 from cabletrack.geometry import R_from_rvec, T_from_Rt, invert, transform_points
