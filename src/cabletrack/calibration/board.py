@@ -84,45 +84,15 @@ class Board:
 # ---------------------------------------------------------------------------- detection
 @dataclass
 class View:
-    """Detected feature points of one image: name, (n, 2) pixels in the board's order."""
+    """Detected feature points of one image: name, (n, 2) pixels in the board's order, and the
+    detector setting that found them (``detect_pattern_info``; "" when not detected here)."""
 
     name: str
     points_px: np.ndarray
+    detector: str = ""
 
 
-def _blob_detector(image_shape, img: np.ndarray | None = None) -> cv2.SimpleBlobDetector:
-    p = cv2.SimpleBlobDetector_Params()
-    if img is not None:
-        # thresholds from just above the dots' dark to halfway to the image's median: above the
-        # level of a dark background, the background's hole around the board becomes a "blob"
-        # and the grid finder takes it for a dot
-        dark, med = np.percentile(img, [0.2, 50])
-        if med - dark > 20:
-            p.minThreshold = float(dark + 0.1 * (med - dark))
-            p.maxThreshold = float(dark + 0.5 * (med - dark))
-            p.thresholdStep = float(max(2.0, (p.maxThreshold - p.minThreshold) / 12))
-    p.filterByArea = True
-    p.minArea = 6
-    p.maxArea = float(image_shape[0] * image_shape[1]) / 8
-    p.filterByCircularity = False
-    p.filterByConvexity = True
-    p.minConvexity = 0.8
-    p.filterByInertia = True
-    p.minInertiaRatio = 0.05
-    p.minDistBetweenBlobs = 2
-    return cv2.SimpleBlobDetector_create(p)
-
-
-def detect_pattern(image: np.ndarray, board: Board, *, subpix: bool = True) -> tuple[np.ndarray | None, str]:
-    """Find the board's feature points in one image.
-
-    image : (h, w) or (h, w, 3) uint8
-    Returns ((n, 2) pixels [px] in the board's order, "") or (None, reason).
-    Chessboard: ``findChessboardCornersSB`` (normalised image, accuracy mode; exhaustive if that fails), then
-    ``cornerSubPix`` with a window of a third of the smallest corner spacing (at most 5 px) when
-    ``subpix``. Dots: ``findCirclesGrid`` (symmetric or asymmetric), with the clustering variant
-    as a fallback; centres are the blob detector's centroids.
-    """
+def _as_grey(image) -> tuple[np.ndarray | None, str]:
     img = np.asarray(image)
     if img.ndim == 3:
         img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
@@ -130,15 +100,227 @@ def detect_pattern(image: np.ndarray, board: Board, *, subpix: bool = True) -> t
         return None, f"not a grey or colour image (shape {img.shape})"
     if img.dtype != np.uint8:
         img = cv2.normalize(img, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
-    size = (int(board.cols), int(board.rows))
+    return img, ""
+
+
+def detect_pattern(image: np.ndarray, board: Board, *, subpix: bool = True) -> tuple[np.ndarray | None, str]:
+    """Find the board's feature points in one image.
+
+    image : (h, w) or (h, w, 3) uint8
+    Returns ((n, 2) pixels [px] in the board's order, "") or (None, reason).
+    ``detect_pattern_info`` gives the detector setting that found the board too.
+    """
+    pts, why, _ = detect_pattern_info(image, board, subpix=subpix)
+    return pts, why
+
+
+def detect_pattern_info(image: np.ndarray, board: Board, *, subpix: bool = True
+                        ) -> tuple[np.ndarray | None, str, str]:
+    """``detect_pattern`` and the name of the detector setting that found the board ("" if none).
+
+    Settings are tried in order, OpenCV's defaults first, until one gives a grid that passes
+    ``grid_consistency`` (each point within ``CONSISTENCY_TOL`` spacings of where the homography of
+    its neighbours puts it), so that no threshold depends on the images' look:
+
+    - chessboard: ``findChessboardCornersSB`` (normalised, accuracy mode) on the image, on its
+      CLAHE-equalised copy, on the local-contrast image (``local_contrast``), then the exhaustive
+      search, then the classic quad detector (adaptive threshold). Corners are refined with
+      ``cornerSubPix`` (window a third of the smallest corner spacing, at most 5 px) when ``subpix``.
+    - dots: ``findCirclesGrid`` (symmetric or asymmetric, then its clustering variant) with OpenCV's
+      default blob detector on the image; then with a blob detector whose area range follows the
+      grid and the image size (``dot_area_limits_px``) on the image, on the local-contrast images
+      (dark dots on a bright card whatever the light), on the CLAHE image, at half scale (blur),
+      and all of it for light dots on a dark card. Centres are the blob detector's: the mean of
+      the dot's contour centres over its thresholds (50 to 220 in steps of 10), which for a
+      symmetric dot does not move with lighting or blur; ``subpix`` is for chessboard corners.
+    """
+    img, why = _as_grey(image)
+    if img is None:
+        return None, why, ""
     if board.pattern == "chessboard":
-        flags = cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_ACCURACY
-        ok, corners = cv2.findChessboardCornersSB(img, size, flags=flags)
-        if not ok:  # the exhaustive search is slower: only when the quick one fails
-            ok, corners = cv2.findChessboardCornersSB(img, size, flags=flags | cv2.CALIB_CB_EXHAUSTIVE)
+        return _detect_chessboard(img, board, subpix)
+    return _detect_dot_grid(img, board)
+
+
+# consistency bound of a found grid: the largest distance of a point from the homography of its
+# neighbours [spacings]; a point taken from the wrong dot or a stray blob is >= ~0.3 spacing off
+CONSISTENCY_TOL = 0.2
+
+
+def grid_consistency(pts: np.ndarray, board: Board) -> tuple[np.ndarray, np.ndarray]:
+    """How far each found point is from where its neighbours put it.
+
+    For every point, a homography from the board plane to the image is fitted to its neighbours
+    (the points within 2.9 spacings on the board, the point itself left out) and the point is
+    predicted from it. A homography is exact for a pinhole view of a plane, and lens distortion
+    bends a grid smoothly, so over a few spacings it stays close; a dot taken from a stray blob, a
+    missed dot or a mislabelled row does not.
+
+    pts : (n, 2) found points [px] in the board's order
+    Returns (n,) distances in units of the local spacing (the image length of one spacing at that
+    point) [1], and the (n, 2) predicted points [px]. NaN where the neighbours do not fix a homography.
+    """
+    obj = board.object_points()[:, :2] / board.spacing_m
+    pts = np.asarray(pts, float)
+    d = np.linalg.norm(obj[:, None] - obj[None], axis=-1)
+    out = np.full(len(pts), np.nan)
+    pred = np.full_like(pts, np.nan)
+    for k in range(len(pts)):
+        nb = np.flatnonzero((d[k] < 2.9) & (np.arange(len(pts)) != k))
+        if len(nb) < 5:
+            nb = np.argsort(d[k])[1:9]
+        H, _ = cv2.findHomography(obj[nb], pts[nb], 0)
+        if H is None:
+            continue
+        q = np.array([[obj[k, 0], obj[k, 1]], [obj[k, 0] + 1, obj[k, 1]], [obj[k, 0], obj[k, 1] + 1]])
+        qh = np.c_[q, np.ones(3)] @ H.T
+        if np.any(np.abs(qh[:, 2]) < 1e-12):
+            continue
+        qi = qh[:, :2] / qh[:, 2:]
+        step = 0.5 * (np.linalg.norm(qi[1] - qi[0]) + np.linalg.norm(qi[2] - qi[0]))
+        pred[k] = qi[0]
+        out[k] = np.linalg.norm(pts[k] - qi[0]) / max(step, 1e-9)
+    return out, pred
+
+
+def _inconsistency(pts: np.ndarray, board: Board) -> str:
+    """"" if the grid passes ``grid_consistency``, otherwise the reason."""
+    dev, _ = grid_consistency(pts, board)
+    bad = ~(dev < CONSISTENCY_TOL)
+    if not bad.any():
+        return ""
+    k = int(np.nanargmax(np.where(np.isnan(dev), np.inf, dev)))
+    r, c = divmod(k, int(board.cols))
+    return (f"point {k} (row {r}, column {c}) lies {dev[k]:.2f} spacings from where its neighbours put it "
+            f"(bound {CONSISTENCY_TOL}); {int(bad.sum())} such point(s)")
+
+
+def local_contrast(img: np.ndarray, kernel_px: int) -> np.ndarray:
+    """The image divided by its local background: dark features narrower than ``kernel_px`` [px]
+    become dark on white, whatever the lighting (glare, a dim card, a dark room around it).
+
+    The background is the morphological closing with a ``kernel_px`` square (it fills in dark
+    features smaller than the kernel); a dark region wider than the kernel is its own background
+    and turns white. Returns uint8, 255 x I / background.
+    """
+    k = int(max(3, kernel_px)) | 1
+    bg = cv2.morphologyEx(img, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_RECT, (k, k)))
+    bg = cv2.blur(bg, (k, k))  # the closing's flat steps would cut dots at their edges
+    bg = np.maximum(bg, img)
+    return np.clip(255.0 * img.astype(np.float64) / np.maximum(bg, 1.0), 0, 255).astype(np.uint8)
+
+
+def _clahe(img: np.ndarray) -> np.ndarray:
+    return cv2.createCLAHE(clipLimit=2.0, tileGridSize=(8, 8)).apply(img)
+
+
+def dot_area_limits_px(image_shape, board: Board) -> tuple[float, float, float]:
+    """Blob-size limits that follow from the grid and the image, not from any image's look.
+
+    The whole grid is in the image, so one spacing is at most the image diagonal over the grid's
+    longest side in spacings, and a dot is narrower than the distance to its nearest neighbour
+    (1 spacing for the symmetric grid, sqrt(2) for the asymmetric one). A dot narrower than 3 px
+    has no centre to speak of.
+
+    Returns (min_area, max_area, max_diameter) [px^2, px^2, px].
+    """
+    h, w = image_shape[:2]
+    c, r = int(board.cols), int(board.rows)
+    span = max(2 * c - 1, r - 1) if board.pattern == "acircles" else max(c - 1, r - 1)
+    nn = math.sqrt(2.0) if board.pattern == "acircles" else 1.0
+    d_max = nn * math.hypot(w, h) / max(span, 1)
+    return math.pi * 1.5 ** 2, math.pi / 4 * d_max ** 2, d_max
+
+
+def _sized_blob_detector(image_shape, board: Board) -> cv2.SimpleBlobDetector:
+    """OpenCV's default blob detector (thresholds 50..220 in steps of 10, dark blobs), with the area
+    range of ``dot_area_limits_px`` and shape limits loose enough for tilted, blurred dots."""
+    a0, a1, _ = dot_area_limits_px(image_shape, board)
+    p = cv2.SimpleBlobDetector_Params()
+    p.filterByArea = True
+    p.minArea = float(a0)
+    p.maxArea = float(a1)
+    p.filterByCircularity = False
+    p.filterByConvexity = True
+    p.minConvexity = 0.8
+    p.filterByInertia = True
+    p.minInertiaRatio = 0.05  # a dot seen at 87 degrees from its normal
+    p.minDistBetweenBlobs = 2
+    return cv2.SimpleBlobDetector_create(p)
+
+
+def _dot_attempts(img: np.ndarray, board: Board):
+    """(name, image for the blob detector, detector, scale of the image) in the order tried."""
+    sized = _sized_blob_detector(img.shape, board)
+    _, _, d_max = dot_area_limits_px(img.shape, board)
+    for light in (False, True):
+        src = 255 - img if light else img
+        tag = " (light dots)" if light else ""
+        yield "OpenCV default blobs" + tag, src, cv2.SimpleBlobDetector_create(), 1
+        yield "sized blobs" + tag, src, sized, 1
+        # kernels from the largest possible dot down: the smallest that still holds a dot is best
+        k = 1.2 * d_max
+        while k >= 9:
+            yield f"local contrast {int(k) | 1} px{tag}", local_contrast(src, int(k)), sized, 1
+            k /= 2
+        yield "CLAHE" + tag, _clahe(src), sized, 1
+        half = cv2.pyrDown(src)
+        yield "half scale" + tag, half, _sized_blob_detector(half.shape, board), 2
+
+
+def _detect_dot_grid(img: np.ndarray, board: Board) -> tuple[np.ndarray | None, str, str]:
+    size = (int(board.cols), int(board.rows))
+    flag = cv2.CALIB_CB_SYMMETRIC_GRID if board.pattern == "circles" else cv2.CALIB_CB_ASYMMETRIC_GRID
+    kind = "symmetric" if board.pattern == "circles" else "asymmetric"
+    inconsistent, tried = "", 0
+    for name, src, det, scale in _dot_attempts(img, board):
+        tried += 1
+        for extra in (0, cv2.CALIB_CB_CLUSTERING):
+            try:
+                ok, centers = cv2.findCirclesGrid(src, size, flags=flag | extra, blobDetector=det)
+            except cv2.error:
+                ok, centers = False, None
+            if not ok or centers is None or len(centers) != board.n_points:
+                continue
+            pts = centers.reshape(-1, 2).astype(np.float64)
+            if scale != 1:  # pixel centres of a pyrDown image: x_full = 2 x_half + 0.5
+                pts = scale * pts + 0.5 * (scale - 1)
+            pts = _right_handed(pts, board)
+            why = _inconsistency(pts, board)
+            if why:
+                inconsistent = inconsistent or f"{name}: {why}"
+                continue
+            return pts, "", name + (" + clustering" if extra else "")
+    if inconsistent:
+        return None, (f"{kind} dot grid of {size[0]} x {size[1]} found but inconsistent (a dot mislocated or a "
+                      f"stray blob taken for one): {inconsistent}"), ""
+    n = len(cv2.SimpleBlobDetector_create().detect(img))
+    return None, (f"{kind} dot grid of {size[0]} x {size[1]} not found by any of {tried} detector settings "
+                  f"(OpenCV's default blob detector sees {n} blobs; {board.n_points} dots needed)"), ""
+
+
+def _detect_chessboard(img: np.ndarray, board: Board, subpix: bool) -> tuple[np.ndarray | None, str, str]:
+    size = (int(board.cols), int(board.rows))
+    flags = cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_ACCURACY
+    # the exhaustive searches are slower: only when the quick ones fail
+    sq = int(round(min(img.shape) / (max(size) + 1)))
+    attempts = [("sector-based", img, flags), ("sector-based on CLAHE", _clahe(img), flags),
+                ("sector-based on local contrast", local_contrast(img, 4 * sq), flags),
+                ("sector-based exhaustive", img, flags | cv2.CALIB_CB_EXHAUSTIVE), ("quads", img, None)]
+    inconsistent = ""
+    for name, src, fl in attempts:
+        if fl is None:
+            ok, corners = cv2.findChessboardCorners(src, size, flags=cv2.CALIB_CB_ADAPTIVE_THRESH
+                                                    | cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_FILTER_QUADS)
+        else:
+            ok, corners = cv2.findChessboardCornersSB(src, size, flags=fl)
         if not ok or corners is None or len(corners) != board.n_points:
-            return None, f"chessboard with {size[0]} x {size[1]} inner corners not found"
+            continue
         pts = corners.reshape(-1, 2).astype(np.float64)
+        why = _inconsistency(pts, board)
+        if why:
+            inconsistent = inconsistent or f"{name}: {why}"
+            continue
         if subpix:
             grid = pts.reshape(size[1], size[0], 2)
             d = min(np.min(np.linalg.norm(np.diff(grid, axis=0), axis=-1)),
@@ -151,97 +333,28 @@ def detect_pattern(image: np.ndarray, board: Board, *, subpix: bool = True) -> t
             # keep the refinement only where it stayed near the detector's corner
             near = np.linalg.norm(refined - pts, axis=1) < 0.5 * win
             pts = np.where(near[:, None], refined, pts)
-        return pts, ""
-    flag = cv2.CALIB_CB_SYMMETRIC_GRID if board.pattern == "circles" else cv2.CALIB_CB_ASYMMETRIC_GRID
-    det = _blob_detector(img.shape, img)
-    kind = "symmetric" if board.pattern == "circles" else "asymmetric"
-    inconsistent = False
-    for extra in (0, cv2.CALIB_CB_CLUSTERING):
-        try:
-            ok, centers = cv2.findCirclesGrid(img, size, flags=flag | extra, blobDetector=det)
-        except cv2.error:
-            ok, centers = False, None
-        if ok and centers is not None and len(centers) == board.n_points:
-            pts = centers.reshape(-1, 2).astype(np.float64)
-            if not _grid_is_smooth(pts, board):
-                inconsistent = True  # a blob taken for a dot, or a dot missed: try the other grid finder
-                continue
-            pts = _refine_dot_centres(img, pts) if subpix else pts
-            return (_right_handed(pts, board) if board.pattern == "circles" else pts), ""
+        return pts, "", name
     if inconsistent:
-        return None, (f"{kind} dot grid of {size[0]} x {size[1]} found but not smooth (a dot mislocated or a "
-                      "stray blob taken for one)")
-    return None, f"{kind} dot grid of {size[0]} x {size[1]} not found"
-
-
-def _grid_is_smooth(pts: np.ndarray, board: Board, tol: float = 0.25) -> bool:
-    """Whether detected grid points change smoothly: every second difference along rows and
-    columns (every other row for the asymmetric grid, whose rows alternate) is below ``tol`` of
-    the local spacing. Lens distortion bends a grid smoothly; a mislocated dot does not."""
-    g = pts.reshape(int(board.rows), int(board.cols), 2)
-    checks = []
-    if g.shape[1] >= 3:
-        d1 = np.linalg.norm(np.diff(g, axis=1), axis=-1)
-        d2 = np.linalg.norm(np.diff(g, 2, axis=1), axis=-1)
-        checks.append(d2 / np.maximum(np.minimum(d1[:, 1:], d1[:, :-1]), 1e-9))
-    step = 2 if board.pattern == "acircles" else 1
-    for start in range(step):
-        gc = g[start::step]
-        if gc.shape[0] >= 3:
-            d1 = np.linalg.norm(np.diff(gc, axis=0), axis=-1)
-            d2 = np.linalg.norm(np.diff(gc, 2, axis=0), axis=-1)
-            checks.append(d2 / np.maximum(np.minimum(d1[1:], d1[:-1]), 1e-9))
-    return all(float(np.max(c)) < tol for c in checks) if checks else True
-
-
-def _refine_dot_centres(img: np.ndarray, pts: np.ndarray, iterations: int = 3) -> np.ndarray:
-    """Dot centres as darkness-weighted centroids, in a disc of 0.45 x the nearest neighbour's
-    distance around each (recentred ``iterations`` times). Weights are (T - I)+ with T the mean of
-    the window's 10th and 90th percentiles: a symmetric blurred dot's centroid does not depend on T,
-    unlike the blob detector's contour centres, which shift with lighting and blur."""
-    img = img.astype(np.float64)
-    h, w = img.shape
-    d = np.linalg.norm(pts[:, None] - pts[None], axis=-1)
-    np.fill_diagonal(d, np.inf)
-    radius = 0.45 * d.min(axis=1)
-    out = pts.copy()
-    for k, (c, r) in enumerate(zip(pts, radius)):
-        cur = c.copy()
-        for _ in range(iterations):
-            x0, x1 = int(max(0, np.floor(cur[0] - r))), int(min(w - 1, np.ceil(cur[0] + r)))
-            y0, y1 = int(max(0, np.floor(cur[1] - r))), int(min(h - 1, np.ceil(cur[1] + r)))
-            if x1 <= x0 or y1 <= y0:
-                break
-            yy, xx = np.mgrid[y0:y1 + 1, x0:x1 + 1]
-            inside = (xx - cur[0]) ** 2 + (yy - cur[1]) ** 2 <= r * r
-            vals = img[y0:y1 + 1, x0:x1 + 1][inside]
-            if vals.size < 9:
-                break
-            T = 0.5 * (np.percentile(vals, 10) + np.percentile(vals, 90))
-            wgt = np.maximum(T - vals, 0.0)
-            if wgt.sum() <= 0:
-                break
-            new = np.array([(wgt * xx[inside]).sum(), (wgt * yy[inside]).sum()]) / wgt.sum()
-            if np.linalg.norm(new - c) > r:  # walked off its dot: keep the detector's centre
-                cur = c.copy()
-                break
-            cur = new
-        out[k] = cur
-    return out
+        return None, f"chessboard with {size[0]} x {size[1]} inner corners found but inconsistent: {inconsistent}", ""
+    return None, f"chessboard with {size[0]} x {size[1]} inner corners not found", ""
 
 
 def _right_handed(pts: np.ndarray, board: Board) -> np.ndarray:
-    """A symmetric grid's points in an order that a board seen from its front can have.
+    """A dot grid's points in an order that a board seen from its front can have.
 
-    A symmetric grid can come back mirrored (rows reversed but not columns): no rigid pose maps
-    the object points onto that order. Seen from the front, the image of the board's x and y axes
-    turns the same way as the image's (x right, y down): if it does not, each row is reversed.
+    A grid can come back mirrored: a symmetric one with its rows reversed but not its columns, an
+    asymmetric one with an odd number of rows with its row order reversed. No rigid pose maps the
+    object points onto a mirrored order. Seen from the front, the image of the board's x and y axes
+    turns the same way as the image's (x right, y down): if it does not, the order is mirrored back.
     """
     g = pts.reshape(int(board.rows), int(board.cols), 2)
     vx = np.mean(g[:, -1] - g[:, 0], axis=0)
     vy = np.mean(g[-1] - g[0], axis=0)
     if vx[0] * vy[1] - vx[1] * vy[0] < 0:
-        g = g[:, ::-1]
+        if board.pattern == "circles":
+            g = g[:, ::-1]
+        elif int(board.rows) % 2 == 1:  # acircles: the mirror that maps the layout onto itself
+            g = g[::-1]
     return g.reshape(-1, 2).copy()
 
 
@@ -283,10 +396,10 @@ def detect_views(images: Sequence[tuple[str, np.ndarray | str | Path]], board: B
             rejected.append({"view": name, "reason": why})
             log.info("%s: skipped: %s", name, why)
             continue
-        pts, why = detect_pattern(img, board, subpix=subpix)
+        pts, why, how = detect_pattern_info(img, board, subpix=subpix)
         if pts is None:
             rejected.append({"view": name, "reason": why})
             log.info("%s: skipped: %s", name, why)
             continue
-        views.append(View(name, pts))
+        views.append(View(name, pts, how))
     return views, rejected, size
