@@ -119,8 +119,8 @@ def detect_pattern_info(image: np.ndarray, board: Board, *, subpix: bool = True
     """``detect_pattern`` and the name of the detector setting that found the board ("" if none).
 
     Settings are tried in order, OpenCV's defaults first, until one gives a grid that passes
-    ``grid_consistency`` (each point within ``CONSISTENCY_TOL`` spacings of where the homography of
-    its neighbours puts it), so that no threshold depends on the images' look:
+    ``grid_consistency`` (each point within ``CONSISTENCY_TOL`` spacings of where the quadratic map
+    of its neighbours puts it), so that no threshold depends on the images' look:
 
     - chessboard: ``findChessboardCornersSB`` (normalised, accuracy mode) on the image, on its
       CLAHE-equalised copy, on the local-contrast image (``local_contrast``), then the exhaustive
@@ -142,45 +142,38 @@ def detect_pattern_info(image: np.ndarray, board: Board, *, subpix: bool = True
     return _detect_dot_grid(img, board)
 
 
-# consistency bound of a found grid: the largest distance of a point from the homography of its
-# neighbours [spacings]; a point taken from the wrong dot or a stray blob is >= ~0.3 spacing off
-CONSISTENCY_TOL = 0.2
+# consistency bound of a found grid: the largest distance of a point from the quadratic map of
+# its neighbours [spacings]; 4 x the largest on clean real photos and rendered fisheye views, and
+# a third of a dot radius: a stray blob, a wrong dot or a dot half washed out by glare is further
+CONSISTENCY_TOL = 0.1
 
 
 def grid_consistency(pts: np.ndarray, board: Board) -> tuple[np.ndarray, np.ndarray]:
     """How far each found point is from where its neighbours put it.
 
-    For every point, a homography from the board plane to the image is fitted to its neighbours
-    (the points within 2.9 spacings on the board, the point itself left out) and the point is
-    predicted from it. A homography is exact for a pinhole view of a plane, and lens distortion
-    bends a grid smoothly, so over a few spacings it stays close; a dot taken from a stray blob, a
-    missed dot or a mislabelled row does not.
+    For every point, a quadratic map from the board plane to the image (u and v each a
+    second-degree polynomial of the board coordinates) is fitted by least squares to its 12 nearest
+    neighbours on the board (the point itself left out) and the point is predicted from it. Over a
+    few spacings a quadratic follows perspective and smooth lens distortion closely (0.014
+    spacings at most on real 640 x 512 photos, 0.03 on rendered fisheye chessboards); a dot taken
+    from a stray blob, a missed dot or a mislabelled row does not fit it.
 
     pts : (n, 2) found points [px] in the board's order
     Returns (n,) distances in units of the local spacing (the image length of one spacing at that
-    point) [1], and the (n, 2) predicted points [px]. NaN where the neighbours do not fix a homography.
+    point, from the fitted map's derivatives) [1], and the (n, 2) predicted points [px].
     """
     obj = board.object_points()[:, :2] / board.spacing_m
     pts = np.asarray(pts, float)
+    n = len(pts)
     d = np.linalg.norm(obj[:, None] - obj[None], axis=-1)
-    out = np.full(len(pts), np.nan)
-    pred = np.full_like(pts, np.nan)
-    for k in range(len(pts)):
-        nb = np.flatnonzero((d[k] < 2.9) & (np.arange(len(pts)) != k))
-        if len(nb) < 5:
-            nb = np.argsort(d[k])[1:9]
-        H, _ = cv2.findHomography(obj[nb], pts[nb], 0)
-        if H is None:
-            continue
-        q = np.array([[obj[k, 0], obj[k, 1]], [obj[k, 0] + 1, obj[k, 1]], [obj[k, 0], obj[k, 1] + 1]])
-        qh = np.c_[q, np.ones(3)] @ H.T
-        if np.any(np.abs(qh[:, 2]) < 1e-12):
-            continue
-        qi = qh[:, :2] / qh[:, 2:]
-        step = 0.5 * (np.linalg.norm(qi[1] - qi[0]) + np.linalg.norm(qi[2] - qi[0]))
-        pred[k] = qi[0]
-        out[k] = np.linalg.norm(pts[k] - qi[0]) / max(step, 1e-9)
-    return out, pred
+    nb = np.argsort(d, axis=1, kind="stable")[:, 1:13]  # (n, 12) neighbours, self (distance 0) left out
+    rel = obj[nb] - obj[:, None]  # (n, 12, 2) board offsets from the point [spacings]
+    x, y = rel[..., 0], rel[..., 1]
+    A = np.stack([np.ones_like(x), x, y, x * x, x * y, y * y], axis=-1)  # (n, 12, 6)
+    coef = np.array([np.linalg.lstsq(A[k], pts[nb[k]], rcond=None)[0] for k in range(n)])  # (n, 6, 2)
+    pred = coef[:, 0]  # the map at the point itself (offset 0)
+    step = 0.5 * (np.linalg.norm(coef[:, 1], axis=-1) + np.linalg.norm(coef[:, 2], axis=-1))
+    return np.linalg.norm(pts - pred, axis=1) / np.maximum(step, 1e-9), pred
 
 
 def _inconsistency(pts: np.ndarray, board: Board) -> str:
@@ -195,19 +188,36 @@ def _inconsistency(pts: np.ndarray, board: Board) -> str:
             f"(bound {CONSISTENCY_TOL}); {int(bad.sum())} such point(s)")
 
 
-def local_contrast(img: np.ndarray, kernel_px: int) -> np.ndarray:
-    """The image divided by its local background: dark features narrower than ``kernel_px`` [px]
-    become dark on white, whatever the lighting (glare, a dim card, a dark room around it).
+def noise_sigma(img: np.ndarray) -> float:
+    """A robust estimate of the image noise's standard deviation [grey levels]: the MAD of the
+    difference from the 3 x 3 median, scaled to a Gaussian sigma (1.4826 x MAD / 0.86, the
+    difference having about 0.86 of the noise's own sigma), at least 0.5."""
+    diff = img.astype(np.float64) - cv2.medianBlur(img, 3)
+    return max(0.5, 1.4826 * float(np.median(np.abs(diff))) / 0.86)
 
-    The background is the morphological closing with a ``kernel_px`` square (it fills in dark
-    features smaller than the kernel); a dark region wider than the kernel is its own background
-    and turns white. Returns uint8, 255 x I / background.
+
+def local_contrast(img: np.ndarray, kernel_px: int, *, noise: float | None = None) -> np.ndarray:
+    """The image stretched to its local range: dark features narrower than ``kernel_px`` [px]
+    become black on white, whatever the lighting (glare, a dim card, a dark room around it).
+
+    The local bright level is the morphological closing with a ``kernel_px`` square (it fills
+    dark features smaller than the kernel), the local dark level the erosion (the darkest pixel
+    within the kernel), both box-blurred over the kernel so that their steps do not cut dots at
+    their edges. Pure noise of sigma s reaches a range of about 2 s sqrt(2 ln k^2) over k^2
+    pixels (the expected extremes of as many Gaussian samples); where the local range is below
+    twice that (s from ``noise_sigma``) the image holds nothing but noise there and turns white.
+    Returns uint8, 255 (I - dark) / (bright - dark).
     """
     k = int(max(3, kernel_px)) | 1
-    bg = cv2.morphologyEx(img, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_RECT, (k, k)))
-    bg = cv2.blur(bg, (k, k))  # the closing's flat steps would cut dots at their edges
-    bg = np.maximum(bg, img)
-    return np.clip(255.0 * img.astype(np.float64) / np.maximum(bg, 1.0), 0, 255).astype(np.uint8)
+    se = cv2.getStructuringElement(cv2.MORPH_RECT, (k, k))
+    f = img.astype(np.float32)
+    hi = cv2.blur(cv2.morphologyEx(f, cv2.MORPH_CLOSE, se), (k, k))
+    lo = cv2.blur(cv2.erode(f, se), (k, k))
+    sigma = noise_sigma(img) if noise is None else noise
+    rng = hi - lo
+    out = np.clip(255.0 * (f - lo) / np.maximum(rng, 1e-6), 0, 255)
+    out[rng < 4.0 * sigma * math.sqrt(2.0 * math.log(k * k))] = 255
+    return out.astype(np.uint8)
 
 
 def _clahe(img: np.ndarray) -> np.ndarray:
@@ -232,40 +242,96 @@ def dot_area_limits_px(image_shape, board: Board) -> tuple[float, float, float]:
     return math.pi * 1.5 ** 2, math.pi / 4 * d_max ** 2, d_max
 
 
-def _sized_blob_detector(image_shape, board: Board) -> cv2.SimpleBlobDetector:
-    """OpenCV's default blob detector (thresholds 50..220 in steps of 10, dark blobs), with the area
-    range of ``dot_area_limits_px`` and shape limits loose enough for tilted, blurred dots."""
-    a0, a1, _ = dot_area_limits_px(image_shape, board)
+def _blob_params(min_area: float, max_area: float) -> cv2.SimpleBlobDetector_Params:
+    """OpenCV's default blob detector (thresholds 50..220 in steps of 10, dark blobs), with this
+    area range [px^2] and shape limits loose enough for tilted, blurred dots."""
     p = cv2.SimpleBlobDetector_Params()
     p.filterByArea = True
-    p.minArea = float(a0)
-    p.maxArea = float(a1)
+    p.minArea = float(min_area)
+    p.maxArea = float(max_area)
     p.filterByCircularity = False
     p.filterByConvexity = True
     p.minConvexity = 0.8
     p.filterByInertia = True
     p.minInertiaRatio = 0.05  # a dot seen at 87 degrees from its normal
     p.minDistBetweenBlobs = 2
-    return cv2.SimpleBlobDetector_create(p)
+    return p
+
+
+def sized_blob_detector(src: np.ndarray, board: Board) -> cv2.SimpleBlobDetector:
+    """A blob detector for this image whose area range follows the grid: between the limits of
+    ``dot_area_limits_px``, and no smaller than a quarter of the area of the ``n_points``-th
+    largest blob found within them (the dots are the board's ``n_points`` largest dark blobs or
+    among them; a quarter leaves room for the perspective's shrinking of the far dots). Speckles
+    of noise and print, far smaller than the dots, are left out."""
+    a0, a1, _ = dot_area_limits_px(src.shape, board)
+    sizes = sorted((k.size for k in cv2.SimpleBlobDetector_create(_blob_params(a0, a1)).detect(src)), reverse=True)
+    if len(sizes) > board.n_points:
+        a0 = max(a0, math.pi / 4 * (0.5 * sizes[board.n_points - 1]) ** 2)  # KeyPoint.size: diameter [px]
+    return cv2.SimpleBlobDetector_create(_blob_params(a0, a1))
 
 
 def _dot_attempts(img: np.ndarray, board: Board):
     """(name, image for the blob detector, detector, scale of the image) in the order tried."""
-    sized = _sized_blob_detector(img.shape, board)
     _, _, d_max = dot_area_limits_px(img.shape, board)
+    noise = noise_sigma(img)
     for light in (False, True):
         src = 255 - img if light else img
         tag = " (light dots)" if light else ""
         yield "OpenCV default blobs" + tag, src, cv2.SimpleBlobDetector_create(), 1
-        yield "sized blobs" + tag, src, sized, 1
-        # kernels from the largest possible dot down: the smallest that still holds a dot is best
-        k = 1.2 * d_max
-        while k >= 9:
-            yield f"local contrast {int(k) | 1} px{tag}", local_contrast(src, int(k)), sized, 1
-            k /= 2
-        yield "CLAHE" + tag, _clahe(src), sized, 1
+        # kernels from small to the largest possible dot: the smallest that holds a dot is best
+        # (a larger one reaches past the card's edge and skews the dots near it)
+        ks = [int(1.2 * d_max / 2 ** m) for m in range(8) if 1.2 * d_max / 2 ** m >= 9][::-1]
+        for k in ks:
+            lc = local_contrast(src, k, noise=noise)
+            yield f"local contrast {k | 1} px{tag}", lc, sized_blob_detector(lc, board), 1
+        yield "sized blobs" + tag, src, sized_blob_detector(src, board), 1
+        eq = _clahe(src)
+        yield "CLAHE" + tag, eq, sized_blob_detector(eq, board), 1
         half = cv2.pyrDown(src)
-        yield "half scale" + tag, half, _sized_blob_detector(half.shape, board), 2
+        yield "half scale" + tag, half, sized_blob_detector(half, board), 2
+
+
+def dot_centres_local(img: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """Dark dots' centres re-measured in the image itself, each against its own surroundings.
+
+    Around each point, in a window of half the distance to its nearest neighbour, the dot is cut
+    at five levels between the window's 5th and 95th grey percentiles (30 to 70 % of the way) and
+    the centroid of the dark region that holds the point (or, failing that, the one nearest to it)
+    is taken at each level; the centre is their mean. Local levels follow glare, a dim card and
+    low contrast, and a symmetric dot's centroid does not depend on the level. A dot whose region
+    touches the window's edge (merged with something dark) keeps its former centre.
+
+    img : (h, w) uint8, dark dots; pts : (n, 2) [px]. Returns (n, 2) [px].
+    """
+    h, w = img.shape
+    d = np.linalg.norm(pts[:, None] - pts[None], axis=-1)
+    np.fill_diagonal(d, np.inf)
+    out = pts.copy()
+    for k, (c, r) in enumerate(zip(pts, 0.5 * d.min(axis=1))):
+        x0, x1 = int(max(0, np.floor(c[0] - r))), int(min(w, np.ceil(c[0] + r) + 1))
+        y0, y1 = int(max(0, np.floor(c[1] - r))), int(min(h, np.ceil(c[1] + r) + 1))
+        win = img[y0:y1, x0:x1]
+        if win.shape[0] < 5 or win.shape[1] < 5:
+            continue
+        lo, hi = np.percentile(win, [5, 95])
+        cx, cy = c[0] - x0, c[1] - y0
+        cents = []
+        for f in (0.3, 0.4, 0.5, 0.6, 0.7):
+            mask = (win < lo + f * (hi - lo)).astype(np.uint8)
+            n, lab, stats, cen = cv2.connectedComponentsWithStats(mask, connectivity=8)
+            if n < 2:
+                continue
+            i = lab[min(int(round(cy)), win.shape[0] - 1), min(int(round(cx)), win.shape[1] - 1)]
+            if i == 0:
+                i = 1 + int(np.argmin(np.hypot(cen[1:, 0] - cx, cen[1:, 1] - cy)))
+            sx, sy, sw, sh = stats[i, :4]
+            if sx == 0 or sy == 0 or sx + sw == win.shape[1] or sy + sh == win.shape[0]:
+                continue
+            cents.append(cen[i])
+        if len(cents) >= 3:
+            out[k] = np.mean(cents, axis=0) + [x0, y0]
+    return out
 
 
 def _detect_dot_grid(img: np.ndarray, board: Board) -> tuple[np.ndarray | None, str, str]:
@@ -286,6 +352,8 @@ def _detect_dot_grid(img: np.ndarray, board: Board) -> tuple[np.ndarray | None, 
             if scale != 1:  # pixel centres of a pyrDown image: x_full = 2 x_half + 0.5
                 pts = scale * pts + 0.5 * (scale - 1)
             pts = _right_handed(pts, board)
+            if not name.startswith("OpenCV default"):  # centres from a transformed image: re-measure
+                pts = dot_centres_local(255 - img if "light dots" in name else img, pts)
             why = _inconsistency(pts, board)
             if why:
                 inconsistent = inconsistent or f"{name}: {why}"
