@@ -184,7 +184,7 @@ def _inconsistency(pts: np.ndarray, board: Board) -> str:
         return ""
     k = int(np.nanargmax(np.where(np.isnan(dev), np.inf, dev)))
     r, c = divmod(k, int(board.cols))
-    return (f"point {k} (row {r}, column {c}) lies {dev[k]:.2f} spacings from where its neighbours put it "
+    return (f"point {k} (row {r}, column {c}) lies {dev[k]:.3f} spacings from where its neighbours put it "
             f"(bound {CONSISTENCY_TOL}); {int(bad.sum())} such point(s)")
 
 

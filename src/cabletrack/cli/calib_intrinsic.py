@@ -109,6 +109,14 @@ def intrinsic(
 
     console.print(f"[bold]{name}[/] ({model}), {size[0]} x {size[1]} px: RMS {res.rms_px:.4f} px over "
                   f"{len(res.views_used)} views, {len(res.views_rejected)} rejected -> {output}", highlight=False)
+    used = set(res.views_used)
+    how: dict[str, int] = {}
+    for v in views:
+        if v.name in used:
+            how[v.detector] = how.get(v.detector, 0) + 1
+    console.print("views used, found by: " + ", ".join(f"{k} {n}" for k, n in how.items())
+                  + (f"; rejected: {len(res.views_rejected)} (reasons above)" if res.views_rejected else ""),
+                  highlight=False)
     t = Table("parameter", "value", "std")
     for n, v, s in zip(res.parameter_names, res.parameters, res.std):
         t.add_row(n, f"{v:.6g}", f"{s:.2g}")
