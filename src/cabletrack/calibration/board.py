@@ -205,7 +205,7 @@ def local_contrast(img: np.ndarray, kernel_px: int, *, noise: float | None = Non
     within the kernel), both box-blurred over the kernel so that their steps do not cut dots at
     their edges. Pure noise of sigma s reaches a range of about 2 s sqrt(2 ln k^2) over k^2
     pixels (the expected extremes of as many Gaussian samples); where the local range is below
-    twice that (s from ``noise_sigma``) the image holds nothing but noise there and turns white.
+    1.5 times that (s from ``noise_sigma``) the image holds nothing but noise there and turns white.
     Returns uint8, 255 (I - dark) / (bright - dark).
     """
     k = int(max(3, kernel_px)) | 1
@@ -216,7 +216,7 @@ def local_contrast(img: np.ndarray, kernel_px: int, *, noise: float | None = Non
     sigma = noise_sigma(img) if noise is None else noise
     rng = hi - lo
     out = np.clip(255.0 * (f - lo) / np.maximum(rng, 1e-6), 0, 255)
-    out[rng < 4.0 * sigma * math.sqrt(2.0 * math.log(k * k))] = 255
+    out[rng < 3.0 * sigma * math.sqrt(2.0 * math.log(k * k))] = 255
     return out.astype(np.uint8)
 
 
