@@ -1,8 +1,18 @@
 """The calibration board and its detection in images: chessboard corners and dot-grid centres.
 
 ``Board`` describes a planar target in OpenCV's pattern-size convention; ``detect_pattern`` finds
-its feature points in one image and ``detect_views`` in a set of images, with the reason for each
-image where the board was not found.
+its feature points in one image (``detect_pattern_info`` also says which detector setting found
+them) and ``detect_views`` in a set of images, with the reason for each image where the board was
+not found. OpenCV's default detectors are tried first, then fallbacks that make no assumption on
+the image's look (local range, CLAHE [2], half scale, both polarities) with blob sizes that follow
+from the grid and the image; every grid found must pass ``grid_consistency``.
+
+References
+----------
+[1] A. Duda and U. Frese, "Accurate Detection and Localization of Checkerboard Corners for
+    Calibration", BMVC 2018 (OpenCV's ``findChessboardCornersSB``).
+[2] K. Zuiderveld, "Contrast Limited Adaptive Histogram Equalization", Graphics Gems IV,
+    pp. 474-485, Academic Press, 1994.
 """
 
 from __future__ import annotations
