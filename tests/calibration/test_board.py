@@ -43,7 +43,7 @@ def _photos(shared_data):
 def test_real_photos_calibrate_as_opencv_does(shared_data):
     views, rejected, size = detect_views([(f.name, f) for f in _photos(shared_data)], PHOTO_BOARD)
     assert len(views) >= 24, rejected
-    res = calibrate_intrinsics(views, PHOTO_BOARD, "pinhole", size, rejected=rejected)
+    res, _ = calibrate_intrinsics(views, PHOTO_BOARD, "pinhole", size, rejected=rejected)
     assert len(res.views_used) >= 24, res.views_rejected
     p = dict(zip(res.parameter_names, res.parameters))
     assert abs(p["fx"] / OPENCV_PHOTOS["fx"] - 1) < 0.005 and abs(p["fy"] / OPENCV_PHOTOS["fy"] - 1) < 0.005, p

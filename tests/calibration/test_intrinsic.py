@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from cabletrack.calibration.board import Board, View, detect_pattern, detect_views
-from cabletrack.calibration.intrinsic import (CalibrationError, calibrate_intrinsics, compare_projections,
-                                              intrinsic_covariance, parameters_from_camera, projection_std)
+from cabletrack.calibration.intrinsic import CalibrationError, calibrate_intrinsics
+from cabletrack.calibration.intrinsic_model import intrinsic_covariance, parameters_from_camera, projection_std
 from cabletrack.camera import CameraModel
 from cabletrack.geometry import R_from_rvec, T_from_Rt, transform_points
 from cabletrack.sim.calibration_images import RenderSettings, calibration_poses, render_calibration_set
@@ -98,17 +98,6 @@ def test_cross_validation():
     # two halves of clean data agree to a fraction of a pixel where corners were seen
     assert cv["rms_px_covered_rotation_fitted"] <= cv["rms_px_covered"] + 1e-12
     assert cv["max_px_covered_rotation_fitted"] < 0.5
-
-
-def test_compare_projections_of_a_shifted_principal_point():
-    cam = TRUTH["fisheye"]
-    K = cam.K.copy()
-    K[0, 2] += 1.0
-    other = cam.replace(K=K)
-    out = compare_projections(cam, cam, fit_rotation=False)
-    assert out["max_px"] < 1e-9
-    out = compare_projections(cam, other, [np.array([[10.0, 10.0], [600, 400]])])
-    assert out["max_px"] == pytest.approx(1.0, abs=1e-9) and out["rms_px"] == pytest.approx(1.0, abs=1e-9)
 
 
 def test_image_without_pattern_is_skipped_and_too_few_views_is_an_error(tmp_path):

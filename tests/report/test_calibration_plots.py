@@ -18,7 +18,7 @@ CAM = CameraModel("t", "pinhole", 640, 480, [[520, 0, 322.3], [0, 518, 241.7], [
 def result():
     views = render_calibration_set(CAM, BOARD, 6, RenderSettings(noise_sigma=2.0), seed=3)
     det, _, size = detect_views([(f"v{i}", v.image) for i, v in enumerate(views)], BOARD)
-    return calibrate_intrinsics(det, BOARD, "pinhole", size, cross_validate=False)
+    return calibrate_intrinsics(det, BOARD, "pinhole", size, cross_validate=False)[0]
 
 
 @pytest.mark.parametrize("fn", [plot_coverage, plot_residuals])

@@ -1,7 +1,9 @@
 """Intrinsic calibration of one camera from chessboard or dot-grid images, with uncertainty.
 
-Pipeline: ``detect_views`` (OpenCV's sector-based chessboard detector [1] or the circle-grid
-detector, symmetric or asymmetric) -> ``calibrate_intrinsics``:
+Pipeline: ``calibration.board.detect_views`` (chessboards and dot grids, with their rejection
+reasons) -> ``calibrate_intrinsics`` (this module: the solve) -> the parameter vectors, Jacobians
+and covariance of ``calibration.intrinsic_model`` and the cross-validation comparisons of
+``calibration.validation``:
 
 - ``pinhole`` / ``pinhole8``: ``cv2.calibrateCameraExtended`` (Zhang's method [2] and
   Levenberg-Marquardt), 5 coefficients or the rational model (8, ``CALIB_RATIONAL_MODEL``);
@@ -48,99 +50,15 @@ from typing import Any, Sequence
 import cv2
 import numpy as np
 
-from cabletrack.calibration.board import (PATTERNS, Board, View, detect_pattern,  # noqa: F401 (importable from here too)
-                                          detect_views, read_image)
+from cabletrack.calibration.board import Board, View
 from cabletrack.calibration.errors import CalibrationError  # noqa: F401 (importable from here too)
+from cabletrack.calibration.intrinsic_model import (CALIBRATION_MODELS, PARAMETER_NAMES, _residuals_and_jacobian,
+                                                    camera_from_parameters, intrinsic_covariance)
+from cabletrack.calibration.validation import compare_projections, projection_uncertainty_map
 from cabletrack.camera import CameraModel
-from cabletrack.geometry import T_from_rvec_tvec, left_jacobian_so3, skew
+from cabletrack.geometry import T_from_rvec_tvec, left_jacobian_so3
 
 log = logging.getLogger(__name__)
-
-CALIBRATION_MODELS = ("pinhole", "pinhole8", "fisheye", "omnidir")
-PARAMETER_NAMES = {
-    "pinhole": ["fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3"],
-    "pinhole8": ["fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6"],
-    "fisheye": ["fx", "fy", "cx", "cy", "k1", "k2", "k3", "k4"],
-    "omnidir": ["fx", "fy", "cx", "cy", "b2", "b3", "b4"],
-}
-
-
-# ---------------------------------------------------------------------------- models & Jacobians
-def camera_from_parameters(model: str, params, width: int, height: int, name: str = "camera") -> CameraModel:
-    """A CameraModel from a parameter vector in ``PARAMETER_NAMES[model]`` order."""
-    p = np.asarray(params, dtype=float)
-    K = np.array([[p[0], 0.0, p[2]], [0.0, p[1], p[3]], [0.0, 0.0, 1.0]])
-    cam_model = "pinhole" if model.startswith("pinhole") else model
-    return CameraModel(name, cam_model, width, height, K, p[4:])
-
-
-def parameters_from_camera(model: str, cam: CameraModel) -> np.ndarray:
-    K = cam.K
-    d = np.zeros(len(PARAMETER_NAMES[model]) - 4)
-    n = min(d.size, cam.dist.size)
-    d[:n] = cam.dist[:n]
-    return np.concatenate([[K[0, 0], K[1, 1], K[0, 2], K[1, 2]], d])
-
-
-def project_with_intrinsic_jacobian(cam: CameraModel, model: str, p_C: np.ndarray):
-    """uv (n, 2), valid (n,), J_point (n, 2, 3), J_intr (n, 2, P) for the calibration parameters.
-
-    The camera model's own derivatives (``CameraModel.project_camera(..., intrinsic_jacobian=True)``)
-    taken at the columns of ``PARAMETER_NAMES[model]`` (zero skew).
-    """
-    names = cam.intrinsic_names
-    if any(nm not in names for nm in PARAMETER_NAMES[model]):  # fewer coefficients than the parameter set
-        cam = camera_from_parameters(model, parameters_from_camera(model, cam), cam.width, cam.height, cam.name)
-        names = cam.intrinsic_names
-    uv, valid, Jp, Jt = cam.project_camera(p_C, jacobian=True, intrinsic_jacobian=True)
-    return uv, valid, Jp, Jt[:, :, [names.index(nm) for nm in PARAMETER_NAMES[model]]]
-
-
-def _residuals_and_jacobian(cam, model, obj, obs, T_C_B):
-    """Stacked residuals (V, n, 2), valid (V, n), J_intr (V, n, 2, P), J_pose (V, n, 2, 6) (left perturbation)."""
-    V, n = obs.shape[:2]
-    p_C = np.einsum("vij,nj->vni", T_C_B[:, :3, :3], obj) + T_C_B[:, None, :3, 3]
-    uv, valid, Jp, Ji = project_with_intrinsic_jacobian(cam, model, p_C.reshape(-1, 3))
-    Jp = Jp.reshape(V, n, 2, 3)
-    Rp = p_C - T_C_B[:, None, :3, 3]
-    Jpose = np.concatenate([-(Jp @ skew(Rp)), Jp], axis=-1)
-    return (uv.reshape(V, n, 2) - obs), valid.reshape(V, n), Ji.reshape(V, n, 2, -1), Jpose
-
-
-def intrinsic_covariance(cam: CameraModel, model: str, board: Board, obs: np.ndarray, T_C_B: np.ndarray):
-    """Covariance of the intrinsics (P, P) and the residual scale s^2 [px^2].
-
-    obs : (V, n, 2) detections; T_C_B : (V, 4, 4) poses at the solution. The poses are
-    marginalised out (Schur complement); s^2 = sum r^2 / (2 N - P - 6 V).
-    """
-    r, valid, Ji, Jx = _residuals_and_jacobian(cam, model, board.object_points(), obs, T_C_B)
-    if not valid.all():
-        raise CalibrationError(f"{int((~valid).sum())} detected points fall outside the model's valid field")
-    V, n = obs.shape[:2]
-    P = Ji.shape[-1]
-    Ji = Ji.reshape(V, 2 * n, P)
-    Jx = Jx.reshape(V, 2 * n, 6)
-    dof = 2 * V * n - P - 6 * V
-    if dof <= 0:
-        raise CalibrationError(f"too few observations for {P} intrinsics and {V} poses")
-    s2 = float(np.sum(r ** 2) / dof)
-    H = np.einsum("vmi,vmj->ij", Ji, Ji)
-    for v in range(V):
-        Hxx = Jx[v].T @ Jx[v]
-        Hix = Ji[v].T @ Jx[v]
-        H -= Hix @ np.linalg.solve(Hxx, Hix.T)
-    return s2 * np.linalg.inv(H), s2
-
-
-def projection_std(cam: CameraModel, model: str, covariance: np.ndarray, rays_C) -> np.ndarray:
-    """Standard deviation of the projection of fixed camera-frame rays (..., 3), from the intrinsics'
-    covariance: sqrt(trace(J C J^T)) per ray, the radius of the 1-sigma error (x and y together). [px]"""
-    rays = np.asarray(rays_C, dtype=float)
-    shape = rays.shape[:-1]
-    _, valid, _, J = project_with_intrinsic_jacobian(cam, model, rays.reshape(-1, 3))
-    var = np.einsum("nip,pq,niq->n", J, covariance, J)
-    return np.where(valid, np.sqrt(np.maximum(var, 0.0)), np.nan).reshape(shape)
-
 
 # ---------------------------------------------------------------------------- result
 @dataclass
@@ -574,28 +492,6 @@ def _calibrate_intrinsics(views: Sequence[View], board: Board, model: str, image
     return result
 
 
-def projection_uncertainty_map(result: "IntrinsicResult", grid: tuple[int, int] = (32, 24)) -> dict[str, Any]:
-    """1-sigma projection uncertainty [px] of fixed rays across the image (``projection_std`` on a
-    grid of cell centres): median and max over the cells where points were seen, max over all."""
-    cam = result.camera
-    w, h = cam.image_size
-    gx, gy = grid
-    uv = np.stack(np.meshgrid((np.arange(gx) + 0.5) * w / gx - 0.5, (np.arange(gy) + 0.5) * h / gy - 0.5), -1)
-    rays, ok = cam.unproject(uv)
-    sig = np.where(ok, projection_std(cam, result.model, result.covariance, np.where(ok[..., None], rays, [0, 0, 1.0])),
-                   np.nan)
-    covered = np.zeros((gy, gx), bool)
-    for pts in result.observations.values():
-        ix = np.clip(((pts[:, 0] + 0.5) / w * gx).astype(int), 0, gx - 1)
-        iy = np.clip(((pts[:, 1] + 0.5) / h * gy).astype(int), 0, gy - 1)
-        covered[iy, ix] = True
-    sc = sig[covered & np.isfinite(sig)]
-    sa = sig[np.isfinite(sig)]
-    return {"median_px_covered": float(np.median(sc)) if sc.size else math.nan,
-            "max_px_covered": float(np.max(sc)) if sc.size else math.nan,
-            "max_px": float(np.max(sa)) if sa.size else math.nan, "grid_cells": [gx, gy], "std_px": sig}
-
-
 def _cross_validate(result: IntrinsicResult, board: Board, model: str, min_views: int) -> dict[str, Any]:
     used = result.views_used
     if len(used) < 2 * min_views:
@@ -612,63 +508,3 @@ def _cross_validate(result: IntrinsicResult, board: Board, model: str, min_views
             return {"done": False, "reason": f"a half failed to calibrate: {err}"}
         cams.append(res.camera)
     return {"done": True, "halves": halves, **compare_projections(cams[0], cams[1], result.observations.values())}
-
-
-def compare_projections(cam_a: CameraModel, cam_b: CameraModel, observed=(), grid: tuple[int, int] = (32, 24),
-                        *, fit_rotation: bool = True):
-    """Difference of two models' projections across the image [px].
-
-    A grid of pixels is unprojected through ``cam_a`` and projected through ``cam_b``. Returns
-    max and RMS of the difference over the whole grid and over the grid cells that hold
-    observed points (``observed``: iterable of (n, 2) pixel arrays), and the grid itself. With
-    ``fit_rotation`` the same numbers again (suffix ``_rotation_fitted``) after the rotation
-    between the two camera frames that best aligns the covered cells (a principal point shift
-    and a small rotation of the camera are nearly indistinguishable: mrcal's implied
-    transformation), and that rotation's angle ``implied_rotation_rad``.
-    """
-    w, h = cam_a.image_size
-    gx, gy = grid
-    us = (np.arange(gx) + 0.5) * w / gx - 0.5
-    vs = (np.arange(gy) + 0.5) * h / gy - 0.5
-    uv = np.stack(np.meshgrid(us, vs), axis=-1)
-    rays, ok = cam_a.unproject(uv)
-    rays = np.where(ok[..., None], rays, [0, 0, 1.0])
-    covered = np.zeros((gy, gx), bool)
-    for pts in observed:
-        pts = np.asarray(pts)
-        ix = np.clip(((pts[:, 0] + 0.5) / w * gx).astype(int), 0, gx - 1)
-        iy = np.clip(((pts[:, 1] + 0.5) / h * gy).astype(int), 0, gy - 1)
-        covered[iy, ix] = True
-
-    def diff(R):
-        uv_b, ok_b = cam_b.project_camera(rays @ R.T)
-        return np.where(ok & ok_b, np.linalg.norm(uv_b - uv, axis=-1), np.nan)
-
-    def stats(d, suffix):
-        dc, da = d[covered & np.isfinite(d)], d[np.isfinite(d)]
-        return {
-            f"max_px{suffix}": float(np.max(da)) if da.size else math.nan,
-            f"rms_px{suffix}": float(np.sqrt(np.mean(da ** 2))) if da.size else math.nan,
-            f"max_px_covered{suffix}": float(np.max(dc)) if dc.size else math.nan,
-            f"rms_px_covered{suffix}": float(np.sqrt(np.mean(dc ** 2))) if dc.size else math.nan,
-        }
-
-    d = diff(np.eye(3))
-    out = {**stats(d, ""), "grid_cells": [gx, gy], "covered_fraction": float(covered.mean()), "difference_px": d}
-    if fit_rotation and (covered & np.isfinite(d)).sum() >= 3:
-        from scipy.optimize import least_squares
-
-        from cabletrack.geometry import R_from_rvec
-
-        sel = covered & np.isfinite(d)
-
-        def fun(w3):
-            uv_b, ok_b = cam_b.project_camera(rays[sel] @ R_from_rvec(w3).T)
-            return np.where(ok_b[:, None], uv_b - uv[sel], 1e3).ravel()
-
-        sol = least_squares(fun, np.zeros(3), method="lm")
-        d_rot = diff(R_from_rvec(sol.x))
-        out.update(stats(d_rot, "_rotation_fitted"))
-        out["implied_rotation_rad"] = float(np.linalg.norm(sol.x))
-    return out
-
