@@ -2,7 +2,8 @@
 
 import numpy as np
 
-from cabletrack.report.workspace_plot import plot_workspace, workspace_maps
+from cabletrack.cdpr.workspace import workspace_maps
+from cabletrack.report.workspace_plot import plot_workspace
 
 
 def test_workspace_plot_writes_png(mosaic, tmp_path):

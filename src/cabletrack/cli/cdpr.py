@@ -216,7 +216,8 @@ def workspace_cmd(
     if prestress and y["n_poses"]:
         summary["prestress"] = _prestress_summary(p, times, y["T_W_R"])
     if plot is not None:
-        from cabletrack.report.workspace_plot import plot_workspace, workspace_maps
+        from cabletrack.cdpr.workspace import workspace_maps
+        from cabletrack.report.workspace_plot import plot_workspace
         from cabletrack.sun import solar_position
 
         maps = workspace_maps(p, n_directions=min(directions, 8))

@@ -9,31 +9,6 @@ import numpy as np
 from cabletrack.exchange.atomic import atomic_path
 
 
-def workspace_maps(plant, *, n_directions: int = 8, z_slices=(7.0, 10.0), grid_step_m: float = 1.0,
-                   az_step_deg: float = 10.0, el_step_deg: float = 5.0) -> dict:
-    """Feasibility maps: over the aim poses (sun azimuth x elevation) and on horizontal slices.
-
-    Returns arrays: az_deg, el_deg, aim_margin_n (rows elevation, columns azimuth), aim_feasible;
-    and per slice z: X, Y, margin_n, feasible (poses with the axis toward the centre of curvature).
-    """
-    from cabletrack.cdpr.workspace import aim_pose_grid, slice_poses, wrench_feasible
-
-    el_min = plant.aim.min_elevation_deg
-    az, el, T = aim_pose_grid(plant, np.arange(0.0, 360.0, az_step_deg), np.arange(el_min, 90.0, el_step_deg))
-    r = wrench_feasible(plant, T.reshape(-1, 4, 4), n_directions=n_directions)
-    out = {"az_deg": az, "el_deg": el, "aim_feasible": r.feasible.reshape(az.shape),
-           "aim_margin_n": r.margin_n.reshape(az.shape), "slices": []}
-    lo, hi = np.asarray(plant.workspace.min_m), np.asarray(plant.workspace.max_m)
-    x = np.arange(lo[0], hi[0] + 1e-9, grid_step_m)
-    y = np.arange(lo[1], hi[1] + 1e-9, grid_step_m)
-    for z in z_slices:
-        X, Y, Ts = slice_poses(plant, x, y, z)
-        rs = wrench_feasible(plant, Ts.reshape(-1, 4, 4), n_directions=n_directions)
-        out["slices"].append({"z": float(z), "X": X, "Y": Y, "feasible": rs.feasible.reshape(X.shape),
-                              "margin_n": rs.margin_n.reshape(X.shape)})
-    return out
-
-
 def plot_workspace(plant, maps: dict, trajectory_T_W_R, trajectory_feasible, path, *, sun_az_el_deg=None,
                    title: str = "") -> Path:
     """Write a PNG: the aim-pose map (sun azimuth x elevation) and the slices, with the trajectory.
