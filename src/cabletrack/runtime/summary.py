@@ -5,7 +5,12 @@ So the tracking figures here are *measured* deviations from the target (``measur
 deviation_*``: |p_measured - p_target|, over the cycles with a valid measurement and a target),
 which equal the true tracking error to within the measurement's own uncertainty (reported beside
 them as ``position_sigma_p95_m``, the 3-D standard deviation sqrt(trace) of the covariance's
-translation block). Against a twin, the truth is the twin's and the twin's summary gives it.
+translation block). A twin run also records the twin's true pose (the ``truth`` table); then the
+summary adds ``simulate``'s figures (``true``: position_error_p50_m / p95_m / max_m, axis_error_p95_rad,
+measurement_error_p50_m / p95_m), with ``simulate``'s definitions: errors against the target over the
+TRACKING cycles that were not slewing (between a ``slew`` event and the next ``on-target``: the
+winches' rate limits cut the step), the measurement error over the valid measurements of TRACKING
+cycles.
 """
 
 from __future__ import annotations
@@ -16,7 +21,7 @@ import numpy as np
 
 from cabletrack.geometry.transforms import R_from_quat_xyzw
 
-from .telemetry import read_cycles, read_events, read_meta
+from .telemetry import read_cycles, read_events, read_meta, read_truth
 
 __all__ = ["summarize"]
 
@@ -83,8 +88,55 @@ def summarize(path) -> dict:
         for s in stages:
             x = np.array([d.get(s, np.nan) for d in df["latency_s"]], float)
             out["latency_s"][s] = {"p50": _pct(x, 50), "p99": _pct(x, 99), "max": float(np.nanmax(x))}
+    truth = read_truth(path)
+    if truth is not None and len(df):
+        out["true"] = _true_figures(df, ev, truth)
     out["events"] = {str(k): int(v) for k, v in ev["kind"].value_counts().sort_index().items()}
     tr = ev[ev["kind"] == "transition"]
     out["transitions"] = {f"{a} -> {b}": int(n) for (a, b), n in
                           tr.groupby(["from_state", "to_state"]).size().sort_index().items()}
+    return out
+
+
+def _slewing(df, ev) -> np.ndarray:
+    """(n,) bool: the cycles from a ``slew`` event to the next ``on-target`` (exclusive)."""
+    flag = np.zeros(len(df), bool)
+    marks = ev[ev["kind"].isin(["slew", "on-target"]) & ev["cycle"].notna()]
+    on, since = False, 0
+    pos = {c: i for i, c in enumerate(df["cycle"].to_numpy())}
+    for kind, c in zip(marks["kind"], marks["cycle"].astype(int)):
+        i = pos.get(c)
+        if i is None:
+            continue
+        if on:
+            flag[since:i] = True
+        on, since = kind == "slew", i
+    if on:
+        flag[since:] = True
+    return flag
+
+
+def _true_figures(df, ev, truth) -> dict:
+    """simulate's error figures from the twin's truth (module docstring)."""
+    tr = df[["cycle"]].merge(truth, on="cycle", how="left")
+    p_true = tr[["x_m", "y_m", "z_m"]].to_numpy(float)
+    z_true = np.full_like(p_true, np.nan)
+    have = np.isfinite(tr[["qx", "qy", "qz", "qw"]].to_numpy(float)).all(1)
+    if have.any():
+        z_true[have] = R_from_quat_xyzw(tr[["qx", "qy", "qz", "qw"]].to_numpy(float)[have])[:, :, 2]
+    pt, qt = _poses(df, "target")
+    track = (df["state"] == "TRACKING").to_numpy() & ~_slewing(df, ev) & np.isfinite(pt).all(1) & have
+    pe = np.linalg.norm(p_true[track] - pt[track], axis=1)
+    out = {"tracking_cycles": int(track.sum()), "position_error_p50_m": _pct(pe, 50),
+           "position_error_p95_m": _pct(pe, 95), "position_error_max_m": float(pe.max()) if pe.size else None}
+    if track.any():
+        zt = R_from_quat_xyzw(qt[track])[:, :, 2]
+        ang = np.arccos(np.clip(np.sum(zt * z_true[track], axis=1), -1.0, 1.0))
+        out["axis_error_p95_rad"] = _pct(ang, 95)
+    else:
+        out["axis_error_p95_rad"] = None
+    pm, _ = _poses(df, "measured")
+    valid = df["measured_valid"].fillna(False).to_numpy(bool) & (df["state"] == "TRACKING").to_numpy() & have
+    me = np.linalg.norm(pm[valid] - p_true[valid], axis=1)
+    out["measurement_error_p50_m"], out["measurement_error_p95_m"] = _pct(me, 50), _pct(me, 95)
     return out

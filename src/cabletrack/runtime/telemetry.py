@@ -16,6 +16,8 @@ Schema (version :data:`SCHEMA_VERSION`)::
            latency_s TEXT)                   JSON object: stage name -> latency of this cycle [s]
     events(event INTEGER PRIMARY KEY, time_utc TEXT, cycle INTEGER, kind TEXT, from_state TEXT,
            to_state TEXT, reason TEXT)
+    truth(cycle INTEGER PRIMARY KEY,         only in twin runs (created on the first write): the
+          x_m .. z_m, qx .. qw)              twin's true receiver pose T_W_R at the cycle
 
 The 6x6 covariance is one JSON text, not 21 upper-triangle columns: it reads back with one
 ``json.loads`` and stays queryable in SQL (``json_extract(measured_covariance, '$[3][3]')``), and the
@@ -49,7 +51,7 @@ from cabletrack.geometry.transforms import quat_xyzw_from_R
 from .states import Event
 
 __all__ = ["SCHEMA_VERSION", "TelemetryError", "CycleRecord", "TelemetryWriter", "read_meta", "read_cycles",
-           "read_events", "schema_version"]
+           "read_events", "read_truth", "schema_version"]
 
 SCHEMA_VERSION = 1
 
@@ -84,6 +86,8 @@ _CYCLE_COLUMNS = (["cycle", "time_utc", "state"] + [f"target_{c}" for c in _POSE
                   + [f"measured_{c}" for c in _POSE]
                   + ["measured_covariance", "commands_m", "drum_angles_rad", "tensions_n", "latency_s"])
 _INSERT_CYCLE = f"INSERT INTO cycles ({', '.join(_CYCLE_COLUMNS)}) VALUES ({', '.join('?' * len(_CYCLE_COLUMNS))})"
+_TRUTH_SCHEMA = f"CREATE TABLE IF NOT EXISTS truth (cycle INTEGER PRIMARY KEY, {', '.join(f'{c} REAL' for c in _POSE)})"
+_INSERT_TRUTH = f"INSERT INTO truth (cycle, {', '.join(_POSE)}) VALUES ({', '.join('?' * (1 + len(_POSE)))})"
 _INSERT_EVENT = "INSERT INTO events (time_utc, cycle, kind, from_state, to_state, reason) VALUES (?, ?, ?, ?, ?, ?)"
 
 
@@ -267,6 +271,15 @@ class TelemetryWriter:
         if self._pending >= self.batch:
             self.flush()
 
+    def write_truth(self, cycle: int, T_W_R) -> None:
+        """The twin's true receiver pose T_W_R (4, 4) at ``cycle`` (twin runs only; the optional
+        ``truth`` table, which readers of a plant's telemetry never need, is created on first use).
+        Committed with the current batch."""
+        row = [int(cycle), *_pose_columns(T_W_R, "true T_W_R")]
+        self._begin()
+        self._con.execute(_TRUTH_SCHEMA)
+        self._con.execute(_INSERT_TRUTH, row)
+
     def flush(self) -> None:
         """Commit what is written."""
         if self._con.in_transaction:
@@ -361,3 +374,18 @@ def read_events(path):
                            "ORDER BY event")
     df["cycle"] = df["cycle"].astype("Int64")
     return df
+
+
+def read_truth(path):
+    """The twin's true poses as a pandas DataFrame (cycle, x_m .. z_m, qx .. qw), one row per cycle
+    in order, or None when the database has no truth table (not a twin run)."""
+    import pandas as pd
+
+    con = _connect(path, readonly=True)
+    try:
+        _check_version(_meta(con, str(path)), str(path))
+        if con.execute("SELECT name FROM sqlite_master WHERE type='table' AND name='truth'").fetchone() is None:
+            return None
+        return pd.read_sql_query(f"SELECT cycle, {', '.join(_POSE)} FROM truth ORDER BY cycle", con)
+    finally:
+        con.close()
