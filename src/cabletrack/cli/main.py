@@ -34,6 +34,7 @@ _GROUPS = [
     ("cabletrack.cli.simulate", "register", None),
     ("cabletrack.cli.demo", "register", None),
     ("cabletrack.cli.telemetry", "app", "telemetry"),
+    ("cabletrack.cli.run", "register", None),
 ]
 
 for _module, _attr, _name in _GROUPS:

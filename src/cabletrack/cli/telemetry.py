@@ -54,6 +54,18 @@ def summary(db: Path = typer.Argument(..., help="The telemetry database (SQLite)
                                    ("position sigma p95", "position_sigma_p95_m", 1e3, "mm")):
         t.add_row(escape(f"{name} [{unit}]"), _fmt(s[key], scale))
     console.print(t)
+    if "true" in s:
+        t = Table(title=f"against the twin's truth (simulate's figures, {s['true']['tracking_cycles']} tracking cycles)")
+        t.add_column("figure")
+        t.add_column("value")
+        for name, key, unit in (("position error p50", "position_error_p50_m", "mm"),
+                                ("position error p95", "position_error_p95_m", "mm"),
+                                ("position error max", "position_error_max_m", "mm"),
+                                ("axis error p95", "axis_error_p95_rad", "mrad"),
+                                ("measurement error p50", "measurement_error_p50_m", "mm"),
+                                ("measurement error p95", "measurement_error_p95_m", "mm")):
+            t.add_row(escape(f"{name} [{unit}]"), _fmt(s["true"][key], 1e3))
+        console.print(t)
     if s["latency_s"]:
         t = Table(title="latency per stage")
         for col in ("stage", "p50 [ms]", "p99 [ms]", "max [ms]"):

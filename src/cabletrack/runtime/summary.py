@@ -10,7 +10,7 @@ summary adds ``simulate``'s figures (``true``: position_error_p50_m / p95_m / ma
 measurement_error_p50_m / p95_m), with ``simulate``'s definitions: errors against the target over the
 TRACKING cycles that were not slewing (between a ``slew`` event and the next ``on-target``: the
 winches' rate limits cut the step), the measurement error over the valid measurements of TRACKING
-cycles.
+cycles against the truth they saw (the previous cycle's: a cycle's frames were taken before its command).
 """
 
 from __future__ import annotations
@@ -135,8 +135,12 @@ def _true_figures(df, ev, truth) -> dict:
         out["axis_error_p95_rad"] = _pct(ang, 95)
     else:
         out["axis_error_p95_rad"] = None
+    # a cycle measures the frames taken before its own command moved the receiver: the truth they
+    # saw is the previous cycle's
     pm, _ = _poses(df, "measured")
-    valid = df["measured_valid"].fillna(False).to_numpy(bool) & (df["state"] == "TRACKING").to_numpy() & have
-    me = np.linalg.norm(pm[valid] - p_true[valid], axis=1)
+    seen = np.vstack([np.full((1, 3), np.nan), p_true[:-1]])
+    valid = (df["measured_valid"].fillna(False).to_numpy(bool) & (df["state"] == "TRACKING").to_numpy()
+             & np.isfinite(seen).all(1))
+    me = np.linalg.norm(pm[valid] - seen[valid], axis=1)
     out["measurement_error_p50_m"], out["measurement_error_p95_m"] = _pct(me, 50), _pct(me, 95)
     return out
