@@ -159,6 +159,11 @@ class ScaledClock:
     def now(self) -> _dt.datetime:
         return self.start + _dt.timedelta(seconds=self.speed * (_time.monotonic() - self._m0))
 
+    def restart(self) -> None:
+        """Read ``start`` again from this instant: a run calls it when its start-up (building the
+        backends, commissioning the drives) is over, so that the start-up is not run time."""
+        self._m0 = _time.monotonic()
+
     def sleep_until(self, t: _dt.datetime) -> None:
         t = _aware(t, "sleep_until's time")
         while (left := (t - self.now()).total_seconds()) > 0:

@@ -27,7 +27,8 @@ previous row's telemetry write):
    and for a twin the true pose (``truth``).
 
 Time is the sources' (the frames' timestamps): cycle k runs at ``start + k * period`` and the clock
-is asked to wait for it (``SourceClock``: at once; ``ScaledClock``: ``speed`` times the wall). Before
+is asked to wait for it (``SourceClock``: at once; ``ScaledClock``: ``speed`` times the wall, read
+from the start again once the start-up is over: a clock with a ``restart`` method). Before
 the first cycle the drives are commissioned at the stow pose (30 periods of the tension loop at the
 parked receiver, before the start time, as the runner does), and the operator command ``track`` is
 given. A stop request (:meth:`Cycle.request_stop`: the CLI's SIGTERM/SIGINT) brings the receiver to
@@ -128,12 +129,12 @@ class Cycle:
         self.grouper = FrameGrouper(self.cameras, by=cfg.grouping.by, tolerance_s=cfg.tolerance_s,
                                     deadline_s=cfg.deadline_s)
         t = cfg.timeouts
-        self.dogs = Watchdogs(WatchdogConfig(
+        self._dog_config = WatchdogConfig(
             frame_period_s=cfg.frame_period_s, control_period_s=self.period,
             design_wind_m_s=plant.site.design_wind_m_s, camera_missing_frames=t.camera_missing_frames,
             pose_timeout_s=t.pose_s, drive_timeout_s=max(t.drive_s, self.period),
-            weather_timeout_s=t.weather_s, wind_resume_fraction=t.wind_resume_fraction, calm_s=t.calm_s),
-            backends.clock, self.cameras, drives=backends.drives is not None, weather=backends.weather is not None)
+            weather_timeout_s=t.weather_s, wind_resume_fraction=t.wind_resume_fraction, calm_s=t.calm_s)
+        self.dogs = self._watchdogs()
         self.machine = StateMachine(StateConfig(math.radians(plant.aim.min_elevation_deg),
                                                 math.radians(cfg.states.elevation_hysteresis_deg), t.hold_s))
         self.ctrl = (TrackingController(plant, check_lengths=False, model=nominal_model(plant, kinematics),
@@ -150,6 +151,11 @@ class Cycle:
         self._stop_reason = ""
         self._telemetry_s = 0.0
         self.cycles = 0
+
+    def _watchdogs(self) -> Watchdogs:
+        b = self.b
+        return Watchdogs(self._dog_config, b.clock, self.cameras, drives=b.drives is not None,
+                         weather=b.weather is not None)
 
     # --- control of the run ----------------------------------------------------------------
     def request_stop(self, reason: str = "stop requested") -> None:
@@ -350,6 +356,10 @@ class Cycle:
         then the safe state on a stop (module docstring)."""
         w0 = _time.perf_counter()
         self.commission()
+        restart = getattr(self.b.clock, "restart", None)
+        if restart is not None:  # a scaled clock: the start-up was not run time
+            restart()
+            self.dogs = self._watchdogs()
         end, k, command = self.cfg.end_utc, 0, Command.TRACK
         while not self._stop.is_set() and (end is None or self.time_of(k) <= end):
             self.step(k, command)
