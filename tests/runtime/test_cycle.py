@@ -95,10 +95,10 @@ def test_stop_request_reaches_the_safe_state(tmp_path, safe):
     cycle, _, writer = make_run(db, 60, safe_state=safe)
     orig = cycle.step
 
-    def step(k, command=None):  # the "signal" arrives during the 6th cycle
-        if k == 5:
+    def step(command=None):  # the "signal" arrives during the 6th cycle
+        if cycle.cycles == 5:
             cycle.request_stop("SIGTERM")
-        return orig(k, command)
+        return orig(command)
 
     cycle.step = step
     out = cycle.run()

@@ -11,8 +11,9 @@ previous row's telemetry write):
    is one per control period, the frame rate the cameras');
 2. **pose** (:meth:`Cycle.pose_stage`): ``pose.estimate_pose`` on the set's blobs, tracking from
    the controller's prediction (the last command minus its estimate of the plant's offset, as
-   ``sim.runner`` does) while the last valid pose is at most ``track_window_s`` old, a cold start
-   otherwise (lost); the pose watchdog is fed;
+   ``sim.runner`` does) while the last valid pose is at most ``track_window_s`` old (the parked,
+   commissioned receiver counts as one at the start), a cold start otherwise (lost); the pose
+   watchdog is fed;
 3. **state** (:meth:`Cycle.state_stage`): the wind reading and the drives' feedback feed their
    watchdogs; the flags, the pose's verdict, the sun's elevation and an operator command go into the
    :class:`~cabletrack.runtime.states.StateMachine`;
@@ -26,8 +27,9 @@ previous row's telemetry write):
    controller's events, the start and end of each rate-limited slew as ``slew`` / ``on-target``),
    and for a twin the true pose (``truth``).
 
-Time is the sources' (the frames' timestamps): cycle k runs at ``start + k * period`` and the clock
-is asked to wait for it (``SourceClock``: at once; ``ScaledClock``: ``speed`` times the wall, read
+Time is the sources' (the frames' timestamps): cycle k runs at ``start + k * period`` (or at the
+clock's time when it is late: it then reads the frames, the wind and the watchdogs as they are
+now, and the cycle watchdog reports the overrun) and the clock is asked to wait for it (``SourceClock``: at once; ``ScaledClock``: ``speed`` times the wall, read
 from the start again once the start-up is over: a clock with a ``restart`` method). Before
 the first cycle the drives are commissioned at the stow pose (30 periods of the tension loop at the
 parked receiver, before the start time, as the runner does), and the operator command ``track`` is
@@ -151,6 +153,8 @@ class Cycle:
         self._stop_reason = ""
         self._telemetry_s = 0.0
         self.cycles = 0
+        self.last_time = self.start  # the time of the last cycle
+        self.k = 0  # the next cycle's period: it runs at start + k * period (or later)
 
     def _watchdogs(self) -> Watchdogs:
         b = self.b
@@ -314,6 +318,7 @@ class Cycle:
     # --- the loop -----------------------------------------------------------------------------
     def commission(self) -> None:
         """The drives' tension loop at the parked receiver before the start (the runner's 30 periods)."""
+        self.target(self.start)  # the first call imports and caches: not in the first cycle's time
         if self.ctrl is None:
             return
         T0 = stow_pose(self.plant)
@@ -325,12 +330,18 @@ class Cycle:
             fb = self.b.drives.feedback()
             cells = None if fb is None else fb.tensions_n
         self.ctrl.t_last = None
+        # the parked receiver is where the commissioning put it: the first pose tracks from there
+        # (a cold start, about 1 s, would be a minute of run time at --speed 60)
+        self._last_valid = self.start
 
-    def step(self, k: int, command: Command | None = None) -> tuple[int, object]:
-        """One cycle at the time of period k; returns (its telemetry cycle number, the command sent)."""
-        t = self.time_of(k)
-        self.b.clock.sleep_until(t)
+    def step(self, command: Command | None = None) -> tuple[int, object]:
+        """One cycle at the next period's time; returns (its telemetry cycle number, the command sent)."""
+        self.b.clock.sleep_until(self.time_of(self.k))
+        # a late cycle (a scaled or real clock that ran ahead) runs at the clock's time: the frames,
+        # the wind and the watchdogs are read as they are now; the periods it missed are skipped
         c0, lat = self.b.clock.now(), {}
+        t = self.last_time = max(self.time_of(self.k), c0)
+        self.k = max(self.k + 1, math.floor(self.t_s(t) / self.period + 1e-9) + 1)
         w0 = _time.perf_counter()
         fs = self.frames_stage(t, lat)
         lat["frames"] = _time.perf_counter() - w0 - lat["grouping"]
@@ -360,31 +371,30 @@ class Cycle:
         if restart is not None:  # a scaled clock: the start-up was not run time
             restart()
             self.dogs = self._watchdogs()
-        end, k, command = self.cfg.end_utc, 0, Command.TRACK
-        while not self._stop.is_set() and (end is None or self.time_of(k) <= end):
-            self.step(k, command)
-            command, k = None, k + 1
+        end, command = self.cfg.end_utc, Command.TRACK
+        while not self._stop.is_set() and (end is None or self.time_of(self.k) <= end):
+            self.step(command)
+            command = None
         stopped = self._stop.is_set()
         if stopped:
-            k = self._safe_state(k)
+            self._safe_state()
         self.writer.flush()
-        run_s = max(k - 1, 0) * self.period
+        run_s = self.t_s(self.last_time) if self.cycles else 0.0
         return RunOutcome(self.cycles, self.machine.state.value, stopped, run_s, _time.perf_counter() - w0)
 
-    def _safe_state(self, k: int) -> int:
-        safe, t = self.cfg.states.safe_state, self.time_of(k)
+    def _safe_state(self) -> None:
+        safe, t = self.cfg.states.safe_state, self.last_time
         if safe == "STOW" and self.ctrl is not None and self.machine.state is not State.ESTOP:
             command = Command.STOW
             for _ in range(MAX_STOW_CYCLES):
-                _, cmd = self.step(k, command)
-                command, k = None, k + 1
+                _, cmd = self.step(command)
+                command = None
                 if cmd is not None and cmd.mode == "stow" and not cmd.rate_limited:
                     break
-            t = self.time_of(k - 1)
+            t = self.last_time
             reached = self.machine.state.value
         else:
             reached = self.machine.state.value if self.machine.state is State.ESTOP else safe
         self.writer.write_event(Event(t, "shutdown", self.machine.state.value, reached,
                                       f"{self._stop_reason}: receiver in {reached}, service stopped"),
                                 cycle=self.writer.next_cycle - 1 if self.cycles else None)
-        return k
