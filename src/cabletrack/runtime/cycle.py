@@ -254,7 +254,7 @@ class Cycle:
         m = p.measurement
         valid = m is not None and m.valid
         reason = "" if valid else ("no frame set" if m is None else (m.reason or "invalid pose"))
-        events = self.machine.step(Inputs(t, valid, reason, elevation, self.dogs.health(), command))
+        events = self.machine.step(Inputs(t, valid, reason, elevation, self.dogs.health(t), command))
         return events, wind_W
 
     def control_stage(self, t: _dt.datetime, target, trackable: bool, p: _Pose, wind_W):

@@ -231,8 +231,10 @@ class Watchdogs:
         if self.wind_dog is not None:
             self.wind_dog.wind(r)
 
-    def health(self) -> tuple[Health, ...]:
-        """Every flag at the clock's time: cameras (in their order), pose, drives, cycle, wind."""
-        now = self.clock.now()
+    def health(self, now: _dt.datetime | None = None) -> tuple[Health, ...]:
+        """Every flag at ``now`` (default the clock's time): cameras (in their order), pose, drives,
+        cycle, wind. The cycle passes its own time, the time it read the streams up to: a slow
+        stage on a scaled clock is the cycle watchdog's to report, not the cameras'."""
+        now = self.clock.now() if now is None else now
         dogs = [*self.cameras.values(), self.pose_dog, self.drive_dog, self.cycle_dog, self.wind_dog]
         return tuple(d.health(now) for d in dogs if d is not None)
