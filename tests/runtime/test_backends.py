@@ -165,6 +165,9 @@ def test_scaled_clock_runs_speed_times_the_wall():
     assert 2.0 / speed * 0.99 <= elapsed < 2.0 / speed + 0.5  # never early; late only by scheduling
     with pytest.raises(ValueError, match="speed"):
         ScaledClock(T0, 0)
+    time.sleep(0.05)  # 2 s of source time more: restart reads the start again
+    c.restart()
+    assert T0 <= c.now() < T0 + dt.timedelta(seconds=0.5)
 
 
 def test_real_time_clock_and_make_clock():

@@ -133,3 +133,14 @@ def test_watchdogs_on_the_source_clock_run_faster_than_real_time():
     assert lost == list(range(18003, 18020))  # raised after 3 periods without a frame, until b is back
     with pytest.raises(ValueError, match="unknown camera 'c'"):
         dogs.frame("c", T0)
+
+
+def test_health_at_a_given_time():
+    """The cycle reads the flags at its own time, which may be earlier than the clock's."""
+    clock = SourceClock(T0)
+    cfg = WatchdogConfig(frame_period_s=0.1, control_period_s=5, design_wind_m_s=15, camera_missing_frames=3)
+    dogs = Watchdogs(cfg, clock, ["a"], drives=False, weather=False)
+    dogs.frame("a", at(1.0))
+    clock.advance_to(at(1.5))
+    assert not {h.name: h for h in dogs.health()}["camera a"].ok  # 0.5 s > 3 frame periods
+    assert {h.name: h for h in dogs.health(at(1.2))}["camera a"].ok
