@@ -2,7 +2,7 @@
 need no model of the plant: the ``replay`` frame sources and weather, and the clocks.
 
 The runtime talks only to these interfaces (``typing.Protocol``: any object with the methods fits),
-never to a particular backend. The twin backends (``sim``) and the hardware ones (``io``) implement
+never to a particular backend. The twin backends (``runtime.twin``, over ``sim``) and the hardware ones (``io``) implement
 the same interfaces elsewhere.
 
 Time is the sources' time: a frame carries its trigger's timestamp (timezone-aware, UTC) and the
