@@ -2,7 +2,7 @@
 need no model of the plant: the ``replay`` frame sources and weather, and the clocks.
 
 The runtime talks only to these interfaces (``typing.Protocol``: any object with the methods fits),
-never to a particular backend. The twin backends (``sim``) and the hardware ones (``io``) implement
+never to a particular backend. The twin backends (``runtime.twin``, over ``sim``) and the hardware ones (``io``) implement
 the same interfaces elsewhere.
 
 Time is the sources' time: a frame carries its trigger's timestamp (timezone-aware, UTC) and the
@@ -158,6 +158,11 @@ class ScaledClock:
 
     def now(self) -> _dt.datetime:
         return self.start + _dt.timedelta(seconds=self.speed * (_time.monotonic() - self._m0))
+
+    def restart(self) -> None:
+        """Read ``start`` again from this instant: a run calls it when its start-up (building the
+        backends, commissioning the drives) is over, so that the start-up is not run time."""
+        self._m0 = _time.monotonic()
 
     def sleep_until(self, t: _dt.datetime) -> None:
         t = _aware(t, "sleep_until's time")
