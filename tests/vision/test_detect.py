@@ -228,3 +228,18 @@ def test_a_frame_full_of_spots_is_bounded():
     assert 400 <= len(det) <= 500
     d = np.hypot(det.x[:, None] - truth[None, :, 0], det.y[:, None] - truth[None, :, 1]).min(axis=1)
     assert np.sqrt(np.mean(d ** 2) / 2) < 0.05
+
+
+@pytest.mark.parametrize("scale, bits", [(1, 8), (256, 8)])
+def test_8_bit_data_in_a_16_bit_file_is_read_as_8_bit(scale, bits):
+    """8-bit frames saved as 16 bit (as is, or shifted left by 8) give the 8-bit frame's detections, with a note."""
+    rng = np.random.default_rng(3)
+    truth = _grid_truth(rng)
+    f8 = _frame(rng, truth, 1500.0)
+    ref = detect_leds(f8)
+    det = detect_leds(f8.astype(np.uint16) * scale)
+    assert det.info.bit_depth == bits and len(det.info.warnings) == 1 and "8-bit" in det.info.warnings[0]
+    np.testing.assert_array_equal(det.x, ref.x)
+    assert ref.info.warnings == ()
+    # an explicit bit depth is taken as given, without a note
+    assert detect_leds(f8.astype(np.uint16) * 16, bit_depth=12).info.warnings == ()

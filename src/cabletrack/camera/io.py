@@ -177,10 +177,13 @@ def read_camera_file(path) -> list[CameraModel]:
     path = Path(path)
     if not path.is_file():
         raise CameraFileError(f"camera file {str(path)!r} does not exist")
+    if path.stat().st_size == 0:
+        raise CameraFileError(f"camera file {str(path)!r} is empty; expected OpenCV FileStorage YAML")
     try:
         fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
-    except cv2.error as err:
-        raise CameraFileError(f"camera file {str(path)!r} is not OpenCV FileStorage YAML: {err}") from None
+    except (cv2.error, SystemError) as err:  # OpenCV's parser raises SystemError on truncated YAML
+        reason = str(err).splitlines()[-1].strip() if isinstance(err, cv2.error) else "truncated or malformed YAML"
+        raise CameraFileError(f"camera file {str(path)!r} is not OpenCV FileStorage YAML ({reason})") from None
     if not fs.isOpened():
         raise CameraFileError(f"camera file {str(path)!r} cannot be opened by cv2.FileStorage")
     try:

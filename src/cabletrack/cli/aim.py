@@ -11,7 +11,8 @@ from rich import box
 from rich.markup import escape
 from rich.table import Table
 
-from .common import console, load_plant_or_exit, print_json
+from .common import FAILED, console, fail, load_plant_or_exit, print_json
+from .outputs import output_file
 from .times import times_from_options
 
 
@@ -41,14 +42,17 @@ def print_aim_table(rows: list[dict], timezone: str, title: str) -> None:
 
 def aim(
     plant: str = typer.Option(..., "--plant", help="Preset or TOML file."),
-    time: str | None = typer.Option(None, "--time", help="ISO-8601 time with offset."),
+    time: str | None = typer.Option(None, "--time", help="ISO-8601 time with offset, or now."),
     date: str | None = typer.Option(None, "--date", help="A local day YYYY-MM-DD at the site (with --step)."),
-    step: str = typer.Option("10min", "--step", help="Step over the day: 10min, 5s, 1h."),
+    step: str = typer.Option("10min", "--step", help="Step over the day, with its unit: 10min, 5s, 1h."),
     all_times: bool = typer.Option(False, "--all", help="With --date: also list the times that are not trackable."),
     plot: Path | None = typer.Option(None, "--plot", help="With --date: write a PNG of the sun path and the receiver's track."),
     json: bool = typer.Option(False, "--json", help="Machine-readable output: a list of objects."),
 ) -> None:
     """The receiver's target pose for the sun: centre and axis on the focal line, trackable or why not."""
+    if plot is not None and date is None:
+        fail("--plot needs --date (a day's sun path)", key="--plot", value=plot, expected="--plot with --date")
+    plot = output_file(plot, "--plot", suffixes=(".png",))
     p = load_plant_or_exit(plant)
     times = times_from_options(time, date, step, p.site.timezone)
     rows = aim_rows(p, times)

@@ -1,4 +1,9 @@
-"""Helpers shared by the CLI modules: loading a plant with a clean error, JSON output, exit codes."""
+"""Helpers shared by the CLI modules: loading a plant with a clean error, JSON output, exit codes.
+
+Exit codes (docs/cli.md): 0 success; 2 bad input (a value, option or file that cannot be used);
+1 a computation that failed on good input (no convergence, no trackable time, a run that stopped).
+Under ``--json`` an error is ``{"error": {"key", "value", "expected", "message"}}`` on stdout.
+"""
 
 from __future__ import annotations
 
@@ -11,16 +16,63 @@ from typing import Any, NoReturn
 import numpy as np
 import typer
 from rich.console import Console
+from rich.markup import escape
 
 # Tables are wider than 80 columns; rich would squeeze them when stdout is not a terminal.
 console = Console(width=max(shutil.get_terminal_size((120, 24)).columns, 110))
 err_console = Console(stderr=True, width=max(shutil.get_terminal_size((120, 24)).columns, 110))
 
 
-def fail(message: str, code: int = 2) -> NoReturn:
-    """Print an error a user can act on (no traceback) and exit non-zero."""
-    err_console.print(f"[bold red]error:[/] {message}", highlight=False, markup=True)
+BAD_INPUT, FAILED = 2, 1
+
+
+def _json_requested() -> bool:
+    """Whether the running command (or a parent group) was given --json."""
+    import click
+
+    ctx = click.get_current_context(silent=True)
+    while ctx is not None:
+        if ctx.params.get("json") or ctx.params.get("as_json"):
+            return True
+        ctx = ctx.parent
+    return False
+
+
+def fail(message: str, code: int = BAD_INPUT, *, key: str | None = None, value: Any = None,
+         expected: str | None = None) -> NoReturn:
+    """Print an error a user can act on (no traceback) and exit non-zero.
+
+    key, value, expected: the option (or file) at fault, what was given and what was expected; under
+    --json they make the ``{"error": ...}`` object on stdout, otherwise the message goes to stderr.
+    """
+    if _json_requested():
+        print_json({"error": {"key": key, "value": None if value is None else str(value), "expected": expected,
+                              "message": message}})
+    else:
+        err_console.print(f"[bold red]error:[/] {escape(message)}", highlight=False, markup=True)
     raise typer.Exit(code)
+
+
+def fail_bad(err) -> NoReturn:
+    """fail() from a cli.quantities.BadValue (or cli.outputs.OutputError)."""
+    fail(err.text, BAD_INPUT, key=err.key, value=err.value, expected=err.expected)
+
+
+def parsed(parser, text, key: str, **kw):
+    """``parser(text, key, **kw)`` (a cli.quantities parser), or a clean error naming the option."""
+    from .quantities import BadValue
+
+    try:
+        return parser(text, key, **kw)
+    except BadValue as err:
+        fail_bad(err)
+
+
+def warn(message: str, warnings: list | None = None) -> None:
+    """A warning on stderr; with a list, also kept there so that --json output can carry it."""
+    if warnings is not None:
+        warnings.append(message)
+    err_console.print(f"[bold yellow]warning:[/] {escape(message)}", highlight=False, markup=True)
 
 
 def load_plant_or_exit(name_or_path: str):

@@ -14,7 +14,9 @@ from rich.table import Table
 
 from cabletrack.exchange.atomic import write_text
 
-from .common import console, err_console, fail, load_plant_or_exit, print_json
+from .common import FAILED, console, err_console, fail, load_plant_or_exit, parsed, print_json, warn
+from .outputs import output_file, save_figure
+from .quantities import parse_duration
 
 app = typer.Typer(no_args_is_help=True, help="Receiver pose: LED identification, multi-camera solve, accuracy.")
 
@@ -31,6 +33,11 @@ def _setup(plant: str | None, cameras: Path | None, targets: Path | None):
             from cabletrack.camera import read_camera_file
 
             cams = read_camera_file(cameras)
+            unposed = [c.name for c in cams if not c.pose_known]
+            if unposed:  # a pose from cameras at the origin would be valid-looking nonsense
+                fail(f"--cameras {cameras}: cameras {unposed} have no extrinsics (rvec, tvec); expected a camera "
+                     "network file with each camera's pose (from `calib extrinsic`), not intrinsics alone",
+                     key="--cameras", value=cameras, expected="a camera file with rvec and tvec for every camera")
         else:
             from cabletrack.camera import cameras_from_plant
 
@@ -180,7 +187,7 @@ def simulate(
     plant: str = typer.Option(..., "--plant", help="Preset or TOML file."),
     time: str | None = typer.Option(None, "--time", help="ISO-8601 time with offset: the receiver at its aim pose."),
     date: str | None = typer.Option(None, "--date", help="A local day YYYY-MM-DD (with --step): JSON Lines."),
-    step: str = typer.Option("1h", "--step", help="Step over the day."),
+    step: str = typer.Option("1h", "--step", help="Step over the day, with its unit (30min, 1h)."),
     noise_px: float = typer.Option(0.2, "--noise-px", help="Centroid noise per axis [px]."),
     spurious: float = typer.Option(0.0, "--spurious", help="Mean spurious blobs per camera."),
     seed: int = typer.Option(0, "--seed", help="Random seed."),
@@ -197,11 +204,13 @@ def simulate(
 
     from .times import times_from_options
 
+    output = output_file(output, "--output", suffixes=(".json", ".jsonl"))
+    truth = output_file(truth, "--truth")
     p = load_plant_or_exit(plant)
     times = times_from_options(time, date, step, p.site.timezone)
     idx, a = trajectory(p, times)
     if len(idx) == 0:
-        fail("the sun is not trackable at the given time(s)")
+        fail("the sun is not trackable at the given time(s)", FAILED)
     cams = cameras_from_plant(p)
     frames = simulate_trajectory(cams, LedLayout.from_plant(p), a.T_W_R, np.random.default_rng(seed), times=idx,
                                  noise_px=noise_px, spurious=spurious)
@@ -225,7 +234,7 @@ def simulate(
 def accuracy(
     plant: str = typer.Option(..., "--plant", help="Preset or TOML file."),
     noise_px: float = typer.Option(0.2, "--noise-px", help="Centroid noise per axis [px]."),
-    step: str = typer.Option("2h", "--step", help="Step of the year's trajectory."),
+    step: str = typer.Option("2h", "--step", help="Step of the year's trajectory, with its unit (2h, 1D)."),
     grid: int = typer.Option(5, "--grid", help="Grid points per axis of the plant's workspace box."),
     reachable_grid: int = typer.Option(9, "--reachable-grid",
                                        help="Grid points per axis for the working volume: the box's poses "
@@ -244,7 +253,7 @@ def accuracy(
     from cabletrack.camera import cameras_from_plant
     from cabletrack.optics import year_trajectory
     from cabletrack.pose import LedLayout
-    from cabletrack.report.pose_accuracy import plot_accuracy
+    from cabletrack.report.pose_accuracy import accuracy_figure
     from cabletrack.sim.accuracy import accuracy_study, grid_poses, perturb_cameras, reachable_grid_poses
 
     if not noise_px > 0:
@@ -253,6 +262,8 @@ def accuracy(
         fail(f"--grid must be 2 or more, got {grid}")
     if reachable_grid == 1 or reachable_grid < 0:
         fail(f"--reachable-grid must be 0 (skip) or 2 or more, got {reachable_grid}")
+    delta = parsed(parse_duration, step, "--step", maximum_s=31 * 86400.0)
+    plot = output_file(plot, "--plot", suffixes=(".png",))
     p = load_plant_or_exit(plant)
     cams = cameras_from_plant(p)
     if not cams:
@@ -262,7 +273,7 @@ def accuracy(
     used = perturb_cameras(cams, rng) if calibration_error else None
     sig = (1e-4, 0.003) if calibration_error else None
     try:
-        _, a = year_trajectory(p, step=step)
+        _, a = year_trajectory(p, step=delta)
     except ValueError as err:
         fail(str(err))
     studies = {"year": accuracy_study(cams, layout, a.T_W_R, rng, cameras_used=used, noise_px=noise_px, camera_pose_sigma=sig),
@@ -283,7 +294,8 @@ def accuracy(
                        "calibration_error": calibration_error, "seed": seed}
     if plot is not None:
         names = {"year": f"year ({step})", "volume": f"working volume ({reachable_grid}^3 grid, held poses)"}
-        plot_accuracy({names[k]: s for k, s in studies.items() if k in names}, plot, f"{p.name}: {noise_px} px")
+        save_figure(accuracy_figure({names[k]: s for k, s in studies.items() if k in names}, f"{p.name}: {noise_px} px"),
+                    plot)
     if json:
         print_json(out)
         return

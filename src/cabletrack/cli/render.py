@@ -18,10 +18,12 @@ from rich import box
 from rich.markup import escape
 from rich.table import Table
 
-from cabletrack.exchange.atomic import atomic_path, write_json
+from cabletrack.exchange.atomic import write_json
 from cabletrack.exchange.provenance import provenance
 
-from .common import console, fail, load_plant_or_exit, print_json
+from .common import FAILED, console, fail, load_plant_or_exit, parsed, print_json
+from .outputs import output_file, output_folder, save_figure, write_image
+from .quantities import parse_date, parse_duration, parse_floats
 
 app = typer.Typer(invoke_without_command=True, no_args_is_help=False,
                   help="Render what a camera sees (LEDs, sun, glints, receiver, cables, towers) with the truth; "
@@ -31,12 +33,8 @@ app = typer.Typer(invoke_without_command=True, no_args_is_help=False,
 def _parse_pose(text: str) -> np.ndarray:
     from cabletrack.geometry import T_from_rvec_tvec
 
-    try:
-        vals = [float(v) for v in text.replace(" ", "").split(",")]
-    except ValueError:
-        fail(f"--pose must be 'x,y,z' or 'x,y,z,rx_deg,ry_deg,rz_deg' numbers, got {text!r}")
-    if len(vals) not in (3, 6) or not np.all(np.isfinite(vals)):
-        fail(f"--pose must have 3 or 6 finite numbers (position [m], rotation vector [deg]), got {text!r}")
+    vals = parsed(parse_floats, text, "--pose", counts=(3, 6),
+                  what="x,y,z [m] or x,y,z,rx_deg,ry_deg,rz_deg (rotation vector in degrees)")
     rv = np.radians(vals[3:]) if len(vals) == 6 else np.zeros(3)
     return T_from_rvec_tvec(rv, vals[:3])
 
@@ -58,9 +56,7 @@ def _check_camera(p, name: str) -> None:
 
 def _save_figure(fig, output: Path) -> None:
     """Write a matplotlib figure as PNG through a temporary file (a failure never clobbers output)."""
-    output.parent.mkdir(parents=True, exist_ok=True)
-    with atomic_path(output) as tmp:
-        fig.savefig(tmp, dpi=110)
+    save_figure(fig, output)
 
 
 def _sensor(bits: int, exposure_s: float | None, gain: float = 1.0):
@@ -90,10 +86,10 @@ def _truth_rows(r) -> list[dict]:
 def _write_png(path: Path, img: np.ndarray) -> None:
     import cv2
 
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with atomic_path(path) as tmp:
-        if not cv2.imwrite(str(tmp), img):
-            fail(f"cannot write {path} (unsupported extension? use .png)")
+    try:
+        write_image(path, img)
+    except ValueError as err:
+        fail(str(err), key="--output", value=path, expected="a .png file name")
 
 
 def _contact_sheet(results, cols: int = 4, scale: float = 0.25) -> np.ndarray:
@@ -144,6 +140,8 @@ def render(
     if plant is None:
         console.print(ctx.get_help())
         fail("give --plant (and --camera NAME or --all, --time, -o)")
+    output = output_file(output, "--output", suffixes=(".png",))
+    frames = output_folder(frames, "--frames")
     p = load_plant_or_exit(plant)
     if (camera is None) == (not all_cameras):
         fail(f"give either --camera NAME or --all; the cameras of {p.name} are {[c.name for c in p.cameras]}")
@@ -181,7 +179,6 @@ def render(
                 "provenance": prov}
 
     if frames is not None:
-        frames.mkdir(parents=True, exist_ok=True)
         for r in results:
             _write_png(frames / f"{r.camera.name}.png", r.image)
             write_json(frames / f"{r.camera.name}.truth.json", truth_doc([r]), indent=1, final_newline=False)
@@ -225,17 +222,19 @@ def coverage(
     json: bool = typer.Option(False, "--json", help="Machine-readable output."),
 ) -> None:
     """For each camera and LED, the fraction of the day's trackable times it is seen (geometry and brightness)."""
+    output = output_file(output, "--output", suffixes=(".png",))
+    delta = parsed(parse_duration, step, "--step", maximum_s=86400.0)
     p = load_plant_or_exit(plant)
     from cabletrack.camera import cameras_from_plant
     from cabletrack.optics import day_trajectory
     from cabletrack.sim.render import SceneModel, SensorModel, expected_peak_snr, led_flux_e, led_visibility
 
     try:
-        times, a = day_trajectory(p, date, step)
+        times, a = day_trajectory(p, parsed(parse_date, date, "--date").isoformat(), delta)
     except ValueError as err:
         fail(str(err))
     if len(times) == 0:
-        fail(f"the sun is not trackable at any time on {date} at {p.name}'s site")
+        fail(f"the sun is not trackable at any time on {date} at {p.name}'s site", FAILED)
     sensor, scene = SensorModel(), SceneModel()
     cams = cameras_from_plant(p)
     seen = np.zeros((len(cams), len(p.receiver.leds)))
@@ -302,6 +301,7 @@ def accuracy(
     from cabletrack.sim.render import receiver_pose, sun_vector_at
     from cabletrack.sim.render_accuracy import centroid_error_vs_snr
 
+    output = output_file(output, "--output", suffixes=(".png",))
     p = load_plant_or_exit(plant)
     _check_camera(p, camera)
     ts = _one_time(time)
@@ -362,16 +362,18 @@ def scan(
 
     from cabletrack.sim.render_accuracy import detection_scan
 
+    delta = parsed(parse_duration, step, "--step", maximum_s=86400.0)
+    days = [parsed(parse_date, d, "--date").isoformat() for d in date]
     p = load_plant_or_exit(plant)
     names = [c.name for c in p.cameras]
     for c in camera or []:
         _check_camera(p, c)
     times = []
-    for d in date:
+    for d in days:
         try:
             a = pd.Timestamp(f"{d} {start}").tz_localize(p.site.timezone)
             b = pd.Timestamp(f"{d} {end}").tz_localize(p.site.timezone)
-            times.append(pd.date_range(a, b, freq=pd.Timedelta(step)).tz_convert("UTC"))
+            times.append(pd.date_range(a, b, freq=delta).tz_convert("UTC"))
         except ValueError as err:
             fail(f"bad --date/--start/--end/--step ({d} {start}..{end} every {step}): {err}")
     idx = times[0].append(times[1:]) if len(times) > 1 else times[0]

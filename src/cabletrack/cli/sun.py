@@ -7,7 +7,8 @@ from rich import box
 from rich.markup import escape
 from rich.table import Table
 
-from .common import console, fail, load_plant_or_exit, print_json
+from .common import console, fail, load_plant_or_exit, parsed, print_json
+from .quantities import parse_timezone
 from .times import times_from_options
 
 
@@ -29,10 +30,10 @@ def sun(
     alt: float = typer.Option(0.0, "--alt", help="Altitude. [m]"),
     pressure: float = typer.Option(101325.0, "--pressure", help="Air pressure, for refraction. [Pa] (pascals, not hPa)"),
     temperature: float = typer.Option(12.0, "--temperature", help="Air temperature, for refraction. [degC]"),
-    tz: str = typer.Option("UTC", "--tz", help="Time zone of --date's day with --lat/--lon (IANA name)."),
-    time: str | None = typer.Option(None, "--time", help="ISO-8601 time with offset, e.g. 2026-06-21T12:00:00+02:00."),
+    tz: str = typer.Option("UTC", "--tz", help="Time zone of --date's day with --lat/--lon (IANA name, e.g. Europe/Madrid)."),
+    time: str | None = typer.Option(None, "--time", help="ISO-8601 time with offset, e.g. 2026-06-21T12:00:00+02:00, or now."),
     date: str | None = typer.Option(None, "--date", help="A local day YYYY-MM-DD (with --step) at the site."),
-    step: str = typer.Option("10min", "--step", help="Step over the day: 10min, 5s, 1h."),
+    step: str = typer.Option("10min", "--step", help="Step over the day, with its unit: 10min, 5s, 1h."),
     json: bool = typer.Option(False, "--json", help="Machine-readable output: a list of objects."),
 ) -> None:
     """Apparent (refraction-corrected) zenith, azimuth east of north, elevation and the sun vector (x east,
@@ -51,7 +52,7 @@ def sun(
             where = Location(lat, lon, alt, pressure, temperature)
         except ValueError as err:
             fail(str(err))
-        timezone = tz
+        timezone = parsed(parse_timezone, tz, "--tz")
     rows = sun_rows(times_from_options(time, date, step, timezone), where)
     if json:
         print_json(rows)

@@ -140,6 +140,7 @@ class DetectionInfo:
     noise_dn: float
     n_components: int
     rejected_counts: dict = field(default_factory=dict)
+    warnings: tuple = ()  # what the caller should know (a bit depth inferred from the values...)
 
 
 @dataclass(frozen=True)
@@ -199,12 +200,43 @@ def _empty(info: DetectionInfo, rejected=None) -> Detections:
                       info=info)
 
 
+def infer_bit_depth(img: np.ndarray) -> tuple[np.ndarray, int, str | None]:
+    """The real bit depth of a raw frame from its values: (frame, bits, note or None).
+
+    uint8 is 8 bit. For uint16: values all multiples of 256 are 8-bit data shifted left (returned shifted
+    back, as uint8); multiples of 16 above 4095, 12-bit data shifted left (shifted back); a maximum of 255
+    or less, 8-bit data in a 16-bit file (as uint8); otherwise 12 bit if the maximum fits, else 16. A
+    note says which guess was made (8-bit data in a 16-bit PNG read as 12 bit loses most LEDs: the
+    contrast floor is scaled by the saturation level).
+    """
+    if img.dtype == np.uint8:
+        return img, 8, None
+    vmax = int(img.max())
+    if vmax > 0 and not np.any(img & 0xFF):
+        return (img >> 8).astype(np.uint8), 8, ("16-bit frame whose values are all multiples of 256: read as "
+                                                "8-bit data shifted left (give the bit depth to override)")
+    if vmax > 4095 and not np.any(img & 0xF):
+        return img >> 4, 12, ("16-bit frame whose values are all multiples of 16: read as 12-bit data shifted "
+                              "left (give the bit depth to override)")
+    if vmax <= 255:
+        return img.astype(np.uint8), 8, ("16-bit frame whose values all fit in 8 bits (max "
+                                         f"{vmax}): read as 8-bit data (give the bit depth to override)")
+    return img, (12 if vmax <= 4095 else 16), None
+
+
+def _with_bit_depth(img: np.ndarray, bit_depth: int | None) -> tuple[np.ndarray, int, str | None]:
+    if bit_depth is None:
+        return infer_bit_depth(img)
+    return img, bit_depth, None
+
+
 def check_frame(image, *, expected_shape=None, bit_depth: int | None = None) -> tuple[np.ndarray, int]:
     """Validate a frame; returns the 2-D array and its bit depth.
 
     image: (H, W) uint8 or uint16 array (a (H, W, 1) array is accepted). expected_shape: (H, W) the
     camera's size, checked when given. bit_depth: 8, 10, 12, 14 or 16; default 8 for uint8, and for
-    uint16 the smallest of 12 or 16 that holds the frame's maximum.
+    uint16 inferred from the values (see :func:`infer_bit_depth`: 8-bit data saved in a 16-bit file is
+    returned as the uint8 frame it is).
 
     Raises ValueError naming what is wrong (not an array, wrong type, wrong shape or size, empty,
     values above the bit depth).
@@ -222,9 +254,8 @@ def check_frame(image, *, expected_shape=None, bit_depth: int | None = None) -> 
     if expected_shape is not None and tuple(expected_shape) != (h, w):
         raise ValueError(f"frame is {w} x {h} px (W x H), but the camera's images are "
                          f"{expected_shape[1]} x {expected_shape[0]}")
+    img, bit_depth, _ = _with_bit_depth(img, bit_depth)
     vmax = int(img.max())
-    if bit_depth is None:
-        bit_depth = 8 if img.dtype == np.uint8 else (12 if vmax <= 4095 else 16)
     if bit_depth not in (8, 10, 12, 14, 16) or (img.dtype == np.uint8 and bit_depth != 8):
         raise ValueError(f"bit_depth must be 8 for uint8 frames or 10, 12, 14, 16 for uint16, got {bit_depth}")
     if vmax > 2 ** bit_depth - 1:
@@ -504,6 +535,8 @@ def detect_leds(image, *, config: DetectorConfig | None = None, rois=None, roi_r
     """
     cfg = (config or DetectorConfig()).validated()
     img, bits = check_frame(image, expected_shape=expected_shape, bit_depth=bit_depth)
+    raw = image[..., 0] if image.ndim == 3 else image
+    note = _with_bit_depth(raw, bit_depth)[2] if raw.dtype != np.uint8 else None
     sat = 2 ** bits - 1
     g_dn = cfg.electrons_per_dn or cfg.full_well_e / sat
     min_contrast = cfg.min_contrast_dn * sat / 255.0
@@ -526,7 +559,7 @@ def detect_leds(image, *, config: DetectorConfig | None = None, rois=None, roi_r
             blobs += bl
             rejected += rj
         info_kw = dict(mode="full", bit_depth=bits, saturation_dn=sat, background_dn=float(np.median(bg)),
-                       noise_dn=float(np.median(noise)), n_components=int(ncomp))
+                       noise_dn=float(np.median(noise)), n_components=int(ncomp), warnings=(note,) if note else ())
         return _pack(blobs, rejected, info_kw)
 
     pts = np.asarray(rois, dtype=float).reshape(-1, 2) if np.size(rois) else np.zeros((0, 2))
@@ -561,7 +594,8 @@ def detect_leds(image, *, config: DetectorConfig | None = None, rois=None, roi_r
             kept.append(row)
     info_kw = dict(mode="roi", bit_depth=bits, saturation_dn=sat,
                    background_dn=float(np.median(bgs)) if bgs else float("nan"),
-                   noise_dn=float(np.median(noises)) if noises else float("nan"), n_components=int(ncomp))
+                   noise_dn=float(np.median(noises)) if noises else float("nan"), n_components=int(ncomp),
+                   warnings=(note,) if note else ())
     return _pack(kept, rejected, info_kw)
 
 
