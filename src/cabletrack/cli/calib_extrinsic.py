@@ -11,9 +11,14 @@ from rich import box
 from rich.markup import escape
 from rich.table import Table
 
-from cabletrack.exchange.atomic import atomic_path
+from .common import FAILED, console, fail, load_plant_or_exit, print_json
+from .outputs import output_file, save_figure
 
-from .common import console, fail, load_plant_or_exit, print_json
+# Beyond these a coordinate is not in metres: a plant's targets lie within a few hundred metres of its origin,
+# a receiver's LEDs within a few metres of its centre; millimetres give values a thousand times larger.
+_MAX_WORLD_M = 2000.0
+_MAX_LAYOUT_M = 50.0
+_MAX_DATUM_RMS_M = 0.05  # a reference fit worse than 5 cm is a failed datum (surveys are good to mm)
 
 
 def register(app: typer.Typer) -> None:
@@ -34,6 +39,8 @@ def extrinsic(
     plot: Path = typer.Option(None, "--plot", help="Write a 3-D plot of cameras and points (PNG)."),
     every_nth: int = typer.Option(1, "--every-nth", min=1, help="Use every n-th frame only."),
     threshold_px: float = typer.Option(None, "--threshold-px", help="Initial RANSAC/outlier threshold [px]."),
+    force: bool = typer.Option(False, "--force", help="Replace a world-frame output file with a network-frame "
+                               "result (no datum)."),
     as_json: bool = typer.Option(False, "--json", help="Machine-readable output."),
 ) -> None:
     """Self-calibrate the camera network from multi-camera LED observations and write the network file.
@@ -45,24 +52,25 @@ def extrinsic(
     from cabletrack.calibration.observations import Intrinsics, read_observation_set
     from cabletrack.exchange.targets import read_targets
 
-    if output.suffix.lower() not in (".yaml", ".yml"):
-        fail(f"the output must be a .yaml or .yml camera file, got {output}")
     if fmt is not None and fmt not in ("mcsc", "jsonl"):
-        fail(f"--format must be 'mcsc' or 'jsonl', got {fmt!r}")
-    if plot is not None and plot.suffix.lower() != ".png":
-        fail(f"--plot must be a .png file, got {plot}")
+        fail(f"--format must be 'mcsc' or 'jsonl', got {fmt!r}", key="--format", value=fmt, expected="mcsc or jsonl")
+    inputs = [observations, intrinsics, reference, layout]
+    output = output_file(output, "--output", suffixes=(".yaml", ".yml"), inputs=inputs)
+    plot = output_file(plot, "--plot", suffixes=(".png",), inputs=inputs)
     ref = None
     lay = None
     try:
+        p = load_plant_or_exit(plant) if plant is not None else None
         if reference is not None:
             ref = read_targets(reference).by_id(default_sigma_m=0.001)
-        p = load_plant_or_exit(plant) if plant is not None else None
+            _check_metres("--reference", reference, np.array([x for x, _ in ref.values()]), _world_extent_m(p))
         if p is not None:
             lay = {str(i): np.asarray(x) for i, x in zip(p.led_ids, p.led_positions_m)}
             if ref is None and p.reference_targets:
                 ref = {str(t.id): (np.asarray(t.position_m), t.sigma_m) for t in p.reference_targets}
         if layout is not None:
             t = read_targets(layout)
+            _check_metres("--layout", layout, t.positions_m, _MAX_LAYOUT_M)
             lay = {str(i): x for i, x in zip(t.ids, t.positions_m)}
         obs = read_observation_set(observations, format=fmt, static_ids=tuple(ref) if ref else ())
         if every_nth > 1:
@@ -82,6 +90,13 @@ def extrinsic(
         fail(str(err))
     if obs.n_obs == 0:
         fail(f"{observations}: no observations")
+    frame = "world" if ref else "network"
+    old = _frame_of(output)
+    if old == "world" and frame != "world" and not force:
+        fail(f"--output {output} holds a world-frame network; this run has no datum (no --reference, no plant "
+             "targets) and would replace it with a network-frame result (baseline 1); give --reference, another "
+             "-o, or --force", key="--output", value=output, expected="a new file, or --force to replace a "
+             "world-frame file with a network-frame one")
     t0 = time.perf_counter()
     try:
         res, _ = calibrate_network(obs, intrinsics=intr, reference=ref, layout=lay, threshold_px=threshold_px)
@@ -90,6 +105,12 @@ def extrinsic(
     except ValueError as err:
         fail(f"calibration failed: {err}")
     elapsed = time.perf_counter() - t0
+    if res.world is not None and np.isfinite(res.world.similarity.rms_m) and res.world.similarity.rms_m > _MAX_DATUM_RMS_M:
+        rms = res.world.similarity.rms_m
+        fail(f"the reference targets fit the calibrated network to {rms:.3g} m RMS (expected at most "
+             f"{_MAX_DATUM_RMS_M} m): a failed datum" + (" (the targets look like millimetres)" if rms > 10 else "")
+             + f"; {output} was not written", FAILED, key="--reference", value=reference,
+             expected=f"targets that fit the network to {_MAX_DATUM_RMS_M} m")
     try:
         _write_network(output, res, obs, observations, fmt, intrinsics, reference, layout, plant)
         if plot is not None:
@@ -208,5 +229,40 @@ def _plot(path: Path, res) -> None:
     ax.set_title(f"camera network ({res.frame} frame): mean reprojection {res.stats['mean_reprojection_px']:.3f} px")
     ax.legend(loc="upper left", fontsize=8)
     fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110)
+    save_figure(fig, path)
+
+
+def _world_extent_m(p) -> float:
+    """The largest coordinate plausible for a reference target of plant ``p`` (or of any plant) [m]."""
+    if p is None:
+        return _MAX_WORLD_M
+    pts = [p.workspace.min_m, p.workspace.max_m] + [c.position_m for c in p.cameras] + \
+          [t.position_m for t in p.reference_targets]
+    return 10.0 * max(float(np.max(np.abs(np.asarray(pts, float)))), 1.0)
+
+
+def _check_metres(key: str, path, X: np.ndarray, limit_m: float) -> None:
+    """Refuse target coordinates larger than ``limit_m`` [m] (a file in millimetres, most likely)."""
+    X = np.asarray(X, float).reshape(-1, 3)
+    big = float(np.max(np.abs(X))) if X.size else 0.0
+    if big > limit_m:
+        fail(f"{key} {path}: coordinates up to {big:.4g} m, larger than the {limit_m:.4g} m expected here: the "
+             "file looks like millimetres; expected metres (columns x_m, y_m, z_m)",
+             key=key, value=path, expected=f"coordinates in metres, within {limit_m:.4g} m")
+
+
+def _frame_of(path: Path) -> str | None:
+    """The 'frame' key of an existing camera network file ('world' or 'network'), None if there is none."""
+    import cv2
+
+    if not path.is_file() or path.stat().st_size == 0:
+        return None
+    try:
+        fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+    except (cv2.error, SystemError):
+        return None
+    try:
+        node = fs.getNode("frame")
+        return node.string() if not node.empty() and node.isString() else None
+    finally:
+        fs.release()

@@ -28,9 +28,12 @@ BAD_INPUT, FAILED = 2, 1
 
 def _json_requested() -> bool:
     """Whether the running command (or a parent group) was given --json."""
-    import click
+    try:  # typer >= 0.2x carries its own copy of click
+        from typer._click.globals import get_current_context
+    except ImportError:  # pragma: no cover - older typer on top of click
+        from click import get_current_context
 
-    ctx = click.get_current_context(silent=True)
+    ctx = get_current_context(silent=True)
     while ctx is not None:
         if ctx.params.get("json") or ctx.params.get("as_json"):
             return True

@@ -9,9 +9,11 @@ from rich import box
 from rich.markup import escape
 from rich.table import Table
 
-from cabletrack.exchange.atomic import atomic_path, write_json
+from cabletrack.exchange.atomic import write_json
 
-from .common import console, fail, print_json
+from .common import console, fail, parsed, print_json, warn
+from .outputs import output_file, write_image
+from .quantities import parse_time
 
 
 def detect(
@@ -21,7 +23,7 @@ def detect(
     draw: Path | None = typer.Option(None, "--draw", help="With one image: write a PNG of the frame (and a zoom) with the detections drawn on it."),
     truth: Path | None = typer.Option(None, "--truth", help="With --draw: the render's .truth.json, to draw the true LED positions too."),
     width_px: int = typer.Option(800, "--width-px", help="With --draw: width of the whole-frame panel in pixels."),
-    obs: Path | None = typer.Option(None, "--obs", help="Write the frame's observations JSON (DESIGN.md): cameras named by --camera or the image stems, blobs as (x, y, sigma_px) triples."),
+    obs: Path | None = typer.Option(None, "--obs", help="Write the frame's observations JSON (the format of `pose solve --observations`): cameras named by --camera or the image stems, blobs as (x, y, sigma_px) triples."),
     camera: list[str] | None = typer.Option(None, "--camera", help="With --obs: the camera of each image, in order (default: the file stems)."),
     time: str | None = typer.Option(None, "--time", help="With --obs: the frame's time, ISO-8601 with an offset."),
     json: bool = typer.Option(False, "--json", help="JSON: per image, the blobs and the rejection counts."),
@@ -31,6 +33,12 @@ def detect(
 
     if draw is not None and len(images) != 1:
         fail("--draw takes exactly one image")
+    if bit_depth is not None and bit_depth not in (8, 10, 12, 14, 16):
+        fail(f"--bit-depth {bit_depth}: expected 8, 10, 12, 14 or 16", key="--bit-depth", value=bit_depth,
+             expected="8, 10, 12, 14 or 16")
+    when = parsed(parse_time, time, "--time").isoformat() if time is not None else None
+    draw = output_file(draw, "--draw", suffixes=(".png",), inputs=images)
+    obs = output_file(obs, "--obs", suffixes=(".json", ".jsonl"), inputs=images)
     try:
         cfg = DetectorConfig(threshold_sigma=threshold_sigma).validated()
     except ValueError as err:
@@ -42,6 +50,8 @@ def detect(
         except ValueError as err:
             fail(f"{path}: {err}")
         out.append((path, det))
+        for note in det.info.warnings:
+            warn(f"{path}: {note}")
     if draw is not None:
         import json as _json
 
@@ -62,26 +72,18 @@ def detect(
             except (OSError, ValueError, KeyError, TypeError) as err:
                 fail(f"--truth {truth}: not a one-camera truth file written by `cabletrack render -o` ({err})")
         pic = detection_figure(load_frame(images[0]), out[0][1], truth_uv=uv, width_px=width_px, title=title)
-        draw.parent.mkdir(parents=True, exist_ok=True)
-        with atomic_path(draw) as tmp:
-            if not cv2.imwrite(str(tmp), pic, [cv2.IMWRITE_PNG_COMPRESSION, 9]):
-                fail(f"cannot write {draw} (use a .png name)")
+        write_image(draw, pic, [cv2.IMWRITE_PNG_COMPRESSION, 9])
     if obs is not None:
         names = list(camera) if camera else [p.stem for p in images]
         if len(names) != len(images) or len(set(names)) != len(names):
             fail(f"--camera must name each image once, in order: {len(images)} images, got {names}")
-        when = None
-        if time is not None:
-            from .times import times_from_options
-
-            when = times_from_options(time, None, "1h", "UTC")[0].isoformat()
         doc = {"time": when, "cameras": {n: [[round(float(x), 4), round(float(y), 4), round(float(sg), 5)]
                                              for x, y, sg in zip(d.x, d.y, d.sigma_px)] for n, (_, d) in zip(names, out)}}
-        obs.parent.mkdir(parents=True, exist_ok=True)
         write_json(obs, doc, indent=None)
     if json:
         print_json([{"image": str(p), "blobs": d.to_records(), "rejected": d.info.rejected_counts,
-                     "background_dn": d.info.background_dn, "noise_dn": d.info.noise_dn, "bit_depth": d.info.bit_depth}
+                     "background_dn": d.info.background_dn, "noise_dn": d.info.noise_dn, "bit_depth": d.info.bit_depth,
+                     "warnings": list(d.info.warnings)}
                     for p, d in out])
         return
     for p, d in out:

@@ -77,7 +77,10 @@ def validate(file: Path = typer.Argument(..., help="Plant TOML file (or a preset
         p = load_plant(str(file))
     except PlantError as err:
         if json:
-            print_json({"valid": False, "errors": str(err).splitlines()[1:] or [str(err)]})
+            print_json({"valid": False, "errors": str(err).splitlines()[1:] or [str(err)],
+                        "problems": [{**q, "value": str(q["value"]) if isinstance(q["value"], float) else q["value"]}
+                                     for q in err.problems] or [{"key": None, "value": str(file), "expected": None,
+                                                      "message": str(err)}]})
             raise typer.Exit(1)
         fail(str(err), code=1)
     if json:

@@ -23,9 +23,10 @@ TargetId = Annotated[str, BeforeValidator(lambda v: target_id(v, "id"))]
 
 
 class _Strict(BaseModel):
-    """Unknown keys are errors: a typo (``mass_kgs``) or a wrong unit suffix is caught at once."""
+    """Unknown keys are errors: a typo (``mass_kgs``) or a wrong unit suffix is caught at once; so are
+    inf and nan (TOML writes them ``inf``, ``nan``), which no physical quantity of a plant can be."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 def _finite(name: str, v: Vec3) -> Vec3:
