@@ -1,6 +1,7 @@
 """The `cabletrack` command line. Each command group lives in its own module; this file wires them.
 
 The CLI formats and prints; the logic it calls lives in the library packages (DESIGN.md).
+Help is plain text (``rich_markup_mode=None``): rich markup would eat the units in brackets, ``[m]``, ``[px]``.
 """
 
 from __future__ import annotations
@@ -10,14 +11,24 @@ import logging
 
 import typer
 
-app = typer.Typer(no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False,
+app = typer.Typer(no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False, rich_markup_mode=None,
                   help="cabletrack: tracking system of a cable-suspended solar receiver (sun, optics, cable "
                        "robot, cameras, pose, control, digital twin). Units are SI; degrees only in *_deg "
                        "options.")
 
 
+def _version(value: bool) -> None:
+    if value:
+        from cabletrack import __version__
+
+        typer.echo(f"cabletrack {__version__}")
+        raise typer.Exit()
+
+
 @app.callback()
-def _main(verbose: bool = typer.Option(False, "--verbose", "-v", help="Log progress to stderr.")) -> None:
+def _main(verbose: bool = typer.Option(False, "--verbose", "-v", help="Log progress to stderr."),
+          version: bool = typer.Option(False, "--version", callback=_version, is_eager=True,
+                                       help="Print the version and exit.")) -> None:
     logging.basicConfig(level=logging.INFO if verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
 
 
