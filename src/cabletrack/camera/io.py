@@ -192,12 +192,18 @@ def read_camera_file(path) -> list[CameraModel]:
         fs.release()
     if not isinstance(root, dict):
         raise CameraFileError(f"camera file {str(path)!r} holds no map at the top level")
-    if "cameras" in root:
-        seq = root["cameras"]
-        if not isinstance(seq, list) or not seq:
-            raise CameraFileError(f"camera file {str(path)!r}: 'cameras' must be a non-empty sequence of maps")
-        return [_camera_from_dict(d, path, i) for i, d in enumerate(seq)]
-    return [_camera_from_dict(root, path, None)]
+    try:
+        if "cameras" in root:
+            seq = root["cameras"]
+            if not isinstance(seq, list) or not seq:
+                raise CameraFileError(f"camera file {str(path)!r}: 'cameras' must be a non-empty sequence of maps")
+            return [_camera_from_dict(d, path, i) for i, d in enumerate(seq)]
+        return [_camera_from_dict(root, path, None)]
+    except CameraFileError:
+        raise
+    except (ValueError, TypeError, KeyError, IndexError) as err:  # a matrix or number that is not one
+        raise CameraFileError(f"camera file {str(path)!r}: a value cannot be read ({err}); truncated or "
+                              "malformed YAML? expected OpenCV FileStorage YAML as written by cabletrack") from None
 
 
 def _camera_from_dict(d: Any, path: Path, index: int | None) -> CameraModel:

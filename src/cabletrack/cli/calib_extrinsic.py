@@ -11,7 +11,7 @@ from rich import box
 from rich.markup import escape
 from rich.table import Table
 
-from .common import FAILED, console, fail, load_plant_or_exit, print_json
+from .common import FAILED, console, fail, load_plant_or_exit, print_json, warn
 from .outputs import output_file, save_figure
 
 # Beyond these a coordinate is not in metres: a plant's targets lie within a few hundred metres of its origin,
@@ -90,6 +90,11 @@ def extrinsic(
         fail(str(err))
     if obs.n_obs == 0:
         fail(f"{observations}: no observations")
+    warnings: list[str] = []
+    skipped = int(obs.source.get("skipped_blobs", 0) or 0)
+    if skipped:
+        warn(f"{observations}: {skipped} blob(s) dropped (a NaN or null pixel coordinate, or several blobs "
+             "without identity in one camera)", warnings)
     frame = "world" if ref else "network"
     old = _frame_of(output)
     if old == "world" and frame != "world" and not force:
@@ -135,6 +140,7 @@ def extrinsic(
         data["datum"] = res.datum
     if plot is not None:
         data["plot"] = str(plot)
+    data["warnings"] = warnings
     if as_json:
         print_json(data)
         return

@@ -12,7 +12,9 @@ from pathlib import Path
 
 import typer
 
-from .common import console, fail, load_plant_or_exit, print_json
+from .common import console, fail, load_plant_or_exit, parsed, print_json
+from .outputs import output_folder
+from .quantities import duration_seconds
 
 DEMO_PLANT = "mosaic-30m"
 DEMO_DATE = "2026-06-21"
@@ -28,15 +30,14 @@ def demo(
 ) -> None:
     """Track the sun for a whole summer-solstice day on the mosaic-30m twin (closed and open loop on the
     same seed, 5 m/s wind with gusts, catenary cables) and write the report to ./out/demo/report.html."""
-    from .simulate import parse_step, print_summary, run_simulation
+    from .simulate import print_summary, run_simulation
 
-    p = load_plant_or_exit(DEMO_PLANT)
-    try:
-        step_s = parse_step(step)
-    except ValueError as err:
-        fail(str(err))
+    step_s = parsed(duration_seconds, step, "--step", maximum_s=600.0)
     if kinematics not in ("straight", "catenary"):
-        fail(f"--kinematics must be straight or catenary, got {kinematics!r}")
+        fail(f"--kinematics must be straight or catenary, got {kinematics!r}", key="--kinematics", value=kinematics,
+             expected="straight or catenary")
+    out = output_folder(out, "--out")
+    p = load_plant_or_exit(DEMO_PLANT)
     if not json:
         console.print(f"demo: {DEMO_PLANT} on {DEMO_DATE}, the whole day at {step_s:g} s steps "
                       f"({kinematics} cables), closed and open loop -> {out}")

@@ -62,12 +62,12 @@ def check_output(path, key: str = "--output", *, suffixes: Iterable[str] | None 
     and folders: the output may not be one of them, nor (unless into_inputs) inside an input folder.
     """
     path = Path(path)
+    if path.is_dir():
+        raise OutputError(key, str(path), "a file name", f"{key} {str(path)!r} is a folder; expected a file name")
     if suffixes is not None:
         suffixes = tuple(s.lower() for s in suffixes)
         if path.suffix.lower() not in suffixes:
             raise OutputError(key, str(path), f"a file name ending in {' or '.join(suffixes)}")
-    if path.is_dir():
-        raise OutputError(key, str(path), "a file name", f"{key} {str(path)!r} is a folder; expected a file name")
     for inp in inputs:
         if inp is None:
             continue

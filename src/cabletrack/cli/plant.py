@@ -12,6 +12,7 @@ from cabletrack.exchange.atomic import write_text
 from cabletrack.plant import PRESETS, preset_text
 
 from .common import console, fail, load_plant_or_exit, print_json
+from .outputs import output_file
 
 app = typer.Typer(no_args_is_help=True, help=f"Plant descriptions: show, validate, export a preset ({', '.join(PRESETS)}).")
 
@@ -104,6 +105,8 @@ def export(name: str = typer.Argument(..., help=f"Preset: {', '.join(PRESETS)}."
         typer.echo(text, nl=False)
         return
     if output.exists() and not force:
-        fail(f"{output} exists; pass --force to overwrite it")
+        fail(f"{output} exists; pass --force to overwrite it", key="--output", value=output,
+             expected="a new file, or --force")
+    output = output_file(output, "--output", suffixes=(".toml",))
     write_text(output, text)
     console.print(f"wrote {output}")
