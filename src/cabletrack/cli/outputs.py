@@ -132,7 +132,11 @@ def write_image(path, img, params=()) -> Path:
 
     path = Path(path)
     with atomic_path(path) as tmp:
-        if not cv2.imwrite(str(tmp), img, list(params)):  # the temporary keeps the suffix OpenCV goes by
+        try:
+            ok = cv2.imwrite(str(tmp), img, list(params))  # the temporary keeps the suffix OpenCV goes by
+        except cv2.error:
+            ok = False
+        if not ok:
             raise ValueError(f"cannot write {path} (unsupported extension? use .png)")
     return path
 
