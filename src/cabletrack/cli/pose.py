@@ -166,14 +166,18 @@ def from_images(
         if name not in names:
             fail(f"{path}: the file name must be a camera name ({sorted(names)}), got {name!r}")
         by_cam[name] = path
+    notes: list[str] = []
     try:
-        obs = observations_from_images(cams, by_cam)
+        obs = observations_from_images(cams, by_cam, warnings=notes)
         T_prior = read_pose(prior) if prior is not None else None
         res, info = estimate_pose(cams, None, obs, T_prior, layout=layout)
     except (ValueError, OSError) as err:
         fail(str(err))
     row = _row(res, info)
     row["blobs"] = {n: int(len(v)) for n, v in obs.uv.items()}
+    for note in notes:
+        warn(note)
+    row["warnings"] = notes
     if json:
         print_json(row)
         return

@@ -66,11 +66,12 @@ def as_layout(layout_or_plant) -> "LedLayout":
 
 
 def observations_from_images(cameras: Sequence, images: dict, *, time: str | None = None,
-                             **detect_kwargs) -> Observations:
+                             warnings: list | None = None, **detect_kwargs) -> Observations:
     """Image mode: detect LED blobs with ``cabletrack.vision.detect_leds`` in one frame per camera.
 
     ``images`` maps a camera name to a frame (H, W) uint8/uint16 array or an image file path.
     Unknown camera names raise ``ValueError``; so do unreadable files and frames of the wrong size.
+    ``warnings``: a list that receives the detector's notes, as 'camera: note' (a bit depth inferred...).
     """
     from cabletrack.vision import detect_leds, load_frame
 
@@ -85,4 +86,6 @@ def observations_from_images(cameras: Sequence, images: dict, *, time: str | Non
         det = detect_leds(img, expected_shape=(cam.height, cam.width), **detect_kwargs)
         out.uv[name] = np.column_stack([np.asarray(det.x, float), np.asarray(det.y, float)]).reshape(-1, 2)
         out.sigma_px[name] = np.asarray(det.sigma_px, float).reshape(-1)
+        if warnings is not None:
+            warnings.extend(f"{name}: {note}" for note in det.info.warnings)
     return out
