@@ -78,3 +78,21 @@ def test_failed_write_keeps_the_old_file(tmp_path):
     with pytest.raises(ValueError):
         write_camera_file(path, [])
     assert path.read_text() == before
+
+
+@pytest.mark.parametrize("cut", [0, 40, 120, 300, 600])
+def test_empty_or_truncated_files_are_camera_file_errors(tmp_path, cut):
+    good = write_camera_file(tmp_path / "good.yaml", _cams()).read_text()
+    assert len(good) > 600
+    bad = tmp_path / "cut.yaml"
+    bad.write_text(good[:cut])
+    with pytest.raises(CameraFileError, match="cut.yaml"):
+        read_camera_file(bad)
+
+
+def test_camera_file_frame(tmp_path):
+    from cabletrack.camera.io import camera_file_frame
+
+    assert camera_file_frame(write_camera_file(tmp_path / "w.yaml", _cams(), extra={"frame": "world"})) == "world"
+    assert camera_file_frame(write_camera_file(tmp_path / "n.yaml", _cams())) is None
+    assert camera_file_frame(tmp_path / "missing.yaml") is None

@@ -96,6 +96,8 @@ CASES = [
     # pose
     Case("pose", ("pose", "solve", "--cameras", "{d}/intrinsics.yaml", "--targets", "{d}/leds.csv",
                   "--observations", "{d}/obs.json"), ("intrinsics.yaml", "no extrinsics", "rvec")),
+    Case("pose", ("pose", "solve", "--cameras", "{d}/network.yaml", "--targets", "{d}/leds.csv",
+                  "--observations", "{d}/obs.json"), ("network.yaml", "network-frame", "world-frame camera network")),
     Case("pose", ("pose", "solve", "--cameras", "{d}/empty.yaml", "--targets", "{d}/leds.csv",
                   "--observations", "{d}/obs.json"), ("empty.yaml", "empty")),
     Case("pose", ("pose", "solve", "--cameras", "{d}/truncated.yaml", "--targets", "{d}/leds.csv",
@@ -176,6 +178,7 @@ def make_inputs(d: Path) -> None:
     (d / "mcsc").mkdir()
     cams = cameras_from_plant(p)
     write_camera_file(d / "world.yaml", cams, extra={"frame": "world"})
+    write_camera_file(d / "network.yaml", cams, extra={"frame": "network"})
     write_camera_file(d / "intrinsics.yaml", [CameraModel(c.name, c.model, c.width, c.height, c.K, c.dist) for c in cams])
     (d / "empty.yaml").write_bytes(b"")
     good_yaml = (d / "world.yaml").read_text()
@@ -209,7 +212,7 @@ def make_inputs(d: Path) -> None:
     cv2.imwrite(str(d / "frame8in16.png"), f8.astype(np.uint16))
 
 
-GOOD = ("good.toml", "world.yaml", "intrinsics.yaml", "leds.csv", "obs.json", "ring.jsonl", "ring_intrinsics.yaml",
+GOOD = ("good.toml", "world.yaml", "network.yaml", "intrinsics.yaml", "leds.csv", "obs.json", "ring.jsonl", "ring_intrinsics.yaml",
         "frame.png", "frame16.png", "frame8in16.png", "afile")
 
 

@@ -206,6 +206,23 @@ def read_camera_file(path) -> list[CameraModel]:
                               "malformed YAML? expected OpenCV FileStorage YAML as written by cabletrack") from None
 
 
+def camera_file_frame(path) -> str | None:
+    """The top-level 'frame' of a camera network file as `calib extrinsic` writes it ('world': W in metres;
+    'network': a reference camera's frame, first baseline = 1), or None when the file has none."""
+    path = Path(path)
+    if not path.is_file() or path.stat().st_size == 0:
+        return None
+    try:
+        fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+    except (cv2.error, SystemError):
+        return None
+    try:
+        node = fs.getNode("frame")
+        return node.string() if not node.empty() and node.isString() else None
+    finally:
+        fs.release()
+
+
 def _camera_from_dict(d: Any, path: Path, index: int | None) -> CameraModel:
     where = f"camera file {str(path)!r}" + (f", cameras[{index}]" if index is not None else "")
     if not isinstance(d, dict):

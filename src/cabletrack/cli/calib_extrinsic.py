@@ -96,7 +96,9 @@ def extrinsic(
         warn(f"{observations}: {skipped} blob(s) dropped (a NaN or null pixel coordinate, or several blobs "
              "without identity in one camera)", warnings)
     frame = "world" if ref else "network"
-    old = _frame_of(output)
+    from cabletrack.camera.io import camera_file_frame
+
+    old = camera_file_frame(output)
     if old == "world" and frame != "world" and not force:
         fail(f"--output {output} holds a world-frame network; this run has no datum (no --reference, no plant "
              "targets) and would replace it with a network-frame result (baseline 1); give --reference, another "
@@ -255,20 +257,3 @@ def _check_metres(key: str, path, X: np.ndarray, limit_m: float) -> None:
         fail(f"{key} {path}: coordinates up to {big:.4g} m, larger than the {limit_m:.4g} m expected here: the "
              "file looks like millimetres; expected metres (columns x_m, y_m, z_m)",
              key=key, value=path, expected=f"coordinates in metres, within {limit_m:.4g} m")
-
-
-def _frame_of(path: Path) -> str | None:
-    """The 'frame' key of an existing camera network file ('world' or 'network'), None if there is none."""
-    import cv2
-
-    if not path.is_file() or path.stat().st_size == 0:
-        return None
-    try:
-        fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
-    except (cv2.error, SystemError):
-        return None
-    try:
-        node = fs.getNode("frame")
-        return node.string() if not node.empty() and node.isString() else None
-    finally:
-        fs.release()

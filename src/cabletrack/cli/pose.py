@@ -33,6 +33,13 @@ def _setup(plant: str | None, cameras: Path | None, targets: Path | None):
             from cabletrack.camera import read_camera_file
 
             cams = read_camera_file(cameras)
+            from cabletrack.camera.io import camera_file_frame
+
+            if camera_file_frame(cameras) == "network":  # baseline 1, not metres: a pose there is not in W
+                fail(f"--cameras {cameras} is a network-frame calibration (no datum: first baseline = 1, not "
+                     "metres); expected a world-frame camera network (`calib extrinsic --reference` or a plant "
+                     "with reference targets)", key="--cameras", value=cameras,
+                     expected="a camera network in the world frame W")
             unposed = [c.name for c in cams if not c.pose_known]
             if unposed:  # a pose from cameras at the origin would be valid-looking nonsense
                 fail(f"--cameras {cameras}: cameras {unposed} have no extrinsics (rvec, tvec); expected a camera "
