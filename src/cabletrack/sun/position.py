@@ -39,6 +39,12 @@ class Location:
         if not 30_000 <= self.pressure_pa <= 110_000:
             raise ValueError(f"pressure_pa must be in pascals (30000 to 110000), got {self.pressure_pa}"
                              + (" - that looks like hPa: multiply by 100" if 300 <= self.pressure_pa <= 1100 else ""))
+        if not -90 <= self.temperature_c <= 60:  # the recorded extremes of air temperature are -89 and +57 degC
+            raise ValueError(f"temperature_c must be in degrees Celsius (-90 to 60), got {self.temperature_c}"
+                             + (" - that looks like Fahrenheit: (F - 32) / 1.8" if 60 < self.temperature_c <= 140
+                                else ""))
+        if not -500 <= self.altitude_m <= 9000:
+            raise ValueError(f"altitude_m must be in metres (-500 to 9000), got {self.altitude_m}")
 
 
 def location_from_site(site) -> Location:
