@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import importlib
 import logging
+import sys
 
 import typer
 
@@ -29,7 +30,24 @@ def _version(value: bool) -> None:
 def _main(verbose: bool = typer.Option(False, "--verbose", "-v", help="Log progress to stderr."),
           version: bool = typer.Option(False, "--version", callback=_version, is_eager=True,
                                        help="Print the version and exit.")) -> None:
-    logging.basicConfig(level=logging.INFO if verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    logging.basicConfig(level=logging.INFO if verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s",
+                        handlers=[_StderrHandler()])
+
+
+class _StderrHandler(logging.StreamHandler):
+    """A handler on whatever sys.stderr is now: the app run twice in one process (tests, notebooks) does not
+    log into the first run's closed stream."""
+
+    def __init__(self):
+        super().__init__(sys.stderr)
+
+    @property
+    def stream(self):
+        return sys.stderr
+
+    @stream.setter
+    def stream(self, value):  # logging.StreamHandler assigns it; the property always follows sys.stderr
+        pass
 
 
 # (module, attribute, group name or None for top-level commands registered by the module itself)
