@@ -36,6 +36,7 @@ def test_every_help_shows_every_unit_of_its_help_strings():
         shown = " ".join(r.output.split())
         missing = [u for u in units if " ".join(u.split()) not in shown]
         assert not missing, f"cabletrack {' '.join(path)} --help drops {missing}"
+        assert "\\[" not in r.output, f"cabletrack {' '.join(path)} --help shows a markup escape"
         checked += len(units)
     assert checked >= 15, "the walk found the commands' units"
 

@@ -78,5 +78,24 @@ for _module, _attr, _name in _GROUPS:
         app.add_typer(getattr(_mod, _attr), name=_name)
 
 
+def _unescape_help(typer_app: typer.Typer) -> None:
+    """Help is plain text: a rich escape written for the old markup mode (``\\[m]``) would show its backslash."""
+    import inspect
+
+    callbacks = [c.callback for c in typer_app.registered_commands]
+    if typer_app.registered_callback is not None:
+        callbacks.append(typer_app.registered_callback.callback)
+    for cb in filter(None, callbacks):
+        for prm in inspect.signature(cb).parameters.values():
+            info = prm.default
+            if isinstance(getattr(info, "help", None), str) and "\\[" in info.help:
+                info.help = info.help.replace("\\[", "[")
+    for group in typer_app.registered_groups:
+        _unescape_help(group.typer_instance)
+
+
+_unescape_help(app)
+
+
 if __name__ == "__main__":
     app()
