@@ -12,9 +12,10 @@ runner = CliRunner()
 
 
 def test_parse_step():
-    assert parse_step("5s") == 5.0 and parse_step("1min") == 60.0 and parse_step("30") == 30.0
-    with pytest.raises(ValueError, match="--step"):
-        parse_step("fast")
+    assert parse_step("5s") == 5.0 and parse_step("1min") == 60.0 and parse_step("30s") == 30.0
+    for bad in ("fast", "30"):  # a bare number has no unit (it was taken as seconds here, as ns elsewhere)
+        with pytest.raises(ValueError, match="--step"):
+            parse_step(bad)
 
 
 def test_simulate_writes_summary_and_report(tmp_path):

@@ -10,20 +10,19 @@ from rich import box
 from rich.markup import escape
 from rich.table import Table
 
-from .common import console, fail, load_plant_or_exit, print_json
+from .common import FAILED, console, fail, load_plant_or_exit, parsed, print_json
+from .outputs import output_file
+from .quantities import parse_duration, parse_floats
 
 app = typer.Typer(no_args_is_help=True, help="Cable robot: inverse/forward kinematics with sagging elastic cables, "
                                               "tension distribution, workspace.")
 
 
 def _floats(text: str, n: int, name: str) -> np.ndarray:
-    try:
-        v = np.array([float(x) for x in text.replace(";", ",").split(",") if x.strip()], dtype=float)
-    except ValueError:
-        fail(f"{name} must be {n} comma-separated numbers, got {text!r}")
-    if v.size != n or not np.all(np.isfinite(v)):
-        fail(f"{name} must be {n} finite comma-separated numbers, got {text!r}")
-    return v
+    """``n`` finite comma-separated numbers; ``name`` is the option followed by what they are, with units."""
+    key, _, what = name.partition(" ")
+    return np.array(parsed(parse_floats, text.replace(";", ",").strip(","), key, counts=(n,),
+                           what=what.strip("()") or "numbers"), dtype=float)
 
 
 def _pose_from_text(text: str) -> np.ndarray:
@@ -191,6 +190,8 @@ def workspace_cmd(
     """Wrench feasibility of the year's trajectory (every trackable sun position) under wind from any direction."""
     from cabletrack.cdpr.workspace import year_check
 
+    parsed(parse_duration, step, "--step", maximum_s=31 * 86400.0)  # checked here; year_check keeps the text
+    plot = output_file(plot, "--plot", suffixes=(".png",))
     p = load_plant_or_exit(plant)
     _robot_or_exit(p)
     if directions < 3:
@@ -198,10 +199,14 @@ def workspace_cmd(
     if wind is not None and not 0 <= wind <= 80:
         fail(f"--wind must be 0 to 80 m/s, got {wind}")
     try:
-        y = year_check(p, step=step, year=year, n_directions=directions, wind_speed_m_s=wind,
+        y = year_check(p, step=step.strip(), year=year, n_directions=directions, wind_speed_m_s=wind,
                        spin_offset_rad=np.radians(spin_deg), exact=exact)
     except ValueError as err:
         fail(str(err))
+    if not y["n_poses"]:
+        fail(f"no trackable sun position in {year} at {step} steps (the steps fall at night?): nothing to check; "
+             "give a step of minutes or hours, such as 15min", FAILED, key="--step", value=step,
+             expected="a step that samples the day, such as 15min")
     r = y["result"]
     bad = np.where(~r.feasible)[0]
     times = y["times"]

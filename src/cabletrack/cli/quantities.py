@@ -21,8 +21,11 @@ __all__ = ["BadValue", "DURATION_UNITS", "parse_duration", "parse_time", "parse_
            "parse_floats", "duration_seconds"]
 
 
-class BadValue(typer.BadParameter):
-    """A command-line value that cannot be used: which option (key), the text given (value), what was expected."""
+class BadValue(typer.BadParameter, ValueError):
+    """A command-line value that cannot be used: which option (key), the text given (value), what was expected.
+
+    Both a ``typer.BadParameter`` (usable as a typer parser's error) and a ``ValueError`` (for code that
+    calls the parsers directly)."""
 
     def __init__(self, key: str, value, expected: str, message: str | None = None):
         self.key, self.value, self.expected = key, value, expected

@@ -10,18 +10,15 @@ import typer
 from cabletrack.exchange.atomic import atomic_path, write_json
 from cabletrack.exchange.provenance import provenance
 
-from .common import console, err_console, fail, load_plant_or_exit, print_json, _jsonable
+from .common import console, err_console, fail, fail_bad, load_plant_or_exit, print_json, warn, _jsonable
+from .outputs import output_folder
+from .quantities import BadValue, duration_seconds
 
 
 def parse_step(step: str) -> float:
-    """'5s', '30s', '1min', '5' -> seconds [s]."""
-    m = re.fullmatch(r"\s*([0-9]*\.?[0-9]+)\s*(s|sec|min|m|h)?\s*", step)
-    if not m:
-        raise ValueError(f"--step must be a duration such as 5s, 30s or 1min, got {step!r}")
-    v = float(m.group(1)) * {"s": 1, "sec": 1, None: 1, "min": 60, "m": 60, "h": 3600}[m.group(2)]
-    if not v > 0:
-        raise ValueError(f"--step must be positive, got {step!r}")
-    return v
+    """'5s', '30s', '1min' -> seconds [s] (cli.quantities.duration_seconds: a bare number has no unit and is
+    refused). Raises ValueError (a cli.quantities.BadValue) naming the value and what was expected."""
+    return duration_seconds(step, "--step", maximum_s=3600.0)
 
 
 def _write_json_atomic(path: Path, data) -> None:
@@ -114,14 +111,14 @@ def print_summary(summary: dict) -> None:
 def simulate(
     plant: str = typer.Option(..., "--plant", help="Preset or TOML file."),
     date: str = typer.Option(..., "--date", help="Local day at the site, YYYY-MM-DD."),
-    step: str = typer.Option("5s", "--step", help="Control period: 5s, 30s, 1min."),
+    step: str = typer.Option("5s", "--step", help="Control period, with its unit: 5s (the controller's), 30s, 1min."),
     mode: str = typer.Option("fast", "--mode", help="Measurements: fast (projected LEDs) or images (rendered + detected)."),
     seed: int = typer.Option(0, "--seed", help="Seed of the true plant's errors, the wind, the noise."),
     open_loop: bool = typer.Option(False, "--open-loop", help="Also run the open loop on the same seed, for comparison."),
     faults: bool = typer.Option(False, "--faults", help="Inject one fault of each kind (camera lost, gust, LED dead, bad poses)."),
-    wind: float = typer.Option(5.0, "--wind", help="Mean wind speed \\[m/s]."),
+    wind: float = typer.Option(5.0, "--wind", help="Mean wind speed [m/s], 0 to 80."),
     start: str | None = typer.Option(None, "--start", help="Start at this local time HH:MM instead of the day's window (with --hours)."),
-    hours: float | None = typer.Option(None, "--hours", help="With --start: duration \\[h]."),
+    hours: float | None = typer.Option(None, "--hours", help="With --start: duration [h]."),
     kinematics: str = typer.Option("catenary", "--kinematics", help="Cable model of the controller and the true plant: catenary (default; cdpr's elastic catenary with sag and pulleys) or straight (cdpr's straight elastic cables with the same pulleys: ignores sag, which changes lengths by up to 0.4 m at mosaic-30m; several times faster)."),
     out: Path = typer.Option(..., "--out", help="Output folder: summary.json and report.html."),
     json: bool = typer.Option(False, "--json", help="Print summary.json's figures on stdout."),
@@ -139,8 +136,11 @@ def simulate(
         fail(f"--kinematics must be straight or catenary, got {kinematics!r}")
     try:
         step_s = parse_step(step)
-    except ValueError as err:
-        fail(str(err))
+    except BadValue as err:
+        fail_bad(err)
+    if not 0 <= wind <= 80:
+        fail(f"--wind {wind:g}: expected a mean wind speed of 0 to 80 m/s", key="--wind", value=wind,
+             expected="0 to 80 m/s")
     import datetime
 
     try:
@@ -158,6 +158,10 @@ def simulate(
         except ValueError as err:
             fail(f"--start must be HH:MM, got {start!r} ({err})")
         dur = hours * 3600.0
+    out = output_folder(out, "--out")
+    if step_s > p.controller.step_s:
+        warn(f"--step {step}: the controller's period is {p.controller.step_s:g} s; the figures at a longer step "
+             "are not the controller's (coarser steps track worse)")
     try:
         summary = run_simulation(p, date, step_s=step_s, mode=mode, seed=seed, open_loop=open_loop, out=out,
                                  faults=faults, wind_m_s=wind, start=t0, duration_s=dur, show_progress=not json,
