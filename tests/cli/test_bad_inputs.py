@@ -108,6 +108,10 @@ CASES = [
                   "--observations", "{d}/obs.json"), ("truncated.yaml", "YAML")),
     Case("pose", ("pose", "solve", "--cameras", "{d}/intrinsics.yaml", "--targets", "{d}/leds.csv",
                   "--observations", "{d}/obs.json", "--json"), ("no extrinsics",), json_error=True),
+    Case("pose", ("pose", "solve", "--plant", "mosaic-30m", "--observations", "{d}/obs_negative_sigma.json"),
+         ("sigma_px", "-1", "positive")),
+    Case("pose", ("pose", "solve", "--plant", "mosaic-30m", "--observations", "{d}/obs.json", "--sigma-px", "-1"),
+         ("-1", "positive")),
     Case("pose", ("pose", "simulate", "--plant", "mosaic-30m", "--time", TIME, "-o", "{d}/afile/o.json"),
          ("afile", "regular file")),
     Case("pose", ("pose", "simulate", "--plant", "mosaic-30m", "--date", DAY, "--step", "1", "-o", "{d}/o.json"),
@@ -220,6 +224,10 @@ def make_inputs(d: Path) -> None:
         for k, c in enumerate(p.cameras)))
     r = CliRunner().invoke(app, ["pose", "simulate", "--plant", "mosaic-30m", "--time", TIME, "-o", str(d / "obs.json")])
     assert r.exit_code == 0, r.output
+    doc = json.loads((d / "obs.json").read_text())
+    cam0 = next(iter(doc["cameras"]))
+    doc["cameras"][cam0][0][2] = -1.0
+    (d / "obs_negative_sigma.json").write_text(json.dumps(doc))
     rig = ring_rig(n_cameras=3, n_points=60, seed=1)
     write_observations(d / "ring.jsonl", rig.obs.to_frames())
     lines = (d / "ring.jsonl").read_text().splitlines()
