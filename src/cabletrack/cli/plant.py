@@ -60,6 +60,8 @@ def show(plant: str = typer.Argument(..., help="Preset name or TOML file."),
     console.print(f"{len(p.towers)} towers, {len(p.cables)} cables; receiver {p.receiver.length_m:g} m x "
                   f"{p.receiver.diameter_m:g} m, {p.receiver.mass_kg:g} kg, {len(p.receiver.leds)} LEDs; "
                   f"{len(p.cameras)} cameras; {len(p.reference_targets)} reference targets")
+    if p.cameras:  # the names that `render --camera` and `render accuracy --camera` ask for
+        console.print("cameras: " + ", ".join(escape(c.name) for c in p.cameras), highlight=False)
     t = Table(title="assumptions (not public facts)")
     t.add_column("key")
     t.add_column("reason")
