@@ -177,10 +177,13 @@ def read_camera_file(path) -> list[CameraModel]:
     path = Path(path)
     if not path.is_file():
         raise CameraFileError(f"camera file {str(path)!r} does not exist")
+    if path.stat().st_size == 0:
+        raise CameraFileError(f"camera file {str(path)!r} is empty; expected OpenCV FileStorage YAML")
     try:
         fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
-    except cv2.error as err:
-        raise CameraFileError(f"camera file {str(path)!r} is not OpenCV FileStorage YAML: {err}") from None
+    except (cv2.error, SystemError) as err:  # OpenCV's parser raises SystemError on truncated YAML
+        reason = str(err).splitlines()[-1].strip() if isinstance(err, cv2.error) else "truncated or malformed YAML"
+        raise CameraFileError(f"camera file {str(path)!r} is not OpenCV FileStorage YAML ({reason})") from None
     if not fs.isOpened():
         raise CameraFileError(f"camera file {str(path)!r} cannot be opened by cv2.FileStorage")
     try:
@@ -189,12 +192,35 @@ def read_camera_file(path) -> list[CameraModel]:
         fs.release()
     if not isinstance(root, dict):
         raise CameraFileError(f"camera file {str(path)!r} holds no map at the top level")
-    if "cameras" in root:
-        seq = root["cameras"]
-        if not isinstance(seq, list) or not seq:
-            raise CameraFileError(f"camera file {str(path)!r}: 'cameras' must be a non-empty sequence of maps")
-        return [_camera_from_dict(d, path, i) for i, d in enumerate(seq)]
-    return [_camera_from_dict(root, path, None)]
+    try:
+        if "cameras" in root:
+            seq = root["cameras"]
+            if not isinstance(seq, list) or not seq:
+                raise CameraFileError(f"camera file {str(path)!r}: 'cameras' must be a non-empty sequence of maps")
+            return [_camera_from_dict(d, path, i) for i, d in enumerate(seq)]
+        return [_camera_from_dict(root, path, None)]
+    except CameraFileError:
+        raise
+    except (ValueError, TypeError, KeyError, IndexError) as err:  # a matrix or number that is not one
+        raise CameraFileError(f"camera file {str(path)!r}: a value cannot be read ({err}); truncated or "
+                              "malformed YAML? expected OpenCV FileStorage YAML as written by cabletrack") from None
+
+
+def camera_file_frame(path) -> str | None:
+    """The top-level 'frame' of a camera network file as `calib extrinsic` writes it ('world': W in metres;
+    'network': a reference camera's frame, first baseline = 1), or None when the file has none."""
+    path = Path(path)
+    if not path.is_file() or path.stat().st_size == 0:
+        return None
+    try:
+        fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+    except (cv2.error, SystemError):
+        return None
+    try:
+        node = fs.getNode("frame")
+        return node.string() if not node.empty() and node.isString() else None
+    finally:
+        fs.release()
 
 
 def _camera_from_dict(d: Any, path: Path, index: int | None) -> CameraModel:

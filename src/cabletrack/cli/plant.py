@@ -12,6 +12,7 @@ from cabletrack.exchange.atomic import write_text
 from cabletrack.plant import PRESETS, preset_text
 
 from .common import console, fail, load_plant_or_exit, print_json
+from .outputs import output_file
 
 app = typer.Typer(no_args_is_help=True, help=f"Plant descriptions: show, validate, export a preset ({', '.join(PRESETS)}).")
 
@@ -59,6 +60,8 @@ def show(plant: str = typer.Argument(..., help="Preset name or TOML file."),
     console.print(f"{len(p.towers)} towers, {len(p.cables)} cables; receiver {p.receiver.length_m:g} m x "
                   f"{p.receiver.diameter_m:g} m, {p.receiver.mass_kg:g} kg, {len(p.receiver.leds)} LEDs; "
                   f"{len(p.cameras)} cameras; {len(p.reference_targets)} reference targets")
+    if p.cameras:  # the names that `render --camera` and `render accuracy --camera` ask for
+        console.print("cameras: " + ", ".join(escape(c.name) for c in p.cameras), highlight=False)
     t = Table(title="assumptions (not public facts)")
     t.add_column("key")
     t.add_column("reason")
@@ -77,7 +80,10 @@ def validate(file: Path = typer.Argument(..., help="Plant TOML file (or a preset
         p = load_plant(str(file))
     except PlantError as err:
         if json:
-            print_json({"valid": False, "errors": str(err).splitlines()[1:] or [str(err)]})
+            print_json({"valid": False, "errors": str(err).splitlines()[1:] or [str(err)],
+                        "problems": [{**q, "value": str(q["value"]) if isinstance(q["value"], float) else q["value"]}
+                                     for q in err.problems] or [{"key": None, "value": str(file), "expected": None,
+                                                      "message": str(err)}]})
             raise typer.Exit(1)
         fail(str(err), code=1)
     if json:
@@ -101,6 +107,8 @@ def export(name: str = typer.Argument(..., help=f"Preset: {', '.join(PRESETS)}."
         typer.echo(text, nl=False)
         return
     if output.exists() and not force:
-        fail(f"{output} exists; pass --force to overwrite it")
+        fail(f"{output} exists; pass --force to overwrite it", key="--output", value=output,
+             expected="a new file, or --force")
+    output = output_file(output, "--output", suffixes=(".toml",))
     write_text(output, text)
     console.print(f"wrote {output}")
