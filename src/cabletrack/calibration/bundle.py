@@ -42,7 +42,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.optimize import least_squares
 
-from cabletrack.camera.models import CameraModel, intrinsic_names, project_intrinsics
+from cabletrack.camera.models import intrinsic_names, project_intrinsics
 from cabletrack.geometry.robust import robust_loss as _robust
 from cabletrack.geometry.so3 import left_jacobian_so3
 from cabletrack.geometry.transforms import R_from_rvec, skew

@@ -97,10 +97,9 @@ def simulate_receiver_observations(plant, *, date="2026-06-21", step="10min", no
     tg = default_reference_targets() if targets_W is None else np.asarray(targets_W, float)
     n_t = len(tg)
     rows = []  # (frame, cam, id, x, y, sigma)
-    X_points = {}
     for c, cam in enumerate(cams):
         uv, valid = cam.project(P.reshape(-1, 3), within_image=True)
-        centre = -cam.T_C_W[:3, :3].T @ cam.T_C_W[:3, 3]
+        centre = cam.centre_W
         centre_R = transform_points(invert(T), centre)  # (n_f, 3): the camera seen from each frame's R
         seen = emitter_visibility(centre_R[:, None], leds_R[None], dirs_R[None], np.cos(half)[None],
                                   body_radius_m=plant.receiver.diameter_m / 2,

@@ -11,7 +11,7 @@ from rich import box
 from rich.markup import escape
 from rich.table import Table
 
-from .common import FAILED, console, fail, load_plant_or_exit, print_json
+from .common import console, fail, load_plant_or_exit, print_json
 from .outputs import output_file
 from .times import times_from_options
 

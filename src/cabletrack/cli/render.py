@@ -84,8 +84,6 @@ def _truth_rows(r) -> list[dict]:
 
 
 def _write_png(path: Path, img: np.ndarray) -> None:
-    import cv2
-
     try:
         write_image(path, img)
     except ValueError as err:

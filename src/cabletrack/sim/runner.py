@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import logging
 import time as _time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 
 import numpy as np
 import pandas as pd
