@@ -11,9 +11,9 @@ from rich import box
 from rich.markup import escape
 from rich.table import Table
 
-from .common import console, fail, load_plant_or_exit, print_json
+from .common import console, fail, load_plant_or_exit, parsed, print_json
 from .outputs import output_file
-from .times import times_from_options
+from .quantities import times_from_options
 
 
 def aim_rows(plant, times) -> list[dict]:
@@ -54,7 +54,7 @@ def aim(
         fail("--plot needs --date (a day's sun path)", key="--plot", value=plot, expected="--plot with --date")
     plot = output_file(plot, "--plot", suffixes=(".png",))
     p = load_plant_or_exit(plant)
-    times = times_from_options(time, date, step, p.site.timezone)
+    times = parsed(times_from_options, time, date, step, p.site.timezone)
     rows = aim_rows(p, times)
     if plot is not None:
         from cabletrack.optics import trajectory

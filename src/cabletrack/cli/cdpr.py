@@ -35,9 +35,9 @@ def _pose_from_text(text: str) -> np.ndarray:
 def _aim_pose(p, time: str) -> np.ndarray:
     from cabletrack.optics import trajectory
 
-    from .times import times_from_options
+    from .quantities import times_from_options
 
-    times = times_from_options(time, None, "1min", p.site.timezone)
+    times = parsed(times_from_options, time, None, "1min", p.site.timezone)
     _, a = trajectory(p, times, trackable_only=False)
     if not a.trackable[0]:
         fail(f"the sun is not trackable at {time}: {a.reason[0]}")

@@ -61,12 +61,13 @@ def fail_bad(err) -> NoReturn:
     fail(err.text, BAD_INPUT, key=err.key, value=err.value, expected=err.expected)
 
 
-def parsed(parser, text, key: str, **kw):
-    """``parser(text, key, **kw)`` (a cli.quantities parser), or a clean error naming the option."""
+def parsed(parser, *args, **kw):
+    """``parser(*args, **kw)`` (a cli.quantities parser, e.g. ``parsed(parse_duration, step, "--step")``),
+    or a clean error exit naming the option."""
     from .quantities import BadValue
 
     try:
-        return parser(text, key, **kw)
+        return parser(*args, **kw)
     except BadValue as err:
         fail_bad(err)
 

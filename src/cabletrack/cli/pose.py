@@ -213,12 +213,12 @@ def simulate(
     from cabletrack.exchange.observations import write_observations
     from cabletrack.sim.observations import simulate_trajectory
 
-    from .times import times_from_options
+    from .quantities import times_from_options
 
     output = output_file(output, "--output", suffixes=(".json", ".jsonl"))
     truth = output_file(truth, "--truth")
     p = load_plant_or_exit(plant)
-    times = times_from_options(time, date, step, p.site.timezone)
+    times = parsed(times_from_options, time, date, step, p.site.timezone)
     idx, a = trajectory(p, times)
     if len(idx) == 0:
         fail("the sun is not trackable at the given time(s)", FAILED)

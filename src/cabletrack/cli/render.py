@@ -41,11 +41,11 @@ def _parse_pose(text: str) -> np.ndarray:
 
 def _one_time(time: str | None):
     """The UTC Timestamp of a --time option (ISO-8601 with an offset), or a clean error."""
-    from .times import times_from_options
+    from .quantities import times_from_options
 
     if time is None:
         fail("give --time ISO-8601 with an offset, e.g. 2026-03-21T13:00:00Z")
-    return times_from_options(time, None, "1h", "UTC")[0]
+    return parsed(times_from_options, time, None, "1h", "UTC")[0]
 
 
 def _check_camera(p, name: str) -> None:

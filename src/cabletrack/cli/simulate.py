@@ -10,19 +10,15 @@ import typer
 from cabletrack.exchange.atomic import atomic_path, write_json
 from cabletrack.exchange.provenance import provenance
 
-from .common import console, err_console, fail, fail_bad, load_plant_or_exit, print_json, warn, _jsonable
+from .common import console, err_console, fail, load_plant_or_exit, parsed, print_json, warn, _jsonable
 from .outputs import output_folder
-from .quantities import BadValue, duration_seconds
+from .quantities import duration_seconds
 
 
 def parse_step(step: str) -> float:
     """'5s', '30s', '1min' -> seconds [s] (cli.quantities.duration_seconds: a bare number has no unit and is
     refused). Raises ValueError (a cli.quantities.BadValue) naming the value and what was expected."""
     return duration_seconds(step, "--step", maximum_s=3600.0)
-
-
-def _write_json_atomic(path: Path, data) -> None:
-    write_json(path, _jsonable(data))
 
 
 def _save_arrays(path: Path, r) -> None:
@@ -77,10 +73,10 @@ def run_simulation(plant, date: str, *, step_s: float, mode: str, seed: int, ope
             else:
                 summary["open_loop"] = s
                 summary["open_loop_events"] = [{"t_s": e.t_s, "kind": e.kind, "message": e.message} for e in r.events]
-            _write_json_atomic(out / "summary.json", summary)
+            write_json(out / "summary.json", _jsonable(summary))
     write_report(out / "report.html", plant, results["closed"], results.get("open"), summary=None)
     summary["report"] = str(out / "report.html")
-    _write_json_atomic(out / "summary.json", summary)
+    write_json(out / "summary.json", _jsonable(summary))
     return summary
 
 
@@ -134,10 +130,7 @@ def simulate(
         fail(f"--mode must be fast or images, got {mode!r}")
     if kinematics not in ("straight", "catenary"):
         fail(f"--kinematics must be straight or catenary, got {kinematics!r}")
-    try:
-        step_s = parse_step(step)
-    except BadValue as err:
-        fail_bad(err)
+    step_s = parsed(parse_step, step)
     if not 0 <= wind <= 80:
         fail(f"--wind {wind:g}: expected a mean wind speed of 0 to 80 m/s", key="--wind", value=wind,
              expected="0 to 80 m/s")

@@ -9,7 +9,7 @@ from rich.table import Table
 
 from .common import console, fail, load_plant_or_exit, parsed, print_json
 from .quantities import parse_timezone
-from .times import times_from_options
+from .quantities import times_from_options
 
 
 def sun_rows(times, where) -> list[dict]:
@@ -53,7 +53,7 @@ def sun(
         except ValueError as err:
             fail(str(err))
         timezone = parsed(parse_timezone, tz, "--tz")
-    rows = sun_rows(times_from_options(time, date, step, timezone), where)
+    rows = sun_rows(parsed(times_from_options, time, date, step, timezone), where)
     if json:
         print_json(rows)
         return
