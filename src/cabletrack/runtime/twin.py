@@ -34,7 +34,7 @@ import pandas as pd
 
 from cabletrack.control.safety import stow_pose
 from cabletrack.sim.observations import simulate_observations
-from cabletrack.sim.twin import TruePlant, TwinErrors, WindSpec, cable_temperature_c, wind_series
+from cabletrack.sim.twin import TwinErrors, WindSpec, twin_world
 
 from .backends import Blobs, DriveFeedback, Frame, WindReading
 
@@ -67,14 +67,11 @@ class TwinWorld:
             raise ValueError(f"plant {plant.name!r} has no cable robot for the twin to move")
         self.plant, self.step_s = plant, float(step_s)
         self.start, self.end = _utc(start), _utc(end)
-        ss = np.random.SeedSequence(seed)
-        rng_twin, rng_wind, self.rng_sensor, self.rng_misc = (np.random.default_rng(s) for s in ss.spawn(4))
-        self.true = TruePlant(plant, errors, rng_twin, kinematics=kinematics)
         n = int((self.end - self.start).total_seconds() // self.step_s) + 1
         self.grid = pd.date_range(pd.Timestamp(self.start), periods=n, freq=pd.Timedelta(seconds=self.step_s))
-        t_s = (self.grid - self.grid[0]).total_seconds().to_numpy()
-        self.wind_W = wind_series(wind, t_s, rng_wind)
-        self.temperature_c = cable_temperature_c(plant, self.grid, errors)
+        w = twin_world(plant, self.grid, seed, errors=errors, wind=wind, kinematics=kinematics)
+        self.true, self.wind_W, self.temperature_c = w.true, w.wind_W, w.temperature_c
+        self.rng_sensor, self.rng_misc = w.rng_sensor, w.rng_misc
         self.T_W_R = stow_pose(plant)
         self.cameras_true = [c.with_pose(T) for c, T in zip(cameras_from_plant(plant), self.true.camera_T_C_W)]
         self.layout = LedLayout.from_plant(plant)

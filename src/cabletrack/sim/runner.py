@@ -35,7 +35,7 @@ from cabletrack.exchange.provenance import versions as _versions
 
 from .faults import Fault, default_faults, state_at
 from .sensor import PoseSensor
-from .twin import TruePlant, TwinErrors, WindSpec, cable_temperature_c, wind_series
+from .twin import TwinErrors, WindSpec, twin_world
 
 log = logging.getLogger(__name__)
 
@@ -151,11 +151,9 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
     n = len(times)
     t_s = (times - times[0]).total_seconds().to_numpy()
 
-    ss = np.random.SeedSequence(seed)
-    rng_twin, rng_wind, rng_sensor, rng_misc = (np.random.default_rng(s) for s in ss.spawn(4))
-    true = TruePlant(plant, errors, rng_twin, kinematics=kinematics)
-    wind_W = wind_series(wind, t_s, rng_wind)
-    temp = cable_temperature_c(plant, times, errors)
+    world = twin_world(plant, times, seed, errors=errors, wind=wind, kinematics=kinematics)
+    true, wind_W, temp, rng_sensor, rng_misc = (world.true, world.wind_W, world.temperature_c, world.rng_sensor,
+                                                world.rng_misc)
     if isinstance(faults, str):
         if faults != "default":
             raise ValueError(f"faults must be a list, 'default' or None, got {faults!r}")

@@ -240,3 +240,28 @@ class TruePlant:
             "homing_offset_mm": np.round(self.homing_offset_m * 1e3, 2).tolist(),
             "hose_forces_n": np.round(self.hose_forces_W, 1).tolist(),
         }
+
+
+@dataclass
+class SeededTwin:
+    """What a seeded twin run is made of, drawn in one fixed order so that every loop that runs the twin
+    (``sim.runner.run_day``, the live tracker's twin backends) sees the same plant, wind and noise for
+    the same seed: the true plant, the wind (n, 3) [m/s] and cable temperature (n,) [degC] on the
+    time grid, and the generators left for the pose sensor and the rest."""
+
+    true: "TruePlant"
+    wind_W: np.ndarray
+    temperature_c: np.ndarray
+    rng_sensor: np.random.Generator
+    rng_misc: np.random.Generator
+
+
+def twin_world(plant, times, seed: int, *, errors: TwinErrors, wind: WindSpec, kinematics: str) -> SeededTwin:
+    """The seeded twin over ``times`` (a DatetimeIndex in UTC, the control-period grid)."""
+    ss = np.random.SeedSequence(seed)
+    rng_twin, rng_wind, rng_sensor, rng_misc = (np.random.default_rng(s) for s in ss.spawn(4))
+    true = TruePlant(plant, errors, rng_twin, kinematics=kinematics)
+    t_s = (times - times[0]).total_seconds().to_numpy()
+    return SeededTwin(true, wind_series(wind, t_s, rng_wind), cable_temperature_c(plant, times, errors),
+                     rng_sensor, rng_misc)
+
