@@ -40,6 +40,12 @@ command is no longer rate-limited; HOLD: the drives keep their last set-points) 
 
 The runtime knows no backend: the frames, drives, weather and clock come in :class:`Backends`, and
 a twin adds a ``truth`` callable (its true pose), which only the telemetry reads.
+
+Front ends (OPC UA, the web page) meet the loop in two places: an
+:class:`~cabletrack.runtime.operator.OperatorChannel` whose oldest request the loop takes once a
+cycle (written as a ``command`` event naming who gave it, before the state machine's verdict), and
+a :class:`~cabletrack.runtime.status.StatusBoard` on which each cycle publishes its
+:class:`~cabletrack.runtime.status.Snapshot` and events once its telemetry row is written.
 """
 
 from __future__ import annotations
@@ -59,7 +65,9 @@ from cabletrack.control.safety import stow_pose
 
 from .backends import Clock, Drives, Frame, FrameSource, Weather
 from .grouping import FrameGrouper, FrameSet
+from .operator import OperatorChannel, OperatorRequest
 from .states import Command, Event, State, StateConfig, StateMachine, Inputs
+from .status import CameraStatus, Snapshot, StatusBoard
 from .telemetry import CycleRecord, TelemetryWriter
 from .watchdogs import WatchdogConfig, Watchdogs
 
@@ -112,10 +120,13 @@ class Cycle:
 
     writer: the TelemetryWriter; kinematics: the controller's nominal model ('catenary' | 'straight');
     tension_iterations: passes of the inner tension loop per period; track_window_s: how old the last
-    valid pose may be to track from the prediction [s] (default two control periods)."""
+    valid pose may be to track from the prediction [s] (default two control periods); operator: the
+    channel front ends submit commands to (None: only the start's ``track`` and a stop request);
+    status: the board each cycle is published on (None: not published)."""
 
     def __init__(self, cfg, plant, backends: Backends, writer: TelemetryWriter, *, kinematics: str = "catenary",
-                 tension_iterations: int = 1, track_window_s: float | None = None):
+                 tension_iterations: int = 1, track_window_s: float | None = None,
+                 operator: OperatorChannel | None = None, status: StatusBoard | None = None):
         from cabletrack import pose
         from cabletrack.camera import cameras_from_plant
 
@@ -152,6 +163,13 @@ class Cycle:
         self._stop = threading.Event()
         self._stop_reason = ""
         self._telemetry_s = 0.0
+        self.operator, self.status = operator, status
+        self._cam_frames = {c: 0 for c in self.cameras}  # frames received, per camera
+        self._cam_period = {c: 0 for c in self.cameras}  # ... in the current control period
+        self._cam_last: dict[str, _dt.datetime] = {}
+        self._cam_blobs = {c: -1 for c in self.cameras}
+        self._wind = None  # the last wind reading
+        self._state_reason = ""
         self.cycles = 0
         self.last_time = self.start  # the time of the last cycle
         self.k = 0  # the next cycle's period: it runs at start + k * period (or later)
@@ -192,6 +210,11 @@ class Cycle:
             self._pending = None
             if f.camera in self.dogs.cameras:
                 self.dogs.frame(f.camera, f.timestamp)
+                self._cam_frames[f.camera] += 1
+                self._cam_period[f.camera] += 1
+                self._cam_last[f.camera] = f.timestamp
+                if f.blobs is not None:
+                    self._cam_blobs[f.camera] = len(np.asarray(f.blobs.uv).reshape(-1, 2))
             g0 = _time.perf_counter()
             sets += self.grouper.add(f, now=f.timestamp)
             grouping += _time.perf_counter() - g0
@@ -245,6 +268,7 @@ class Cycle:
             r = self.b.weather.wind(t)
             if r is not None:
                 self.dogs.wind(r)
+                self._wind = r
                 d = r.direction_rad if math.isfinite(r.direction_rad) else 0.0
                 wind_W = -r.speed_m_s * np.array([math.sin(d), math.cos(d), 0.0])  # it blows away from d
         if self.b.drives is not None:
@@ -254,7 +278,8 @@ class Cycle:
         m = p.measurement
         valid = m is not None and m.valid
         reason = "" if valid else ("no frame set" if m is None else (m.reason or "invalid pose"))
-        events = self.machine.step(Inputs(t, valid, reason, elevation, self.dogs.health(t), command))
+        self._health = self.dogs.health(t)
+        events = self.machine.step(Inputs(t, valid, reason, elevation, self._health, command))
         return events, wind_W
 
     def control_stage(self, t: _dt.datetime, target, trackable: bool, p: _Pose, wind_W):
@@ -309,11 +334,54 @@ class Cycle:
                 self.writer.write_event(Event(t, "slew" if cmd.rate_limited else "on-target", state, state,
                                               "the winches' rate limits cut the step: slewing" if cmd.rate_limited
                                               else "the command reaches its target within the rate limits"), cycle=k)
+        truth = None
         if self.b.truth is not None:
-            self.writer.write_truth(k, self.b.truth())
+            truth = self.b.truth()
+            self.writer.write_truth(k, truth)
         self._telemetry_s = _time.perf_counter() - w0
         self.cycles += 1
+        if self.status is not None:
+            self._publish(k, t, target, m, truth, cmd, fb, events, lat)
         return k
+
+    def _publish(self, k, t, target, m, truth, cmd, fb, events, lat) -> None:
+        """The cycle's Snapshot and events on the status board (the front ends' view)."""
+        from cabletrack.pose.solve import pose_error
+
+        def errors(T):
+            if T is None:
+                return None, None
+            e = pose_error(np.asarray(T, float), target)
+            return float(e["position_m"]), float(e["axis_rad"])
+
+        valid = m is not None and bool(m.valid)
+        pos_err, axis_err = errors(m.T_W_R if valid else None)
+        true_pos, true_axis = errors(truth)
+        reason = next((ev.reason for ev in reversed(events) if ev.kind == "transition"), None)
+        self._state_reason = self._state_reason if reason is None else reason
+        health = getattr(self, "_health", ())
+        cam_ok = {h.name[len("camera "):]: h for h in health if h.name.startswith("camera ")}
+        rate = 1.0 / self.period
+        cams = tuple(CameraStatus(c, self._cam_frames[c], self._cam_last.get(c), self._cam_period[c] * rate,
+                                  self._cam_blobs[c], cam_ok[c].ok if c in cam_ok else True,
+                                  cam_ok[c].reason if c in cam_ok else "") for c in self.cameras)
+        self._cam_period = {c: 0 for c in self.cameras}
+        w = self._wind
+        cab = self.plant.cable
+        snap = Snapshot(
+            cycle=k, time=t, state=self.machine.state.value, state_reason=self._state_reason,
+            state_since=self.machine.entered, target_T_W_R=target,
+            measured_T_W_R=None if m is None else m.T_W_R, measured_valid=valid,
+            covariance=None if m is None else m.covariance, position_error_m=pos_err, axis_error_rad=axis_err,
+            true_T_W_R=truth, true_position_error_m=true_pos, true_axis_error_rad=true_axis,
+            commands_m=None if cmd is None else cmd.lengths_m,
+            drum_angles_rad=None if fb is None else fb.drum_angles_rad,
+            tensions_n=None if fb is None else fb.tensions_n,
+            tension_bounds_n=(float(cab.tension_min_n), float(cab.tension_max_n)),
+            wind_m_s=None if w is None else float(w.speed_m_s),
+            wind_direction_deg=None if w is None or not math.isfinite(w.direction_rad) else math.degrees(w.direction_rad),
+            latency_s=dict(lat), health=tuple(health), cameras=cams)
+        self.status.publish(snap, events)
 
     # --- the loop -----------------------------------------------------------------------------
     def commission(self) -> None:
@@ -334,8 +402,10 @@ class Cycle:
         # (a cold start, about 1 s, would be a minute of run time at --speed 60)
         self._last_valid = self.start
 
-    def step(self, command: Command | None = None) -> tuple[int, object]:
-        """One cycle at the next period's time; returns (its telemetry cycle number, the command sent)."""
+    def step(self, command: Command | None = None, request: OperatorRequest | None = None) -> tuple[int, object]:
+        """One cycle at the next period's time; returns (its telemetry cycle number, the command sent).
+        command: given by the service itself; request: an operator's (its command is used, and a
+        ``command`` event names who gave it)."""
         self.b.clock.sleep_until(self.time_of(self.k))
         # a late cycle (a scaled or real clock that ran ahead) runs at the clock's time: the frames,
         # the wind and the watchdogs are read as they are now; the periods it missed are skipped
@@ -350,7 +420,12 @@ class Cycle:
         lat["pose"] = _time.perf_counter() - s0
         s0 = _time.perf_counter()
         target, trackable, elevation = self.target(t)
+        if request is not None:
+            command = request.command
         events, wind_W = self.state_stage(t, p, elevation, command)
+        if request is not None:
+            s = self.machine.state.value if not events else events[0].from_state
+            events.insert(0, Event(t, "command", s, s, request.describe()))
         lat["state"] = _time.perf_counter() - s0
         s0 = _time.perf_counter()
         cmd = self.control_stage(t, target, trackable, p, wind_W)
@@ -373,7 +448,11 @@ class Cycle:
             self.dogs = self._watchdogs()
         end, command = self.cfg.end_utc, Command.TRACK
         while not self._stop.is_set() and (end is None or self.time_of(self.k) <= end):
-            self.step(command)
+            request = self.operator.take() if self.operator is not None and command is None else None
+            if request is None:
+                self.step(command)
+            else:
+                self.step(request=request)
             command = None
         stopped = self._stop.is_set()
         if stopped:
