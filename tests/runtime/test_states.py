@@ -23,9 +23,9 @@ DRIVE_LOST = Health("drives", False, Action.ESTOP, "no feedback for 1.2 s")
 DRIVE_OK = Health("drives", True, Action.ESTOP)
 
 
-def machine(state: State, *, active=True, operator_stow=False) -> StateMachine:
+def machine(state: State, *, active=True, operator_stow=False, operator_hold=False) -> StateMachine:
     m = StateMachine(CFG, state=state, entered=T0)
-    m._active, m._operator_stow = active, operator_stow
+    m._active, m._operator_stow, m._operator_hold = active, operator_stow, operator_hold
     return m
 
 
@@ -66,6 +66,11 @@ TRANSITIONS = [
     (State.HOLD, {}, inputs(10.0), State.TRACKING, "measurement back"),
     (State.HOLD, {}, inputs(health=[GUST]), State.STOW, "wind"),
     (State.HOLD, {}, inputs(health=[DRIVE_LOST]), State.ESTOP, "drives"),
+    (State.TRACKING, {}, inputs(command=Command.HOLD), State.HOLD, "operator"),  # the operator holds
+    (State.HOLD, dict(operator_hold=True), inputs(600.0), State.HOLD, None),  # ... and it does not time out
+    (State.HOLD, dict(operator_hold=True), inputs(command=Command.TRACK), State.TRACKING, "operator track"),
+    (State.HOLD, dict(operator_hold=True), inputs(command=Command.STOW), State.STOW, "operator"),
+    (State.IDLE, dict(active=False), inputs(command=Command.HOLD), State.IDLE, "nothing is commanded"),
     # STOW
     (State.STOW, {}, inputs(), State.TRACKING, "stow causes cleared"),  # calm and sun back: resume
     (State.STOW, {}, inputs(pose=False), State.HOLD, "LEDs"),  # resume into HOLD when unmeasured

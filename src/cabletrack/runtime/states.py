@@ -17,7 +17,9 @@ The rules, in priority order (the safe action on any doubt is HOLD, then STOW; a
    weather data, no valid pose for the pose watchdog's time); HOLD for longer than ``hold_timeout_s``
    (this cause clears once the HOLD causes are gone, or on the operator's ``track``).
 5. HOLD when the cycle's pose is invalid or untrusted, or a health flag whose action is HOLD is
-   raised (a camera lost, a cycle overrun). HOLD keeps the last correction (the controller's job).
+   raised (a camera lost, a cycle overrun), or the operator held (until the operator's ``track``; an
+   operator's ``hold`` does not time out into STOW: the operator is watching). HOLD keeps the last
+   correction (the controller's job). A ``hold`` from IDLE is refused: there is nothing to hold.
 6. Otherwise TRACKING: leaving STOW or HOLD when their causes are gone is the resume.
 """
 
@@ -51,6 +53,7 @@ class Command(str, Enum):
     """Operator commands."""
 
     TRACK = "track"
+    HOLD = "hold"
     STOW = "stow"
     IDLE = "idle"
     ESTOP = "estop"
@@ -125,6 +128,7 @@ class StateMachine:
     entered: _dt.datetime | None = None
     _active: bool = field(default=False, repr=False)  # tracking or stowing was commanded (left IDLE)
     _operator_stow: bool = field(default=False, repr=False)
+    _operator_hold: bool = field(default=False, repr=False)
     _hold_timed_out: bool = field(default=False, repr=False)
 
     def _go(self, t, to: State, reason: str, events: list) -> None:
@@ -147,7 +151,7 @@ class StateMachine:
                 if estop:
                     self._refuse(t, "reset refused, still: " + "; ".join(estop), events)
                 else:
-                    self._active = self._operator_stow = self._hold_timed_out = False
+                    self._active = self._operator_stow = self._operator_hold = self._hold_timed_out = False
                     self._go(t, State.IDLE, "operator reset", events)
             elif cmd is not None:
                 self._refuse(t, f"{cmd.value} refused: ESTOP is latched, only a reset leaves it", events)
@@ -161,14 +165,20 @@ class StateMachine:
             self._refuse(t, "reset refused: not in ESTOP", events)
         elif cmd is Command.IDLE:
             if self.state in (State.STOW, State.IDLE):
-                self._active = self._operator_stow = self._hold_timed_out = False
+                self._active = self._operator_stow = self._operator_hold = self._hold_timed_out = False
                 self._go(t, State.IDLE, "operator", events)
             else:
                 self._refuse(t, f"idle refused in {self.state.value}: stow first", events)
         elif cmd is Command.STOW:
             self._active = self._operator_stow = True
+            self._operator_hold = False
+        elif cmd is Command.HOLD:
+            if self.state is State.IDLE:
+                self._refuse(t, "hold refused in IDLE: nothing is commanded (track or stow first)", events)
+            else:
+                self._operator_hold, self._operator_stow = True, False
         elif cmd is Command.TRACK:
-            self._active, self._operator_stow, self._hold_timed_out = True, False, False
+            self._active, self._operator_stow, self._operator_hold, self._hold_timed_out = True, False, False, False
         if self.state is State.IDLE and not self._active:
             return events
         # 4-6. the receiver is commanded: STOW, HOLD or TRACKING
@@ -178,6 +188,8 @@ class StateMachine:
             self._hold_timed_out = False
         elif self.state is State.HOLD and (t - self.entered).total_seconds() > self.config.hold_timeout_s:
             self._hold_timed_out = True
+        if self._operator_hold:
+            hold.append("operator")
         stow = ["operator"] if self._operator_stow else []
         e, cfg = inputs.sun_elevation_rad, self.config
         need = cfg.min_elevation_rad + (cfg.elevation_hysteresis_rad if self.state is State.STOW else 0.0)
@@ -192,7 +204,8 @@ class StateMachine:
         elif hold:
             self._go(t, State.HOLD, "; ".join(hold), events)
         else:
-            why = {State.HOLD: "measurement back", State.STOW: "stow causes cleared",
+            why = {State.HOLD: "operator track" if cmd is Command.TRACK else "measurement back",
+                   State.STOW: "stow causes cleared",
                    State.IDLE: "operator track"}.get(self.state, "")
             self._go(t, State.TRACKING, why, events)
         return events
