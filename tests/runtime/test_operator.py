@@ -29,7 +29,7 @@ def test_names_and_errors():
     ch = OperatorChannel()
     r = ch.submit(" STOW ", user="alice", source="web")
     assert r.command is Command.STOW and r.describe() == "stow by alice via web"
-    with pytest.raises(ValueError, match="unknown operator command 'park'.*track, stow, idle, estop, reset"):
+    with pytest.raises(ValueError, match="unknown operator command 'park'.*track, hold, stow, idle, estop, reset"):
         ch.submit("park")
     assert ch.pending() == 1
 
