@@ -95,3 +95,41 @@ def test_stability_cli(mosaic, tmp_path):
     r = runner.invoke(app, ["calib", "stability", "--reference", str(tmp_path / "ref.yaml"), "--sessions",
                             str(tmp_path / "sessions.csv"), "--plant", "mosaic-30m", "--camera", "nope"])
     assert r.exit_code != 0 and "unknown camera 'nope'" in r.output
+
+
+def test_duplicates_and_missing_images_are_refused(images, tmp_path):
+    paths, _ = images
+    out = tmp_path / "cam.yaml"
+    (tmp_path / "more").mkdir()
+    copy = tmp_path / "more" / "copy.png"
+    copy.write_bytes(paths[0].read_bytes())  # the same photograph under another name
+    for given, word in [([paths[0]] * 4 + paths[1:3], "more than once"), ([*paths[:4], copy], "more than once"),
+                        ([*paths[:4], tmp_path / "more" / "nope.png"], "do not exist")]:
+        r = runner.invoke(app, ["calib", "intrinsic", *map(str, given), *ARGS, "-o", str(out)])
+        assert r.exit_code == 2 and word in " ".join(r.output.split()), r.output
+        assert not out.exists()
+
+
+def test_output_into_the_image_folder_is_refused(images):
+    paths, _ = images
+    out = paths[0].parent / "cam.yaml"
+    r = runner.invoke(app, ["calib", "intrinsic", *map(str, paths), *ARGS, "-o", str(out)])
+    assert r.exit_code == 2 and "inside the input folder" in " ".join(r.output.split()), r.output
+    assert not out.exists() and not list(paths[0].parent.glob("*.coverage.png"))
+
+
+def test_a_worse_result_keeps_the_better_file(images, tmp_path):
+    paths, _ = images
+    out = tmp_path / "cam.yaml"
+    assert runner.invoke(app, ["calib", "intrinsic", *map(str, paths), *ARGS, "-o", str(out)]).exit_code == 0
+    good = out.read_bytes()
+    r = runner.invoke(app, ["calib", "intrinsic", *map(str, paths[:4]), *ARGS, "-o", str(out), "--json"])
+    assert r.exit_code == 1, r.output
+    err = json.loads(r.stdout)["error"]
+    assert err["key"] == "--output" and "used 6 views, the new result 4" in err["message"]
+    assert out.read_bytes() == good
+    # the same views again are not worse: replaced; --force replaces a worse one, with a warning
+    assert runner.invoke(app, ["calib", "intrinsic", *map(str, paths), *ARGS, "-o", str(out)]).exit_code == 0
+    r = runner.invoke(app, ["calib", "intrinsic", *map(str, paths[:4]), *ARGS, "-o", str(out), "--force", "--json"])
+    assert r.exit_code == 0 and "replaced although" in json.loads(r.stdout)["warnings"][0]
+    assert len(read_camera_file(out)[0].info["views_used"]) == 4

@@ -12,7 +12,7 @@ runner = CliRunner()
 
 
 def test_ik_then_fk_round_trip_json(mosaic):
-    r = runner.invoke(app, ["cdpr", "ik", "--plant", "mosaic-30m", "--pose", "1,3,9,0.1,-0.2,0", "--json"])
+    r = runner.invoke(app, ["cdpr", "ik", "--plant", "mosaic-30m", "--pose-deg", "1,3,9,5.7296,-11.4592,0", "--json"])
     assert r.exit_code == 0, r.output
     d = json.loads(r.stdout)
     assert d["feasible"] and d["residual_n"] < 1e-6
@@ -20,14 +20,14 @@ def test_ik_then_fk_round_trip_json(mosaic):
     lib = inverse_kinematics(mosaic, np.array(d["pose"]["T_W_R"]))
     assert np.allclose(L, lib.unstretched_lengths, rtol=1e-12)
     r = runner.invoke(app, ["cdpr", "fk", "--plant", "mosaic-30m", "--lengths", ",".join(map(repr, L)),
-                            "--prior", "1.1,2.9,9.1,0.1,-0.2,0", "--json"])
+                            "--prior-deg", "1.1,2.9,9.1,5.7296,-11.4592,0", "--json"])
     assert r.exit_code == 0, r.output
     f = json.loads(r.stdout)
     assert f["converged"] and np.allclose(f["pose"]["position_m"], [1, 3, 9], atol=1e-6)
 
 
 def test_ik_shapes_end_at_exit_and_attachment():
-    r = runner.invoke(app, ["cdpr", "ik", "--plant", "mosaic-30m", "--pose", "0,3,9,0,0,0", "--json",
+    r = runner.invoke(app, ["cdpr", "ik", "--plant", "mosaic-30m", "--pose-deg", "0,3,9,0,0,0", "--json",
                             "--shape-points", "5"])
     assert r.exit_code == 0, r.output
     for c in json.loads(r.stdout)["cables"]:
@@ -40,7 +40,7 @@ def test_ik_shapes_end_at_exit_and_attachment():
 def test_ik_time_and_bad_input():
     r = runner.invoke(app, ["cdpr", "ik", "--plant", "mosaic-30m", "--time", "2026-06-21T12:00:00+02:00"])
     assert r.exit_code == 0 and "feasible" in r.output
-    r = runner.invoke(app, ["cdpr", "ik", "--plant", "mosaic-30m", "--pose", "1,2"])
+    r = runner.invoke(app, ["cdpr", "ik", "--plant", "mosaic-30m", "--pose-deg", "1,2"])
     assert r.exit_code != 0 and "6 finite" in r.output and "Traceback" not in r.output
     r = runner.invoke(app, ["cdpr", "ik", "--plant", "mosaic-30m", "--time", "2026-06-21T23:00:00+02:00"])
     assert r.exit_code != 0 and "not trackable" in r.output

@@ -43,7 +43,7 @@ def test_every_help_shows_every_unit_of_its_help_strings():
 
 def test_the_units_of_cdpr_ik_pose():
     r = CliRunner().invoke(app, ["cdpr", "ik", "--help"])
-    assert "[m]" in r.output and "[rad]" in r.output and "[m/s]" in r.output
+    assert "[m]" in r.output and "[deg]" in r.output and "[m/s]" in r.output and "--pose-deg" in r.output
 
 
 def test_version():

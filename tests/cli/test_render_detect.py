@@ -87,7 +87,7 @@ def test_render_all_and_coverage(tmp_path):
 @pytest.mark.parametrize("args, message", [
     (["render", "--plant", "mosaic-30m", "--camera", "zz", "--time", TIME, "-o", "x.png"], "unknown camera"),
     (["render", "--plant", "mosaic-30m", "--camera", "n-low", "--time", "2026-02-21T10:00"], "offset"),
-    (["render", "--plant", "mosaic-30m", "--camera", "n-low", "--time", TIME, "--pose", "1,2"], "3 or 6"),
+    (["render", "--plant", "mosaic-30m", "--camera", "n-low", "--time", TIME, "--pose-deg", "1,2"], "3 or 6"),
     (["render", "--plant", "mosaic-30m", "--camera", "n-low", "--time", TIME, "--bits", "9"], "--bits"),
     (["render", "--plant", "nope", "--camera", "n-low", "--time", TIME], "nope"),
 ])
@@ -108,7 +108,7 @@ def test_detect_errors(tmp_path):
 
 def test_render_with_a_given_pose():
     r = runner.invoke(app, ["render", "--plant", "mosaic-30m", "--camera", "s-high", "--time", TIME,
-                            "--pose", "1,2,9,0,90,0", "--json"])
+                            "--pose-deg", "1,2,9,0,90,0", "--json"])
     assert r.exit_code == 0, r.stderr
     T = np.array(json.loads(r.stdout)["T_W_R"])
     np.testing.assert_allclose(T[:3, 3], [1, 2, 9])

@@ -104,3 +104,30 @@ def compare_projections(cam_a: CameraModel, cam_b: CameraModel, observed=(), gri
         out.update(stats(d_rot, "_rotation_fitted"))
         out["implied_rotation_rad"] = float(np.linalg.norm(sol.x))
     return out
+
+
+def worse_than(previous: CameraModel, new: CameraModel, new_views: int, new_std: dict[str, float],
+               *, std_tolerance: float = 0.10) -> list[str]:
+    """Why the ``new`` intrinsic calibration is worse than the ``previous`` one by its own figures
+    (an empty list: it is not). previous: as read from its file (``info`` holds ``views_used`` and
+    ``std`` as ``calib intrinsic`` writes them); new_views: views used; new_std: 1-sigma per
+    parameter name; std_tolerance: how much larger a focal length's sigma may get [1].
+
+    Worse: another camera (model or image size: not a comparison, a replacement), fewer views, or a
+    focal length less well determined (sigma of f, fx or fy more than 1 + std_tolerance times the
+    previous one). A file without these figures (written by hand) is not compared: [].
+    """
+    reasons = []
+    if (previous.model, previous.width, previous.height) != (new.model, new.width, new.height):
+        reasons.append(f"it is another camera: {previous.model} {previous.width} x {previous.height} px, "
+                       f"the new result {new.model} {new.width} x {new.height} px")
+    views = previous.info.get("views_used")
+    if isinstance(views, list) and new_views < len(views):
+        reasons.append(f"it used {len(views)} views, the new result {new_views}")
+    std = previous.info.get("std")
+    if isinstance(std, dict):
+        for k in ("f", "fx", "fy"):
+            old, s = std.get(k), new_std.get(k)
+            if isinstance(old, (int, float)) and s is not None and old > 0 and s > (1 + std_tolerance) * old:
+                reasons.append(f"its {k} has a sigma of {old:.3g} px, the new result {s:.3g} px")
+    return reasons

@@ -8,10 +8,34 @@ from typing import Any, Optional
 
 import typer
 
-from cabletrack.cli.common import console, err_console, fail, load_plant_or_exit, print_json
+from cabletrack.cli.common import FAILED, console, err_console, fail, load_plant_or_exit, print_json, warn
+from cabletrack.cli.outputs import output_file
 from cabletrack.exchange.provenance import provenance
 
 log = logging.getLogger(__name__)
+
+
+def _checked_images(images: list[Path]) -> list[Path]:
+    """The image paths, or a clean exit: every one must exist, and none may be given twice (by
+    path or by content: one photograph taken as several views biases the calibration)."""
+    import hashlib
+
+    missing = [str(p) for p in images if not p.is_file()]
+    if missing:
+        fail(f"{len(missing)} image(s) do not exist or are not files: {', '.join(missing[:5])}"
+             + (" ..." if len(missing) > 5 else ""), key="IMAGES", value=missing[0], expected="existing image files")
+    seen: dict[str, Path] = {}
+    dups = []
+    for p in images:
+        h = hashlib.sha256(p.read_bytes()).hexdigest()
+        if h in seen:
+            dups.append(f"{p} = {seen[h]}")
+        else:
+            seen[h] = p
+    if dups:
+        fail(f"the same image is given more than once ({'; '.join(dups[:5])}): each view must be its own "
+             "photograph", key="IMAGES", value=dups[0].split(" = ")[0], expected="distinct images")
+    return images
 
 
 
@@ -39,9 +63,15 @@ def intrinsic(
     cross_validate: bool = typer.Option(True, "--cross-validate/--no-cross-validate",
                                         help="Calibrate two disjoint halves and compare them."),
     plots: bool = typer.Option(True, "--plots/--no-plots", help="Write <output>.coverage.png and <output>.residuals.png."),
+    force: bool = typer.Option(False, "--force", help="Replace the output file even when the new result is worse "
+                                                      "than the one it holds (fewer views, a larger focal sigma, "
+                                                      "another camera)."),
     as_json: bool = typer.Option(False, "--json", help="Machine-readable output."),
 ) -> None:
-    """Calibrate one camera's intrinsics from images of a chessboard or a dot grid."""
+    """Calibrate one camera's intrinsics from images of a chessboard or a dot grid.
+
+    The output is never written into a folder of the images (a rerun would take the plots for views),
+    and an existing file is kept when the new result is worse by its own figures (unless --force)."""
     from cabletrack.calibration.board import Board, detect_views
     from cabletrack.calibration.intrinsic import CALIBRATION_MODELS, CalibrationError, calibrate_intrinsics
     from cabletrack.report.calibration_plots import plot_coverage, plot_residuals
@@ -53,13 +83,17 @@ def intrinsic(
         board = Board(pattern, cols, rows, spacing_m)
     except ValueError as err:
         fail(f"bad board: {err}")
-    if output.suffix.lower() not in (".yaml", ".yml"):
-        fail(f"--output must end in .yaml or .yml (OpenCV FileStorage YAML), got {str(output)!r}")
-    if not output.parent.exists():
-        fail(f"the output folder {str(output.parent)!r} does not exist")
+    folders = sorted({p.parent for p in images})
+    output = output_file(output, "--output", suffixes=(".yaml", ".yml"), inputs=[*images, *folders])
+    stem = output.with_suffix("")
+    plot_files = ({"coverage_png": output_file(f"{stem}.coverage.png", "--output", inputs=[*images, *folders]),
+                   "residuals_png": output_file(f"{stem}.residuals.png", "--output", inputs=[*images, *folders])}
+                  if plots else {})
+    images = _checked_images(images)
+    warnings: list[str] = []
     views, rejected, size = detect_views([(str(p), p) for p in images], board)
     for r in rejected:
-        err_console.print(f"[yellow]warning:[/] {r['view']}: skipped: {r['reason']}", highlight=False)
+        warn(f"{r['view']}: skipped: {r['reason']}", warnings)
     if size is None:
         fail(f"none of the {len(images)} images could be read")
     try:
@@ -71,12 +105,26 @@ def intrinsic(
             msg += f" (the existing {output} is left untouched)"
         fail(msg)
     for r in res.views_rejected[len(rejected):]:
-        err_console.print(f"[yellow]warning:[/] {r['view']}: rejected: {r['reason']}", highlight=False)
+        warn(f"{r['view']}: rejected: {r['reason']}", warnings)
+    if output.exists():
+        from cabletrack.calibration.validation import worse_than
+        from cabletrack.camera import read_camera_file
+
+        try:
+            previous = read_camera_file(output)
+        except ValueError:
+            previous = []  # not a camera file we can read: replaced (it held nothing to compare)
+        why = worse_than(previous[0], res.camera, len(res.views_used), res.std_by_name) if len(previous) == 1 else []
+        if why and not force:
+            fail(f"{output} holds a better calibration than this run's ({'; '.join(why)}); it is kept. Give "
+                 "another -o, or --force to replace it", FAILED, key="--output", value=output,
+                 expected="a new file, or --force to replace a better calibration")
+        if why:
+            warn(f"--force: {output} replaced although {'; '.join(why)}", warnings)
     plot_paths = {}
     if plots:
-        stem = output.with_suffix("")
-        plot_paths = {"coverage_png": str(plot_coverage(res, f"{stem}.coverage.png")),
-                      "residuals_png": str(plot_residuals(res, f"{stem}.residuals.png"))}
+        plot_paths = {"coverage_png": str(plot_coverage(res, plot_files["coverage_png"])),
+                      "residuals_png": str(plot_residuals(res, plot_files["residuals_png"]))}
     extra: dict[str, Any] = {
         "rms_px": res.rms_px,
         "per_view_rms_px": [res.per_view_rms_px[v] for v in res.views_used],
@@ -101,6 +149,7 @@ def intrinsic(
     summary = res.summary()
     summary["cross_validation"] = _cv_numbers(res.cross_validation)
     summary["output"] = str(output)
+    summary["warnings"] = warnings
     summary.update(plot_paths)
     if as_json:
         print_json(summary)

@@ -10,7 +10,7 @@ from rich import box
 from rich.markup import escape
 from rich.table import Table
 
-from .common import FAILED, console, fail, load_plant_or_exit, parsed, print_json
+from .common import FAILED, console, fail, fail_bad, load_plant_or_exit, parsed, print_json
 from .outputs import output_file
 from .quantities import parse_duration, parse_floats
 
@@ -25,11 +25,13 @@ def _floats(text: str, n: int, name: str) -> np.ndarray:
                            what=what.strip("()") or "numbers"), dtype=float)
 
 
-def _pose_from_text(text: str) -> np.ndarray:
-    from cabletrack.geometry import T_from_rvec_tvec
+def _pose_from_text(text: str, key: str, old: str | None = None) -> np.ndarray:
+    """The pose of a --pose-deg style option; ``old``: the value of its old radian-era name (an error)."""
+    from .quantities import POSE_DEG, parse_pose_deg, renamed_option
 
-    v = _floats(text, 6, "--pose (x,y,z in m, rx,ry,rz rotation vector in rad)")
-    return T_from_rvec_tvec(v[3:], v[:3])
+    if old is not None:
+        fail_bad(renamed_option(key.replace("-deg", ""), key, POSE_DEG))
+    return parsed(parse_pose_deg, text, key)
 
 
 def _aim_pose(p, time: str) -> np.ndarray:
@@ -60,7 +62,8 @@ def _robot_or_exit(p):
 def ik_cmd(
     plant: str = typer.Option(..., "--plant", help="Preset or TOML file."),
     time: str | None = typer.Option(None, "--time", help="ISO-8601 time with offset: the aim pose for the sun then."),
-    pose: str | None = typer.Option(None, "--pose", help="x,y,z [m],rx,ry,rz [rad]: receiver pose T_W_R."),
+    pose: str | None = typer.Option(None, "--pose-deg", help="Receiver pose T_W_R: x,y,z [m] then optionally rx,ry,rz, the rotation vector [deg]."),
+    old_pose: str | None = typer.Option(None, "--pose", hidden=True),
     model: str = typer.Option("catenary", "--model", help="catenary | elastic | straight."),
     wind: str | None = typer.Option(None, "--wind", help="vx,vy,vz [m/s]: wind velocity in W (where the air goes)."),
     shape_points: int = typer.Option(0, "--shape-points", help="With --json: points along each cable's shape (0: none)."),
@@ -74,9 +77,11 @@ def ik_cmd(
     _robot_or_exit(p)
     if model not in MODELS:
         fail(f"--model must be one of {', '.join(MODELS)}, got {model!r}")
+    if old_pose is not None:
+        _pose_from_text(old_pose, "--pose-deg", old_pose)
     if (time is None) == (pose is None):
-        fail("give either --time ISO-8601 (the aim pose) or --pose x,y,z,rx,ry,rz")
-    T = _aim_pose(p, time) if time is not None else _pose_from_text(pose)
+        fail("give either --time ISO-8601 (the aim pose) or --pose-deg x,y,z[,rx,ry,rz]")
+    T = _aim_pose(p, time) if time is not None else _pose_from_text(pose, "--pose-deg")
     v = None if wind is None else _floats(wind, 3, "--wind")
     r = inverse_kinematics(p, T, model=model, wind_velocity=v)
     names = [c.name for c in p.cables]
@@ -118,7 +123,8 @@ def ik_cmd(
 def fk_cmd(
     plant: str = typer.Option(..., "--plant", help="Preset or TOML file."),
     lengths: str = typer.Option(..., "--lengths", help="Comma-separated unstretched lengths [m], one per cable, paid out from each exit."),
-    prior: str | None = typer.Option(None, "--prior", help="x,y,z,rx,ry,rz: a nearby pose to start from (default: a straight-cable fit of the lengths)."),
+    prior: str | None = typer.Option(None, "--prior-deg", help="A nearby pose to start from: x,y,z [m] then optionally rx,ry,rz, the rotation vector [deg] (default: a straight-cable fit of the lengths)."),
+    old_prior: str | None = typer.Option(None, "--prior", hidden=True),
     prior_time: str | None = typer.Option(None, "--prior-time", help="Start from the aim pose at this ISO-8601 time."),
     model: str = typer.Option("catenary", "--model", help="catenary | elastic."),
     wind: str | None = typer.Option(None, "--wind", help="vx,vy,vz [m/s]."),
@@ -133,10 +139,12 @@ def fk_cmd(
     if model not in FK_MODELS:
         fail(f"--model must be one of {', '.join(FK_MODELS)}, got {model!r}")
     L = _floats(lengths, len(p.cables), "--lengths")
+    if old_prior is not None:
+        _pose_from_text(old_prior, "--prior-deg", old_prior)
     if prior is not None and prior_time is not None:
-        fail("give at most one of --prior and --prior-time")
+        fail("give at most one of --prior-deg and --prior-time")
     if prior is not None:
-        T0 = _pose_from_text(prior)
+        T0 = _pose_from_text(prior, "--prior-deg")
     elif prior_time is not None:
         T0 = _aim_pose(p, prior_time)
     else:

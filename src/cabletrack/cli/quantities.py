@@ -146,6 +146,26 @@ def parse_floats(text, key: str, *, counts: tuple[int, ...], what: str) -> list[
     return vals
 
 
+POSE_DEG = "x,y,z [m] then optionally rx,ry,rz, the rotation vector in degrees [deg]"
+
+
+def parse_pose_deg(text, key: str = "--pose-deg", *, rotation_required: bool = False):
+    """A receiver pose T_W_R (4, 4) from 'x,y,z[,rx,ry,rz]': position [m], rotation vector [deg]
+    (axis times angle; omitted: the identity). Every command that takes a pose takes it this way
+    (the option's name says the unit: ``--pose-deg``, ``--prior-deg``)."""
+    from cabletrack.geometry import T_from_rvec_tvec
+
+    vals = parse_floats(text, key, counts=(6,) if rotation_required else (3, 6), what=POSE_DEG)
+    rv = [math.radians(v) for v in vals[3:]] if len(vals) == 6 else [0.0, 0.0, 0.0]
+    return T_from_rvec_tvec(rv, vals[:3])
+
+
+def renamed_option(old: str, new: str, what: str):
+    """A BadValue for an option that was renamed so that its name says its unit."""
+    return BadValue(old, None, f"{new} ({what})",
+                    f"{old} was renamed {new}: the rotation is in degrees, as the name says ({what})")
+
+
 def times_from_options(time, date, step, timezone: str) -> pd.DatetimeIndex:
     """UTC times from either ``--time`` (ISO-8601 with an offset, or 'now') or ``--date`` + ``--step``
     (the local day at the site, in ``timezone``, an IANA name)."""

@@ -21,7 +21,7 @@ from rich.table import Table
 from cabletrack.exchange.atomic import write_json
 from cabletrack.exchange.provenance import provenance
 
-from .common import FAILED, console, fail, load_plant_or_exit, parsed, print_json
+from .common import FAILED, console, fail, fail_bad, load_plant_or_exit, parsed, print_json
 from .outputs import output_file, output_folder, save_figure, write_image
 from .quantities import parse_date, parse_duration, parse_floats
 
@@ -31,12 +31,9 @@ app = typer.Typer(invoke_without_command=True, no_args_is_help=False,
 
 
 def _parse_pose(text: str) -> np.ndarray:
-    from cabletrack.geometry import T_from_rvec_tvec
+    from .quantities import parse_pose_deg
 
-    vals = parsed(parse_floats, text, "--pose", counts=(3, 6),
-                  what="x,y,z [m] or x,y,z,rx_deg,ry_deg,rz_deg (rotation vector in degrees)")
-    rv = np.radians(vals[3:]) if len(vals) == 6 else np.zeros(3)
-    return T_from_rvec_tvec(rv, vals[:3])
+    return parsed(parse_pose_deg, text, "--pose-deg")
 
 
 def _one_time(time: str | None):
@@ -121,14 +118,15 @@ def render(
     camera: str | None = typer.Option(None, "--camera", help="Camera name (see `cabletrack plant show`)."),
     all_cameras: bool = typer.Option(False, "--all", help="Every camera, as one contact sheet (-o) and one truth list."),
     time: str | None = typer.Option(None, "--time", help="ISO-8601 time with an offset (sets the sun and the target pose)."),
-    pose: str | None = typer.Option(None, "--pose", help="Receiver pose 'x,y,z[,rx_deg,ry_deg,rz_deg]' in W (default: the target pose at --time)."),
+    pose: str | None = typer.Option(None, "--pose-deg", help="Receiver pose T_W_R: x,y,z [m] then optionally rx,ry,rz, the rotation vector [deg] (default: the target pose at --time)."),
+    old_pose: str | None = typer.Option(None, "--pose", hidden=True),
     output: Path | None = typer.Option(None, "-o", "--output", help="PNG to write (the raw frame; with --all a contact sheet)."),
     frames: Path | None = typer.Option(None, "--frames", help="Folder to write each camera's raw frame as <camera>.png (with its truth in <camera>.truth.json)."),
     bits: int = typer.Option(8, "--bits", help="Sensor bit depth: 8, 12 or 16."),
     exposure_s: float | None = typer.Option(None, "--exposure-s", help="Exposure time in seconds (default 20e-6)."),
     gain: float = typer.Option(1.0, "--gain", help="Analog gain (1: the full well maps to the largest code)."),
     auto_exp: bool = typer.Option(False, "--auto-exposure", help="Per camera, expose the brightest visible LED to 60 % of full well."),
-    no_sun: bool = typer.Option(False, "--no-sun", help="No sun (indoor bench, night): dark sky, stow pose unless --pose."),
+    no_sun: bool = typer.Option(False, "--no-sun", help="No sun (indoor bench, night): dark sky, stow pose unless --pose-deg."),
     seed: int = typer.Option(0, "--seed", help="Noise seed."),
     json: bool = typer.Option(False, "--json", help="Print the truth (per LED: uv, visible, hidden_by, SNR...) as JSON."),
 ) -> None:
@@ -151,6 +149,10 @@ def render(
     from cabletrack.sim.render import auto_exposure, receiver_pose, render_view, sun_vector_at
 
     s = None if no_sun else sun_vector_at(p, ts)
+    if old_pose is not None:
+        from .quantities import POSE_DEG, renamed_option
+
+        fail_bad(renamed_option("--pose", "--pose-deg", POSE_DEG))
     if pose is not None:
         T, note = _parse_pose(pose), "pose given"
     else:
