@@ -53,3 +53,27 @@ def test_workspace_json():
     d = json.loads(r.stdout)
     assert d["feasible_fraction"] == 1.0 and d["n_poses"] > 20
     assert d["length_range_m"][1] <= 35.0
+
+
+def test_fk_against_the_plants_limits(mosaic):
+    """Lengths the winches cannot pay out are refused before the solve; an equilibrium that needs
+    tensions above the rope's safe working load is not a state of the plant (exit 1, problems named)."""
+    lo, hi = mosaic.cable.length_min_m, mosaic.cable.length_max_m
+    for v in (0.5 * lo, 2 * hi):
+        r = runner.invoke(app, ["cdpr", "fk", "--plant", "mosaic-30m", "--lengths", ",".join([str(v)] * 8), "--json"])
+        err = json.loads(r.stdout)["error"]
+        assert r.exit_code == 2 and err["key"] == "--lengths" and f"[{lo:g}, {hi:g}] m" in err["expected"]
+    # too short for the span: the statics give tensions far above the limit (checked against the library)
+    L = "23.377,19.808,23.377,19.808,23.377,19.808,23.377,19.808"
+    r = runner.invoke(app, ["cdpr", "fk", "--plant", "mosaic-30m", "--lengths", L, "--json"])
+    d = json.loads(r.stdout)
+    assert r.exit_code == 1 and d["converged"] and not d["plausible"]
+    worst = max(max(c["tension_attachment_n"], c["tension_exit_n"]) for c in d["cables"])
+    assert worst > mosaic.cable.tension_max_n and "safe working load" in d["problems"][0]
+    # the IK lengths of a real aim pose: plausible, no problems
+    ik = json.loads(runner.invoke(app, ["cdpr", "ik", "--plant", "mosaic-30m", "--time", "2026-06-21T12:00:00+02:00",
+                                        "--json"]).stdout)
+    L = ",".join(repr(c["unstretched_length_m"]) for c in ik["cables"])
+    r = runner.invoke(app, ["cdpr", "fk", "--plant", "mosaic-30m", "--lengths", L, "--json"])
+    d = json.loads(r.stdout)
+    assert r.exit_code == 0 and d["plausible"] and d["problems"] == [] and d["warnings"] == []

@@ -10,7 +10,7 @@ from rich import box
 from rich.markup import escape
 from rich.table import Table
 
-from .common import FAILED, console, fail, fail_bad, load_plant_or_exit, parsed, print_json
+from .common import FAILED, console, fail, fail_bad, load_plant_or_exit, parsed, print_json, warn
 from .outputs import output_file
 from .quantities import parse_duration, parse_floats
 
@@ -139,6 +139,11 @@ def fk_cmd(
     if model not in FK_MODELS:
         fail(f"--model must be one of {', '.join(FK_MODELS)}, got {model!r}")
     L = _floats(lengths, len(p.cables), "--lengths")
+    lo, hi = p.cable.length_min_m, p.cable.length_max_m
+    out_of_range = [f"{c.name} {v:g} m" for c, v in zip(p.cables, L) if not lo <= v <= hi]
+    if out_of_range:
+        fail(f"--lengths: {', '.join(out_of_range)} outside the winches' range [{lo:g}, {hi:g}] m of {p.name}",
+             key="--lengths", value=lengths, expected=f"lengths in [{lo:g}, {hi:g}] m (cable.length_min_m, length_max_m)")
     if old_prior is not None:
         _pose_from_text(old_prior, "--prior-deg", old_prior)
     if prior is not None and prior_time is not None:
@@ -154,14 +159,16 @@ def fk_cmd(
     v = None if wind is None else _floats(wind, 3, "--wind")
     f, info = forward_kinematics(p, L, T0, model=model, wind_velocity=v)
     names = [c.name for c in p.cables]
-    out = {"plant": p.name, "model": model, "converged": bool(info.converged), "reason": str(info.reason),
+    problems, warnings = _fk_plausibility(p, f, names) if info.converged else ([], [])
+    out = {"plant": p.name, "model": model, "converged": bool(info.converged), "plausible": not problems,
+           "problems": problems, "warnings": warnings, "reason": str(info.reason),
            "iterations": int(info.iterations), "residual_force_n": float(info.residual_force_n),
            "residual_moment_nm": float(info.residual_moment_nm), "pose": _pose_dict(f.T_W_R),
            "cables": [{"name": n, "tension_attachment_n": f.tensions[i], "tension_exit_n": f.tension_exit[i],
                        "slack": bool(f.slack[i])} for i, n in enumerate(names)]}
     if json:
         print_json(out)
-        if not info.converged:
+        if not info.converged or problems:
             raise typer.Exit(1)
         return
     c = f.T_W_R[:3, 3]
@@ -176,9 +183,39 @@ def fk_cmd(
     if info.converged:
         console.print(f"converged in {int(info.iterations)} iterations; residual {float(info.residual_force_n):.1e} N, "
                       f"{float(info.residual_moment_nm):.1e} N m")
+        for w in warnings:
+            warn(w)
+        if problems:
+            fail("not a state the plant can be in: " + "; ".join(problems), FAILED, key="--lengths", value=lengths,
+                 expected="lengths whose equilibrium keeps the tensions within the rope's limit, above ground")
     else:
         console.print(f"NOT converged: {info.reason}")
         raise typer.Exit(1)
+
+
+def _fk_plausibility(p, f, names) -> tuple[list[str], list[str]]:
+    """(problems, warnings) of a converged equilibrium against the plant's limits: tensions above the
+    rope's safe working load or a receiver below the ground are problems (the lengths are not a state
+    the plant can be in); outside the workspace box, or slack cables, are warnings."""
+    problems, warnings = [], []
+    t = np.maximum(np.asarray(f.tensions, float), np.asarray(f.tension_exit, float))
+    hi = p.cable.tension_max_n
+    over = [f"{n} {v:.3g} N" for n, v in zip(names, t) if v > hi]
+    if over:
+        problems.append(f"tensions above the safe working load {hi:g} N (cable.tension_max_n): {', '.join(over)}")
+    c = f.T_W_R[:3, 3]
+    if c[2] < 0:
+        problems.append(f"the receiver's centre is {-c[2]:.3g} m below the ground (z = {c[2]:.3g} m)")
+    if not bool(p.workspace.contains(c)):
+        warnings.append(f"the receiver's centre {np.round(c, 3).tolist()} m is outside the workspace "
+                        f"{list(p.workspace.min_m)} .. {list(p.workspace.max_m)} m")
+    slack = [n for n, s in zip(names, f.slack) if s]
+    if slack:
+        warnings.append(f"slack cables: {', '.join(slack)}")
+    low = [f"{n} {v:.3g} N" for n, v in zip(names, t) if not f.slack[names.index(n)] and v < p.cable.tension_min_n]
+    if low:
+        warnings.append(f"tensions below cable.tension_min_n {p.cable.tension_min_n:g} N: {', '.join(low)}")
+    return problems, warnings
 
 
 @app.command("workspace")
