@@ -39,3 +39,42 @@ def test_simulate_rejects_a_bad_date_and_a_plant_without_cables(tmp_path):
     assert r.exit_code != 0 and "Traceback" not in r.output
     r = runner.invoke(app, ["simulate", "--plant", "lab-1to15", "--date", "2026-06-21", "--out", str(tmp_path)])
     assert r.exit_code != 0 and "no cable robot" in r.output
+
+
+def test_a_window_without_sun_is_refused_before_any_work(tmp_path):
+    out = tmp_path / "night"
+    r = runner.invoke(app, ["simulate", "--plant", "mosaic-30m", "--date", "2026-06-21", "--start", "23:00",
+                            "--hours", "1", "--out", str(out), "--json"])
+    err = json.loads(r.stdout)["error"]
+    assert r.exit_code == 2 and err["key"] == "--start" and "from 08:06 to 20:08" in err["message"]
+    assert not out.exists()
+
+
+@pytest.mark.timeout(180)
+def test_ctrl_c_ends_the_whole_command(tmp_path):
+    """SIGINT during the closed loop of --open-loop: the closed loop's part is kept, the open loop is
+    not started, the exit is 1 with the reason."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "cabletrack", "simulate", "--plant", "mosaic-30m", "--date",
+                             "2026-06-21", "--start", "08:30", "--hours", "11", "--open-loop", "--out", str(out),
+                             "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        while not (out / "summary.json").exists() and not out.exists() and time.monotonic() < deadline:
+            time.sleep(0.2)
+        time.sleep(15.0)  # inside the closed loop: 11 h at 5 s steps is more than a minute of work
+        proc.send_signal(signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 1, stderr
+    s = json.loads((out / "summary.json").read_text())
+    assert "open_loop" not in s and s["open_loop_skipped"].startswith("interrupted")
+    assert (out / "arrays_closed.npz").exists() and not (out / "arrays_open.npz").exists()
+    assert 0 < s["steps"] < 11 * 720, s["events"]

@@ -64,6 +64,8 @@ def run_simulation(plant, date: str, *, step_s: float, mode: str, seed: int, ope
                         kinematics=kinematics)
             results[name] = r
             _save_arrays(out / f"arrays_{name}.npz", r)
+            interrupted = not r.finished and any("KeyboardInterrupt" in e.message for e in r.events
+                                                 if e.kind == "run-stopped")
             s = r.summary()
             if name == "closed":
                 summary.update(s)
@@ -74,10 +76,40 @@ def run_simulation(plant, date: str, *, step_s: float, mode: str, seed: int, ope
                 summary["open_loop"] = s
                 summary["open_loop_events"] = [{"t_s": e.t_s, "kind": e.kind, "message": e.message} for e in r.events]
             write_json(out / "summary.json", _jsonable(summary))
+            if interrupted:  # Ctrl-C ends the whole command, not only the loop it arrived in
+                if name == "closed" and open_loop:
+                    summary["open_loop_skipped"] = "interrupted (Ctrl-C) during the closed loop"
+                break
     write_report(out / "report.html", plant, results["closed"], results.get("open"), summary=None)
     summary["report"] = str(out / "report.html")
     write_json(out / "summary.json", _jsonable(summary))
     return summary
+
+
+def _check_sun(p, date: str, t0, dur_s) -> None:
+    """A clean exit before any work when the window has no trackable sun, naming the day's window."""
+    import pandas as pd
+
+    from cabletrack.optics import trajectory
+    from cabletrack.sun import day_times
+
+    day = day_times(date, p.site.timezone, "60s")
+    _, a = trajectory(p, day, trackable_only=False)
+    tz = p.site.timezone
+    if a.trackable.any():
+        first, last = day[a.trackable][0].tz_convert(tz), day[a.trackable][-1].tz_convert(tz)
+        window = f"the sun is trackable on {date} from {first:%H:%M} to {last:%H:%M} ({tz})"
+    else:
+        window = f"the sun is never trackable at {p.name} on {date} (above {p.aim.min_elevation_deg:g} deg)"
+    if t0 is None:
+        if not a.trackable.any():
+            fail(window, key="--date", value=date, expected="a day with a trackable sun")
+        return
+    times = pd.date_range(t0, t0 + pd.Timedelta(seconds=dur_s), freq="60s")
+    _, w = trajectory(p, times, trackable_only=False)
+    if not w.trackable.any():
+        fail(f"--start {t0:%H:%M} for {dur_s / 3600:g} h: no trackable sun in that window; {window}",
+             key="--start", value=f"{t0:%H:%M}", expected="a window with a trackable sun")
 
 
 def print_summary(summary: dict) -> None:
@@ -151,6 +183,7 @@ def simulate(
         except ValueError as err:
             fail(f"--start must be HH:MM, got {start!r} ({err})")
         dur = hours * 3600.0
+    _check_sun(p, date, t0, dur)
     out = output_folder(out, "--out")
     if step_s > p.controller.step_s:
         warn(f"--step {step}: the controller's period is {p.controller.step_s:g} s; the figures at a longer step "
@@ -161,6 +194,8 @@ def simulate(
                                  kinematics=kinematics, plant_source=plant)
     except ValueError as err:
         fail(str(err))
+    except KeyboardInterrupt:  # before or between the loops (inside one, run_day keeps what it simulated)
+        fail(f"interrupted (Ctrl-C); {out} holds what was written before", code=130)
     if json:
         print_json({k: v for k, v in summary.items() if k not in ("events", "open_loop_events", "twin", "settings")})
     else:
