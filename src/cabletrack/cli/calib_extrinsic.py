@@ -106,7 +106,11 @@ def extrinsic(
              "world-frame file with a network-frame one")
     t0 = time.perf_counter()
     try:
-        res, _ = calibrate_network(obs, intrinsics=intr, reference=ref, layout=lay, threshold_px=threshold_px)
+        from .progress import spinner
+
+        with spinner(f"bundle adjustment of {len(obs.camera_names)} cameras, {obs.n_obs} observations",
+                     enabled=not as_json):
+            res, _ = calibrate_network(obs, intrinsics=intr, reference=ref, layout=lay, threshold_px=threshold_px)
     except CalibrationError as err:
         fail(str(err))
     except ValueError as err:

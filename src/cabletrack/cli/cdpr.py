@@ -10,7 +10,7 @@ from rich import box
 from rich.markup import escape
 from rich.table import Table
 
-from .common import FAILED, console, fail, fail_bad, load_plant_or_exit, parsed, print_json, warn
+from .common import FAILED, _json_requested, console, fail, fail_bad, load_plant_or_exit, parsed, print_json, warn
 from .outputs import output_file
 from .quantities import parse_duration, parse_floats
 
@@ -243,9 +243,13 @@ def workspace_cmd(
         fail(f"--directions must be at least 3, got {directions}")
     if wind is not None and not 0 <= wind <= 80:
         fail(f"--wind must be 0 to 80 m/s, got {wind}")
+    from .progress import spinner
+
     try:
-        y = year_check(p, step=step.strip(), year=year, n_directions=directions, wind_speed_m_s=wind,
-                       spin_offset_rad=np.radians(spin_deg), exact=exact)
+        with spinner(f"wrench feasibility of {year}'s aim poses at {step} steps, {directions} wind directions",
+                     enabled=not json):
+            y = year_check(p, step=step.strip(), year=year, n_directions=directions, wind_speed_m_s=wind,
+                           spin_offset_rad=np.radians(spin_deg), exact=exact)
     except ValueError as err:
         fail(str(err))
     if not y["n_poses"]:
@@ -303,7 +307,10 @@ def _prestress_summary(p, times, T_W_R) -> dict:
     """Prestress capacity over the poses: min, p5, median, and the lowest local times."""
     from cabletrack.cdpr.workspace import prestress_capacity
 
-    r = prestress_capacity(p, T_W_R)
+    from .progress import spinner
+
+    with spinner(f"prestress capacity of {len(T_W_R)} poses", enabled=not _json_requested()):
+        r = prestress_capacity(p, T_W_R)
     cap = r.capacity_n
     ok = np.isfinite(cap)
     order = np.argsort(np.where(ok, cap, -np.inf))

@@ -287,14 +287,19 @@ def accuracy(
         _, a = year_trajectory(p, step=delta)
     except ValueError as err:
         fail(str(err))
-    studies = {"year": accuracy_study(cams, layout, a.T_W_R, rng, cameras_used=used, noise_px=noise_px, camera_pose_sigma=sig),
-               "grid": accuracy_study(cams, layout, grid_poses(p, (grid, grid, grid)), rng, cameras_used=used,
-                                      noise_px=noise_px, camera_pose_sigma=sig)}
+    from .progress import progress, spinner
+
+    def study(label, T):
+        with progress(f"{label} (poses)", enabled=not json, total=len(T)) as cb:
+            return accuracy_study(cams, layout, T, rng, cameras_used=used, noise_px=noise_px, camera_pose_sigma=sig,
+                                  progress=cb)
+
+    studies = {"year": study("the year's trajectory", a.T_W_R), "grid": study("the workspace grid", grid_poses(p, (grid, grid, grid)))}
     if reachable_grid:
-        T_reach = reachable_grid_poses(p, (reachable_grid,) * 3)
+        with spinner(f"the working volume: {reachable_grid}^3 poses against the design wind", enabled=not json):
+            T_reach = reachable_grid_poses(p, (reachable_grid,) * 3)
         if len(T_reach):
-            studies["volume"] = accuracy_study(cams, layout, T_reach, rng, cameras_used=used, noise_px=noise_px,
-                                                  camera_pose_sigma=sig)
+            studies["volume"] = study("the working volume", T_reach)
         else:
             err_console.print(f"no pose of the {reachable_grid}^3 grid is held by the robot clear of the field: "
                               "the working volume is empty",

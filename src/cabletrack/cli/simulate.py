@@ -12,6 +12,7 @@ from cabletrack.exchange.provenance import provenance
 
 from .common import console, err_console, fail, load_plant_or_exit, parsed, print_json, warn, _jsonable
 from .outputs import output_folder
+from .progress import progress
 from .quantities import duration_seconds
 
 
@@ -37,8 +38,6 @@ def run_simulation(plant, date: str, *, step_s: float, mode: str, seed: int, ope
     ``plant_source`` (the preset's name or the TOML file) goes into the summary's provenance.
     Returns the summary dict. A run that fails half way keeps what it wrote (summary.json is written
     after the closed loop, again after the open loop, then the report)."""
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
-
     from cabletrack.report.html import write_report
     from cabletrack.sim.runner import run_day
     from cabletrack.sim.twin import WindSpec
@@ -53,12 +52,8 @@ def run_simulation(plant, date: str, *, step_s: float, mode: str, seed: int, ope
                                        inputs=[plant_source or plant.name])
     runs = [("closed", True)] + ([("open", False)] if open_loop else [])
     results = {}
-    with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total} steps"),
-                  TimeElapsedColumn(), TimeRemainingColumn(), console=err_console, disable=not show_progress,
-                  transient=False) as prog:
-        for name, closed in runs:
-            task = prog.add_task(f"{name} loop", total=None)
-            cb = lambda done, total, task=task: prog.update(task, completed=done, total=total)  # noqa: E731
+    for name, closed in runs:
+        with progress(f"{name} loop (steps)", enabled=show_progress) as cb:
             r = run_day(plant, date, step_s=step_s, mode=mode, seed=seed, closed_loop=closed, wind=wind,
                         faults="default" if faults else None, start=start, duration_s=duration_s, progress=cb,
                         kinematics=kinematics)
@@ -75,10 +70,10 @@ def run_simulation(plant, date: str, *, step_s: float, mode: str, seed: int, ope
             else:
                 summary["open_loop"] = s
                 summary["open_loop_events"] = [{"t_s": e.t_s, "kind": e.kind, "message": e.message} for e in r.events]
+            if interrupted and name == "closed" and open_loop:
+                summary["open_loop_skipped"] = "interrupted (Ctrl-C) during the closed loop"
             write_json(out / "summary.json", _jsonable(summary))
             if interrupted:  # Ctrl-C ends the whole command, not only the loop it arrived in
-                if name == "closed" and open_loop:
-                    summary["open_loop_skipped"] = "interrupted (Ctrl-C) during the closed loop"
                 break
     write_report(out / "report.html", plant, results["closed"], results.get("open"), summary=None)
     summary["report"] = str(out / "report.html")

@@ -134,7 +134,7 @@ class AccuracyStudy:
 def accuracy_study(cameras_true: Sequence, layout: LedLayout, T_W_R, rng: np.random.Generator, *,
                    cameras_used: Sequence | None = None, noise_px: float = 0.2, spurious: float = 0.0,
                    prior_position_m: float = 0.05, prior_rotation_rad: float = 0.01,
-                   camera_pose_sigma=None, **estimate_kwargs) -> AccuracyStudy:
+                   camera_pose_sigma=None, progress=None, **estimate_kwargs) -> AccuracyStudy:
     """Measure the pose at each true pose (k, 4, 4) and compare with the truth.
 
     Parameters
@@ -150,6 +150,7 @@ def accuracy_study(cameras_true: Sequence, layout: LedLayout, T_W_R, rng: np.ran
         Gaussian) [m], [rad].
     camera_pose_sigma : optional (rotation [rad], position [m]) calibration sigmas folded into the
         reported covariance (see ``solve_pose``).
+    progress : optional callable(done, total) called after each pose.
     """
     T_all = np.asarray(T_W_R, float).reshape(-1, 4, 4)
     cams_est = list(cameras_true if cameras_used is None else cameras_used)
@@ -186,6 +187,8 @@ def accuracy_study(cameras_true: Sequence, layout: LedLayout, T_W_R, rng: np.ran
         if np.all(np.isfinite(res.covariance)):
             out["ne"][i] = nees(e["e"], res.covariance)
             out["rep"][i] = math.sqrt(np.trace(res.covariance[3:, 3:]))
+        if progress is not None:
+            progress(i + 1, k)
     return AccuracyStudy(T_W_R_true=T_all, valid=valid, n_observations=nobs, position_error_m=out["pe"],
                          axis_error_rad=out["ae"], rotation_error_rad=out["re"], spin_error_rad=out["se"],
                          nees=out["ne"], crb_position_m=out["crb"], crb_axis_rad=out["crba"],
