@@ -28,6 +28,10 @@ def test_simulate_writes_summary_and_report(tmp_path):
                 "time_within_tolerance_fraction", "steps", "wall_time_s", "open_loop", "settings", "inputs"):
         assert key in s, key
     assert s["steps"] == 7 and s["open_loop"]["steps"] == 7
+    # one meaning per key: "events" is the list, "n_events" the count, in both loops
+    assert isinstance(s["events"], list) and s["n_events"] == len(s["events"])
+    assert isinstance(s["open_loop_events"], list) and s["open_loop"]["n_events"] == len(s["open_loop_events"])
+    assert "events" not in s["open_loop"]
     assert s["settings"]["versions"]["numpy"]
     assert (out / "report.html").stat().st_size > 10000
     printed = json.loads(r.stdout)

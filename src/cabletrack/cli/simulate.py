@@ -126,7 +126,7 @@ def print_summary(summary: dict) -> None:
             cells.append("n/a" if v is None or v != v else f"{v * sc:.1f}")
         t.add_row(*cells)
     console.print(t)
-    console.print(f"events: {summary.get('events', 0) if isinstance(summary.get('events'), int) else len(summary.get('events', []))}; "
+    console.print(f"events: {summary.get('n_events', 0)}; "
                   f"left the safe set: {summary.get('left_safe_set')}")
     console.print(f"report: {summary.get('report')}")
 

@@ -328,7 +328,7 @@ def summarize(r: DayResult) -> dict:
         "safe_fraction": float(a["safe"].mean()) if n else float("nan"),
         "left_safe_set": bool((~a["safe"]).any()),
         "fk_failures": int((~a["fk_converged"]).sum()),
-        "events": len(r.events),
+        "n_events": len(r.events),
         "position_tolerance_m": tol,
         "measurement_tolerance_m": r.settings["controller"]["measurement_tolerance_m"],
     }
