@@ -55,7 +55,7 @@ def test_sessions_csv_and_the_study(mosaic, tmp_path):
     d = ref.dist.copy()
     d[0] += 0.001
     write_camera_file(tmp_path / "hot.yaml", ref.replace(dist=d))
-    (tmp_path / "s.csv").write_text("path,time,housing_temperature_c\nref.yaml,2026-05-01 10:00,20\n"
+    (tmp_path / "s.csv").write_text("path,time,housing_temperature_c\nref.yaml,2026-05-01T10:00Z,20\n"
                                     "hot.yaml,2026-08-01T14:00:00+02:00,56\n")
     s = read_sessions(tmp_path / "s.csv")
     assert [x.name for x in s] == ["ref", "hot"] and str(s[1].time) == "2026-08-01 12:00:00+00:00"
@@ -67,6 +67,8 @@ def test_sessions_csv_and_the_study(mosaic, tmp_path):
 @pytest.mark.parametrize("text,match", [("path,time\nx.yaml,\n", "lacks the columns"),
                                         ("path,time,housing_temperature_c\n", "no session"),
                                         ("path,time,housing_temperature_c\nref.yaml,soon,20\n", "not ISO-8601"),
+                                        ("path,time,housing_temperature_c\nref.yaml,2026-05-01 10:00,20\n",
+                                         "'2026-05-01 10:00' has no UTC offset"),
                                         ("path,time,housing_temperature_c\nref.yaml,,hot\n", "not a number"),
                                         ("path,time,housing_temperature_c\nmissing.yaml,,20\n", "does not exist")])
 def test_bad_sessions_files(tmp_path, text, match):

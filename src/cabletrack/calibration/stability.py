@@ -91,7 +91,10 @@ def read_sessions(csv_path, camera_name: str | None = None) -> list[Session]:
                 t = pd.Timestamp(str(row["time"]))
             except ValueError:
                 raise ValueError(f"{where}: time {row['time']!r} is not ISO-8601") from None
-            t = t.tz_localize("UTC") if t.tzinfo is None else t.tz_convert("UTC")
+            if t.tzinfo is None:  # the session's zone is not ours to guess (UTC? the site's? the laptop's?)
+                raise ValueError(f"{where}: time {row['time']!r} has no UTC offset; expected ISO-8601 with its "
+                                 "offset, e.g. 2026-03-01T09:30:00+01:00 or ...Z")
+            t = t.tz_convert("UTC")
         try:
             temp = float(row["housing_temperature_c"])
         except ValueError:
