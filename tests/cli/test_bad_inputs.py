@@ -120,6 +120,15 @@ CASES = [
     Case("pose", ("pose", "accuracy", "--plant", "mosaic-30m", "--plot", "{d}/afile/a.png"),
          ("afile", "regular file")),
     # calib extrinsic
+    # calib intrinsic: images checked before any work, outputs never into the images' folder
+    Case("calib intrinsic", ("calib", "intrinsic", "{d}/frame.png", "{d}/frame.png", "--pattern", "chessboard", "--cols", "9", "--rows", "6", "--spacing-m", "0.03", "-o",
+                             "{d}/../ci.yaml"), ("more than once", "frame.png")),
+    Case("calib intrinsic", ("calib", "intrinsic", "{d}/frame.png", "{d}/frame8in16.png", "{d}/nope.png", "--pattern", "chessboard", "--cols", "9", "--rows", "6", "--spacing-m", "0.03",
+                             "-o", "{d}/../ci.yaml"), ("do not exist", "nope.png")),
+    Case("calib intrinsic", ("calib", "intrinsic", "{d}/frame.png", "{d}/frame8in16.png", "--pattern", "chessboard", "--cols", "9", "--rows", "6", "--spacing-m", "0.03", "-o",
+                             "{d}/cam.yaml"), ("cam.yaml", "inside the input folder")),
+    Case("calib intrinsic", ("calib", "intrinsic", "{d}/frame.png", "--pattern", "chessboard", "--cols", "9", "--rows", "6", "--spacing-m", "0.03", "-o", "{d}/../ci.txt"),
+         ("ci.txt", ".yaml")),
     Case("calib extrinsic", ("calib", "extrinsic", "--observations", "{d}/ring.jsonl", "--intrinsics",
                              "{d}/ring_intrinsics.yaml", "--reference", "{d}/targets_mm.csv", "-o", "{d}/new.yaml"),
          ("targets_mm.csv", "millimetres", "metres")),
