@@ -82,3 +82,37 @@ def test_ctrl_c_ends_the_whole_command(tmp_path):
     assert "open_loop" not in s and s["open_loop_skipped"].startswith("interrupted")
     assert (out / "arrays_closed.npz").exists() and not (out / "arrays_open.npz").exists()
     assert 0 < s["steps"] < 11 * 720, s["events"]
+
+
+
+def test_an_unfinished_run_never_replaces_a_finished_one(tmp_path):
+    out = tmp_path / "run"
+    args = ["simulate", "--plant", "mosaic-30m", "--date", "2026-06-21", "--start", "13:00", "--hours", "0.05",
+            "--step", "60s", "--out", str(out), "--json"]
+    assert runner.invoke(app, args).exit_code == 0
+    good = (out / "summary.json").read_bytes()
+    # a run that fails half way: the finished run stays, the partial one is beside it
+    import cabletrack.sim.runner as runner_mod
+
+    real = runner_mod.PoseSensor
+
+    class Failing(real):
+        calls = 0
+
+        def measure(self, *a, **k):
+            Failing.calls += 1
+            if Failing.calls > 2:
+                raise RuntimeError("camera network down")
+            return super().measure(*a, **k)
+
+    runner_mod.PoseSensor = Failing
+    try:
+        r = runner.invoke(app, args)
+    finally:
+        runner_mod.PoseSensor = real
+    assert r.exit_code == 1 and "kept" in json.loads(r.stdout)["error"]["message"]
+    assert (out / "summary.json").read_bytes() == good
+    assert not json.loads((tmp_path / "run.partial" / "summary.json").read_text())["finished"]
+    # a finished rerun replaces it and removes the partial folder
+    assert runner.invoke(app, args).exit_code == 0
+    assert json.loads((out / "summary.json").read_text())["finished"] and not (tmp_path / "run.partial").exists()

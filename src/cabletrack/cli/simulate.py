@@ -37,11 +37,15 @@ def run_simulation(plant, date: str, *, step_s: float, mode: str, seed: int, ope
 
     ``plant_source`` (the preset's name or the TOML file) goes into the summary's provenance.
     Returns the summary dict. A run that fails half way keeps what it wrote (summary.json is written
-    after the closed loop, again after the open loop, then the report)."""
+    after the closed loop, again after the open loop, then the report). When ``out`` already holds a
+    finished run, this one is written beside it (``<out>.partial``) and moved in only once it has
+    finished: an interrupted or failed run never replaces a finished one (``summary["kept_previous"]``
+    then names the folder that holds the partial run)."""
     from cabletrack.report.html import write_report
     from cabletrack.sim.runner import run_day
     from cabletrack.sim.twin import WindSpec
 
+    final, out = out, _work_folder(out)
     out.mkdir(parents=True, exist_ok=True)
     wind = WindSpec(mean_m_s=wind_m_s)
     summary: dict = {"inputs": {"plant": plant.name, "date": date, "step_s": step_s, "mode": mode, "seed": seed,
@@ -76,9 +80,45 @@ def run_simulation(plant, date: str, *, step_s: float, mode: str, seed: int, ope
             if interrupted:  # Ctrl-C ends the whole command, not only the loop it arrived in
                 break
     write_report(out / "report.html", plant, results["closed"], results.get("open"), summary=None)
+    finished = all(r.finished for r in results.values()) and len(results) == len(runs)
+    if out != final and finished:
+        _move_in(out, final)
+        out = final
+    elif out != final:
+        summary["kept_previous"] = f"{final} holds a finished run, kept; this unfinished one is in {out}"
     summary["report"] = str(out / "report.html")
     write_json(out / "summary.json", _jsonable(summary))
     return summary
+
+
+def _finished_run(folder: Path) -> bool:
+    import json
+
+    try:
+        return bool(json.loads((folder / "summary.json").read_text()).get("finished"))
+    except (OSError, ValueError, AttributeError):
+        return False
+
+
+def _work_folder(out: Path) -> Path:
+    """Where this run writes: ``out``, or ``<out>.partial`` (emptied) when ``out`` holds a finished run."""
+    import shutil
+
+    if not _finished_run(out):
+        return out
+    work = out.with_name(out.name + ".partial")
+    if work.exists():
+        shutil.rmtree(work)
+    return work
+
+
+def _move_in(work: Path, final: Path) -> None:
+    """The finished run's files replace the previous run's, file by file (os.replace is atomic)."""
+    import os
+
+    for f in work.iterdir():
+        os.replace(f, final / f.name)
+    work.rmdir()
 
 
 def _check_sun(p, date: str, t0, dur_s) -> None:
@@ -191,13 +231,14 @@ def simulate(
         fail(str(err))
     except KeyboardInterrupt:  # before or between the loops (inside one, run_day keeps what it simulated)
         fail(f"interrupted (Ctrl-C); {out} holds what was written before", code=130)
-    if json:
-        print_json({k: v for k, v in summary.items() if k not in ("events", "open_loop_events", "twin", "settings")})
-    else:
-        print_summary(summary)
     stopped = [e["message"] for e in summary.get("events", []) if e["kind"] == "run-stopped"]
+    if json and not stopped:  # a stopped run's JSON is the error object alone (its figures are in summary.json)
+        print_json({k: v for k, v in summary.items() if k not in ("events", "open_loop_events", "twin", "settings")})
+    elif not json:
+        print_summary(summary)
     if stopped:
-        fail(f"the run stopped before the end ({stopped[0]}); {out} holds what it simulated", code=1)
+        where = summary.get("kept_previous") or f"{out} holds what it simulated"
+        fail(f"the run stopped before the end ({stopped[0]}); {where}", code=1)
 
 
 def register(app: typer.Typer) -> None:
