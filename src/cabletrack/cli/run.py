@@ -80,8 +80,12 @@ def register(app: typer.Typer) -> None:
         from cabletrack.runtime.backends import make_clock
         from cabletrack.runtime.config import RunConfigError
         from cabletrack.runtime.cycle import Backends, Cycle
+        from cabletrack.runtime.opcua.server import start_for_run
+        from cabletrack.runtime.operator import OperatorChannel
+        from cabletrack.runtime.status import StatusBoard
         from cabletrack.runtime.telemetry import TelemetryError, TelemetryWriter
 
+        operator, status, opcua = OperatorChannel(), StatusBoard(), None
         try:
             cfg, plt = _config(config, plant, backend, start, hours, speed, telemetry, frame_rate_hz)
             if cfg.backend.frames != "twin" or cfg.backend.drives != "twin":
@@ -97,6 +101,7 @@ def register(app: typer.Typer) -> None:
                 from cabletrack.runtime.backends import ReplayWeather
 
                 weather = ReplayWeather(cfg.replay.weather)
+            opcua = start_for_run(cfg, operator, status, cables=drives.cables)  # before the first cycle; None: off
             path = Path(cfg.telemetry.path)
             path.parent.mkdir(parents=True, exist_ok=True)
             writer = TelemetryWriter(path, cables=drives.cables, batch=cfg.telemetry.batch,
@@ -104,8 +109,11 @@ def register(app: typer.Typer) -> None:
                                      settings={"config": cfg.model_dump(mode="json"), "seed": seed,
                                                "kinematics": kinematics}, inputs=[cfg.plant])
         except (RunConfigError, TelemetryError, ValueError) as err:
+            if opcua is not None:
+                opcua.stop()
             fail(str(err))
-        cycle = Cycle(cfg, plt, Backends(frames, drives, weather, clock, world.truth), writer, kinematics=kinematics)
+        cycle = Cycle(cfg, plt, Backends(frames, drives, weather, clock, world.truth), writer, kinematics=kinematics,
+                      operator=operator, status=status)
         previous = {}
 
         def _stop(signum, _frame):
@@ -118,6 +126,8 @@ def register(app: typer.Typer) -> None:
         finally:
             for sig, h in previous.items():
                 signal.signal(sig, h)
+            if opcua is not None:  # after the safe state: clients saw it
+                opcua.stop()
             frames.close()
             drives.close()
             writer.close()

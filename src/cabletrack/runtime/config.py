@@ -48,6 +48,9 @@ is a whole configuration (``cabletrack run --plant P --backend twin``). Example:
     path = "telemetry.sqlite"
     batch = 1                      # cycles per transaction: at most this many lost to a crash
     synchronous = "NORMAL"         # NORMAL (crash-safe) | FULL (also durable against power loss)
+
+    [opcua]                        # the OPC UA server (runtime.opcua.config; docs/opcua.md)
+    enabled = false
 """
 
 from __future__ import annotations
@@ -62,6 +65,8 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from cabletrack.plant import Plant, PlantError, load_plant
 from cabletrack.plant.io import format_validation_error
+
+from .opcua.config import OpcuaConfig
 
 __all__ = ["RunConfigError", "RunConfig", "Backends", "Replay", "Rates", "Grouping", "Timeouts", "States",
            "Telemetry", "run_config_from_dict", "load_run_config", "resolve", "default_config"]
@@ -137,6 +142,7 @@ class RunConfig(_Strict):
     timeouts: Timeouts = Timeouts()
     states: States = States()
     telemetry: Telemetry = Telemetry()
+    opcua: OpcuaConfig = OpcuaConfig()
 
     @field_validator("speed", mode="before")
     @classmethod
@@ -203,7 +209,8 @@ def _resolve_paths(cfg: RunConfig, base: Path) -> RunConfig:
     return cfg.model_copy(update={
         "plant": plant,
         "replay": cfg.replay.model_copy(update={"frames": p(cfg.replay.frames), "weather": p(cfg.replay.weather)}),
-        "telemetry": cfg.telemetry.model_copy(update={"path": p(cfg.telemetry.path)})})
+        "telemetry": cfg.telemetry.model_copy(update={"path": p(cfg.telemetry.path)}),
+        "opcua": cfg.opcua.relative_to(base)})
 
 
 def run_config_from_dict(data: dict, source: str = "<dict>", *, base_dir=None) -> RunConfig:

@@ -28,7 +28,7 @@ from cabletrack.runtime.users import Users, UsersError, load_users, may_command
 
 from .config import OpcuaConfig
 
-__all__ = ["OpcuaError", "OpcuaServer", "check_port"]
+__all__ = ["OpcuaError", "OpcuaServer", "check_port", "start_for_run"]
 
 _log = logging.getLogger(__name__)
 _POLL_S = 0.25  # how long one wait for a snapshot lasts: the stop's latency
@@ -206,3 +206,15 @@ class OpcuaServer:
                                "(Tracker.State and the events show the verdict)", ua.VariantType.String)]
 
         return call
+
+
+def start_for_run(cfg, operator: OperatorChannel, status: StatusBoard, *, cables=()) -> OpcuaServer | None:
+    """The started server of a resolved RunConfig ``cfg`` (its [opcua] section), or None when it is
+    not enabled. cables: the drives' cable names (the arrays' order). Raises OpcuaError."""
+    c = cfg.opcua
+    if not c.enabled:
+        return None
+    health = ([f"camera {n}" for n in cfg.cameras] + ["pose"]
+              + (["drives"] if cfg.backend.drives != "none" else []) + ["cycle", "wind"])
+    return OpcuaServer(c, operator=operator, status=status, cables=cables, cameras=cfg.cameras,
+                       health_names=health).start()
