@@ -136,3 +136,19 @@ def test_anonymous_when_allowed_reads_and_commands_nothing():
     vera = UsersManager(users).get_user(None, "vera", b"viewer-pw1")
     assert vera.name == "vera" and vera.cabletrack_role == "viewer"
     assert UsersManager(users).get_user(None, "vera", "wrong-password") is None
+
+
+@pytest.mark.timeout(120)
+def test_cabletrack_run_with_the_port_in_use_fails_before_anything_starts(secure, tmp_path):
+    """The service's own path (cabletrack run with [opcua]): a clear error, exit 2, no telemetry file."""
+    db = tmp_path / "run.sqlite"
+    users = tmp_path / "users.toml"
+    write_users(Users([], "t").with_user("otto", "operator", "operator-pw"), users)
+    cfg = tmp_path / "run.toml"
+    cfg.write_text(f'plant = "mosaic-30m"\nspeed = "max"\nstart_utc = 2026-06-21T12:00:00Z\n'
+                   f'end_utc = 2026-06-21T12:10:00Z\n[telemetry]\npath = "{db}"\n'
+                   f'[opcua]\nenabled = true\nport = {secure["cfg"].port}\nusers = "users.toml"\n')
+    r = CliRunner().invoke(app, ["run", "--config", str(cfg)])
+    assert r.exit_code == 2
+    assert f"cannot listen on 127.0.0.1:{secure['cfg'].port}" in " ".join(r.output.split())
+    assert not db.exists()
