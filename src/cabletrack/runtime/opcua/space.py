@@ -66,15 +66,16 @@ VARIABLES: tuple[Var, ...] = (
     Var("Errors.Position", _D, "m", None, "measured position minus target, its norm"),
     Var("Errors.Axis", _D, "rad", None, "angle between the measured and the target axes"),
     Var("Cables.Names", _S, None, ("n",), "the cables, in the order of the arrays below"),
-    Var("Cables.Commands", _D, "m", ("n",), "the commanded cable lengths (None when nothing was sent)"),
+    Var("Cables.Commands", _D, "m", ("n",), "the commanded cable lengths (BadNoData when nothing was sent: IDLE, ESTOP)"),
     Var("Cables.DrumAngles", _D, "rad", ("n",), "the winch drums' angles"),
     Var("Cables.Tensions", _D, "N", ("n",), "the cable tensions from the load cells (EURange: the bounds)"),
     Var("Cables.TensionMin", _D, "N", None, "the lower tension bound"),
     Var("Cables.TensionMax", _D, "N", None, "the upper tension bound"),
     Var("Wind.Speed", _D, "m/s", None, "the wind speed"),
     Var("Wind.Direction", _D, "deg", None, "the direction the wind blows from, east of north"),
-    *(Var(f"Latency.{s.capitalize()}", _D, "s", None, f"wall time of the cycle's {s} stage"
-          + (" (the previous row's write)" if s == "telemetry" else "")) for s in STAGES),
+    *(Var(f"Latency.{s.capitalize()}", _D, "s", None, {"cycle": "wall time of the whole cycle, frames to drives",
+                                                       "telemetry": "wall time of the previous row's write"}
+          .get(s, f"wall time of the cycle's {s} stage")) for s in STAGES),
     Var("Events.Latest", _S, None, ("k",), "the latest events, oldest first, one JSON object each "
         "(id, time, kind, from_state, to_state, reason)"),
     Var("Events.LastId", _I, None, None, "the id of the newest event"),
