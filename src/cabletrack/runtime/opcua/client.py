@@ -48,6 +48,7 @@ async def certificate_uri(path) -> str:
 async def connect(url: str, login: Login = Login(), *, timeout_s: float = 10.0) -> Client:
     """A configured, not yet connected Client (``async with await connect(...) as c``)."""
     c = Client(url, timeout=timeout_s)
+    c.session_timeout = 600_000  # [ms] asyncua servers' maximum: asking for more only draws a warning
     if login.user is not None:
         c.set_user(login.user)
         c.set_password(login.password or "")

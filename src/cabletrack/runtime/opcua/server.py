@@ -181,8 +181,11 @@ class OpcuaServer:
                     events = self.status.events_since(last_event)
                     if events:
                         last_event = events[-1][0]
-                    await space.update(snap, events)
-                    self.updates += 1
+                    try:
+                        await space.update(snap, events)
+                        self.updates += 1
+                    except Exception:  # noqa: BLE001 - one bad snapshot must not end the server
+                        _log.exception("OPC UA: cycle %s could not be published", snap.cycle)
                 v, s = await loop.run_in_executor(None, self.status.wait_newer, version, _POLL_S)
                 snap = s if v > version else None
                 version = v

@@ -116,13 +116,17 @@ def _pose(T):
     return T[:3, 3].tolist(), axis.tolist(), az, el
 
 
+def _num(x):
+    return None if x is None else float(x)
+
+
 def _arr(a):
     return None if a is None else np.asarray(a, float).tolist()
 
 
 def values_from_snapshot(s: Snapshot) -> dict:
     """The variables' values of one Snapshot, by path (None: the cycle does not have it)."""
-    v = {"Cycle": int(s.cycle), "Time": s.time, "State": s.state, "StateReason": s.state_reason,
+    v = {"Cycle": int(s.cycle), "Time": s.time, "State": str(s.state), "StateReason": str(s.state_reason),
          "StateSince": s.state_since}
     v["Target.Position"], v["Target.Axis"], v["Target.Azimuth"], v["Target.Elevation"] = _pose(s.target_T_W_R)
     valid = bool(s.measured_valid)
@@ -131,21 +135,22 @@ def values_from_snapshot(s: Snapshot) -> dict:
     v["Measured.Position"], v["Measured.Axis"], v["Measured.Azimuth"], v["Measured.Elevation"] = p
     v["Measured.PositionSigma"] = s.position_sigma_m
     v["Measured.Covariance"] = _arr(s.covariance) if valid and s.covariance is not None else None
-    v["Errors.Position"], v["Errors.Axis"] = s.position_error_m, s.axis_error_rad
+    v["Errors.Position"], v["Errors.Axis"] = _num(s.position_error_m), _num(s.axis_error_rad)
     v["Cables.Commands"], v["Cables.DrumAngles"] = _arr(s.commands_m), _arr(s.drum_angles_rad)
     v["Cables.Tensions"] = _arr(s.tensions_n)
     lo, hi = s.tension_bounds_n if s.tension_bounds_n is not None else (None, None)
-    v["Cables.TensionMin"], v["Cables.TensionMax"] = lo, hi
-    v["Wind.Speed"], v["Wind.Direction"] = s.wind_m_s, s.wind_direction_deg
+    v["Cables.TensionMin"], v["Cables.TensionMax"] = _num(lo), _num(hi)
+    v["Wind.Speed"], v["Wind.Direction"] = _num(s.wind_m_s), _num(s.wind_direction_deg)
     for st in STAGES:
         x = s.latency_s.get(st)
         v[f"Latency.{st.capitalize()}"] = None if x is None else float(x)
     for h in s.health:
-        v[f"Health.{h.name}.Ok"], v[f"Health.{h.name}.Action"], v[f"Health.{h.name}.Reason"] = h.ok, h.action.value, h.reason
+        v[f"Health.{h.name}.Ok"], v[f"Health.{h.name}.Action"] = bool(h.ok), h.action.value
+        v[f"Health.{h.name}.Reason"] = h.reason
     for c in s.cameras:
         rate = c.frame_rate_hz if np.isfinite(c.frame_rate_hz) else None
         for k, x in (("Frames", int(c.frames)), ("LastFrame", c.last_frame), ("FrameRate", rate),
-                     ("Blobs", int(c.n_blobs)), ("Ok", c.ok), ("Reason", c.reason)):
+                     ("Blobs", int(c.n_blobs)), ("Ok", bool(c.ok)), ("Reason", c.reason)):
             v[f"Cameras.{c.name}.{k}"] = x
     return v
 
