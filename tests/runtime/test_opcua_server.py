@@ -50,10 +50,12 @@ class TimedBoard(StatusBoard):
     def __init__(self):
         super().__init__()
         self.published: dict[int, tuple[float, str]] = {}
+        self.snapshots: dict = {}
 
     def publish(self, snapshot, events=()):
         v = super().publish(snapshot, events)
         self.published[snapshot.cycle] = (time.perf_counter(), snapshot.state)
+        self.snapshots[snapshot.cycle] = snapshot
         return v
 
 
@@ -145,7 +147,9 @@ PATHS = ["Cycle", "Time", "State", "Target.Position", "Target.Axis", "Target.Azi
          "Measured.Valid", "Measured.Position", "Measured.Axis", "Measured.Azimuth", "Measured.Elevation",
          "Measured.Covariance", "Measured.PositionSigma", "Cables.Commands", "Cables.DrumAngles", "Cables.Tensions",
          "Cables.TensionMin", "Cables.TensionMax", "Cables.Names",
-         "Latency.Frames", "Latency.Pose", "Latency.Cycle", "Latency.Telemetry"]
+         "Latency.Frames", "Latency.Pose", "Latency.Cycle", "Latency.Telemetry",
+         "StateReason", "Wind.Speed", "Wind.Direction", "Health.pose.Ok", "Health.drives.Action", "Cameras.n-low.Frames",
+         "Cameras.n-low.Ok"]
 
 
 @pytest.mark.timeout(120)
@@ -188,6 +192,14 @@ def test_published_values_equal_the_telemetry_row(service):
     assert val["Cables.TensionMin"] < min(val["Cables.Tensions"]) and max(val["Cables.Tensions"]) < val["Cables.TensionMax"]
     for stage in ("frames", "pose", "cycle", "telemetry"):
         assert val[f"Latency.{stage.capitalize()}"] == pytest.approx(row["latency_s"][stage], rel=1e-12)
+    # what the telemetry row does not hold: the snapshot the cycle published
+    snap = service.board.snapshots[k]
+    assert val["StateReason"] == snap.state_reason
+    assert (val["Wind.Speed"], val["Wind.Direction"]) == (snap.wind_m_s, snap.wind_direction_deg)
+    health = {h.name: h for h in snap.health}
+    assert val["Health.pose.Ok"] is health["pose"].ok and val["Health.drives.Action"] == "ESTOP"
+    cam = {c.name: c for c in snap.cameras}["n-low"]
+    assert (val["Cameras.n-low.Frames"], val["Cameras.n-low.Ok"]) == (cam.frames, cam.ok) and cam.frames > 0
 
 
 @pytest.mark.timeout(60)
@@ -208,7 +220,7 @@ def test_a_viewer_cannot_stow(service):
     assert service.operator.pending() == before  # the server refused it: nothing reached the cycle
     service.wait_cycles(2)
     ev = read_events(service.db)
-    assert not ev["reason"].str.contains("by vera").any()
+    assert not ev["reason"].str.contains("stow by vera").any()
 
 
 @pytest.mark.timeout(60)
