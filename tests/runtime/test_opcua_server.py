@@ -25,7 +25,7 @@ from cabletrack.runtime.cycle import Backends, Cycle
 from cabletrack.runtime.opcua.client import Login, connect
 from cabletrack.runtime.opcua.config import OpcuaConfig
 from cabletrack.runtime.opcua.server import start_for_run
-from cabletrack.runtime.opcua.space import NAMESPACE
+from cabletrack.runtime.opcua.space import METHODS, NAMESPACE, VARIABLES
 from cabletrack.runtime.operator import OperatorChannel
 from cabletrack.runtime.status import StatusBoard
 from cabletrack.runtime.telemetry import TelemetryWriter, read_cycles, read_events
@@ -304,3 +304,12 @@ def test_the_commissioning_cli_reads_the_running_server(service):
     r = CliRunner().invoke(app, ["opcua", "call", service.url, "Stow", "--user", "vera", "--password-stdin"],
                            input=VERA.password + "\n")
     assert r.exit_code == 1 and "BadUserAccessDenied" in r.output
+    r = CliRunner().invoke(app, ["opcua", "browse", service.url, "--user", "vera", "--password-stdin", "--json"],
+                           input=VERA.password + "\n")
+    assert r.exit_code == 0, r.output
+    rows = {x["path"]: x for x in json.loads(r.stdout)}
+    # every variable of the table, with its engineering unit as the server carries it (EUInformation)
+    for var in VARIABLES:
+        assert rows[var.path]["unit"] == var.unit, var.path
+    assert {p for p, x in rows.items() if x["class"] == "Method"} == {m[0] for m in METHODS}
+    assert rows["Health.camera n-low.Ok"]["value"] in (True, False)
