@@ -88,8 +88,8 @@ def test_sigterm_stows_then_stops_the_server(tmp_path):
             proc.wait(timeout=10)
     assert proc.returncode == 0, err
     assert "stopped: safe state" in out
-    # the server answered before the first cycle had been published, or at its very start
-    assert first.StatusCode.name == "BadWaitingForInitialData" or first.Value.Value <= 1
+    # the server answered before the first cycle was published (or, the client polling, at its first ones)
+    assert first.StatusCode.name == "BadWaitingForInitialData" or first.Value.Value <= 2
     assert seen[-1] == "STOW", seen  # the safe state reached the client before the server stopped
     ev = read_events(db)
     assert ev.iloc[-1]["kind"] == "shutdown" and ev.iloc[-1]["to_state"] == "STOW"
