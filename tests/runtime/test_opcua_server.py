@@ -213,6 +213,17 @@ def test_anonymous_and_a_wrong_password_are_refused(service):
 
 
 @pytest.mark.timeout(60)
+def test_nobody_writes_a_variable(service):
+    async def write():
+        async with await connect(service.url, OTTO) as c:
+            _, (state,) = await _nodes(c, "State")
+            await state.write_value(ua.DataValue(ua.Variant("STOW", ua.VariantType.String)))
+
+    with pytest.raises(ua.uaerrors.BadUserAccessDenied):  # an operator commands through the methods only
+        run(write())
+
+
+@pytest.mark.timeout(60)
 def test_a_viewer_cannot_stow(service):
     before = service.operator.pending()
     with pytest.raises(ua.uaerrors.BadUserAccessDenied):
