@@ -17,6 +17,20 @@ app = typer.Typer(no_args_is_help=True, help="The OPC UA server of `cabletrack r
 _URL = typer.Argument(..., help="The server's endpoint, e.g. opc.tcp://127.0.0.1:4840/cabletrack/")
 
 
+def _endpoint(url: str) -> str:
+    """The URL if it is an OPC UA endpoint (opc.tcp://HOST:PORT/...), else a clear error."""
+    from urllib.parse import urlparse
+
+    u = urlparse(url)
+    try:
+        port = u.port
+    except ValueError:
+        port = None
+    if u.scheme != "opc.tcp" or not u.hostname or port is None:
+        fail(f"endpoint {url!r}: expected opc.tcp://HOST:PORT/PATH, e.g. opc.tcp://127.0.0.1:4840/cabletrack/")
+    return url
+
+
 def _login(user, password_stdin, cert, key, server_cert):
     from cabletrack.runtime.opcua.client import Login
 
@@ -96,7 +110,7 @@ def browse(url: str = _URL, user: str = _USER, password_stdin: bool = _STDIN, ce
     """Every variable under Tracker with its unit and value (or status), and the methods."""
     from cabletrack.runtime.opcua.client import browse as _browse
 
-    rows = _client(_browse, url, _login(user, password_stdin, cert, key, server_cert))
+    rows = _client(_browse, _endpoint(url), _login(user, password_stdin, cert, key, server_cert))
     if json:
         print_json(rows)
         return
@@ -114,7 +128,7 @@ def read(url: str = _URL, paths: list[str] = typer.Argument(..., help="Variables
     """The values of some variables (or their status, e.g. BadNoData)."""
     from cabletrack.runtime.opcua.client import read as _read
 
-    values = _client(_read, url, paths, _login(user, password_stdin, cert, key, server_cert))
+    values = _client(_read, _endpoint(url), paths, _login(user, password_stdin, cert, key, server_cert))
     if json:
         print_json(values)
         return
@@ -133,7 +147,7 @@ def call(url: str = _URL, method: str = typer.Argument(..., help="Track | Hold |
     names = [m[0] for m in METHODS]
     if method not in names:
         fail(f"method {method!r}: expected one of {', '.join(names)}")
-    res = _client(_call, url, method, _login(user, password_stdin, cert, key, server_cert))
+    res = _client(_call, _endpoint(url), method, _login(user, password_stdin, cert, key, server_cert))
     if json:
         print_json(res)
     else:
