@@ -171,10 +171,8 @@ class OpcuaServer:
         await server.start()
         try:
             loop = asyncio.get_running_loop()
-            version, last_event = 0, 0
-            snap = self.status.latest()
-            if snap is not None:
-                version = self.status.version
+            last_event = 0
+            version, snap = self.status.wait_newer(-1, 0.0)  # the version and its snapshot, together
             self._ready.set()
             while not self._stop.is_set():
                 if snap is not None:
