@@ -60,7 +60,7 @@ def base(**kw):
     (base(speed=0), r"speed = 0: expected a number > 0 \(1 is real time\) or 'max'"),
     (base(speed="fast"), r"1 problem.*\n  - speed = 'fast': expected a number > 0"),
     (base(backend={"frames": "gige"}), r"backend.frames = 'gige': Input should be 'twin' or 'replay'"),
-    (base(backend={"drives": "canopen"}), r"backend.drives = 'canopen': Input should be 'twin' or 'none'"),
+    (base(backend={"drives": "ethercat"}), r"backend.drives = 'ethercat': Input should be 'twin', 'none' or 'canopen'"),
     (base(rates={"frame_rate_hz": -1}), r"rates.frame_rate_hz = -1: Input should be greater than 0"),
     (base(rates={"frame_rate": 10}), r"rates.frame_rate = 10: unknown key"),
     (base(timeouts={"camera_missing_frames": 0}), r"timeouts.camera_missing_frames = 0: .*greater than or equal to 1"),

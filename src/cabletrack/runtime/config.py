@@ -63,6 +63,8 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from cabletrack.plant import Plant, PlantError, load_plant
 from cabletrack.plant.io import format_validation_error
 
+from .canopen.config import CanopenConfig
+
 __all__ = ["RunConfigError", "RunConfig", "Backends", "Replay", "Rates", "Grouping", "Timeouts", "States",
            "Telemetry", "run_config_from_dict", "load_run_config", "resolve", "default_config"]
 
@@ -82,7 +84,7 @@ class _Strict(BaseModel):
 
 class Backends(_Strict):
     frames: Literal["twin", "replay"] = Field("twin", description="Where frames come from.")
-    drives: Literal["twin", "none"] = Field("twin", description="Where set-points go; none: measuring only.")
+    drives: Literal["twin", "none", "canopen"] = Field("twin", description="Where set-points go; none: measuring only; canopen: CiA 402 drives ([canopen]).")
     weather: Literal["twin", "replay"] = Field("twin", description="Where wind readings come from.")
 
 
@@ -137,6 +139,7 @@ class RunConfig(_Strict):
     timeouts: Timeouts = Timeouts()
     states: States = States()
     telemetry: Telemetry = Telemetry()
+    canopen: CanopenConfig = CanopenConfig()
 
     @field_validator("speed", mode="before")
     @classmethod
@@ -164,7 +167,7 @@ class RunConfig(_Strict):
     @model_validator(mode="after")
     def _consistent(self) -> "RunConfig":
         b = self.backend
-        live = sorted({b.frames, b.drives, b.weather} - _NOT_LIVE)
+        live = sorted({b.frames, b.drives, b.weather} - _NOT_LIVE - ({"canopen"} if self.canopen.twin else set()))
         if self.speed != 1 and live:
             raise ValueError(f"speed {self.speed!r}: only twin and replay backends run faster than real time, "
                              f"and {live} is live")
@@ -249,6 +252,11 @@ def resolve(cfg: RunConfig) -> tuple[RunConfig, Plant]:
     if cfg.backend.drives != "none" and not plant.has_cable_robot:
         raise RunConfigError(f"backend.drives = {cfg.backend.drives!r}: the plant {plant.name!r} has no cable robot; "
                              f"use drives = 'none'")
+    if cfg.backend.drives == "canopen":
+        try:
+            cfg.canopen.ids_for([c.name for c in plant.cables])
+        except ValueError as err:
+            raise RunConfigError(str(err)) from None
     for key, path in (("replay.frames", cfg.replay.frames if cfg.backend.frames == "replay" else None),
                       ("replay.weather", cfg.replay.weather if cfg.backend.weather == "replay" else None)):
         if path is not None and not Path(path).exists():
