@@ -66,6 +66,8 @@ class _Counter(can.Listener):
 class CountingNetwork(canopen.Network):
     """A canopen Network that counts frames: ``tx`` and ``rx`` are Counters by service."""
 
+    NOTIFIER_CYCLE = 0.1  # the receive thread's longest wait: closing the bus takes at most this [s]
+
     def __init__(self, bus=None):
         super().__init__(bus)
         self.tx: Counter = Counter()

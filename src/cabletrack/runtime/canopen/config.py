@@ -14,6 +14,7 @@
     heartbeat_ms = 100             # producer heartbeat time written to each drive (0x1017) [ms]
     heartbeat_timeout_ms = 300     # a drive whose heartbeat is older than this is lost [ms]
     mode = "pp"                    # pp: profile position | csp: cyclic synchronous position
+    speed_margin = 0.25            # a set-point may ask up to (1 + this) x the winch speed; beyond: refused
     sync_timeout_ms = 1000         # longest wait for the drives' TPDOs after a SYNC [ms]
     twin = false                   # the drives are the twin's (cabletrack twin serve): may run faster than real time
     options = {}                   # further python-can keyword arguments of the interface
@@ -44,6 +45,7 @@ class CanopenConfig(BaseModel):
     heartbeat_ms: int = Field(100, ge=10, le=65535, description="Producer heartbeat time of each drive. [ms]")
     heartbeat_timeout_ms: int = Field(300, ge=10, le=65535, description="Heartbeat consumer time. [ms]")
     mode: Literal["pp", "csp"] = Field("pp", description="pp: profile position; csp: cyclic synchronous position.")
+    speed_margin: float = Field(0.25, ge=0, le=10, description="Set-points may ask this much over the winch speed. [1]")
     sync_timeout_ms: int = Field(1000, ge=1, le=60000, description="Longest wait for the TPDOs after a SYNC. [ms]")
     sdo_timeout_ms: int = Field(300, ge=1, le=60000, description="SDO response timeout. [ms]")
     start_timeout_ms: int = Field(5000, ge=1, le=600000, description="Longest wait for a drive to answer at start-up. [ms]")

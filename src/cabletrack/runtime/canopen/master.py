@@ -27,8 +27,11 @@ Health:
 - EMCY consumer and statusword: an active EMCY or a statusword in FAULT is the feedback's ``fault``
   text (naming the cable, the node, the code): the drive watchdog's ESTOP at the next cycle.
 - set-points are checked before they are sent: a length outside the plant's cable range (the
-  drives' software limits), a step faster than the winch's speed (over the time since the previous
-  set-point, at least 0.1 s, as the twin's drives), or drives that are not all enabled: the whole
+  drives' software limits), a step faster than the winch's speed plus ``speed_margin`` (the
+  drive's profile velocity, the winch speed, limits the motion itself: the inner tension loop's
+  corrections on top of a slew at full speed ask a few per cent more) (over the time since the previous
+  set-point, at least 0.1 s, as the twin's drives; the first after a start or a reset from the
+  drums' measured position and its time), or drives that are not all enabled: the whole
   set is refused (nothing is sent; the drives hold the previous one), counted and recorded as an
   event (:attr:`CiA402Drives.events`, :meth:`take_events`), never clamped.
 - an operator reset: :meth:`fault_reset` (fault reset, NMT start of a drive that rebooted, the walk
@@ -223,10 +226,33 @@ class CiA402Drives:
                 self._configure(d)
             for d in self.drives:
                 d.node.nmt.send_command(0x01)  # start: PDOs flow
-                d.alive = True  # its heartbeat came (the consumer's verdict from the next feedback on)
+            for d in self.drives:
+                self._wait_operational(d, timeout)
+                d.alive = True  # (the consumer's verdict from the next feedback on)
             for d in self.drives:
                 self._enable(d)
             self._bus_round(self._now(), rpdo=False)
+            self._reference()
+
+    def _reference(self) -> None:
+        """The speed check's reference after a start or a reset: where the drums are, when measured."""
+        with self._lock:
+            if self._complete:
+                self._L_last = np.array([d.pos for d in self.drives], float) / self.counts_per_m
+                self._t_last = self._t_round
+            else:
+                self._L_last = self._t_last = None
+
+    def _wait_operational(self, d: _Drive, timeout: float) -> None:
+        """Wait for a heartbeat that reports OPERATIONAL (the NMT start took effect)."""
+        t0 = _time.monotonic()
+        with self._lock:
+            d.hb_state = 0  # only a heartbeat after the start counts
+            while d.hb_state != 5:
+                left = timeout - (_time.monotonic() - t0)
+                if left <= 0:
+                    raise CanopenError(f"{d.name}: no heartbeat in OPERATIONAL within {timeout:g} s of the NMT start")
+                self._lock.wait(min(left, 0.05))
 
     def _sdo(self, d: _Drive, index: int, sub: int | None = None, value=None):
         var = d.node.sdo[index] if sub is None else d.node.sdo[index][sub]
@@ -378,10 +404,13 @@ class CiA402Drives:
         if self._L_last is not None:
             dt = max((time - self._t_last).total_seconds(), MIN_STEP_S)
             v = np.abs(L - self._L_last) / dt
-            fast = np.flatnonzero(v > self.v_max * (1 + 1e-9) + 1e-12)
+            v_ok = self.v_max * (1 + self.cfg.speed_margin)
+            fast = np.flatnonzero(v > v_ok * (1 + 1e-9) + 1e-12)
             if len(fast):
-                return self._refuse(time, f"faster than the winch speed {self.v_max:g} m/s: "
-                                    + ", ".join(f"{self.cables[k]} {v[k]:.4g} m/s" for k in fast))
+                return self._refuse(time, f"faster than the winch speed {self.v_max:g} m/s "
+                                    f"(+{100 * self.cfg.speed_margin:g} %): "
+                                    + ", ".join(f"{self.cables[k]} {v[k]:.4g} m/s ({L[k] - self._L_last[k]:+.4f} m "
+                                                f"in {dt:.3g} s)" for k in fast))
         self._targets = np.round(L * self.counts_per_m).astype(np.int64)
         self._bus_round(time, rpdo=True, new_setpoint=True)
         self._L_last, self._t_last = L, time
@@ -442,6 +471,7 @@ class CiA402Drives:
                         d.node.nmt.send_command(0x80)
                         self._configure(d)
                         d.node.nmt.send_command(0x01)
+                        self._wait_operational(d, self.cfg.start_timeout_ms / 1000)
                     if self._read_state(d) in (S.FAULT, S.FAULT_REACTION_ACTIVE):
                         self._sdo(d, 0x6040, None, CW.DISABLE_VOLTAGE)
                         self._sdo(d, 0x6040, None, CW.FAULT_RESET)  # the rising edge of bit 7
@@ -451,9 +481,8 @@ class CiA402Drives:
                 except CanopenError as err:
                     ok = False
                     self.events.append(DriveEvent(t, "fault-reset", d.cable, f"{d.name}: reset failed: {err}"))
-            self._L_last = self._t_last = None
-            self._t_round = None
             self._bus_round(t, rpdo=False)
+            self._reference()
             self.events.append(DriveEvent(t, "fault-reset", "", "fault reset: all drives enabled" if ok
                                           else "fault reset: not all drives could be enabled"))
             return ok and self._complete
