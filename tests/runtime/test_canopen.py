@@ -220,6 +220,26 @@ def test_cyclic_synchronous_position(bus, plant, clock):
     back.close()
 
 
+class Tee:
+    """The CANopen drives, their set-points also moving a local copy of the twin's plant, so that the
+    cycle's frames (made here) see the receiver where the drives put it; the feedback is CANopen's."""
+
+    def __init__(self, drives, local):
+        self.drives, self.local, self.cables = drives, local, drives.cables
+
+    def command(self, t, lengths_m):
+        n = self.drives.rounds
+        self.drives.command(t, lengths_m)
+        if self.drives.rounds > n:  # sent, not refused
+            self.local.command(t, lengths_m)
+
+    def feedback(self):
+        return self.drives.feedback()
+
+    def close(self):
+        self.drives.close()
+
+
 @pytest.mark.timeout(120)
 def test_cycle_estop_on_a_lost_heartbeat_and_on_emcy_then_the_operator_reset(bus, plant, clock, tmp_path):
     from cabletrack.runtime.config import resolve, run_config_from_dict
@@ -227,7 +247,7 @@ def test_cycle_estop_on_a_lost_heartbeat_and_on_emcy_then_the_operator_reset(bus
     from cabletrack.runtime.operator import OperatorChannel
     from cabletrack.runtime.states import Command
     from cabletrack.runtime.telemetry import TelemetryWriter, read_events
-    from cabletrack.runtime.twin import TwinFrames, TwinWeather, TwinWorld
+    from cabletrack.runtime.twin import TwinDrives, TwinFrames, TwinWeather, TwinWorld
 
     start = START + dt.timedelta(hours=1)  # after every time the twin's drives have seen
     cfg, plant = resolve(run_config_from_dict({
@@ -241,7 +261,8 @@ def test_cycle_estop_on_a_lost_heartbeat_and_on_emcy_then_the_operator_reset(bus
     channel = DriveResetChannel(OperatorChannel(), drives)
     db = tmp_path / "run.sqlite"
     writer = TelemetryWriter(db, cables=drives.cables)
-    cycle = Cycle(cfg, plant, Backends(frames, drives, TwinWeather(world), run_clock), writer, operator=channel)
+    cycle = Cycle(cfg, plant, Backends(frames, Tee(drives, TwinDrives(world, run_clock)), TwinWeather(world), run_clock),
+                  writer, operator=channel)
     node3 = drives.drives[2].node
     try:
         cycle.commission()
