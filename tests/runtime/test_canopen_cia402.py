@@ -10,7 +10,7 @@ import pytest
 from canopen import objectdictionary as odm
 
 from cabletrack.runtime.canopen import CanopenConfig
-from cabletrack.runtime.canopen.bus import service_of, time_from_payload, time_payload
+from cabletrack.runtime.canopen.bus import frame_bits, service_of, time_from_payload, time_payload
 from cabletrack.runtime.canopen.cia402 import (CW, STATUSWORD, DriveState as S, decode_controlword, next_state,
                                               path_to_enabled, state_from_statusword)
 from cabletrack.runtime.canopen.od import PDO_MAPPING, winch_od
@@ -88,6 +88,7 @@ def test_time_object_and_services():
     assert time_from_payload(data) == t
     assert [service_of(c) for c in (0x000, 0x080, 0x085, 0x100, 0x185, 0x205, 0x285, 0x585, 0x605, 0x705)] == [
         "nmt", "sync", "emcy", "time", "tpdo1", "rpdo1", "tpdo2", "sdo_tx", "sdo_rx", "heartbeat"]
+    assert frame_bits(8) == 135 and frame_bits(0) == 55  # the worst-case lengths (Davis et al. 2007)
 
 
 def run(**kw):

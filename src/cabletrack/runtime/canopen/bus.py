@@ -16,7 +16,7 @@ from collections import Counter
 import can
 import canopen
 
-__all__ = ["CountingNetwork", "service_of", "time_payload", "time_from_payload", "connect"]
+__all__ = ["CountingNetwork", "service_of", "frame_bits", "time_payload", "time_from_payload", "connect"]
 
 _EPOCH_1984 = _dt.datetime(1984, 1, 1, tzinfo=_dt.timezone.utc)
 _TIME = struct.Struct("<LH")
@@ -37,6 +37,14 @@ def service_of(cob_id: int) -> str:
     table = {0x180: "tpdo1", 0x200: "rpdo1", 0x280: "tpdo2", 0x300: "rpdo2", 0x380: "tpdo3", 0x400: "rpdo3",
              0x480: "tpdo4", 0x500: "rpdo4", 0x580: "sdo_tx", 0x600: "sdo_rx", 0x700: "heartbeat"}
     return table.get(f, "other")
+
+
+def frame_bits(dlc: int) -> int:
+    """Bits on the wire of a CAN 2.0A data frame with ``dlc`` data bytes, worst-case bit stuffing
+    (Davis, Burns, Bril, Lukkien: "Controller Area Network (CAN) schedulability analysis: refuted,
+    revisited and revised", Real-Time Systems 35 (2007), doi:10.1007/s11241-007-9012-7, section 3:
+    g + 8 n + 13 + floor((g + 8 n - 1) / 4) with g = 34; 135 bits for 8 bytes)."""
+    return 34 + 8 * dlc + 13 + (34 + 8 * dlc - 1) // 4
 
 
 def time_payload(t: _dt.datetime) -> bytes:
@@ -61,6 +69,7 @@ class _Counter(can.Listener):
         if not msg.is_error_frame:
             with self.net._count_lock:
                 self.net.rx[service_of(msg.arbitration_id)] += 1
+                self.net.bits += frame_bits(msg.dlc)
 
 
 class CountingNetwork(canopen.Network):
@@ -72,6 +81,7 @@ class CountingNetwork(canopen.Network):
         super().__init__(bus)
         self.tx: Counter = Counter()
         self.rx: Counter = Counter()
+        self.bits = 0  # on the wire, both directions, worst-case stuffing
         self._count_lock = threading.Lock()
         self.listeners.append(_Counter(self))
 
@@ -79,11 +89,12 @@ class CountingNetwork(canopen.Network):
         super().send_message(can_id, data, remote)
         with self._count_lock:
             self.tx[service_of(can_id)] += 1
+            self.bits += frame_bits(len(data))
 
     def traffic(self) -> dict:
-        """{'tx': {service: frames}, 'rx': {...}} so far."""
+        """{'tx': {service: frames}, 'rx': {...}, 'bits': on the wire (worst-case stuffing)} so far."""
         with self._count_lock:
-            return {"tx": dict(self.tx), "rx": dict(self.rx)}
+            return {"tx": dict(self.tx), "rx": dict(self.rx), "bits": self.bits}
 
 
 def connect(bus_kwargs: dict) -> CountingNetwork:
