@@ -300,17 +300,23 @@ def test_cycle_estop_on_a_lost_heartbeat_and_on_emcy_then_the_operator_reset(bus
         run(1)
         assert states[-1] == "IDLE" and drives.drives[5].node.sdo[0x1001].raw == 0
         assert all(sw & 0x6F == 0x27 for sw in drives.statuswords().values())
+        # the operator's estop quick-stops the drives; the reset enables them again
+        channel.submit("estop", user="op", source="test")
+        run(1)
+        assert states[-1] == "ESTOP" and all(sw & 0x6F == 0x07 for sw in drives.statuswords().values())
+        channel.submit("reset", user="op", source="test")
+        run(1)
+        assert states[-1] == "IDLE" and all(sw & 0x6F == 0x27 for sw in drives.statuswords().values())
     finally:
         twin_object(node3, HEARTBEAT_SILENCE, 0, 1)
         writer.close()
         drives.close()
     ev = read_events(db)
     tr = ev[ev["kind"] == "transition"]
-    pairs = list(zip(tr["from_state"], tr["to_state"]))
-    assert pairs[-4:] == [(pairs[-4][0], "ESTOP"), ("ESTOP", "IDLE"), ("IDLE", pairs[-2][1]), (pairs[-2][1], "ESTOP")] \
-        or ("ESTOP", "IDLE") in pairs
-    reasons = list(tr[tr["to_state"] == "ESTOP"]["reason"])
-    assert "no feedback" in reasons[0]
+    assert states[:2] == ["TRACKING", "TRACKING"]
+    into = tr[tr["to_state"] == "ESTOP"]
+    assert len(into) == 3 and list(tr[tr["from_state"] == "ESTOP"]["to_state"]) == ["IDLE"] * 3
+    reasons = list(into["reason"])
+    assert "no feedback" in reasons[0]  # the lost heartbeat: its feedback stopped
     assert "EMCY 0x2310" in reasons[1] and plant.cables[5].name in reasons[1]
-    assert list(tr[tr["from_state"] == "ESTOP"]["to_state"]) == ["IDLE", "IDLE"]
-    assert {e.kind for e in drives.events} >= {"heartbeat-lost", "heartbeat-back", "emcy", "fault-reset"}
+    assert {e.kind for e in drives.events} >= {"heartbeat-lost", "heartbeat-back", "emcy", "fault-reset", "quick-stop"}

@@ -35,7 +35,8 @@ Health:
   set is refused (nothing is sent; the drives hold the previous one), counted and recorded as an
   event (:attr:`CiA402Drives.events`, :meth:`take_events`), never clamped.
 - an operator reset: :meth:`fault_reset` (fault reset, NMT start of a drive that rebooted, the walk
-  to OPERATION ENABLED); :class:`DriveResetChannel` does it when the cycle takes a ``reset``.
+  to OPERATION ENABLED); :class:`DriveResetChannel` does it when the cycle takes a ``reset``, and a
+  :meth:`quick_stop` when it takes an ``estop``.
 """
 
 from __future__ import annotations
@@ -358,7 +359,10 @@ class CiA402Drives:
             net.sync.transmit()
             deadline = _time.monotonic() + self.cfg.sync_timeout_ms / 1000
             with self._lock:
-                while not all(min(d.got) >= r for d in self.drives):
+                # wait for the drives that are alive only: a lost one would cost the timeout every round
+                now_wall = _time.monotonic()
+                waited = [d for d in self.drives if self._alive(d, now_wall)]
+                while not all(min(d.got) >= r for d in waited):
                     left = deadline - _time.monotonic()
                     if left <= 0:
                         break
@@ -385,6 +389,8 @@ class CiA402Drives:
     def command(self, time: _dt.datetime, lengths_m: np.ndarray) -> None:
         """Send cable length set-points (n_cables,) [m] for ``time`` after the checks of the module
         docstring (a refused set is an event; nothing is sent)."""
+        if self._closed:
+            return self._refuse(time, "the CANopen drives are closed")
         L = np.asarray(lengths_m, dtype=float)
         n = len(self.cables)
         if L.shape != (n,) or not np.all(np.isfinite(L)):
@@ -491,11 +497,16 @@ class CiA402Drives:
         """Quick stop (controlword 0x0002) of every drive: each stops on its quick stop ramp and holds
         (QUICK STOP ACTIVE); :meth:`fault_reset` enables them again."""
         t = self._now()
+        failed = []
         with self._io:
             for d in self.drives:
-                self._sdo(d, 0x6040, None, CW.QUICK_STOP)
-                self._read_state(d)
-        self.events.append(DriveEvent(t, "quick-stop", "", "quick stop of every drive"))
+                try:
+                    self._sdo(d, 0x6040, None, CW.QUICK_STOP)
+                    self._read_state(d)
+                except CanopenError as err:
+                    failed.append(str(err))
+        self.events.append(DriveEvent(t, "quick-stop", "", "quick stop of every drive"
+                                      + (f"; not reached: {'; '.join(failed)}" if failed else "")))
 
     # --- information --------------------------------------------------------------------------------------
     def statuswords(self) -> dict[str, int]:
@@ -532,10 +543,11 @@ class CiA402Drives:
 
 
 class DriveResetChannel:
-    """An OperatorChannel whose ``take`` does the drives' fault reset when the request it hands to
-    the cycle is a ``reset``: the drives are reset before the state machine reads their health, so
-    the reset leaves ESTOP in the same cycle when the fault is gone. Front ends submit to it (or to
-    the channel it wraps) as to any OperatorChannel."""
+    """An OperatorChannel whose ``take`` acts on the drives when the request it hands to the cycle
+    is a ``reset`` (the drives' fault reset: done before the state machine reads their health, so the
+    reset leaves ESTOP in the same cycle when the fault is gone) or an ``estop`` (the drives' quick
+    stop: they stop on their ramp and hold, where the cycle only stops sending). Front ends submit to
+    it (or to the channel it wraps) as to any OperatorChannel."""
 
     def __init__(self, channel: OperatorChannel, drives: CiA402Drives):
         self.channel, self.drives = channel, drives
@@ -548,6 +560,8 @@ class DriveResetChannel:
         req = self.channel.take()
         if req is not None and req.command is Command.RESET:
             self.last_reset_ok = self.drives.fault_reset()
+        elif req is not None and req.command is Command.ESTOP:
+            self.drives.quick_stop()
         return req
 
     def pending(self) -> int:

@@ -80,7 +80,7 @@ class _Axis:
         self.errors: list[int] = []  # 0x1003, newest first
         self.silenced = False
         self.rpdos = 0
-        self.started_pdos = False
+        self.hooked = False  # the RPDO callbacks are attached (once: the maps are the node's for good)
 
     def statusword(self, window: int) -> int:
         sw = cia402.STATUSWORD[self.state]
@@ -153,7 +153,6 @@ class TwinDriveServer:
         """Power-on or reset: INITIALISING (boot-up message), then PRE-OPERATIONAL with the heartbeat."""
         ax.node.nmt.send_command(0x81)  # state 0: sends the boot-up message
         ax.node.nmt.send_command(0x80)  # to PRE-OPERATIONAL: starts the heartbeat (0x1017)
-        ax.started_pdos = False
         if ax.silenced:
             ax.node.nmt.stop_heartbeat()
 
@@ -177,10 +176,10 @@ class TwinDriveServer:
         node = ax.node
         node.rpdo.read()
         node.tpdo.read()
-        if not ax.started_pdos:
+        if not ax.hooked:
             for m in node.rpdo.map.values():
                 m.add_callback(self._rpdo(ax))
-            ax.started_pdos = True
+            ax.hooked = True
 
     def _rpdo(self, ax: _Axis):
         def on(pdo_map) -> None:
