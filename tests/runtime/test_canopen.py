@@ -202,6 +202,24 @@ def test_pdo_traffic_per_set_point_is_counted_on_both_sides(master, plant, clock
     assert a["rx"]["tpdo1"] - b["rx"]["tpdo1"] == n
 
 
+@pytest.mark.timeout(60)
+def test_a_bus_or_drive_that_is_not_there_is_an_error_naming_it(plant, clock, tmp_path):
+    from cabletrack.runtime.canopen import CanopenError
+
+    with pytest.raises(ValueError, match=r"CANopen bus 'serial' channel '/nonexistent/tty': cannot open it"):
+        CiA402Drives(CanopenConfig(interface="serial", channel="/nonexistent/tty"), plant, clock)
+    with pytest.raises(ValueError, match=r"CANopen bus 'nosuchbus'.*cannot open it"):
+        CiA402Drives(CanopenConfig(interface="nosuchbus", channel="x"), plant, clock)
+    socat = subprocess.Popen(["socat", f"PTY,link={tmp_path}/a,raw,echo=0", f"PTY,link={tmp_path}/b,raw,echo=0"])
+    try:
+        while not ((tmp_path / "a").exists() and (tmp_path / "b").exists()):
+            time.sleep(0.02)
+        with pytest.raises(CanopenError, match=r"cable ne-upper \(node 1\): no heartbeat within 0.3 s on serial"):
+            CiA402Drives(CanopenConfig(interface="serial", channel=str(tmp_path / "a"), start_timeout_ms=300), plant, clock)
+    finally:
+        _stop(socat)
+
+
 @pytest.mark.timeout(90)
 def test_cyclic_synchronous_position(bus, plant, clock):
     m = CiA402Drives(config(bus, mode="csp"), plant, clock)
