@@ -47,6 +47,7 @@ import threading
 import time as _time
 from dataclasses import dataclass
 
+import can
 import numpy as np
 from canopen import RemoteNode
 from canopen.emcy import EmcyError
@@ -350,13 +351,21 @@ class CiA402Drives:
                 self._round += 1
                 r = self._round
             net = self.network
-            net.send_message(0x100, time_payload(t))
             enable = CW.ENABLE_OPERATION
-            if rpdo:
-                for k, d in enumerate(self.drives):
-                    cw = enable | (CW_NEW_SETPOINT | CW_CHANGE_IMMEDIATELY if self.mode == MODE_PP and new_setpoint else 0)
-                    self._send_rpdo(d, k, cw)
-            net.sync.transmit()
+            try:
+                net.send_message(0x100, time_payload(t))
+                if rpdo:
+                    for k, d in enumerate(self.drives):
+                        cw = enable | (CW_NEW_SETPOINT | CW_CHANGE_IMMEDIATELY if self.mode == MODE_PP and new_setpoint else 0)
+                        self._send_rpdo(d, k, cw)
+                net.sync.transmit()
+            except (can.CanError, OSError, RuntimeError) as err:
+                # the bus is gone: no feedback (the watchdog's ESTOP), never an exception into the cycle
+                self.rounds += 1
+                self.incomplete_rounds += 1
+                self._t_round, self._complete = t, False
+                self.events.append(DriveEvent(t, "no-feedback", "", f"the bus refused a frame: {err}"))
+                return False
             deadline = _time.monotonic() + self.cfg.sync_timeout_ms / 1000
             with self._lock:
                 # wait for the drives that are alive only: a lost one would cost the timeout every round
@@ -369,8 +378,11 @@ class CiA402Drives:
                     self._lock.wait(left)
                 complete = all(min(d.got) >= r for d in self.drives)
             if rpdo and self.mode == MODE_PP and new_setpoint:
-                for k, d in enumerate(self.drives):
-                    self._send_rpdo(d, k, enable | CW_CHANGE_IMMEDIATELY)  # bit 4 back to 0: the next edge
+                try:
+                    for k, d in enumerate(self.drives):
+                        self._send_rpdo(d, k, enable | CW_CHANGE_IMMEDIATELY)  # bit 4 back to 0: the next edge
+                except (can.CanError, OSError, RuntimeError):
+                    complete = False
             self.rounds += 1
             self._t_round = t
             if not complete:
