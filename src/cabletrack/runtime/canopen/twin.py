@@ -44,7 +44,7 @@ from canopen.sdo import SdoAbortedError
 
 from . import cia402
 from .bus import connect, time_from_payload
-from .cia402 import CW_CHANGE_IMMEDIATELY, CW_HALT, CW_NEW_SETPOINT, DriveState as S
+from .cia402 import CW_HALT, CW_NEW_SETPOINT, DriveState as S
 from .config import CanopenConfig
 from .od import (FAULT_INJECT, HEARTBEAT_SILENCE, MODE_CSP, MODE_PP, RPDO_COUNT, TENSION, winch_od)
 
