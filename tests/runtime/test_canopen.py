@@ -73,7 +73,8 @@ def plant():
 
 @pytest.fixture(scope="module")
 def clock():
-    """One clock for the module: the twin's drives move in the run's time, which only goes forward."""
+    """One clock for the module: the twin's drives move in the run's time (a step back would cut
+    the next move to the 0.1 s minimum)."""
     return SourceClock(START)
 
 

@@ -303,14 +303,14 @@ class TwinDriveServer:
         if len(data) >= 6:
             t = time_from_payload(data)
             with self._lock:
-                self.t_run = max(self.t_run, t)
+                self.t_run = t  # a master that starts over (an earlier time) is followed too
                 if self.clock is not None and hasattr(self.clock, "advance_to"):
                     self.clock.advance_to(t)
 
     def _on_sync(self, can_id, data, timestamp) -> None:
         with self._lock:
             t = self.t_run
-            dt = max((t - self.t_sync).total_seconds(), 0.0)
+            dt = max((t - self.t_sync).total_seconds(), 0.0)  # 0 when the run's time went back
             self.t_sync, self.syncs = t, self.syncs + 1
             moved = False
             for ax in self.axes:
