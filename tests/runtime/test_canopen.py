@@ -259,6 +259,24 @@ class Tee:
         self.drives.close()
 
 
+@pytest.mark.timeout(60)
+def test_a_drive_faults_when_the_masters_heartbeat_stops(bus, plant, clock):
+    m = CiA402Drives(config(bus, master_node_id=100), plant, clock)
+    d0 = m.drives[0]
+    assert d0.node.sdo[0x1016][1].raw == 100 << 16 | 300  # the master's id, the consumer time [ms]
+    m.close()  # its heartbeat stops: each drive faults after 300 ms
+    time.sleep(0.6)
+    m = CiA402Drives(config(bus), plant, clock)  # a master without a heartbeat: consumers off
+    try:
+        assert all(state_from_statusword(sw) is DriveState.FAULT for sw in m.statuswords().values())
+        assert all(d.node.sdo[0x1003][1].raw == 0x8130 for d in m.drives)  # heartbeat error, in the error field
+        assert m.drives[0].node.sdo[0x1016][1].raw == 0
+        assert m.fault_reset()
+        assert all(sw & 0x6F == 0x27 for sw in m.statuswords().values())
+    finally:
+        m.close()
+
+
 @pytest.mark.timeout(120)
 def test_cycle_estop_on_a_lost_heartbeat_and_on_emcy_then_the_operator_reset(bus, plant, clock, tmp_path):
     from cabletrack.runtime.config import resolve, run_config_from_dict

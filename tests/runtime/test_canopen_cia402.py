@@ -113,5 +113,7 @@ def test_the_canopen_section_of_run_toml():
     assert run(speed=60, canopen={"twin": True}).speed == 60  # the twin's drives move in the run's time
     with pytest.raises(RunConfigError, match=r"unknown cable\(s\) \['nope'\].*no node id for"):
         resolve(run(canopen={"node_ids": {"nope": 1}}))
+    with pytest.raises(RunConfigError, match=r"canopen.master_node_id = 3 is a drive's node id too"):
+        resolve(run(canopen={"master_node_id": 3}))
     with pytest.raises(ValueError, match="node ids must be unique"):
         CanopenConfig(node_ids={"a": 1, "b": 1})

@@ -13,6 +13,8 @@
     encoder_counts_per_rev = 1048576   # drum encoder increments per drum revolution [1]
     heartbeat_ms = 100             # producer heartbeat time written to each drive (0x1017) [ms]
     heartbeat_timeout_ms = 300     # a drive whose heartbeat is older than this is lost [ms]
+    master_node_id = 0             # > 0: the master produces a heartbeat with this id and each drive
+                                   # consumes it (0x1016): a drive whose master is silent faults (0x8130)
     mode = "pp"                    # pp: profile position | csp: cyclic synchronous position
     speed_margin = 0.25            # a set-point may ask up to (1 + this) x the winch speed; beyond: refused
     sync_timeout_ms = 1000         # longest wait for the drives' TPDOs after a SYNC [ms]
@@ -44,6 +46,7 @@ class CanopenConfig(BaseModel):
     encoder_counts_per_rev: int = Field(1 << 20, ge=4, le=1 << 30, description="Encoder increments per drum revolution. [1]")
     heartbeat_ms: int = Field(100, ge=10, le=65535, description="Producer heartbeat time of each drive. [ms]")
     heartbeat_timeout_ms: int = Field(300, ge=10, le=65535, description="Heartbeat consumer time. [ms]")
+    master_node_id: int = Field(0, ge=0, le=127, description="The master's heartbeat id; 0: none.")
     mode: Literal["pp", "csp"] = Field("pp", description="pp: profile position; csp: cyclic synchronous position.")
     speed_margin: float = Field(0.25, ge=0, le=10, description="Set-points may ask this much over the winch speed. [1]")
     sync_timeout_ms: int = Field(1000, ge=1, le=60000, description="Longest wait for the TPDOs after a SYNC. [ms]")
@@ -70,7 +73,10 @@ class CanopenConfig(BaseModel):
         if not self.node_ids:
             if len(cables) > 127:
                 raise ValueError(f"canopen.node_ids: {len(cables)} cables do not fit on one bus (127 nodes)")
-            return {c: k + 1 for k, c in enumerate(cables)}
+            ids = {c: k + 1 for k, c in enumerate(cables)}
+            if self.master_node_id and self.master_node_id in ids.values():
+                raise ValueError(f"canopen.master_node_id = {self.master_node_id} is a drive's node id too ({ids})")
+            return ids
         unknown = sorted(set(self.node_ids) - set(cables))
         missing = [c for c in cables if c not in self.node_ids]
         if unknown or missing:
@@ -78,7 +84,10 @@ class CanopenConfig(BaseModel):
                              + (f"unknown cable(s) {unknown}; " if unknown else "")
                              + (f"no node id for {missing}; " if missing else "")
                              + f"the plant's cables are {cables}")
-        return {c: self.node_ids[c] for c in cables}
+        ids = {c: self.node_ids[c] for c in cables}
+        if self.master_node_id and self.master_node_id in ids.values():
+            raise ValueError(f"canopen.master_node_id = {self.master_node_id} is a drive's node id too ({ids})")
+        return ids
 
     def bus_kwargs(self) -> dict:
         """The keyword arguments of ``can.Bus`` (interface, channel, bitrate and the options)."""

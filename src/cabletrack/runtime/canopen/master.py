@@ -151,6 +151,7 @@ class CiA402Drives:
         self._t_last: _dt.datetime | None = None
         self._targets = np.zeros(len(self.cables), dtype=np.int64)
         self._closed = False
+        self._hb_task = None
         self.network = connect(cfg.bus_kwargs())
         self.drives: list[_Drive] = []
         try:
@@ -216,6 +217,9 @@ class CiA402Drives:
         does not fit."""
         with self._io:
             timeout = self.cfg.start_timeout_ms / 1000
+            mid = self.cfg.master_node_id
+            if mid and self._hb_task is None:  # the master's own heartbeat (OPERATIONAL), for the drives' consumers
+                self._hb_task = self.network.send_periodic(0x700 + mid, [5], self.cfg.heartbeat_ms / 1000)
             for d in self.drives:
                 d.node.nmt.send_command(0x80)  # enter PRE-OPERATIONAL (from any state)
             for d in self.drives:
@@ -277,6 +281,13 @@ class CiA402Drives:
                                f"(0x608F); canopen.encoder_counts_per_rev is {self.cpr}")
         cpm = self.counts_per_m
         self._sdo(d, 0x1017, None, int(self.cfg.heartbeat_ms))
+        mid = self.cfg.master_node_id
+        try:  # the drive's consumer of the master's heartbeat (0: off; a drive without 0x1016 is fine then)
+            d.node.sdo[0x1016][1].raw = (mid << 16 | int(self.cfg.heartbeat_timeout_ms)) if mid else 0
+        except _SDO_ERRORS as err:
+            if mid:
+                raise CanopenError(f"{d.name}: cannot set the consumer heartbeat time (0x1016) for the master's "
+                                   f"heartbeat (canopen.master_node_id = {mid}): {err}") from None
         self._sdo(d, 0x6060, None, self.mode)
         self._sdo(d, 0x607D, 1, int(math.floor(self.length_min_m * cpm)))
         self._sdo(d, 0x607D, 2, int(math.ceil(self.length_max_m * cpm)))
@@ -547,10 +558,13 @@ class CiA402Drives:
                 "incomplete_rounds": self.incomplete_rounds}
 
     def close(self) -> None:
-        """Leave the bus. The drives are left as they are (enabled, holding the last set-point):
-        a drive's own heartbeat consumer, where configured, reacts to the master's absence."""
+        """Leave the bus. The drives are left as they are (enabled, holding the last set-point);
+        with ``master_node_id``, the master's heartbeat stops and each drive faults after its consumer
+        time (EMCY 0x8130)."""
         if not self._closed:
             self._closed = True
+            if self._hb_task is not None:
+                self._hb_task.stop()  # drives consuming it fault after their consumer time
             self.network.disconnect()
 
 

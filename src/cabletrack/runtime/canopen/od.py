@@ -9,6 +9,7 @@ index  sub name                                   type    acc   note
 0x1001     error register                         U8      ro    bit 0 generic, bit 1 current, ...
 0x1003 0-8 pre-defined error field                U32     ro    sub 0 count (write 0 clears), 1 newest
 0x1014     COB-ID EMCY                            U32     ro    0x80 + node id
+0x1016 1   consumer heartbeat time                U32     rw    master's id << 16 | time [ms]; 0 off
 0x1017     producer heartbeat time                U16     rw    [ms]; written by the master at start-up
 0x1018 1-4 identity (vendor, product, rev, serial) U32     ro
 0x1400 1-2 RPDO1 communication (COB-ID, type)      U32/U8  rw    0x200 + id
@@ -95,6 +96,10 @@ def winch_od(node_id: int, *, twin: bool = False) -> ObjectDictionary:
         errs.add_member(_var(f"Standard error field {s}", 0x1003, s, U32, "ro", 0))
     od.add_object(errs)
     od.add_object(_var("COB-ID EMCY", 0x1014, 0, U32, "ro", 0x80 + node_id))
+    hb = ODArray("Consumer heartbeat time", 0x1016)
+    hb.add_member(_var("Number of entries", 0x1016, 0, U8, "ro", 1))
+    hb.add_member(_var("Consumer heartbeat time 1", 0x1016, 1, U32, "rw", 0))
+    od.add_object(hb)
     od.add_object(_var("Producer heartbeat time", 0x1017, 0, U16, "rw", 0))
     _record(od, "Identity", 0x1018, [("Number of entries", U8, "ro", 4), ("Vendor-ID", U32, "ro", 0),
                                      ("Product code", U32, "ro", 0x402), ("Revision number", U32, "ro", 1),

@@ -21,8 +21,9 @@ or any CANopen master) finds them as it would find the plant's drives:
   gives the positions (drum angles -> counts), the tensions (0x2100) and the velocities back; target
   reached (bit 10) within the position window (0x6067), following error (bit 13, CSP) when the step
   was cut; then each started node sends its synchronous TPDOs;
-- faults: :meth:`TwinDriveServer.raise_fault` (or an SDO write of an EMCY error code to 0x2F00, or a
-  fault of the wrapped drives) puts the drive in FAULT, sets the error register (0x1001), pushes the
+- faults: :meth:`TwinDriveServer.raise_fault` (or an SDO write of an EMCY error code to 0x2F00, a
+  fault of the wrapped drives, or the master's heartbeat missing for the consumer time the master
+  set in 0x1016: EMCY 0x8130) puts the drive in FAULT, sets the error register (0x1001), pushes the
   code on the pre-defined error field (0x1003) and sends EMCY; a fault reset (controlword bit 7)
   clears it and sends the EMCY "error reset"; :meth:`TwinDriveServer.silence_heartbeat` (or 0x2F01 = 1)
   stops a node's heartbeat while it goes on answering SDOs and PDOs.
@@ -80,6 +81,8 @@ class _Axis:
         self.errors: list[int] = []  # 0x1003, newest first
         self.silenced = False
         self.rpdos = 0
+        self.consumer: tuple[int, float] | None = None  # 0x1016: (the master's node id, time [s])
+        self.consumer_armed = False  # a heartbeat of the master came since the last heartbeat event
         self.hooked = False  # the RPDO callbacks are attached (once: the maps are the node's for good)
 
     def statusword(self, window: int) -> int:
@@ -147,6 +150,10 @@ class TwinDriveServer:
         except Exception:
             self.net.disconnect()
             raise
+        self._master_seen: dict[int, float] = {}
+        self._stop = threading.Event()
+        self._watch = threading.Thread(target=self._consumers, name="twin-drives-heartbeat-consumer", daemon=True)
+        self._watch.start()
 
     # --- NMT ------------------------------------------------------------------------------------
     def _boot(self, ax: _Axis) -> None:
@@ -245,6 +252,12 @@ class TwinDriveServer:
                         self._fault(ax, int(value))
                 elif index == HEARTBEAT_SILENCE:
                     self._silence(ax, bool(value))
+                elif index == 0x1016 and subindex == 1:
+                    nid, ms = int(value) >> 16 & 0x7F, int(value) & 0xFFFF
+                    ax.consumer = (nid, ms / 1000) if nid and ms else None
+                    ax.consumer_armed = False
+                    if ax.consumer:
+                        self.net.subscribe(0x700 + nid, self._on_master_heartbeat)
                 elif index == 0x1017 and ax.silenced:
                     ax.node.nmt.stop_heartbeat()  # the NMT service (called before us) restarted it
         return write
@@ -297,6 +310,32 @@ class TwinDriveServer:
             ax.node.nmt.stop_heartbeat()
         else:
             ax.node.nmt.start_heartbeat(self._u32(ax, 0x1017))
+
+    # --- the heartbeat consumer (0x1016): the master's heartbeat ----------------------------------------
+    def _on_master_heartbeat(self, can_id, data, timestamp) -> None:
+        import time as _t
+
+        nid = can_id - 0x700
+        with self._lock:
+            self._master_seen[nid] = _t.monotonic()
+            for ax in self.axes:
+                if ax.consumer and ax.consumer[0] == nid:
+                    ax.consumer_armed = True  # monitoring starts with the first heartbeat (CiA 301 7.2.8.3.2.2)
+
+    def _consumers(self) -> None:
+        import time as _t
+
+        while not self._stop.wait(0.02):
+            with self._lock:
+                now = _t.monotonic()
+                for ax in self.axes:
+                    if not (ax.consumer and ax.consumer_armed):
+                        continue
+                    nid, limit = ax.consumer
+                    if now - self._master_seen.get(nid, now) > limit:
+                        ax.consumer_armed = False
+                        if ax.state is not S.FAULT:
+                            self._fault(ax, 0x8130)  # heartbeat error
 
     # --- time, SYNC and motion ------------------------------------------------------------------------
     def _on_time(self, can_id, data, timestamp) -> None:
@@ -386,6 +425,8 @@ class TwinDriveServer:
 
     def close(self) -> None:
         """Stop the heartbeats and leave the bus."""
+        self._stop.set()
+        self._watch.join(timeout=1)
         for ax in self.axes:
             ax.node.nmt.stop_heartbeat()
         self.net.disconnect()
