@@ -38,6 +38,7 @@ from __future__ import annotations
 import datetime as _dt
 import math
 import threading
+import time as _time
 
 import numpy as np
 from canopen import LocalNode
@@ -313,21 +314,17 @@ class TwinDriveServer:
 
     # --- the heartbeat consumer (0x1016): the master's heartbeat ----------------------------------------
     def _on_master_heartbeat(self, can_id, data, timestamp) -> None:
-        import time as _t
-
         nid = can_id - 0x700
         with self._lock:
-            self._master_seen[nid] = _t.monotonic()
+            self._master_seen[nid] = _time.monotonic()
             for ax in self.axes:
                 if ax.consumer and ax.consumer[0] == nid:
                     ax.consumer_armed = True  # monitoring starts with the first heartbeat (CiA 301 7.2.8.3.2.2)
 
     def _consumers(self) -> None:
-        import time as _t
-
         while not self._stop.wait(0.02):
             with self._lock:
-                now = _t.monotonic()
+                now = _time.monotonic()
                 for ax in self.axes:
                     if not (ax.consumer and ax.consumer_armed):
                         continue
