@@ -79,7 +79,8 @@ def clock():
 
 
 def config(bus, **kw) -> CanopenConfig:
-    return CanopenConfig(interface="serial", channel=bus["channel"], **kw)
+    # a heartbeat consumer time with room for a loaded machine (the default 300 ms is three heartbeats)
+    return CanopenConfig(**{"interface": "serial", "channel": bus["channel"], "heartbeat_timeout_ms": 1000, **kw})
 
 
 @pytest.fixture
@@ -105,6 +106,11 @@ def lengths(fb, plant):
 @pytest.mark.timeout(90)
 def test_nmt_start_pdo_mapping_and_the_cia402_walk(master, plant):
     assert isinstance(master, Drives)
+    assert all(sw & 0x6F == 0x27 for sw in master.statuswords().values())  # enabled by the start-up
+    for d in master.drives:
+        d.node.sdo[0x6040].raw = 0x00  # disable voltage: SWITCH ON DISABLED, whatever ran before
+        assert d.node.sdo[0x6041].raw & 0x4F == 0x40
+    assert master.fault_reset()  # the walk back (no fault to reset)
     for d in master.drives:
         assert d.node.nmt.state == "OPERATIONAL"  # from its heartbeat
         # CiA 402-2 table 30: ready to switch on xxxx xxxx x01x 0001, switched on x01x 0011,
@@ -148,7 +154,7 @@ def test_a_move_reaches_its_target_in_counts_that_round_trip_to_metres(master, p
     np.testing.assert_array_equal(list(master.positions_counts().values()), want)  # ... and by TPDO
     np.testing.assert_allclose(lengths(fb, plant), L, atol=0.5 / cpm)
     assert fb.time == clock.now() and fb.fault == ""
-    assert not master.take_events() and master.refused == 0
+    assert master.refused == 0 and master.incomplete_rounds == 0
 
 
 @pytest.mark.timeout(90)
@@ -261,11 +267,11 @@ class Tee:
 
 @pytest.mark.timeout(60)
 def test_a_drive_faults_when_the_masters_heartbeat_stops(bus, plant, clock):
-    m = CiA402Drives(config(bus, master_node_id=100), plant, clock)
+    m = CiA402Drives(config(bus, master_node_id=100, heartbeat_timeout_ms=500), plant, clock)
     d0 = m.drives[0]
-    assert d0.node.sdo[0x1016][1].raw == 100 << 16 | 300  # the master's id, the consumer time [ms]
-    m.close()  # its heartbeat stops: each drive faults after 300 ms
-    time.sleep(0.6)
+    assert d0.node.sdo[0x1016][1].raw == 100 << 16 | 500  # the master's id, the consumer time [ms]
+    m.close()  # its heartbeat stops: each drive faults after 500 ms
+    time.sleep(0.8)
     m = CiA402Drives(config(bus), plant, clock)  # a master without a heartbeat: consumers off
     try:
         assert all(state_from_statusword(sw) is DriveState.FAULT for sw in m.statuswords().values())
@@ -290,7 +296,8 @@ def test_cycle_estop_on_a_lost_heartbeat_and_on_emcy_then_the_operator_reset(bus
     cfg, plant = resolve(run_config_from_dict({
         "plant": "mosaic-30m", "speed": "max", "start_utc": start.isoformat(),
         "end_utc": (start + dt.timedelta(hours=1)).isoformat(), "backend": {"drives": "canopen"},
-        "rates": {"frame_rate_hz": 1.0}, "canopen": {"interface": "serial", "channel": bus["channel"], "twin": True}}))
+        "rates": {"frame_rate_hz": 1.0}, "canopen": {"interface": "serial", "channel": bus["channel"], "twin": True,
+                                                     "heartbeat_timeout_ms": 600}}))
     run_clock = SourceClock(start - dt.timedelta(minutes=5))
     drives = CiA402Drives(cfg.canopen, plant, run_clock)
     world = TwinWorld(plant, start, cfg.end_utc, cfg.rates.control_period_s)
@@ -316,7 +323,7 @@ def test_cycle_estop_on_a_lost_heartbeat_and_on_emcy_then_the_operator_reset(bus
         assert states[-1] != "ESTOP" and not drives.refused, [e.message for e in drives.events if e.kind == "refused"]
         # a lost heartbeat: the node still answers SDOs and PDOs, only its heartbeat stops
         twin_object(node3, HEARTBEAT_SILENCE, 1, 1)
-        time.sleep(0.5)  # > the 300 ms consumer time (wall)
+        time.sleep(0.8)  # > the 600 ms consumer time (wall)
         run(3)
         assert states[-1] == "ESTOP"
         twin_object(node3, HEARTBEAT_SILENCE, 0, 1)

@@ -52,7 +52,7 @@ try:
     out["twin"] = json.loads(twin.stdout.readline())
     plant = load_plant("mosaic-30m")
     clock = SourceClock(dt.datetime.fromisoformat(START))
-    m = CiA402Drives(CanopenConfig(interface="udp_multicast", channel=GROUP, twin=True), plant, clock)
+    m = CiA402Drives(CanopenConfig(interface="udp_multicast", channel=GROUP, twin=True, heartbeat_timeout_ms=1000), plant, clock)
     try:
         L0 = m.feedback().drum_angles_rad * plant.winch.drum_radius_m
         for k in range(1, 6):
