@@ -18,9 +18,9 @@ if the slices run along +a), so no end is matched across cameras either.
 Unknowns: a (2, on the sphere, a tangent update), c (3); the spin about the axis is not a
 parameter (a cylinder has none). Without any end the position along the line is unobservable:
 the solve has 4 unknowns, c is the line's point closest to the cameras' centroid and the result
-says so. Gauss-Newton on central-difference Jacobians (5 unknowns, a few dozen residuals), then the
-residuals beyond ``gate`` sigmas (an end cut by an occluder, a slice shifted by one) are dropped and
-the solve repeated. Covariance: (J^T J)^-1 of the whitened residuals at the solution, over
+says so. Gauss-Newton on central-difference Jacobians (5 unknowns, a few dozen residuals); while the
+worst residual is beyond ``gate`` sigmas (an end cut by an occluder that the detector took for the
+end, a slice shifted by one) it is dropped and the solve repeated. Covariance: (J^T J)^-1 of the whitened residuals at the solution, over
 (axis tangent b1, b2 [rad], centre x, y, z [m]); it covers the measurement noise as the detector
 reported it.
 
@@ -95,7 +95,7 @@ class CylinderPose:
             P = np.eye(3) - np.outer(a, a)
             e = np.concatenate([da, P @ dc])
             nees = float(e @ np.linalg.pinv(self._cov_perp()) @ e)
-        return {"axis_rad": float(np.arccos(np.clip(abs(self.axis @ at), -1, 1))),
+        return {"axis_rad": float(np.arctan2(np.linalg.norm(np.cross(a, at)), a @ at)),
                 "centre_m": float(np.linalg.norm(dc)), "centre_perp_m": float(np.linalg.norm(dc - (dc @ a) * a)),
                 "nees": nees}
 
@@ -112,7 +112,7 @@ def _world(cam, rays_C):
 
 
 def solve_cylinder(cameras, tubes, *, length_m: float, diameter_m: float, gate: float = 4.0,
-                   min_plane_angle_deg: float = 2.0, iterations: int = 15) -> CylinderPose:
+                   min_plane_angle_deg: float = 2.0, iterations: int = 15, max_drops: int = 20) -> CylinderPose:
     """The tube's axis and centre from the centre lines and ends of every camera (module docstring).
 
     Parameters
@@ -121,7 +121,8 @@ def solve_cylinder(cameras, tubes, *, length_m: float, diameter_m: float, gate: 
     tubes : sequence of ``TubeImage`` (``cabletrack.vision.tube.detect_tube``), matched to cameras
         by name; unseen ones are skipped.
     length_m, diameter_m : the tube's size [m] (the ends are modelled as its section's corners).
-    gate : residuals above this many sigmas are dropped after the first solve [1].
+    gate : the worst residual above this many sigmas is dropped and the solve repeated, at most
+        ``max_drops`` times [1].
     min_plane_angle_deg : the cameras' planes must differ by at least this (else the line lies
         near the line through the camera centres: not determined) [deg].
 
@@ -140,8 +141,9 @@ def solve_cylinder(cameras, tubes, *, length_m: float, diameter_m: float, gate: 
     if len(seen) < 2:
         names = [t.camera for t in seen]
         return CylinderPose(False, f"the tube is seen by {len(seen)} camera{'s' if len(seen) != 1 else ''} "
-                                   f"{names}; its axis needs two or more (not seen: "
-                                   + "; ".join(f"{k}: {v}" for k, v in unseen.items()) + ")",
+                                   f"{names}; its axis needs two or more"
+                                   + (" (not seen: " + "; ".join(f"{k}: {v}" for k, v in unseen.items()) + ")"
+                                      if unseen else ""),
                             cameras_used=names, info={"unseen": unseen})
     cams = [by_name[t.camera] for t in seen]
     C = np.array([c.centre_W for c in cams])
@@ -176,23 +178,33 @@ def solve_cylinder(cameras, tubes, *, length_m: float, diameter_m: float, gate: 
                 ends.append((k, _world(cm, t.end_rays_C[j][None])[0], float(t.sigma_end_rad[j]),
                              run * (-1.0 if j == 0 else 1.0)))
     L, R = float(length_m), 0.5 * float(diameter_m)
-    if ends:
-        s_est = [_along(C[k], e, c, a) - side * 0.5 * L for k, e, _, side in ends]
-        c = c + np.median(s_est) * a
     keep_c = [np.ones(len(d), bool) for d in D]
     keep_e = np.ones(len(ends), bool)
+    if ends:  # along the line: the median of the ends' estimates; ends far from it start dropped
+        s_est = np.array([_along(C[k], e, c, a) - side * 0.5 * L for k, e, _, side in ends])
+        med = float(np.median(s_est))
+        c = c + med * a
+        keep_e = np.abs(s_est - med) < max(0.25 * L, 4 * R)
     rejected: list = []
     x_ref = c.copy()
 
+    ci = np.concatenate([np.full(len(d), k) for k, d in enumerate(D)])
+    Dall, Sall = np.vstack(D), np.concatenate(S)
+    ek = np.array([e[0] for e in ends], int)
+    E = np.array([e[1] for e in ends], float).reshape(-1, 3)
+    Se = np.array([e[2] for e in ends], float)
+    side = np.array([e[3] for e in ends], float)
+
     def residuals(a_, c_):
-        out = []
-        for k in range(len(cams)):
-            m = _unit(np.cross(c_ - C[k], a_))
-            out.append((D[k][keep_c[k]] @ m) / S[k][keep_c[k]])
-        for i, (k, e, sig, side) in enumerate(ends):
-            if keep_e[i]:
-                out.append(np.atleast_1d(_end_residual(C[k], e, c_, a_, side, L, R) / sig))
-        return np.concatenate(out) if out else np.zeros(0)
+        kc = np.concatenate(keep_c)
+        M = np.cross(c_ - C, a_)
+        M /= np.linalg.norm(M, axis=1, keepdims=True)
+        rc = np.sum(Dall[kc] * M[ci[kc]], axis=1) / Sall[kc]
+        if not keep_e.any():
+            return rc
+        k = ek[keep_e]
+        re = _end_residuals(C[k], E[keep_e], c_, a_, side[keep_e], L, R, M[k]) / Se[keep_e]
+        return np.concatenate([rc, re])
 
     def unpack(x, a0, c0, B, along):
         an = _unit(a0 + x[0] * B[0] + x[1] * B[1])
@@ -203,62 +215,45 @@ def solve_cylinder(cameras, tubes, *, length_m: float, diameter_m: float, gate: 
         return an, cn
 
     n_iter, cost = 0, np.nan
-    for rnd in range(2):
+    for _ in range(max_drops + 1):
         along = bool(keep_e.any())
         npar = 5 if along else 4
         for n_iter in range(1, iterations + 1):
             B = tangent_basis(a)
             r0 = residuals(a, c)
-            J = np.empty((len(r0), npar))
-            for p in range(npar):
-                h = 1e-7 if p < 2 else 1e-7 * max(1.0, float(np.linalg.norm(c)))
-                x = np.zeros(npar)
-                x[p] = h
-                rp = residuals(*unpack(x, a, c, B, along))
-                x[p] = -h
-                rm = residuals(*unpack(x, a, c, B, along))
-                J[:, p] = (rp - rm) / (2 * h)
+            J = _jacobian(residuals, unpack, a, c, B, along, npar)
             dx = np.linalg.lstsq(J, -r0, rcond=None)[0]
             a, c = unpack(dx, a, c, B, along)
-            if np.max(np.abs(dx[:2])) < 1e-10 and np.max(np.abs(dx[2:])) < 1e-10:
+            if np.max(np.abs(dx)) < 1e-10:  # [rad], [m]
                 break
         if not along:  # c: the line's point nearest to the reference (the gauge)
             c = c + ((x_ref - c) @ a) * a
         r = residuals(a, c)
         cost = float(r @ r)
-        if rnd == 1:
+        # gate: drop the worst offender above the gate, then solve again
+        i = int(np.argmax(np.abs(r))) if len(r) else 0
+        if not len(r) or abs(r[i]) <= gate:
             break
-        # gate: drop the worst offenders, then solve again
         i0 = 0
         for k in range(len(cams)):
             nk = int(keep_c[k].sum())
-            rk = np.abs(r[i0:i0 + nk])
-            idx = np.flatnonzero(keep_c[k])
-            for j in idx[rk > gate]:
-                rejected.append({"camera": seen[k].camera, "kind": "centre", "index": int(j),
-                                 "normalised": float(rk[list(idx).index(j)])})
-            keep_c[k][idx[rk > gate]] = False
+            if i < i0 + nk:
+                j = int(np.flatnonzero(keep_c[k])[i - i0])
+                keep_c[k][j] = False
+                rejected.append({"camera": seen[k].camera, "kind": "centre", "index": j, "normalised": float(abs(r[i]))})
+                break
             i0 += nk
-        for i in range(len(ends)):
-            if abs(r[i0]) > gate:
-                keep_e[i] = False
-                rejected.append({"camera": seen[ends[i][0]].camera, "kind": "end", "index": i,
-                                 "normalised": float(abs(r[i0]))})
-            i0 += 1
-        if not rejected:
+        else:
+            e = int(np.flatnonzero(keep_e)[i - i0])
+            keep_e[e] = False
+            rejected.append({"camera": seen[ends[e][0]].camera, "kind": "end", "index": e,
+                             "normalised": float(abs(r[i]))})
+        if sum(int(k.sum()) for k in keep_c) < 4:
             break
     B = tangent_basis(a)
     along = bool(keep_e.any())
     npar = 5 if along else 4
-    J = np.empty((len(residuals(a, c)), npar))
-    for p in range(npar):
-        h = 1e-7 if p < 2 else 1e-7 * max(1.0, float(np.linalg.norm(c)))
-        x = np.zeros(npar)
-        x[p] = h
-        rp = residuals(*unpack(x, a, c, B, along))
-        x[p] = -h
-        rm = residuals(*unpack(x, a, c, B, along))
-        J[:, p] = (rp - rm) / (2 * h)
+    J = _jacobian(residuals, unpack, a, c, B, along, npar)
     cov_x = np.linalg.inv(J.T @ J)
     cov = np.full((5, 5), np.nan)
     if along:
@@ -279,6 +274,20 @@ def _unit(v):
     return v / np.linalg.norm(v)
 
 
+def _jacobian(residuals, unpack, a, c, B, along, npar):
+    """Central differences of the whitened residuals over the tangent update (the unknowns are 5)."""
+    cols = []
+    for p in range(npar):
+        h = 1e-7 if p < 2 else 1e-7 * max(1.0, float(np.linalg.norm(c)))
+        x = np.zeros(npar)
+        x[p] = h
+        rp = residuals(*unpack(x, a, c, B, along))
+        x[p] = -h
+        rm = residuals(*unpack(x, a, c, B, along))
+        cols.append((rp - rm) / (2 * h))
+    return np.stack(cols, axis=1)
+
+
 def _along(Ck, d, c, a) -> float:
     """Coordinate along the line (c, a) of its point closest to the ray (Ck, d) [m]."""
     w = Ck - c
@@ -291,18 +300,17 @@ def _along(Ck, d, c, a) -> float:
     return float(s)
 
 
-def _end_residual(Ck, e, c, a, side, L, R) -> float:
-    """Angle about the plane normal between the end ray e and the ray to the extreme corner [rad]."""
-    P = c + side * 0.5 * L * a
+def _end_residuals(Ck, e, c, a, side, L, R, m) -> np.ndarray:
+    """(n,) angles about the planes' normals m (n, 3) between the end rays e (n, 3) from the camera
+    centres Ck (n, 3) and the rays to their extreme corners (the one of the two further along
+    side * a as the camera sees it: the larger side * (u . a)) [rad]."""
+    P = c + (side * 0.5 * L)[:, None] * a
     v = c - Ck
-    wk = v - (v @ a) * a
-    wk = wk / np.linalg.norm(wk)  # away from the camera, normal to a in the plane
-    m = _unit(np.cross(v, a))
-    best, best_ang = None, -np.inf
-    ref = _unit(v)
-    for eps in (-1.0, 1.0):
-        q = _unit(P + eps * R * wk - Ck)
-        ang = side * np.arctan2(np.cross(ref, q) @ m * np.sign(np.cross(ref, a) @ m), ref @ q)
-        if ang > best_ang:
-            best, best_ang = q, ang
-    return float(np.arctan2(np.cross(e, best) @ m, e @ best))
+    w = v - (v @ a)[:, None] * a
+    w /= np.linalg.norm(w, axis=1, keepdims=True)  # away from the camera, normal to a in the plane
+    q1 = P + R * w - Ck
+    q2 = P - R * w - Ck
+    q1 /= np.linalg.norm(q1, axis=1, keepdims=True)
+    q2 /= np.linalg.norm(q2, axis=1, keepdims=True)
+    best = np.where((side * (q1 @ a) >= side * (q2 @ a))[:, None], q1, q2)
+    return np.arctan2(np.sum(np.cross(e, best) * m, axis=1), np.sum(e * best, axis=1))
