@@ -201,7 +201,9 @@ def network_to_world(rvec_N, tvec_N, targets_N, targets_W, *, cov_joint=None, si
     centre = -np.einsum("nji,nj->ni", R_W, tv_W)
     return NetworkInWorld(rv_W, tv_W, centre, cov_pose, cov_centre,
                           np.sqrt(np.einsum("nii->ni", cov_centre)), np.sqrt(np.einsum("nii->ni", cov_pose[:, :3, :3])),
-                          sim, {"targets": n_t, "target_rms_m": sim.rms_m})
+                          sim, {"targets": n_t, "target_rms_m": sim.rms_m,
+                                "cov_pose_joint": C[np.concatenate([np.arange(9 * c, 9 * c + 6) for c in range(n_cam)])][
+                                    :, np.concatenate([np.arange(9 * c, 9 * c + 6) for c in range(n_cam)])]})
 
 
 def similarity_from_wand_and_ground(X_N, wand_pairs, wand_length_m, ground_idx, *, x_toward_idx=None,

@@ -22,7 +22,8 @@ says so. Gauss-Newton on central-difference Jacobians (5 unknowns, a few dozen r
 worst residual is beyond ``gate`` sigmas (an end cut by an occluder that the detector took for the
 end, a slice shifted by one) it is dropped and the solve repeated. Covariance: (J^T J)^-1 of the whitened residuals at the solution, over
 (axis tangent b1, b2 [rad], centre x, y, z [m]); it covers the measurement noise as the detector
-reported it.
+reported it and, with ``camera_cov``, the cameras' pose uncertainty (first-order propagation:
+cov += G Sigma_cam G^T, G = (J^T J)^-1 J^T dr/dcam). ``info['cov_measurements']`` keeps the first part.
 
 References
 ----------
@@ -112,7 +113,8 @@ def _world(cam, rays_C):
 
 
 def solve_cylinder(cameras, tubes, *, length_m: float, diameter_m: float, gate: float = 4.0,
-                   min_plane_angle_deg: float = 2.0, iterations: int = 15, max_drops: int = 20) -> CylinderPose:
+                   min_plane_angle_deg: float = 2.0, iterations: int = 15, max_drops: int = 20,
+                   camera_cov: dict | None = None) -> CylinderPose:
     """The tube's axis and centre from the centre lines and ends of every camera (module docstring).
 
     Parameters
@@ -125,6 +127,11 @@ def solve_cylinder(cameras, tubes, *, length_m: float, diameter_m: float, gate: 
         ``max_drops`` times [1].
     min_plane_angle_deg : the cameras' planes must differ by at least this (else the line lies
         near the line through the camera centres: not determined) [deg].
+    camera_cov : camera name -> (6, 6) covariance of its T_C_W over (rotation vector, translation)
+        with the rotation perturbation on the left (the network calibration's ``cov_pose``), or
+        (names, (6 n, 6 n)) their joint covariance (the datum moves all cameras together: the
+        blocks alone overstate what it does to the tube), or None: the result's covariance then
+        covers the image measurements only.
 
     Returns
     -------
@@ -195,7 +202,7 @@ def solve_cylinder(cameras, tubes, *, length_m: float, diameter_m: float, gate: 
     Se = np.array([e[2] for e in ends], float)
     side = np.array([e[3] for e in ends], float)
 
-    def residuals(a_, c_):
+    def residuals(a_, c_, C=C, Dall=Dall, E=E):
         kc = np.concatenate(keep_c)
         M = np.cross(c_ - C, a_)
         M /= np.linalg.norm(M, axis=1, keepdims=True)
@@ -255,6 +262,12 @@ def solve_cylinder(cameras, tubes, *, length_m: float, diameter_m: float, gate: 
     npar = 5 if along else 4
     J = _jacobian(residuals, unpack, a, c, B, along, npar)
     cov_x = np.linalg.inv(J.T @ J)
+    cov_noise = cov_x.copy()
+    if camera_cov is not None:  # the cameras' pose uncertainty, propagated through the residuals
+        Jc, Sc = _camera_jacobian(residuals, a, c, cams, seen, ci, ek, camera_cov)
+        if Jc is not None:
+            G = cov_x @ J.T @ Jc
+            cov_x = cov_x + G @ Sc @ G.T
     cov = np.full((5, 5), np.nan)
     if along:
         cov = cov_x
@@ -265,7 +278,7 @@ def solve_cylinder(cameras, tubes, *, length_m: float, diameter_m: float, gate: 
         cov = G @ cov_x @ G.T
     dof = len(r) - npar
     return CylinderPose(True, "", c, a, cov, B, along, [t.camera for t in seen], int(keep_e.sum()), rejected,
-                        {"iterations": n_iter, "cost": cost, "dof": int(dof),
+                        {"iterations": n_iter, "cost": cost, "dof": int(dof), "cov_measurements": cov_noise,
                          "rms_normalised": float(np.sqrt(cost / max(len(r), 1))), "unseen": unseen,
                          "ends_available": len(ends)})
 
@@ -298,6 +311,55 @@ def _along(Ck, d, c, a) -> float:
     # closest points: c + s a and Ck + t d
     s = (w @ a - b * (w @ d)) / den
     return float(s)
+
+
+def _camera_jacobian(residuals, a, c, cams, seen, ci, ek, camera_cov):
+    """d(whitened residuals)/d(camera pose) (n, 6 m) by central differences, and the block-diagonal
+    pose covariance (6 m, 6 m), over the cameras that have one."""
+    from cabletrack.geometry.transforms import R_from_rvec
+
+    if isinstance(camera_cov, dict):
+        names, joint = list(camera_cov), None
+    else:
+        names, joint = list(camera_cov[0]), np.asarray(camera_cov[1], float)
+    idx = [k for k, cm in enumerate(cams) if cm.name in names]
+    if not idx:
+        return None, None
+    Rs = np.array([cm.T_C_W[:3, :3] for cm in cams])
+    ts = np.array([cm.T_C_W[:3, 3] for cm in cams])
+    DC = np.vstack([t.centre_rays_C for t in seen])
+    EC = np.array([t.end_rays_C[j] for t in seen for j in range(2) if t.end_seen[j]]).reshape(-1, 3)
+
+    def world(Rs_, ts_):
+        C = -np.einsum("kji,kj->ki", Rs_, ts_)
+        D = np.einsum("nj,nji->ni", DC, Rs_[ci])  # rows of d_C R: R^T d_C
+        E = np.einsum("nj,nji->ni", EC, Rs_[ek]) if len(EC) else EC
+        return C, D, E
+
+    cols = []
+    for k in idx:
+        for p in range(6):
+            out = []
+            for h in (1e-7, -1e-7):
+                R2, t2 = Rs.copy(), ts.copy()
+                if p < 3:
+                    dr = np.zeros(3)
+                    dr[p] = h
+                    R2[k] = R_from_rvec(dr) @ Rs[k]
+                else:
+                    t2[k, p - 3] += h
+                C, D, E = world(R2, t2)
+                out.append(residuals(a, c, C, D, E))
+            cols.append((out[0] - out[1]) / 2e-7)
+    if joint is None:
+        S = np.zeros((6 * len(idx), 6 * len(idx)))
+        for j, k in enumerate(idx):
+            S[6 * j:6 * j + 6, 6 * j:6 * j + 6] = np.asarray(camera_cov[cams[k].name], float)
+    else:  # the rows of the cameras used, in their order
+        rows = np.concatenate([np.arange(6 * names.index(cams[k].name), 6 * names.index(cams[k].name) + 6)
+                               for k in idx])
+        S = joint[np.ix_(rows, rows)]
+    return np.stack(cols, axis=1), S
 
 
 def _end_residuals(Ck, e, c, a, side, L, R, m) -> np.ndarray:

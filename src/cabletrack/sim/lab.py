@@ -46,7 +46,8 @@ from cabletrack.vision.detect import detect_leds, load_frame
 from cabletrack.vision.tube import detect_tube
 
 __all__ = ["TripodSetting", "Bench", "make_bench", "tripod_settings", "RenderedBench", "RecordedBench",
-           "bench_observations", "run_bench", "BenchResult", "write_recording", "binned"]
+           "bench_observations", "run_bench", "BenchResult", "write_recording", "binned", "unbinned",
+           "measure_setting", "azimuth_elevation_deg"]
 
 WAND_ID = "wand"
 
@@ -87,14 +88,24 @@ def tripod_settings(plant, date: str = "2026-06-21", step: str = "60min") -> lis
 
 
 def binned(cam: CameraModel, n: int) -> CameraModel:
-    """The camera read out with n x n binning: pixels n times larger (K scaled about the pixel
-    centres' origin convention: centre of the top-left pixel at (0, 0)), the same lens."""
+    """The camera read out with n x n binning: pixels n times larger (pixel centres' convention:
+    the top-left pixel's centre at (0, 0)), the same lens and pose."""
     if n == 1:
         return cam
     K = cam.K.copy()
     K[:2, :2] /= n
     K[:2, 2] = (K[:2, 2] + 0.5) / n - 0.5
     return CameraModel(cam.name, cam.model, cam.width // n, cam.height // n, K, cam.dist, cam.T_C_W)
+
+
+def unbinned(cam: CameraModel, n: int) -> CameraModel:
+    """The full-resolution camera of one calibrated at n x n binning (the inverse of :func:`binned`)."""
+    if n == 1:
+        return cam
+    K = cam.K.copy()
+    K[:2, :2] *= n
+    K[:2, 2] = (K[:2, 2] + 0.5) * n - 0.5
+    return CameraModel(cam.name, cam.model, cam.width * n, cam.height * n, K, cam.dist, cam.T_C_W)
 
 
 @dataclass
@@ -114,18 +125,17 @@ class Bench:
 
 
 def make_bench(plant, *, seed: int = 0, mount_m: float = 0.003, mount_deg: float = 0.3, focal_rel: float = 0.003,
-               centre_px: float = 1.5, binning: int = 1) -> Bench:
+               centre_px: float = 1.5) -> Bench:
     """The bench's twin: the preset's cameras with mounting errors (position sigma ``mount_m`` [m] and
     rotation sigma ``mount_deg`` [deg] per axis), lens errors (focal length relative sigma
     ``focal_rel``, principal point sigma ``centre_px`` [px]); the targets' true positions are the
-    survey's plus the survey's own error (its sigma per axis). ``binning`` reads the sensors out
-    with n x n binning (smaller frames)."""
+    survey's plus the survey's own error (its sigma per axis)."""
     if not plant.cameras:
         raise ValueError(f"plant {plant.name!r} has no cameras")
     if not plant.reference_targets:
         raise ValueError(f"plant {plant.name!r} has no surveyed reference targets")
     rng = np.random.default_rng(seed)
-    nominal = [binned(c, binning) for c in cameras_from_plant(plant)]
+    nominal = cameras_from_plant(plant)
     true = []
     for c in nominal:
         T = c.T_C_W.copy()
@@ -141,7 +151,7 @@ def make_bench(plant, *, seed: int = 0, mount_m: float = 0.003, mount_deg: float
     survey = targets_from_plant(plant)
     X = survey.positions_m + rng.normal(size=survey.positions_m.shape) * survey.sigma_m[:, None]
     rc = plant.receiver
-    return Bench(plant, nominal, true, survey, X, rc.length_m, rc.diameter_m, {"seed": seed, "binning": binning})
+    return Bench(plant, nominal, true, survey, X, rc.length_m, rc.diameter_m, {"seed": seed})
 
 
 def _spots_frame(cam: CameraModel, X, sensor: SensorModel, rng, *, intensity_e_m2: float = 2.0e4,
@@ -159,11 +169,15 @@ def _spots_frame(cam: CameraModel, X, sensor: SensorModel, rng, *, intensity_e_m
 class RenderedBench:
     """The twin's frames of the bench (module docstring). ``wand_positions_m`` (n, 3) [m]; the
     settings; ``occluders``: setting name -> opaque spheres (centre, radius [m]) in W;
-    ``hidden``: setting name -> camera names that look away from the tube (out of view)."""
+    ``hidden``: setting name -> camera names that look away from the tube (out of view);
+    ``binning``: the wand's and the targets' frames are read out n x n binned (the calibration's
+    frames are smaller; the tube's are at full resolution)."""
 
     def __init__(self, bench: Bench, *, n_wand: int = 150, settings=None, target_frames: int = 3, seed: int = 0,
-                 sensor: SensorModel | None = None, occluders=None, hidden=None):
+                 sensor: SensorModel | None = None, occluders=None, hidden=None, binning: int = 1):
         self.bench = bench
+        self.binning = int(binning)
+        self._cal_cams = [binned(c, self.binning) for c in bench.true]
         self.sensor = sensor or SensorModel(hot_pixels=0)
         rng = np.random.default_rng(seed + 1)
         lo, hi = np.array(bench.plant.workspace.min_m), np.array(bench.plant.workspace.max_m)
@@ -180,13 +194,13 @@ class RenderedBench:
         """Yields {camera: image} per wand position."""
         for f, X in enumerate(self.wand_positions_m):
             rng = np.random.default_rng([self.seed, 1, f])
-            yield {c.name: _spots_frame(c, X, self.sensor, rng) for c in self.bench.true}
+            yield {c.name: _spots_frame(c, X, self.sensor, rng) for c in self._cal_cams}
 
     def target_frames(self):
         """Yields {camera: image} with the frame's targets lit."""
         for f in range(self.n_target_frames):
             rng = np.random.default_rng([self.seed, 2, f])
-            yield {c.name: _spots_frame(c, self.bench.targets_true_m, self.sensor, rng) for c in self.bench.true}
+            yield {c.name: _spots_frame(c, self.bench.targets_true_m, self.sensor, rng) for c in self._cal_cams}
 
     def tube_frames(self, setting: TripodSetting) -> dict:
         """{camera: image} of the tube at a setting (the truth: the set pose)."""
@@ -387,11 +401,13 @@ class BenchResult:
                 "settings": self.rows, "problems": self.problems, "info": self.info}
 
 
-def measure_setting(cameras, frames: dict, setting: TripodSetting, length_m: float, diameter_m: float) -> tuple[CylinderPose, dict]:
-    """Detect the tube in every camera's frame and solve its pose; the row of the report."""
+def measure_setting(cameras, frames: dict, setting: TripodSetting, length_m: float, diameter_m: float,
+                    camera_cov: dict | None = None) -> tuple[CylinderPose, dict]:
+    """Detect the tube in every camera's frame and solve its pose (with the cameras' pose
+    covariance when given); the row of the report."""
     by = {c.name: c for c in cameras}
     tubes = [detect_tube(img, by[n]) for n, img in frames.items() if n in by]
-    pose = solve_cylinder(cameras, tubes, length_m=length_m, diameter_m=diameter_m)
+    pose = solve_cylinder(cameras, tubes, length_m=length_m, diameter_m=diameter_m, camera_cov=camera_cov)
     row = {"setting": setting.name, "time": setting.time, "set_azimuth_deg": setting.azimuth_deg,
            "set_elevation_deg": setting.elevation_deg, "set_centre_m": list(setting.centre_m),
            "valid": pose.valid, "reason": pose.reason, "cameras": pose.cameras_used,
@@ -409,27 +425,36 @@ def measure_setting(cameras, frames: dict, setting: TripodSetting, length_m: flo
 
 
 def run_bench(source, nominal, survey: Targets, *, length_m: float, diameter_m: float,
-              free_intrinsics=("f", "cx", "cy"), settings=None) -> BenchResult:
+              free_intrinsics=("f", "cx", "cy"), settings=None, binning: int = 1) -> BenchResult:
     """The bench's procedure (module docstring) on a source of frames (rendered or recorded).
+
+    nominal : the full-resolution nominal cameras; binning : the wand's and targets' frames are
+    n x n binned (the calibration runs on the binned cameras and is scaled back for the tube).
 
     The calibration failing (too few surveyed targets seen, a camera that cannot be placed) gives
     a result with no calibration and the reason in ``problems``, and no tube measurement.
     """
-    obs, oinfo = bench_observations(source, nominal, survey)
+    cal_nominal = [binned(c, binning) for c in nominal]
+    obs, oinfo = bench_observations(source, cal_nominal, survey)
     problems = []
     try:
-        cal, cinfo = calibrate_with_survey(obs, nominal, survey, free_intrinsics=free_intrinsics)
+        cal, cinfo = calibrate_with_survey(obs, cal_nominal, survey, free_intrinsics=free_intrinsics)
     except CalibrationError as e:
         from cabletrack.calibration.survey import check_survey
 
         chk = check_survey(obs, survey)
         return BenchResult(None, [], chk, None, [], {}, [f"calibration failed: {e}"], {"observations": oinfo})
-    cams = [c.with_pose(T) for c, T in zip(cal.cameras, cal.T_C_W)]
+    cams = [unbinned(c.with_pose(T), binning) for c, T in zip(cal.cameras, cal.T_C_W)]
     chk = cinfo["survey"]
     problems += chk.problems
     rows, poses = [], {}
+    joint = cal.world.info.get("cov_pose_joint") if cal.world is not None else None
+    if joint is not None:
+        ccov = (list(cal.camera_names), joint)
+    else:
+        ccov = {n: cal.cov_pose[i] for i, n in enumerate(cal.camera_names)} if cal.cov_pose is not None else None
     for s in (settings if settings is not None else source.settings):
-        pose, row = measure_setting(cams, source.tube_frames(s), s, length_m, diameter_m)
+        pose, row = measure_setting(cams, source.tube_frames(s), s, length_m, diameter_m, ccov)
         rows.append(row)
         poses[s.name] = pose
         if not pose.valid:
