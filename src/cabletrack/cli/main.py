@@ -64,6 +64,7 @@ _GROUPS = [
     ("cabletrack.cli.demo", "register", None),
     ("cabletrack.cli.telemetry", "app", "telemetry"),
     ("cabletrack.cli.run", "register", None),
+    ("cabletrack.cli.lab", "app", "lab"),
     ("cabletrack.cli.users", "app", "users"),
 ]
 
