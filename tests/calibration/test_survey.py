@@ -95,3 +95,21 @@ def test_agreement_needs_the_world_frame(bench):
     cal, _ = calibrate_network(obs, intrinsics={c.name: c for c in bench.nominal})
     with pytest.raises(ValueError, match="world frame"):
         survey_agreement(cal, bench.survey)
+
+
+def test_omnidir_cameras_keep_their_model(bench):
+    """The same bench with Scaramuzza (omnidir) cameras whose polynomial is the equidistant lens'
+    (rho / tan rho = 1 - rho^2 / 3 - rho^4 / 45 ...): the bundle adjustment keeps the model and the
+    centres land within 1 mm of the truth."""
+    import dataclasses
+
+    from cabletrack.camera import CameraModel
+
+    def omni(c):
+        return CameraModel(c.name, "omnidir", c.width, c.height, c.K, [-1 / 3, 0.0, -1 / 45], c.T_C_W)
+
+    b = dataclasses.replace(bench, nominal=[omni(c) for c in bench.nominal], true=[omni(c) for c in bench.true])
+    cal, info = calibrate_with_survey(_observations(b), b.nominal, b.survey)
+    assert [c.model for c in cal.cameras] == ["omnidir"] * 4
+    assert np.all(_centre_errors_mm(cal, b) < 1.0)
+    assert max(pc["rms_px"] for pc in info["agreement"].per_camera.values()) < 0.2
