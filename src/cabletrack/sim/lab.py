@@ -306,7 +306,8 @@ def write_recording(folder, source: RenderedBench, *, survey: Targets | None = N
     return folder
 
 
-def _one_blob(img, sensor_full_well: float = 10000.0):
+def _one_blob(img):
+    """The brightest blob of a frame: (uv (2,) [px], sigma [px]), or None."""
     det = detect_leds(img)
     if len(det.x) == 0:
         return None
