@@ -89,3 +89,16 @@ def test_occluded_out_of_view_and_one_camera(run, bench):
     # one camera only: a clear result with its reason
     pose, row = measure_setting(res.cameras, {"nw": frames["nw"]}, s, bench.tube_length_m, bench.tube_diameter_m)
     assert not row["valid"] and "seen by 1 camera ['nw']" in row["reason"]
+
+
+def test_tube_covariance_with_the_true_cameras(run, bench):
+    """With the true cameras the errors are the images' alone: the detector's sigmas predict them
+    (NEES, chi2 with 5 dof: mean 5; over the settings here within a factor 2, none beyond the
+    99.9 % quantile)."""
+    src, _ = run
+    nees = []
+    for s in src.settings:
+        _, row = measure_setting(bench.true, src.tube_frames(s), s, bench.tube_length_m, bench.tube_diameter_m)
+        assert row["valid"] and row["axis_error_mrad"] < 1.0 and row["centre_error_mm"] < 1.0
+        nees.append(row["nees"])
+    assert 2.5 < np.mean(nees) < 10 and max(nees) < chi2.ppf(0.999, 5), nees
