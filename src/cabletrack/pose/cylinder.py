@@ -20,7 +20,8 @@ parameter (a cylinder has none). Without any end the position along the line is 
 the solve has 4 unknowns, c is the line's point closest to the cameras' centroid and the result
 says so. Gauss-Newton on central-difference Jacobians (5 unknowns, a few dozen residuals); while the
 worst residual is beyond ``gate`` sigmas (an end cut by an occluder that the detector took for the
-end, a slice shifted by one) it is dropped and the solve repeated. Covariance: (J^T J)^-1 of the whitened residuals at the solution, over
+end, a slice shifted by one) it is dropped and the solve repeated. Covariance: (J^T J)^-1 of the
+whitened residuals at the solution, over
 (axis tangent b1, b2 [rad], centre x, y, z [m]); it covers the measurement noise as the detector
 reported it and, with ``camera_cov``, the cameras' pose uncertainty (first-order propagation:
 cov += G Sigma_cam G^T, G = (J^T J)^-1 J^T dr/dcam). ``info['cov_measurements']`` keeps the first part.
@@ -56,7 +57,8 @@ class CylinderPose:
     unit in W (the axis' sign: toward the end that the first camera's slices end at);
     cov (5, 5): over (axis tangent ``basis`` b1, b2 [rad], centre x, y, z [m]); basis (2, 3);
     along_observable : whether an end was used (else the centre's component along the axis is
-    arbitrary: the point of the line nearest the cameras' centroid, with no variance in ``cov``); cameras_used : names; ends_used : end rays kept; rejected :
+    arbitrary: the point of the line nearest the cameras' centroid, with no variance in ``cov``);
+    cameras_used : names; ends_used : end rays kept; rejected :
     what the gate dropped (camera, kind, index, normalised residual); info : iterations, cost.
     """
 

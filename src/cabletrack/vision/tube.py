@@ -2,7 +2,8 @@
 
 Why rays, and why the centre line is exact: the reflection through the plane Pi that holds the
 camera centre and the tube's axis maps the tube onto itself, so the set of rays that see the tube
-is symmetric about Pi whatever the lens. Weighting each pixel by its signal makes the weighted rays symmetric too (the signal is the covered solid angle), so the
+is symmetric about Pi whatever the lens. Weighting each pixel by its signal makes the weighted rays
+symmetric too (the signal is the covered solid angle), so the
 weighted mean ray of a thin slice across the tube lies in Pi: the slice centroids are rays of the
 plane that contains the axis, with no model of the tube's width, its perspective or the fisheye's
 curvature (the image of the centre line is a curve; its rays are a great circle).
@@ -21,11 +22,13 @@ Method (one camera):
 4. the ends: march along the plane's great circle beyond the last kept slices, sampling the
    image (bilinear) until the signal falls through half the plateau; the crossing (linear
    interpolation) is the end ray. An end is "not seen" when the march leaves the image or the
-   lens' field first. The end ray is the extreme corner of the tube's section by Pi (a rim point,
-   not the axis end: ``cabletrack.pose.cylinder`` models which corner).
+   lens' field first, or when the glow comes back further on (an occluder cut the tube). The end
+   ray is the extreme corner of the tube's section by Pi (a rim point, not the axis end:
+   ``cabletrack.pose.cylinder`` models which corner).
 
 Sigmas: a centre-line ray's sigma (perpendicular to Pi) is the rms of the centroids about the
-plane (at least ``floor_px``), with a systematic part ``bias_px`` that does not average out; an end's sigma along the line is the noise over the profile's slope
+plane (at least ``floor_px``), with a systematic part ``bias_px`` that does not average out; an
+end's sigma along the line is the noise over the profile's slope
 at the crossing (at least ``end_floor_px``).
 """
 
@@ -238,6 +241,8 @@ def _march_end(img, camera, m, e2, s_start, sign, pix_rad, bg, plateau, noise, b
     i = int(below[0])
     if i == 0:
         return nan3, nan2, "no plateau before the end", np.nan
+    if np.any(val[i:][inside[i:]] > 0.5 * plateau):  # the glow comes back: an occluder, not the end
+        return nan3, nan2, "cut by something in front of the tube (the glow continues beyond)", np.nan
     a, b = val[i - 1], val[i]
     f = (a - 0.5 * plateau) / (a - b)
     se = s[i - 1] + f * (s[i] - s[i - 1])
