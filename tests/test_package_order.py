@@ -1,7 +1,7 @@
 """The package order of DESIGN.md: a package imports only packages below it, never one above.
 
     geometry < exchange < plant < sun < optics < cdpr < camera < calibration < vision < pose
-             < control < sim < runtime < report < cli
+             < control < sim < runtime < report < web < cli
 
 (exchange, the files users exchange, sits at the bottom beside geometry: it imports geometry only.)
 Every import counts, at the top of a module and inside a function alike: a function-level import
@@ -16,7 +16,7 @@ from pathlib import Path
 import cabletrack
 
 ORDER = ("geometry", "exchange", "plant", "sun", "optics", "cdpr", "camera", "calibration", "vision",
-         "pose", "control", "sim", "runtime", "report", "cli")
+         "pose", "control", "sim", "runtime", "report", "web", "cli")
 RANK = {p: i for i, p in enumerate(ORDER)}
 
 

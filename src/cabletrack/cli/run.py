@@ -15,7 +15,7 @@ from pathlib import Path
 
 import typer
 
-from .common import console, fail, print_json
+from .common import console, err_console, fail, print_json
 
 
 def _speed(text: str | None):
@@ -75,13 +75,18 @@ def register(app: typer.Typer) -> None:
             frame_rate_hz: float = typer.Option(None, "--frame-rate", help="The cameras' frame rate [Hz]."),
             seed: int = typer.Option(0, "--seed", help="The twin's seed (as `simulate --seed`)."),
             kinematics: str = typer.Option("catenary", "--kinematics", help="catenary | straight (twin and controller)."),
-            json: bool = typer.Option(False, "--json", help="Machine-readable outcome.")) -> None:
+            json: bool = typer.Option(False, "--json", help="Machine-readable outcome."),
+            web_port: int = typer.Option(None, "--web-port", help="The operator's page's port (0: any free one; see docs/web.md)."),
+            no_web: bool = typer.Option(False, "--no-web", help="Do not serve the operator's page.")) -> None:
         """The live tracker: frames -> pose -> states -> controller -> drives -> telemetry, per control period."""
         from cabletrack.runtime.backends import make_clock
         from cabletrack.runtime.config import RunConfigError
         from cabletrack.runtime.cycle import Backends, Cycle
         from cabletrack.runtime.telemetry import TelemetryError, TelemetryWriter
+        from cabletrack.runtime.operator import OperatorChannel
+        from cabletrack.runtime.status import StatusBoard
 
+        board, channel, page = StatusBoard(), OperatorChannel(), None
         try:
             cfg, plt = _config(config, plant, backend, start, hours, speed, telemetry, frame_rate_hz)
             if cfg.backend.frames != "twin" or cfg.backend.drives != "twin":
@@ -97,15 +102,26 @@ def register(app: typer.Typer) -> None:
                 from cabletrack.runtime.backends import ReplayWeather
 
                 weather = ReplayWeather(cfg.replay.weather)
+            if cfg.web.enabled and not no_web:  # the operator's page, up before the first cycle (and any file)
+                from cabletrack.web.service import start_live
+                from cabletrack.web.views import ViewTap
+
+                web = cfg.web if web_port is None else cfg.web.model_copy(update={"port": web_port})
+                page = start_live(web, plt, board, channel, kinematics=kinematics)
+                frames = ViewTap(frames, board, plt)
+                err_console.print(f"operator's page: {page.url}", highlight=False)
             path = Path(cfg.telemetry.path)
             path.parent.mkdir(parents=True, exist_ok=True)
             writer = TelemetryWriter(path, cables=drives.cables, batch=cfg.telemetry.batch,
                                      synchronous=cfg.telemetry.synchronous, command="cabletrack run",
                                      settings={"config": cfg.model_dump(mode="json"), "seed": seed,
                                                "kinematics": kinematics}, inputs=[cfg.plant])
-        except (RunConfigError, TelemetryError, ValueError) as err:
+        except (RunConfigError, TelemetryError, ValueError, RuntimeError) as err:  # RuntimeError: the page's WebError
+            if page is not None:
+                page.stop()
             fail(str(err))
-        cycle = Cycle(cfg, plt, Backends(frames, drives, weather, clock, world.truth), writer, kinematics=kinematics)
+        cycle = Cycle(cfg, plt, Backends(frames, drives, weather, clock, world.truth), writer, kinematics=kinematics,
+                      operator=channel, status=board)
         previous = {}
 
         def _stop(signum, _frame):
@@ -121,6 +137,8 @@ def register(app: typer.Typer) -> None:
             frames.close()
             drives.close()
             writer.close()
+            if page is not None:  # after the safe state: the page shows it to the end
+                page.stop()
         res = {"telemetry": str(path), "cycles": out.cycles, "state": out.state, "stopped": out.stopped,
                "run_s": out.run_s, "wall_s": round(out.wall_s, 3), "speed": out.speed}
         if json:

@@ -48,6 +48,12 @@ is a whole configuration (``cabletrack run --plant P --backend twin``). Example:
     path = "telemetry.sqlite"
     batch = 1                      # cycles per transaction: at most this many lost to a crash
     synchronous = "NORMAL"         # NORMAL (crash-safe) | FULL (also durable against power loss)
+
+    [web]                          # the operator's page (docs/web.md)
+    enabled = true
+    host = "127.0.0.1"             # this machine only
+    port = 8765                    # 0: any free port
+    users = "users.toml"           # who may log in (cabletrack users add); none: view only
 """
 
 from __future__ import annotations
@@ -64,7 +70,7 @@ from cabletrack.plant import Plant, PlantError, load_plant
 from cabletrack.plant.io import format_validation_error
 
 __all__ = ["RunConfigError", "RunConfig", "Backends", "Replay", "Rates", "Grouping", "Timeouts", "States",
-           "Telemetry", "run_config_from_dict", "load_run_config", "resolve", "default_config"]
+           "Telemetry", "Web", "run_config_from_dict", "load_run_config", "resolve", "default_config"]
 
 # backends that only simulate or replay, so that time may run faster than the wall's
 _NOT_LIVE = {"twin", "replay", "none"}
@@ -124,6 +130,16 @@ class Telemetry(_Strict):
     synchronous: Literal["NORMAL", "FULL"] = "NORMAL"
 
 
+class Web(_Strict):
+    """The operator's web page (cabletrack.web): served on ``host``:``port`` while the service runs;
+    ``users``: the users file (cabletrack users add) whose users may log in; without it, view only."""
+
+    enabled: bool = Field(True, description="Serve the operator's page while the service runs.")
+    host: str = Field("127.0.0.1", description="Address to bind; 127.0.0.1 keeps the page on this machine.")
+    port: int = Field(8765, ge=0, le=65535, description="TCP port (0: any free port).")
+    users: str | None = Field(None, description="The users file; none: the page shows, nobody commands.")
+
+
 class RunConfig(_Strict):
     plant: str = Field(description="A preset name or a plant TOML file.")
     speed: Union[Literal["max"], float] = Field(1.0, description="1: real time; > 1 faster; max: as fast as the sources.")
@@ -137,6 +153,7 @@ class RunConfig(_Strict):
     timeouts: Timeouts = Timeouts()
     states: States = States()
     telemetry: Telemetry = Telemetry()
+    web: Web = Web()
 
     @field_validator("speed", mode="before")
     @classmethod
@@ -203,7 +220,8 @@ def _resolve_paths(cfg: RunConfig, base: Path) -> RunConfig:
     return cfg.model_copy(update={
         "plant": plant,
         "replay": cfg.replay.model_copy(update={"frames": p(cfg.replay.frames), "weather": p(cfg.replay.weather)}),
-        "telemetry": cfg.telemetry.model_copy(update={"path": p(cfg.telemetry.path)})})
+        "telemetry": cfg.telemetry.model_copy(update={"path": p(cfg.telemetry.path)}),
+        "web": cfg.web.model_copy(update={"users": p(cfg.web.users)})})
 
 
 def run_config_from_dict(data: dict, source: str = "<dict>", *, base_dir=None) -> RunConfig:
