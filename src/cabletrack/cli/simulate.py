@@ -39,7 +39,6 @@ def run_simulation(plant, date: str, *, step_s: float, mode: str, seed: int, ope
     after the closed loop, again after the open loop, then the report)."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
-    from cabletrack.report.html import write_report
     from cabletrack.sim.runner import run_day
     from cabletrack.sim.twin import WindSpec
 
@@ -74,10 +73,26 @@ def run_simulation(plant, date: str, *, step_s: float, mode: str, seed: int, ope
                 summary["open_loop"] = s
                 summary["open_loop_events"] = [{"t_s": e.t_s, "kind": e.kind, "message": e.message} for e in r.events]
             write_json(out / "summary.json", _jsonable(summary))
-    write_report(out / "report.html", plant, results["closed"], results.get("open"), summary=None)
+    _write_page(out / "report.html", plant, results, summary)
     summary["report"] = str(out / "report.html")
     write_json(out / "summary.json", _jsonable(summary))
     return summary
+
+
+def _write_page(path: Path, plant, results: dict, summary: dict) -> None:
+    """report.html: the operator's page of the simulated day, self-contained (cabletrack.web)."""
+    from cabletrack.web.data import history_from_arrays
+    from cabletrack.web.page import write_standalone
+    from cabletrack.web.scene import scene_dict
+
+    def arrays(r):
+        return {**r.arrays, "times_utc": r.times.strftime("%Y-%m-%dT%H:%M:%SZ").to_numpy(dtype=str)}
+
+    opened = results.get("open")
+    history = history_from_arrays(arrays(results["closed"]), _jsonable(summary), plant, source=str(path.parent),
+                                  opened=None if opened is None else arrays(opened))
+    s = summary["inputs"]
+    write_standalone(path, scene_dict(plant), history, title=f"cabletrack: {plant.name}, {s['date']}, {s['mode']} mode")
 
 
 def print_summary(summary: dict) -> None:

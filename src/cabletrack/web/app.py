@@ -135,9 +135,9 @@ def make_app(scene: dict, *, users=None, operator=None, feed=None, history: dict
         q = feed.subscribe()
         try:
             await websocket.send_text(json.dumps(feed.snapshot(), allow_nan=False))
-            while True:
-                msg = await q.get()
+            while (msg := await q.get()) is not None:  # None: the feed has ended
                 await websocket.send_text(json.dumps(msg, allow_nan=False))
+            await websocket.close(code=1001)
         except (WebSocketDisconnect, RuntimeError):
             pass
         finally:

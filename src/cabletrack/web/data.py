@@ -67,8 +67,8 @@ def row_from_snapshot(snap) -> dict:
     return {"t": snap.time.timestamp(), "cycle": snap.cycle, "state": snap.state,
             "target": pose7(snap.target_T_W_R),
             "measured": pose7(snap.measured_T_W_R) if snap.measured_valid else None,
-            "truth": pose7(snap.true_T_W_R), "position_error_m": _f(snap.position_error_m),
-            "axis_error_rad": _f(snap.axis_error_rad), "sigma_m": _f(snap.position_sigma_m),
+            "truth": pose7(snap.true_T_W_R), "position_error_m": _f(snap.position_error_m, 9),
+            "axis_error_rad": _f(snap.axis_error_rad, 9), "sigma_m": _f(snap.position_sigma_m, 9),
             "tensions_n": None if snap.tensions_n is None else [_f(v, 1) for v in snap.tensions_n],
             "wind_m_s": _f(snap.wind_m_s, 3)}
 
@@ -168,11 +168,11 @@ def history_from_telemetry(path, *, shapes: bool = True) -> tuple[dict, object]:
         Tm[:3, :3], Tm[:3, 3] = R_from_quat_xyzw(np.asarray(m[3:])), m[:3]
         Tt[:3, :3], Tt[:3, 3] = R_from_quat_xyzw(np.asarray(t[3:])), t[:3]
         e = pose_error(Tm, Tt)
-        cols["position_error_m"][i] = _f(e["position_m"])
-        cols["axis_error_rad"][i] = _f(e["axis_rad"])
+        cols["position_error_m"][i] = _f(e["position_m"], 9)
+        cols["axis_error_rad"][i] = _f(e["axis_rad"], 9)
     for i, (cov, ok) in enumerate(zip(df["measured_covariance"], valid)):
         if ok and cov is not None:
-            cols["sigma_m"][i] = _f(np.sqrt(np.trace(np.asarray(cov)[3:, 3:])))
+            cols["sigma_m"][i] = _f(np.sqrt(np.trace(np.asarray(cov)[3:, 3:])), 9)
     cols["tensions_n"] = [None if a is None else [_f(v, 1) for v in a] for a in df["tensions_n"]]
     events = [{"id": int(r.event), "time": r.time_utc.isoformat(), "kind": r.kind, "from_state": r.from_state,
                "to_state": r.to_state, "reason": r.reason} for r in ev.itertuples()]

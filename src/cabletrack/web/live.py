@@ -76,8 +76,10 @@ class LiveFeed:
         self._thread.start()
 
     def stop(self) -> None:
+        """End the feed; every page's stream is told to close (None in its queue)."""
         self._stop.set()
         self._thread.join(timeout=5)
+        self._send(None)
 
     # --- the pages' side ----------------------------------------------------------------------
     def subscribe(self) -> asyncio.Queue:

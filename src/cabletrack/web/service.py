@@ -40,8 +40,8 @@ class LivePage:
         return self.server.url
 
     def stop(self) -> None:
+        self.feed.stop()  # the pages' streams close first, then the server
         self.server.stop()
-        self.feed.stop()
 
 
 def start_live(web, plant, board, operator, *, kinematics: str = "catenary") -> LivePage:

@@ -318,7 +318,7 @@ function buildCameras(scene) {
   const box = $('cameras');
   ct.camCards = {};
   for (const c of scene.cameras) {
-    const card = el('div', null, 'cam');
+    const card = el('div', null, 'camcard');
     const canvas = document.createElement('canvas');
     canvas.width = 240; canvas.height = Math.round(240 * c.height_px / c.width_px);
     const name = el('b', c.name);
