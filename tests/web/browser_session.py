@@ -81,11 +81,16 @@ def main(work: Path, out_json: Path, images: Path) -> None:
     db = work / "run.db"
     env = dict(os.environ)
     py = sys.executable
-    res: dict = {"requests": []}
+    res: dict = {"requests": [], "report_requests": []}
     run, url = start([py, "-m", "cabletrack", "run", "--config", str(work / "run.toml"), "--start",
                       "2026-06-21T12:00:00Z", "--hours", "2", "--speed", "12", "--frame-rate", "1",
                       "--telemetry", str(db)], env, "cabletrack run", r"operator's page: (\S+)")
     res["url"] = url
+    # a simulated hour beside it, whose report.html is the self-contained page (opened from disk below)
+    sim = subprocess.Popen(["nice", "-n", "19", py, "-m", "cabletrack", "simulate", "--plant", "mosaic-30m", "--date", "2026-06-21",
+                            "--start", "13:00", "--hours", "1", "--step", "60s", "--kinematics", "straight",
+                            "--out", str(work / "sim"), "--json"], env=env, stdout=subprocess.DEVNULL,
+                           stderr=subprocess.PIPE, text=True)
     view = None
     try:
         with sync_playwright() as p:
@@ -104,7 +109,7 @@ def main(work: Path, out_json: Path, images: Path) -> None:
             wait(page, "ct.cycles >= 2 && ct.views >= 1", timeout=30000)
             c0, v0, r0, t1 = js(page, "ct.cycles"), js(page, "ct.views"), js(page, "ct.renders"), time.perf_counter()
             p_first = js(page, "ct.objects.measured.position.toArray()")
-            time.sleep(4.0)
+            wait(page, f"ct.cycles >= {c0 + 3} && ct.views >= {v0 + 3}", timeout=60000)
             dt = time.perf_counter() - t1
             res["cycle_rate_hz"] = (js(page, "ct.cycles") - c0) / dt
             res["view_rate_hz"] = (js(page, "ct.views") - v0) / dt
@@ -174,9 +179,22 @@ def main(work: Path, out_json: Path, images: Path) -> None:
                 html_elements: document.querySelectorAll('#events img, #events b').length, pwned: window.pwned === 1,
                 tables: document.querySelectorAll('#tables table').length}))()""")
             rec.screenshot(path=str(images / "web-recorded.png"), full_page=True)
+            # --- simulate's report.html: the same page in one file, from disk, with no server ----
+            res["sim_exit"] = sim.wait(timeout=120)
+            rep = browser.new_page(viewport={"width": 1400, "height": 1700})
+            rep.on("request", lambda r: res["report_requests"].append(r.url))
+            rep.on("pageerror", lambda e: errors.append(str(e)))
+            rep.goto((work / "sim" / "report.html").as_uri())
+            wait(rep, "window.ct && ct.ready && ct.sel >= 0")
+            res["report"] = js(rep, """(() => ({n: ct.rows.t.length, sel: ct.sel, t: ct.rows.t[ct.sel],
+                pos_mm: ct.plots[0].u.data[1][ct.sel], true_obj: ct.objects.truth.position.toArray(),
+                plots: ct.plots.length, tables: document.querySelectorAll('#tables table').length,
+                rendered: ct.renders > 0}))()""")
+            rep.screenshot(path=str(images / "web-report.png"), full_page=True)
             browser.close()
     finally:
         stop(run)
+        stop(sim)
         if view is not None:
             res["view_exit"] = stop(view)
     out_json.write_text(json.dumps(res))

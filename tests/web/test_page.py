@@ -129,5 +129,23 @@ def test_recorded_page_escapes_and_stays_local(session):
     hosts = {urlparse(u).hostname for u in res["requests"] if not u.startswith(("data:", "blob:"))}
     assert hosts == {"127.0.0.1"}, hosts
     assert res["view_exit"] == 0
-    for name in ("web-live.png", "web-recorded.png"):
+    for name in ("web-live.png", "web-recorded.png", "web-report.png"):
         assert (REPO / "docs" / "images" / name).stat().st_size > 20000
+
+
+@pytest.mark.timeout(200)
+def test_simulate_report_is_the_page_in_one_file(session):
+    res, db = session
+    assert res["sim_exit"] == 0
+    r = res["report"]
+    folder = db.parent / "sim"
+    a = np.load(folder / "arrays_closed.npz")
+    assert r["n"] == len(a["t_s"]) and r["plots"] == 6 and r["tables"] >= 4 and r["rendered"]
+    import pandas as pd
+
+    k = r["sel"]  # the slider's cycle: its time, its true position error and true pose, from the arrays
+    assert abs(pd.Timestamp(str(a["times_utc"][k])).timestamp() - r["t"]) < 1e-6
+    if a["mode"][k] == "track" and not a["rate_limited"][k]:
+        assert abs(r["pos_mm"] - a["position_error_m"][k] * 1e3) < 1e-3
+    assert np.allclose(r["true_obj"], a["true_center_m"][k], atol=1e-5)
+    assert all(u.startswith(("file:", "blob:", "data:")) for u in res["report_requests"]), res["report_requests"]

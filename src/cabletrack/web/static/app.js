@@ -152,6 +152,11 @@ function build3D(scene) {
     requestRender();
   });
   box.addEventListener('wheel', (e) => { e.preventDefault(); view.r = Math.max(5, Math.min(300, view.r * Math.exp(e.deltaY * 0.001))); requestRender(); }, {passive: false});
+  box.addEventListener('dblclick', () => {  // the receiver up close (its millimetres are invisible at 30 m), and back
+    const m = ct.objects.measured.visible ? ct.objects.measured : ct.objects.target;
+    if (view.r > 20 && m.visible) { view.center.copy(m.position); view.r = 9; } else { view.center.set(0, 0, 7); view.r = 62; }
+    requestRender();
+  });
   new ResizeObserver(() => requestRender()).observe(box);
   requestRender();
 }
@@ -238,7 +243,7 @@ function plotDefs(scene) {
       s.push({label: 'max', stroke: '#222', dash: [6, 4], data: rows().t.map(() => lim.tension_max_n / 1e3)});
       return s;
     }},
-    {key: 'wind', title: () => 'Wind speed [m/s]', unit: 'm/s', series: () => [
+    {key: 'wind', title: () => `Wind speed [m/s]${ct.rows.wind_m_s.some((v) => v !== null) ? '' : ' (not recorded)'}`, unit: 'm/s', series: () => [
       {label: 'wind', stroke: COLORS[7], data: rows().wind_m_s.slice()},
       {label: `design wind ${lim.design_wind_m_s} m/s (stow)`, stroke: '#222', dash: [6, 4], data: rows().t.map(() => lim.design_wind_m_s)}]},
     {key: 'state', title: () => 'State', unit: '', state: true, series: () => [
@@ -268,7 +273,7 @@ function buildPlots(scene) {
         points: {show: false}, paths: d.state ? uPlot.paths.stepped({align: 1}) : undefined,
         value: d.state ? (u, v) => (v === null ? '-' : STATES[v]) : (u, v) => (v === null ? '-' : `${v.toFixed(2)} ${d.unit}`),
       }))),
-      axes: [{}, d.state ? {values: (u, vals) => vals.map((v) => STATES[v] || ''), splits: () => [0, 1, 2, 3, 4], size: 70}
+      axes: [{values: (u, splits) => splits.map((v) => fmtTime(v)), size: 40, space: 90}, d.state ? {values: (u, vals) => vals.map((v) => STATES[v] || ''), splits: () => [0, 1, 2, 3, 4], size: 70}
         : {label: `[${d.unit}]`, size: 60}],
       hooks: {
         setSelect: [(u) => { if (u.select.width > 0) ct.follow = false; }],
