@@ -88,8 +88,9 @@ def test_live_page_matches_the_telemetry(session):
     if s["measured_obj"] is not None:  # ... to its attachment on the measured receiver
         T = _pose(row, "measured")
         assert np.allclose(pts[-1], T[:3, :3] @ plant.attachment_points_m[0] + T[:3, 3], atol=2e-3)
-    chord = pts[0] + np.linspace(0, 1, len(pts))[:, None] * (pts[-1] - pts[0])
-    assert (chord[:, 2] - pts[:, 2]).max() > 0.05  # a catenary sags (mosaic-30m: some 0.2-0.4 m)
+    h = np.linalg.norm(pts[:, :2] - pts[0, :2], axis=1)
+    chord_z = pts[0, 2] + h / h[-1] * (pts[-1, 2] - pts[0, 2])
+    assert (chord_z - pts[:, 2]).max() > 0.05  # a catenary sags (mosaic-30m: some 0.1-0.4 m)
     # it updates (how fast is measured in bench/): the receiver moves, the 3D view redraws, every camera drawn
     assert res["cycle_rate_hz"] > 0 and res["view_rate_hz"] > 0, res
     assert res["renders"] >= 1 and res["moved_m"] != res["first_m"]
