@@ -23,7 +23,6 @@ readable tables: title, rows of [name, value]).
 
 from __future__ import annotations
 
-import datetime as _dt
 import json
 import math
 from pathlib import Path
@@ -196,7 +195,6 @@ def history_from_telemetry(path, *, shapes: bool = True) -> tuple[dict, object]:
 def history_from_simulate(folder, *, shapes: bool = True) -> tuple[dict, object]:
     """The history of a ``simulate`` output folder (summary.json and arrays_closed.npz; the open
     loop's position error too when it ran) and its Plant."""
-    from cabletrack.optics.aim import pose_from_center_axis
     from cabletrack.plant import PlantError, load_plant
 
     folder = Path(folder)
@@ -296,7 +294,3 @@ def load_history(path, *, shapes: bool = True) -> tuple[dict, object]:
     if p.is_file():
         return history_from_telemetry(p, shapes=shapes)
     raise HistoryError(f"{p}: no such file or folder (expected a telemetry database or a simulate output folder)")
-
-
-def utc_text(t: float) -> str:
-    return _dt.datetime.fromtimestamp(t, _dt.timezone.utc).isoformat()
