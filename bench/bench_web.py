@@ -11,6 +11,9 @@ same run: the same run without the page (``--no-web``), its cycles, CPU time per
 share. On a shared machine the wall times follow the other jobs' load; the CPU time per cycle does not. Also the load time of a recording's
 page (``cabletrack view`` of that run's telemetry).
 
+The page's own marks (ms from the navigation's start): ct:module (its script runs), ct:scene (the
+plant fetched), ct:3d (the WebGL scene built: software GL here, SwiftShader), ct:first-cycle.
+
 Benchmarks measure; they never assert.
 """
 
@@ -61,15 +64,23 @@ def _chromium_cpu_s() -> float:
 def _count(db) -> int:
     import sqlite3
 
-    con = sqlite3.connect(f"{Path(db).resolve().as_uri()}?mode=ro", uri=True, timeout=5)
+    if not Path(db).exists():
+        return 0
     try:
-        return con.execute("SELECT COUNT(*) FROM cycles").fetchone()[0]
-    finally:
-        con.close()
+        con = sqlite3.connect(f"{Path(db).resolve().as_uri()}?mode=ro", uri=True, timeout=5)
+        try:
+            return con.execute("SELECT COUNT(*) FROM cycles").fetchone()[0]
+        finally:
+            con.close()
+    except sqlite3.Error:  # being created
+        return 0
 
 
 def _window(pid, db, seconds: float) -> dict:
-    """The service's cycles and CPU time over ``seconds`` of wall time."""
+    """The service's cycles and CPU time over ``seconds`` of wall time, once it has run 4 cycles."""
+    t_end = time.monotonic() + 120
+    while _count(db) < 4 and time.monotonic() < t_end:
+        time.sleep(0.2)
     c0, n0, c_chr, t0 = _cpu_s(pid), _count(db), _chromium_cpu_s(), time.perf_counter()
     time.sleep(seconds)
     dt = time.perf_counter() - t0
@@ -93,7 +104,6 @@ def _inner(out: Path) -> None:
     # baseline: the same run without the page
     base = subprocess.Popen([py, "-m", "cabletrack", "run", *common, "--telemetry", str(work / "base.db"), "--no-web"],
                             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    time.sleep(8)
     res["without_page"] = _window(base.pid, work / "base.db", WATCH_S)
     stop(base)
     res["without_page"].update(_cycles(work / "base.db"))
@@ -103,7 +113,7 @@ def _inner(out: Path) -> None:
     try:
         with sync_playwright() as p:
             browser = p.chromium.launch(executable_path="/usr/bin/chromium", headless=True, args=ARGS)
-            loads, dom, load_ev = [], [], []
+            loads, dom, load_ev, marks = [], [], [], []
             for _ in range(LOADS):
                 page = browser.new_page(viewport={"width": 1400, "height": 1700})
                 t0 = time.perf_counter()
@@ -113,6 +123,7 @@ def _inner(out: Path) -> None:
                 n = page.evaluate("performance.getEntriesByType('navigation')[0].toJSON()")
                 dom.append(n["domContentLoadedEventEnd"] / 1e3)
                 load_ev.append(n["loadEventEnd"] / 1e3)
+                marks.append(page.evaluate("Object.fromEntries(performance.getEntriesByType('mark').map((m) => [m.name, Math.round(m.startTime)]))"))
                 page.close()
             page = browser.new_page(viewport={"width": 1400, "height": 1700})
             page.goto(url)
@@ -125,6 +136,7 @@ def _inner(out: Path) -> None:
             res["with_page"] = {"page_load_s": sorted(round(x, 3) for x in loads),
                                 "dom_content_loaded_s": sorted(round(x, 3) for x in dom),
                                 "load_event_s": sorted(round(x, 3) for x in load_ev),
+                                "page_marks_ms": marks,
                                 "page_cycles_per_s": round((c1 - c0) / dt, 2), "page_view_rounds_per_s": round((v1 - v0) / dt, 2),
                                 "cameras": page.evaluate("Object.keys(ct.camCards).length"), **window}
             stop(run)

@@ -474,7 +474,6 @@ function onMessage(msg) {
   ct.messages++;
   if (msg.type === 'history') {
     setRows(msg.history);
-    if (!ct.plots.length) buildPlots(ct.scene);
     $('events').querySelector('tbody').replaceChildren();
     ct.events = [];
     addEvents(msg.history.events || []);
@@ -489,6 +488,7 @@ function onMessage(msg) {
   }
 }
 function onCycle(msg, fresh) {
+  if (!ct.last) performance.mark('ct:first-cycle');
   ct.cycles += fresh ? 1 : 0;
   ct.last = msg;
   setState(msg.row.state, msg.state_reason);
@@ -500,10 +500,11 @@ function onCycle(msg, fresh) {
   showRow(nRows() - 1, {cables: msg.cables, uncertainty: msg.uncertainty});
   schedulePlots();
 }
+const early = [];  // messages that arrive before the page is built
 function connect() {
   const ws = new WebSocket(`${location.protocol === 'https:' ? 'wss' : 'ws'}://${location.host}/ws`);
   ws.onopen = () => { $('conn').textContent = 'live'; };
-  ws.onmessage = (e) => onMessage(JSON.parse(e.data));
+  ws.onmessage = (e) => { const m = JSON.parse(e.data); if (ct.plots.length) onMessage(m); else early.push(m); };
   ws.onclose = () => { $('conn').textContent = 'disconnected: retrying'; setTimeout(connect, 1000); };
   ct.ws = ws;
 }
@@ -547,9 +548,11 @@ function setupLogin(scene) {
 
 // --- start -----------------------------------------------------------------------------------------------
 async function main() {
+  performance.mark('ct:module');  // the page's own timeline (bench/bench_web.py reads it)
   const inline = document.getElementById('ct-data');
   let data = null;
   if (inline) data = JSON.parse(inline.textContent);
+  if (!inline && ct.mode === 'live') connect();  // the stream opens while the page builds
   const scene = data ? data.scene : await (await fetch('/api/scene')).json();
   ct.scene = scene;
   ct.mode = scene.mode;
@@ -557,12 +560,16 @@ async function main() {
   $('plant').textContent = `cabletrack: ${scene.plant}`;
   $('mode').textContent = scene.mode === 'live' ? 'live' : 'recording';
   document.title = `cabletrack: ${scene.plant} (${scene.mode === 'live' ? 'live' : 'recording'})`;
+  performance.mark('ct:scene');
   build3D(scene);
+  performance.mark('ct:3d');
   buildCameras(scene);
   if (scene.mode === 'live') {
     setRows(null);
+    buildPlots(scene);  // empty until the stream's first message fills them
+    performance.mark('ct:plots');
     setupLogin(scene);
-    connect();
+    for (const m of early.splice(0)) onMessage(m);
   } else {
     $('login').hidden = true;
     const h = data ? data.history : (await (await fetch('/api/history')).json()).history;
