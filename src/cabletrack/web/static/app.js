@@ -239,8 +239,8 @@ function plotDefs(scene) {
     {key: 'tensions', title: () => 'Cable tensions [kN]', unit: 'kN', series: () => {
       const s = scene.cables.map((name, i) => ({label: name, stroke: COLORS[i % COLORS.length], width: 1,
         data: rows().tensions_n.map((a) => (a && a[i] !== null && a[i] !== undefined) ? a[i] / 1e3 : null)}));
-      s.push({label: 'bounds', stroke: '#222', dash: [6, 4], data: rows().t.map(() => lim.tension_min_n / 1e3)});
-      s.push({label: 'max', stroke: '#222', dash: [6, 4], data: rows().t.map(() => lim.tension_max_n / 1e3)});
+      s.push({label: 'min bound', stroke: '#222', dash: [6, 4], data: rows().t.map(() => lim.tension_min_n / 1e3)});
+      s.push({label: 'max bound', stroke: '#222', dash: [6, 4], data: rows().t.map(() => lim.tension_max_n / 1e3)});
       return s;
     }},
     {key: 'wind', title: () => `Wind speed [m/s]${ct.rows.wind_m_s.some((v) => v !== null) ? '' : ' (not recorded)'}`, unit: 'm/s', series: () => [
@@ -287,12 +287,13 @@ function buildPlots(scene) {
   new ResizeObserver(() => { for (const p of ct.plots) p.u.setSize({width: Math.max(300, p.holder.clientWidth), height: p.u.height}); }).observe(box);
 }
 
-// an error plot's y range: 0 to 2.5 tolerances, or to the 99th percentile of the first series when it
-// is higher (a slew from the stow, metres off, would flatten the tracking's millimetres); zoom for the rest
+// an error plot's y range: 0 to 2.5 tolerances, or to 1.2 times the 90th percentile of the first series
+// when that is higher (a slew from the stow, metres off, would flatten the tracking's millimetres);
+// zoom (drag) for the rest
 function errorRange(u, tol, hi) {
   const v = (u.data[1] || []).filter((x) => x !== null && isFinite(x)).sort((a, b) => a - b);
-  const p99 = v.length ? v[Math.min(v.length - 1, Math.floor(0.99 * v.length))] : 0;
-  return [0, Math.max(2.5 * tol, Math.min(hi, 1.1 * p99))];
+  const p90 = v.length ? v[Math.min(v.length - 1, Math.floor(0.9 * v.length))] : 0;
+  return [0, Math.max(2.5 * tol, Math.min(hi, 1.2 * p90))];
 }
 
 function drawMarker(u) {
