@@ -82,11 +82,11 @@ def register(app: typer.Typer) -> None:
         from cabletrack.runtime.backends import make_clock
         from cabletrack.runtime.config import RunConfigError
         from cabletrack.runtime.cycle import Backends, Cycle
-        from cabletrack.runtime.telemetry import TelemetryError, TelemetryWriter
         from cabletrack.runtime.operator import OperatorChannel
         from cabletrack.runtime.status import StatusBoard
+        from cabletrack.runtime.telemetry import TelemetryError, TelemetryWriter
 
-        board, channel, page = StatusBoard(), OperatorChannel(), None
+        operator, status, page = OperatorChannel(), StatusBoard(), None
         try:
             cfg, plt = _config(config, plant, backend, start, hours, speed, telemetry, frame_rate_hz)
             if cfg.backend.frames != "twin" or cfg.backend.drives != "twin":
@@ -107,8 +107,8 @@ def register(app: typer.Typer) -> None:
                 from cabletrack.web.views import ViewTap
 
                 web = cfg.web if web_port is None else cfg.web.model_copy(update={"port": web_port})
-                page = start_live(web, plt, board, channel, kinematics=kinematics)
-                frames = ViewTap(frames, board, plt)
+                page = start_live(web, plt, status, operator, kinematics=kinematics)
+                frames = ViewTap(frames, status, plt)
                 err_console.print(f"operator's page: {page.url}", highlight=False)
             path = Path(cfg.telemetry.path)
             path.parent.mkdir(parents=True, exist_ok=True)
@@ -121,7 +121,7 @@ def register(app: typer.Typer) -> None:
                 page.stop()
             fail(str(err))
         cycle = Cycle(cfg, plt, Backends(frames, drives, weather, clock, world.truth), writer, kinematics=kinematics,
-                      operator=channel, status=board)
+                      operator=operator, status=status)
         previous = {}
 
         def _stop(signum, _frame):
