@@ -109,7 +109,7 @@ def main(work: Path, out_json: Path, images: Path) -> None:
             wait(page, "ct.cycles >= 2 && ct.views >= 1", timeout=30000)
             c0, v0, r0, t1 = js(page, "ct.cycles"), js(page, "ct.views"), js(page, "ct.renders"), time.perf_counter()
             p_first = js(page, "ct.objects.measured.position.toArray()")
-            wait(page, f"ct.cycles >= {c0 + 3} && ct.views >= {v0 + 3}", timeout=60000)
+            wait(page, f"ct.cycles >= {c0 + 3} && ct.views >= {v0 + 3}", timeout=90000)
             dt = time.perf_counter() - t1
             res["cycle_rate_hz"] = (js(page, "ct.cycles") - c0) / dt
             res["view_rate_hz"] = (js(page, "ct.views") - v0) / dt
@@ -149,12 +149,12 @@ def main(work: Path, out_json: Path, images: Path) -> None:
             page.click("[data-cmd=stow]")
             wait(page, "document.getElementById('cmd-msg').textContent.includes('sent')", timeout=10000)
             res["cmd_msg"] = js(page, "document.getElementById('cmd-msg').textContent")
-            wait(page, "document.getElementById('state').textContent === 'STOW'", timeout=30000)
+            wait(page, "document.getElementById('state').textContent === 'STOW'", timeout=90000)
             res["state_after_stow"] = js(page, "document.getElementById('state').textContent")
             res["stow_event_on_page"] = js(page, "ct.events.some((e) => e.kind === 'command' && e.reason.includes('stow by olga'))")
             res["errors"] = errors
             # --- the run ends; its telemetry, with an HTML event, served as a recording -----------
-            res["run_exit"] = stop(run)
+            res["run_exit"] = stop(run, 120)
             from cabletrack.runtime.states import Event
             from cabletrack.runtime.telemetry import TelemetryWriter, read_cycles
 

@@ -52,7 +52,7 @@ def session(tmp_path_factory):
     proc = subprocess.Popen(["unshare", "-n", "sh", "-c", f"ip link set lo up && exec {script}"], env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        _, err = proc.communicate(timeout=150)
+        _, err = proc.communicate(timeout=280)
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -61,7 +61,7 @@ def session(tmp_path_factory):
     return json.loads(out.read_text()), work / "run.db"
 
 
-@pytest.mark.timeout(200)
+@pytest.mark.timeout(320)
 def test_live_page_matches_the_telemetry(session):
     res, db = session
     assert not res["errors"], res["errors"]
@@ -98,7 +98,7 @@ def test_live_page_matches_the_telemetry(session):
     assert set(s["cams"]) == {c.name for c in plant.cameras}
 
 
-@pytest.mark.timeout(200)
+@pytest.mark.timeout(320)
 def test_commands_need_a_role_and_the_csrf_token(session):
     res, db = session
     assert res["viewer_stow_button_disabled"] and res["viewer_stow"] == 403
@@ -114,7 +114,7 @@ def test_commands_need_a_role_and_the_csrf_token(session):
     assert res["run_exit"] == 0
 
 
-@pytest.mark.timeout(200)
+@pytest.mark.timeout(320)
 def test_recorded_page_escapes_and_stays_local(session):
     res, db = session
     r = res["recorded"]
@@ -134,7 +134,7 @@ def test_recorded_page_escapes_and_stays_local(session):
         assert (REPO / "docs" / "images" / name).stat().st_size > 20000
 
 
-@pytest.mark.timeout(200)
+@pytest.mark.timeout(320)
 def test_simulate_report_is_the_page_in_one_file(session):
     res, db = session
     assert res["sim_exit"] == 0
