@@ -273,7 +273,7 @@ function buildPlots(scene) {
         points: {show: false}, paths: d.state ? uPlot.paths.stepped({align: 1}) : undefined,
         value: d.state ? (u, v) => (v === null ? '-' : STATES[v]) : (u, v) => (v === null ? '-' : `${v.toFixed(2)} ${d.unit}`),
       }))),
-      axes: [{values: (u, splits) => splits.map((v) => fmtTime(v)), size: 40, space: 90}, d.state ? {values: (u, vals) => vals.map((v) => STATES[v] || ''), splits: () => [0, 1, 2, 3, 4], size: 70}
+      axes: [{values: (u, splits) => splits.map((v) => fmtTime(v)), size: 40, space: 90}, d.state ? {values: (u, vals) => vals.map((v) => STATES[v] || ''), splits: () => [0, 1, 2, 3, 4], size: 84}
         : {label: `[${d.unit}]`, size: 60}],
       hooks: {
         setSelect: [(u) => { if (u.select.width > 0) ct.follow = false; }],
