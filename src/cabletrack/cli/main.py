@@ -67,6 +67,7 @@ _GROUPS = [
     ("cabletrack.cli.lab", "app", "lab"),
     ("cabletrack.cli.users", "app", "users"),
     ("cabletrack.cli.opcua", "app", "opcua"),
+    ("cabletrack.cli.view", "register", None),
 ]
 
 for _module, _attr, _name in _GROUPS:

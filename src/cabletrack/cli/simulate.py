@@ -41,7 +41,6 @@ def run_simulation(plant, date: str, *, step_s: float, mode: str, seed: int, ope
     finished run, this one is written beside it (``<out>.partial``) and moved in only once it has
     finished: an interrupted or failed run never replaces a finished one (``summary["kept_previous"]``
     then names the folder that holds the partial run)."""
-    from cabletrack.report.html import write_report
     from cabletrack.sim.runner import run_day
     from cabletrack.sim.twin import WindSpec
 
@@ -79,7 +78,7 @@ def run_simulation(plant, date: str, *, step_s: float, mode: str, seed: int, ope
             write_json(out / "summary.json", _jsonable(summary))
             if interrupted:  # Ctrl-C ends the whole command, not only the loop it arrived in
                 break
-    write_report(out / "report.html", plant, results["closed"], results.get("open"), summary=None)
+    _write_page(out / "report.html", plant, results, summary)
     finished = all(r.finished for r in results.values()) and len(results) == len(runs)
     if out != final and finished:
         _move_in(out, final)
@@ -145,6 +144,22 @@ def _check_sun(p, date: str, t0, dur_s) -> None:
     if not w.trackable.any():
         fail(f"--start {t0:%H:%M} for {dur_s / 3600:g} h: no trackable sun in that window; {window}",
              key="--start", value=f"{t0:%H:%M}", expected="a window with a trackable sun")
+
+
+def _write_page(path: Path, plant, results: dict, summary: dict) -> None:
+    """report.html: the operator's page of the simulated day, self-contained (cabletrack.web)."""
+    from cabletrack.web.data import history_from_arrays
+    from cabletrack.web.page import write_standalone
+    from cabletrack.web.scene import scene_dict
+
+    def arrays(r):
+        return {**r.arrays, "times_utc": r.times.strftime("%Y-%m-%dT%H:%M:%SZ").to_numpy(dtype=str)}
+
+    opened = results.get("open")
+    history = history_from_arrays(arrays(results["closed"]), _jsonable(summary), plant, source=str(path.parent),
+                                  opened=None if opened is None else arrays(opened))
+    s = summary["inputs"]
+    write_standalone(path, scene_dict(plant), history, title=f"cabletrack: {plant.name}, {s['date']}, {s['mode']} mode")
 
 
 def print_summary(summary: dict) -> None:
