@@ -123,7 +123,12 @@ def test_recorded_page_escapes_and_stays_local(session):
     row = df.iloc[r["sel"]]
     if r["measured_obj"] is not None:
         assert np.allclose(r["measured_obj"], [row[f"measured_{c}_m"] for c in "xyz"], atol=1e-5)
-    from browser_session import HTML_EVENT  # noqa: E402  (the script beside this file)
+    import importlib.util  # the script beside this file (not a package: it runs inside the namespace)
+
+    spec = importlib.util.spec_from_file_location("browser_session", Path(__file__).with_name("browser_session.py"))
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    HTML_EVENT = mod.HTML_EVENT
 
     assert HTML_EVENT in r["html_event_cells"] and r["html_elements"] == 0 and not r["pwned"]
     assert r["tables"] >= 3
