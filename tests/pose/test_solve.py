@@ -153,3 +153,26 @@ def test_pose_error_recovers_the_perturbation(pose_typical):
     axis = pose_typical[:3, 2]
     np.testing.assert_allclose(e["spin_rad"], abs(e_true[:3] @ axis), atol=1e-12)
     assert nees(e["e"], np.diag([1e-6] * 3 + [1e-4] * 3)) == pytest.approx(np.sum(e_true[:3] ** 2) / 1e-6 + np.sum(e_true[3:] ** 2) / 1e-4)
+
+
+@pytest.mark.parametrize("loss", ["huber", "cauchy", "linear"])
+def test_compiled_loop_gives_the_numpy_loop_s_result(cams, layout, pose_typical, loss, monkeypatch):
+    """pose/kernels.py's lm_pinhole (all cameras pinholes) against the numpy loop of solve.py on the
+    same frame with two gross outliers: same pose to rounding, same iterations, inliers and chi-square."""
+    from cabletrack.camera.models import CameraSet
+
+    rng = np.random.default_rng(5)
+    obs = simulate_observations(cams, layout, pose_typical, rng, noise_px=0.2)
+    ci, li, uv = identified(cams, obs)
+    uv = uv.copy()
+    uv[[3, 17]] += [[25.0, -9.0], [-14.0, 30.0]]
+    T0 = offset(pose_typical, [0.01, -0.01, 0.02], [0.05, -0.04, 0.03])
+    fast = solve_pose(cams, layout.positions_m, ci, li, uv, 0.2, T0, loss=loss)
+    monkeypatch.setattr(CameraSet, "pinhole_arrays", lambda self: None)
+    slow = solve_pose(cams, layout.positions_m, ci, li, uv, 0.2, T0, loss=loss)
+    np.testing.assert_allclose(fast[0].T_W_R, slow[0].T_W_R, atol=1e-12)
+    assert fast[1].iterations == slow[1].iterations and fast[1].stop == slow[1].stop
+    np.testing.assert_array_equal(fast[0].inlier, slow[0].inlier)
+    assert fast[0].valid == slow[0].valid and abs(fast[0].chi2 - slow[0].chi2) < 1e-8 * slow[0].chi2
+    if loss != "linear":
+        assert fast[0].valid and not fast[0].inlier[[3, 17]].any()

@@ -869,6 +869,7 @@ class CameraSet:
             self._groups[model] = (idx, th, lim)
         self._single = len(self._groups) == 1
         self._cache: dict = {}
+        self._pinhole = False  # pinhole_arrays(), packed on first use
 
     def __len__(self) -> int:
         return len(self.cameras)
@@ -964,6 +965,22 @@ class CameraSet:
             J_t[~valid] = np.nan
             res.append(J_t)
         return tuple(res)
+
+    def pinhole_arrays(self):
+        """The set's parameters packed for the compiled pinhole kernel (``cabletrack.camera.kernels``):
+        (Rc (c, 3, 3), tc (c, 3), lin (c, 5) fx fy cx cy skew [px], kd (c, 8) k1 k2 p1 p2 k3 k4 k5 k6,
+        lim2 (c,) squared field limit, size (c, 2) [px]); None unless every camera is a pinhole."""
+        if self._pinhole is False:
+            out = None
+            if self._single and "pinhole" in self._groups:
+                _, th, lim = self._groups["pinhole"]
+                kd = np.zeros((len(th), 8))
+                kd[:, : th.shape[1] - 5] = th[:, 5:13]
+                lim2 = np.where(np.isfinite(lim), np.asarray(lim, float) ** 2, np.inf)
+                out = (np.ascontiguousarray(self.R), np.ascontiguousarray(self.t), np.ascontiguousarray(th[:, :5]),
+                       kd, lim2, np.ascontiguousarray(self.size))
+            self._pinhole = out
+        return self._pinhole
 
 
 _SETS: dict = {}

@@ -174,6 +174,20 @@ class _Problem:
         return r, valid, J
 
 
+_LEVERS: dict = {}
+
+
+def _lever(P_all: np.ndarray) -> float:
+    """RMS distance [m] of the LEDs from their centroid (cached by the layout's bytes)."""
+    key = P_all.tobytes()
+    v = _LEVERS.get(key)
+    if v is None:
+        if len(_LEVERS) > 64:
+            _LEVERS.clear()
+        v = _LEVERS[key] = float(np.sqrt(np.mean(np.sum((P_all - P_all.mean(0)) ** 2, axis=1)))) or 1.0
+    return v
+
+
 def information_matrix(J: np.ndarray, weights=None) -> np.ndarray:
     """``J^T W J`` (6, 6) from normalised Jacobians (n, 2, 6) and per-observation weights (n,)."""
     Jf = J if weights is None else J * np.sqrt(weights)[:, None, None]
@@ -235,7 +249,7 @@ def _solve_pose(cameras, led_positions_R, camera_index, led_index, uv, sigma_px,
     P_all = np.asarray(led_positions_R, float)
     ci = np.asarray(camera_index, int).reshape(-1)
     li = np.asarray(led_index, int).reshape(-1)
-    uv = np.asarray(uv, float).reshape(-1, 2)
+    uv = np.ascontiguousarray(np.asarray(uv, float).reshape(-1, 2))
     n = len(uv)
     if not (len(ci) == len(li) == n):
         raise ValueError(f"camera_index ({len(ci)}), led_index ({len(li)}) and uv ({n}) must have the same length")
@@ -255,7 +269,7 @@ def _solve_pose(cameras, led_positions_R, camera_index, led_index, uv, sigma_px,
         res.camera_index, res.led_index = ci, li
         info.stop = "too few observations"
         return res, info
-    lever = float(np.sqrt(np.mean(np.sum((P_all - P_all.mean(0)) ** 2, axis=1)))) or 1.0
+    lever = _lever(P_all)
     prob = _Problem(cameras, P_all, ci, li, uv, sigma)
     R, t = T0[:3, :3].copy(), T0[:3, 3].copy()
 
@@ -308,15 +322,28 @@ def _solve_pose(cameras, led_positions_R, camera_index, led_index, uv, sigma_px,
                 break
         return R, t, r, valid, J, w, cost, it, stop
 
+    pin = prob.proj.pinhole_arrays()
+    if pin is not None:
+        # the same loop, compiled (pose/kernels.py): the cameras are all pinholes
+        from cabletrack.pose.kernels import LOSS_CODES, STOP_NAMES, lm_pinhole
+
+        P_obs, ci_c = np.ascontiguousarray(prob.P), np.ascontiguousarray(ci)
+
+        def lm(R, t, mask, robust, iters):  # noqa: F811 - the compiled form of the loop above
+            out = lm_pinhole(*pin, P_obs, uv, sigma, ci_c, np.ascontiguousarray(R), t, mask,
+                             LOSS_CODES[loss] if robust else 0, float(loss_scale), int(iters), lever)
+            return out[:8] + (STOP_NAMES[out[8]],)
+
     mask = np.ones(n, bool)
     R, t, r, valid, J, w, cost, it1, stop = lm(R, t, mask, loss != "linear", max_iterations)
-    s = np.sqrt(np.sum(np.nan_to_num(r, nan=np.inf) ** 2, axis=1))
+    # (NaN residuals, where not projectable, compare False: neither inliers nor within 2 scales)
+    s = np.hypot(r[:, 0], r[:, 1])
     inl = valid & (s <= outlier_sigma)
     it2, stop2 = 0, stop
-    if loss != "linear" and not (np.all(inl) and np.all(s <= 2 * loss_scale)):
+    if loss != "linear" and not (inl.all() and (s <= 2 * loss_scale).all()):
         # outliers dropped or robust weights well below 1: polish by plain least squares on the inliers
         R, t, r, valid, J, w, cost, it2, stop2 = lm(R, t, inl, False, 10)
-        s = np.sqrt(np.sum(np.nan_to_num(r, nan=np.inf) ** 2, axis=1))
+        s = np.hypot(r[:, 0], r[:, 1])
         inl = valid & (s <= outlier_sigma)
     info.iterations = it1 + it2
     info.stop = stop2 if stop2 != "max iterations" else stop
@@ -328,8 +355,8 @@ def _solve_pose(cameras, led_positions_R, camera_index, led_index, uv, sigma_px,
     res_px = r * sigma[:, None]
     res = PoseResult(T_W_R=T, covariance=np.full((6, 6), np.nan), valid=False, reason="",
                      camera_index=ci, led_index=li, residuals_px=res_px, inlier=inl)
-    res.cameras_used = int(len(np.unique(ci[inl])))
-    res.leds_used = int(len(np.unique(li[inl])))
+    res.cameras_used = int(np.count_nonzero(np.bincount(ci[inl]))) if n_in else 0
+    res.leds_used = int(np.count_nonzero(np.bincount(li[inl]))) if n_in else 0
     if n_in:
         res.rms_px = float(np.sqrt(np.mean(np.sum(res_px[inl] ** 2, axis=1))))
     chi2v = float(np.sum(r[inl] ** 2)) if n_in else float("nan")
@@ -339,7 +366,8 @@ def _solve_pose(cameras, led_positions_R, camera_index, led_index, uv, sigma_px,
     if not np.all(np.isfinite(T)):
         res.reason = "the solve diverged"
         return res, info
-    H = information_matrix(np.nan_to_num(J[inl])) if n_in else np.zeros((6, 6))
+    Jin = J[inl].reshape(-1, 6)  # inliers project: finite
+    H = Jin.T @ Jin if n_in else np.zeros((6, 6))
     cond = scaled_condition(H, lever)
     info.condition = cond
     if n_in < min_observations:
