@@ -25,7 +25,8 @@ from scipy.optimize import linear_sum_assignment
 from cabletrack.pose.layout import LedLayout
 from cabletrack.pose.solve import PoseResult, SolveInfo, solve_pose
 from cabletrack.pose.blobs import Blobs
-from cabletrack.pose.visibility import visible_leds
+from cabletrack.pose.kernels import associate_cameras, unexplained_count
+from cabletrack.pose.visibility import predict_compiled, visible_leds
 
 
 
@@ -60,6 +61,17 @@ def associate(cameras: Sequence, layout: LedLayout, T_W_R, blobs: Blobs, *, gate
     neighbours).
     Returns (blob_index (k,), led_index (k,), n_ambiguous).
     """
+    fast = predict_compiled(cameras, layout, T_W_R, cone_margin_rad=cone_margin_rad, centres_W=centres_W)
+    if fast is not None:
+        # compiled (pose/kernels.py): the same gating, shift, assignment and ambiguity test
+        order, bcam, boff, buv = blobs.by_camera()
+        b, l, ok = associate_cameras(buv, boff, bcam, fast[0], fast[1], float(gate_px), float(align_px),
+                                     float(ambiguity_ratio), float(ambiguity_margin_px))
+        b = order[b]
+        n_amb = int((~ok).sum())
+        if ok.sum() >= 4:
+            return b[ok], l[ok], n_amb
+        return b, l, n_amb
     lay = LedLayout(layout.positions_m, layout.directions, layout.half_angle_rad + cone_margin_rad,
                     layout.ids, layout.body_radius_m, layout.body_half_length_m)
     uv_pred, vis = visible_leds(cameras, lay, T_W_R, centres_W=centres_W)
@@ -181,6 +193,16 @@ def unexplained_blobs(cameras: Sequence, layout: LedLayout, blobs: Blobs, res: P
     A pose that fits part of the LEDs (one ring's circle has a two-fold ambiguity of its tilt) and
     leaves the other ring's blobs unexplained passes the residual test but not this one.
     """
+    fast = predict_compiled(cameras, layout, res.T_W_R, centres_W=centres_W)
+    if fast is not None:
+        order, bcam, boff, buv = blobs.by_camera()
+        used_b = np.zeros(len(blobs.uv), bool)
+        used_cl = np.zeros(fast[1].shape, bool)
+        if res.blob_index is not None and len(res.blob_index):
+            used_b[res.blob_index] = True
+            used_cl[blobs.camera_index[res.blob_index], res.led_index] = True
+        n, n_pred = unexplained_count(buv, boff, bcam, used_b[order], used_cl, fast[0], fast[1], float(gate_px))
+        return int(n), int(n_pred)
     uv_pred, vis = visible_leds(cameras, layout, res.T_W_R, centres_W=centres_W)
     used_b = np.zeros(len(blobs.uv), bool)
     used = set()

@@ -29,6 +29,19 @@ class Blobs:
     def of_camera(self, c: int) -> np.ndarray:
         return np.flatnonzero(self.camera_index == c)
 
+    def by_camera(self):
+        """The blobs grouped by camera, for the compiled kernels (computed once): (order (n,) the
+        blob rows sorted by camera (stable), cameras (k,) with blobs ascending, offsets (k + 1,)
+        into ``order`` of each camera's blobs, uv (n, 2) in that order)."""
+        g = self.__dict__.get("_by_camera")
+        if g is None:
+            order = np.argsort(self.camera_index, kind="stable")
+            cams, first = np.unique(self.camera_index[order], return_index=True)
+            g = (order, cams.astype(np.int64), np.append(first, len(order)).astype(np.int64),
+                 np.ascontiguousarray(self.uv[order], dtype=float))
+            self.__dict__["_by_camera"] = g
+        return g
+
 
 def blobs_from_observations(cameras: Sequence, observations: Observations, sigma_px: float,
                             layout: LedLayout) -> Blobs:

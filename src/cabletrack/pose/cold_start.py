@@ -45,6 +45,19 @@ def _score_all_cameras(cameras, layout: LedLayout, blobs: Blobs, R, t, inlier_px
 
     proj = camera_set(cameras)
     P, Dd = layout.positions_m, layout.directions
+    pin = proj.pinhole_arrays()
+    if pin is not None and len(R):
+        # compiled (pose/kernels.py), the same count
+        from cabletrack.pose.kernels import score_hypotheses
+
+        order = np.argsort(blobs.camera_index, kind="stable")
+        cams_u, first = np.unique(blobs.camera_index[order], return_index=True)
+        boff = np.append(first, len(order)).astype(np.int64)
+        cos_lim = np.ascontiguousarray(np.cos(layout.half_angle_rad + cone_margin_rad))
+        out = score_hypotheses(*pin, proj.centres_W, np.ascontiguousarray(R), np.ascontiguousarray(t), P, Dd, cos_lim,
+                               cams_u.astype(np.int64), boff, np.ascontiguousarray(blobs.uv[order]), float(inlier_px),
+                               bool(soft))
+        return out if soft else out.astype(int)
     pW = np.einsum("hij,mj->hmi", R, P) + t[:, None, :]                      # (H, m, 3)
     dW = np.einsum("hij,mj->hmi", R, Dd)
     cos_lim = np.cos(layout.half_angle_rad + cone_margin_rad)[None]

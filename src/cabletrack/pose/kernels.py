@@ -219,3 +219,339 @@ def lm_pinhole(Rc, tc, lin, kd, lim2, size, P, uv, sigma, ci, R0, t0, mask, loss
             stop = 2
             break
     return R, t, r, valid, J, w, cost, it, stop
+
+
+@nb.njit(cache=True, nogil=True)
+def score_hypotheses(Rc, tc, lin, kd, lim2, size, centres, R, t, P, D, coslim, cams, boff, buv, gate_px, soft):
+    """Blobs explained by each hypothesis pose (R (H, 3, 3), t (H, 3)) over the cameras ``cams``
+    (k,), the blobs of cams[q] being buv[boff[q]:boff[q + 1]] (b, 2) [px]: ``cold_start._score_all_cameras``.
+
+    Per camera a blob counts once and an LED once (the smaller of the two one-sided counts of
+    pairs nearer than ``gate_px``); LEDs whose emission cone (cos of half angle plus margin
+    ``coslim`` (m,)) turns away from the camera, or that leave its image, do not count. ``soft``:
+    each LED counts 1 - (d / gate_px)^2 for its nearest blob at d < gate_px instead. Returns (H,).
+    """
+    H = R.shape[0]
+    m = P.shape[0]
+    out = np.zeros(H)
+    nomat = np.empty((0, 3))
+    g2 = gate_px * gate_px
+    maxb = 0
+    for q in range(cams.shape[0]):
+        maxb = max(maxb, boff[q + 1] - boff[q])
+    hit = np.zeros(maxb, np.bool_)
+    for h in range(H):
+        total = 0.0
+        for q in range(cams.shape[0]):
+            c = cams[q]
+            b0, b1 = boff[q], boff[q + 1]
+            if b1 == b0:
+                continue
+            hit[: b1 - b0] = False
+            nled = 0
+            soft_sum = 0.0
+            for l in range(m):
+                px = R[h, 0, 0] * P[l, 0] + R[h, 0, 1] * P[l, 1] + R[h, 0, 2] * P[l, 2] + t[h, 0]
+                py = R[h, 1, 0] * P[l, 0] + R[h, 1, 1] * P[l, 1] + R[h, 1, 2] * P[l, 2] + t[h, 1]
+                pz = R[h, 2, 0] * P[l, 0] + R[h, 2, 1] * P[l, 1] + R[h, 2, 2] * P[l, 2] + t[h, 2]
+                dx = R[h, 0, 0] * D[l, 0] + R[h, 0, 1] * D[l, 1] + R[h, 0, 2] * D[l, 2]
+                dy = R[h, 1, 0] * D[l, 0] + R[h, 1, 1] * D[l, 1] + R[h, 1, 2] * D[l, 2]
+                dz = R[h, 2, 0] * D[l, 0] + R[h, 2, 1] * D[l, 1] + R[h, 2, 2] * D[l, 2]
+                vx, vy, vz = centres[c, 0] - px, centres[c, 1] - py, centres[c, 2] - pz
+                nv = max(math.sqrt(vx * vx + vy * vy + vz * vz), 1e-12)
+                if (dx * vx + dy * vy + dz * vz) / nv < coslim[l]:
+                    continue
+                u, v, ok = project_point(Rc, tc, lin, kd, lim2, size, c, px, py, pz, True, nomat)
+                if not ok:
+                    continue
+                if soft:
+                    best = g2
+                    for j in range(b0, b1):
+                        d2 = (buv[j, 0] - u) ** 2 + (buv[j, 1] - v) ** 2
+                        if d2 < best:
+                            best = d2
+                    if best < g2:
+                        soft_sum += 1.0 - best / g2
+                    continue
+                near = False
+                for j in range(b0, b1):
+                    if (buv[j, 0] - u) ** 2 + (buv[j, 1] - v) ** 2 < g2:
+                        near = True
+                        hit[j - b0] = True
+                nled += near
+            if soft:
+                total += soft_sum
+            else:
+                nb_ = 0
+                for j in range(b1 - b0):
+                    nb_ += hit[j]
+                total += min(nled, nb_)
+        out[h] = total
+    return out
+
+
+@nb.njit(cache=True, nogil=True)
+def _segment_hits_cylinder(ax, ay, az, bx, by, bz, radius, half_length):
+    """``cabletrack.geometry.intersect.segment_hits_cylinder`` for one segment (eps 1e-9)."""
+    tiny, eps = 1e-15, 1e-9
+    dx, dy, dz = bx - ax, by - ay, bz - az
+    inside_slab = abs(az) <= half_length
+    if abs(dz) > tiny:
+        t1 = (-half_length - az) / dz
+        t2 = (half_length - az) / dz
+        tz_lo, tz_hi = min(t1, t2), max(t1, t2)
+    else:
+        tz_lo, tz_hi = (-np.inf, np.inf) if inside_slab else (np.inf, -np.inf)
+    A = dx * dx + dy * dy
+    B = 2 * (ax * dx + ay * dy)
+    C = ax * ax + ay * ay - radius * radius
+    disc = B * B - 4 * A * C
+    if A > tiny:
+        if disc < 0:
+            tc_lo, tc_hi = np.inf, -np.inf
+        else:
+            sq = math.sqrt(disc)
+            tc_lo, tc_hi = (-B - sq) / (2 * A), (-B + sq) / (2 * A)
+    else:
+        tc_lo, tc_hi = (-np.inf, np.inf) if C <= 0 else (np.inf, -np.inf)
+    lo = max(tz_lo, tc_lo, eps)
+    hi = min(tz_hi, tc_hi, 1 - eps)
+    return lo < hi
+
+
+@nb.njit(cache=True, nogil=True)
+def predict_leds(Rc, tc, lin, kd, lim2, size, centres, R, t, P, D, coslim, body_radius, body_half_length):
+    """``pose.visibility.visible_leds``: uv (c, m, 2) [px] (NaN where not projectable within the
+    image) and visible (c, m) of every LED in every camera at the pose (R, t); the rule of
+    ``cabletrack.camera.visibility.emitter_visibility`` (cone, body) and the image."""
+    nc, m = centres.shape[0], P.shape[0]
+    uv = np.empty((nc, m, 2))
+    vis = np.zeros((nc, m), np.bool_)
+    nomat = np.empty((0, 3))
+    for c in range(nc):
+        # the camera centre in R
+        ex, ey, ez = centres[c, 0] - t[0], centres[c, 1] - t[1], centres[c, 2] - t[2]
+        cx = R[0, 0] * ex + R[1, 0] * ey + R[2, 0] * ez
+        cy = R[0, 1] * ex + R[1, 1] * ey + R[2, 1] * ez
+        cz = R[0, 2] * ex + R[1, 2] * ey + R[2, 2] * ez
+        for l in range(m):
+            px = R[0, 0] * P[l, 0] + R[0, 1] * P[l, 1] + R[0, 2] * P[l, 2] + t[0]
+            py = R[1, 0] * P[l, 0] + R[1, 1] * P[l, 1] + R[1, 2] * P[l, 2] + t[1]
+            pz = R[2, 0] * P[l, 0] + R[2, 1] * P[l, 1] + R[2, 2] * P[l, 2] + t[2]
+            u, v, ok = project_point(Rc, tc, lin, kd, lim2, size, c, px, py, pz, True, nomat)
+            if ok:
+                uv[c, l, 0], uv[c, l, 1] = u, v
+            else:
+                uv[c, l, 0] = uv[c, l, 1] = np.nan
+            vx, vy, vz = cx - P[l, 0], cy - P[l, 1], cz - P[l, 2]
+            dist = max(math.sqrt(vx * vx + vy * vy + vz * vz), 1e-12)
+            facing = (vx * D[l, 0] + vy * D[l, 1] + vz * D[l, 2]) / dist >= coslim[l]
+            if ok and facing and body_radius > 0:
+                ok = not _segment_hits_cylinder(P[l, 0], P[l, 1], P[l, 2], cx, cy, cz, body_radius, body_half_length)
+            vis[c, l] = ok and facing
+    return uv, vis
+
+
+@nb.njit(cache=True, nogil=True)
+def _hungarian(C):
+    """Optimal assignment of a (n, m) cost matrix, n <= m (shortest augmenting paths with
+    potentials [Kuhn 1955; Jonker and Volgenant 1987]): col (n,) the column of each row."""
+    n, m = C.shape
+    u = np.zeros(n + 1)
+    v = np.zeros(m + 1)
+    p = np.zeros(m + 1, np.int64)
+    way = np.zeros(m + 1, np.int64)
+    minv = np.empty(m + 1)
+    used = np.zeros(m + 1, np.bool_)
+    for i in range(1, n + 1):
+        p[0] = i
+        j0 = 0
+        minv[:] = np.inf
+        used[:] = False
+        while True:
+            used[j0] = True
+            i0 = p[j0]
+            delta = np.inf
+            j1 = 0
+            for j in range(1, m + 1):
+                if not used[j]:
+                    cur = C[i0 - 1, j - 1] - u[i0] - v[j]
+                    if cur < minv[j]:
+                        minv[j] = cur
+                        way[j] = j0
+                    if minv[j] < delta:
+                        delta = minv[j]
+                        j1 = j
+            for j in range(m + 1):
+                if used[j]:
+                    u[p[j]] += delta
+                    v[j] -= delta
+                else:
+                    minv[j] -= delta
+            j0 = j1
+            if p[j0] == 0:
+                break
+        while True:
+            j1 = way[j0]
+            p[j0] = p[j1]
+            j0 = j1
+            if j0 == 0:
+                break
+    col = np.full(n, -1, np.int64)
+    for j in range(1, m + 1):
+        if p[j] != 0:
+            col[p[j] - 1] = j
+    return col - 1
+
+
+@nb.njit(cache=True, nogil=True)
+def _assign(D, gate):
+    """Gated optimal assignment of blobs (rows) to LEDs (columns) by distance D (b, l) [px]:
+    (rows, cols) of the pairs within ``gate``, rows ascending (``linear_sum_assignment`` on
+    ``where(D <= gate, D, 1e6)``)."""
+    b, l = D.shape
+    C = np.where(D <= gate, D, 1e6)
+    if b <= l:
+        col = _hungarian(C)
+        rows = np.arange(b)
+        cols = col
+    else:
+        row = _hungarian(C.T.copy())
+        order = np.argsort(row)
+        rows = row[order]
+        cols = np.arange(l)[order]
+    keep = np.zeros(len(rows), np.bool_)
+    for k in range(len(rows)):
+        keep[k] = D[rows[k], cols[k]] <= gate
+    return rows[keep], cols[keep]
+
+
+@nb.njit(cache=True, nogil=True)
+def _common_shift(buv, puv, gate, align):
+    """``association._common_shift`` of the blob-minus-prediction vectors (b, l) within ``gate``."""
+    b, l = buv.shape[0], puv.shape[0]
+    V = np.empty((b * l, 2))
+    nv = 0
+    for i in range(b):
+        for j in range(l):
+            x, y = buv[i, 0] - puv[j, 0], buv[i, 1] - puv[j, 1]
+            if math.sqrt(x * x + y * y) <= gate:
+                V[nv, 0], V[nv, 1] = x, y
+                nv += 1
+    out = np.zeros(2)
+    if nv < 2:
+        return out
+    best, kbest = -np.inf, 0
+    n0 = 0
+    for i in range(nv):
+        cnt = 0
+        for j in range(nv):
+            if math.sqrt((V[i, 0] - V[j, 0]) ** 2 + (V[i, 1] - V[j, 1]) ** 2) < align:
+                cnt += 1
+        ni = math.sqrt(V[i, 0] ** 2 + V[i, 1] ** 2)
+        if ni < align:
+            n0 += 1
+        score = cnt - 1e-6 * ni
+        if score > best:
+            best, kbest = score, i
+    cnt = 0
+    sx = sy = 0.0
+    for j in range(nv):
+        if math.sqrt((V[kbest, 0] - V[j, 0]) ** 2 + (V[kbest, 1] - V[j, 1]) ** 2) < align:
+            cnt += 1
+            sx += V[j, 0]
+            sy += V[j, 1]
+    if cnt <= n0:
+        return out
+    out[0], out[1] = sx / cnt, sy / cnt
+    return out
+
+
+@nb.njit(cache=True, nogil=True)
+def associate_cameras(buv, boff, bcam, uv_pred, vis, gate, align, ratio, margin):
+    """``association.associate`` for all cameras: the blobs of camera bcam[q] are rows
+    boff[q]:boff[q + 1] of buv (b, 2) [px]; uv_pred (c, m, 2), vis (c, m) the predictions.
+    Returns (blob row (k,), LED (k,), unambiguous (k,)), cameras in the order given."""
+    nmax = buv.shape[0]
+    bi = np.empty(nmax, np.int64)
+    li = np.empty(nmax, np.int64)
+    ok = np.zeros(nmax, np.bool_)
+    k = 0
+    m = vis.shape[1]
+    leds = np.empty(m, np.int64)
+    for q in range(bcam.shape[0]):
+        c = bcam[q]
+        b0, b1 = boff[q], boff[q + 1]
+        nl = 0
+        for j in range(m):
+            if vis[c, j]:
+                leds[nl] = j
+                nl += 1
+        nb_ = b1 - b0
+        if nl == 0 or nb_ == 0:
+            continue
+        P = np.empty((nl, 2))
+        for j in range(nl):
+            P[j, 0], P[j, 1] = uv_pred[c, leds[j], 0], uv_pred[c, leds[j], 1]
+        Bq = buv[b0:b1]
+        sx = sy = 0.0
+        if align > 0:
+            s = _common_shift(Bq, P, gate, align)
+            sx, sy = s[0], s[1]
+        D = np.empty((nb_, nl))
+        for i in range(nb_):
+            for j in range(nl):
+                D[i, j] = math.sqrt((Bq[i, 0] - P[j, 0] - sx) ** 2 + (Bq[i, 1] - P[j, 1] - sy) ** 2)
+        rows, cols = _assign(D, gate)
+        for a in range(len(rows)):
+            r, cc = rows[a], cols[a]
+            d = D[r, cc]
+            other = np.inf
+            for j in range(nl):
+                if j != cc and D[r, j] < other:
+                    other = D[r, j]
+            for i in range(nb_):
+                if i != r and D[i, cc] < other:
+                    other = D[i, cc]
+            bi[k] = b0 + r
+            li[k] = leds[cc]
+            ok[k] = other >= ratio * d + margin
+            k += 1
+    return bi[:k], li[:k], ok[:k]
+
+
+@nb.njit(cache=True, nogil=True)
+def unexplained_count(buv, boff, bcam, used_b, used_cl, uv_pred, vis, gate):
+    """``association.unexplained_blobs``'s count: per camera, the unused blobs (not ``used_b``)
+    paired within ``gate`` [px] by optimal assignment with the predicted visible LEDs that no
+    inlier explains (not ``used_cl`` (c, m)); and the LEDs predicted visible in those cameras."""
+    n = 0
+    n_pred = 0
+    m = vis.shape[1]
+    for q in range(bcam.shape[0]):
+        c = bcam[q]
+        b0, b1 = boff[q], boff[q + 1]
+        for j in range(m):
+            n_pred += vis[c, j]
+        rows_b = np.empty(b1 - b0, np.int64)
+        nb_ = 0
+        for i in range(b0, b1):
+            if not used_b[i]:
+                rows_b[nb_] = i
+                nb_ += 1
+        leds = np.empty(m, np.int64)
+        nl = 0
+        for j in range(m):
+            if vis[c, j] and not used_cl[c, j]:
+                leds[nl] = j
+                nl += 1
+        if nb_ == 0 or nl == 0:
+            continue
+        D = np.empty((nb_, nl))
+        for i in range(nb_):
+            for j in range(nl):
+                D[i, j] = math.sqrt((buv[rows_b[i], 0] - uv_pred[c, leds[j], 0]) ** 2
+                                    + (buv[rows_b[i], 1] - uv_pred[c, leds[j], 1]) ** 2)
+        rows, cols = _assign(D, gate)
+        n += len(rows)
+    return n, n_pred

@@ -35,6 +35,9 @@ def visible_leds(cameras: Sequence, layout: LedLayout, T_W_R, *, occlusion: bool
     T = np.asarray(T_W_R, float)
     R, t = T[:3, :3], T[:3, 3]
     P = layout.positions_m
+    fast = predict_compiled(cameras, layout, T, occlusion=occlusion, centres_W=centres_W)
+    if fast is not None:
+        return fast
     pW = P @ R.T + t
     centres = camera_set(cameras).centres_W if centres_W is None else centres_W
     c_R = (centres - t) @ R                               # camera centres in R (c, 3)
@@ -48,3 +51,22 @@ def visible_leds(cameras: Sequence, layout: LedLayout, T_W_R, *, occlusion: bool
     uv = u.reshape(nc, m, 2)
     vis = v.reshape(nc, m) & seen.visible
     return uv, vis
+
+
+def predict_compiled(cameras: Sequence, layout: LedLayout, T_W_R, *, occlusion: bool = True,
+                     cone_margin_rad: float = 0.0, centres_W=None):
+    """``visible_leds`` by the compiled kernel (``pose.kernels.predict_leds``), the cones widened
+    by ``cone_margin_rad``; None when the cameras are not all pinholes (then the numpy rule)."""
+    cs = camera_set(cameras)
+    pin = cs.pinhole_arrays()
+    if pin is None:
+        return None
+    from cabletrack.pose.kernels import predict_leds
+
+    T = np.asarray(T_W_R, float)
+    coslim = np.cos(layout.half_angle_rad + cone_margin_rad)
+    centres = cs.centres_W if centres_W is None else np.ascontiguousarray(centres_W, dtype=float)
+    return predict_leds(*pin, centres, np.ascontiguousarray(T[:3, :3]), np.ascontiguousarray(T[:3, 3]),
+                        np.ascontiguousarray(layout.positions_m, dtype=float),
+                        np.ascontiguousarray(layout.directions, dtype=float), coslim,
+                        float(layout.body_radius_m) if occlusion else 0.0, float(layout.body_half_length_m))
