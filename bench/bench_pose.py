@@ -1,4 +1,5 @@
-"""Pose per frame on mosaic-30m (8 cameras, the preset's 32 LEDs): tracking and cold start, against PoseLib.
+"""Pose per frame on mosaic-30m (8 cameras, the preset's 32 LEDs): tracking and cold start, against PoseLib;
+and the cold start on an independent irregular 12-LED layout seen by 6 cameras (``irregular_layout``).
 
 Frames: receiver poses of the year's trajectory, 0.2 px centroid noise, 1 spurious blob per camera
 on average. Ours: ``estimate_pose`` with a prior (the truth moved by 5 cm and 10 mrad per axis:
@@ -40,6 +41,43 @@ def _frames(n: int, seed: int = 0):
         prior[:3, 3] += rng.normal(0, 0.05, 3)
         frames.append((T, prior, obs))
     return plant, cams, layout, frames
+
+
+IRREGULAR_CAMERAS = ("e-low", "e-high", "n-low", "w-low", "w-high", "s-high")
+
+
+def irregular_layout(layout, seed: int = 17):
+    """An independent irregular layout of 12 LEDs on the preset's receiver (seeded): 6 near each end
+    at random angles, heights z = +-2.2 m moved by up to 0.3 m, radius 0.55 m, pointing outward,
+    60 degree half angle; the receiver's body occludes. No symmetry and no regular proxy (the
+    heights differ), so the cold start's hypotheses come from all its LED triples."""
+    from cabletrack.pose import LedLayout
+
+    rng = np.random.default_rng(seed)
+    th = rng.uniform(0, 2 * np.pi, 12)
+    z = np.concatenate([np.full(6, 2.2), np.full(6, -2.2)]) + rng.uniform(-0.3, 0.3, 12)
+    P = np.stack([0.55 * np.cos(th), 0.55 * np.sin(th), z], axis=1)
+    D = np.stack([np.cos(th), np.sin(th), np.zeros(12)], axis=1)
+    return LedLayout(P, D, np.full(12, np.radians(60.0)), [f"x{i}" for i in range(12)], layout.body_radius_m,
+                     layout.body_half_length_m)
+
+
+def _irregular_frames(cams, layout, n: int, seed: int = 1):
+    """The 12-LED layout seen by 6 of the 8 cameras, 0.2 px, 1 spurious blob per camera on average."""
+    from cabletrack.optics import year_trajectory
+    from cabletrack.plant import load_plant
+    from cabletrack.sim.observations import simulate_observations
+
+    lay = irregular_layout(layout)
+    sub = [c for c in cams if c.name in IRREGULAR_CAMERAS]
+    _, a = year_trajectory(load_plant("mosaic-30m"), step="1h")
+    rng = np.random.default_rng(seed)
+    frames = []
+    for i in rng.choice(len(a.T_W_R), n, replace=False):
+        obs = simulate_observations(sub, lay, a.T_W_R[i], rng, noise_px=0.2, spurious=1.0)
+        if sum(int((t >= 0).sum()) for t in obs.truth_led.values()) >= 4:
+            frames.append((a.T_W_R[i], None, obs))
+    return sub, lay, frames
 
 
 def _pl_pose(poselib, R, t):
@@ -98,18 +136,26 @@ def run() -> dict:
     res_k, t_k = _time(ours_known, range(len(frames)), repeat=3)
     res_c, t_c = _time(ours_cold, frames)
     rots = symmetry_rotations(layout)
+    sub, lay12, frames12 = _irregular_frames(cams, layout, 20)
 
-    def err(res_list, spin_free=False):
-        pe, ae, re_, ok = [], [], [], 0
+    def ours_cold12(f):
+        return estimate_pose(sub, None, f[2], None, layout=lay12, sigma_px=0.2)[0]
+
+    ours_cold12(frames12[0])
+    res_12, t_12 = _time(ours_cold12, frames12)
+
+    def err(res_list, spin_free=False, frames=frames):
+        pe, ae, re_, ok, wrong = [], [], [], 0, 0
         for r, f in zip(res_list, frames):
             if not r.valid:
                 continue
             ok += 1
             e = pose_error(r.T_W_R, f[0])
+            wrong += not (e["position_m"] < 0.01 and e["rotation_rad"] < 0.005)
             pe.append(e["position_m"])
             ae.append(e["axis_rad"])
             re_.append(e["rotation_rad"])
-        return {"valid": ok, "position_p95_mm": round(1e3 * float(np.percentile(pe, 95)), 3) if pe else None,
+        return {"valid": ok, "wrong_valid": wrong, "position_p95_mm": round(1e3 * float(np.percentile(pe, 95)), 3) if pe else None,
                 "axis_p95_mrad": round(1e3 * float(np.percentile(ae, 95)), 3) if ae else None,
                 "rotation_p95_mrad": round(1e3 * float(np.percentile(re_, 95)), 3) if re_ else None}
 
@@ -120,6 +166,11 @@ def run() -> dict:
                                        f"spin known modulo {360 // sum(abs(S[2, 2] - 1) < 1e-6 for S in rots)} deg "
                                        "(layout symmetry): compare position and axis")}
 
+    out["ours_cold_start_irregular12"] = {**_ms(t_12), **err(res_12, frames=frames12), "frames": len(frames12),
+                                          "cameras": len(sub), "leds": 12,
+                                          "note": "12 LEDs at random angles and heights (seed 17), 6 cameras, "
+                                                  "1 spurious blob per camera; wrong_valid: a valid pose off "
+                                                  "by more than 10 mm or 5 mrad"}
     try:
         import poselib
     except ImportError:  # pragma: no cover - poselib is a dependency
@@ -171,6 +222,24 @@ def run() -> dict:
     res_pr, t_pr = _time(pl_refine, range(len(frames)), repeat=3)
     out["poselib_estimate_refine_known_ids"] = {**_ms(t_pe), **err(res_pe), "version": getattr(poselib, "__version__", "?")}
     out["poselib_refine_only_known_ids"] = {**_ms(t_pr), **err(res_pr)}
+    pr, pe = out["poselib_refine_only_known_ids"]["cpu_mean_ms"], out["poselib_estimate_refine_known_ids"]["cpu_mean_ms"]
+    row = lambda k: {"cpu_mean_ms": out[k]["cpu_mean_ms"], "median_ms": out[k]["median_ms"], "p95_ms": out[k]["p95_ms"]}
+    # the issue's table (issue 17), CPU ms per frame, each with its baseline from this run
+    out["table"] = [
+        {"figure": "pose, tracking (identify + solve), 8 cam x 32 LEDs", **row("ours_tracking"),
+         "baseline": "PoseLib refine, known ids", "baseline_cpu_mean_ms": pr, "goal": "<= 2x baseline",
+         "ratio": round(out["ours_tracking"]["cpu_mean_ms"] / pr, 2)},
+        {"figure": "pose, solve with known ids", **row("ours_solve_known_ids"),
+         "baseline": "PoseLib refine, known ids", "baseline_cpu_mean_ms": pr, "goal": "<= baseline",
+         "ratio": round(out["ours_solve_known_ids"]["cpu_mean_ms"] / pr, 2)},
+        {"figure": "cold start (no prior) on mosaic-30m", **row("ours_cold_start"),
+         "baseline": "PoseLib RANSAC (gP3P LO-RANSAC + refine), known ids", "baseline_cpu_mean_ms": pe,
+         "goal": "<= 20 ms"},
+        {"figure": "cold start, independent irregular 12-LED layout, 6 cameras, spurious blobs",
+         **row("ours_cold_start_irregular12"), "wrong_valid": out["ours_cold_start_irregular12"]["wrong_valid"],
+         "valid": f'{out["ours_cold_start_irregular12"]["valid"]} of {len(frames12)}',
+         "goal": "<= 50 ms, never a wrong valid pose"},
+    ]
     return out
 
 

@@ -60,22 +60,28 @@ def blobs_from_observations(cameras: Sequence, observations: Observations, sigma
         c = names[name]
         cam = cameras[c]
         uv = np.asarray(uv, float).reshape(-1, 2)
-        s = np.asarray(observations.sigma_px.get(name, np.full(len(uv), np.nan)), float).reshape(-1)
+        s = observations.sigma_px.get(name)
+        s = np.full(len(uv), float(sigma_px)) if s is None else np.asarray(s, float).reshape(-1)
         s = np.where(np.isfinite(s) & (s > 0), s, sigma_px)
         d = layout.row_of(observations.ids[name]) if name in observations.ids else np.full(len(uv), -1)
         if len(s) != len(uv) or len(d) != len(uv):
             raise ValueError(f"camera {name!r}: sigma_px/ids must have one entry per blob ({len(uv)})")
-        finite = np.all(np.isfinite(uv), axis=1)
-        inside = finite & (uv[:, 0] > -0.5) & (uv[:, 0] < cam.width - 0.5) & (uv[:, 1] > -0.5) & (uv[:, 1] < cam.height - 0.5)
+        u, v = uv[:, 0], uv[:, 1]
+        finite = np.isfinite(u) & np.isfinite(v)
+        with np.errstate(invalid="ignore"):
+            inside = finite & (u > -0.5) & (u < cam.width - 0.5) & (v > -0.5) & (v < cam.height - 0.5)
         badid = d < -1
-        for reason, m in (("not finite", ~finite), ("outside the image", finite & ~inside), ("unknown LED id", inside & badid)):
-            if m.any():
-                rejected[reason] = rejected.get(reason, 0) + int(m.sum())
         keep = inside & ~badid
-        ci.append(np.full(int(keep.sum()), c))
-        uvs.append(uv[keep])
-        sig.append(s[keep])
-        ids.append(d[keep])
+        if not keep.all():
+            for reason, m in (("not finite", ~finite), ("outside the image", finite & ~inside),
+                              ("unknown LED id", inside & badid)):
+                if m.any():
+                    rejected[reason] = rejected.get(reason, 0) + int(m.sum())
+            uv, s, d = uv[keep], s[keep], d[keep]
+        ci.append(np.full(len(uv), c))
+        uvs.append(uv)
+        sig.append(s)
+        ids.append(d)
     if not ci:
         return Blobs(np.zeros(0, int), np.zeros((0, 2)), np.zeros(0), np.zeros(0, int), rejected)
     return Blobs(np.concatenate(ci).astype(int), np.vstack(uvs), np.concatenate(sig), np.concatenate(ids), rejected)

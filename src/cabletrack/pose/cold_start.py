@@ -78,6 +78,33 @@ def _score_all_cameras(cameras, layout: LedLayout, blobs: Blobs, R, t, inlier_px
     return count
 
 
+def _far_last(uv: np.ndarray, triples: np.ndarray) -> np.ndarray:
+    """A stable order (k,) of blob triples (k, 3) in one image, uv (b, 2) [px]: those with fewer
+    blobs far from the others first (a spurious blob is usually far from the receiver's)."""
+    d = np.linalg.norm(uv - np.median(uv, axis=0), axis=1)
+    far = d > 2.5 * max(float(np.median(d)), 1.0)
+    return np.argsort(far[triples].sum(axis=1), kind="stable")
+
+
+def _p3p_poses(rays: np.ndarray, points: np.ndarray):
+    """All P3P poses T_C_X (H, 3, 3), (H, 3) [m] of a batch of problems, rays (N, 3, 3) unit in C and
+    points (N, 3, 3) in X: PoseLib's solver [Persson and Nordberg 2018], one call a problem (a few
+    microseconds), else the vectorised Grunert of ``pose.p3p``."""
+    try:
+        import poselib
+    except ImportError:  # pragma: no cover - poselib is a dependency
+        Rs, ts, oks = p3p(rays, points)
+        return Rs[oks], ts[oks]
+    Rs, ts = [], []
+    for x, X in zip(rays, points):
+        for pose in poselib.p3p(x, X):
+            Rs.append(pose.R)
+            ts.append(pose.t)
+    if not Rs:
+        return np.zeros((0, 3, 3)), np.zeros((0, 3))
+    return np.array(Rs), np.array(ts)
+
+
 def _verification_starts(cameras, layout, hyp, hrots, blobs, T0, inlier_px, centres, solve_kwargs, keep: int = 2,
                          proxy_sigma_px: float = 4.0, strict: bool = True) -> list:
     """Poses (4, 4) to verify a hypothesis T0 from by tracking with the layout.
@@ -106,7 +133,7 @@ def _verification_starts(cameras, layout, hyp, hrots, blobs, T0, inlier_px, cent
 
 def cold_start(cameras: Sequence, layout: LedLayout, blobs: Blobs, *, max_cameras: int = 8,
                max_blobs_per_camera: int = 14, top_hypotheses: int = 8, inlier_px: float = 4.0,
-               max_scored: int = 512, max_batch: int = 4096,
+               max_scored: int = 512, max_batch: int = 540,
                spin_reference=None, centres_W=None, **solve_kwargs) -> tuple[PoseResult, SolveInfo, dict]:
     """Identify and solve without a prior pose (see the module docstring).
 
@@ -120,7 +147,7 @@ def cold_start(cameras: Sequence, layout: LedLayout, blobs: Blobs, *, max_camera
     P = hyp.positions_m
     counts = np.bincount(blobs.camera_index, minlength=len(cameras))
     # cameras with few blobs first: fewer triples, and fewer of them spurious
-    order = [int(c) for c in np.argsort(counts, kind="stable") if counts[c] >= 3][:max_cameras]
+    order = [int(c) for c in np.argsort(-counts, kind="stable") if counts[c] >= 3][:max_cameras]
     stats = {"hypotheses": 0, "symmetry_order": int(len(rots)), "cameras_tried": 0,
              "hypothesis_symmetry_order": int(len(hrots))}
     best = None
@@ -141,6 +168,7 @@ def cold_start(cameras: Sequence, layout: LedLayout, blobs: Blobs, *, max_camera
         # shuffle): a batch with one triple of true LEDs is usually enough, so the next is not needed
         if len(btr_all) * nt > max_batch:
             btr_all = btr_all[np.random.default_rng(0).permutation(len(btr_all))]
+            btr_all = btr_all[_far_last(blobs.uv[idx], btr_all)]
         per = max(1, max_batch // max(nt, 1))
         T_W_C = invert(np.asarray(cam.T_C_W, float))
         gate = inlier_px if hyp is layout else 2 * inlier_px
@@ -150,8 +178,7 @@ def cold_start(cameras: Sequence, layout: LedLayout, blobs: Blobs, *, max_camera
             nb = len(btr)
             bt = np.repeat(btr, nt, axis=0)
             lt = np.tile(triples, (nb, 1))
-            Rs, ts, oks = p3p(rays[bt], P[lt])
-            Rs, ts = Rs[oks], ts[oks]
+            Rs, ts = _p3p_poses(rays[bt], P[lt])
             stats["hypotheses"] += int(len(Rs))
             if len(Rs) == 0:
                 continue
@@ -170,8 +197,11 @@ def cold_start(cameras: Sequence, layout: LedLayout, blobs: Blobs, *, max_camera
                                                        math.radians(5.0)) for s in range(0, len(RW), 1024)])
             cand = np.argsort(-score, kind="stable")
             tried = 0
+            # hypotheses that explain less than half what the batch's best explains are not verified
+            # (a verification is a tracking and solve or three; the right one is far ahead)
+            floor = max(4, 0.5 * score[cand[0]]) if len(cand) else 4
             for h in cand:
-                if score[h] < 4 or tried >= top_hypotheses:
+                if score[h] < floor or tried >= top_hypotheses:
                     break
                 T0 = np.eye(4)
                 T0[:3, :3], T0[:3, 3] = RW[h], tW[h]

@@ -44,7 +44,9 @@ class LedLayout:
     def row_of(self, ids) -> np.ndarray:
         """Rows (k,) int in this layout of LED ids (k,) str; -1 for ``NO_ID`` (unknown), -2 for an id
         that is not in the layout."""
-        index = {i: k for k, i in enumerate(self.ids.tolist())}
+        index = self.__dict__.get("_index")
+        if index is None:
+            index = self.__dict__["_index"] = {i: k for k, i in enumerate(self.ids.tolist())}
         return np.array([-1 if i == "" else index.get(i, -2) for i in np.asarray(ids).astype(str).tolist()], dtype=int)
 
     @classmethod
