@@ -555,3 +555,48 @@ def unexplained_count(buv, boff, bcam, used_b, used_cl, uv_pred, vis, gate):
         rows, cols = _assign(D, gate)
         n += len(rows)
     return n, n_pred
+
+
+@nb.njit(cache=True, nogil=True)
+def solve_pinhole(Rc, tc, lin, kd, lim2, size, P, uv, sigma, ci, R0, t0, loss, loss_scale, iters, lever,
+                  outlier_sigma):
+    """``solve._solve_pose``'s estimate: the robust loop, the outlier cut at ``outlier_sigma``, the
+    plain least-squares polish on the inliers (when outliers were dropped or weights were below
+    one), then the inliers' information matrix, its scaled condition number and its inverse.
+
+    Returns (R, t, r, valid, J, inlier (n,), iterations, stop code, polish stop code (-1: none),
+    H (6, 6), condition, covariance (6, 6) (NaN unless the condition is finite))."""
+    n = P.shape[0]
+    mask = np.ones(n, np.bool_)
+    R, t, r, valid, J, w, cost, it1, stop = lm_pinhole(Rc, tc, lin, kd, lim2, size, P, uv, sigma, ci, R0, t0, mask,
+                                                       loss, loss_scale, iters, lever)
+    inl = np.zeros(n, np.bool_)
+    polish = False
+    for i in range(n):
+        s = math.sqrt(r[i, 0] ** 2 + r[i, 1] ** 2) if valid[i] else np.inf
+        inl[i] = valid[i] and s <= outlier_sigma
+        if loss != 0 and not (inl[i] and s <= 2 * loss_scale):
+            polish = True
+    it2, stop2 = 0, -1
+    if polish:
+        R, t, r, valid, J, w, cost, it2, stop2 = lm_pinhole(Rc, tc, lin, kd, lim2, size, P, uv, sigma, ci, R, t, inl,
+                                                            0, loss_scale, 10, lever)
+        for i in range(n):
+            inl[i] = valid[i] and math.sqrt(r[i, 0] ** 2 + r[i, 1] ** 2) <= outlier_sigma
+    H = np.zeros((6, 6))
+    for i in range(n):
+        if inl[i]:
+            for q in range(2):
+                for a in range(6):
+                    for b in range(6):
+                        H[a, b] += J[i, q, a] * J[i, q, b]
+    d = np.array([1.0 / lever] * 3 + [1.0] * 3)
+    Hs = H * np.outer(d, d)
+    cond = np.inf
+    cov = np.full((6, 6), np.nan)
+    if np.all(np.isfinite(Hs)):
+        ev = np.linalg.eigvalsh(Hs)
+        if ev[0] > 0:
+            cond = ev[-1] / ev[0]
+            cov = np.linalg.inv(H)
+    return R, t, r, valid, J, inl, it1 + it2, stop, stop2, H, cond, cov

@@ -323,30 +323,30 @@ def _solve_pose(cameras, led_positions_R, camera_index, led_index, uv, sigma_px,
         return R, t, r, valid, J, w, cost, it, stop
 
     pin = prob.proj.pinhole_arrays()
+    H = cond = cov = None
     if pin is not None:
-        # the same loop, compiled (pose/kernels.py): the cameras are all pinholes
-        from cabletrack.pose.kernels import LOSS_CODES, STOP_NAMES, lm_pinhole
+        # the same loop, outlier cut and polish, compiled (pose/kernels.py): the cameras are all pinholes
+        from cabletrack.pose.kernels import LOSS_CODES, STOP_NAMES, solve_pinhole
 
-        P_obs, ci_c = np.ascontiguousarray(prob.P), np.ascontiguousarray(ci)
-
-        def lm(R, t, mask, robust, iters):  # noqa: F811 - the compiled form of the loop above
-            out = lm_pinhole(*pin, P_obs, uv, sigma, ci_c, np.ascontiguousarray(R), t, mask,
-                             LOSS_CODES[loss] if robust else 0, float(loss_scale), int(iters), lever)
-            return out[:8] + (STOP_NAMES[out[8]],)
-
-    mask = np.ones(n, bool)
-    R, t, r, valid, J, w, cost, it1, stop = lm(R, t, mask, loss != "linear", max_iterations)
-    # (NaN residuals, where not projectable, compare False: neither inliers nor within 2 scales)
-    s = np.hypot(r[:, 0], r[:, 1])
-    inl = valid & (s <= outlier_sigma)
-    it2, stop2 = 0, stop
-    if loss != "linear" and not (inl.all() and (s <= 2 * loss_scale).all()):
-        # outliers dropped or robust weights well below 1: polish by plain least squares on the inliers
-        R, t, r, valid, J, w, cost, it2, stop2 = lm(R, t, inl, False, 10)
+        R, t, r, valid, J, inl, its, stop, stop2, H, cond, cov = solve_pinhole(
+            *pin, np.ascontiguousarray(prob.P), uv, sigma, np.ascontiguousarray(ci), R, t, LOSS_CODES[loss],
+            float(loss_scale), int(max_iterations), lever, float(outlier_sigma))
+        info.iterations = int(its)
+        info.stop = STOP_NAMES[stop2] if stop2 > 0 else STOP_NAMES[stop]
+    else:
+        mask = np.ones(n, bool)
+        R, t, r, valid, J, w, cost, it1, stop = lm(R, t, mask, loss != "linear", max_iterations)
+        # (NaN residuals, where not projectable, compare False: neither inliers nor within 2 scales)
         s = np.hypot(r[:, 0], r[:, 1])
         inl = valid & (s <= outlier_sigma)
-    info.iterations = it1 + it2
-    info.stop = stop2 if stop2 != "max iterations" else stop
+        it2, stop2 = 0, stop
+        if loss != "linear" and not (inl.all() and (s <= 2 * loss_scale).all()):
+            # outliers dropped or robust weights well below 1: polish by plain least squares on the inliers
+            R, t, r, valid, J, w, cost, it2, stop2 = lm(R, t, inl, False, 10)
+            s = np.hypot(r[:, 0], r[:, 1])
+            inl = valid & (s <= outlier_sigma)
+        info.iterations = it1 + it2
+        info.stop = stop2 if stop2 != "max iterations" else stop
     info.outliers = int(n - inl.sum())
 
     T = np.eye(4)
@@ -366,17 +366,18 @@ def _solve_pose(cameras, led_positions_R, camera_index, led_index, uv, sigma_px,
     if not np.all(np.isfinite(T)):
         res.reason = "the solve diverged"
         return res, info
-    Jin = J[inl].reshape(-1, 6)  # inliers project: finite
-    H = Jin.T @ Jin if n_in else np.zeros((6, 6))
-    cond = scaled_condition(H, lever)
-    info.condition = cond
+    if H is None:
+        Jin = J[inl].reshape(-1, 6)  # inliers project: finite
+        H = Jin.T @ Jin if n_in else np.zeros((6, 6))
+        cond = scaled_condition(H, lever)
+    info.condition = cond = float(cond)
     if n_in < min_observations:
         res.reason = f"too few LEDs: {n_in} inlier observations of {n} (need {min_observations})"
         return res, info
     if not cond < max_condition:
         res.reason = f"degenerate geometry: scaled condition number {cond:.3g} > {max_condition:.3g}"
         return res, info
-    res.covariance = np.linalg.inv(H)
+    res.covariance = np.linalg.inv(H) if cov is None else cov
     if camera_pose_sigma is not None:
         add, var_cal = _calibration_covariance(cameras, P_all, ci[inl], li[inl], sigma[inl], np.nan_to_num(J[inl]),
                                                T, res.covariance, camera_pose_sigma)
