@@ -134,6 +134,7 @@ def run() -> dict:
         ours_track(f)
     res_t, t_t = _time(ours_track, frames, repeat=3)
     res_k, t_k = _time(ours_known, range(len(frames)), repeat=3)
+    ours_cold(frames[0])  # warm-up (the compiled kernels load from their cache)
     res_c, t_c = _time(ours_cold, frames)
     rots = symmetry_rotations(layout)
     sub, lay12, frames12 = _irregular_frames(cams, layout, 20)

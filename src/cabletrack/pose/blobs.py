@@ -11,6 +11,7 @@ from typing import Sequence
 
 import numpy as np
 
+from cabletrack.camera.models import camera_set
 from cabletrack.exchange.observations import Observations
 from cabletrack.pose.layout import LedLayout
 
@@ -58,30 +59,33 @@ def blobs_from_observations(cameras: Sequence, observations: Observations, sigma
     rejected: dict[str, int] = {}
     for name, uv in observations.uv.items():
         c = names[name]
-        cam = cameras[c]
         uv = np.asarray(uv, float).reshape(-1, 2)
+        k = len(uv)
         s = observations.sigma_px.get(name)
-        s = np.full(len(uv), float(sigma_px)) if s is None else np.asarray(s, float).reshape(-1)
-        s = np.where(np.isfinite(s) & (s > 0), s, sigma_px)
-        d = layout.row_of(observations.ids[name]) if name in observations.ids else np.full(len(uv), -1)
-        if len(s) != len(uv) or len(d) != len(uv):
-            raise ValueError(f"camera {name!r}: sigma_px/ids must have one entry per blob ({len(uv)})")
-        u, v = uv[:, 0], uv[:, 1]
-        finite = np.isfinite(u) & np.isfinite(v)
-        with np.errstate(invalid="ignore"):
-            inside = finite & (u > -0.5) & (u < cam.width - 0.5) & (v > -0.5) & (v < cam.height - 0.5)
-        badid = d < -1
-        keep = inside & ~badid
-        if not keep.all():
-            for reason, m in (("not finite", ~finite), ("outside the image", finite & ~inside),
-                              ("unknown LED id", inside & badid)):
-                if m.any():
-                    rejected[reason] = rejected.get(reason, 0) + int(m.sum())
-            uv, s, d = uv[keep], s[keep], d[keep]
-        ci.append(np.full(len(uv), c))
+        s = np.full(k, np.nan) if s is None else np.asarray(s, float).reshape(-1)
+        d = layout.row_of(observations.ids[name]) if name in observations.ids else np.full(k, -1)
+        if len(s) != k or len(d) != k:
+            raise ValueError(f"camera {name!r}: sigma_px/ids must have one entry per blob ({k})")
+        ci.append(np.full(k, c))
         uvs.append(uv)
         sig.append(s)
         ids.append(d)
     if not ci:
         return Blobs(np.zeros(0, int), np.zeros((0, 2)), np.zeros(0), np.zeros(0, int), rejected)
-    return Blobs(np.concatenate(ci).astype(int), np.vstack(uvs), np.concatenate(sig), np.concatenate(ids), rejected)
+    # the checks at once over the frame's blobs
+    ci, uv, s, d = np.concatenate(ci).astype(int), np.concatenate(uvs), np.concatenate(sig), np.concatenate(ids)
+    s = np.where(np.isfinite(s) & (s > 0), s, sigma_px)
+    size = camera_set(cameras).size[ci]
+    u, v = uv[:, 0], uv[:, 1]
+    finite = np.isfinite(u) & np.isfinite(v)
+    with np.errstate(invalid="ignore"):
+        inside = finite & (u > -0.5) & (u < size[:, 0] - 0.5) & (v > -0.5) & (v < size[:, 1] - 0.5)
+    badid = d < -1
+    keep = inside & ~badid
+    if not keep.all():
+        for reason, m in (("not finite", ~finite), ("outside the image", finite & ~inside),
+                          ("unknown LED id", inside & badid)):
+            if m.any():
+                rejected[reason] = int(m.sum())
+        ci, uv, s, d = ci[keep], uv[keep], s[keep], d[keep]
+    return Blobs(ci, uv, s, d, rejected)
