@@ -559,13 +559,13 @@ def unexplained_count(buv, boff, bcam, used_b, used_cl, uv_pred, vis, gate):
 
 @nb.njit(cache=True, nogil=True)
 def solve_pinhole(Rc, tc, lin, kd, lim2, size, P, uv, sigma, ci, R0, t0, loss, loss_scale, iters, lever,
-                  outlier_sigma):
+                  outlier_sigma, max_condition):
     """``solve._solve_pose``'s estimate: the robust loop, the outlier cut at ``outlier_sigma``, the
     plain least-squares polish on the inliers (when outliers were dropped or weights were below
     one), then the inliers' information matrix, its scaled condition number and its inverse.
 
     Returns (R, t, r, valid, J, inlier (n,), iterations, stop code, polish stop code (-1: none),
-    H (6, 6), condition, covariance (6, 6) (NaN unless the condition is finite))."""
+    H (6, 6), condition, covariance (6, 6) (NaN unless the condition is below ``max_condition``))."""
     n = P.shape[0]
     mask = np.ones(n, np.bool_)
     R, t, r, valid, J, w, cost, it1, stop = lm_pinhole(Rc, tc, lin, kd, lim2, size, P, uv, sigma, ci, R0, t0, mask,
@@ -598,5 +598,6 @@ def solve_pinhole(Rc, tc, lin, kd, lim2, size, P, uv, sigma, ci, R0, t0, loss, l
         ev = np.linalg.eigvalsh(Hs)
         if ev[0] > 0:
             cond = ev[-1] / ev[0]
-            cov = np.linalg.inv(H)
+            if cond < max_condition:
+                cov = np.linalg.inv(H)
     return R, t, r, valid, J, inl, it1 + it2, stop, stop2, H, cond, cov

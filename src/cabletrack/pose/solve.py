@@ -330,7 +330,7 @@ def _solve_pose(cameras, led_positions_R, camera_index, led_index, uv, sigma_px,
 
         R, t, r, valid, J, inl, its, stop, stop2, H, cond, cov = solve_pinhole(
             *pin, np.ascontiguousarray(prob.P), uv, sigma, np.ascontiguousarray(ci), R, t, LOSS_CODES[loss],
-            float(loss_scale), int(max_iterations), lever, float(outlier_sigma))
+            float(loss_scale), int(max_iterations), lever, float(outlier_sigma), float(max_condition))
         info.iterations = int(its)
         info.stop = STOP_NAMES[stop2] if stop2 > 0 else STOP_NAMES[stop]
     else:
