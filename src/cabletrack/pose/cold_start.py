@@ -86,6 +86,19 @@ def _far_last(uv: np.ndarray, triples: np.ndarray) -> np.ndarray:
     return np.argsort(far[triples].sum(axis=1), kind="stable")
 
 
+def _round_robin(generators, turn: int):
+    """Items of the generators in turns of ``turn`` each, until all are exhausted."""
+    gens = list(generators)
+    while gens:
+        for g in list(gens):
+            for _ in range(turn):
+                try:
+                    yield next(g)
+                except StopIteration:
+                    gens.remove(g)
+                    break
+
+
 def _p3p_poses(rays: np.ndarray, points: np.ndarray):
     """All P3P poses T_C_X (H, 3, 3), (H, 3) [m] of a batch of problems, rays (N, 3, 3) unit in C and
     points (N, 3, 3) in X: PoseLib's solver [Persson and Nordberg 2018], one call a problem (a few
@@ -146,24 +159,25 @@ def cold_start(cameras: Sequence, layout: LedLayout, blobs: Blobs, *, max_camera
     triples = covisible_triples(hyp, reps)
     P = hyp.positions_m
     counts = np.bincount(blobs.camera_index, minlength=len(cameras))
-    # cameras with few blobs first: fewer triples, and fewer of them spurious
+    # cameras with the most blobs first: the likeliest to hold triples of true LEDs
     order = [int(c) for c in np.argsort(-counts, kind="stable") if counts[c] >= 3][:max_cameras]
     stats = {"hypotheses": 0, "symmetry_order": int(len(rots)), "cameras_tried": 0,
              "hypothesis_symmetry_order": int(len(hrots))}
     best = None
     centres = camera_set(cameras).centres_W if centres_W is None else centres_W
     need = min(10, 0.5 * len(blobs.uv))
-    done = False
-    for c in order:
+    nt = len(triples)
+
+    def camera_batches(c):
+        """The blob-triple batches of camera c (nothing when it has fewer than 3 usable blobs)."""
         cam = cameras[c]
         idx = blobs.of_camera(c)[:max_blobs_per_camera]
         rays, ok = cam.unproject(blobs.uv[idx])[:2]
         idx, rays = idx[ok], rays[ok]
         if len(idx) < 3:
-            continue
+            return
         stats["cameras_tried"] += 1
         btr_all = np.array(list(itertools.combinations(range(len(idx)), 3)), int)       # (nb, 3)
-        nt = len(triples)
         # blob triples in batches of about max_batch hypotheses, spread over the blobs (a fixed
         # shuffle): a batch with one triple of true LEDs is usually enough, so the next is not needed
         if len(btr_all) * nt > max_batch:
@@ -174,52 +188,55 @@ def cold_start(cameras: Sequence, layout: LedLayout, blobs: Blobs, *, max_camera
         gate = inlier_px if hyp is layout else 2 * inlier_px
         seen_T = []
         for b0 in range(0, len(btr_all), per):
-            btr = btr_all[b0:b0 + per]
-            nb = len(btr)
-            bt = np.repeat(btr, nt, axis=0)
-            lt = np.tile(triples, (nb, 1))
-            Rs, ts = _p3p_poses(rays[bt], P[lt])
-            stats["hypotheses"] += int(len(Rs))
-            if len(Rs) == 0:
+            yield c, rays, btr_all[b0:b0 + per], T_W_C, gate, seen_T
+
+    done = False
+    # round robin over the cameras, two batches a turn (most blobs first): a camera whose first
+    # triples hold spurious blobs or ill-conditioned ones does not hold up the others
+    for c, rays, btr, T_W_C, gate, seen_T in _round_robin([camera_batches(c) for c in order], 2):
+        nb = len(btr)
+        bt = np.repeat(btr, nt, axis=0)
+        lt = np.tile(triples, (nb, 1))
+        Rs, ts = _p3p_poses(rays[bt], P[lt])
+        stats["hypotheses"] += int(len(Rs))
+        if len(Rs) == 0:
+            continue
+        RW = np.einsum("ij,hjk->hik", T_W_C[:3, :3], Rs)
+        tW = ts @ T_W_C[:3, :3].T + T_W_C[:3, 3]
+        if len(RW) > max_scored:
+            # first the blobs of this camera only (a right hypothesis explains most of them), then
+            # the best max_scored over all cameras
+            ic = blobs.of_camera(c)
+            own_blobs = Blobs(blobs.camera_index[ic], blobs.uv[ic], blobs.sigma_px[ic], blobs.ids[ic])
+            own = np.concatenate([_score_all_cameras(cameras, hyp, own_blobs, RW[s:s + 4096], tW[s:s + 4096],
+                                                     gate, math.radians(5.0)) for s in range(0, len(RW), 4096)])
+            sel = np.argsort(-own, kind="stable")[:max_scored]
+            RW, tW = RW[sel], tW[sel]
+        score = np.concatenate([_score_all_cameras(cameras, hyp, blobs, RW[s:s + 1024], tW[s:s + 1024], gate,
+                                                   math.radians(5.0)) for s in range(0, len(RW), 1024)])
+        cand = np.argsort(-score, kind="stable")
+        tried = 0
+        # hypotheses that explain less than half what the batch's best explains are not verified
+        # (a verification is a tracking and solve or three; the right one is far ahead)
+        floor = max(4, 0.5 * score[cand[0]]) if len(cand) else 4
+        for h in cand:
+            if score[h] < floor or tried >= top_hypotheses:
+                break
+            T0 = np.eye(4)
+            T0[:3, :3], T0[:3, 3] = RW[h], tW[h]
+            if any(np.linalg.norm(T0[:3, 3] - s_[:3, 3]) < 0.05 and np.linalg.norm(T0[:3, :3] - s_[:3, :3]) < 0.02
+                   for s_ in seen_T):
                 continue
-            RW = np.einsum("ij,hjk->hik", T_W_C[:3, :3], Rs)
-            tW = ts @ T_W_C[:3, :3].T + T_W_C[:3, 3]
-            if len(RW) > max_scored:
-                # first the blobs of this camera only (a right hypothesis explains most of them), then
-                # the best max_scored over all cameras
-                ic = blobs.of_camera(c)
-                own_blobs = Blobs(blobs.camera_index[ic], blobs.uv[ic], blobs.sigma_px[ic], blobs.ids[ic])
-                own = np.concatenate([_score_all_cameras(cameras, hyp, own_blobs, RW[s:s + 4096], tW[s:s + 4096],
-                                                         gate, math.radians(5.0)) for s in range(0, len(RW), 4096)])
-                sel = np.argsort(-own, kind="stable")[:max_scored]
-                RW, tW = RW[sel], tW[sel]
-            score = np.concatenate([_score_all_cameras(cameras, hyp, blobs, RW[s:s + 1024], tW[s:s + 1024], gate,
-                                                       math.radians(5.0)) for s in range(0, len(RW), 1024)])
-            cand = np.argsort(-score, kind="stable")
-            tried = 0
-            # hypotheses that explain less than half what the batch's best explains are not verified
-            # (a verification is a tracking and solve or three; the right one is far ahead)
-            floor = max(4, 0.5 * score[cand[0]]) if len(cand) else 4
-            for h in cand:
-                if score[h] < floor or tried >= top_hypotheses:
-                    break
-                T0 = np.eye(4)
-                T0[:3, :3], T0[:3, 3] = RW[h], tW[h]
-                if any(np.linalg.norm(T0[:3, 3] - s_[:3, 3]) < 0.05 and np.linalg.norm(T0[:3, :3] - s_[:3, :3]) < 0.02
-                       for s_ in seen_T):
-                    continue
-                seen_T.append(T0)
-                tried += 1
-                for T1 in _verification_starts(cameras, layout, hyp, hrots, blobs, T0, inlier_px, centres, solve_kwargs):
-                    res, info = track(cameras, layout, blobs, T1, gate_px=15.0, centres_W=centres, **solve_kwargs)
-                    st = info.extra
-                    key = (res.valid, int(res.inlier.sum()), -res.chi2 if np.isfinite(res.chi2) else -np.inf)
-                    if best is None or key > best[0]:
-                        best = (key, res, info, st)
-                    if res.valid and key[1] >= need and st.get("match_fraction", 0) >= 0.7:
-                        done = True
-                        break
-                if done:
+            seen_T.append(T0)
+            tried += 1
+            for T1 in _verification_starts(cameras, layout, hyp, hrots, blobs, T0, inlier_px, centres, solve_kwargs):
+                res, info = track(cameras, layout, blobs, T1, gate_px=15.0, centres_W=centres, **solve_kwargs)
+                st = info.extra
+                key = (res.valid, int(res.inlier.sum()), -res.chi2 if np.isfinite(res.chi2) else -np.inf)
+                if best is None or key > best[0]:
+                    best = (key, res, info, st)
+                if res.valid and key[1] >= need and st.get("match_fraction", 0) >= 0.7:
+                    done = True
                     break
             if done:
                 break
