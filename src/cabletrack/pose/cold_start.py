@@ -3,10 +3,11 @@
 Per camera with at least three blobs, minimal P3P hypotheses (``cabletrack.pose.p3p``) for triples
 of blobs against triples of LEDs that one camera can see together, modulo the layout's own symmetry
 (``cabletrack.pose.symmetry``); a layout near a symmetric one takes its hypotheses from that
-regular proxy, and the verification picks the equivalent that the real LEDs explain. Cameras with
-few blobs are tried first (fewer triples, fewer spurious ones). Each hypothesis is scored by the
-blobs it explains over all cameras, the best few are verified by tracking and solving, and the
-first valid solve that explains enough blobs wins. A wrong hypothesis fails the solve's chi-square
+regular proxy, and the verification picks the equivalent that the real LEDs explain. A bounded
+RANSAC: blob triples in small batches (PoseLib's P3P), the cameras taking turns, those with the
+most blobs first. Each hypothesis is scored by the blobs it explains (its own camera, then all
+cameras; compiled for pinholes), the best few are verified by tracking and solving, and the
+first valid solve that explains enough blobs ends the search. A wrong hypothesis fails the solve's chi-square
 test. Among the symmetric equivalents the one nearest a rough reference rotation is returned, or
 without one the one whose axis points up (the sun is above the horizon). When no camera sees three
 LEDs, PoseLib's generalised P3P over blob triples from different cameras takes over.
@@ -145,7 +146,8 @@ def _verification_starts(cameras, layout, hyp, hrots, blobs, T0, inlier_px, cent
 
 
 def cold_start(cameras: Sequence, layout: LedLayout, blobs: Blobs, *, max_cameras: int = 8,
-               max_blobs_per_camera: int = 14, top_hypotheses: int = 8, inlier_px: float = 4.0,
+               max_blobs_per_camera: int = 14, top_hypotheses: int = 3, inlier_px: float = 4.0,
+               top_generalised: int = 8,
                max_scored: int = 512, max_batch: int = 540,
                spin_reference=None, centres_W=None, **solve_kwargs) -> tuple[PoseResult, SolveInfo, dict]:
     """Identify and solve without a prior pose (see the module docstring).
@@ -216,8 +218,10 @@ def cold_start(cameras: Sequence, layout: LedLayout, blobs: Blobs, *, max_camera
                                                    math.radians(5.0)) for s in range(0, len(RW), 1024)])
         cand = np.argsort(-score, kind="stable")
         tried = 0
-        # hypotheses that explain less than half what the batch's best explains are not verified
-        # (a verification is a tracking and solve or three; the right one is far ahead)
+        # at most top_hypotheses of a batch, and none that explains less than half what the batch's
+        # best explains, are verified (a verification is a tracking and solve or three; the right
+        # hypothesis, when the batch holds it, is far ahead; with 3 spurious blobs a camera the
+        # 12-LED bench layout took 0.4 s median verifying 8 a batch, 40 ms verifying 3)
         floor = max(4, 0.5 * score[cand[0]]) if len(cand) else 4
         for h in cand:
             if score[h] < floor or tried >= top_hypotheses:
@@ -243,7 +247,7 @@ def cold_start(cameras: Sequence, layout: LedLayout, blobs: Blobs, *, max_camera
         if done:
             break
     if (best is None or not best[1].valid) and 4 <= len(blobs.uv) and len(np.unique(blobs.camera_index)) >= 2:
-        g = _cold_start_generalised(cameras, layout, blobs, reps, rots, centres, inlier_px, top_hypotheses,
+        g = _cold_start_generalised(cameras, layout, blobs, reps, rots, centres, inlier_px, top_generalised,
                                     solve_kwargs, hyp=hyp, hrots=hrots)
         if g is not None:
             stats["hypotheses"] += g[3].pop("hypotheses", 0)
