@@ -107,7 +107,8 @@ def _time(fn, frames, repeat: int = 1):
 def _ms(tc) -> dict:
     ts, cs = tc
     return {"median_ms": round(1e3 * float(np.median(ts)), 3), "p95_ms": round(1e3 * float(np.percentile(ts, 95)), 3),
-            "cpu_mean_ms": round(1e3 * float(np.mean(cs)), 3)}
+            "cpu_mean_ms": round(1e3 * float(np.mean(cs)), 3), "cpu_median_ms": round(1e3 * float(np.median(cs)), 3),
+            "cpu_p95_ms": round(1e3 * float(np.percentile(cs, 95)), 3)}
 
 
 def run() -> dict:
@@ -224,7 +225,7 @@ def run() -> dict:
     out["poselib_estimate_refine_known_ids"] = {**_ms(t_pe), **err(res_pe), "version": getattr(poselib, "__version__", "?")}
     out["poselib_refine_only_known_ids"] = {**_ms(t_pr), **err(res_pr)}
     pr, pe = out["poselib_refine_only_known_ids"]["cpu_mean_ms"], out["poselib_estimate_refine_known_ids"]["cpu_mean_ms"]
-    row = lambda k: {"cpu_mean_ms": out[k]["cpu_mean_ms"], "median_ms": out[k]["median_ms"], "p95_ms": out[k]["p95_ms"]}
+    row = lambda k: {key: out[k][key] for key in ("cpu_mean_ms", "cpu_median_ms", "cpu_p95_ms", "median_ms", "p95_ms")}
     # the issue's table (issue 17), CPU ms per frame, each with its baseline from this run
     out["table"] = [
         {"figure": "pose, tracking (identify + solve), 8 cam x 32 LEDs", **row("ours_tracking"),
