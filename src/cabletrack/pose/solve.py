@@ -253,12 +253,16 @@ def _solve_pose(cameras, led_positions_R, camera_index, led_index, uv, sigma_px,
     n = len(uv)
     if not (len(ci) == len(li) == n):
         raise ValueError(f"camera_index ({len(ci)}), led_index ({len(li)}) and uv ({n}) must have the same length")
-    sigma = np.broadcast_to(np.asarray(sigma_px, float), (n,)).astype(float)
+    sp = np.asarray(sigma_px, float)
+    if sp.ndim == 0 and sp > 0:
+        sigma = np.full(n, float(sp))
+    else:
+        sigma = np.broadcast_to(sp, (n,)).astype(float)
     if n and (ci.min() < 0 or ci.max() >= len(cameras)):
         raise ValueError(f"camera_index must be in [0, {len(cameras)}), got {ci.min()}..{ci.max()}")
     if n and (li.min() < 0 or li.max() >= len(P_all)):
         raise ValueError(f"led_index must be in [0, {len(P_all)}), got {li.min()}..{li.max()}")
-    if np.any(~(sigma > 0)):
+    if sp.ndim and np.any(~(sigma > 0)) or sp.ndim == 0 and not sp > 0:
         raise ValueError("sigma_px must be positive")
     if outlier_sigma is None:
         outlier_sigma = _OUTLIER_SIGMA
@@ -270,7 +274,9 @@ def _solve_pose(cameras, led_positions_R, camera_index, led_index, uv, sigma_px,
         info.stop = "too few observations"
         return res, info
     lever = _lever(P_all)
-    prob = _Problem(cameras, P_all, ci, li, uv, sigma)
+    proj = camera_set(cameras)
+    pin = proj.pinhole_arrays()
+    prob = _Problem(cameras, P_all, ci, li, uv, sigma) if pin is None else None
     R, t = T0[:3, :3].copy(), T0[:3, 3].copy()
 
     def cost_weights(r, valid, mask, robust):
@@ -322,14 +328,13 @@ def _solve_pose(cameras, led_positions_R, camera_index, led_index, uv, sigma_px,
                 break
         return R, t, r, valid, J, w, cost, it, stop
 
-    pin = prob.proj.pinhole_arrays()
     H = cond = cov = None
     if pin is not None:
         # the same loop, outlier cut and polish, compiled (pose/kernels.py): the cameras are all pinholes
         from cabletrack.pose.kernels import LOSS_CODES, STOP_NAMES, solve_pinhole
 
         R, t, r, valid, J, inl, its, stop, stop2, H, cond, cov = solve_pinhole(
-            *pin, np.ascontiguousarray(prob.P), uv, sigma, np.ascontiguousarray(ci), R, t, LOSS_CODES[loss],
+            *pin, np.ascontiguousarray(P_all[li]), uv, sigma, np.ascontiguousarray(ci), R, t, LOSS_CODES[loss],
             float(loss_scale), int(max_iterations), lever, float(outlier_sigma), float(max_condition))
         info.iterations = int(its)
         info.stop = STOP_NAMES[stop2] if stop2 > 0 else STOP_NAMES[stop]
