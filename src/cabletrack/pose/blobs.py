@@ -11,6 +11,7 @@ from typing import Sequence
 
 import numpy as np
 
+from cabletrack.camera.models import camera_set
 from cabletrack.exchange.observations import Observations
 from cabletrack.pose.layout import LedLayout
 
@@ -29,6 +30,19 @@ class Blobs:
     def of_camera(self, c: int) -> np.ndarray:
         return np.flatnonzero(self.camera_index == c)
 
+    def by_camera(self):
+        """The blobs grouped by camera, for the compiled kernels (computed once): (order (n,) the
+        blob rows sorted by camera (stable), cameras (k,) with blobs ascending, offsets (k + 1,)
+        into ``order`` of each camera's blobs, uv (n, 2) in that order)."""
+        g = self.__dict__.get("_by_camera")
+        if g is None:
+            order = np.argsort(self.camera_index, kind="stable")
+            cams, first = np.unique(self.camera_index[order], return_index=True)
+            g = (order, cams.astype(np.int64), np.append(first, len(order)).astype(np.int64),
+                 np.ascontiguousarray(self.uv[order], dtype=float))
+            self.__dict__["_by_camera"] = g
+        return g
+
 
 def blobs_from_observations(cameras: Sequence, observations: Observations, sigma_px: float,
                             layout: LedLayout) -> Blobs:
@@ -45,24 +59,33 @@ def blobs_from_observations(cameras: Sequence, observations: Observations, sigma
     rejected: dict[str, int] = {}
     for name, uv in observations.uv.items():
         c = names[name]
-        cam = cameras[c]
         uv = np.asarray(uv, float).reshape(-1, 2)
-        s = np.asarray(observations.sigma_px.get(name, np.full(len(uv), np.nan)), float).reshape(-1)
-        s = np.where(np.isfinite(s) & (s > 0), s, sigma_px)
-        d = layout.row_of(observations.ids[name]) if name in observations.ids else np.full(len(uv), -1)
-        if len(s) != len(uv) or len(d) != len(uv):
-            raise ValueError(f"camera {name!r}: sigma_px/ids must have one entry per blob ({len(uv)})")
-        finite = np.all(np.isfinite(uv), axis=1)
-        inside = finite & (uv[:, 0] > -0.5) & (uv[:, 0] < cam.width - 0.5) & (uv[:, 1] > -0.5) & (uv[:, 1] < cam.height - 0.5)
-        badid = d < -1
-        for reason, m in (("not finite", ~finite), ("outside the image", finite & ~inside), ("unknown LED id", inside & badid)):
-            if m.any():
-                rejected[reason] = rejected.get(reason, 0) + int(m.sum())
-        keep = inside & ~badid
-        ci.append(np.full(int(keep.sum()), c))
-        uvs.append(uv[keep])
-        sig.append(s[keep])
-        ids.append(d[keep])
+        k = len(uv)
+        s = observations.sigma_px.get(name)
+        s = np.full(k, np.nan) if s is None else np.asarray(s, float).reshape(-1)
+        d = layout.row_of(observations.ids[name]) if name in observations.ids else np.full(k, -1)
+        if len(s) != k or len(d) != k:
+            raise ValueError(f"camera {name!r}: sigma_px/ids must have one entry per blob ({k})")
+        ci.append(np.full(k, c))
+        uvs.append(uv)
+        sig.append(s)
+        ids.append(d)
     if not ci:
         return Blobs(np.zeros(0, int), np.zeros((0, 2)), np.zeros(0), np.zeros(0, int), rejected)
-    return Blobs(np.concatenate(ci).astype(int), np.vstack(uvs), np.concatenate(sig), np.concatenate(ids), rejected)
+    # the checks at once over the frame's blobs
+    ci, uv, s, d = np.concatenate(ci).astype(int), np.concatenate(uvs), np.concatenate(sig), np.concatenate(ids)
+    s = np.where(np.isfinite(s) & (s > 0), s, sigma_px)
+    size = camera_set(cameras).size[ci]
+    u, v = uv[:, 0], uv[:, 1]
+    finite = np.isfinite(u) & np.isfinite(v)
+    with np.errstate(invalid="ignore"):
+        inside = finite & (u > -0.5) & (u < size[:, 0] - 0.5) & (v > -0.5) & (v < size[:, 1] - 0.5)
+    badid = d < -1
+    keep = inside & ~badid
+    if not keep.all():
+        for reason, m in (("not finite", ~finite), ("outside the image", finite & ~inside),
+                          ("unknown LED id", inside & badid)):
+            if m.any():
+                rejected[reason] = int(m.sum())
+        ci, uv, s, d = ci[keep], uv[keep], s[keep], d[keep]
+    return Blobs(ci, uv, s, d, rejected)

@@ -3,10 +3,11 @@
 Per camera with at least three blobs, minimal P3P hypotheses (``cabletrack.pose.p3p``) for triples
 of blobs against triples of LEDs that one camera can see together, modulo the layout's own symmetry
 (``cabletrack.pose.symmetry``); a layout near a symmetric one takes its hypotheses from that
-regular proxy, and the verification picks the equivalent that the real LEDs explain. Cameras with
-few blobs are tried first (fewer triples, fewer spurious ones). Each hypothesis is scored by the
-blobs it explains over all cameras, the best few are verified by tracking and solving, and the
-first valid solve that explains enough blobs wins. A wrong hypothesis fails the solve's chi-square
+regular proxy, and the verification picks the equivalent that the real LEDs explain. A bounded
+RANSAC: blob triples in small batches (PoseLib's P3P), the cameras taking turns, those with the
+most blobs first. Each hypothesis is scored by the blobs it explains (its own camera, then all
+cameras; compiled for pinholes), the best few are verified by tracking and solving, and the
+first valid solve that explains enough blobs ends the search. A wrong hypothesis fails the solve's chi-square
 test. Among the symmetric equivalents the one nearest a rough reference rotation is returned, or
 without one the one whose axis points up (the sun is above the horizon). When no camera sees three
 LEDs, PoseLib's generalised P3P over blob triples from different cameras takes over.
@@ -45,6 +46,19 @@ def _score_all_cameras(cameras, layout: LedLayout, blobs: Blobs, R, t, inlier_px
 
     proj = camera_set(cameras)
     P, Dd = layout.positions_m, layout.directions
+    pin = proj.pinhole_arrays()
+    if pin is not None and len(R):
+        # compiled (pose/kernels.py), the same count
+        from cabletrack.pose.kernels import score_hypotheses
+
+        order = np.argsort(blobs.camera_index, kind="stable")
+        cams_u, first = np.unique(blobs.camera_index[order], return_index=True)
+        boff = np.append(first, len(order)).astype(np.int64)
+        cos_lim = np.ascontiguousarray(np.cos(layout.half_angle_rad + cone_margin_rad))
+        out = score_hypotheses(*pin, proj.centres_W, np.ascontiguousarray(R), np.ascontiguousarray(t), P, Dd, cos_lim,
+                               cams_u.astype(np.int64), boff, np.ascontiguousarray(blobs.uv[order]), float(inlier_px),
+                               bool(soft))
+        return out if soft else out.astype(int)
     pW = np.einsum("hij,mj->hmi", R, P) + t[:, None, :]                      # (H, m, 3)
     dW = np.einsum("hij,mj->hmi", R, Dd)
     cos_lim = np.cos(layout.half_angle_rad + cone_margin_rad)[None]
@@ -63,6 +77,46 @@ def _score_all_cameras(cameras, layout: LedLayout, blobs: Blobs, R, t, inlier_px
         near = dist < inlier_px
         count += np.minimum(near.any(axis=1).sum(axis=1), near.any(axis=2).sum(axis=1))
     return count
+
+
+def _far_last(uv: np.ndarray, triples: np.ndarray) -> np.ndarray:
+    """A stable order (k,) of blob triples (k, 3) in one image, uv (b, 2) [px]: those with fewer
+    blobs far from the others first (a spurious blob is usually far from the receiver's)."""
+    d = np.linalg.norm(uv - np.median(uv, axis=0), axis=1)
+    far = d > 2.5 * max(float(np.median(d)), 1.0)
+    return np.argsort(far[triples].sum(axis=1), kind="stable")
+
+
+def _round_robin(generators, turn: int):
+    """Items of the generators in turns of ``turn`` each, until all are exhausted."""
+    gens = list(generators)
+    while gens:
+        for g in list(gens):
+            for _ in range(turn):
+                try:
+                    yield next(g)
+                except StopIteration:
+                    gens.remove(g)
+                    break
+
+
+def _p3p_poses(rays: np.ndarray, points: np.ndarray):
+    """All P3P poses T_C_X (H, 3, 3), (H, 3) [m] of a batch of problems, rays (N, 3, 3) unit in C and
+    points (N, 3, 3) in X: PoseLib's solver [Persson and Nordberg 2018], one call a problem (a few
+    microseconds), else the vectorised Grunert of ``pose.p3p``."""
+    try:
+        import poselib
+    except ImportError:  # pragma: no cover - poselib is a dependency
+        Rs, ts, oks = p3p(rays, points)
+        return Rs[oks], ts[oks]
+    Rs, ts = [], []
+    for x, X in zip(rays, points):
+        for pose in poselib.p3p(x, X):
+            Rs.append(pose.R)
+            ts.append(pose.t)
+    if not Rs:
+        return np.zeros((0, 3, 3)), np.zeros((0, 3))
+    return np.array(Rs), np.array(ts)
 
 
 def _verification_starts(cameras, layout, hyp, hrots, blobs, T0, inlier_px, centres, solve_kwargs, keep: int = 2,
@@ -92,8 +146,9 @@ def _verification_starts(cameras, layout, hyp, hrots, blobs, T0, inlier_px, cent
 
 
 def cold_start(cameras: Sequence, layout: LedLayout, blobs: Blobs, *, max_cameras: int = 8,
-               max_blobs_per_camera: int = 14, top_hypotheses: int = 8, inlier_px: float = 4.0,
-               max_scored: int = 512, max_batch: int = 4096,
+               max_blobs_per_camera: int = 14, top_hypotheses: int = 3, inlier_px: float = 4.0,
+               top_generalised: int = 8,
+               max_scored: int = 512, max_batch: int = 540,
                spin_reference=None, centres_W=None, **solve_kwargs) -> tuple[PoseResult, SolveInfo, dict]:
     """Identify and solve without a prior pose (see the module docstring).
 
@@ -106,84 +161,93 @@ def cold_start(cameras: Sequence, layout: LedLayout, blobs: Blobs, *, max_camera
     triples = covisible_triples(hyp, reps)
     P = hyp.positions_m
     counts = np.bincount(blobs.camera_index, minlength=len(cameras))
-    # cameras with few blobs first: fewer triples, and fewer of them spurious
-    order = [int(c) for c in np.argsort(counts, kind="stable") if counts[c] >= 3][:max_cameras]
+    # cameras with the most blobs first: the likeliest to hold triples of true LEDs
+    order = [int(c) for c in np.argsort(-counts, kind="stable") if counts[c] >= 3][:max_cameras]
     stats = {"hypotheses": 0, "symmetry_order": int(len(rots)), "cameras_tried": 0,
              "hypothesis_symmetry_order": int(len(hrots))}
     best = None
     centres = camera_set(cameras).centres_W if centres_W is None else centres_W
     need = min(10, 0.5 * len(blobs.uv))
-    done = False
-    for c in order:
+    nt = len(triples)
+
+    def camera_batches(c):
+        """The blob-triple batches of camera c (nothing when it has fewer than 3 usable blobs)."""
         cam = cameras[c]
         idx = blobs.of_camera(c)[:max_blobs_per_camera]
         rays, ok = cam.unproject(blobs.uv[idx])[:2]
         idx, rays = idx[ok], rays[ok]
         if len(idx) < 3:
-            continue
+            return
         stats["cameras_tried"] += 1
         btr_all = np.array(list(itertools.combinations(range(len(idx)), 3)), int)       # (nb, 3)
-        nt = len(triples)
         # blob triples in batches of about max_batch hypotheses, spread over the blobs (a fixed
         # shuffle): a batch with one triple of true LEDs is usually enough, so the next is not needed
         if len(btr_all) * nt > max_batch:
             btr_all = btr_all[np.random.default_rng(0).permutation(len(btr_all))]
+            btr_all = btr_all[_far_last(blobs.uv[idx], btr_all)]
         per = max(1, max_batch // max(nt, 1))
         T_W_C = invert(np.asarray(cam.T_C_W, float))
         gate = inlier_px if hyp is layout else 2 * inlier_px
         seen_T = []
         for b0 in range(0, len(btr_all), per):
-            btr = btr_all[b0:b0 + per]
-            nb = len(btr)
-            bt = np.repeat(btr, nt, axis=0)
-            lt = np.tile(triples, (nb, 1))
-            Rs, ts, oks = p3p(rays[bt], P[lt])
-            Rs, ts = Rs[oks], ts[oks]
-            stats["hypotheses"] += int(len(Rs))
-            if len(Rs) == 0:
+            yield c, rays, btr_all[b0:b0 + per], T_W_C, gate, seen_T
+
+    done = False
+    # round robin over the cameras, two batches a turn (most blobs first): a camera whose first
+    # triples hold spurious blobs or ill-conditioned ones does not hold up the others
+    for c, rays, btr, T_W_C, gate, seen_T in _round_robin([camera_batches(c) for c in order], 2):
+        nb = len(btr)
+        bt = np.repeat(btr, nt, axis=0)
+        lt = np.tile(triples, (nb, 1))
+        Rs, ts = _p3p_poses(rays[bt], P[lt])
+        stats["hypotheses"] += int(len(Rs))
+        if len(Rs) == 0:
+            continue
+        RW = np.einsum("ij,hjk->hik", T_W_C[:3, :3], Rs)
+        tW = ts @ T_W_C[:3, :3].T + T_W_C[:3, 3]
+        if len(RW) > max_scored:
+            # first the blobs of this camera only (a right hypothesis explains most of them), then
+            # the best max_scored over all cameras
+            ic = blobs.of_camera(c)
+            own_blobs = Blobs(blobs.camera_index[ic], blobs.uv[ic], blobs.sigma_px[ic], blobs.ids[ic])
+            own = np.concatenate([_score_all_cameras(cameras, hyp, own_blobs, RW[s:s + 4096], tW[s:s + 4096],
+                                                     gate, math.radians(5.0)) for s in range(0, len(RW), 4096)])
+            sel = np.argsort(-own, kind="stable")[:max_scored]
+            RW, tW = RW[sel], tW[sel]
+        score = np.concatenate([_score_all_cameras(cameras, hyp, blobs, RW[s:s + 1024], tW[s:s + 1024], gate,
+                                                   math.radians(5.0)) for s in range(0, len(RW), 1024)])
+        cand = np.argsort(-score, kind="stable")
+        tried = 0
+        # at most top_hypotheses of a batch, and none that explains less than half what the batch's
+        # best explains, are verified (a verification is a tracking and solve or three; the right
+        # hypothesis, when the batch holds it, is far ahead; with 3 spurious blobs a camera the
+        # 12-LED bench layout took 0.4 s median verifying 8 a batch, 40 ms verifying 3)
+        floor = max(4, 0.5 * score[cand[0]]) if len(cand) else 4
+        for h in cand:
+            if score[h] < floor or tried >= top_hypotheses:
+                break
+            T0 = np.eye(4)
+            T0[:3, :3], T0[:3, 3] = RW[h], tW[h]
+            if any(np.linalg.norm(T0[:3, 3] - s_[:3, 3]) < 0.05 and np.linalg.norm(T0[:3, :3] - s_[:3, :3]) < 0.02
+                   for s_ in seen_T):
                 continue
-            RW = np.einsum("ij,hjk->hik", T_W_C[:3, :3], Rs)
-            tW = ts @ T_W_C[:3, :3].T + T_W_C[:3, 3]
-            if len(RW) > max_scored:
-                # first the blobs of this camera only (a right hypothesis explains most of them), then
-                # the best max_scored over all cameras
-                ic = blobs.of_camera(c)
-                own_blobs = Blobs(blobs.camera_index[ic], blobs.uv[ic], blobs.sigma_px[ic], blobs.ids[ic])
-                own = np.concatenate([_score_all_cameras(cameras, hyp, own_blobs, RW[s:s + 4096], tW[s:s + 4096],
-                                                         gate, math.radians(5.0)) for s in range(0, len(RW), 4096)])
-                sel = np.argsort(-own, kind="stable")[:max_scored]
-                RW, tW = RW[sel], tW[sel]
-            score = np.concatenate([_score_all_cameras(cameras, hyp, blobs, RW[s:s + 1024], tW[s:s + 1024], gate,
-                                                       math.radians(5.0)) for s in range(0, len(RW), 1024)])
-            cand = np.argsort(-score, kind="stable")
-            tried = 0
-            for h in cand:
-                if score[h] < 4 or tried >= top_hypotheses:
-                    break
-                T0 = np.eye(4)
-                T0[:3, :3], T0[:3, 3] = RW[h], tW[h]
-                if any(np.linalg.norm(T0[:3, 3] - s_[:3, 3]) < 0.05 and np.linalg.norm(T0[:3, :3] - s_[:3, :3]) < 0.02
-                       for s_ in seen_T):
-                    continue
-                seen_T.append(T0)
-                tried += 1
-                for T1 in _verification_starts(cameras, layout, hyp, hrots, blobs, T0, inlier_px, centres, solve_kwargs):
-                    res, info = track(cameras, layout, blobs, T1, gate_px=15.0, centres_W=centres, **solve_kwargs)
-                    st = info.extra
-                    key = (res.valid, int(res.inlier.sum()), -res.chi2 if np.isfinite(res.chi2) else -np.inf)
-                    if best is None or key > best[0]:
-                        best = (key, res, info, st)
-                    if res.valid and key[1] >= need and st.get("match_fraction", 0) >= 0.7:
-                        done = True
-                        break
-                if done:
+            seen_T.append(T0)
+            tried += 1
+            for T1 in _verification_starts(cameras, layout, hyp, hrots, blobs, T0, inlier_px, centres, solve_kwargs):
+                res, info = track(cameras, layout, blobs, T1, gate_px=15.0, centres_W=centres, **solve_kwargs)
+                st = info.extra
+                key = (res.valid, int(res.inlier.sum()), -res.chi2 if np.isfinite(res.chi2) else -np.inf)
+                if best is None or key > best[0]:
+                    best = (key, res, info, st)
+                if res.valid and key[1] >= need and st.get("match_fraction", 0) >= 0.7:
+                    done = True
                     break
             if done:
                 break
         if done:
             break
     if (best is None or not best[1].valid) and 4 <= len(blobs.uv) and len(np.unique(blobs.camera_index)) >= 2:
-        g = _cold_start_generalised(cameras, layout, blobs, reps, rots, centres, inlier_px, top_hypotheses,
+        g = _cold_start_generalised(cameras, layout, blobs, reps, rots, centres, inlier_px, top_generalised,
                                     solve_kwargs, hyp=hyp, hrots=hrots)
         if g is not None:
             stats["hypotheses"] += g[3].pop("hypotheses", 0)

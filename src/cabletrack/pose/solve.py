@@ -174,6 +174,20 @@ class _Problem:
         return r, valid, J
 
 
+_LEVERS: dict = {}
+
+
+def _lever(P_all: np.ndarray) -> float:
+    """RMS distance [m] of the LEDs from their centroid (cached by the layout's bytes)."""
+    key = P_all.tobytes()
+    v = _LEVERS.get(key)
+    if v is None:
+        if len(_LEVERS) > 64:
+            _LEVERS.clear()
+        v = _LEVERS[key] = float(np.sqrt(np.mean(np.sum((P_all - P_all.mean(0)) ** 2, axis=1)))) or 1.0
+    return v
+
+
 def information_matrix(J: np.ndarray, weights=None) -> np.ndarray:
     """``J^T W J`` (6, 6) from normalised Jacobians (n, 2, 6) and per-observation weights (n,)."""
     Jf = J if weights is None else J * np.sqrt(weights)[:, None, None]
@@ -235,16 +249,20 @@ def _solve_pose(cameras, led_positions_R, camera_index, led_index, uv, sigma_px,
     P_all = np.asarray(led_positions_R, float)
     ci = np.asarray(camera_index, int).reshape(-1)
     li = np.asarray(led_index, int).reshape(-1)
-    uv = np.asarray(uv, float).reshape(-1, 2)
+    uv = np.ascontiguousarray(np.asarray(uv, float).reshape(-1, 2))
     n = len(uv)
     if not (len(ci) == len(li) == n):
         raise ValueError(f"camera_index ({len(ci)}), led_index ({len(li)}) and uv ({n}) must have the same length")
-    sigma = np.broadcast_to(np.asarray(sigma_px, float), (n,)).astype(float)
+    sp = np.asarray(sigma_px, float)
+    if sp.ndim == 0 and sp > 0:
+        sigma = np.full(n, float(sp))
+    else:
+        sigma = np.broadcast_to(sp, (n,)).astype(float)
     if n and (ci.min() < 0 or ci.max() >= len(cameras)):
         raise ValueError(f"camera_index must be in [0, {len(cameras)}), got {ci.min()}..{ci.max()}")
     if n and (li.min() < 0 or li.max() >= len(P_all)):
         raise ValueError(f"led_index must be in [0, {len(P_all)}), got {li.min()}..{li.max()}")
-    if np.any(~(sigma > 0)):
+    if sp.ndim and np.any(~(sigma > 0)) or sp.ndim == 0 and not sp > 0:
         raise ValueError("sigma_px must be positive")
     if outlier_sigma is None:
         outlier_sigma = _OUTLIER_SIGMA
@@ -255,8 +273,10 @@ def _solve_pose(cameras, led_positions_R, camera_index, led_index, uv, sigma_px,
         res.camera_index, res.led_index = ci, li
         info.stop = "too few observations"
         return res, info
-    lever = float(np.sqrt(np.mean(np.sum((P_all - P_all.mean(0)) ** 2, axis=1)))) or 1.0
-    prob = _Problem(cameras, P_all, ci, li, uv, sigma)
+    lever = _lever(P_all)
+    proj = camera_set(cameras)
+    pin = proj.pinhole_arrays()
+    prob = _Problem(cameras, P_all, ci, li, uv, sigma) if pin is None else None
     R, t = T0[:3, :3].copy(), T0[:3, 3].copy()
 
     def cost_weights(r, valid, mask, robust):
@@ -308,18 +328,30 @@ def _solve_pose(cameras, led_positions_R, camera_index, led_index, uv, sigma_px,
                 break
         return R, t, r, valid, J, w, cost, it, stop
 
-    mask = np.ones(n, bool)
-    R, t, r, valid, J, w, cost, it1, stop = lm(R, t, mask, loss != "linear", max_iterations)
-    s = np.sqrt(np.sum(np.nan_to_num(r, nan=np.inf) ** 2, axis=1))
-    inl = valid & (s <= outlier_sigma)
-    it2, stop2 = 0, stop
-    if loss != "linear" and not (np.all(inl) and np.all(s <= 2 * loss_scale)):
-        # outliers dropped or robust weights well below 1: polish by plain least squares on the inliers
-        R, t, r, valid, J, w, cost, it2, stop2 = lm(R, t, inl, False, 10)
-        s = np.sqrt(np.sum(np.nan_to_num(r, nan=np.inf) ** 2, axis=1))
+    H = cond = cov = None
+    if pin is not None:
+        # the same loop, outlier cut and polish, compiled (pose/kernels.py): the cameras are all pinholes
+        from cabletrack.pose.kernels import LOSS_CODES, STOP_NAMES, solve_pinhole
+
+        R, t, r, valid, J, inl, its, stop, stop2, H, cond, cov = solve_pinhole(
+            *pin, np.ascontiguousarray(P_all[li]), uv, sigma, np.ascontiguousarray(ci), R, t, LOSS_CODES[loss],
+            float(loss_scale), int(max_iterations), lever, float(outlier_sigma), float(max_condition))
+        info.iterations = int(its)
+        info.stop = STOP_NAMES[stop2] if stop2 > 0 else STOP_NAMES[stop]
+    else:
+        mask = np.ones(n, bool)
+        R, t, r, valid, J, w, cost, it1, stop = lm(R, t, mask, loss != "linear", max_iterations)
+        # (NaN residuals, where not projectable, compare False: neither inliers nor within 2 scales)
+        s = np.hypot(r[:, 0], r[:, 1])
         inl = valid & (s <= outlier_sigma)
-    info.iterations = it1 + it2
-    info.stop = stop2 if stop2 != "max iterations" else stop
+        it2, stop2 = 0, stop
+        if loss != "linear" and not (inl.all() and (s <= 2 * loss_scale).all()):
+            # outliers dropped or robust weights well below 1: polish by plain least squares on the inliers
+            R, t, r, valid, J, w, cost, it2, stop2 = lm(R, t, inl, False, 10)
+            s = np.hypot(r[:, 0], r[:, 1])
+            inl = valid & (s <= outlier_sigma)
+        info.iterations = it1 + it2
+        info.stop = stop2 if stop2 != "max iterations" else stop
     info.outliers = int(n - inl.sum())
 
     T = np.eye(4)
@@ -328,8 +360,8 @@ def _solve_pose(cameras, led_positions_R, camera_index, led_index, uv, sigma_px,
     res_px = r * sigma[:, None]
     res = PoseResult(T_W_R=T, covariance=np.full((6, 6), np.nan), valid=False, reason="",
                      camera_index=ci, led_index=li, residuals_px=res_px, inlier=inl)
-    res.cameras_used = int(len(np.unique(ci[inl])))
-    res.leds_used = int(len(np.unique(li[inl])))
+    res.cameras_used = int(np.count_nonzero(np.bincount(ci[inl]))) if n_in else 0
+    res.leds_used = int(np.count_nonzero(np.bincount(li[inl]))) if n_in else 0
     if n_in:
         res.rms_px = float(np.sqrt(np.mean(np.sum(res_px[inl] ** 2, axis=1))))
     chi2v = float(np.sum(r[inl] ** 2)) if n_in else float("nan")
@@ -339,16 +371,18 @@ def _solve_pose(cameras, led_positions_R, camera_index, led_index, uv, sigma_px,
     if not np.all(np.isfinite(T)):
         res.reason = "the solve diverged"
         return res, info
-    H = information_matrix(np.nan_to_num(J[inl])) if n_in else np.zeros((6, 6))
-    cond = scaled_condition(H, lever)
-    info.condition = cond
+    if H is None:
+        Jin = J[inl].reshape(-1, 6)  # inliers project: finite
+        H = Jin.T @ Jin if n_in else np.zeros((6, 6))
+        cond = scaled_condition(H, lever)
+    info.condition = cond = float(cond)
     if n_in < min_observations:
         res.reason = f"too few LEDs: {n_in} inlier observations of {n} (need {min_observations})"
         return res, info
     if not cond < max_condition:
         res.reason = f"degenerate geometry: scaled condition number {cond:.3g} > {max_condition:.3g}"
         return res, info
-    res.covariance = np.linalg.inv(H)
+    res.covariance = np.linalg.inv(H) if cov is None else cov
     if camera_pose_sigma is not None:
         add, var_cal = _calibration_covariance(cameras, P_all, ci[inl], li[inl], sigma[inl], np.nan_to_num(J[inl]),
                                                T, res.covariance, camera_pose_sigma)
