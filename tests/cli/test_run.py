@@ -77,3 +77,57 @@ def test_sigterm_stows_and_exits_cleanly(tmp_path):
     stow = ev[(ev["kind"] == "transition") & (ev["to_state"] == "STOW")]
     assert len(stow) == 1 and stow.iloc[0]["reason"] == "operator"
     assert read_cycles(db)["state"].iloc[-1] == "STOW"
+
+
+def test_bad_config_more_fails_before_start(tmp_path):
+    db = tmp_path / "run.sqlite"
+    cfg = tmp_path / "run.toml"
+    cfg.write_text('plant = "mosaic-30m"\n[backend]\nframes = "replay"\ndrives = "none"\n'
+                   f'[replay]\nframes = "absent.jsonl"\n[telemetry]\npath = "{db}"\n')
+    r = runner.invoke(app, ["run", "--config", str(cfg)])
+    err = " ".join(r.stderr.split())
+    assert r.exit_code == 2 and "replay.frames" in err and "absent.jsonl" in err and "no such file" in err
+    (tmp_path / "file").write_text("x")
+    r = runner.invoke(app, ["run", "--plant", "mosaic-30m", "--start", "2026-06-21T12:00:00Z",
+                            "--telemetry", str(tmp_path / "file" / "run.sqlite")])
+    err = " ".join(r.stderr.split())
+    assert r.exit_code == 2 and "telemetry.path" in err and "is a regular file, not a folder" in err
+    r = runner.invoke(app, ["run", "--plant", "mosaic-30m", "--start", "2026-06-21T12:00:00Z", "--speed", "-3",
+                            "--telemetry", str(db)])
+    assert r.exit_code == 2 and "--speed must be a number > 0" in " ".join(r.stderr.split())
+    assert not db.exists()
+
+
+def test_replay_of_an_observations_file(tmp_path):
+    """A recording of the parked receiver (the twin's true cameras, its true pose): the replayed run
+    measures that pose in every cycle (measuring only: no drives) and ends with the recording."""
+    import datetime as dt
+
+    import numpy as np
+
+    from cabletrack.exchange.observations import write_observations
+    from cabletrack.plant import load_plant
+    from cabletrack.runtime.twin import TwinWorld
+    from cabletrack.sim.observations import simulate_observations
+
+    t0 = dt.datetime(2026, 6, 21, 12, 0, tzinfo=dt.timezone.utc)
+    plant = load_plant("mosaic-30m")
+    world = TwinWorld(plant, t0, t0 + dt.timedelta(minutes=1), 5.0, seed=3)
+    lines = []
+    for k in range(61):  # 1 Hz for 60 s
+        o = simulate_observations(world.cameras_true, world.layout, world.T_W_R, world.rng_sensor, noise_px=0.2)
+        lines.append(o.__class__(uv=o.uv, sigma_px=o.sigma_px, time=(t0 + dt.timedelta(seconds=k)).isoformat()))
+    write_observations(tmp_path / "day.jsonl", lines)
+    db = tmp_path / "replay.sqlite"
+    (tmp_path / "run.toml").write_text('plant = "mosaic-30m"\nspeed = "max"\n[backend]\nframes = "replay"\n'
+                                       'drives = "none"\n[replay]\nframes = "day.jsonl"\n[rates]\nframe_rate_hz = 1.0\n'
+                                       '[telemetry]\npath = "replay.sqlite"\n')
+    r = runner.invoke(app, ["run", "--config", str(tmp_path / "run.toml"), "--json"])
+    assert r.exit_code == 0, r.output
+    df = read_cycles(db)
+    assert len(df) == 13 and df["time_utc"].iloc[0] == t0 and df["measured_valid"].all()
+    p = df[["measured_x_m", "measured_y_m", "measured_z_m"]].to_numpy()
+    # the true pose the recording was made from (the twin's cameras are its true ones: the plant's
+    # nominal calibration differs from them by the twin's camera errors)
+    assert np.linalg.norm(p - world.T_W_R[:3, 3], axis=1).max() < 0.02
+    assert df["commands_m"].isna().all()

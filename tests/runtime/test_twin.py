@@ -1,7 +1,8 @@
 """The twin backends: they satisfy the runtime's interfaces; frames are the true cameras' projections
 of the LEDs at the frame rate (a silenced camera sends none); the drives put a twin without errors
-where the nominal model says (IK -> FK round trip) and guard the winches' speed; the weather is the
-twin's wind, as speed and direction."""
+where the nominal model says (IK -> FK round trip) and move as servos (a first-order lag for a small
+step, the speed and acceleration limits for a large one); the faults (a deaf drive, corrupt blobs, a
+gust) and the plant state that survives a crash; the weather is the twin's wind."""
 
 from __future__ import annotations
 
@@ -56,7 +57,7 @@ def test_frames_are_the_true_projections(plant):
     assert np.isnan(f.blobs.sigma_px).all()
 
 
-def test_drives_round_trip_and_speed_guard(plant):
+def test_drives_round_trip(plant):
     w = world(plant, errors=TwinErrors.none(), wind=WindSpec(mean_m_s=0.0))
     clock = SourceClock(START)
     drives = TwinDrives(w, clock)
@@ -64,15 +65,100 @@ def test_drives_round_trip_and_speed_guard(plant):
     T = stow_pose(plant)
     T[:3, 3] += [0.05, -0.03, 0.02]
     L = nominal_model(plant).ik(T, np.zeros(3)).unstretched_lengths
-    drives.command(START, L)
+    drives.command(START, L)  # the first set-point: where the parked drums are
     fb = drives.feedback()
     np.testing.assert_allclose(w.T_W_R[:3, 3], T[:3, 3], atol=2e-3)
     np.testing.assert_allclose(fb.drum_angles_rad, L / plant.winch.drum_radius_m)
     assert fb.tensions_n.shape == (len(plant.cables),) and fb.fault == ""
-    # a step of 1 m in 1 s is cut to the winch's speed
-    drives.command(START + dt.timedelta(seconds=1), L + 1.0)
-    got = drives.feedback().drum_angles_rad * plant.winch.drum_radius_m
-    np.testing.assert_allclose(got - L, plant.winch.max_speed_m_s * 1.0)
+
+
+def _step_response(plant, step_m, seconds, dt=0.05, response_s=0.2):
+    w = world(plant, errors=TwinErrors.none(), wind=WindSpec(mean_m_s=0.0))
+    clock = SourceClock(START)
+    drives = TwinDrives(w, clock, response_s=response_s)
+    L = nominal_model(plant).ik(stow_pose(plant), np.zeros(3)).unstretched_lengths
+    drives.command(START, L)
+    drives.command(START, L + step_m)
+    t, x = [0.0], [np.zeros(len(L))]
+    for k in range(1, int(round(seconds / dt)) + 1):
+        clock.advance_to(START + dt_.timedelta(seconds=k * dt))
+        t.append(k * dt)
+        x.append(drives.feedback().drum_angles_rad * plant.winch.drum_radius_m - L)
+    return np.array(t), np.array(x), drives, w
+
+
+dt_ = dt
+
+
+def test_servo_small_step_is_a_first_order_lag(plant):
+    # an acceleration limit far above the step's needs: what is left is the first-order lag
+    fast = plant.model_copy(update={"winch": plant.winch.model_copy(update={"max_accel_m_s2": 1e3})})
+    t, x, _, _ = _step_response(fast, 1e-3, 1.0, response_s=0.2)
+    expected = 1e-3 * (1 - np.exp(-t / 0.2))  # analytic, continuous time
+    np.testing.assert_allclose(x, expected[:, None] * np.ones(x.shape[1]), atol=0.03e-3)  # Euler, 10 ms steps
+
+
+def test_servo_large_step_within_speed_and_acceleration(plant):
+    v, a = plant.winch.max_speed_m_s, plant.winch.max_accel_m_s2
+    t, x, drives, w = _step_response(plant, 0.5, 12.0, dt=0.05)
+    speed = np.diff(x[:, 0]) / np.diff(t)
+    assert speed.max() <= v * (1 + 1e-9)
+    assert np.abs(np.diff(speed) / 0.05).max() <= a * (1 + 1e-6)
+    # trapezoid: accelerate v/a = 2 s, cruise, brake 2 s: 0.5 m takes 0.5 / v + v / a = 7 s
+    reach = t[np.argmax(np.abs(x[:, 0] - 0.5) < 1e-4)]
+    assert 0.5 / v + v / a - 0.2 <= reach <= 0.5 / v + v / a + 0.5  # (0.1 mm short of it: 0.06 s early)
+    assert np.abs(x[-1] - 0.5).max() < 1e-6  # at rest on the set-point
+    assert drives.settles <= 20  # re-settled while moving at most once a second, and once at rest
+
+
+def test_drive_faults_and_restore(plant, tmp_path):
+    w = world(plant)
+    clock = SourceClock(START)
+    state = tmp_path / "twin.json"
+    drives = TwinDrives(w, clock, state_path=state)
+    L = nominal_model(plant).ik(stow_pose(plant), np.zeros(3)).unstretched_lengths
+    drives.command(START, L)
+    drives.stop_answering(START + dt.timedelta(seconds=1), START + dt.timedelta(seconds=3))
+    clock.advance_by(2.0)
+    before = drives.feedback()
+    drives.command(clock.now(), L + 0.1)  # not taken
+    clock.advance_by(0.5)
+    assert drives.feedback() is before and before.time == START + dt.timedelta(seconds=1)  # stale
+    clock.advance_by(1.0)
+    fb = drives.feedback()
+    assert fb.time == clock.now()
+    np.testing.assert_allclose(fb.drum_angles_rad * plant.winch.drum_radius_m, L, atol=1e-9)
+    drives.command(clock.now(), L + 0.01)
+    # a crash of the service: a new twin over the same world's seed continues from the saved state
+    w2 = world(plant)
+    d2 = TwinDrives(w2, clock, state_path=state)
+    assert d2.restore() == clock.now()
+    np.testing.assert_allclose(w2.T_W_R, w.T_W_R)
+    clock.advance_by(5.0)
+    drives.advance(clock.now())
+    np.testing.assert_allclose(d2.feedback().drum_angles_rad, drives.feedback().drum_angles_rad, atol=1e-12)
+    state.write_text("{}")
+    with pytest.raises(ValueError, match="cannot restore the twin's plant state"):
+        d2.restore()
+
+
+def test_corrupt_blobs_and_gust(plant):
+    w = world(plant, noise_px=0.0, spurious=0.0)
+    src = TwinFrames(w, ["e-low"], 1.0)
+    src.corrupt("e-low", START + dt.timedelta(seconds=2), START + dt.timedelta(seconds=4))
+    frames = list(src.frames())
+    cam = w.cameras_true[[c.name for c in w.cameras_true].index("e-low")]
+    P_W = (w.T_W_R[:3, :3] @ plant.led_positions_m.T).T + w.T_W_R[:3, 3]
+    uv_all = np.asarray(cam.project(P_W)[0]).reshape(-1, 2)
+    d = [np.linalg.norm(f.blobs.uv[:, None, :] - uv_all[None], axis=2).min(axis=1).max() for f in frames]
+    assert max(d[:2] + d[4:]) < 1e-6 and min(d[2:4]) > 5.0  # moved off every LED
+    src = TwinFrames(w, ["e-low"], 1.0)
+    src.corrupt("e-low", START + dt.timedelta(seconds=2), START + dt.timedelta(seconds=3), how="blank")
+    assert [len(f.blobs.uv) for f in src.frames()][1:4] == [len(frames[1].blobs.uv), 0, len(frames[3].blobs.uv)]
+    w.gust(START + dt.timedelta(seconds=5), START + dt.timedelta(seconds=10), 22.0)
+    r = TwinWeather(w)
+    assert r.wind(START + dt.timedelta(seconds=6)).speed_m_s == pytest.approx(22.0)
+    assert r.wind(START + dt.timedelta(seconds=11)).speed_m_s < 15.0
 
 
 def test_weather_is_the_twins_wind(plant):

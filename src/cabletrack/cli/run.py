@@ -1,10 +1,12 @@
 """`cabletrack run`: the live tracker (the runtime's cycle) against its backends.
 
 ``cabletrack run --plant P --backend twin [--start ISO --hours H --speed S --telemetry out/run.db]``
-or ``cabletrack run --config run.toml`` (the options given beside it override the file). Everything
-is checked (configuration, plant, cameras, backends, the telemetry file) before the first cycle;
-SIGTERM and SIGINT bring the receiver to the configured safe state (``states.safe_state``), close the
-telemetry database and exit 0.
+or ``cabletrack run --config run.toml`` (the options given beside it override the file; there
+``backend.frames = "replay"`` replays a recording). Everything is checked (configuration, plant,
+cameras, backends, the recording, the telemetry file) before the first cycle; SIGTERM and SIGINT
+bring the receiver to the configured safe state (``states.safe_state``), close the telemetry
+database and exit 0. A telemetry database that holds cycles already is resumed (``runtime.resume``):
+a restart after a crash continues the run, the twin's plant from its state beside the database.
 """
 
 from __future__ import annotations
@@ -48,6 +50,8 @@ def _config(config: Path | None, plant: str | None, backend: str, start: str | N
     if data.get("start_utc") is None and cfg.backend.frames == "twin":
         data["start_utc"] = _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat()
     if hours is not None:
+        if data.get("start_utc") is None:
+            raise ValueError("--hours needs a start: give --start (or start_utc in the file)")
         if not hours > 0:
             raise ValueError(f"--hours must be > 0, got {hours}")
         data["end_utc"] = (_dt.datetime.fromisoformat(data["start_utc"]) + _dt.timedelta(hours=hours)).isoformat()
@@ -63,11 +67,77 @@ def _config(config: Path | None, plant: str | None, backend: str, start: str | N
     return resolve(cfg)
 
 
+def _service(cfg, plt, seed: int, kinematics: str) -> dict:
+    """Everything the run needs, checked and built before the first cycle: the telemetry file (made
+    or resumed), the clock, the backends and the cycle. Returns a dict (path, writer, cycle; cycle
+    None when the run recorded in the file is over: done, state). Raises RunConfigError,
+    TelemetryError, OutputError or ValueError naming what is wrong; nothing is left open then."""
+    from cabletrack.runtime.backends import ReplayWeather, make_clock, replay_frames
+    from cabletrack.runtime.config import RunConfigError
+    from cabletrack.runtime.cycle import Backends, Cycle
+    from cabletrack.runtime.resume import resume_cycle, resume_time
+    from cabletrack.runtime.telemetry import TelemetryWriter
+
+    from .outputs import check_output
+
+    replay = cfg.backend.frames == "replay"
+    frames = None
+    if replay:  # the recording is read (and checked) first: its start is the run's default start
+        frames = replay_frames(cfg.replay.frames, cameras=cfg.cameras, timestamps=cfg.replay.timestamps)
+        missing = [c for c in cfg.cameras if c not in frames.cameras]
+        if missing:
+            raise RunConfigError(f"replay.frames = {cfg.replay.frames!r}: no frames of camera(s) {missing}")
+        if cfg.start_utc is None:
+            if frames.start is None:
+                raise RunConfigError(f"replay.frames = {cfg.replay.frames!r}: the recording holds no frames")
+            cfg = cfg.model_copy(update={"start_utc": frames.start})
+    weather = ReplayWeather(cfg.replay.weather) if cfg.backend.weather == "replay" else None
+    path = check_output(cfg.telemetry.path, "telemetry.path")
+    from cabletrack.runtime.twin import twin_state_path
+
+    state_path = twin_state_path(path) if cfg.backend.drives == "twin" else None
+    if state_path is not None:
+        check_output(state_path, "telemetry.path (the twin's plant state beside it)")
+    writer = TelemetryWriter(path, cables=[c.name for c in plt.cables] if cfg.backend.drives != "none" else (),
+                             batch=cfg.telemetry.batch, synchronous=cfg.telemetry.synchronous,
+                             command="cabletrack run", inputs=[cfg.plant],
+                             settings={"config": cfg.model_dump(mode="json"), "seed": seed, "kinematics": kinematics})
+    try:
+        period = float(cfg.rates.control_period_s)
+        last = writer.last_cycle()
+        t0 = cfg.start_utc
+        if last is not None:
+            _, t0 = resume_time(cfg.start_utc, period, last["time_utc"].to_pydatetime())
+            if cfg.end_utc is not None and t0 > cfg.end_utc:
+                return {"path": path, "writer": writer, "cycle": None, "state": last["state"],
+                        "done": f"its last cycle at {last['time_utc'].isoformat()}, the end {cfg.end_utc.isoformat()}"}
+        clock = make_clock(cfg.speed, t0)
+        truth = drives = None
+        if not replay:
+            from cabletrack.runtime.twin import twin_backends
+
+            frames, drives, twin_weather, world = twin_backends(cfg, plt, clock, seed=seed, kinematics=kinematics,
+                                                                state_path=state_path, from_time=t0)
+            truth = world.truth
+            weather = twin_weather if cfg.backend.weather == "twin" else weather
+            if cfg.backend.drives == "none":
+                drives = None
+            elif last is not None:
+                drives.restore()  # the plant went on while the service was down: its state, if kept
+        cycle = Cycle(cfg, plt, Backends(frames, drives, weather, clock, truth), writer, kinematics=kinematics)
+        if last is not None:
+            writer.event(resume_cycle(cycle, last, run=writer.run), cycle=int(last["cycle"]))
+        return {"path": path, "writer": writer, "cycle": cycle}
+    except BaseException:
+        writer.close()
+        raise
+
+
 def register(app: typer.Typer) -> None:
     @app.command("run")
     def run(config: Path = typer.Option(None, "--config", help="The run configuration (run.toml)."),
             plant: str = typer.Option(None, "--plant", help="A preset name or a plant TOML file (without --config)."),
-            backend: str = typer.Option("twin", "--backend", help="twin (the digital twin); replay needs --config."),
+            backend: str = typer.Option("twin", "--backend", help="twin (the digital twin); a replay needs --config (backend.frames = \"replay\")."),
             start: str = typer.Option(None, "--start", help="Start time, ISO-8601 with its offset (twin: default now)."),
             hours: float = typer.Option(None, "--hours", help="Duration [h] (twin: default 1)."),
             speed: str = typer.Option(None, "--speed", help="1: real time; > 1 faster; max or 0: as fast as possible."),
@@ -76,36 +146,29 @@ def register(app: typer.Typer) -> None:
             seed: int = typer.Option(0, "--seed", help="The twin's seed (as `simulate --seed`)."),
             kinematics: str = typer.Option("catenary", "--kinematics", help="catenary | straight (twin and controller)."),
             json: bool = typer.Option(False, "--json", help="Machine-readable outcome.")) -> None:
-        """The live tracker: frames -> pose -> states -> controller -> drives -> telemetry, per control period."""
-        from cabletrack.runtime.backends import make_clock
+        """The live tracker: frames -> pose -> states -> controller -> drives -> telemetry, per control period.
+        On an existing telemetry database it resumes the run recorded there (a restart)."""
         from cabletrack.runtime.config import RunConfigError
-        from cabletrack.runtime.cycle import Backends, Cycle
-        from cabletrack.runtime.telemetry import TelemetryError, TelemetryWriter
+        from cabletrack.runtime.telemetry import TelemetryError
+
+        from .outputs import OutputError
 
         try:
             cfg, plt = _config(config, plant, backend, start, hours, speed, telemetry, frame_rate_hz)
-            if cfg.backend.frames != "twin" or cfg.backend.drives != "twin":
-                raise RunConfigError(f"backend.frames = {cfg.backend.frames!r}, drives = {cfg.backend.drives!r}: "
-                                     "this cabletrack runs the twin backends only (frames, drives: twin)")
             if kinematics not in ("catenary", "straight"):
                 raise ValueError(f"--kinematics must be catenary or straight, got {kinematics!r}")
-            clock = make_clock(cfg.speed, cfg.start_utc)
-            from cabletrack.runtime.twin import twin_backends
-
-            frames, drives, weather, world = twin_backends(cfg, plt, clock, seed=seed, kinematics=kinematics)
-            if cfg.backend.weather != "twin":
-                from cabletrack.runtime.backends import ReplayWeather
-
-                weather = ReplayWeather(cfg.replay.weather)
-            path = Path(cfg.telemetry.path)
-            path.parent.mkdir(parents=True, exist_ok=True)
-            writer = TelemetryWriter(path, cables=drives.cables, batch=cfg.telemetry.batch,
-                                     synchronous=cfg.telemetry.synchronous, command="cabletrack run",
-                                     settings={"config": cfg.model_dump(mode="json"), "seed": seed,
-                                               "kinematics": kinematics}, inputs=[cfg.plant])
+            svc = _service(cfg, plt, seed, kinematics)
+        except OutputError as err:
+            fail(err.text)
         except (RunConfigError, TelemetryError, ValueError) as err:
             fail(str(err))
-        cycle = Cycle(cfg, plt, Backends(frames, drives, weather, clock, world.truth), writer, kinematics=kinematics)
+        path, writer, cycle = svc["path"], svc["writer"], svc["cycle"]
+        if cycle is None:  # the run recorded there is over
+            writer.close()
+            msg = f"{path}: its run already reached its end ({svc['done']}); nothing to resume"
+            print_json({"telemetry": str(path), "cycles": 0, "state": svc["state"], "stopped": False,
+                        "resumed": True, "message": msg}) if json else console.print(msg)
+            return
         previous = {}
 
         def _stop(signum, _frame):
@@ -118,14 +181,16 @@ def register(app: typer.Typer) -> None:
         finally:
             for sig, h in previous.items():
                 signal.signal(sig, h)
-            frames.close()
-            drives.close()
+            for b in (cycle.b.frames, cycle.b.drives):
+                if b is not None:
+                    b.close()
             writer.close()
         res = {"telemetry": str(path), "cycles": out.cycles, "state": out.state, "stopped": out.stopped,
-               "run_s": out.run_s, "wall_s": round(out.wall_s, 3), "speed": out.speed}
+               "resumed": cycle.resumed, "run_s": out.run_s, "wall_s": round(out.wall_s, 3), "speed": out.speed}
         if json:
             print_json(res)
         else:
             console.print(f"{out.cycles} cycles, {out.run_s:.0f} s of run time in {out.wall_s:.1f} s "
                           f"({out.speed:.1f}x real time); last state {out.state}"
-                          f"{' (stopped: safe state)' if out.stopped else ''}; telemetry {path}")
+                          f"{' (stopped: safe state)' if out.stopped else ''}; telemetry {path}"
+                          f"{' (resumed)' if cycle.resumed else ''}")

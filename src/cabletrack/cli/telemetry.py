@@ -1,4 +1,5 @@
-"""`cabletrack telemetry summary DB`: the figures of a run from its telemetry database."""
+"""`cabletrack telemetry summary DB`: the figures of a run from its telemetry database;
+`cabletrack telemetry export DB --format csv|parquet [-o DIR]`: its tables for other tools."""
 
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ from cabletrack.runtime.telemetry import TelemetryError
 
 from .common import console, fail, print_json
 
-app = typer.Typer(no_args_is_help=True, help="Telemetry databases of `cabletrack run`: summary.")
+app = typer.Typer(no_args_is_help=True, help="Telemetry databases of `cabletrack run`: summary, export.")
 
 
 def _fmt(v, scale: float = 1.0, digits: int = 1) -> str:
@@ -75,3 +76,52 @@ def summary(db: Path = typer.Argument(..., help="The telemetry database (SQLite)
         console.print(t)
     tr = ", ".join(f"{k} x{n}" for k, n in s["transitions"].items()) or "none"
     console.print(f"events: {s['events'] or 'none'}; transitions: {escape(tr)}")
+
+
+FORMATS = ("csv", "parquet")
+
+
+@app.command()
+def export(db: Path = typer.Argument(..., help="The telemetry database (SQLite)."),
+           format: str = typer.Option("csv", "--format", help="csv | parquet."),
+           out: Path = typer.Option(None, "-o", "--out", help="Output folder (default: the database's folder)."),
+           json: bool = typer.Option(False, "--json", help="Machine-readable output (the files written).")) -> None:
+    """Export the cycles, events and runs as flat tables, one file each (DB's name + .cycles.csv ...):
+    per-cable arrays as one column per cable, the covariance as its 21 upper-triangle entries,
+    latencies one column per stage, a twin's truth as true_* columns."""
+    from cabletrack.exchange.atomic import atomic_path
+    from cabletrack.runtime.telemetry import flat_tables
+
+    from .outputs import output_folder
+
+    if format not in FORMATS:
+        fail(f"--format {format!r}: expected one of {', '.join(FORMATS)}", key="--format", value=format,
+             expected=" | ".join(FORMATS))
+    if format == "parquet":
+        try:
+            import pyarrow  # noqa: F401
+        except ImportError:
+            fail("--format parquet needs pyarrow (pip install pyarrow); --format csv needs nothing")
+    try:
+        tables = flat_tables(db)
+    except TelemetryError as err:
+        fail(str(err))
+    folder = output_folder(out if out is not None else db.resolve().parent, "--out")
+    written = {}
+    for name, df in tables.items():
+        target = folder / f"{db.stem}.{name}.{format}"
+        with atomic_path(target) as tmp:
+            if format == "csv":
+                d = df.copy()
+                for c in d.columns:
+                    if str(d[c].dtype).startswith("datetime64"):
+                        d[c] = d[c].map(lambda t: t.isoformat(timespec="microseconds"))
+                d.to_csv(tmp, index=False)
+            else:
+                df.to_parquet(tmp, index=False)
+        written[name] = {"path": str(target), "rows": int(len(df)), "columns": int(df.shape[1])}
+    if json:
+        print_json(written)
+        return
+    for name, w in written.items():
+        console.print(f"{name}: {w['rows']} rows, {w['columns']} columns -> {escape(w['path'])}")

@@ -173,6 +173,8 @@ class Cycle:
         self.cycles = 0
         self.last_time = self.start  # the time of the last cycle
         self.k = 0  # the next cycle's period: it runs at start + k * period (or later)
+        self.resumed = False  # set by runtime.resume: no commissioning, the earlier run's state
+        self.start_command: Command | None = Command.TRACK  # the service's own command at the start
 
     def _watchdogs(self) -> Watchdogs:
         b = self.b
@@ -302,11 +304,15 @@ class Cycle:
         drives = self.b.drives
         drives.command(t, cmd.lengths_m)
         lo, hi = self.plant.cable.tension_min_n, self.plant.cable.tension_max_n
+        last = None
         for it in range(10):
             fb = drives.feedback()
             tens = None if fb is None else fb.tensions_n
             if tens is None or (it >= self.tension_iterations and lo <= tens.min() and tens.max() <= hi):
                 break
+            if last is not None and np.array_equal(tens, last):
+                break  # the load cells have not answered the last pass yet (servo drives): not repeated
+            last = tens
             drives.command(t, self.ctrl.retension(tens))
 
     def telemetry_stage(self, t, target, p: _Pose, cmd, events: list[Event], lat: dict) -> int:
@@ -441,12 +447,13 @@ class Cycle:
         """Commission, track until the run's end (cfg.end_utc; None: until stopped) or a stop request,
         then the safe state on a stop (module docstring)."""
         w0 = _time.perf_counter()
-        self.commission()
+        if not self.resumed:
+            self.commission()
         restart = getattr(self.b.clock, "restart", None)
         if restart is not None:  # a scaled clock: the start-up was not run time
             restart()
             self.dogs = self._watchdogs()
-        end, command = self.cfg.end_utc, Command.TRACK
+        end, command = self.cfg.end_utc, self.start_command
         while not self._stop.is_set() and (end is None or self.time_of(self.k) <= end):
             request = self.operator.take() if self.operator is not None and command is None else None
             if request is None:
@@ -454,6 +461,8 @@ class Cycle:
             else:
                 self.step(request=request)
             command = None
+            if self._sources_done:  # a recording that ended (a twin's sources end with the run)
+                break
         stopped = self._stop.is_set()
         if stopped:
             self._safe_state()

@@ -131,6 +131,15 @@ class StateMachine:
     _operator_hold: bool = field(default=False, repr=False)
     _hold_timed_out: bool = field(default=False, repr=False)
 
+    def resume(self, state: "State | str", time: _dt.datetime) -> None:
+        """Continue from the state a previous run of the service recorded last (a restart): ESTOP
+        stays latched until a reset; IDLE stays IDLE; TRACKING, HOLD and STOW are a commanded
+        receiver (the operator's stow or hold is not kept: the restart's own command decides)."""
+        st = State(state)
+        self.state, self.entered = st, time
+        self._active = st is not State.IDLE
+        self._operator_stow = self._operator_hold = self._hold_timed_out = False
+
     def _go(self, t, to: State, reason: str, events: list) -> None:
         if to is not self.state:
             events.append(Event(t, "transition", self.state.value, to.value, reason))

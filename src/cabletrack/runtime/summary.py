@@ -10,7 +10,11 @@ summary adds ``simulate``'s figures (``true``: position_error_p50_m / p95_m / ma
 measurement_error_p50_m / p95_m), with ``simulate``'s definitions: errors against the target over the
 TRACKING cycles that were not slewing (between a ``slew`` event and the next ``on-target``: the
 winches' rate limits cut the step), the measurement error over the valid measurements of TRACKING
-cycles against the truth they saw (the previous cycle's: a cycle's frames were taken before its command).
+cycles against the truth they saw. The truth of a cycle is the true pose at its time, before its own
+command moved the receiver (schema version 2: the twin's drives take time to move): the pose a
+command brought the receiver to is therefore the next cycle's truth, and a cycle's frames saw its
+own. (Version 1 recorded the pose after the command: there it is the cycle's own truth, and the
+frames saw the previous cycle's.)
 """
 
 from __future__ import annotations
@@ -90,7 +94,7 @@ def summarize(path) -> dict:
             out["latency_s"][s] = {"p50": _pct(x, 50), "p99": _pct(x, 99), "max": float(np.nanmax(x))}
     truth = read_truth(path)
     if truth is not None and len(df):
-        out["true"] = _true_figures(df, ev, truth)
+        out["true"] = _true_figures(df, ev, truth, after_command=meta["schema_version"] < 2)
     out["events"] = {str(k): int(v) for k, v in ev["kind"].value_counts().sort_index().items()}
     tr = ev[ev["kind"] == "transition"]
     out["transitions"] = {f"{a} -> {b}": int(n) for (a, b), n in
@@ -116,14 +120,20 @@ def _slewing(df, ev) -> np.ndarray:
     return flag
 
 
-def _true_figures(df, ev, truth) -> dict:
-    """simulate's error figures from the twin's truth (module docstring)."""
+def _true_figures(df, ev, truth, *, after_command: bool) -> dict:
+    """simulate's error figures from the twin's truth (module docstring). after_command: the truth
+    rows are the poses after each cycle's command (version 1), else before it (version 2)."""
     tr = df[["cycle"]].merge(truth, on="cycle", how="left")
     p_true = tr[["x_m", "y_m", "z_m"]].to_numpy(float)
     z_true = np.full_like(p_true, np.nan)
     have = np.isfinite(tr[["qx", "qy", "qz", "qw"]].to_numpy(float)).all(1)
     if have.any():
         z_true[have] = R_from_quat_xyzw(tr[["qx", "qy", "qz", "qw"]].to_numpy(float)[have])[:, :, 2]
+    seen = np.vstack([np.full((1, 3), np.nan), p_true[:-1]]) if after_command else p_true
+    if not after_command:  # the pose each command reached is the next cycle's truth
+        p_true = np.vstack([p_true[1:], np.full((1, 3), np.nan)])
+        z_true = np.vstack([z_true[1:], np.full((1, 3), np.nan)])
+        have = np.append(have[1:], False)
     pt, qt = _poses(df, "target")
     track = (df["state"] == "TRACKING").to_numpy() & ~_slewing(df, ev) & np.isfinite(pt).all(1) & have
     pe = np.linalg.norm(p_true[track] - pt[track], axis=1)
@@ -135,10 +145,8 @@ def _true_figures(df, ev, truth) -> dict:
         out["axis_error_p95_rad"] = _pct(ang, 95)
     else:
         out["axis_error_p95_rad"] = None
-    # a cycle measures the frames taken before its own command moved the receiver: the truth they
-    # saw is the previous cycle's
+    # a cycle measures the frames taken before its own command moved the receiver
     pm, _ = _poses(df, "measured")
-    seen = np.vstack([np.full((1, 3), np.nan), p_true[:-1]])
     valid = (df["measured_valid"].fillna(False).to_numpy(bool) & (df["state"] == "TRACKING").to_numpy()
              & np.isfinite(seen).all(1))
     me = np.linalg.norm(pm[valid] - seen[valid], axis=1)

@@ -16,8 +16,12 @@ Schema (version :data:`SCHEMA_VERSION`)::
            latency_s TEXT)                   JSON object: stage name -> latency of this cycle [s]
     events(event INTEGER PRIMARY KEY, time_utc TEXT, cycle INTEGER, kind TEXT, from_state TEXT,
            to_state TEXT, reason TEXT)
+    runs(run INTEGER PRIMARY KEY,            0, 1, ...: one per start of the service on this file
+         started_utc TEXT, first_cycle INTEGER,   when it started (the wall's time), its first cycle
+         resumed INTEGER, provenance TEXT)   1: it resumed the cycles before it (a restart); JSON
     truth(cycle INTEGER PRIMARY KEY,         only in twin runs (created on the first write): the
-          x_m .. z_m, qx .. qw)              twin's true receiver pose T_W_R at the cycle
+          x_m .. z_m, qx .. qw)              twin's true receiver pose T_W_R at the cycle's time,
+                                             before the cycle's command moved it (version 1: after)
 
 The 6x6 covariance is one JSON text, not 21 upper-triangle columns: it reads back with one
 ``json.loads`` and stays queryable in SQL (``json_extract(measured_covariance, '$[3][3]')``), and the
@@ -32,6 +36,11 @@ cycles not yet committed are lost (the one being written, or the open batch); af
 an operating-system crash, the transactions since the last WAL sync may roll back, never more, and
 the file is still consistent. ``synchronous="FULL"`` makes each commit durable against power loss too,
 at the cost of one fsync per cycle.
+
+Versions: 2 added the ``runs`` table (a service restarted on its database appends to it, as a new
+run) and the truth's time (before the cycle's command: the twin's drives have a response time).
+Readers read versions 1 and 2; the writer appends to version 2 only (a version-1 file is refused
+with what to do: its truth has the other meaning, so the two would not mix in one summary).
 """
 
 from __future__ import annotations
@@ -51,9 +60,10 @@ from cabletrack.geometry.transforms import quat_xyzw_from_R
 from .states import Event
 
 __all__ = ["SCHEMA_VERSION", "TelemetryError", "CycleRecord", "TelemetryWriter", "read_meta", "read_cycles",
-           "read_events", "read_truth", "schema_version"]
+           "read_events", "read_truth", "read_runs", "schema_version", "flat_tables"]
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
+APPENDS_TO = 2  # the oldest version the writer appends to
 
 _POSE = ("x_m", "y_m", "z_m", "qx", "qy", "qz", "qw")
 _SCHEMA = f"""
@@ -81,6 +91,13 @@ CREATE TABLE IF NOT EXISTS events (
     reason TEXT
 );
 CREATE INDEX IF NOT EXISTS events_time ON events(time_utc);
+CREATE TABLE IF NOT EXISTS runs (
+    run INTEGER PRIMARY KEY,
+    started_utc TEXT NOT NULL,
+    first_cycle INTEGER NOT NULL,
+    resumed INTEGER NOT NULL,
+    provenance TEXT
+);
 """
 _CYCLE_COLUMNS = (["cycle", "time_utc", "state"] + [f"target_{c}" for c in _POSE] + ["measured_valid"]
                   + [f"measured_{c}" for c in _POSE]
@@ -127,6 +144,8 @@ def _pose_columns(T, what: str) -> list:
     T = np.asarray(T, float)
     if T.shape != (4, 4):
         raise TelemetryError(f"{what} must be a (4, 4) pose, got shape {T.shape}")
+    if not np.all(np.isfinite(T)):
+        return [None] * 7  # an invalid pose without numbers (NULL, as no pose)
     return [*map(float, T[:3, 3]), *map(float, quat_xyzw_from_R(T[:3, :3]))]
 
 
@@ -212,15 +231,19 @@ class TelemetryWriter:
             raise TelemetryError(f"{source}: cannot use write-ahead logging (WAL) here")
         con.execute(f"PRAGMA synchronous={synchronous}")
         tables = {r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+        prov = _provenance(command=command, settings=settings, inputs=inputs)
         if tables:
             meta = _meta(con, source)
-            _check_version(meta, source)
+            v = _check_version(meta, source)
+            if v < APPENDS_TO:
+                raise TelemetryError(f"{source}: a telemetry database of schema version {v}; this cabletrack "
+                                     f"appends to version {SCHEMA_VERSION} only (its readers still read it): give "
+                                     f"the run a new telemetry file")
             stored = json.loads(meta.get("cables", "[]"))
             if self.cables and stored != self.cables:
                 raise TelemetryError(f"{source}: holds cables {stored}, this run has {self.cables}")
             self.cables = stored
         else:
-            prov = _provenance(command=command, settings=settings, inputs=inputs)
             con.execute("BEGIN")
             for stmt in _SCHEMA.split(";"):
                 if stmt.strip():
@@ -231,6 +254,12 @@ class TelemetryWriter:
             con.execute("COMMIT")
         row = con.execute("SELECT MAX(cycle) FROM cycles").fetchone()
         self.next_cycle = 0 if row[0] is None else int(row[0]) + 1
+        self.resumed = self.next_cycle > 0  # the database holds cycles of an earlier run
+        con.execute("BEGIN")
+        self.run = int(con.execute("SELECT COALESCE(MAX(run) + 1, 0) FROM runs").fetchone()[0])
+        con.execute("INSERT INTO runs (run, started_utc, first_cycle, resumed, provenance) VALUES (?, ?, ?, ?, ?)",
+                    (self.run, prov["created_utc"], self.next_cycle, int(self.resumed), json.dumps(prov)))
+        con.execute("COMMIT")
 
     def _begin(self) -> None:
         if not self._con.in_transaction:
@@ -292,6 +321,11 @@ class TelemetryWriter:
         cur = self._con.execute(f"SELECT {', '.join(_CYCLE_COLUMNS)} FROM cycles ORDER BY cycle DESC LIMIT 1")
         row = cur.fetchone()
         return None if row is None else _decode(dict(zip(_CYCLE_COLUMNS, row)))
+
+    def event(self, event: Event, *, cycle: int | None = None) -> None:
+        """Write one event and commit it at once (a restart, a shutdown: outside the cycles' batches)."""
+        self.write_event(event, cycle=cycle)
+        self.flush()
 
     def close(self) -> None:
         """Commit and close (a WAL checkpoint folds the log into the database)."""
@@ -389,3 +423,70 @@ def read_truth(path):
         return pd.read_sql_query(f"SELECT cycle, {', '.join(_POSE)} FROM truth ORDER BY cycle", con)
     finally:
         con.close()
+
+
+def read_runs(path):
+    """The starts of the service on this database as a pandas DataFrame (run, started_utc,
+    first_cycle, resumed, provenance as dicts), in order. A version-1 database (before restarts
+    were recorded) gives one run from cycle 0 with the database's own provenance."""
+    import pandas as pd
+
+    con = _connect(path, readonly=True)
+    try:
+        meta = _meta(con, str(path))
+        if _check_version(meta, str(path)) < 2:
+            prov = json.loads(meta.get("provenance", "{}"))
+            return pd.DataFrame({"run": [0], "started_utc": [meta.get("created_utc")], "first_cycle": [0],
+                                 "resumed": [False], "provenance": [prov]})
+        df = pd.read_sql_query("SELECT run, started_utc, first_cycle, resumed, provenance FROM runs ORDER BY run", con)
+    finally:
+        con.close()
+    df["resumed"] = df["resumed"].astype(bool)
+    df["provenance"] = [json.loads(v) if isinstance(v, str) else {} for v in df["provenance"]]
+    return df
+
+
+_COV_AXES = ("rx", "ry", "rz", "x", "y", "z")
+
+
+def flat_tables(path) -> dict:
+    """The database as flat tables for other tools (``cabletrack telemetry export``): a dict of pandas
+    DataFrames ``cycles``, ``events``, ``runs`` with one scalar per cell. In ``cycles`` the per-cable
+    arrays become one column per cable (``commands_m.<cable>``, ``drum_angles_rad.<cable>``,
+    ``tensions_n.<cable>``), the covariance its 21 upper-triangle entries
+    (``measured_covariance.<a>.<b>``, a, b in rx ry rz x y z: rotation vector [rad], translation [m]),
+    the latencies one column per stage (``latency_s.<stage>``), and a twin run's truth its columns
+    (``true_x_m`` .. ``true_qw``: the true pose at the cycle's time, before its command acted)."""
+    import pandas as pd
+
+    meta = read_meta(path)
+    df = read_cycles(path)
+    cables = list(meta.get("cables") or [])
+    n = len(df)
+    cols: dict = {c: df[c] for c in _CYCLE_COLUMNS if c not in ("measured_covariance", "commands_m",
+                                                                   "drum_angles_rad", "tensions_n", "latency_s")}
+    for k in ("commands_m", "drum_angles_rad", "tensions_n"):
+        names = cables or [str(i) for i in range(max((len(a) for a in df[k] if a is not None), default=0))]
+        m = np.full((n, len(names)), np.nan)
+        for i, a in enumerate(df[k]):
+            if a is not None:
+                m[i, :len(a)] = a[:len(names)]
+        for j, c in enumerate(names):
+            cols[f"{k}.{c}"] = m[:, j]
+    cov = np.full((n, 6, 6), np.nan)
+    for i, a in enumerate(df["measured_covariance"]):
+        if a is not None:
+            cov[i] = a
+    for a in range(6):
+        for b in range(a, 6):
+            cols[f"measured_covariance.{_COV_AXES[a]}.{_COV_AXES[b]}"] = cov[:, a, b]
+    stages = list(dict.fromkeys(s for d in df["latency_s"] for s in d))
+    for st in stages:
+        cols[f"latency_s.{st}"] = np.array([d.get(st, np.nan) for d in df["latency_s"]], float)
+    cycles = pd.DataFrame(cols)
+    truth = read_truth(path)
+    if truth is not None:
+        cycles = cycles.merge(truth.rename(columns={c: f"true_{c}" for c in _POSE}), on="cycle", how="left")
+    runs = read_runs(path)
+    runs["provenance"] = [json.dumps(p) for p in runs["provenance"]]
+    return {"cycles": cycles, "events": read_events(path), "runs": runs}
