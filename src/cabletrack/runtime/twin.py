@@ -254,7 +254,8 @@ class TwinDrives:
         self._settled: tuple[np.ndarray, int, _dt.datetime] | None = None  # (lengths, wind sample, time)
         self._tensions: np.ndarray | None = None
         self._last_fb: DriveFeedback | None = None
-        self._peek = None  # the last pose_at's (lengths, wind sample, time, pose)
+        self._peek = None  # the last pose_at's settled (lengths, wind sample, time, pose)
+        self._track = None  # the last pose_at's drums (lengths, speeds, time)
         self._deaf: list[tuple[_dt.datetime, _dt.datetime]] = []
         self.fault = ""
         self.fk_failures = 0
@@ -279,7 +280,7 @@ class TwinDrives:
         left = dt
         while left > 1e-12:
             e = s - x
-            if np.all(np.abs(e) < 1e-9) and np.all(np.abs(v) < 1e-9):
+            if np.all(np.abs(e) < 1e-7) and np.all(np.abs(v) < 1e-6):  # 0.1 um, 1 um/s
                 x[:], v[:] = s, 0.0  # at rest on the set-point
                 return
             h = min(h_max, left)
@@ -314,7 +315,7 @@ class TwinDrives:
         self._time = t
         if self._needs_settle(self._x, self._v, t, self._settled):
             self._settle(t)
-        self._peek = None
+        self._peek = self._track = None
 
     def _settle(self, t: _dt.datetime) -> None:
         """The receiver where the drums' lengths now put it; the load cells read its tensions."""
@@ -332,14 +333,18 @@ class TwinDrives:
         w = self.world
         if self._x is None or t <= self._time:
             return w.T_W_R
-        x, v = self._x.copy(), self._v.copy()
-        self._integrate((t - self._time).total_seconds(), x, v)
+        # the drums' predicted state goes on from the last prediction (the frames come in order)
+        if self._track is None or t < self._track[2]:
+            self._track = (self._x.copy(), self._v.copy(), self._time)
+        x, v, t_from = self._track
+        self._integrate((t - t_from).total_seconds(), x, v)
+        self._track = (x, v, t)
         ref = self._peek or (self._settled[0], self._settled[1], self._settled[2], w.T_W_R)
         if not self._needs_settle(x, v, t, ref[:3]):
             return ref[3]
         eq = self._equilibrium(x, t, ref[3])
         T = ref[3] if eq is None else eq[0]
-        self._peek = (x, w._k(t), t, T)
+        self._peek = (x.copy(), w._k(t), t, T)
         return T
 
     def command(self, time: _dt.datetime, lengths_m: np.ndarray) -> None:
@@ -357,7 +362,7 @@ class TwinDrives:
             self.advance(time)
         self.world.T_at_command = self.world.T_W_R.copy()
         self._set = L.copy()
-        self._peek = None
+        self._peek = self._track = None
         self._save(time)
 
     def feedback(self) -> DriveFeedback | None:
