@@ -109,12 +109,14 @@ def test_replay_of_an_observations_file(tmp_path):
     from cabletrack.plant import load_plant
     from cabletrack.runtime.twin import TwinWorld
     from cabletrack.sim.observations import simulate_observations
+    from cabletrack.sim.twin import TwinErrors
 
     t0 = dt.datetime(2026, 6, 21, 12, 0, tzinfo=dt.timezone.utc)
     plant = load_plant("mosaic-30m")
-    world = TwinWorld(plant, t0, t0 + dt.timedelta(minutes=1), 5.0, seed=3)
+    # a twin without errors: its cameras are the plant's calibration, which the replay measures with
+    world = TwinWorld(plant, t0, t0 + dt.timedelta(minutes=1), 5.0, seed=3, errors=TwinErrors.none())
     lines = []
-    for k in range(61):  # 1 Hz for 60 s
+    for k in range(21):  # 1 Hz for 20 s
         o = simulate_observations(world.cameras_true, world.layout, world.T_W_R, world.rng_sensor, noise_px=0.2)
         lines.append(o.__class__(uv=o.uv, sigma_px=o.sigma_px, time=(t0 + dt.timedelta(seconds=k)).isoformat()))
     write_observations(tmp_path / "day.jsonl", lines)
@@ -125,9 +127,8 @@ def test_replay_of_an_observations_file(tmp_path):
     r = runner.invoke(app, ["run", "--config", str(tmp_path / "run.toml"), "--json"])
     assert r.exit_code == 0, r.output
     df = read_cycles(db)
-    assert len(df) == 13 and df["time_utc"].iloc[0] == t0 and df["measured_valid"].all()
+    assert len(df) == 5 and df["time_utc"].iloc[0] == t0 and df["measured_valid"].all()
+    assert (df["state"] == "TRACKING").all()
     p = df[["measured_x_m", "measured_y_m", "measured_z_m"]].to_numpy()
-    # the true pose the recording was made from (the twin's cameras are its true ones: the plant's
-    # nominal calibration differs from them by the twin's camera errors)
-    assert np.linalg.norm(p - world.T_W_R[:3, 3], axis=1).max() < 0.02
+    assert np.linalg.norm(p - world.T_W_R[:3, 3], axis=1).max() < 0.005  # the pose it was made from
     assert df["commands_m"].isna().all()

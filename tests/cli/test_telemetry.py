@@ -52,3 +52,40 @@ def test_summary_errors(tmp_path):
     assert r.exit_code == 2 and f"schema version {SCHEMA_VERSION + 1}, newer than the version {SCHEMA_VERSION}" in err
     r = runner.invoke(app, ["telemetry", "summary", str(tmp_path / "absent.sqlite")])
     assert r.exit_code == 2 and "no telemetry database" in " ".join(r.stderr.split())
+
+
+def test_export_csv_and_parquet(tmp_path):
+    import pandas as pd
+
+    db = small_db(tmp_path / "t.sqlite")
+    out = tmp_path / "out"
+    r = runner.invoke(app, ["telemetry", "export", str(db), "--format", "csv", "-o", str(out), "--json"])
+    assert r.exit_code == 0, r.output
+    files = json.loads(r.stdout)
+    cyc = pd.read_csv(files["cycles"]["path"])
+    assert len(cyc) == 11 and {"commands_m.a", "commands_m.b", "latency_s.pose", "measured_covariance.x.x",
+                               "measured_covariance.rx.z"} <= set(cyc.columns)
+    # round trip against what was written: 1 mm steps in x, the covariance's diagonal, the commands
+    np.testing.assert_allclose(cyc["measured_x_m"], 0.001 * np.arange(11))
+    np.testing.assert_allclose(cyc["measured_covariance.x.x"], 1e-6)
+    np.testing.assert_allclose(cyc["measured_covariance.rx.z"], 0.0)
+    np.testing.assert_allclose(cyc[["commands_m.a", "commands_m.b"]], 1.0)
+    assert pd.Timestamp(cyc["time_utc"][3]) == pd.Timestamp(T0 + dt.timedelta(seconds=3))
+    ev = pd.read_csv(files["events"]["path"])
+    assert list(ev["reason"]) == ["pose invalid"]
+    r = runner.invoke(app, ["telemetry", "export", str(db), "--format", "parquet", "-o", str(out)])
+    assert r.exit_code == 0, r.output
+    pq = pd.read_parquet(out / "t.cycles.parquet")
+    np.testing.assert_allclose(pq["measured_x_m"], cyc["measured_x_m"])
+    assert pq["time_utc"].dt.tz is not None and not list(out.glob(".*tmp*"))  # atomic: no temporaries left
+
+
+def test_export_errors(tmp_path):
+    db = small_db(tmp_path / "t.sqlite")
+    r = runner.invoke(app, ["telemetry", "export", str(db), "--format", "xlsx"])
+    assert r.exit_code == 2 and "expected one of csv, parquet" in " ".join(r.stderr.split())
+    r = runner.invoke(app, ["telemetry", "export", str(tmp_path / "absent.sqlite")])
+    assert r.exit_code == 2 and "no telemetry database" in " ".join(r.stderr.split())
+    (tmp_path / "file").write_text("x")
+    r = runner.invoke(app, ["telemetry", "export", str(db), "-o", str(tmp_path / "file")])
+    assert r.exit_code == 2 and "is a regular file" in " ".join(r.stderr.split())

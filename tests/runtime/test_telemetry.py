@@ -261,3 +261,33 @@ def test_kill_9_at_ten_random_moments(tmp_path):
             f"seed {seed}, trial {trial}, delay {delay:.3f} s: last reported {reported[-1]}, in the file {cycles[-1]}"
         ev = read_events(db)
         assert set(ev["cycle"]) <= set(cycles)  # an event is committed with its cycle
+
+
+def test_runs_and_version_1_files(tmp_path):
+    from cabletrack.runtime.telemetry import read_runs
+
+    db = tmp_path / "t.sqlite"
+    for n in (3, 2):
+        with TelemetryWriter(db, cables=CABLES, settings={"n": n}) as w:
+            for r in records(n):
+                w.write_cycle(r)
+    runs = read_runs(db)
+    assert list(runs["run"]) == [0, 1] and list(runs["first_cycle"]) == [0, 3]
+    assert list(runs["resumed"]) == [False, True] and runs["provenance"][1]["settings"] == {"n": 2}
+    # a version-1 file: read (one run), never appended to
+    con = sqlite3.connect(db)
+    con.execute("UPDATE meta SET value='1' WHERE key='schema_version'")
+    con.execute("DROP TABLE runs")
+    con.commit()
+    con.close()
+    assert len(read_cycles(db)) == 5 and list(read_runs(db)["first_cycle"]) == [0]
+    with pytest.raises(TelemetryError, match="schema version 1; this cabletrack appends to version 2 only"):
+        TelemetryWriter(db, cables=CABLES)
+
+
+def test_a_pose_without_numbers_is_null(tmp_path):
+    db = tmp_path / "t.sqlite"
+    with TelemetryWriter(db, cables=CABLES) as w:
+        w.write_cycle(CycleRecord(T0, "HOLD", measured_T_W_R=np.full((4, 4), np.nan), measured_valid=False))
+    row = read_cycles(db).iloc[0]
+    assert row[["measured_x_m", "measured_qw"]].isna().all() and not row["measured_valid"]  # NULL

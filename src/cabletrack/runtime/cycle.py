@@ -159,6 +159,7 @@ class Cycle:
         self._pending: Frame | None = None
         self._sources_done = False
         self._last_valid: _dt.datetime | None = None
+        self._last_T: np.ndarray | None = None  # the last valid pose (the prior when measuring only)
         self._slewing = False
         self._stop = threading.Event()
         self._stop_reason = ""
@@ -238,7 +239,8 @@ class Cycle:
             s = np.asarray(f.blobs.sigma_px, float)
             sig[name] = np.where(np.isfinite(s), s, ASSUMED_SIGMA_PX)
         cold = self._last_valid is None or (t - self._last_valid).total_seconds() > self.track_window_s
-        prior = None if cold or self.ctrl is None else self._predicted()
+        # measuring only (no controller): track from the last valid pose
+        prior = None if cold else (self._predicted() if self.ctrl is not None else self._last_T)
         if prior is None:
             cold = True
         res, _ = self._pose.estimate_pose(self.calibrated, self.plant.led_positions_m,
@@ -247,7 +249,7 @@ class Cycle:
         m = Measurement(bool(res.valid), np.asarray(res.T_W_R, float), cov,
                         "" if res.valid else str(getattr(res, "reason", "")))
         if m.valid:
-            self._last_valid = fs.time
+            self._last_valid, self._last_T = fs.time, m.T_W_R
         self.dogs.pose(fs.time, m.valid, m.reason)
         return _Pose(m, len(uv), cold)
 
