@@ -125,9 +125,7 @@ def test_estop_latch_survives_a_restart(tmp_path):
     # a restarted service (the drives answer again): ESTOP stays until the operator's reset
     last = read_cycles(db).iloc[-1]
     cycle2, _, _, _, writer2, op = setup(db, 3, resume_from=at(95))
-    with TelemetryWriter(db) as w:
-        row = w.last_cycle()
-    writer2.event(resume_cycle(cycle2, row, run=writer2.run), cycle=int(last["cycle"]))
+    writer2.event(resume_cycle(cycle2, writer2.last_cycle(), run=writer2.run), cycle=int(last["cycle"]))
     cycle2.commission()  # a fresh twin (no state kept): its drums parked at the stow
     for j in range(6):
         if j == 3:

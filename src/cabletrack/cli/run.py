@@ -107,7 +107,7 @@ def _service(cfg, plt, seed: int, kinematics: str) -> dict:
         last = writer.last_cycle()
         t0 = cfg.start_utc
         if last is not None:
-            _, t0 = resume_time(cfg.start_utc, period, last["time_utc"].to_pydatetime())
+            _, t0 = resume_time(cfg.start_utc, period, last["time_utc"])
             if cfg.end_utc is not None and t0 > cfg.end_utc:
                 return {"path": path, "writer": writer, "cycle": None, "state": last["state"],
                         "done": f"its last cycle at {last['time_utc'].isoformat()}, the end {cfg.end_utc.isoformat()}"}

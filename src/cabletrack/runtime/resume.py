@@ -45,8 +45,7 @@ def resume_cycle(cycle, last: dict, *, run: int | None = None) -> Event:
     event (written by the caller)."""
     from cabletrack.control.controller import axis_error_vector
 
-    k, t = resume_time(cycle.start, cycle.period, last["time_utc"].to_pydatetime()
-                       if hasattr(last["time_utc"], "to_pydatetime") else last["time_utc"])
+    k, t = resume_time(cycle.start, cycle.period, last["time_utc"])
     cycle.k, cycle.last_time, cycle.resumed = k, t, True
     state = State(last["state"])
     cycle.machine.resume(state, t)

@@ -316,11 +316,15 @@ class TelemetryWriter:
         self._pending = 0
 
     def last_cycle(self) -> dict | None:
-        """The last committed cycle as a dict of its columns (decoded as :func:`read_cycles` does), or
-        None in an empty database: where a restart resumes from."""
+        """The last committed cycle as a dict of its columns (decoded as :func:`read_cycles` does:
+        ``time_utc`` a timezone-aware datetime), or None in an empty database: where a restart resumes from."""
         cur = self._con.execute(f"SELECT {', '.join(_CYCLE_COLUMNS)} FROM cycles ORDER BY cycle DESC LIMIT 1")
         row = cur.fetchone()
-        return None if row is None else _decode(dict(zip(_CYCLE_COLUMNS, row)))
+        if row is None:
+            return None
+        out = _decode(dict(zip(_CYCLE_COLUMNS, row)))
+        out["time_utc"] = _dt.datetime.fromisoformat(out["time_utc"])
+        return out
 
     def event(self, event: Event, *, cycle: int | None = None) -> None:
         """Write one event and commit it at once (a restart, a shutdown: outside the cycles' batches)."""
