@@ -184,7 +184,7 @@ def _wait_cycles(proc, db, n, deadline):
         time.sleep(0.05)
 
 
-@pytest.mark.timeout(240)
+@pytest.mark.timeout(900)  # about 60 s on an idle 2-core machine; far more under load
 def test_kill_9_ten_times_then_sigterm(tmp_path):
     db = tmp_path / "run.sqlite"
     rng = np.random.default_rng(14)  # the seed of the kill moments
@@ -194,7 +194,7 @@ def test_kill_9_ten_times_then_sigterm(tmp_path):
     try:
         for delay in delays:
             proc = _service(db)
-            _wait_cycles(proc, db, _cycles(db) + 1, time.monotonic() + 90)
+            _wait_cycles(proc, db, _cycles(db) + 1, time.monotonic() + 300)
             time.sleep(delay)
             proc.send_signal(signal.SIGKILL)
             proc.wait(timeout=30)
@@ -204,9 +204,9 @@ def test_kill_9_ten_times_then_sigterm(tmp_path):
             con.close()
             kills.append(_cycles(db))
         proc = _service(db)  # the last restart runs until a SIGTERM
-        _wait_cycles(proc, db, kills[-1] + 3, time.monotonic() + 90)
+        _wait_cycles(proc, db, kills[-1] + 3, time.monotonic() + 300)
         proc.send_signal(signal.SIGTERM)
-        out, err = proc.communicate(timeout=120)
+        out, err = proc.communicate(timeout=300)
     finally:
         if proc is not None and proc.poll() is None:
             proc.kill()

@@ -12,9 +12,10 @@ cycle:
 - the controller: no commissioning (the drums are tensioned already); its last command is where the
   drives are: the pose the nominal model puts at the drums' lengths (forward kinematics), the
   tension offset that makes the model's lengths of that pose the drums' own, no speed; the loop's
-  correction is recovered as that pose's offset from the target (position and axis, within the
-  controller's limits) when the receiver was tracking or holding, so the first command continues
-  the last one instead of re-learning the offset (zero otherwise: from a stow the loop learns it);
+  correction is recovered as that pose's offset from the target (position and axis) when the
+  receiver was tracking or holding and the offset is within the controller's limits, so the first
+  command continues the last one instead of re-learning the offset (zero otherwise: a slew or a
+  stow, after which the loop learns it);
 - the pose: tracked from the prediction when the last cycle's measurement was valid.
 
 The first command after a restart is therefore the controller's usual rate-limited step from the
@@ -78,10 +79,10 @@ def resume_cycle(cycle, last: dict, *, run: int | None = None) -> Event:
                 a_t = target[:3, 2]
                 c_a = axis_error_vector(a_t, T[:3, 2])
                 c_a = c_a - np.dot(c_a, a_t) * a_t
-                n_p, n_a = np.linalg.norm(c_p), np.linalg.norm(c_a)
-                c_p = c_p if n_p <= cfg.max_correction_m else c_p * cfg.max_correction_m / n_p
-                c_a = c_a if n_a <= cfg.max_correction_rad else c_a * cfg.max_correction_rad / n_a
-                ctrl.I_p, ctrl.I_a, ctrl.c = c_p, c_a, np.concatenate([c_p, c_a])
+                # within the controller's limits it is the correction in force; beyond them the
+                # receiver was still slewing to the target (the loop then learns the offset anew)
+                if np.linalg.norm(c_p) <= cfg.max_correction_m and np.linalg.norm(c_a) <= cfg.max_correction_rad:
+                    ctrl.I_p, ctrl.I_a, ctrl.c = c_p, c_a, np.concatenate([c_p, c_a])
             how += "" if info.converged else " (the nominal model's pose did not converge)"
     cycle._last_valid = t if last.get("measured_valid") else None
     ev_state = state.value
