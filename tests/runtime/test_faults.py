@@ -235,7 +235,7 @@ def test_kill_9_ten_times_then_sigterm(tmp_path):
         jumps.append(float(np.abs(c[after] - c[before]).max()))
     assert max(jumps) <= limit, jumps
     # and the resumed runs track: the restart did not fall back to a slew from the stow
-    tracking = df[df["cycle"] >= runs["first_cycle"].iloc[1]]["state"]
-    assert (tracking.iloc[:-1] == "TRACKING").mean() > 0.9
+    resumed = df[(df["cycle"] >= runs["first_cycle"].iloc[1]) & (df["cycle"] < runs["first_cycle"].iloc[-1])]
+    assert (resumed["state"] == "TRACKING").mean() > 0.9  # (the last run stows on its SIGTERM)
     print(f"kill -9 after cycles {kills}; restart jumps {np.round(np.array(jumps) * 1e3, 2)} mm "
           f"(limit {limit * 1e3:.0f} mm)")
