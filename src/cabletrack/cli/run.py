@@ -98,6 +98,7 @@ def _service(cfg, plt, seed: int, kinematics: str) -> dict:
     state_path = twin_state_path(path) if cfg.backend.drives == "twin" else None
     if state_path is not None:
         check_output(state_path, "telemetry.path (the twin's plant state beside it)")
+    created = not path.exists()
     writer = TelemetryWriter(path, cables=[c.name for c in plt.cables] if cfg.backend.drives != "none" else (),
                              batch=cfg.telemetry.batch, synchronous=cfg.telemetry.synchronous,
                              command="cabletrack run", inputs=[cfg.plant],
@@ -130,6 +131,9 @@ def _service(cfg, plt, seed: int, kinematics: str) -> dict:
         return {"path": path, "writer": writer, "cycle": cycle}
     except BaseException:
         writer.close()
+        if created:  # a service that did not start leaves no file behind
+            for p in (path, Path(f"{path}-wal"), Path(f"{path}-shm")):
+                p.unlink(missing_ok=True)
         raise
 
 
