@@ -113,8 +113,11 @@ def test_stop_request_reaches_the_safe_state(tmp_path, safe):
     df = read_cycles(db)
     if safe == "STOW":
         assert out.state == "STOW" and df["state"].iloc[-1] == "STOW"
-        # the true receiver is parked: at the stow pose to within the twin's plant errors
-        p = read_truth(db)[["x_m", "y_m", "z_m"]].to_numpy()[-1]
+        # the true receiver parks at the stow pose (to within the twin's plant errors) once the
+        # drives, which keep the last set-point after the service stops, have reached it
+        drives = cycle.b.drives
+        drives.advance(cycle.last_time + dt.timedelta(seconds=30))
+        p = drives.world.T_W_R[:3, 3]
         assert np.linalg.norm(p - stow_pose(load_plant("mosaic-30m"))[:3, 3]) < 0.1
     else:
         assert len(df) == 6  # no cycle after the stop: the drives keep the last set-points

@@ -26,8 +26,9 @@ is held by the drives' own loop) and ``TwinWorld.gust`` (the wind blows at a giv
 plant and at the anemometer).
 
 The plant survives a crash of the service: with ``state_path`` the drives write the twin's plant
-state (the drums' lengths, speeds and set-points, the receiver's true pose, the time) atomically
-after every command (:func:`cabletrack.exchange.atomic.write_json`), and a restarted twin
+state (the drums' lengths, speeds and set-points, the receiver's true pose, the time) after every
+command, atomically (a temporary file renamed over it: a crash leaves the old state or the new,
+never half of one; not synced to the disk: a power loss takes the twin with it), and a restarted twin
 (:meth:`TwinDrives.restore`) continues where it was.
 
 The world draws its randomness as ``sim.runner.run_day`` does (one seed, spawned in the same order:
@@ -41,6 +42,7 @@ from __future__ import annotations
 import datetime as _dt
 import json
 import math
+import os
 from pathlib import Path
 from typing import Iterator, Sequence
 
@@ -384,13 +386,17 @@ class TwinDrives:
     def _save(self, time: _dt.datetime) -> None:
         if self.state_path is None:
             return
-        from cabletrack.exchange.atomic import write_json
+        from cabletrack.exchange.atomic import temporary_name
 
-        write_json(self.state_path, {
+        # atomic against a crash of the process (a rename), not synced: a power loss takes the
+        # twin's plant with it anyway, and an fsync per command would cost more than the cycle
+        tmp = temporary_name(self.state_path)
+        tmp.write_text(json.dumps({
             "kind": "cabletrack twin plant state", "version": STATE_VERSION, "time_utc": time.isoformat(),
             "cables": list(self.cables), "lengths_m": self._x.tolist(), "speeds_m_s": self._v.tolist(),
             "setpoints_m": self._set.tolist(), "T_W_R": self.world.T_W_R.tolist(),
-            "tensions_n": None if self._tensions is None else self._tensions.tolist()}, indent=None)
+            "tensions_n": None if self._tensions is None else self._tensions.tolist()}), encoding="utf-8")
+        os.replace(tmp, self.state_path)
 
     def restore(self, path=None) -> _dt.datetime | None:
         """Continue from the plant state written by a previous twin (``path``, default ``state_path``);
