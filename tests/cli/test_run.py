@@ -50,7 +50,7 @@ def test_sigterm_stows_and_exits_cleanly(tmp_path):
     src = str(Path(cabletrack.__file__).resolve().parents[1])
     env = {**os.environ, "PYTHONPATH": src + os.pathsep + os.environ.get("PYTHONPATH", "")}
     proc = subprocess.Popen([sys.executable, "-m", "cabletrack.cli.main", "run", "--plant", "mosaic-30m",
-                             "--start", "2026-06-21T12:00:00Z", "--hours", "1", "--speed", "20",
+                             "--start", "2026-06-21T12:00:00Z", "--hours", "1", "--speed", "5",
                              "--frame-rate", "1", "--telemetry", str(db)],
                             env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
