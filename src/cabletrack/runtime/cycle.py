@@ -159,6 +159,7 @@ class Cycle:
         self._pending: Frame | None = None
         self._sources_done = False
         self._last_valid: _dt.datetime | None = None
+        self._last_T: np.ndarray | None = None  # the last valid pose (the prior when measuring only)
         self._slewing = False
         self._stop = threading.Event()
         self._stop_reason = ""
@@ -173,6 +174,8 @@ class Cycle:
         self.cycles = 0
         self.last_time = self.start  # the time of the last cycle
         self.k = 0  # the next cycle's period: it runs at start + k * period (or later)
+        self.resumed = False  # set by runtime.resume: no commissioning, the earlier run's state
+        self.start_command: Command | None = Command.TRACK  # the service's own command at the start
 
     def _watchdogs(self) -> Watchdogs:
         b = self.b
@@ -236,7 +239,8 @@ class Cycle:
             s = np.asarray(f.blobs.sigma_px, float)
             sig[name] = np.where(np.isfinite(s), s, ASSUMED_SIGMA_PX)
         cold = self._last_valid is None or (t - self._last_valid).total_seconds() > self.track_window_s
-        prior = None if cold or self.ctrl is None else self._predicted()
+        # measuring only (no controller): track from the last valid pose
+        prior = None if cold else (self._predicted() if self.ctrl is not None else self._last_T)
         if prior is None:
             cold = True
         res, _ = self._pose.estimate_pose(self.calibrated, self.plant.led_positions_m,
@@ -245,7 +249,7 @@ class Cycle:
         m = Measurement(bool(res.valid), np.asarray(res.T_W_R, float), cov,
                         "" if res.valid else str(getattr(res, "reason", "")))
         if m.valid:
-            self._last_valid = fs.time
+            self._last_valid, self._last_T = fs.time, m.T_W_R
         self.dogs.pose(fs.time, m.valid, m.reason)
         return _Pose(m, len(uv), cold)
 
@@ -302,11 +306,15 @@ class Cycle:
         drives = self.b.drives
         drives.command(t, cmd.lengths_m)
         lo, hi = self.plant.cable.tension_min_n, self.plant.cable.tension_max_n
+        last = None
         for it in range(10):
             fb = drives.feedback()
             tens = None if fb is None else fb.tensions_n
             if tens is None or (it >= self.tension_iterations and lo <= tens.min() and tens.max() <= hi):
                 break
+            if last is not None and np.array_equal(tens, last):
+                break  # the load cells have not answered the last pass yet (servo drives): not repeated
+            last = tens
             drives.command(t, self.ctrl.retension(tens))
 
     def telemetry_stage(self, t, target, p: _Pose, cmd, events: list[Event], lat: dict) -> int:
@@ -441,12 +449,13 @@ class Cycle:
         """Commission, track until the run's end (cfg.end_utc; None: until stopped) or a stop request,
         then the safe state on a stop (module docstring)."""
         w0 = _time.perf_counter()
-        self.commission()
+        if not self.resumed:
+            self.commission()
         restart = getattr(self.b.clock, "restart", None)
         if restart is not None:  # a scaled clock: the start-up was not run time
             restart()
             self.dogs = self._watchdogs()
-        end, command = self.cfg.end_utc, Command.TRACK
+        end, command = self.cfg.end_utc, self.start_command
         while not self._stop.is_set() and (end is None or self.time_of(self.k) <= end):
             request = self.operator.take() if self.operator is not None and command is None else None
             if request is None:
@@ -454,6 +463,8 @@ class Cycle:
             else:
                 self.step(request=request)
             command = None
+            if self._sources_done:  # a recording that ended (a twin's sources end with the run)
+                break
         stopped = self._stop.is_set()
         if stopped:
             self._safe_state()
