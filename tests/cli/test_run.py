@@ -51,7 +51,7 @@ def test_sigterm_stows_and_exits_cleanly(tmp_path):
     env = {**os.environ, "PYTHONPATH": src + os.pathsep + os.environ.get("PYTHONPATH", "")}
     proc = subprocess.Popen([sys.executable, "-m", "cabletrack.cli.main", "run", "--plant", "mosaic-30m",
                              "--start", "2026-06-21T12:00:00Z", "--hours", "1", "--speed", "5",
-                             "--frame-rate", "1", "--telemetry", str(db)],
+                             "--frame-rate", "1", "--telemetry", str(db), "--no-web"],
                             env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + 120

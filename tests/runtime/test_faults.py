@@ -173,7 +173,7 @@ def _service(db: Path) -> subprocess.Popen:
     env = {**os.environ, "PYTHONPATH": src + os.pathsep + os.environ.get("PYTHONPATH", "")}
     return subprocess.Popen([sys.executable, "-m", "cabletrack.cli.main", "run", "--plant", "mosaic-30m",
                              "--start", "2026-06-21T12:00:00Z", "--hours", "1", "--speed", "max", "--frame-rate", "1",
-                             "--telemetry", str(db), "--json"],
+                             "--telemetry", str(db), "--json", "--no-web"],
                             env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 

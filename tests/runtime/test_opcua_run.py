@@ -71,9 +71,9 @@ def test_sigterm_stows_then_stops_the_server(tmp_path):
     db, port = tmp_path / "run.sqlite", free_port()
     write_users(Users([], "t").with_user("vera", "viewer", "viewer-pw1"), tmp_path / "users.toml")
     (tmp_path / "run.toml").write_text(
-        'plant = "mosaic-30m"\nspeed = 20\nstart_utc = 2026-06-21T12:00:00Z\nend_utc = 2026-06-21T14:00:00Z\n'
+        'plant = "mosaic-30m"\nspeed = 5\nstart_utc = 2026-06-21T12:00:00Z\nend_utc = 2026-06-21T14:00:00Z\n'
         f'[rates]\nframe_rate_hz = 1.0\n[telemetry]\npath = "{db}"\n'
-        f'[opcua]\nenabled = true\nport = {port}\nusers = "users.toml"\n')
+        f'[opcua]\nenabled = true\nport = {port}\nusers = "users.toml"\n[web]\nenabled = false\n')
     src = str(Path(cabletrack.__file__).resolve().parents[1])
     env = {**os.environ, "PYTHONPATH": src + os.pathsep + os.environ.get("PYTHONPATH", "")}
     proc = subprocess.Popen([sys.executable, "-m", "cabletrack.cli.main", "run", "--config", str(tmp_path / "run.toml")],

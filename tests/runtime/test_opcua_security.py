@@ -147,7 +147,7 @@ def test_cabletrack_run_with_the_port_in_use_fails_before_anything_starts(secure
     cfg = tmp_path / "run.toml"
     cfg.write_text(f'plant = "mosaic-30m"\nspeed = "max"\nstart_utc = 2026-06-21T12:00:00Z\n'
                    f'end_utc = 2026-06-21T12:10:00Z\n[telemetry]\npath = "{db}"\n'
-                   f'[opcua]\nenabled = true\nport = {secure["cfg"].port}\nusers = "users.toml"\n')
+                   f'[opcua]\nenabled = true\nport = {secure["cfg"].port}\nusers = "users.toml"\n[web]\nenabled = false\n')
     r = CliRunner().invoke(app, ["run", "--config", str(cfg)])
     assert r.exit_code == 2
     assert f"cannot listen on 127.0.0.1:{secure['cfg'].port}" in " ".join(r.output.split())
