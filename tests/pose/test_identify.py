@@ -300,3 +300,20 @@ def test_named_led_ids_read_from_a_file(tmp_path, cams, layout, year_poses):
     frame.ids[n] = np.where(frame.ids[n] == "", "", "no-such-led")
     _, info = estimate_pose(cams, None, frame, T, layout=named, sigma_px=0.2)
     assert info["rejected_blobs"]["unknown LED id"] == int(np.sum(frame.ids[n] != ""))
+
+
+def test_the_cold_start_search_is_bounded(cams, layout, pose_typical):
+    """Blobs that are all wrong (a detector gone mad): the search gives up at its bound of P3P
+    hypotheses, with the reason, instead of trying every triple (300k hypotheses, seconds); the
+    same frame with its true blobs needs a small part of the bound."""
+    rng = np.random.default_rng(3)
+    obs = simulate_observations(cams, layout, pose_typical, rng, noise_px=0.2, spurious=0.5)
+    res, info = estimate_pose(cams, None, obs, None, layout=layout, sigma_px=0.2)
+    assert res.valid and info["hypotheses"] < 0.1 * 60_000
+    for name in list(obs.uv):
+        uv = np.asarray(obs.uv[name]).reshape(-1, 2)
+        if len(uv):
+            obs.uv[name] = rng.uniform(uv.min(0) - 300, uv.max(0) + 300, uv.shape)
+    res, info = estimate_pose(cams, None, obs, None, layout=layout, sigma_px=0.2)
+    assert not res.valid and "bound of 60000 hypotheses" in res.reason
+    assert 60_000 < info["hypotheses"] < 61_000

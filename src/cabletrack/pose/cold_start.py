@@ -148,12 +148,16 @@ def _verification_starts(cameras, layout, hyp, hrots, blobs, T0, inlier_px, cent
 def cold_start(cameras: Sequence, layout: LedLayout, blobs: Blobs, *, max_cameras: int = 8,
                max_blobs_per_camera: int = 14, top_hypotheses: int = 3, inlier_px: float = 4.0,
                top_generalised: int = 8,
-               max_scored: int = 512, max_batch: int = 540,
+               max_scored: int = 512, max_batch: int = 540, max_hypotheses: int = 60_000,
                spin_reference=None, centres_W=None, **solve_kwargs) -> tuple[PoseResult, SolveInfo, dict]:
     """Identify and solve without a prior pose (see the module docstring).
 
     ``spin_reference``: an optional rough rotation R_W_R (3, 3) (e.g. from the cable robot's
     kinematics) used to choose among the poses that the layout's symmetry makes indistinguishable.
+    ``max_hypotheses``: the search's bound: P3P poses generated before it gives up (a frame of
+    true LEDs needs a few thousand on mosaic-30m, 3.3k at most with 2 spurious blobs a camera; a
+    frame of wrong blobs would otherwise be searched through, 300k hypotheses and seconds, and
+    stall the service: the bound keeps it under about a second; the next frame tries again).
     Returns (PoseResult, SolveInfo); ``info.extra`` holds "hypotheses", "symmetry_order", "cameras_tried", ...
     """
     rots, hyp, hrots = _symmetries(layout)
@@ -203,6 +207,9 @@ def cold_start(cameras: Sequence, layout: LedLayout, blobs: Blobs, *, max_camera
         stats["hypotheses"] += int(len(Rs))
         if len(Rs) == 0:
             continue
+        if stats["hypotheses"] > max_hypotheses:
+            stats["budget_exhausted"] = True
+            break
         RW = np.einsum("ij,hjk->hik", T_W_C[:3, :3], Rs)
         tW = ts @ T_W_C[:3, :3].T + T_W_C[:3, 3]
         if len(RW) > max_scored:
@@ -246,7 +253,8 @@ def cold_start(cameras: Sequence, layout: LedLayout, blobs: Blobs, *, max_camera
                 break
         if done:
             break
-    if (best is None or not best[1].valid) and 4 <= len(blobs.uv) and len(np.unique(blobs.camera_index)) >= 2:
+    if ((best is None or not best[1].valid) and not stats.get("budget_exhausted") and 4 <= len(blobs.uv)
+            and len(np.unique(blobs.camera_index)) >= 2):
         g = _cold_start_generalised(cameras, layout, blobs, reps, rots, centres, inlier_px, top_generalised,
                                     solve_kwargs, hyp=hyp, hrots=hrots)
         if g is not None:
@@ -257,6 +265,8 @@ def cold_start(cameras: Sequence, layout: LedLayout, blobs: Blobs, *, max_camera
     if best is None:
         n = len(blobs.uv)
         reason = (f"too few LEDs: {n} usable blobs (need 4)" if n < 4
+                  else f"no identification hypothesis explains the blobs (search stopped at its bound of "
+                       f"{max_hypotheses} hypotheses)" if stats.get("budget_exhausted")
                   else "no identification hypothesis explains the blobs")
         return PoseResult.invalid(reason, 0), SolveInfo(stop="cold start failed", extra=stats)
     _, res, info, st = best

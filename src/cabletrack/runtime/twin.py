@@ -197,8 +197,8 @@ class TwinFrames:
     def corrupt(self, camera: str, start: _dt.datetime, end: _dt.datetime, *, how: str = "scatter") -> None:
         """A fault: in [start, end) the blobs of ``camera`` are wrong (the frames come, the poses are
         invalid). how: ``scatter``: every blob moved to a uniformly random place within 300 px of the
-        LEDs' image (a detector gone wrong; note that the pose's cold start searches such sets for
-        seconds to minutes); ``blank``: no blob at all (fog on the LEDs, a detector that finds nothing)."""
+        LEDs' image (a detector gone wrong; the pose's cold start searches such a set up to its
+        bound, about a second on mosaic-30m); ``blank``: no blob at all (fog on the LEDs, a detector that finds nothing)."""
         self._check(camera)
         if how not in ("scatter", "blank"):
             raise ValueError(f"corrupt how={how!r}: expected 'scatter' or 'blank'")
