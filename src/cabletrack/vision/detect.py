@@ -7,7 +7,9 @@ Pipeline (one frame, 8, 12 or 16 bit):
    over the frame. Robust to the spots themselves (they cover a tiny fraction of a block) and it
    follows the slow gradients of sky, mirror field and bloom.
 2. Threshold: ``background + max(threshold_sigma * noise, min_contrast_dn)``; 8-connected
-   components of the pixels above it (OpenCV ``connectedComponentsWithStats``).
+   components of the pixels above it (OpenCV ``connectedComponentsWithStats``). The frame is read
+   once (each block's maximum); only blocks whose maximum exceeds their neighbourhood's lowest
+   threshold are compared pixel by pixel and labelled, in crops around clusters of lit blocks.
 3. Cheap rejections on the component statistics (vectorised): single pixels (hot pixels or noise),
    components larger than ``max_area_px`` or with more than ``max_saturated_px`` saturated pixels
    (the sun, its bloom and column smear, glints of the sun on mirror facets), long bounding boxes.
@@ -36,6 +38,11 @@ rendered frames (about 0.02 px RMS per axis for well-exposed spots of PSF sigma 
 Region-of-interest mode (tracking): only square windows around predicted positions are read; the
 background of a window is its own median and MAD.
 
+Steps 1 and 4 and the ROI mode run as compiled kernels (``_kernels``, numba) with the arithmetic of
+the numpy formulation above (float32 pixels and weights). Memory per frame: no full-frame copy of
+any type (an 8-bit frame is not even scanned for its maximum); the block maps, a crop of mask and
+labels per cluster of lit blocks, and a few windows per candidate.
+
 Frames are arrays; pixel coordinates follow docs/conventions.md (origin at the centre of the
 top-left pixel, x right, y down). Library code: no printing.
 """
@@ -44,9 +51,12 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass, field, fields
+from functools import lru_cache
 
 import cv2
 import numpy as np
+
+from . import _kernels as _k
 
 log = logging.getLogger(__name__)
 
@@ -191,15 +201,6 @@ class Detections:
 _BLOB_KEYS = ("x", "y", "sigma_px", "peak", "flux", "area", "saturated", "snr", "width_px", "elongation")
 
 
-def _empty(info: DetectionInfo, rejected=None) -> Detections:
-    rej = rejected or ([], [], [], [])
-    return Detections(**{k: np.zeros(0, dtype=bool if k == "saturated" else int if k == "area" else float)
-                         for k in _BLOB_KEYS},
-                      rejected_x=np.asarray(rej[0], float), rejected_y=np.asarray(rej[1], float),
-                      rejected_area=np.asarray(rej[2], int), rejected_reason=np.asarray(rej[3], dtype=str),
-                      info=info)
-
-
 def infer_bit_depth(img: np.ndarray) -> tuple[np.ndarray, int, str | None]:
     """The real bit depth of a raw frame from its values: (frame, bits, note or None).
 
@@ -255,9 +256,9 @@ def check_frame(image, *, expected_shape=None, bit_depth: int | None = None) -> 
         raise ValueError(f"frame is {w} x {h} px (W x H), but the camera's images are "
                          f"{expected_shape[1]} x {expected_shape[0]}")
     img, bit_depth, _ = _with_bit_depth(img, bit_depth)
-    vmax = int(img.max())
     if bit_depth not in (8, 10, 12, 14, 16) or (img.dtype == np.uint8 and bit_depth != 8):
         raise ValueError(f"bit_depth must be 8 for uint8 frames or 10, 12, 14, 16 for uint16, got {bit_depth}")
+    vmax = 255 if img.dtype == np.uint8 else int(img.max())  # an 8-bit frame needs no pass over it
     if vmax > 2 ** bit_depth - 1:
         raise ValueError(f"frame has values up to {vmax}, above the {bit_depth}-bit range (corrupt frame or "
                          f"wrong bit_depth)")
@@ -268,26 +269,15 @@ def background_map(img: np.ndarray, block_px: int, step: int) -> tuple[np.ndarra
     """Block medians and MAD-based noise of a frame.
 
     img: (H, W) frame. Returns (bg, noise), each (ceil(H/block), ceil(W/block)) float32 [DN]; block
-    (i, j) covers rows i*block .. (i+1)*block-1. noise: Gaussian-equivalent sigma from the mean
-    absolute deviation of the pixels within 4 MAD-sigmas of the median.
+    (i, j) covers rows i*block .. (i+1)*block-1, sampled at every ``step``-th pixel in each
+    direction (edge-padded to whole blocks). noise: Gaussian-equivalent sigma from the mean absolute
+    deviation of the pixels within 4 MAD-sigmas of the median (unlike the MAD it is not stuck on
+    integers for quantised low-noise frames). Compiled: a histogram per block (exact medians) for
+    frames of 12 bits or less; no copy of the frame.
     """
-    h, w = img.shape
-    nby, nbx = -(-h // block_px), -(-w // block_px)
-    sub = img[::step, ::step]
-    bs = block_px // step
-    ph, pw = nby * bs - sub.shape[0], nbx * bs - sub.shape[1]
-    if ph or pw:
-        sub = np.pad(sub, ((0, max(ph, 0)), (0, max(pw, 0))), mode="edge")[:nby * bs, :nbx * bs]
-    blocks = sub.reshape(nby, bs, nbx, bs).transpose(0, 2, 1, 3).reshape(nby, nbx, bs * bs)
-    med = np.median(blocks, axis=-1).astype(np.float32)
-    dev = np.abs(blocks.astype(np.float32) - med[..., None])
-    mad = np.median(dev, axis=-1)
-    # Mean absolute deviation of the pixels within 4 robust sigmas (E|x - mu| = sigma sqrt(2/pi) for
-    # a Gaussian): unlike the MAD it is not stuck on integers for quantised low-noise frames.
-    clip = 4.0 * np.maximum(1.4826 * mad, 1.0)
-    keep = dev <= clip[..., None]
-    mean_dev = (dev * keep).sum(axis=-1) / np.maximum(keep.sum(axis=-1), 1)
-    return med, (mean_dev / np.sqrt(2 / np.pi)).astype(np.float32)
+    img = np.ascontiguousarray(img)
+    bits = 8 if img.dtype == np.uint8 else max(int(img.max()).bit_length(), 1)
+    return _k.block_stats(img, int(block_px), int(step), bits)
 
 
 def _upsample(small: np.ndarray, block_px: int, shape) -> np.ndarray:
@@ -297,213 +287,130 @@ def _upsample(small: np.ndarray, block_px: int, shape) -> np.ndarray:
     return full[:shape[0], :shape[1]]
 
 
-def _sample_bilinear(small: np.ndarray, block_px: int, x: float, y: float) -> float:
-    gx = np.clip((x + 0.5) / block_px - 0.5, 0, small.shape[1] - 1)
-    gy = np.clip((y + 0.5) / block_px - 0.5, 0, small.shape[0] - 1)
-    x0, y0 = int(gx), int(gy)
-    x1, y1 = min(x0 + 1, small.shape[1] - 1), min(y0 + 1, small.shape[0] - 1)
-    fx, fy = gx - x0, gy - y0
-    return float((small[y0, x0] * (1 - fx) + small[y0, x1] * fx) * (1 - fy)
-                 + (small[y1, x0] * (1 - fx) + small[y1, x1] * fx) * fy)
+def _upsample_blocks(small: np.ndarray, block_px: int, by0: int, by1: int, bx0: int, bx1: int, shape) -> np.ndarray:
+    """The part of ``_upsample(small, ...)`` over blocks [by0, by1) x [bx0, bx1), clipped to the frame:
+    the same values (a bilinear tile needs only its neighbouring block centres, so one block of margin
+    suffices), at a cost proportional to its area."""
+    nby, nbx = small.shape
+    my0, mx0 = max(by0 - 1, 0), max(bx0 - 1, 0)
+    my1, mx1 = min(by1 + 1, nby), min(bx1 + 1, nbx)
+    sub = np.ascontiguousarray(small[my0:my1, mx0:mx1])
+    # cv2 clamps at the sub-map's border: exact only where the sub-map's border is the frame's or
+    # lies a block beyond the part kept.
+    full = cv2.resize(sub, ((mx1 - mx0) * block_px, (my1 - my0) * block_px), interpolation=cv2.INTER_LINEAR)
+    oy, ox = (by0 - my0) * block_px, (bx0 - mx0) * block_px
+    h = min(by1 * block_px, shape[0]) - by0 * block_px
+    w = min(bx1 * block_px, shape[1]) - bx0 * block_px
+    return full[oy:oy + h, ox:ox + w]
 
 
-def _clusters(mask: np.ndarray, block: int, margin: int):
-    """Split a sparse mask into independent crops: yields ((x0, y0, x1, y1), crop_mask).
+def _lit_crops(img: np.ndarray, thr_small: np.ndarray, block: int, margin: int):
+    """The threshold pass: ((x0, y0, x1, y1), crop_mask) for each cluster of lit blocks, or None when
+    the frame is densely lit (more than 5 % of its pixels above threshold).
 
-    The blocks of ``block`` px holding mask pixels are grouped into 8-connected clusters; a
-    connected component of the mask never spans two clusters, so labelling each cluster's crop
-    (padded by ``margin`` px of image for the background rings, the other clusters masked out) gives
-    the same components as labelling the whole frame, at a cost proportional to the lit area.
+    One read of the frame (each block's maximum); a block whose maximum is not above the smallest
+    threshold of its 3 x 3 neighbourhood holds no pixel above the (bilinear) threshold, so only the
+    other blocks are compared pixel by pixel. The blocks holding mask pixels are grouped into
+    8-connected clusters; a connected component of the mask never spans two clusters, so labelling
+    each cluster's crop (padded by ``margin`` px of image for the background rings, other clusters
+    masked out) gives the same components as labelling the whole frame, at a cost proportional to
+    the lit area.
     """
-    H, W = mask.shape
-    pts = cv2.findNonZero(mask)
-    if pts is None:
-        return
-    pts = pts.reshape(-1, 2)
-    nby, nbx = -(-H // block), -(-W // block)
-    if len(pts) > 0.05 * H * W:  # not sparse: one crop, the whole frame
-        yield (0, 0, W, H), mask
-        return
-    grid = np.zeros((nby, nbx), np.uint8)
-    grid[pts[:, 1] // block, pts[:, 0] // block] = 1
-    n, glab, gstats, _ = cv2.connectedComponentsWithStats(grid, connectivity=8, ltype=cv2.CV_32S)
+    H, W = img.shape
+    bmax = _k.block_max(img, block)
+    lo = cv2.erode(thr_small, np.ones((3, 3), np.uint8))
+    maybe = (bmax > lo).astype(np.uint8)
+    if not maybe.any():
+        return []
+    n, glab, gstats, _ = cv2.connectedComponentsWithStats(maybe, connectivity=8, ltype=cv2.CV_32S)
+    nby, nbx = maybe.shape
+    lit = np.zeros((nby, nbx), np.uint8)
+    parts = []  # (bx, by, bw, bh, mask of the candidate cluster's blocks)
+    total = 0
     for k in range(1, n):
-        bx, by, bw, bh = gstats[k, :4]
+        bx, by, bw, bh = (int(v) for v in gstats[k, :4])
+        thr = _upsample_blocks(thr_small, block, by, by + bh, bx, bx + bw, img.shape)
+        y0, x0 = by * block, bx * block
+        m = cv2.compare(img[y0:y0 + thr.shape[0], x0:x0 + thr.shape[1]], thr, cv2.CMP_GT)
+        own = glab[by:by + bh, bx:bx + bw] == k
+        if not own.all():
+            m &= np.repeat(np.repeat(own, block, 0), block, 1)[:m.shape[0], :m.shape[1]].astype(np.uint8) * 255
+        cnt = cv2.countNonZero(m)
+        if cnt == 0:
+            continue
+        total += cnt
+        # which of these blocks hold mask pixels
+        ph, pw = bh * block - m.shape[0], bw * block - m.shape[1]
+        mp = np.pad(m, ((0, ph), (0, pw))) if ph or pw else m
+        lit[by:by + bh, bx:bx + bw] |= mp.reshape(bh, block, bw, block).max(axis=(1, 3)) > 0
+        parts.append((bx, by, bw, bh, m))
+    if total > 0.05 * H * W:
+        return None
+    if not parts:
+        return []
+    owner = np.zeros((nby, nbx), np.int32)  # which candidate cluster holds a block
+    for i, (bx, by, bw, bh, _) in enumerate(parts):
+        owner[by:by + bh, bx:bx + bw][lit[by:by + bh, bx:bx + bw] > 0] = i
+    n2, glab2, gstats2, _ = cv2.connectedComponentsWithStats(lit, connectivity=8, ltype=cv2.CV_32S)
+    crops = []
+    for k in range(1, n2):
+        bx, by, bw, bh = (int(v) for v in gstats2[k, :4])
+        gl = glab2[by:by + bh, bx:bx + bw] == k
+        iy, ix = np.argwhere(gl)[0]
+        cbx, cby, _, _, cm = parts[owner[by + iy, bx + ix]]
         x0, y0 = max(bx * block - margin, 0), max(by * block - margin, 0)
         x1, y1 = min((bx + bw) * block + margin, W), min((by + bh) * block + margin, H)
-        sub = mask[y0:y1, x0:x1]
-        # Keep only this cluster's blocks (a bounding box may overlap another cluster).
-        gl = glab[by:by + bh, bx:bx + bw] == k
-        if not gl.all() or n > 2:
-            own = np.kron(gl, np.ones((block, block), bool))
-            full_own = np.zeros(sub.shape, bool)
-            oy, ox = by * block - y0, bx * block - x0
-            hh = min(own.shape[0], sub.shape[0] - oy)
-            ww = min(own.shape[1], sub.shape[1] - ox)
-            full_own[oy:oy + hh, ox:ox + ww] = own[:hh, :ww]
-            sub = np.where(full_own, sub, 0).astype(np.uint8)
-        yield (x0, y0, x1, y1), np.ascontiguousarray(sub)
+        sub = np.zeros((y1 - y0, x1 - x0), np.uint8)
+        # the cluster's own blocks, from its candidate cluster's mask
+        px0, py0 = bx * block, by * block
+        px1, py1 = min((bx + bw) * block, W), min((by + bh) * block, H)
+        own = np.repeat(np.repeat(gl, block, 0), block, 1)[:py1 - py0, :px1 - px0]
+        src = cm[py0 - cby * block:py1 - cby * block, px0 - cbx * block:px1 - cbx * block]
+        sub[py0 - y0:py1 - y0, px0 - x0:px1 - x0] = np.where(own, src, 0)
+        crops.append(((x0, y0, x1, y1), sub))
+    return crops
 
 
-def _components(img, thr_full):
-    mask = cv2.compare(img, thr_full, cv2.CMP_GT)
+@lru_cache(maxsize=64)
+def _kernel_params(cfg: "DetectorConfig", g_dn: float, min_contrast: float) -> np.ndarray:
+    return np.array([cfg.threshold_sigma, cfg.max_area_px, cfg.max_saturated_px, cfg.min_area_px, cfg.max_elongation,
+                     cfg.max_width_px, cfg.hot_pixel_ratio, cfg.sun_margin, cfg.pad_px, cfg.adjacent_fraction,
+                     cfg.peak_fraction, g_dn, cfg.centroid_floor_px, cfg.max_candidates, cfg.min_peak_sigma,
+                     min_contrast], float)
+
+
+@lru_cache(maxsize=64)
+def _validated(cfg: "DetectorConfig") -> "DetectorConfig":
+    return cfg.validated()
+
+
+_REASON_ARRAY = np.array(REASONS)
+
+
+def _pack(rows: np.ndarray, info_kw) -> Detections:
+    """Detections from the kernels' rows (x, y, sigma, peak, flux, area, saturated, snr, width,
+    elongation, code): blobs (code -1) sorted by y then x, the rest as rejected with their reasons."""
+    code = rows[:, 10].astype(int)
+    is_rej = code >= 0
+    rej = rows[is_rej]
+    reasons = _REASON_ARRAY[code[is_rej]]
+    counts = np.bincount(code[is_rej], minlength=len(REASONS))
+    info = DetectionInfo(rejected_counts={r: int(c) for r, c in zip(REASONS, counts) if c}, **info_kw)
+    b = rows[~is_rej]
+    order = np.lexsort((b[:, 0], b[:, 1]))
+    b = b[order]
+    arrays = {k: b[:, i].astype(bool if k == "saturated" else int if k == "area" else float)
+              for i, k in enumerate(_BLOB_KEYS)}
+    return Detections(**arrays, rejected_x=rej[:, 0].copy(), rejected_y=rej[:, 1].copy(),
+                      rejected_area=rej[:, 5].astype(int), rejected_reason=reasons.astype(str), info=info)
+
+
+def _measure_crop(img, mask, bg, noise, block, offset, sat, params):
     n, labels, stats, cents = cv2.connectedComponentsWithStats(mask, connectivity=8, ltype=cv2.CV_32S)
-    return n, labels, stats, cents
-
-
-def _measure(img, labels, stats, cents, bg_of, noise_of, sat, cfg: DetectorConfig, g_dn, min_contrast,
-             offset=(0, 0), roi_shape=None):
-    """Measure and filter the components of one (sub)frame. Returns blob rows and rejected rows."""
-    n = stats.shape[0]
-    blobs, rejected = [], []
-    if n <= 1:
-        return blobs, rejected
-    area = stats[1:, cv2.CC_STAT_AREA]
-    left, top = stats[1:, cv2.CC_STAT_LEFT], stats[1:, cv2.CC_STAT_TOP]
-    bw, bh = stats[1:, cv2.CC_STAT_WIDTH], stats[1:, cv2.CC_STAT_HEIGHT]
-    ox, oy = offset
-    H, W = img.shape
-
-    # Saturated pixels per component (only components that touch saturation are counted).
-    sat_counts = np.zeros(n, dtype=np.int64)
-    sat_mask = img >= sat
-    if sat_mask.any():
-        sat_counts = np.bincount(labels[sat_mask], minlength=n)
-    sat_counts = sat_counts[1:]
-
-    big = (area > cfg.max_area_px) | (sat_counts > cfg.max_saturated_px)
-    suns = []  # (cx, cy, radius) of saturated extended components, for the bloom margin
-    for k in np.flatnonzero(big):
-        cx, cy = cents[k + 1]
-        reason = "saturated_extended" if sat_counts[k] > cfg.max_saturated_px else "extended"
-        if sat_counts[k] > cfg.max_saturated_px:
-            suns.append((cx, cy, np.sqrt(max(sat_counts[k], area[k]) / np.pi)))
-        rejected.append((cx + ox, cy + oy, int(area[k]), reason))
-    small = ~big & (area < cfg.min_area_px)
-    for k in np.flatnonzero(small):
-        cx, cy = cents[k + 1]
-        peak = float(img[int(round(cy)), int(round(cx))]) - bg_of(cx, cy)
-        reason = "hot_pixel" if peak > 2 * cfg.threshold_sigma * noise_of(cx, cy) else "too_small"
-        rejected.append((cx + ox, cy + oy, int(area[k]), reason))
-    long_box = ~big & ~small & (np.maximum(bw, bh) > 3 * cfg.max_elongation * np.minimum(bw, bh) + 2)
-    for k in np.flatnonzero(long_box):
-        rejected.append((cents[k + 1][0] + ox, cents[k + 1][1] + oy, int(area[k]), "elongated"))
-
-    suns = np.asarray(suns, dtype=float).reshape(-1, 3)
-    compact_label = np.zeros(n, dtype=bool)
-    compact_label[1:] = ~big & ~small & ~long_box
-    pad = cfg.pad_px
-    kernel = np.ones((2 * pad + 1, 2 * pad + 1), np.uint8)
-    ring_kernel = np.ones((2 * pad + 7, 2 * pad + 7), np.uint8)
-    cand = np.flatnonzero(~big & ~small & ~long_box)
-    if len(cand) > cfg.max_candidates:  # a frame that is not an NIR LED scene: bound the work
-        keep = cand[np.argsort(-area[cand], kind="stable")[:cfg.max_candidates]]
-        for k in np.setdiff1d(cand, keep):
-            rejected.append((cents[k + 1][0] + ox, cents[k + 1][1] + oy, int(area[k]), "unmeasured"))
-        cand = np.sort(keep)
-    for k in cand:
-        lab = k + 1
-        x0, y0 = max(left[k] - pad, 0), max(top[k] - pad, 0)
-        x1, y1 = min(left[k] + bw[k] + pad, W), min(top[k] + bh[k] + pad, H)
-        cx0, cy0 = cents[lab]
-        if roi_shape is not None and ((left[k] == 0 and ox > 0) or (top[k] == 0 and oy > 0)
-                                      or (left[k] + bw[k] == W and ox + W < roi_shape[0])
-                                      or (top[k] + bh[k] == H and oy + H < roi_shape[1])):
-            rejected.append((cx0 + ox, cy0 + oy, int(area[k]), "roi_edge"))
-            continue
-        if len(suns):
-            d = np.hypot(suns[:, 0] - cx0, suns[:, 1] - cy0)
-            if np.any(d < suns[:, 2] * (1 + cfg.sun_margin)):
-                rejected.append((cx0 + ox, cy0 + oy, int(area[k]), "near_sun"))
-                continue
-        # Window with room for the background ring around the dilated component.
-        ring_out = pad + 3
-        wx0, wy0 = max(left[k] - ring_out, 0), max(top[k] - ring_out, 0)
-        wx1, wy1 = min(left[k] + bw[k] + ring_out, W), min(top[k] + bh[k] + ring_out, H)
-        x0, y0, x1, y1 = wx0, wy0, wx1, wy1
-        win = img[y0:y1, x0:x1].astype(np.float32)
-        lw = labels[y0:y1, x0:x1]
-        comp = (lw == lab).astype(np.uint8)
-        other = (lw != lab) & (lw != 0)
-        m = cv2.dilate(comp, kernel).astype(bool) & ~other
-        ring_all = cv2.dilate(comp, ring_kernel).astype(bool) & ~m
-        ring = ring_all & ~other
-        # Structure test: other compact candidates (a neighbouring LED) are not structure.
-        ring_struct = ring_all & ~compact_label[lw]
-        s_b = noise_of(cx0, cy0)
-        b = float(np.median(win[ring])) if ring.sum() >= 8 else bg_of(cx0, cy0)
-        if ring.sum() >= 24:
-            # The ring's own noise: a block's statistics include any structure in the block (the
-            # receiver's edge), which would inflate the reported sigma of a blob on a clean patch.
-            s_b = max(float(np.mean(np.abs(win[ring] - b))) / np.sqrt(2 / np.pi), _QUANT_SIGMA)
-        excess = win - b
-        pk0 = float(np.max(np.where(comp.astype(bool), excess, -np.inf)))
-        floor = cfg.peak_fraction * pk0
-        wts = (np.clip(excess - floor, 0, None) if floor > 0 else excess) * m
-        F = float(wts.sum())
-        if F <= 0:
-            rejected.append((cx0 + ox, cy0 + oy, int(area[k]), "too_small"))
-            continue
-        yy, xx = np.mgrid[y0:y1, x0:x1]
-        xc = float((wts * xx).sum() / F)
-        yc = float((wts * yy).sum() / F)
-        dx, dy = xx - xc, yy - yc
-        # Second moments from the positive part only (noise in the padded ring would dominate them).
-        wp = np.clip(wts, 0, None)
-        Fp = float(wp.sum())
-        sxx = float((wp * dx * dx).sum() / Fp)
-        syy = float((wp * dy * dy).sum() / Fp)
-        sxy = float((wp * dx * dy).sum() / Fp)
-        tr, det = sxx + syy, sxx * syy - sxy * sxy
-        disc = np.sqrt(max(tr * tr / 4 - det, 0.0))
-        l1, l2 = tr / 2 + disc, max(tr / 2 - disc, 1e-9)
-        elong = float(np.sqrt(l1 / l2))
-        width = float(np.sqrt(tr / 2))
-        pk_idx = np.unravel_index(np.argmax(np.where(comp.astype(bool), win, -np.inf)), win.shape)
-        peak = float(win[pk_idx]) - b
-        # Hot pixel: the brightest 8-neighbour (above background) against the peak.
-        py, px = pk_idx
-        nb = win[max(py - 1, 0):py + 2, max(px - 1, 0):px + 2].copy()
-        nb[py - max(py - 1, 0), px - max(px - 1, 0)] = -np.inf
-        neigh = float(nb.max()) - b
-        saturated = bool(sat_counts[k] > 0)
-        used = m & (wts > 0) if floor > 0 else m
-        var_i = s_b * s_b + np.clip(excess, 0, None) / g_dn
-        var_x = float((used * dx * dx * var_i).sum()) / F ** 2
-        var_y = float((used * dy * dy * var_i).sum()) / F ** 2
-        sigma = float(np.sqrt(0.5 * (var_x + var_y) + cfg.centroid_floor_px ** 2))
-        snr = float(excess[m].sum()) / float(np.sqrt((m * var_i).sum()))
-        row = (xc + ox, yc + oy, sigma, peak, F, int(area[k]), saturated, snr, width, elong)
-        ring_max = float(win[ring_struct].max()) - b if ring_struct.any() else 0.0
-        if peak < max(cfg.min_peak_sigma * s_b, 2 * min_contrast):
-            rejected.append((xc + ox, yc + oy, int(area[k]), "low_contrast"))
-        elif ring_max > max(cfg.adjacent_fraction * peak, cfg.threshold_sigma * s_b, min_contrast):
-            rejected.append((xc + ox, yc + oy, int(area[k]), "touches_structure"))
-        elif not saturated and neigh < cfg.hot_pixel_ratio * peak:
-            rejected.append((xc + ox, yc + oy, int(area[k]), "hot_pixel"))
-        elif elong > cfg.max_elongation:
-            rejected.append((xc + ox, yc + oy, int(area[k]), "elongated"))
-        elif width > cfg.max_width_px:
-            rejected.append((xc + ox, yc + oy, int(area[k]), "too_wide"))
-        else:
-            blobs.append(row)
-    return blobs, rejected
-
-
-def _pack(blobs, rejected, info_kw) -> Detections:
-    reasons = [r[3] for r in rejected]
-    counts = {r: reasons.count(r) for r in REASONS if r in reasons}
-    info = DetectionInfo(rejected_counts=counts, **info_kw)
-    if not blobs:
-        return _empty(info, list(zip(*rejected)) if rejected else None)
-    cols = list(zip(*blobs))
-    arrays = {k: np.asarray(c, dtype=bool if k == "saturated" else int if k == "area" else float)
-              for k, c in zip(_BLOB_KEYS, cols)}
-    order = np.lexsort((arrays["x"], arrays["y"]))
-    arrays = {k: v[order] for k, v in arrays.items()}
-    rej = list(zip(*rejected)) if rejected else ([], [], [], [])
-    return Detections(**arrays, rejected_x=np.asarray(rej[0], float), rejected_y=np.asarray(rej[1], float),
-                      rejected_area=np.asarray(rej[2], int), rejected_reason=np.asarray(rej[3], dtype=str), info=info)
+    x0, y0 = offset
+    rows = _k.measure(img, labels, n, stats.astype(np.int64), cents, bg, noise, block, float(x0), float(y0),
+                      float(x0), float(y0), 0, 0, sat, params)
+    return rows, n - 1
 
 
 def detect_leds(image, *, config: DetectorConfig | None = None, rois=None, roi_radius_px: float = 24.0,
@@ -533,70 +440,42 @@ def detect_leds(image, *, config: DetectorConfig | None = None, rois=None, roi_r
         The blobs (sorted by y then x), the rejected components with their reasons, and an info
         record. A frame without LEDs gives an empty result.
     """
-    cfg = (config or DetectorConfig()).validated()
+    cfg = _validated(config or DetectorConfig())
     img, bits = check_frame(image, expected_shape=expected_shape, bit_depth=bit_depth)
     raw = image[..., 0] if image.ndim == 3 else image
     note = _with_bit_depth(raw, bit_depth)[2] if raw.dtype != np.uint8 else None
     sat = 2 ** bits - 1
     g_dn = cfg.electrons_per_dn or cfg.full_well_e / sat
     min_contrast = cfg.min_contrast_dn * sat / 255.0
+    params = _kernel_params(cfg, float(g_dn), float(min_contrast))
     if rois is None:
         step = cfg.sample_step_px if img.size < 2e6 else max(cfg.sample_step_px, min(4, cfg.block_px // 8))
-        bg, noise = background_map(img, cfg.block_px, step)
+        bg, noise = _k.block_stats(img, cfg.block_px, step, bits)
         noise = np.maximum(noise, _QUANT_SIGMA)
         thr_small = bg + np.maximum(cfg.threshold_sigma * noise, min_contrast)
         thr_small = np.minimum(np.ceil(thr_small), sat).astype(img.dtype)
-        thr_full = _upsample(thr_small, cfg.block_px, img.shape)
-        mask = cv2.compare(img, thr_full, cv2.CMP_GT)
-        blobs, rejected, ncomp = [], [], 0
-        for (x0, y0, x1, y1), sub_mask in _clusters(mask, cfg.block_px, cfg.pad_px + 4):
-            n, labels, stats, cents = cv2.connectedComponentsWithStats(sub_mask, connectivity=8, ltype=cv2.CV_32S)
-            ncomp += n - 1
-            bl, rj = _measure(img[y0:y1, x0:x1], labels, stats, cents,
-                              lambda x, y, ox=x0, oy=y0: _sample_bilinear(bg, cfg.block_px, x + ox, y + oy),
-                              lambda x, y, ox=x0, oy=y0: _sample_bilinear(noise, cfg.block_px, x + ox, y + oy),
-                              sat, cfg, g_dn, min_contrast, offset=(x0, y0))
-            blobs += bl
-            rejected += rj
+        bg64, noise64 = bg.astype(float), noise.astype(float)
+        crops = _lit_crops(img, thr_small, cfg.block_px, cfg.pad_px + 4)
+        if crops is None:  # densely lit (not an NIR LED scene): the whole frame as one crop
+            mask = cv2.compare(img, _upsample(thr_small, cfg.block_px, img.shape), cv2.CMP_GT)
+            crops = [((0, 0, img.shape[1], img.shape[0]), mask)]
+        chunks, ncomp = [np.zeros((0, _k.NCOL))], 0
+        for (x0, y0, x1, y1), sub_mask in crops:
+            rows, nc = _measure_crop(img[y0:y1, x0:x1], sub_mask, bg64, noise64, cfg.block_px, (x0, y0), sat, params)
+            chunks.append(rows)
+            ncomp += nc
         info_kw = dict(mode="full", bit_depth=bits, saturation_dn=sat, background_dn=float(np.median(bg)),
                        noise_dn=float(np.median(noise)), n_components=int(ncomp), warnings=(note,) if note else ())
-        return _pack(blobs, rejected, info_kw)
+        return _pack(np.concatenate(chunks), info_kw)
 
     pts = np.asarray(rois, dtype=float).reshape(-1, 2) if np.size(rois) else np.zeros((0, 2))
     if not np.isfinite(roi_radius_px) or roi_radius_px < 4:
         raise ValueError(f"roi_radius_px must be at least 4 px, got {roi_radius_px}")
     r = int(np.ceil(roi_radius_px))
-    H, W = img.shape
-    blobs, rejected, bgs, noises, ncomp = [], [], [], [], 0
-    for u, v in pts:
-        if not (np.isfinite(u) and np.isfinite(v)) or u < -r or v < -r or u > W - 1 + r or v > H - 1 + r:
-            continue
-        x0, y0 = max(int(round(u)) - r, 0), max(int(round(v)) - r, 0)
-        x1, y1 = min(int(round(u)) + r + 1, W), min(int(round(v)) + r + 1, H)
-        if x1 - x0 < 4 or y1 - y0 < 4:
-            continue
-        win = img[y0:y1, x0:x1]
-        wb, wn = background_map(win, max(win.shape), 1)
-        b, s = float(wb[0, 0]), max(float(wn[0, 0]), _QUANT_SIGMA)
-        thr = min(np.ceil(b + max(cfg.threshold_sigma * s, min_contrast)), sat)
-        n, labels, stats, cents = _components(win, np.full_like(win, int(thr)))
-        ncomp += n - 1
-        bl, rj = _measure(win, labels, stats, cents, lambda x, y: b, lambda x, y: s, sat, cfg, g_dn, min_contrast,
-                          offset=(x0, y0), roi_shape=(W, H))
-        blobs += bl
-        rejected += rj
-        bgs.append(b)
-        noises.append(s)
-    # Merge duplicates from overlapping windows.
-    kept = []
-    for row in blobs:
-        if all(np.hypot(row[0] - k[0], row[1] - k[1]) > 0.5 for k in kept):
-            kept.append(row)
-    info_kw = dict(mode="roi", bit_depth=bits, saturation_dn=sat,
-                   background_dn=float(np.median(bgs)) if bgs else float("nan"),
-                   noise_dn=float(np.median(noises)) if noises else float("nan"), n_components=int(ncomp),
-                   warnings=(note,) if note else ())
-    return _pack(kept, rejected, info_kw)
+    rows, summary = _k.roi_detect(img, np.ascontiguousarray(pts), r, sat, bits, params)
+    info_kw = dict(mode="roi", bit_depth=bits, saturation_dn=sat, background_dn=float(summary[0]),
+                   noise_dn=float(summary[1]), n_components=int(summary[2]), warnings=(note,) if note else ())
+    return _pack(rows, info_kw)
 
 
 def load_frame(path) -> np.ndarray:
