@@ -107,15 +107,20 @@ def test_fk_reports_failure(mosaic):
     assert info.converged and info.reason == "" and np.allclose(f.T_W_R, T, atol=1e-7)
 
 
-def test_wrench_jacobian_central_differences(mosaic, ik_random):
+@pytest.mark.parametrize("model", ["catenary", "elastic"])
+def test_wrench_jacobian_central_differences(mosaic, ik_random, model):
+    """The analytic d(wrench)/d(pose), the pulley terms included (the straight cable's swivel and
+    wrap follow the pose in closed form), against central differences."""
     T, r = ik_random
     robot = robot_from_plant(mosaic)
     i = int(np.argmax(r.feasible))
     T0, L = T[i:i + 1], r.unstretched_lengths[i:i + 1]
+    if model == "elastic":
+        L = inverse_kinematics(mosaic, T0, model="elastic").unstretched_lengths
 
     def g(Tm):
         B = attachment_points_world(robot, Tm)
-        st = cable_state(robot, B, L, chord_tangent(robot, B), np.zeros((1, 8)))
+        st = cable_state(robot, B, L, chord_tangent(robot, B), np.zeros((1, 8)), model=model)
         b = B - Tm[:, None, :3, 3]
         w = np.concatenate([st.forces.sum(-2), np.cross(b, st.forces).sum(-2)], -1) + load_wrench(mosaic, Tm)
         return w[0], st, b

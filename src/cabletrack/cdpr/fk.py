@@ -7,7 +7,9 @@ force follows from its elastic catenary between the pulley exit and the attachme
 equilibrium equations from a nearby prior pose, with the analytic Jacobian of the wrench
 (the stiffness matrix, stiffness.py, with the sign reversed) and a backtracking line search.
 The swivelling pulleys' exit points are updated from the catenary tangents at every step
-(their small effect on the Jacobian is left out, which costs a little convergence speed only).
+(their small effect on the Jacobian is left out, which costs a little convergence speed only);
+for straight elastic cables the exit, the wrap and the tension are closed forms of the pose and
+the Jacobian has the pulley terms, so Newton converges as with fixed exits.
 
 Pose increments are left perturbations in W (docs/conventions.md): R = exp([dr]x) R, t = t + dt.
 
@@ -22,9 +24,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..geometry import R_from_rvec, cross, skew
-from .catenary import CatenaryResult, catenary_spans_fast, elastic_catenary
+from . import _kernels as _k
+from .catenary import CatenaryResult, elastic_catenary
 from .geometry import (EZ, CableRobot, attachment_points_world, chord_tangent, horizontal_frame, pulley_exit,
-                       robot_from_plant, spans)
+                       robot_from_plant, spans, straight_tangent)
 from .statics import load_wrench
 
 FK_MODELS = ("catenary", "elastic")
@@ -77,50 +80,15 @@ def cable_state(robot: CableRobot, B, lengths, tangent, tension_exit, *, model="
         Dz = np.asarray(B)[..., 2] - robot.exits_m[..., 2]
         scale = np.maximum(lengths, 1.0)
 
-        def closure(H, VA, jac):
-            # the closures with the pulley coupled in: the exit point and the wrapped length follow
-            # the tangent (H, V_A) / T_A; the Jacobian J_tot also gives the exact dF/dB
-            TA = np.hypot(H, VA)
-            d_h, d_z = H / TA, VA / TA
-            beta = 0.5 * np.pi - np.arctan2(VA, H)
-            q = 1.0 / (1.0 + TA / ea)
-            free = np.maximum(lengths - r * beta * q, 1e-3)
-            out = catenary_spans_fast(H, VA, free, ea, wl)
-            rx = out[0] - (D - r * (1.0 - d_z))
-            rz = out[1] - (Dz - r * d_h)
-            J = out[2]
-            TA3 = TA ** 3
-            dbeta = np.stack([VA / TA ** 2, -H / TA ** 2], -1)
-            dq = -(q * q / ea)[..., None] * np.stack([d_h, d_z], -1)
-            dfree = -r[..., None] * (dbeta * q[..., None] + beta[..., None] * dq)
-            ddz = np.stack([-H * VA / TA3, H * H / TA3], -1)
-            ddh = np.stack([VA * VA / TA3, -H * VA / TA3], -1)
-            Jt = J[..., :, :2] + J[..., :, 2:3] * dfree[..., None, :]
-            Jt[..., 0, :] -= r[..., None] * ddz
-            Jt[..., 1, :] += r[..., None] * ddh
-            return rx, rz, Jt, free
-
-        rx, rz, Jt, free = closure(H, VA, True)
-        res = np.hypot(rx, rz)
-        for _ in range(30):
-            a_, b_, c_, d_ = Jt[..., 0, 0], Jt[..., 0, 1], Jt[..., 1, 0], Jt[..., 1, 1]
-            det = a_ * d_ - b_ * c_
-            det = np.where(np.abs(det) > 0, det, 1e-300)
-            if np.max(res / scale) < 1e-14:
-                break
-            dH = -(d_ * rx - b_ * rz) / det
-            dV = -(-c_ * rx + a_ * rz) / det
-            s_ = np.where(H + dH < 0.1 * H, 0.9 * H / np.maximum(-dH, 1e-300), 1.0)
-            for _ in range(8):  # backtracking; the accepted trial is the next iterate
-                Hn, Vn = H + s_ * dH, VA + s_ * dV
-                rxn, rzn, Jtn, freen = closure(Hn, Vn, True)
-                resn = np.hypot(rxn, rzn)
-                worse = resn > res * (1 - 1e-4 * s_) + 1e-15 * scale
-                if not np.any(worse):
-                    break
-                s_ = np.where(worse, 0.5 * s_, s_)
-            H, VA, rx, rz, Jt, free, res = Hn, Vn, rxn, rzn, Jtn, freen, resn
-        G00, G01, G10, G11 = d_ / det, -b_ / det, -c_ / det, a_ / det
+        # the closures with the pulley coupled in: the exit point and the wrapped length follow the
+        # tangent (H, V_A) / T_A; Newton with the total Jacobian (which also gives the exact dF/dB),
+        # backtracking, all cables together (compiled: _kernels.pulley_catenary_newton)
+        shp = H.shape
+        flat = lambda x: np.ascontiguousarray(x, dtype=float).reshape(-1)  # noqa: E731
+        per_cable = lambda x: flat(np.broadcast_to(x, shp))  # noqa: E731
+        sol = _k.pulley_catenary_newton(flat(H), flat(VA), flat(lengths), flat(D), flat(Dz), per_cable(r),
+                                        per_cable(ea), per_cable(wl), flat(scale))
+        H, VA, rx, rz, free, G00, G01, G10, G11 = (sol[:, i].reshape(shp) for i in range(9))
         TA = np.hypot(H, VA)
         tan = np.stack([H / TA, VA / TA], -1)
         p, beta = pulley_exit(robot, e_h, tan)
@@ -139,27 +107,26 @@ def cable_state(robot: CableRobot, B, lengths, tangent, tension_exit, *, model="
         G = np.stack([np.stack([G00, G01], -1), np.stack([G10, G11], -1)], -2)
         return CableState(F, K, cat.tangent_a, cat.tension_a, cat.tension_b, cat.slack | ~cat.converged, cat,
                           p, e_h, free, predictor=(D, Dz, G))
-    # straight elastic cable: the pulley exit, the wrap and the tension settle together (a fixed
-    # point contracting by about r / L per pass), so that each pose's state is self-consistent and
-    # Newton on the pose converges as it does with fixed exits
-    for _ in range(4):
-        v = B - p
-        ell = np.linalg.norm(v, axis=-1)
-        T = np.maximum(ea * (ell / free - 1.0), 0.0)
-        dh = np.sum(v * e_h, axis=-1)
-        tangent = np.stack([dh, v[..., 2]], axis=-1) / ell[..., None]
-        dx, dz, p, beta, e_h = spans(robot, B, tangent)
-        free = np.maximum(lengths - robot.pulley_radius_m * beta / (1.0 + T / ea), 1e-3)
+    # straight elastic cable from its swivelling pulley, in closed form: the tangent from B to the
+    # pulley (geometry.straight_tangent), wrap beta; Hooke on the whole rope, L (1 + T/EA) = l + r beta.
+    r = robot.pulley_radius_m
+    u2 = straight_tangent(robot, B)
+    p, beta = pulley_exit(robot, e_h, u2)
     v = B - p
     ell = np.linalg.norm(v, axis=-1)
-    u = v / ell[..., None]
-    T = ea * (ell / free - 1.0)
+    U = u2[..., 0:1] * e_h + u2[..., 1:2] * EZ  # unit, from the exit point toward B
+    T = ea * ((ell + r * beta) / lengths - 1.0)
     slack = T <= 0
     T = np.maximum(T, 0.0)
-    uu = u[..., :, None] * u[..., None, :]
-    K = -((ea / free) * ~slack)[..., None, None] * uu - (T / ell)[..., None, None] * (np.eye(3) - uu)
-    tan = np.stack([dx, dz], axis=-1) / np.hypot(dx, dz)[..., None]
-    return CableState(-T[..., None] * u, K, tan, T, T, slack, None, p, e_h, free)
+    free = np.maximum(lengths - r * beta / (1.0 + T / ea), 1e-3)
+    # dF/dB with the pulley: d(l + r beta)/dB = U; U turns in the cable's plane about the tangent
+    # point (arm l) and with the plane about the swivel axis (arm D, scaled by its horizontal part)
+    N = -u2[..., 1:2] * e_h + u2[..., 0:1] * EZ
+    e_p = np.stack([-e_h[..., 1], e_h[..., 0], np.zeros_like(D)], axis=-1)
+    outer = lambda a: a[..., :, None] * a[..., None, :]  # noqa: E731
+    K = (-((ea / lengths) * ~slack)[..., None, None] * outer(U)
+         - (T / ell)[..., None, None] * outer(N) - (T * u2[..., 0] / Ds)[..., None, None] * outer(e_p))
+    return CableState(-T[..., None] * U, K, u2, T, T, slack, None, p, e_h, free)
 
 
 def wrench_jacobian(state: CableState, b, load_forces=(), load_arms=()):

@@ -139,6 +139,23 @@ def spans(robot: CableRobot, B_W, tangent_a):
     return np.maximum(dx, 0.0), dz, p, beta, e_h
 
 
+def straight_tangent(robot: CableRobot, B_W) -> np.ndarray:
+    """Unit (d_h, d_z) (..., m, 2) of a straight cable leaving its swivelling pulley toward B.
+
+    The straight cable is the tangent from B to the pulley's circle (centre ``exit_m + r e_h``,
+    radius r, in the cable's vertical plane), leaving over the top: with q = (D - r, Dz) from the
+    centre to B, rho = |q| and the tangent length l = sqrt(rho^2 - r^2), q = l u + r n (n = u turned
+    by +90 deg), so u = (l q - r n(q)) / rho^2. The exact fixed point of "tangent = direction from
+    the exit point to B" (pulley_exit), in closed form.
+    """
+    d = np.asarray(B_W) - robot.exits_m
+    r = robot.pulley_radius_m
+    qh, qz = np.hypot(d[..., 0], d[..., 1]) - r, d[..., 2]
+    rho2 = qh * qh + qz * qz
+    ell = np.sqrt(np.maximum(rho2 - r * r, 0.0))
+    return np.stack([(ell * qh + r * qz) / rho2, (ell * qz - r * qh) / rho2], axis=-1)
+
+
 def chord_tangent(robot: CableRobot, B_W) -> np.ndarray:
     """Unit (d_h, d_z) of the straight line from exit_m to B, (..., m, 2)."""
     d = np.asarray(B_W) - robot.exits_m

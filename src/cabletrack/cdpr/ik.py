@@ -28,7 +28,7 @@ import numpy as np
 from ..geometry import cross
 from .catenary import CatenaryResult, catenary_from_tension_b, catenary_spans
 from .geometry import (EZ, CableRobot, attachment_points_world, chord_tangent, drum_angles, plane_to_world,
-                       robot_from_plant, spans)
+                       robot_from_plant, spans, straight_tangent)
 from .statics import distribute_tensions, load_wrench, structure_matrix
 
 MODELS = ("catenary", "elastic", "straight")
@@ -171,7 +171,9 @@ def inverse_kinematics(plant, T_W_R, *, external_wrench=None, wind_velocity=None
         ea = np.inf
     if model != "catenary":
         wl = 0.0
-    tangent = chord_tangent(robot, B)
+    # straight cables: the exact tangent off the pulley at once (no fixed point), so one tension
+    # distribution is final; the catenary starts from the chord
+    tangent = chord_tangent(robot, B) if model == "catenary" else straight_tangent(robot, B)
     lo, hi = _tension_bounds(robot, B, tangent)
     if tension_floor_n is not None:
         floor = np.broadcast_to(np.asarray(tension_floor_n, float), batch).reshape(n, 1)
@@ -243,7 +245,7 @@ def inverse_kinematics(plant, T_W_R, *, external_wrench=None, wind_velocity=None
         td_feasible[act] = td.feasible
         td_reason[act] = td.reason
         it[act] += 1
-        still = (change > tol_n) | (tchange > 1e-11)
+        still = tchange > 1e-11  # straight cables: the tensions follow the tangents, which are exact
         if model == "catenary":
             still = ~settled if k > 0 else np.ones(len(act), bool)
             still &= td.feasible | (k < 8)  # infeasible after the catenaries settled: report it
