@@ -4,7 +4,9 @@ model, no filters, centroids of the binary mask), and reading the frame once (nu
 
 Frames: a faint noisy background (black level, sky gradient), 16 LED spots, the sun's saturated disk
 with a glare halo and a column smear, and 12 hot pixels, synthesised directly (no renderer) so the
-sizes can be any. Times are the median of repeats [ms].
+sizes can be any. Times are the median of repeats [ms], wall and CPU (``*_cpu_ms``: process time,
+both OpenCV threads counted). The aims (issue 17): full frame <= 10 ms, 16 tracking ROIs <= 5 times
+one read of the frame.
 """
 
 from __future__ import annotations
@@ -42,13 +44,13 @@ def _frame(shape, rng):
     return np.clip(np.rint(img), 0, 255).astype(np.uint8), truth
 
 
-def _median_ms(fn, repeats):
+def _median_ms(fn, repeats, clock=time.perf_counter):
     fn()
     ts = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = clock()
         fn()
-        ts.append(time.perf_counter() - t0)
+        ts.append(clock() - t0)
     return round(1e3 * float(np.median(ts)), 3)
 
 
@@ -67,12 +69,19 @@ def run() -> dict:
         pred = truth + rng.normal(0, 2.0, truth.shape)
         roi = detect_leds(img, rois=pred, roi_radius_px=20)
         err = np.hypot(det.x[:, None] - truth[None, :, 0], det.y[:, None] - truth[None, :, 1]).min(axis=0)
+        cpu = time.process_time  # CPU time: the shared machine's load moves wall times by 2x and more
         out["frames"][name] = {
             "detect_full_ms": _median_ms(lambda: detect_leds(img), repeats),
             "detect_roi16_ms": _median_ms(lambda: detect_leds(img, rois=pred, roi_radius_px=20), repeats),
             "baseline_opencv_threshold_cc_ms": _median_ms(lambda: _opencv_baseline(img), repeats),
             "baseline_numpy_max_ms": _median_ms(lambda: img.max(), repeats),
+            "detect_full_cpu_ms": _median_ms(lambda: detect_leds(img), 4 * repeats, cpu),
+            "detect_roi16_cpu_ms": _median_ms(lambda: detect_leds(img, rois=pred, roi_radius_px=20), 40, cpu),
+            "baseline_opencv_threshold_cc_cpu_ms": _median_ms(lambda: _opencv_baseline(img), 4 * repeats, cpu),
+            "baseline_numpy_max_cpu_ms": _median_ms(lambda: img.max(), 40, cpu),
             "blobs_full": len(det), "blobs_roi": len(roi), "leds": len(truth),
             "centroid_rms_px": round(float(np.sqrt(np.mean(err ** 2) / 2)), 4),
         }
+        f = out["frames"][name]
+        f["roi16_over_one_read_cpu"] = round(f["detect_roi16_cpu_ms"] / max(f["baseline_numpy_max_cpu_ms"], 1e-6), 2)
     return out
