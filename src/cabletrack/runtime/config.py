@@ -63,6 +63,9 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from cabletrack.plant import Plant, PlantError, load_plant
 from cabletrack.plant.io import format_validation_error
 
+from .detection import Detection as _Detection
+from .twin_images import Twin as _Twin
+
 __all__ = ["RunConfigError", "RunConfig", "Backends", "Replay", "Rates", "Grouping", "Timeouts", "States",
            "Telemetry", "run_config_from_dict", "load_run_config", "resolve", "default_config"]
 
@@ -137,6 +140,8 @@ class RunConfig(_Strict):
     timeouts: Timeouts = Timeouts()
     states: States = States()
     telemetry: Telemetry = Telemetry()
+    twin: _Twin = _Twin()
+    detection: _Detection = _Detection()
 
     @field_validator("speed", mode="before")
     @classmethod

@@ -221,6 +221,8 @@ class Cycle:
         g0 = _time.perf_counter()
         sets += self.grouper.flush() if self._sources_done else self.grouper.release_due(t)
         lat["grouping"] = grouping + _time.perf_counter() - g0
+        if hasattr(self.b.frames, "take_latency"):  # a source with LED detection (runtime.detection)
+            lat.update(self.b.frames.take_latency())
         return sets[-1] if sets else None
 
     def pose_stage(self, t: _dt.datetime, fs: FrameSet | None) -> _Pose:

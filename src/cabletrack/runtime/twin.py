@@ -206,5 +206,7 @@ def twin_backends(cfg, plant, clock, *, seed: int = 0, **world_kwargs):
     """The twin's (frames, drives, weather, world) for a resolved run configuration (its start,
     end, cameras, frame rate and control period)."""
     world = TwinWorld(plant, cfg.start_utc, cfg.end_utc, cfg.rates.control_period_s, seed=seed, **world_kwargs)
-    frames = TwinFrames(world, cfg.cameras, cfg.rates.frame_rate_hz)
+    from .twin_images import twin_frames  # [twin] frames = "images": rendered frames, detected in workers
+
+    frames = twin_frames(cfg, world)
     return frames, TwinDrives(world, clock), TwinWeather(world), world
