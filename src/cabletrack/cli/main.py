@@ -65,6 +65,7 @@ _GROUPS = [
     ("cabletrack.cli.telemetry", "app", "telemetry"),
     ("cabletrack.cli.run", "register", None),
     ("cabletrack.cli.users", "app", "users"),
+    ("cabletrack.cli.twin", "app", "twin"),
 ]
 
 for _module, _attr, _name in _GROUPS:

@@ -102,8 +102,11 @@ class TwinImages:
             raise ValueError(f"no camera {camera!r} among {list(self.cameras)}")
         self._silent.append((camera, start, end))
 
-    def render(self, camera_index: int, T_W_R: np.ndarray, t: _dt.datetime, seed: int, sun=None):
-        """One camera's frame at the pose T_W_R (4, 4) and time t: (image (h, w), (x0, y0), (H, W))."""
+    def render(self, camera_index: int, T_W_R: np.ndarray, t: _dt.datetime, seed: int, sun=None, *,
+               window=None, sensor=None):
+        """One camera's frame at the pose T_W_R (4, 4) and time t: (image (h, w), (x0, y0), (H, W)).
+        window: (x0, y0, w, h) [px] to render (None: around the LEDs, or the full frame); sensor: a
+        SensorModel other than this source's (another bit depth)."""
         import time as _time
 
         from cabletrack.sim.render import render_view, sun_vector_at
@@ -112,13 +115,13 @@ class TwinImages:
         w = self.world
         cam = self._models[camera_index]
         sun = sun_vector_at(w.plant, t) if sun is None else sun
-        win = None
-        if self.margin > 0:
+        win = None if window is None else tuple(int(v) for v in window)
+        if win is None and self.margin > 0:
             P = w.plant.led_positions_m @ T_W_R[:3, :3].T + T_W_R[:3, 3]
             win = window_of(cam, P, self.margin)
         x0, y0 = (0, 0) if win is None else win[:2]
         view = cam if win is None else windowed(cam, *win)
-        img = render_view(w.plant, view, T_W_R, sun, sensor=self.sensor, seed=seed).image
+        img = render_view(w.plant, view, T_W_R, sun, sensor=sensor or self.sensor, seed=seed).image
         self.rendered += 1
         self.pixels += img.size
         self.render_s += _time.perf_counter() - w0

@@ -1,0 +1,188 @@
+"""The true plant behind the protocols: ``cabletrack twin serve``.
+
+A separate process holds the twin's world (``runtime.twin.TwinWorld``: the true plant, its wind and
+temperature, the receiver's true pose) and serves
+
+- each camera as a GigE Vision camera: :class:`FakeCamera`, an Aravis ``GvFakeCamera`` in this
+  process on its own loopback address (127.0.0.2, .3, ... in a network namespace made with
+  ``unshare -n`` where those addresses were added to ``lo``: the fake camera binds the interface
+  that has its exact address). Its frames are filled by a Python function through
+  ``arv_fake_camera_set_fill_pattern`` (registered with ctypes: the GIR marks the callback
+  ``scope="call"``, so a PyGObject closure would be freed after the call): when the client's
+  trigger comes, the camera's window (the client's OffsetX/OffsetY/Width/Height) is rendered from
+  the receiver's true pose at that moment (``TwinImages.render``, ``sim.render``), in the client's
+  pixel format (Mono8: 8 bit; Mono16: 12-bit data, the usual machine-vision depth), and copied
+  into the buffer. The sensor's size registers are set to the plant camera's (2448 x 2048 for the
+  mosaic), wider than the fake camera's default 2048;
+- the winches, when a bus is given, as CiA 402 drive nodes on CANopen wrapping the twin's drives
+  (``serve_twin_drives`` of the CANopen backend; see docs/hil.md).
+
+Time: the twin's own clock, ``ScaledClock(start, speed)``, from the moment it is ready. The frames'
+device timestamps are the host's clock (the client maps them onto its run's clock).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import datetime as _dt
+import threading
+import time as _time
+from typing import Callable, Sequence
+
+import numpy as np
+
+__all__ = ["FakeCamera", "TwinServer", "camera_addresses"]
+
+_MONO8, _MONO16 = 0x01080001, 0x01100007
+_SENSOR_WIDTH_REG, _SENSOR_HEIGHT_REG = 0x11C, 0x118  # the fake camera's SensorWidth/Height registers
+_FILL = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_uint32, ctypes.c_uint32, ctypes.c_uint32)
+_lib = None
+
+
+def _aravis():
+    import gi
+
+    gi.require_version("Aravis", "0.8")
+    from gi.repository import Aravis
+
+    return Aravis
+
+
+def _libaravis():
+    global _lib
+    if _lib is None:
+        lib = ctypes.CDLL("libaravis-0.8.so.0")
+        lib.arv_fake_camera_set_fill_pattern.argtypes = [ctypes.c_void_p, _FILL, ctypes.c_void_p]
+        lib.arv_fake_camera_set_fill_pattern.restype = None
+        lib.arv_buffer_get_data.restype = ctypes.c_void_p
+        lib.arv_buffer_get_data.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_size_t)]
+        lib.arv_buffer_get_image_region.argtypes = [ctypes.c_void_p] + [ctypes.POINTER(ctypes.c_int)] * 4
+        lib.arv_buffer_get_image_region.restype = None
+        ctypes.pythonapi.PyCapsule_GetPointer.restype = ctypes.c_void_p
+        ctypes.pythonapi.PyCapsule_GetPointer.argtypes = [ctypes.py_object, ctypes.c_char_p]
+        _lib = lib
+    return _lib
+
+
+def camera_addresses(names: Sequence[str], base: str = "127.0.0.2") -> dict[str, str]:
+    """One loopback address per camera, counting up from ``base``: name -> IPv4 address."""
+    import ipaddress
+
+    b = ipaddress.IPv4Address(base)
+    if not b.is_loopback:
+        raise ValueError(f"twin cameras serve on loopback addresses only (127.x.y.z), got {base!r}")
+    return {n: str(b + k) for k, n in enumerate(names)}
+
+
+class FakeCamera:
+    """One GigE Vision camera in this process (Aravis' GvFakeCamera) on ``address``, whose frames are
+    ``fill(x0, y0, w, h, bits) -> (h, w) uint8 | uint16`` [DN] (bits: 8 for Mono8, 16 for Mono16)
+    for the client's window. serial: the DeviceSerialNumber (< 16 characters); sensor: (W, H) [px].
+    Counters: ``frames`` filled, ``fill_errors`` (the frame is sent black), ``last_error``."""
+
+    def __init__(self, address: str, serial: str, fill: Callable[..., np.ndarray], *, sensor=None):
+        A, lib = _aravis(), _libaravis()
+        self.address, self.serial, self._fill = address, serial[:15], fill
+        self.frames = self.fill_errors = 0
+        self.last_error = ""
+        self._gv = A.GvFakeCamera.new(address, self.serial)
+        if self._gv is None or not self._gv.is_running():
+            raise OSError(f"cannot serve a GigE Vision camera on {address}: no interface has that address "
+                          f"(inside `unshare -n`: ip link set lo up; ip addr add {address}/32 dev lo)")
+        fake = self._gv.get_fake_camera()
+        if sensor is not None:
+            fake.write_register(_SENSOR_WIDTH_REG, int(sensor[0]))
+            fake.write_register(_SENSOR_HEIGHT_REG, int(sensor[1]))
+        self._cb = _FILL(self._on_fill)  # kept: the C side holds only the pointer
+        ptr = ctypes.pythonapi.PyCapsule_GetPointer(fake.__gpointer__, None)
+        lib.arv_fake_camera_set_fill_pattern(ptr, self._cb, None)
+        self._fake = fake
+
+    def _on_fill(self, buf, _data, _exposure_us, _gain, pixel_format) -> None:
+        lib = _lib
+        x, y, w, h = (ctypes.c_int() for _ in range(4))
+        lib.arv_buffer_get_image_region(buf, ctypes.byref(x), ctypes.byref(y), ctypes.byref(w), ctypes.byref(h))
+        bits = 16 if pixel_format == _MONO16 else 8
+        dtype = np.uint16 if bits == 16 else np.uint8
+        n = w.value * h.value
+        try:
+            img = np.ascontiguousarray(self._fill(x.value, y.value, w.value, h.value, bits), dtype=dtype)
+            if img.shape != (h.value, w.value):
+                raise ValueError(f"fill gave shape {img.shape}, the window is {(h.value, w.value)}")
+            self.frames += 1
+        except Exception as err:  # never into the C thread: a black frame, and the error kept
+            self.fill_errors += 1
+            self.last_error = str(err)
+            img = np.zeros(n, dtype)
+        # the buffer's size field is the received size (0 here): copy the window's bytes
+        ctypes.memmove(lib.arv_buffer_get_data(buf, None), img.ctypes.data, n * img.itemsize)
+
+    def close(self) -> None:
+        self._gv = self._fake = None
+
+
+class TwinServer:
+    """The twin's cameras (and drives) behind the protocols (module docstring).
+
+    plant: Plant; start: timezone-aware start of the twin's time; speed: twin time per wall time [1];
+    cameras: names (default all); base_address: the first camera's address; seed: the twin's seed
+    (``run``'s); hours: how long the twin's world is sampled (wind, temperature) [h].
+    Attributes: world, clock, images (TwinImages: the renderer), drives (TwinDrives), cameras
+    (name -> FakeCamera), addresses (name -> address)."""
+
+    def __init__(self, plant, start: _dt.datetime, *, speed: float = 1.0, cameras: Sequence[str] | None = None,
+                 base_address: str = "127.0.0.2", seed: int = 0, hours: float = 24.0):
+        from cabletrack.sim.render import SensorModel
+
+        from .backends import ScaledClock
+        from .twin import TwinDrives, TwinWorld
+        from .twin_images import TwinImages
+
+        names = list(cameras) if cameras else [c.name for c in plant.cameras]
+        self.plant = plant
+        self.world = TwinWorld(plant, start, start + _dt.timedelta(hours=hours), plant.controller.step_s, seed=seed)
+        self.clock = ScaledClock(start, speed)
+        self.images = TwinImages(self.world, names, 1.0, roi_margin_px=0)
+        self.drives = TwinDrives(self.world, self.clock)
+        self._sensors = {8: SensorModel(bit_depth=8), 16: SensorModel(bit_depth=12)}
+        self.addresses = camera_addresses(names, base_address)
+        self._lock = threading.Lock()
+        self.cameras: dict[str, FakeCamera] = {}
+        try:
+            for i, n in enumerate(names):
+                m = self.images._models[i]
+                self.cameras[n] = FakeCamera(self.addresses[n], n, self._filler(i), sensor=(m.width, m.height))
+        except Exception:
+            self.close()
+            raise
+        self.clock.restart()
+
+    def _filler(self, i: int):
+        def fill(x0, y0, w, h, bits):
+            t = self.clock.now()
+            T = self.world.T_W_R.copy()
+            with self._lock:  # the world's generator is not thread-safe
+                seed = int(self.world.rng_sensor.integers(2**31))
+            img, _, _ = self.images.render(i, T, t, seed, window=(x0, y0, w, h), sensor=self._sensors[bits])
+            return img
+
+        return fill
+
+    def stats(self) -> dict:
+        return {"cameras": {n: {"address": c.address, "frames": c.frames, "fill_errors": c.fill_errors,
+                                "last_error": c.last_error} for n, c in self.cameras.items()},
+                "rendered": self.images.rendered, "render_s": round(self.images.render_s, 3)}
+
+    def close(self) -> None:
+        for c in self.cameras.values():
+            c.close()
+        self.cameras = {}
+
+
+def serve(server: TwinServer, stop: threading.Event, *, on_ready=None, period_s: float = 0.5) -> None:
+    """Run until ``stop`` is set (the CLI's SIGTERM); on_ready() once the cameras are up."""
+    if on_ready is not None:
+        on_ready()
+    while not stop.wait(period_s):
+        pass
+    _time.sleep(0)
