@@ -10,6 +10,7 @@ telemetry database and exit 0.
 from __future__ import annotations
 
 import datetime as _dt
+import json as _json
 import signal
 from pathlib import Path
 
@@ -45,7 +46,7 @@ def _config(config: Path | None, plant: str | None, backend: str, start: str | N
     data = cfg.model_dump(mode="json", exclude_none=True)
     if start is not None:
         data["start_utc"] = parse_utc(start, "--start").isoformat()
-    if data.get("start_utc") is None and cfg.backend.frames == "twin":
+    if data.get("start_utc") is None and cfg.backend.frames in ("twin", "gige"):
         data["start_utc"] = _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat()
     if hours is not None:
         if not hours > 0:
@@ -84,7 +85,11 @@ def register(app: typer.Typer) -> None:
 
         try:
             cfg, plt = _config(config, plant, backend, start, hours, speed, telemetry, frame_rate_hz)
-            if cfg.backend.frames != "twin" or cfg.backend.drives != "twin":
+            if cfg.backend.frames == "gige" and cfg.backend.drives not in ("none", "canopen"):
+                raise RunConfigError(f"backend.drives = {cfg.backend.drives!r} with backend.frames = 'gige': the "
+                                     "cameras do not see the twin's receiver; use drives = 'none' (measuring) or "
+                                     "the drives of the plant the cameras see")
+            if cfg.backend.frames not in ("twin", "gige") or (cfg.backend.frames == "twin" and cfg.backend.drives != "twin"):
                 raise RunConfigError(f"backend.frames = {cfg.backend.frames!r}, drives = {cfg.backend.drives!r}: "
                                      "this cabletrack runs the twin backends only (frames, drives: twin)")
             if kinematics not in ("catenary", "straight"):
@@ -93,19 +98,27 @@ def register(app: typer.Typer) -> None:
             from cabletrack.runtime.twin import twin_backends
 
             frames, drives, weather, world = twin_backends(cfg, plt, clock, seed=seed, kinematics=kinematics)
+            truth = world.truth
+            if cfg.backend.frames == "gige":  # the cameras (and drives) of a plant, or of `twin serve`
+                from cabletrack.runtime.gige import gige_frames
+                from cabletrack.runtime.twin_serve import TruthReader
+
+                frames.close()
+                frames, drives = gige_frames(cfg, plt, clock), None
+                truth = TruthReader(cfg.gige.twin_truth, plt) if cfg.gige.twin_truth else None
             if cfg.backend.weather != "twin":
                 from cabletrack.runtime.backends import ReplayWeather
 
                 weather = ReplayWeather(cfg.replay.weather)
             path = Path(cfg.telemetry.path)
             path.parent.mkdir(parents=True, exist_ok=True)
-            writer = TelemetryWriter(path, cables=drives.cables, batch=cfg.telemetry.batch,
+            writer = TelemetryWriter(path, cables=drives.cables if drives is not None else tuple(c.name for c in plt.cables), batch=cfg.telemetry.batch,
                                      synchronous=cfg.telemetry.synchronous, command="cabletrack run",
                                      settings={"config": cfg.model_dump(mode="json"), "seed": seed,
                                                "kinematics": kinematics}, inputs=[cfg.plant])
         except (RunConfigError, TelemetryError, ValueError) as err:
             fail(str(err))
-        cycle = Cycle(cfg, plt, Backends(frames, drives, weather, clock, world.truth), writer, kinematics=kinematics)
+        cycle = Cycle(cfg, plt, Backends(frames, drives, weather, clock, truth), writer, kinematics=kinematics)
         previous = {}
 
         def _stop(signum, _frame):
@@ -115,11 +128,17 @@ def register(app: typer.Typer) -> None:
             previous[sig] = signal.signal(sig, _stop)
         try:
             out = cycle.run()
+            if hasattr(frames, "stats"):  # the cameras' frame and packet counts (GigE Vision), one event
+                from cabletrack.runtime.states import Event
+
+                st = cycle.machine.state.value
+                writer.write_event(Event(cycle.last_time, "traffic", st, st, _json.dumps(frames.stats(), default=str)))
         finally:
             for sig, h in previous.items():
                 signal.signal(sig, h)
             frames.close()
-            drives.close()
+            if drives is not None:
+                drives.close()
             writer.close()
         res = {"telemetry": str(path), "cycles": out.cycles, "state": out.state, "stopped": out.stopped,
                "run_s": out.run_s, "wall_s": round(out.wall_s, 3), "speed": out.speed}

@@ -30,7 +30,8 @@ def serve(plant: str = typer.Option(..., "--plant", help="A preset name or a pla
           cameras: str = typer.Option(None, "--cameras", help="Comma-separated camera names (default all)."),
           base_address: str = typer.Option("127.0.0.2", "--base-address", help="The first camera's loopback address."),
           seed: int = typer.Option(0, "--seed", help="The twin's seed (as `run --seed`)."),
-          hours: float = typer.Option(24.0, "--hours", help="How long the twin's weather is sampled [h].")) -> None:
+          hours: float = typer.Option(24.0, "--hours", help="How long the twin's weather is sampled [h]."),
+          truth: str = typer.Option(None, "--truth", help="A file the true pose is written to (HIL telemetry).")) -> None:
     """Serve the twin's cameras as GigE Vision cameras (frames rendered from the true receiver pose)."""
     from cabletrack.plant import PlantError, load_plant
     from cabletrack.runtime.backends import parse_utc
@@ -48,7 +49,8 @@ def serve(plant: str = typer.Option(..., "--plant", help="A preset name or a pla
         if unknown:
             raise ValueError(f"--cameras: unknown camera(s) {unknown}; the plant {p.name!r} has {known}")
         t0 = parse_utc(start, "--start") if start else _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0)
-        server = TwinServer(p, t0, speed=speed, cameras=names, base_address=base_address, seed=seed, hours=hours)
+        server = TwinServer(p, t0, speed=speed, cameras=names, base_address=base_address, seed=seed, hours=hours,
+                            truth_path=truth)
     except (PlantError, ValueError, OSError) as err:
         fail(str(err))
     stop = threading.Event()

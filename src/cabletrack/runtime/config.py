@@ -64,6 +64,7 @@ from cabletrack.plant import Plant, PlantError, load_plant
 from cabletrack.plant.io import format_validation_error
 
 from .detection import Detection as _Detection
+from .gige import Gige as _Gige
 from .twin_images import Twin as _Twin
 
 __all__ = ["RunConfigError", "RunConfig", "Backends", "Replay", "Rates", "Grouping", "Timeouts", "States",
@@ -84,7 +85,7 @@ class _Strict(BaseModel):
 
 
 class Backends(_Strict):
-    frames: Literal["twin", "replay"] = Field("twin", description="Where frames come from.")
+    frames: Literal["twin", "replay", "gige"] = Field("twin", description="Where frames come from.")
     drives: Literal["twin", "none"] = Field("twin", description="Where set-points go; none: measuring only.")
     weather: Literal["twin", "replay"] = Field("twin", description="Where wind readings come from.")
 
@@ -142,6 +143,7 @@ class RunConfig(_Strict):
     telemetry: Telemetry = Telemetry()
     twin: _Twin = _Twin()
     detection: _Detection = _Detection()
+    gige: _Gige = _Gige()
 
     @field_validator("speed", mode="before")
     @classmethod
@@ -169,10 +171,12 @@ class RunConfig(_Strict):
     @model_validator(mode="after")
     def _consistent(self) -> "RunConfig":
         b = self.backend
-        live = sorted({b.frames, b.drives, b.weather} - _NOT_LIVE)
+        live = sorted({b.frames, b.drives, b.weather} - _NOT_LIVE - ({"gige"} if self.gige.twin_served else set()))
         if self.speed != 1 and live:
             raise ValueError(f"speed {self.speed!r}: only twin and replay backends run faster than real time, "
                              f"and {live} is live")
+        if b.frames == "gige" and not self.gige.cameras:
+            raise ValueError("backend.frames = 'gige' needs [[gige.cameras]] entries (name, address)")
         if b.frames == "replay" and not self.replay.frames:
             raise ValueError("backend.frames = 'replay' needs replay.frames (an observations file or a folder of images)")
         if b.weather == "replay" and not self.replay.weather:
@@ -208,6 +212,7 @@ def _resolve_paths(cfg: RunConfig, base: Path) -> RunConfig:
     return cfg.model_copy(update={
         "plant": plant,
         "replay": cfg.replay.model_copy(update={"frames": p(cfg.replay.frames), "weather": p(cfg.replay.weather)}),
+        "gige": cfg.gige.model_copy(update={"twin_truth": p(cfg.gige.twin_truth)}),
         "telemetry": cfg.telemetry.model_copy(update={"path": p(cfg.telemetry.path)})})
 
 
@@ -248,7 +253,14 @@ def resolve(cfg: RunConfig) -> tuple[RunConfig, Plant]:
     if unknown:
         raise RunConfigError(f"cameras = {cfg.cameras}: unknown camera(s) {unknown}; the plant {plant.name!r} "
                              f"has {names}")
-    cameras = list(cfg.cameras) or names
+    gige = [c.name for c in cfg.gige.cameras] if cfg.backend.frames == "gige" else []
+    if [c for c in gige if c not in names]:
+        raise RunConfigError(f"gige.cameras: unknown camera(s) {[c for c in gige if c not in names]}; the plant "
+                             f"{plant.name!r} has {names}")
+    if gige and [c for c in cfg.cameras if c not in gige]:
+        raise RunConfigError(f"cameras = {cfg.cameras}: {[c for c in cfg.cameras if c not in gige]} have no "
+                             f"[[gige.cameras]] entry (an address)")
+    cameras = list(cfg.cameras) or gige or names
     if not cameras:
         raise RunConfigError(f"plant = {cfg.plant!r}: the plant has no cameras to run with")
     if cfg.backend.drives != "none" and not plant.has_cable_robot:

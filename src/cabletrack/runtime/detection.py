@@ -152,6 +152,12 @@ class DetectingSource:
         while inflight:
             yield from self._done(inflight, block=True)
 
+    def stats(self) -> dict:
+        """The detection's counters and, when the source has them, the source's (``stats()``)."""
+        own = {"detected": self.detected, "passed": self.passed, "timeouts": self.timeouts, "failed": self.failed}
+        inner = getattr(self.source, "stats", None)
+        return {"detection": own, **({"cameras": inner()} if inner is not None else {})}
+
     def close(self) -> None:
         try:
             self.source.close()

@@ -17,7 +17,7 @@ buffers, copies a good one's pixels into a numpy array (the buffer goes back to 
 once) and queues a :class:`~cabletrack.runtime.detection.WindowFrame` (the window and its origin).
 A buffer that is not ``SUCCESS`` (missing packets, timeouts, size mismatch ...) is counted by its
 status and dropped; the stream's own counters (received, missing, resent packets ...) are read
-into :meth:`GigeFrames.stats`. A camera that sends nothing for ``lost_after_s`` (the camera was
+into :meth:`GigeFrames.stats`. A camera that sends nothing for ``lost_after_s`` (at least 3 frame periods; the camera was
 switched off, its process killed, the cable pulled) is closed and opened again with exponential
 backoff (``reconnect_min_s`` doubling to ``reconnect_max_s``), for as long as the source runs;
 meanwhile its camera watchdog sees the gap (HOLD) and the other cameras go on.
@@ -54,7 +54,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 from .backends import Frame
 from .detection import WindowFrame
 
-__all__ = ["GigeCamera", "Gige", "GigeFrames", "TICK_CAMERA"]
+__all__ = ["GigeCamera", "Gige", "GigeFrames", "TICK_CAMERA", "gige_frames"]
 
 TICK_CAMERA = ""  # the camera name of a tick (module docstring)
 _FORMATS = {"Mono8": (0x01080001, np.uint8), "Mono16": (0x01100007, np.uint16)}
@@ -104,6 +104,7 @@ class Gige(BaseModel):
     reconnect_max_s: float = Field(8.0, gt=0, description="Longest reconnection wait. [s]")
     tick_s: float = Field(0.2, gt=0, description="No frame from any camera for this long: a tick. [s]")
     twin_served: bool = Field(False, description="The cameras are `cabletrack twin serve`'s: time may be scaled.")
+    twin_truth: str | None = Field(None, description="The true-pose file of that `twin serve --truth` (telemetry's truth).")
 
     @model_validator(mode="after")
     def _unique(self):
@@ -166,7 +167,8 @@ class _Camera(threading.Thread):
         for _ in range(g.buffers):
             stream.push_buffer(A.Buffer.new_allocate(payload))
         cam.start_acquisition()
-        self._offset_ns = None
+        self._offset_ns = None  # a new device clock, maybe: estimate its offset again
+        self._fid_raw = None  # a restarted camera counts its ids from its own start
         return cam, stream
 
     def _close(self, cam, stream) -> None:
@@ -224,14 +226,17 @@ class _Camera(threading.Thread):
         src = self.src
         software = src.cfg.trigger == "software"
         last = _time.monotonic()
-        n_stat = 0
         while not src._stop.is_set():
             if software:
                 slot = src.next_slot()
                 src._stop.wait(max(slot - _time.monotonic(), 0.0))
                 if src._stop.is_set():
                     return
-                cam.software_trigger()
+                try:
+                    cam.software_trigger()
+                except Exception as err:  # an unanswered GVCP write: the frame is missed, the camera kept
+                    self.counts["trigger failures"] += 1
+                    self.last_error = f"{self.cfg.address}: {err}"
                 timeout_s = src.wire_period_s
             else:
                 timeout_s = min(src.cfg.lost_after_s, max(src.wire_period_s, 0.05))
@@ -241,10 +246,8 @@ class _Camera(threading.Thread):
                     last = _time.monotonic()
                 stream.push_buffer(buf)
                 buf = stream.try_pop_buffer()
-            n_stat += 1
-            if n_stat % 10 == 0:
-                self._read_stats(stream)
-            if _time.monotonic() - last > src.cfg.lost_after_s:
+            self._read_stats(stream)
+            if _time.monotonic() - last > max(src.cfg.lost_after_s, 3 * src.wire_period_s):
                 self.counts["lost"] += 1
                 return  # silent for too long: reopen
 
@@ -356,3 +359,15 @@ class GigeFrames:
         self._stop.set()
         for c in self._cams:
             c.join(timeout=5.0)
+
+
+def gige_frames(cfg, plant, clock):
+    """The cameras of a resolved RunConfig with ``backend.frames = "gige"``: GigeFrames behind the LED
+    detection's worker pool (``[detection]``), the plant's full frame sizes on the frames."""
+    from .detection import DetectingSource
+
+    sensors = {c.name: (c.image_height, c.image_width) for c in plant.cameras}
+    speed = 1.0 if cfg.speed == "max" else float(cfg.speed)
+    g = cfg.gige.model_copy(update={"cameras": [c for c in cfg.gige.cameras if c.name in cfg.cameras]})
+    return DetectingSource.from_config(GigeFrames(g, clock, cfg.rates.frame_rate_hz, speed=speed, sensors=sensors),
+                                       cfg.detection)

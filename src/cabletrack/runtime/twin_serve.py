@@ -9,10 +9,14 @@ temperature, the receiver's true pose) and serves
   that has its exact address). Its frames are filled by a Python function through
   ``arv_fake_camera_set_fill_pattern`` (registered with ctypes: the GIR marks the callback
   ``scope="call"``, so a PyGObject closure would be freed after the call): when the client's
-  trigger comes, the camera's window (the client's OffsetX/OffsetY/Width/Height) is rendered from
-  the receiver's true pose at that moment (``TwinImages.render``, ``sim.render``), in the client's
+  trigger comes, the camera's window (the client's OffsetX/OffsetY/Width/Height) is copied from
+  the frame a renderer thread made ahead of it (the fake camera's thread also answers GVCP: a
+  render there, 0.05 to 0.4 s, would time the client's commands out), rendered from
+  the receiver's true pose (``TwinImages.render``, ``sim.render``), in the client's
   pixel format (Mono8: 8 bit; Mono16: 12-bit data, the usual machine-vision depth), and copied
-  into the buffer. The sensor's size registers are set to the plant camera's (2448 x 2048 for the
+  into the buffer. A frame is the true pose of at most one render round before the trigger (every
+  move of the drives makes the renderer start again); when the next frame is not ready yet, the
+  last one is served again (counted: ``served_again``). The sensor's size registers are set to the plant camera's (2448 x 2048 for the
   mosaic), wider than the fake camera's default 2048;
 - the winches, when a bus is given, as CiA 402 drive nodes on CANopen wrapping the twin's drives
   (``serve_twin_drives`` of the CANopen backend; see docs/hil.md).
@@ -31,7 +35,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-__all__ = ["FakeCamera", "TwinServer", "camera_addresses"]
+__all__ = ["FakeCamera", "TwinServer", "camera_addresses", "write_truth", "TruthReader"]
 
 _MONO8, _MONO16 = 0x01080001, 0x01100007
 _SENSOR_WIDTH_REG, _SENSOR_HEIGHT_REG = 0x11C, 0x118  # the fake camera's SensorWidth/Height registers
@@ -72,6 +76,38 @@ def camera_addresses(names: Sequence[str], base: str = "127.0.0.2") -> dict[str,
     if not b.is_loopback:
         raise ValueError(f"twin cameras serve on loopback addresses only (127.x.y.z), got {base!r}")
     return {n: str(b + k) for k, n in enumerate(names)}
+
+
+def write_truth(path, T_W_R: np.ndarray, t: _dt.datetime) -> None:
+    """Write the true pose T_W_R (4, 4) at twin time t to ``path`` atomically (17 float64: the pose
+    row by row, then t as Unix seconds): what a HIL run's telemetry records as the truth."""
+    import os
+
+    tmp = f"{path}.tmp"
+    np.concatenate([np.asarray(T_W_R, float).ravel(), [t.timestamp()]]).astype("<f8").tofile(tmp)
+    os.replace(tmp, path)
+
+
+class TruthReader:
+    """The truth of a ``twin serve`` for the run's telemetry (``Backends.truth``): the latest pose
+    written by :func:`write_truth` (4, 4); the stow pose of ``plant`` before the first is written."""
+
+    def __init__(self, path, plant=None):
+        self.path = path
+        self._last = None
+        if plant is not None:
+            from cabletrack.control.safety import stow_pose
+
+            self._last = stow_pose(plant)
+
+    def __call__(self) -> np.ndarray:
+        try:
+            v = np.fromfile(self.path, dtype="<f8")
+            if v.size == 17:
+                self._last = v[:16].reshape(4, 4)
+        except OSError:
+            pass  # not written yet, or being replaced: the last one read
+        return None if self._last is None else self._last.copy()
 
 
 class FakeCamera:
@@ -126,12 +162,13 @@ class TwinServer:
 
     plant: Plant; start: timezone-aware start of the twin's time; speed: twin time per wall time [1];
     cameras: names (default all); base_address: the first camera's address; seed: the twin's seed
-    (``run``'s); hours: how long the twin's world is sampled (wind, temperature) [h].
+    (``run``'s); hours: how long the twin's world is sampled (wind, temperature) [h]; truth_path: a
+    file the true pose is written to after every move (:func:`write_truth`), or None.
     Attributes: world, clock, images (TwinImages: the renderer), drives (TwinDrives), cameras
     (name -> FakeCamera), addresses (name -> address)."""
 
     def __init__(self, plant, start: _dt.datetime, *, speed: float = 1.0, cameras: Sequence[str] | None = None,
-                 base_address: str = "127.0.0.2", seed: int = 0, hours: float = 24.0):
+                 base_address: str = "127.0.0.2", seed: int = 0, hours: float = 24.0, truth_path=None):
         from cabletrack.sim.render import SensorModel
 
         from .backends import ScaledClock
@@ -144,9 +181,29 @@ class TwinServer:
         self.clock = ScaledClock(start, speed)
         self.images = TwinImages(self.world, names, 1.0, roi_margin_px=0)
         self.drives = TwinDrives(self.world, self.clock)
+        self.truth_path = truth_path
+        inner = self.drives.command
+
+        def command(time, lengths_m):  # the drives moved the true receiver
+            inner(time, lengths_m)
+            if truth_path is not None:  # for the run's telemetry
+                write_truth(truth_path, self.world.T_W_R, self.clock.now())
+            with self._cond:  # frames rendered ahead are stale
+                self._ready.clear()
+
+        self.drives.command = command
+        if truth_path is not None:
+            write_truth(truth_path, self.world.T_W_R, start)
         self._sensors = {8: SensorModel(bit_depth=8), 16: SensorModel(bit_depth=12)}
         self.addresses = camera_addresses(names, base_address)
         self._lock = threading.Lock()
+        self._cond = threading.Condition()
+        self._wanted: dict[int, tuple] = {}  # camera -> the window (x0, y0, w, h, bits) it reads out
+        self._ready: dict[int, tuple] = {}  # camera -> (window, image) rendered ahead
+        self._last: dict[int, tuple] = {}  # camera -> (window, image) served last
+        self.stale = 0
+        self._stop = threading.Event()
+        self.served = self.rendered_in_fill = 0
         self.cameras: dict[str, FakeCamera] = {}
         try:
             for i, n in enumerate(names):
@@ -156,24 +213,66 @@ class TwinServer:
             self.close()
             raise
         self.clock.restart()
+        self._renderer = threading.Thread(target=self._render_loop, name="twin renderer", daemon=True)
+        self._renderer.start()
 
     def _filler(self, i: int):
         def fill(x0, y0, w, h, bits):
-            t = self.clock.now()
-            T = self.world.T_W_R.copy()
-            with self._lock:  # the world's generator is not thread-safe
-                seed = int(self.world.rng_sensor.integers(2**31))
-            img, _, _ = self.images.render(i, T, t, seed, window=(x0, y0, w, h), sensor=self._sensors[bits])
+            key = (x0, y0, w, h, bits)
+            with self._cond:
+                ready = self._ready.get(i)
+                self._wanted[i] = key  # what this camera reads out: the renderer keeps it fresh
+                self._cond.notify_all()
+                if ready is not None and ready[0] == key:
+                    del self._ready[i]  # taken: the renderer makes the next one
+                    self._last[i] = ready
+                    self.served += 1
+                    return ready[1]
+                last = self._last.get(i)
+                if last is not None and last[0] == key:
+                    # the next one is not rendered yet: the last again, rather than keep this thread
+                    # (it also answers GVCP: a long render here times the client's commands out)
+                    self.stale += 1
+                    return last[1]
+            self.rendered_in_fill += 1  # a new window (or the first frame): render it now
+            img = self._render(i, key)
+            with self._cond:
+                self._last[i] = (key, img)
             return img
 
         return fill
 
+    def _render(self, i: int, key) -> np.ndarray:
+        x0, y0, w, h, bits = key
+        t = self.clock.now()
+        T = self.world.T_W_R.copy()
+        with self._lock:  # the world's generator is not thread-safe
+            seed = int(self.world.rng_sensor.integers(2**31))
+            img, _, _ = self.images.render(i, T, t, seed, window=(x0, y0, w, h), sensor=self._sensors[bits])
+        return img
+
+    def _render_loop(self) -> None:
+        """Render each camera's next frame ahead of its trigger, so that the fake camera's thread (which
+        also answers GVCP) only copies pixels: a frame is the true pose at most one frame old."""
+        while not self._stop.is_set():
+            with self._cond:
+                todo = [(i, k) for i, k in self._wanted.items() if i not in self._ready]
+                if not todo:
+                    self._cond.wait(0.05)
+                    continue
+            for i, key in todo:
+                img = self._render(i, key)
+                with self._cond:
+                    self._ready[i] = (key, img)
+
     def stats(self) -> dict:
         return {"cameras": {n: {"address": c.address, "frames": c.frames, "fill_errors": c.fill_errors,
                                 "last_error": c.last_error} for n, c in self.cameras.items()},
-                "rendered": self.images.rendered, "render_s": round(self.images.render_s, 3)}
+                "rendered": self.images.rendered, "render_s": round(self.images.render_s, 3),
+                "served_ahead": self.served, "served_again": self.stale, "rendered_in_fill": self.rendered_in_fill}
 
     def close(self) -> None:
+        self._stop.set()
         for c in self.cameras.values():
             c.close()
         self.cameras = {}

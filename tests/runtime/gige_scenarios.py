@@ -1,0 +1,165 @@
+"""Scenarios of tests/runtime/test_gige.py, each run in its own network namespace (``unshare -n``,
+loopback only, the cameras' addresses on lo): ``python gige_scenarios.py NAME`` prints one JSON line
+of measurements, which the test checks. Every peer process is started here and stopped by its PID."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+from cabletrack.runtime.backends import RealTimeClock
+from cabletrack.runtime.gige import Gige, GigeFrames
+
+
+def _fake(address: str, *extra: str) -> subprocess.Popen:
+    p = subprocess.Popen(["arv-fake-gv-camera-0.8", "-i", address, "-s", "FAKE01", *extra],
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    time.sleep(0.2)
+    return p
+
+
+def _stop(p: subprocess.Popen | None) -> None:
+    if p is not None and p.poll() is None:
+        p.send_signal(signal.SIGTERM)
+        try:
+            p.wait(5)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+
+
+def _collect(it, seconds: float) -> list:
+    out, t0 = [], time.monotonic()
+    while time.monotonic() - t0 < seconds:
+        f = next(it)
+        if f.camera:
+            out.append(f)
+    return out
+
+
+def _control(address: str, *features: str) -> dict:
+    """The features read back by Aravis' own tool (an independent client)."""
+    r = subprocess.run(["arv-tool-0.8", "-a", address, "control", *features], capture_output=True, text=True, timeout=20)
+    vals = {}
+    for line in r.stdout.splitlines():
+        k, _, v = line.partition("=")
+        vals[k.strip()] = v.strip().split(" ")[0]
+    return vals
+
+
+def fake_camera() -> dict:
+    """arv-fake-gv-camera-0.8: free-run frames, the settings on the camera, then killed and restarted."""
+    addr = "127.0.0.2"
+    p = _fake(addr)
+    res = {}
+    cfg = Gige(cameras=[{"name": "cam", "address": addr, "roi": [16, 8, 320, 240], "pixel_format": "Mono16",
+                         "exposure_us": 2500.0, "gain": 4.0}], trigger="free-run", lost_after_s=0.8,
+               reconnect_min_s=0.2, reconnect_max_s=0.4)
+    clock = RealTimeClock()
+    src = GigeFrames(cfg, clock, 20.0)
+    try:
+        res["connected"] = src.wait_connected(10)
+        it = src.frames()
+        fs = _collect(it, 1.5)
+        now = clock.now()
+        res["n"] = len(fs)
+        res["ids"] = [f.frame_id for f in fs]
+        res["ages_s"] = [(now - f.timestamp).total_seconds() for f in fs]
+        res["dt_s"] = np.diff([f.timestamp.timestamp() for f in fs]).tolist()
+        res["shape"], res["dtype"] = list(fs[0].image.shape), str(fs[0].image.dtype)
+        res["origin"], res["exposure_s"] = list(fs[0].origin_px), fs[0].exposure_s
+        res["control"] = _control(addr, "Width", "Height", "OffsetX", "OffsetY", "PixelFormat", "ExposureTimeAbs",
+                                  "GainRaw", "AcquisitionFrameRate", "TriggerMode")
+        _collect(it, 0.3)
+        while not src._q.empty():  # what arrived meanwhile
+            next(it)
+        _stop(p)
+        p = None
+        gap = _collect(it, 1.5)
+        res["during_gap"] = len(gap)
+        p = _fake(addr)
+        t0 = time.monotonic()
+        after = []
+        while time.monotonic() - t0 < 10 and len(after) < 10:
+            after += _collect(it, 0.2)
+        res["after"] = [f.frame_id for f in after]
+        res["resume_s"] = time.monotonic() - t0
+        res["stats"] = src.stats()["cam"]
+    finally:
+        src.close()
+        _stop(p)
+    return res
+
+
+def lossy() -> dict:
+    """arv-fake-gv-camera-0.8 -r 0.5: GVSP packets lost (resends asked for, some frames incomplete)."""
+    addr = "127.0.0.2"
+    p = _fake(addr, "-r", "0.5")
+    cfg = Gige(cameras=[{"name": "cam", "address": addr, "roi": [0, 0, 512, 512]}], trigger="free-run")
+    src = GigeFrames(cfg, RealTimeClock(), 25.0)
+    try:
+        src.wait_connected(10)
+        fs = _collect(src.frames(), 3.0)
+        st = src.stats()["cam"]
+    finally:
+        src.close()
+        _stop(p)
+    return {"n": len(fs), "ids": [f.frame_id for f in fs], "stats": st,
+            "complete": all(f.image.shape == (512, 512) for f in fs)}
+
+
+def known_images() -> dict:
+    """Our GvFakeCamera (twin_serve.FakeCamera) serving known images, software-triggered, Mono8 and
+    Mono16: every pixel arrives as sent."""
+    from cabletrack.runtime.twin_serve import FakeCamera
+
+    sent = {}
+
+    def pattern(k, w, h, bits):
+        rng = np.random.default_rng(k)
+        return rng.integers(0, 2 ** bits, (h, w), dtype=np.uint16 if bits == 16 else np.uint8)
+
+    def fill_for(name):
+        def fill(x0, y0, w, h, bits):
+            k = sent.setdefault(name, [])
+            k.append((x0, y0, w, h, bits))
+            return pattern(1000 * len(name) + len(k), w, h, bits)
+
+        return fill
+
+    cams = [FakeCamera("127.0.0.3", "K8", fill_for("a"), sensor=(2448, 2048)),
+            FakeCamera("127.0.0.4", "K16", fill_for("bb"), sensor=(2448, 2048))]
+    cfg = Gige(cameras=[{"name": "a", "address": "127.0.0.3", "roi": [2000, 100, 400, 300]},
+                        {"name": "bb", "address": "127.0.0.4", "roi": [64, 32, 200, 150], "pixel_format": "Mono16"}],
+               trigger="software")
+    src = GigeFrames(cfg, RealTimeClock(), 10.0)
+    try:
+        src.wait_connected(10)
+        fs = _collect(src.frames(), 2.0)
+        st = src.stats()
+    finally:
+        src.close()
+        for c in cams:
+            c.close()
+    res = {"n": {c: sum(f.camera == c for f in fs) for c in ("a", "bb")}, "exact": [], "ids": {}, "origins": {},
+           "windows": {c: sorted(set(map(tuple, v))) for c, v in sent.items()}, "stats": st}
+    for name in ("a", "bb"):
+        mine = [f for f in fs if f.camera == name]
+        res["ids"][name] = [f.frame_id for f in mine]
+        res["origins"][name] = sorted({tuple(f.origin_px) for f in mine})
+        for f in mine:  # which fill it was: the k-th sent image, k counting up
+            h, w = f.image.shape
+            bits = 16 if f.image.dtype == np.uint16 else 8
+            hits = [k for k in range(1, len(sent[name]) + 1)
+                    if np.array_equal(f.image, pattern(1000 * len(name) + k, w, h, bits))]
+            res["exact"].append([name, hits[0] if hits else None, str(f.image.dtype)])
+    return res
+
+
+if __name__ == "__main__":
+    print(json.dumps({"fake_camera": fake_camera, "lossy": lossy, "known_images": known_images}[sys.argv[1]]()))
