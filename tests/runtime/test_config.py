@@ -59,7 +59,7 @@ def base(**kw):
 @pytest.mark.parametrize("data, pattern", [
     (base(speed=0), r"speed = 0: expected a number > 0 \(1 is real time\) or 'max'"),
     (base(speed="fast"), r"1 problem.*\n  - speed = 'fast': expected a number > 0"),
-    (base(backend={"frames": "gige"}), r"backend.frames = 'gige': Input should be 'twin' or 'replay'"),
+    (base(backend={"frames": "camlink"}), r"backend.frames = 'camlink': Input should be 'twin', 'replay' or 'gige'"),
     (base(backend={"drives": "canopen"}), r"backend.drives = 'canopen': Input should be 'twin' or 'none'"),
     (base(rates={"frame_rate_hz": -1}), r"rates.frame_rate_hz = -1: Input should be greater than 0"),
     (base(rates={"frame_rate": 10}), r"rates.frame_rate = 10: unknown key"),
