@@ -17,7 +17,8 @@ buffers, copies a good one's pixels into a numpy array (the buffer goes back to 
 once) and queues a :class:`~cabletrack.runtime.detection.WindowFrame` (the window and its origin).
 A buffer that is not ``SUCCESS`` (missing packets, timeouts, size mismatch ...) is counted by its
 status and dropped; the stream's own counters (received, missing, resent packets ...) are read
-into :meth:`GigeFrames.stats`. A camera that sends nothing for ``lost_after_s`` (at least 3 frame periods; the camera was
+into :meth:`GigeFrames.stats`. A camera that sends nothing for ``lost_after_s`` (at least 3 frame periods; 5 times that for
+its first frame after connecting; the camera was
 switched off, its process killed, the cable pulled) is closed and opened again with exponential
 backoff (``reconnect_min_s`` doubling to ``reconnect_max_s``), for as long as the source runs;
 meanwhile its camera watchdog sees the gap (HOLD) and the other cameras go on.
@@ -226,6 +227,8 @@ class _Camera(threading.Thread):
         src = self.src
         software = src.cfg.trigger == "software"
         last = _time.monotonic()
+        lost_s = max(src.cfg.lost_after_s, 3 * src.wire_period_s)
+        first = True  # a camera's first frame may take longer (a served twin renders it then)
         while not src._stop.is_set():
             if software:
                 slot = src.next_slot()
@@ -243,11 +246,11 @@ class _Camera(threading.Thread):
             buf = stream.timeout_pop_buffer(int(timeout_s * 1e6))
             while buf is not None:
                 if self._take(buf):
-                    last = _time.monotonic()
+                    last, first = _time.monotonic(), False
                 stream.push_buffer(buf)
                 buf = stream.try_pop_buffer()
             self._read_stats(stream)
-            if _time.monotonic() - last > max(src.cfg.lost_after_s, 3 * src.wire_period_s):
+            if _time.monotonic() - last > (5 * lost_s if first else lost_s):
                 self.counts["lost"] += 1
                 return  # silent for too long: reopen
 
