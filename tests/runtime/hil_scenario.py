@@ -22,12 +22,18 @@ from pathlib import Path
 def main(config: str, out: str) -> dict:
     out_dir = Path(out)
     out_dir.mkdir(parents=True, exist_ok=True)
-    cfg = tomllib.loads(Path(config).read_text())
+    # the configuration in the output folder: its relative paths (the truth file) land there
+    text = Path(config).read_text()
+    config = str(out_dir / "hil.toml")
+    Path(config).write_text(text)
+    cfg = tomllib.loads(text)
     cams = ",".join(c["name"] for c in cfg["gige"]["cameras"])
-    py = [sys.executable, "-m", "cabletrack"]
+    py = [sys.executable, "-X", "faulthandler", "-m", "cabletrack"]
     twin = subprocess.Popen(py + ["twin", "serve", "--plant", cfg["plant"], "--speed", str(cfg["speed"]),
                                   "--start", cfg["start_utc"].isoformat(), "--cameras", cams, "--hours", "1",
-                                  "--truth", str(out_dir / "truth.bin")],
+                                  "--truth", str(out_dir / cfg["gige"]["twin_truth"])]
+                            + (["--canopen", f"{cfg['canopen']['interface']}:{cfg['canopen']['channel']}"]
+                               if cfg.get("backend", {}).get("drives") == "canopen" else []),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     run = None
     try:
@@ -35,7 +41,12 @@ def main(config: str, out: str) -> dict:
         assert ready.get("ready"), twin.stderr.read()
         run = subprocess.Popen(py + ["run", "--config", config, "--telemetry", str(out_dir / "hil.sqlite"), "--json"],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        rout, rerr = run.communicate(timeout=float(os.environ.get("HIL_TIMEOUT_S", "600")))
+        try:
+            rout, rerr = run.communicate(timeout=float(os.environ.get("HIL_TIMEOUT_S", "600")))
+        except subprocess.TimeoutExpired:
+            run.send_signal(signal.SIGABRT)  # faulthandler: every thread's stack on stderr
+            rout, rerr = run.communicate(timeout=30)
+            raise AssertionError(f"the run did not end in time: {rerr[-6000:]}") from None
         assert run.returncode == 0, rerr[-3000:]
     finally:
         if run is not None and run.poll() is None:

@@ -106,6 +106,10 @@ def register(app: typer.Typer) -> None:
                 frames.close()
                 frames, drives = gige_frames(cfg, plt, clock), None
                 truth = TruthReader(cfg.gige.twin_truth, plt) if cfg.gige.twin_truth else None
+                if cfg.backend.drives == "canopen":
+                    from cabletrack.runtime.canopen import CiA402Drives
+
+                    drives = CiA402Drives(cfg.canopen, plt, clock)
             if cfg.backend.weather != "twin":
                 from cabletrack.runtime.backends import ReplayWeather
 
@@ -132,7 +136,8 @@ def register(app: typer.Typer) -> None:
                 from cabletrack.runtime.states import Event
 
                 st = cycle.machine.state.value
-                writer.write_event(Event(cycle.last_time, "traffic", st, st, _json.dumps(frames.stats(), default=str)))
+                traffic = {**frames.stats(), **({"can": drives.traffic()} if hasattr(drives, "traffic") else {})}
+                writer.write_event(Event(cycle.last_time, "traffic", st, st, _json.dumps(traffic, default=str)))
         finally:
             for sig, h in previous.items():
                 signal.signal(sig, h)

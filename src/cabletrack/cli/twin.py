@@ -1,9 +1,9 @@
 """`cabletrack twin serve`: the true plant as a separate process behind the protocols.
 
 ``cabletrack twin serve --plant P [--speed S --start ISO --cameras a,b --base-address 127.0.0.2
---seed N]`` serves each camera as a GigE Vision camera on its own loopback address (run it inside
+--seed N --truth FILE --canopen INTERFACE:CHANNEL]`` serves each camera as a GigE Vision camera on its own loopback address (run it inside
 ``unshare -n`` after ``ip link set lo up`` and ``ip addr add 127.0.0.N/32 dev lo`` for each; docs/hil.md),
-prints one JSON line ``{"ready": true, "addresses": {...}, "pid": ...}`` when the cameras are up, and
+and (``--canopen``) each winch as a CiA 402 drive node, prints one JSON line ``{"ready": true, "addresses": {...}, "pid": ...}`` when the cameras are up, and
 runs until SIGTERM or SIGINT, then prints its counts as a JSON line and exits 0.
 """
 
@@ -31,7 +31,9 @@ def serve(plant: str = typer.Option(..., "--plant", help="A preset name or a pla
           base_address: str = typer.Option("127.0.0.2", "--base-address", help="The first camera's loopback address."),
           seed: int = typer.Option(0, "--seed", help="The twin's seed (as `run --seed`)."),
           hours: float = typer.Option(24.0, "--hours", help="How long the twin's weather is sampled [h]."),
-          truth: str = typer.Option(None, "--truth", help="A file the true pose is written to (HIL telemetry).")) -> None:
+          truth: str = typer.Option(None, "--truth", help="A file the true pose is written to (HIL telemetry)."),
+          canopen: str = typer.Option(None, "--canopen", help="Serve the winches as CiA 402 drives on INTERFACE:CHANNEL "
+                                                              "(python-can's names, e.g. udp_multicast:239.74.163.2).")) -> None:
     """Serve the twin's cameras as GigE Vision cameras (frames rendered from the true receiver pose)."""
     from cabletrack.plant import PlantError, load_plant
     from cabletrack.runtime.backends import parse_utc
@@ -48,9 +50,15 @@ def serve(plant: str = typer.Option(..., "--plant", help="A preset name or a pla
         unknown = [c for c in names or [] if c not in known]
         if unknown:
             raise ValueError(f"--cameras: unknown camera(s) {unknown}; the plant {p.name!r} has {known}")
+        bus = None
+        if canopen is not None:
+            interface, sep, channel = canopen.partition(":")
+            if not (sep and interface and channel):
+                raise ValueError(f"--canopen must be INTERFACE:CHANNEL (e.g. udp_multicast:239.74.163.2), got {canopen!r}")
+            bus = {"interface": interface, "channel": channel, "twin": True}
         t0 = parse_utc(start, "--start") if start else _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0)
         server = TwinServer(p, t0, speed=speed, cameras=names, base_address=base_address, seed=seed, hours=hours,
-                            truth_path=truth)
+                            truth_path=truth, canopen=bus)
     except (PlantError, ValueError, OSError) as err:
         fail(str(err))
     stop = threading.Event()

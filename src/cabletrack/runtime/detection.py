@@ -12,7 +12,7 @@ as ``timeouts``, and delivered blob-less, an image the cycle cannot measure).
 A frame of a readout window (ROI) is a :class:`WindowFrame`: its image is the window and
 ``origin_px`` the window's top-left pixel in the full frame; the blobs are in full-frame pixels.
 
-Per-frame latency (submission to result, the worker's queueing included) [s]: the cycle reads the
+Per-frame latency (submission to the result's arrival, the worker's queueing included) [s]: the cycle reads the
 frames it took since its last call with :meth:`DetectingSource.take_latency` (``detection``: the
 slowest of them; ``detection_p50``: their median) into its latency row.
 
@@ -112,7 +112,13 @@ class DetectingSource:
         lat, self._latency = self._latency, []
         return {"detection": max(lat), "detection_p50": float(np.median(lat))} if lat else {}
 
-    def _result(self, fut, frame: Frame, t0: float) -> Frame:
+    def _submit(self, frame: Frame, origin) -> tuple:
+        fut = self._pool.submit(detect_blobs, frame.image, origin, self.sigma_floor_px)
+        done: list[float] = []
+        fut.add_done_callback(lambda _f: done.append(_time.perf_counter()))  # when it finished, not when read
+        return fut, frame, _time.perf_counter(), done
+
+    def _result(self, fut, frame: Frame, t0: float, done: list) -> Frame:
         try:
             blobs, _ = fut.result(timeout=0)
         except Exception as err:  # a frame the detector refuses (wrong depth, size): the cycle skips it
@@ -120,7 +126,7 @@ class DetectingSource:
             self.errors.append(f"{frame.camera} frame {frame.frame_id}: {err}")
             return frame
         self.detected += 1
-        self._latency.append(_time.perf_counter() - t0)
+        self._latency.append((done[0] if done else _time.perf_counter()) - t0)
         return replace(frame, blobs=blobs)
 
     def _done(self, inflight: deque, *, block: bool) -> Iterator[Frame]:
@@ -133,7 +139,7 @@ class DetectingSource:
             inflight.remove(e)
             yield self._result(*e)
         if block and inflight and not any(e[0].done() for e in inflight) and _time.perf_counter() - inflight[0][2] > self.wait_s:
-            fut, frame, _ = inflight.popleft()  # nothing finished within wait_s: give the oldest up
+            fut, frame, *_ = inflight.popleft()  # nothing finished within wait_s: give the oldest up
             fut.cancel()
             self.timeouts += 1
             yield frame
@@ -147,7 +153,7 @@ class DetectingSource:
                 yield f
                 continue
             origin = f.origin_px if isinstance(f, WindowFrame) else (0, 0)
-            inflight.append((self._pool.submit(detect_blobs, f.image, origin, self.sigma_floor_px), f, _time.perf_counter()))
+            inflight.append(self._submit(f, origin))
             yield from self._done(inflight, block=len(inflight) >= self.max_in_flight)
         while inflight:
             yield from self._done(inflight, block=True)

@@ -104,6 +104,7 @@ class Gige(BaseModel):
     reconnect_min_s: float = Field(0.5, gt=0, description="First reconnection wait, doubled each time. [s]")
     reconnect_max_s: float = Field(8.0, gt=0, description="Longest reconnection wait. [s]")
     tick_s: float = Field(0.2, gt=0, description="No frame from any camera for this long: a tick. [s]")
+    first_frame_s: float = Field(30.0, ge=0, description="Longest wait for every camera's first frame at start. [s]")
     twin_served: bool = Field(False, description="The cameras are `cabletrack twin serve`'s: time may be scaled.")
     twin_truth: str | None = Field(None, description="The true-pose file of that `twin serve --truth` (telemetry's truth).")
 
@@ -334,6 +335,14 @@ class GigeFrames:
         end = _time.monotonic() + timeout_s
         return all(c.connected.wait(max(end - _time.monotonic(), 0)) for c in self._cams)
 
+    def wait_frames(self, timeout_s: float = 30.0) -> list[str]:
+        """Wait until every camera has sent a frame, or the timeout passes; the cameras that have not
+        (the run starts anyway: their watchdogs see them missing)."""
+        end = _time.monotonic() + timeout_s
+        while _time.monotonic() < end and any(c.counts["frames"] == 0 for c in self._cams):
+            _time.sleep(0.05)
+        return [c.cfg.name for c in self._cams if c.counts["frames"] == 0]
+
     def _put(self, name, fid, frame_host_ns, img, origin, cam: GigeCamera) -> None:
         age_s = max(_time.time_ns() - frame_host_ns, 0) * 1e-9
         t = self.clock.now() - _dt.timedelta(seconds=self.speed * age_s)
@@ -372,5 +381,6 @@ def gige_frames(cfg, plant, clock):
     sensors = {c.name: (c.image_height, c.image_width) for c in plant.cameras}
     speed = 1.0 if cfg.speed == "max" else float(cfg.speed)
     g = cfg.gige.model_copy(update={"cameras": [c for c in cfg.gige.cameras if c.name in cfg.cameras]})
-    return DetectingSource.from_config(GigeFrames(g, clock, cfg.rates.frame_rate_hz, speed=speed, sensors=sensors),
-                                       cfg.detection)
+    src = GigeFrames(g, clock, cfg.rates.frame_rate_hz, speed=speed, sensors=sensors)
+    src.wait_frames(g.first_frame_s)  # the cameras answer before the first cycle (or their watchdogs say so)
+    return DetectingSource.from_config(src, cfg.detection)

@@ -163,12 +163,14 @@ class TwinServer:
     plant: Plant; start: timezone-aware start of the twin's time; speed: twin time per wall time [1];
     cameras: names (default all); base_address: the first camera's address; seed: the twin's seed
     (``run``'s); hours: how long the twin's world is sampled (wind, temperature) [h]; truth_path: a
-    file the true pose is written to after every move (:func:`write_truth`), or None.
+    file the true pose is written to after every move (:func:`write_truth`), or None; canopen: a
+    ``CanopenConfig`` (or its dict) to serve the winches on, or None (no drives served).
     Attributes: world, clock, images (TwinImages: the renderer), drives (TwinDrives), cameras
     (name -> FakeCamera), addresses (name -> address)."""
 
     def __init__(self, plant, start: _dt.datetime, *, speed: float = 1.0, cameras: Sequence[str] | None = None,
-                 base_address: str = "127.0.0.2", seed: int = 0, hours: float = 24.0, truth_path=None):
+                 base_address: str = "127.0.0.2", seed: int = 0, hours: float = 24.0, truth_path=None,
+                 canopen=None):
         from cabletrack.sim.render import SensorModel
 
         from .backends import ScaledClock
@@ -180,7 +182,12 @@ class TwinServer:
         self.world = TwinWorld(plant, start, start + _dt.timedelta(hours=hours), plant.controller.step_s, seed=seed)
         self.clock = ScaledClock(start, speed)
         self.images = TwinImages(self.world, names, 1.0, roi_margin_px=0)
-        self.drives = TwinDrives(self.world, self.clock)
+        # the drives move in the run's time: over CANopen the TIME object sets their clock
+        from .backends import SourceClock
+
+        self.drive_clock = SourceClock(start) if canopen is not None else self.clock
+        self.drives = TwinDrives(self.world, self.drive_clock)
+        self.drive_server = None
         self.truth_path = truth_path
         inner = self.drives.command
 
@@ -206,6 +213,10 @@ class TwinServer:
         self.served = self.rendered_in_fill = 0
         self.cameras: dict[str, FakeCamera] = {}
         try:
+            if canopen is not None:  # each winch a CiA 402 node on the bus, around the twin's drives
+                from .canopen import serve_twin_drives
+
+                self.drive_server = serve_twin_drives(canopen, plant, self.drives, clock=self.drive_clock)
             for i, n in enumerate(names):
                 m = self.images._models[i]
                 self.cameras[n] = FakeCamera(self.addresses[n], n, self._filler(i), sensor=(m.width, m.height))
@@ -266,13 +277,17 @@ class TwinServer:
                     self._ready[i] = (key, img)
 
     def stats(self) -> dict:
-        return {"cameras": {n: {"address": c.address, "frames": c.frames, "fill_errors": c.fill_errors,
+        can = {} if self.drive_server is None else {"can": self.drive_server.traffic()}
+        return {**can, "cameras": {n: {"address": c.address, "frames": c.frames, "fill_errors": c.fill_errors,
                                 "last_error": c.last_error} for n, c in self.cameras.items()},
                 "rendered": self.images.rendered, "render_s": round(self.images.render_s, 3),
                 "served_ahead": self.served, "served_again": self.stale, "rendered_in_fill": self.rendered_in_fill}
 
     def close(self) -> None:
         self._stop.set()
+        if self.drive_server is not None:
+            self.drive_server.close()
+            self.drive_server = None
         for c in self.cameras.values():
             c.close()
         self.cameras = {}
