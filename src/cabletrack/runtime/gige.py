@@ -119,11 +119,14 @@ class Gige(BaseModel):
 
 
 def _aravis():
-    import gi
+    try:
+        import gi
 
-    gi.require_version("Aravis", "0.8")
-    from gi.repository import Aravis
-
+        gi.require_version("Aravis", "0.8")
+        from gi.repository import Aravis
+    except (ImportError, ValueError) as err:
+        raise ValueError(f"GigE Vision needs Aravis 0.8 through PyGObject (Debian: gir1.2-aravis-0.8; pip: "
+                         f"PyGObject<3.52; `make sysdeps`): {err}") from None
     return Aravis
 
 
@@ -175,11 +178,10 @@ class _Camera(threading.Thread):
 
     def _close(self, cam, stream) -> None:
         self._read_stats(stream)
-        for f in (lambda: cam.stop_acquisition(),):
-            try:
-                f()
-            except Exception:
-                pass  # a camera that is gone cannot be told to stop
+        try:
+            cam.stop_acquisition()
+        except Exception:
+            pass  # a camera that is gone cannot be told to stop
 
     def _read_stats(self, stream) -> None:
         if stream is None:
