@@ -161,5 +161,38 @@ def known_images() -> dict:
     return res
 
 
+def no_leak() -> dict:
+    """A veth with the default route on it (what a real interface would be): the GigE Vision source,
+    the fake camera and our GvFakeCamera send nothing through it (its transmit counter)."""
+    def tx_packets() -> int:  # /proc/net/dev is this namespace's (/sys/class/net is the host's mount)
+        for line in open("/proc/net/dev"):
+            name, _, rest = line.partition(":")
+            if name.strip() == "v0":
+                return int(rest.split()[9])
+        raise RuntimeError("no v0 in /proc/net/dev")
+
+    for cmd in ("ip link add v0 type veth peer name v1", "sysctl -qw net.ipv6.conf.all.disable_ipv6=1",
+                "ip addr add 10.9.0.1/24 dev v0", "ip link set v0 up", "ip link set v1 up",
+                "ip route add default via 10.9.0.2"):
+        subprocess.run(cmd.split(), check=True, timeout=10)
+    from cabletrack.runtime.twin_serve import FakeCamera
+
+    tx0 = tx_packets()
+    p = _fake("127.0.0.2")
+    ours = FakeCamera("127.0.0.3", "LEAK", lambda x0, y0, w, h, bits: np.zeros((h, w), np.uint8))
+    cfg = Gige(cameras=[{"name": "a", "address": "127.0.0.2", "roi": [0, 0, 64, 64]},
+                        {"name": "b", "address": "127.0.0.3", "roi": [0, 0, 64, 64]}], trigger="software")
+    src = GigeFrames(cfg, RealTimeClock(), 10.0)
+    try:
+        src.wait_connected(10)
+        fs = _collect(src.frames(), 1.5)
+    finally:
+        src.close()
+        ours.close()
+        _stop(p)
+    return {"n": {c: sum(f.camera == c for f in fs) for c in "ab"}, "tx_packets": tx_packets() - tx0}
+
+
 if __name__ == "__main__":
-    print(json.dumps({"fake_camera": fake_camera, "lossy": lossy, "known_images": known_images}[sys.argv[1]]()))
+    print(json.dumps({"fake_camera": fake_camera, "lossy": lossy, "known_images": known_images,
+                      "no_leak": no_leak}[sys.argv[1]]()))

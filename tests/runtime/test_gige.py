@@ -3,7 +3,8 @@ network namespace (``unshare -n``; tests/runtime/gige_scenarios.py): Aravis' arv
 (the settings read back by arv-tool-0.8, frame ids counting up, timestamps on the run's clock, lost
 GVSP packets counted and survived, the camera killed and restarted: frames resume) and our in-process
 GvFakeCamera serving known images (every pixel as sent, Mono8 and Mono16, the readout window's
-origin); the [gige] configuration's errors."""
+origin); nothing sent beyond loopback (a veth with the default route counts no packet); the [gige]
+configuration's errors."""
 
 from __future__ import annotations
 
@@ -83,6 +84,13 @@ def test_known_images_round_trip_exactly():
     # the readout windows the client set are what the camera filled and what the frames say
     assert r["windows"] == {"a": [[2000, 100, 400, 300, 8]], "bb": [[64, 32, 200, 150, 16]]}
     assert r["origins"] == {"a": [[2000, 100]], "bb": [[64, 32]]}
+
+
+@pytest.mark.timeout(60)
+def test_nothing_leaves_loopback():
+    r = scenario("no_leak")  # a veth carries the namespace's default route, as a real interface would
+    assert r["n"]["a"] >= 5 and r["n"]["b"] >= 5
+    assert r["tx_packets"] == 0  # no discovery broadcast, no GVCP or GVSP beyond the cameras' addresses
 
 
 @pytest.mark.parametrize("gige, needle", [
