@@ -319,7 +319,9 @@ class Cycle:
         lat["telemetry"] = self._telemetry_s  # the previous row's write: this one's is not over yet
         rec = CycleRecord(
             time=t, state=self.machine.state.value, target_T_W_R=target,
-            measured_T_W_R=None if m is None else m.T_W_R, measured_valid=None if m is None else m.valid,
+            # a failed solve may leave NaN in its pose: recorded as none (the row would not write)
+            measured_T_W_R=None if m is None or not np.isfinite(m.T_W_R).all() else m.T_W_R,
+            measured_valid=None if m is None else m.valid,
             measured_covariance=None if m is None else m.covariance,
             commands_m=None if cmd is None else cmd.lengths_m,
             drum_angles_rad=None if fb is None else fb.drum_angles_rad,
