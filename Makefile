@@ -8,7 +8,7 @@ STAMP := $(VENV)/.installed
 # against, Chromium (the operator page's browser tests), socat (a serial CAN bus over a PTY pair).
 # Installed with apt-get when missing and run as root (as CI is); others install them by hand.
 DEBS := aravis-tools aravis-tools-cli gir1.2-aravis-0.8 libgirepository1.0-dev libcairo2-dev \
-	pkg-config chromium socat
+	pkg-config chromium socat iproute2
 
 .PHONY: demo test bench clean venv sysdeps
 
