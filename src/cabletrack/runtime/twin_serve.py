@@ -16,7 +16,9 @@ temperature, the receiver's true pose) and serves
   pixel format (Mono8: 8 bit; Mono16: 12-bit data, the usual machine-vision depth), and copied
   into the buffer. A frame is the true pose of at most one render round before the trigger (every
   move of the drives makes the renderer start again); when the next frame is not ready yet, the
-  last one is served again (counted: ``served_again``). The sensor's size registers are set to the plant camera's (2448 x 2048 for the
+  last one is served again (counted: ``served_again``). Each frame's device timestamp is the moment
+  its pose was taken (the exposure), not the moment it is sent: a frame served again is as old as it
+  is, and timestamp grouping keeps it out of a newer trigger's set. The sensor's size registers are set to the plant camera's (2448 x 2048 for the
   mosaic), wider than the fake camera's default 2048;
 - the winches, when a bus is given, as CiA 402 drive nodes on CANopen wrapping the twin's drives
   (``serve_twin_drives`` of the CANopen backend; see docs/hil.md).
@@ -62,6 +64,8 @@ def _libaravis():
         lib.arv_buffer_get_data.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_size_t)]
         lib.arv_buffer_get_image_region.argtypes = [ctypes.c_void_p] + [ctypes.POINTER(ctypes.c_int)] * 4
         lib.arv_buffer_get_image_region.restype = None
+        lib.arv_buffer_set_timestamp.argtypes = [ctypes.c_void_p, ctypes.c_uint64]
+        lib.arv_buffer_set_timestamp.restype = None
         ctypes.pythonapi.PyCapsule_GetPointer.restype = ctypes.c_void_p
         ctypes.pythonapi.PyCapsule_GetPointer.argtypes = [ctypes.py_object, ctypes.c_char_p]
         _lib = lib
@@ -113,7 +117,8 @@ class TruthReader:
 class FakeCamera:
     """One GigE Vision camera in this process (Aravis' GvFakeCamera) on ``address``, whose frames are
     ``fill(x0, y0, w, h, bits) -> (h, w) uint8 | uint16`` [DN] (bits: 8 for Mono8, 16 for Mono16)
-    for the client's window. serial: the DeviceSerialNumber (< 16 characters); sensor: (W, H) [px].
+    for the client's window, or ``(image, t_ns)``: then the frame's device timestamp is t_ns (when
+    it was exposed: Unix time [ns]) instead of the moment it is sent. serial: the DeviceSerialNumber (< 16 characters); sensor: (W, H) [px].
     Counters: ``frames`` filled, ``fill_errors`` (the frame is sent black), ``last_error``."""
 
     def __init__(self, address: str, serial: str, fill: Callable[..., np.ndarray], *, sensor=None):
@@ -141,8 +146,12 @@ class FakeCamera:
         bits = 16 if pixel_format == _MONO16 else 8
         dtype = np.uint16 if bits == 16 else np.uint8
         n = w.value * h.value
+        t_ns = None
         try:
-            img = np.ascontiguousarray(self._fill(x.value, y.value, w.value, h.value, bits), dtype=dtype)
+            img = self._fill(x.value, y.value, w.value, h.value, bits)
+            if isinstance(img, tuple):
+                img, t_ns = img
+            img = np.ascontiguousarray(img, dtype=dtype)
             if img.shape != (h.value, w.value):
                 raise ValueError(f"fill gave shape {img.shape}, the window is {(h.value, w.value)}")
             self.frames += 1
@@ -152,6 +161,8 @@ class FakeCamera:
             img = np.zeros(n, dtype)
         # the buffer's size field is the received size (0 here): copy the window's bytes
         ctypes.memmove(lib.arv_buffer_get_data(buf, None), img.ctypes.data, n * img.itemsize)
+        if t_ns is not None:
+            lib.arv_buffer_set_timestamp(buf, int(t_ns))
 
     def close(self) -> None:
         self._gv = self._fake = None
@@ -238,29 +249,30 @@ class TwinServer:
                     del self._ready[i]  # taken: the renderer makes the next one
                     self._last[i] = ready
                     self.served += 1
-                    return ready[1]
+                    return ready[1], ready[2]
                 last = self._last.get(i)
                 if last is not None and last[0] == key:
                     # the next one is not rendered yet: the last again, rather than keep this thread
                     # (it also answers GVCP: a long render here times the client's commands out)
                     self.stale += 1
-                    return last[1]
+                    return last[1], last[2]
             self.rendered_in_fill += 1  # a new window (or the first frame): render it now
-            img = self._render(i, key)
+            img, t_ns = self._render(i, key)
             with self._cond:
-                self._last[i] = (key, img)
-            return img
+                self._last[i] = (key, img, t_ns)
+            return img, t_ns
 
         return fill
 
-    def _render(self, i: int, key) -> np.ndarray:
+    def _render(self, i: int, key) -> tuple[np.ndarray, int]:
+        """The window ``key`` of camera i at the true pose now: (image, the moment of the pose [ns])."""
         x0, y0, w, h, bits = key
-        t = self.clock.now()
+        t, t_ns = self.clock.now(), _time.time_ns()
         T = self.world.T_W_R.copy()
         with self._lock:  # the world's generator is not thread-safe
             seed = int(self.world.rng_sensor.integers(2**31))
             img, _, _ = self.images.render(i, T, t, seed, window=(x0, y0, w, h), sensor=self._sensors[bits])
-        return img
+        return img, t_ns
 
     def _render_loop(self) -> None:
         """Render each camera's next frame ahead of its trigger, so that the fake camera's thread (which
@@ -272,9 +284,9 @@ class TwinServer:
                     self._cond.wait(0.05)
                     continue
             for i, key in todo:
-                img = self._render(i, key)
+                img, t_ns = self._render(i, key)
                 with self._cond:
-                    self._ready[i] = (key, img)
+                    self._ready[i] = (key, img, t_ns)
 
     def stats(self) -> dict:
         can = {} if self.drive_server is None else {"can": self.drive_server.traffic()}
