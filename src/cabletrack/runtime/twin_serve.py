@@ -14,8 +14,9 @@ temperature, the receiver's true pose) and serves
   render there, 0.05 to 0.4 s, would time the client's commands out), rendered from
   the receiver's true pose (``TwinImages.render``, ``sim.render``), in the client's
   pixel format (Mono8: 8 bit; Mono16: 12-bit data, the usual machine-vision depth), and copied
-  into the buffer. A frame is the true pose of at most one render round before the trigger (every
-  move of the drives makes the renderer start again); when the next frame is not ready yet, the
+  into the buffer. The renderer renders every camera of a round at one instant's true pose (a
+  trigger), at most one round before the client's trigger (every move of the drives makes it
+  start again); when the next frame is not ready yet, the
   last one is served again (counted: ``served_again``). Each frame's device timestamp is the moment
   its pose was taken (the exposure), not the moment it is sent: a frame served again is as old as it
   is, and timestamp grouping keeps it out of a newer trigger's set. The sensor's size registers are set to the plant camera's (2448 x 2048 for the
@@ -208,6 +209,7 @@ class TwinServer:
                 write_truth(truth_path, self.world.T_W_R, self.clock.now())
             with self._cond:  # frames rendered ahead are stale
                 self._ready.clear()
+                self._gen += 1
 
         self.drives.command = command
         if truth_path is not None:
@@ -218,7 +220,8 @@ class TwinServer:
         self._cond = threading.Condition()
         self._wanted: dict[int, tuple] = {}  # camera -> the window (x0, y0, w, h, bits) it reads out
         self._ready: dict[int, tuple] = {}  # camera -> (window, image) rendered ahead
-        self._last: dict[int, tuple] = {}  # camera -> (window, image) served last
+        self._last: dict[int, tuple] = {}  # camera -> (window, image, t_ns) served last
+        self._gen = 0  # counts the receiver's moves
         self.stale = 0
         self._stop = threading.Event()
         self.served = self.rendered_in_fill = 0
@@ -264,11 +267,11 @@ class TwinServer:
 
         return fill
 
-    def _render(self, i: int, key) -> tuple[np.ndarray, int]:
-        """The window ``key`` of camera i at the true pose now: (image, the moment of the pose [ns])."""
+    def _render(self, i: int, key, pose=None) -> tuple[np.ndarray, int]:
+        """The window ``key`` of camera i at ``pose`` = (T_W_R, twin time, Unix ns) or the true pose
+        now: (image, the moment of the pose [ns])."""
         x0, y0, w, h, bits = key
-        t, t_ns = self.clock.now(), _time.time_ns()
-        T = self.world.T_W_R.copy()
+        T, t, t_ns = pose if pose is not None else (self.world.T_W_R.copy(), self.clock.now(), _time.time_ns())
         with self._lock:  # the world's generator is not thread-safe
             seed = int(self.world.rng_sensor.integers(2**31))
             img, _, _ = self.images.render(i, T, t, seed, window=(x0, y0, w, h), sensor=self._sensors[bits])
@@ -283,9 +286,14 @@ class TwinServer:
                 if not todo:
                     self._cond.wait(0.05)
                     continue
+                gen = self._gen
+            # one round: every camera at one instant's pose (a trigger), stamped with that instant
+            pose = (self.world.T_W_R.copy(), self.clock.now(), _time.time_ns())
             for i, key in todo:
-                img, t_ns = self._render(i, key)
+                img, t_ns = self._render(i, key, pose)
                 with self._cond:
+                    if gen != self._gen:  # the receiver moved meanwhile: this round is stale
+                        break
                     self._ready[i] = (key, img, t_ns)
 
     def stats(self) -> dict:
