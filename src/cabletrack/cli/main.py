@@ -68,6 +68,7 @@ _GROUPS = [
     ("cabletrack.cli.users", "app", "users"),
     ("cabletrack.cli.opcua", "app", "opcua"),
     ("cabletrack.cli.view", "register", None),
+    ("cabletrack.cli.twin", "app", "twin"),
 ]
 
 for _module, _attr, _name in _GROUPS:

@@ -12,6 +12,7 @@ a restart after a crash continues the run, the twin's plant from its state besid
 from __future__ import annotations
 
 import datetime as _dt
+import json as _json
 import signal
 from pathlib import Path
 
@@ -47,7 +48,7 @@ def _config(config: Path | None, plant: str | None, backend: str, start: str | N
     data = cfg.model_dump(mode="json", exclude_none=True)
     if start is not None:
         data["start_utc"] = parse_utc(start, "--start").isoformat()
-    if data.get("start_utc") is None and cfg.backend.frames == "twin":
+    if data.get("start_utc") is None and cfg.backend.frames in ("twin", "gige"):
         data["start_utc"] = _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat()
     if hours is not None:
         if data.get("start_utc") is None:
@@ -104,6 +105,14 @@ def _service(cfg, plt, seed: int, kinematics: str, *, operator=None, status=None
 
     from .outputs import check_output
 
+    if cfg.backend.frames == "gige" and cfg.backend.drives not in ("none", "canopen"):
+        raise RunConfigError(f"backend.drives = {cfg.backend.drives!r} with backend.frames = 'gige': the cameras do "
+                             "not see the twin's receiver; use drives = 'none' (measuring) or 'canopen' (the drives "
+                             "of the plant the cameras see)")
+    if cfg.backend.drives == "canopen" and cfg.backend.frames != "gige":
+        raise RunConfigError(f"backend.drives = 'canopen' with backend.frames = {cfg.backend.frames!r}: the twin's "
+                             "cameras see the twin's winches, not the drives on the bus; use frames = 'gige' "
+                             "(a plant, or `cabletrack twin serve`)")
     replay = cfg.backend.frames == "replay"
     frames = None
     if replay:  # the recording is read (and checked) first: its start is the run's default start
@@ -138,7 +147,24 @@ def _service(cfg, plt, seed: int, kinematics: str, *, operator=None, status=None
                         "done": f"its last cycle at {last['time_utc'].isoformat()}, the end {cfg.end_utc.isoformat()}"}
         clock = make_clock(cfg.speed, t0)
         truth = drives = None
-        if not replay:
+        if cfg.backend.frames == "gige":  # the cameras (and drives) of a plant, or of `twin serve`
+            from cabletrack.runtime.gige import gige_frames
+            from cabletrack.runtime.twin_serve import TruthReader
+
+            frames = gige_frames(cfg, plt, clock)
+            truth = TruthReader(cfg.gige.twin_truth, plt) if cfg.gige.twin_truth else None
+            if cfg.backend.drives == "canopen":
+                from cabletrack.runtime.canopen import CiA402Drives, DriveResetChannel
+
+                drives = CiA402Drives(cfg.canopen, plt, clock)
+                if operator is not None:  # an operator reset is the drives' fault reset too
+                    operator = DriveResetChannel(operator, drives)
+            if cfg.backend.weather == "twin":  # the twin's anemometer beside real (or served) cameras
+                from cabletrack.runtime.twin import twin_backends
+
+                twin_frames_, _, weather, _ = twin_backends(cfg, plt, clock, seed=seed, kinematics=kinematics)
+                twin_frames_.close()
+        elif not replay:
             from cabletrack.runtime.twin import twin_backends
 
             frames, drives, twin_weather, world = twin_backends(cfg, plt, clock, seed=seed, kinematics=kinematics,
@@ -164,6 +190,18 @@ def _service(cfg, plt, seed: int, kinematics: str, *, operator=None, status=None
             for p in (path, Path(f"{path}-wal"), Path(f"{path}-shm")):
                 p.unlink(missing_ok=True)
         raise
+
+
+def _traffic_event(cycle, writer) -> None:
+    """The cameras' frame and packet counts (GigE Vision) and the CAN traffic, as one event at the end."""
+    from cabletrack.runtime.states import Event
+
+    frames, drives = cycle.b.frames, cycle.b.drives
+    if not hasattr(frames, "stats"):
+        return
+    st = cycle.machine.state.value
+    traffic = {**frames.stats(), **({"can": drives.traffic()} if hasattr(drives, "traffic") else {})}
+    writer.write_event(Event(cycle.last_time, "traffic", st, st, _json.dumps(traffic, default=str)))
 
 
 def register(app: typer.Typer) -> None:
@@ -226,6 +264,7 @@ def register(app: typer.Typer) -> None:
             previous[sig] = signal.signal(sig, _stop)
         try:
             out = cycle.run()
+            _traffic_event(cycle, writer)
         finally:
             for sig, h in previous.items():
                 signal.signal(sig, h)

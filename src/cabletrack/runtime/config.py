@@ -73,6 +73,9 @@ from cabletrack.plant.io import format_validation_error
 
 from .opcua.config import OpcuaConfig
 from .canopen.config import CanopenConfig
+from .detection import Detection as _Detection
+from .gige import Gige as _Gige
+from .twin_images import Twin as _Twin
 
 __all__ = ["RunConfigError", "RunConfig", "Backends", "Replay", "Rates", "Grouping", "Timeouts", "States",
            "Telemetry", "Web", "run_config_from_dict", "load_run_config", "resolve", "default_config"]
@@ -92,7 +95,7 @@ class _Strict(BaseModel):
 
 
 class Backends(_Strict):
-    frames: Literal["twin", "replay"] = Field("twin", description="Where frames come from.")
+    frames: Literal["twin", "replay", "gige"] = Field("twin", description="Where frames come from.")
     drives: Literal["twin", "none", "canopen"] = Field("twin", description="Where set-points go; none: measuring only; canopen: CiA 402 drives ([canopen]).")
     weather: Literal["twin", "replay"] = Field("twin", description="Where wind readings come from.")
 
@@ -161,6 +164,9 @@ class RunConfig(_Strict):
     opcua: OpcuaConfig = OpcuaConfig()
     canopen: CanopenConfig = CanopenConfig()
     web: Web = Web()
+    twin: _Twin = _Twin()
+    detection: _Detection = _Detection()
+    gige: _Gige = _Gige()
 
     @field_validator("speed", mode="before")
     @classmethod
@@ -188,10 +194,13 @@ class RunConfig(_Strict):
     @model_validator(mode="after")
     def _consistent(self) -> "RunConfig":
         b = self.backend
-        live = sorted({b.frames, b.drives, b.weather} - _NOT_LIVE - ({"canopen"} if self.canopen.twin else set()))
+        live = sorted({b.frames, b.drives, b.weather} - _NOT_LIVE - ({"canopen"} if self.canopen.twin else set())
+                      - ({"gige"} if self.gige.twin_served else set()))
         if self.speed != 1 and live:
             raise ValueError(f"speed {self.speed!r}: only twin and replay backends run faster than real time, "
                              f"and {live} is live")
+        if b.frames == "gige" and not self.gige.cameras:
+            raise ValueError("backend.frames = 'gige' needs [[gige.cameras]] entries (name, address)")
         if b.frames == "replay" and not self.replay.frames:
             raise ValueError("backend.frames = 'replay' needs replay.frames (an observations file or a folder of images)")
         if b.weather == "replay" and not self.replay.weather:
@@ -228,6 +237,7 @@ def _resolve_paths(cfg: RunConfig, base: Path) -> RunConfig:
         "plant": plant,
         "replay": cfg.replay.model_copy(update={"frames": p(cfg.replay.frames), "weather": p(cfg.replay.weather)}),
         "telemetry": cfg.telemetry.model_copy(update={"path": p(cfg.telemetry.path)}),
+        "gige": cfg.gige.model_copy(update={"twin_truth": p(cfg.gige.twin_truth)}),
         "opcua": cfg.opcua.relative_to(base),
         "web": cfg.web.model_copy(update={"users": p(cfg.web.users)})})
 
@@ -269,7 +279,14 @@ def resolve(cfg: RunConfig) -> tuple[RunConfig, Plant]:
     if unknown:
         raise RunConfigError(f"cameras = {cfg.cameras}: unknown camera(s) {unknown}; the plant {plant.name!r} "
                              f"has {names}")
-    cameras = list(cfg.cameras) or names
+    gige = [c.name for c in cfg.gige.cameras] if cfg.backend.frames == "gige" else []
+    if [c for c in gige if c not in names]:
+        raise RunConfigError(f"gige.cameras: unknown camera(s) {[c for c in gige if c not in names]}; the plant "
+                             f"{plant.name!r} has {names}")
+    if gige and [c for c in cfg.cameras if c not in gige]:
+        raise RunConfigError(f"cameras = {cfg.cameras}: {[c for c in cfg.cameras if c not in gige]} have no "
+                             f"[[gige.cameras]] entry (an address)")
+    cameras = list(cfg.cameras) or gige or names
     if not cameras:
         raise RunConfigError(f"plant = {cfg.plant!r}: the plant has no cameras to run with")
     if cfg.backend.drives != "none" and not plant.has_cable_robot:

@@ -224,6 +224,8 @@ class Cycle:
         g0 = _time.perf_counter()
         sets += self.grouper.flush() if self._sources_done else self.grouper.release_due(t)
         lat["grouping"] = grouping + _time.perf_counter() - g0
+        if hasattr(self.b.frames, "take_latency"):  # a source with LED detection (runtime.detection)
+            lat.update(self.b.frames.take_latency())
         return sets[-1] if sets else None
 
     def pose_stage(self, t: _dt.datetime, fs: FrameSet | None) -> _Pose:
@@ -325,7 +327,9 @@ class Cycle:
         lat["telemetry"] = self._telemetry_s  # the previous row's write: this one's is not over yet
         rec = CycleRecord(
             time=t, state=self.machine.state.value, target_T_W_R=target,
-            measured_T_W_R=None if m is None else m.T_W_R, measured_valid=None if m is None else m.valid,
+            # a failed solve may leave NaN in its pose: recorded as none (the row would not write)
+            measured_T_W_R=None if m is None or not np.isfinite(m.T_W_R).all() else m.T_W_R,
+            measured_valid=None if m is None else m.valid,
             measured_covariance=None if m is None else m.covariance,
             commands_m=None if cmd is None else cmd.lengths_m,
             drum_angles_rad=None if fb is None else fb.drum_angles_rad,

@@ -450,6 +450,8 @@ def twin_backends(cfg, plant, clock, *, seed: int = 0, response_s: float = RESPO
     end, cameras, frame rate and control period). The world spans the configuration's window;
     from_time: the frames start there (a restart); response_s, state_path: :class:`TwinDrives`'."""
     world = TwinWorld(plant, cfg.start_utc, cfg.end_utc, cfg.rates.control_period_s, seed=seed, **world_kwargs)
-    frames = TwinFrames(world, cfg.cameras, cfg.rates.frame_rate_hz, from_time=from_time)
+    from .twin_images import twin_frames  # [twin] frames = "images": rendered frames, detected in workers
+
+    frames = twin_frames(cfg, world, from_time=from_time)
     drives = TwinDrives(world, clock, response_s=response_s, state_path=state_path)
     return frames, drives, TwinWeather(world), world
