@@ -144,6 +144,8 @@ def test_a_move_reaches_its_target_in_counts_that_round_trip_to_metres(master, p
     step = np.linspace(-0.4, 0.4, len(L0))  # within 0.1 m/s over 5 s
     L = L0 + step
     master.command(clock.now(), L)
+    clock.advance_by(30.0)  # the twin's winches are servos (lag, speed and acceleration limits): time to get there
+    master.command(clock.now(), L)
     fb = master.feedback()
     cpm = 2**20 / (2 * math.pi * 0.15)  # counts per metre: encoder counts per drum revolution / circumference
     want = np.round(L * cpm).astype(int)
@@ -237,6 +239,8 @@ def test_cyclic_synchronous_position(bus, plant, clock):
         b = m.traffic()["tx"].get("rpdo1", 0)
         m.command(clock.now(), L0 - 0.2)
         assert m.traffic()["tx"]["rpdo1"] - b == len(m.drives)  # one RPDO per drive and SYNC
+        clock.advance_by(30.0)  # the servos get there
+        m.command(clock.now(), L0 - 0.2)
         np.testing.assert_allclose(lengths(m.feedback(), plant), L0 - 0.2, atol=1e-6)
         assert all(sw & 0x1400 == 0x1400 for sw in m.statuswords().values())  # following, reached
     finally:

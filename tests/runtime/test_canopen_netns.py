@@ -58,6 +58,8 @@ try:
         for k in range(1, 6):
             clock.advance_by(5.0)
             m.command(clock.now(), L0 + 0.1 * k)
+        clock.advance_by(30.0)  # the twin's winches are servos: time to reach the last set-point
+        m.command(clock.now(), L0 + 0.5)
         fb = m.feedback()
         out["moved_m"] = (fb.drum_angles_rad * plant.winch.drum_radius_m - L0).tolist()
         out["statuswords"] = list(m.statuswords().values())
@@ -95,7 +97,7 @@ def test_udp_multicast_bus_in_a_namespace_sends_nothing_off_loopback(tmp_path):
     n = len(out["twin"]["node_ids"])
     t = out["traffic"]
     # the bus ran: 5 set-points, each TIME + 2 RPDOs per drive + SYNC, 2 TPDOs per drive back
-    assert t["tx"]["rpdo1"] == 5 * 2 * n and t["rx"]["tpdo1"] >= 6 * n and t["rx"]["heartbeat"] > 0
+    assert t["tx"]["rpdo1"] == 6 * 2 * n and t["rx"]["tpdo1"] >= 7 * n and t["rx"]["heartbeat"] > 0
     assert out["moved_m"] == pytest.approx([0.5] * n, abs=1e-6)
     assert all(sw & 0x046F == 0x0427 for sw in out["statuswords"])  # operation enabled, target reached
     assert out["lo_tx"] > t["tx"]["rpdo1"]  # it went over loopback

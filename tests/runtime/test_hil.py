@@ -3,7 +3,7 @@ own process: each camera an Aravis GvFakeCamera on its own loopback address, fra
 true pose; each winch a CiA 402 drive node on a udp_multicast CAN bus) and `cabletrack run --config
 hil.toml` (GigE Vision frames -> LED detection in workers -> pose -> controller -> CiA 402 drives ->
 telemetry), both in one network namespace (``unshare -n``), started and stopped by PID
-(tests/runtime/hil_scenario.py), 90 s of noon at 1.5 times real time. The loop is closed: the
+(tests/runtime/hil_scenario.py), 90 s of noon in real time. The loop is closed: the
 receiver tracks within 40 mm of the target by the twin's truth, the measurement agrees with the
 truth, and the telemetry's traffic event counts every camera's frames and GVSP packets and the CAN
 frames."""

@@ -113,10 +113,11 @@ class DetectingSource:
         return {"detection": max(lat), "detection_p50": float(np.median(lat))} if lat else {}
 
     def _submit(self, frame: Frame, origin) -> tuple:
+        t0 = _time.perf_counter()  # before the submit: a fast worker may finish before submit returns
         fut = self._pool.submit(detect_blobs, frame.image, origin, self.sigma_floor_px)
         done: list[float] = []
         fut.add_done_callback(lambda _f: done.append(_time.perf_counter()))  # when it finished, not when read
-        return fut, frame, _time.perf_counter(), done
+        return fut, frame, t0, done
 
     def _result(self, fut, frame: Frame, t0: float, done: list) -> Frame:
         try:

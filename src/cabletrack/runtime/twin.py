@@ -238,7 +238,8 @@ class TwinDrives:
     [s] (0: the drums jump to their set-points, within the speed and acceleration limits);
     state_path: where the plant state is written after every command (None: not persisted)."""
 
-    def __init__(self, world: TwinWorld, clock, *, response_s: float = RESPONSE_S, state_path=None):
+    def __init__(self, world: TwinWorld, clock, *, response_s: float = RESPONSE_S, state_path=None,
+                 ideal: bool = False):
         if not (math.isfinite(response_s) and response_s >= 0):
             raise ValueError(f"response_s must be a finite number >= 0 [s], got {response_s!r}")
         self.world, self.clock = world, clock
@@ -248,6 +249,10 @@ class TwinDrives:
         self.a_max = float(world.plant.winch.max_accel_m_s2)
         self.r_drum = world.plant.winch.drum_radius_m
         self.response_s = float(response_s)
+        # ideal: the drums are at their set-point at once; for drums behind a drive's own profile
+        # generator (the twin's CiA 402 nodes: the node is the servo, it steps its demand position
+        # within the winch's speed; a second servo model here would rate-limit twice)
+        self.ideal = bool(ideal)
         self.state_path = None if state_path is None else Path(state_path)
         self._x: np.ndarray | None = None  # the drums' rope lengths [m]
         self._v: np.ndarray | None = None  # their speeds [m/s]
@@ -278,6 +283,9 @@ class TwinDrives:
         demand = the error over the response time, within the speed limit and the braking speed
         sqrt(2 a e) that stops at the set-point; speed changes within the acceleration limit."""
         s, h_max = self._set, SERVO_STEP_S
+        if self.ideal:
+            x[:], v[:] = s, 0.0
+            return
         tau, vm, am = self.response_s, self.v_max, self.a_max
         left = dt
         while left > 1e-12:

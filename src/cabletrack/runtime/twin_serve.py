@@ -198,7 +198,8 @@ class TwinServer:
         from .backends import SourceClock
 
         self.drive_clock = SourceClock(start) if canopen is not None else self.clock
-        self.drives = TwinDrives(self.world, self.drive_clock)
+        # behind CANopen the drive nodes are the servos (their profile generators); else the twin's own
+        self.drives = TwinDrives(self.world, self.drive_clock, ideal=canopen is not None)
         self.drive_server = None
         self.truth_path = truth_path
         inner = self.drives.command

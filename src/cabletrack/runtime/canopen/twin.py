@@ -359,10 +359,14 @@ class TwinDriveServer:
                     want = ax.pos
                 v = self._u32(ax, 0x6081) or self.plant.winch.max_speed_m_s * self.cpm
                 cap = int(v * max(dt, MIN_STEP_S))
-                step = int(np.clip(want - ax.pos, -cap, cap))
-                ax.following_error = step != want - ax.pos
-                if ax.pos + step != ax.cmd:
-                    ax.cmd, moved = ax.pos + step, True
+                # the profile generator's demand position goes on from its own last value, as a drive's
+                # does: the wrapped servo follows it with its lag (stepping from the measured position
+                # instead would rate-limit twice, and a lagging servo would creep)
+                base = ax.cmd if ax.cw & CW_HALT == 0 else ax.pos
+                step = int(np.clip(want - base, -cap, cap))
+                ax.following_error = abs(ax.cmd - ax.pos) > cap
+                if base + step != ax.cmd:
+                    ax.cmd, moved = base + step, True
             if moved:
                 self.drives.command(t, np.array([ax.cmd for ax in self.axes], float) / self.cpm)
             self._measure(t, dt)
@@ -469,7 +473,7 @@ def main(argv=None) -> int:
                             encoder_counts_per_rev=a.counts_per_rev)
         world = TwinWorld(plant, start, start + _dt.timedelta(hours=a.hours), plant.controller.step_s, seed=a.seed)
         clock = SourceClock(start)
-        server = serve_twin_drives(cfg, plant, TwinDrives(world, clock), clock=clock)
+        server = serve_twin_drives(cfg, plant, TwinDrives(world, clock, ideal=True), clock=clock)  # the nodes are the servos
     except Exception as err:  # noqa: BLE001 - a program's last word: the reason, no traceback
         print(f"error: {err}", file=sys.stderr)
         return 2
