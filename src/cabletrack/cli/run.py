@@ -197,6 +197,8 @@ def _traffic_event(cycle, writer) -> None:
     from cabletrack.runtime.states import Event
 
     frames, drives = cycle.b.frames, cycle.b.drives
+    while not hasattr(frames, "stats") and hasattr(frames, "source"):  # through the page's ViewTap
+        frames = frames.source
     if not hasattr(frames, "stats"):
         return
     st = cycle.machine.state.value

@@ -40,6 +40,13 @@ class ViewTap:
         self._latest: dict = {}
         self._next = 0.0
 
+    def __getattr__(self, name):
+        """What the cycle asks of its frame source beyond frames() (detection latency, traffic
+        counts) is the wrapped source's: the tap only looks."""
+        if name.startswith("__") or name in ("source", "board", "period_s"):
+            raise AttributeError(name)
+        return getattr(self.source, name)
+
     def frames(self):
         for f in self.source.frames():
             self._latest[f.camera] = f
