@@ -34,7 +34,9 @@ def test_hil_closes_the_loop_over_gige_and_canopen(tmp_path):
                        env={"PYTHONPATH": str(SRC), "PATH": "/usr/sbin:/usr/bin:/sbin:/bin", "HIL_TIMEOUT_S": "220"})
     assert r.returncode == 0, r.stderr[-3000:]
     res = json.loads(r.stdout.strip().splitlines()[-1])
-    assert res["run"]["cycles"] >= 15
+    # 90 s of plant time at 5 s cycles is 18; the run's start-up (imports, compiled kernels, four
+    # GigE connections) takes some of them while the twin's clock already runs
+    assert res["run"]["cycles"] >= 10, res["run"]
     true = res["summary"]["true"]  # the twin's truth against the target, TRACKING and not slewing
     assert true["tracking_cycles"] >= 5 and true["position_error_p95_m"] < 0.040
     assert res["measured_vs_truth"]["p50_m"] < 0.015
