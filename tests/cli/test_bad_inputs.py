@@ -202,6 +202,33 @@ CASES = [
     # telemetry
     Case("telemetry", ("telemetry", "summary", "{d}/missing.db"), ("missing.db",)),
     Case("telemetry", ("telemetry", "summary", "{d}/good.toml"), ("good.toml",)),
+    Case("telemetry", ("telemetry", "export", "{d}/good.toml", "--format", "xls"), ("'xls'", "csv", "parquet")),
+    Case("telemetry", ("telemetry", "export", "{d}/good.toml", "--format", "csv", "-o", "{d}/export"),
+         ("good.toml", "not a cabletrack telemetry database")),
+    # run: its configuration, its options, its telemetry file (a file of another kind is left as it was)
+    Case("run", ("run", "--config", "{d}/missing.toml", "--no-web"), ("missing.toml",)),
+    Case("run", ("run", "--config", "{d}/run_speed.toml", "--no-web"), ("speed", "'fast'", "max")),
+    Case("run", ("run", "--plant", "mosaic-30m", "--backend", "camera", "--no-web"), ("'camera'", "twin", "replay")),
+    Case("run", ("run", "--plant", "mosaic-30m", "--backend", "twin", "--speed", "-3", "--no-web"), ("'-3'", "> 0")),
+    Case("run", ("run", "--plant", "mosaic-30m", "--backend", "twin", "--start", "2026-06-21T12:00", "--no-web"),
+         ("2026-06-21T12:00", "offset")),
+    Case("run", ("run", "--plant", "mosaic-30m", "--backend", "twin", "--telemetry", "{d}/good.toml", "--no-web"),
+         ("good.toml", "not a cabletrack telemetry database")),
+    Case("run", ("run", "--plant", "mosaic-30m", "--backend", "twin", "--telemetry", "{d}/good.toml", "--no-web",
+                 "--json"), ("good.toml", "telemetry"), json_error=True),
+    # users, opcua, view, twin, lab
+    Case("users", ("users", "add", "{d}/users.toml", "bob", "--role", "viewer", "--password-stdin"), ("8 characters",)),
+    Case("users", ("users", "remove", "{d}/nousers.toml", "bob"), ("nousers.toml", "does not exist", "users add")),
+    Case("users", ("users", "list", "{d}/good.toml"), ("good.toml", "[[user]]")),
+    Case("opcua", ("opcua", "browse", "opc.tcp://localhost:99999/"), ("99999", "opc.tcp://HOST:PORT")),
+    Case("opcua", ("opcua", "call", "opc.tcp://127.0.0.1:1/", "Dance", "--user", "x"), ("'Dance'", "Track", "Stow")),
+    Case("opcua", ("opcua", "read", "opc.tcp://127.0.0.1:1/", "State"), ("cannot reach", "127.0.0.1")),
+    Case("view", ("view", "{d}/missing"), ("missing", "telemetry database", "simulate output folder")),
+    Case("view", ("view", "{d}/good.toml"), ("good.toml", "not a cabletrack telemetry database")),
+    Case("twin", ("twin", "serve", "--plant", "mosaic-30m", "--cameras", "nope"), ("'nope'", "e-low")),
+    Case("twin", ("twin", "serve", "--plant", "mosaic-30m", "--speed", "0"), ("--speed", "> 0")),
+    Case("lab", ("lab", "run", "--plant", "mosaic-30m"), ("mosaic-30m", "surveyed")),
+    Case("lab", ("lab", "run", "--plant", "lab-1to15", "--recording", "{d}/missing"), ("missing",)),
 ]
 
 
@@ -226,6 +253,7 @@ def make_inputs(d: Path) -> None:
     (d / "nan.toml").write_text(re.sub(r"stow_position_m\s*=\s*\[\s*[0-9.eE+-]+", "stow_position_m = [nan", text,
                                        count=1))
     (d / "afile").write_text("a regular file where a folder is expected\n")
+    (d / "run_speed.toml").write_text('plant = "mosaic-30m"\nspeed = "fast"\n')
     (d / "mcsc").mkdir()
     cams = cameras_from_plant(p)
     write_camera_file(d / "world.yaml", cams, extra={"frame": "world"})
@@ -268,7 +296,7 @@ def make_inputs(d: Path) -> None:
 
 
 GOOD = ("good.toml", "world.yaml", "network.yaml", "intrinsics.yaml", "leds.csv", "obs.json", "ring.jsonl", "ring_intrinsics.yaml",
-        "frame.png", "frame16.png", "frame8in16.png", "afile")
+        "frame.png", "frame16.png", "frame8in16.png", "afile", "run_speed.toml")
 
 
 @dataclass

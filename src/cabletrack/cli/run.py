@@ -18,7 +18,7 @@ from pathlib import Path
 
 import typer
 
-from .common import console, err_console, fail, print_json
+from .common import console, err_console, fail, fail_bad, print_json
 
 
 def _speed(text: str | None):
@@ -245,8 +245,13 @@ def register(app: typer.Typer) -> None:
             svc = _service(cfg, plt, seed, kinematics, operator=operator, status=status, views=servers[1] is not None)
         except OutputError as err:
             stop_servers()
-            fail(err.text)
-        except (RunConfigError, TelemetryError, ValueError, RuntimeError) as err:  # RuntimeError: the page's WebError
+            fail_bad(err)
+        except TelemetryError as err:
+            stop_servers()
+            fail(str(err), key="telemetry.path" if telemetry is None else "--telemetry",
+                 value=telemetry if telemetry is not None else (cfg.telemetry.path if "cfg" in locals() else None),
+                 expected="a new file, or a telemetry database of this run written by cabletrack")
+        except (RunConfigError, ValueError, RuntimeError) as err:  # RuntimeError: the page's WebError
             stop_servers()
             fail(str(err))
         path, writer, cycle = svc["path"], svc["writer"], svc["cycle"]

@@ -317,7 +317,8 @@ def default_config(plant: str, backend: Literal["twin", "replay"] = "twin", *, s
     elif backend == "replay":
         b = {"frames": "replay", "drives": "none", "weather": "replay" if replay_weather else "twin"}
     else:
-        raise RunConfigError(f"backend {backend!r}: expected 'twin' or 'replay'")
+        raise RunConfigError(f"backend {backend!r}: expected 'twin' or 'replay' (cameras over GigE Vision and drives "
+                             f"over CANopen are set in a run.toml: --config, docs/hil.md)")
     data = {"plant": plant, "speed": speed, "backend": b,
             "replay": {k: v for k, v in (("frames", replay_frames), ("weather", replay_weather)) if v is not None}}
     data.update({k: v for k, v in (("start_utc", start_utc), ("end_utc", end_utc)) if v is not None})

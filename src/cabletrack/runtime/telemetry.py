@@ -220,6 +220,10 @@ class TelemetryWriter:
         self._con = _connect(self.path, readonly=False)
         try:
             self._open(settings, inputs, command, synchronous)
+        except sqlite3.DatabaseError as err:  # another file under that name: refused, left as it was
+            self._con.close()
+            raise TelemetryError(f"{self.path}: not a cabletrack telemetry database ({err}); give the run "
+                                 f"a new telemetry file or an existing one of cabletrack's") from None
         except BaseException:
             self._con.close()
             raise
