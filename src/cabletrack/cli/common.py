@@ -20,7 +20,8 @@ from rich.markup import escape
 
 # Tables are wider than 80 columns; rich would squeeze them when stdout is not a terminal.
 console = Console(width=max(shutil.get_terminal_size((120, 24)).columns, 110))
-err_console = Console(stderr=True, width=max(shutil.get_terminal_size((120, 24)).columns, 110))
+# errors and warnings are not wrapped by rich: a path or value in them stays whole (the terminal wraps)
+err_console = Console(stderr=True, soft_wrap=True)
 
 
 BAD_INPUT, FAILED = 2, 1
