@@ -14,7 +14,7 @@ import pytest
 from cabletrack.control.nominal import nominal_model
 from cabletrack.control.safety import stow_pose
 from cabletrack.plant import load_plant
-from cabletrack.runtime.backends import Drives, FrameSource, SourceClock, Weather
+from cabletrack.runtime.backends import TICK_CAMERA, Drives, FrameSource, SourceClock, Weather
 from cabletrack.runtime.twin import TwinDrives, TwinFrames, TwinWeather, TwinWorld
 from cabletrack.sim.twin import TwinErrors, WindSpec
 
@@ -42,7 +42,7 @@ def test_frames_are_the_true_projections(plant):
     w = world(plant, noise_px=0.0, spurious=0.0)
     src = TwinFrames(w, ["e-low", "n-high"], 2.0)
     src.silence("n-high", START + dt.timedelta(seconds=5), START + dt.timedelta(seconds=10))
-    frames = list(src.frames())
+    frames = [f for f in src.frames() if f.camera != TICK_CAMERA]
     ids = {c: [f.frame_id for f in frames if f.camera == c] for c in src.cameras}
     assert ids["e-low"] == list(range(41))  # 20 s at 2 Hz, both ends
     assert ids["n-high"] == [k for k in range(41) if not 10 <= k < 20]
@@ -55,6 +55,38 @@ def test_frames_are_the_true_projections(plant):
     d = np.linalg.norm(f.blobs.uv[:, None, :] - uv_all[None], axis=2).min(axis=1)
     assert len(f.blobs.uv) >= 4 and d.max() < 1e-6
     assert np.isnan(f.blobs.sigma_px).all()
+
+
+def test_a_triggers_frames_see_the_commands_made_before_it(plant):
+    """The cycle looks one frame ahead (is it past this period?): the twin answers with a tick, and
+    makes the trigger's frames only when asked again, after the period's command moved the plant.
+    (Without the tick, at one trigger per period every frame showed the pose of a period before.)"""
+    w = world(plant, noise_px=0.0, spurious=0.0, errors=TwinErrors.none(), wind=WindSpec(mean_m_s=0.0))
+    clock = SourceClock(START)
+    drives = TwinDrives(w, clock)
+    model = nominal_model(plant)
+    T0 = stow_pose(plant)
+    drives.command(START, model.ik(T0, np.zeros(3)).unstretched_lengths)
+    src = TwinFrames(w, ["e-low"], 0.2)
+    it = src.frames()
+    assert next(it).camera == TICK_CAMERA  # the trigger at START
+    assert next(it).camera == "e-low"
+    ahead = next(it)  # the cycle's look-ahead, made before the command below
+    assert ahead.camera == TICK_CAMERA and ahead.timestamp == START + dt.timedelta(seconds=5) and ahead.blobs is None
+    T1 = T0.copy()
+    T1[:3, 3] += [0.20, 0.0, 0.0]
+    drives.command(START + dt.timedelta(seconds=0.01), model.ik(T1, np.zeros(3)).unstretched_lengths)
+    f = next(it)  # the trigger at START + 5 s: the receiver has moved 0.2 m since
+    assert f.camera == "e-low" and f.timestamp == START + dt.timedelta(seconds=5)
+    cam = w.cameras_true[[c.name for c in w.cameras_true].index("e-low")]
+
+    def off(T):  # independent: the true camera's projection of the LEDs at a pose
+        uv = np.asarray(cam.project((T[:3, :3] @ plant.led_positions_m.T).T + T[:3, 3])[0]).reshape(-1, 2)
+        return np.linalg.norm(f.blobs.uv[:, None, :] - uv[None], axis=2).min(axis=1).max()
+
+    T_now = w.pose_at(f.timestamp)
+    assert np.linalg.norm(T_now[:3, 3] - T1[:3, 3]) < 5e-3  # the servo has arrived (5 s, 0.2 s lag)
+    assert off(T_now) < 1e-6 and off(T0) > 1.0  # 0.2 m is 3.5 px in e-low
 
 
 def test_drives_round_trip(plant):
@@ -146,7 +178,7 @@ def test_corrupt_blobs_and_gust(plant):
     w = world(plant, noise_px=0.0, spurious=0.0)
     src = TwinFrames(w, ["e-low"], 1.0)
     src.corrupt("e-low", START + dt.timedelta(seconds=2), START + dt.timedelta(seconds=4))
-    frames = list(src.frames())
+    frames = [f for f in src.frames() if f.camera != TICK_CAMERA]
     cam = w.cameras_true[[c.name for c in w.cameras_true].index("e-low")]
     P_W = (w.T_W_R[:3, :3] @ plant.led_positions_m.T).T + w.T_W_R[:3, 3]
     uv_all = np.asarray(cam.project(P_W)[0]).reshape(-1, 2)
@@ -154,7 +186,7 @@ def test_corrupt_blobs_and_gust(plant):
     assert max(d[:2] + d[4:]) < 1e-6 and min(d[2:4]) > 5.0  # moved off every LED
     src = TwinFrames(w, ["e-low"], 1.0)
     src.corrupt("e-low", START + dt.timedelta(seconds=2), START + dt.timedelta(seconds=3), how="blank")
-    assert [len(f.blobs.uv) for f in src.frames()][1:4] == [len(frames[1].blobs.uv), 0, len(frames[3].blobs.uv)]
+    assert [len(f.blobs.uv) for f in src.frames() if f.camera != TICK_CAMERA][1:4] == [len(frames[1].blobs.uv), 0, len(frames[3].blobs.uv)]
     w.gust(START + dt.timedelta(seconds=5), START + dt.timedelta(seconds=10), 22.0)
     r = TwinWeather(w)
     assert r.wind(START + dt.timedelta(seconds=6)).speed_m_s == pytest.approx(22.0)

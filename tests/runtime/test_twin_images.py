@@ -10,7 +10,7 @@ import datetime as dt
 import numpy as np
 import pytest
 
-from cabletrack.runtime.backends import SourceClock
+from cabletrack.runtime.backends import TICK_CAMERA, SourceClock
 from cabletrack.runtime.config import default_config, resolve
 from cabletrack.runtime.cycle import Backends, Cycle
 from cabletrack.runtime.detection import DetectingSource, WindowFrame
@@ -47,7 +47,7 @@ def test_rendered_frames_detect_the_true_projections(mosaic):
     w = TwinWorld(mosaic, START, START + dt.timedelta(seconds=1), 5.0)
     src = DetectingSource(TwinImages(w, CAMERAS[:2], 1.0), workers=1)
     try:
-        frames = list(src.frames())
+        frames = [f for f in src.frames() if f.camera != TICK_CAMERA]
     finally:
         src.close()
     assert sorted((f.camera, f.frame_id) for f in frames) == [(c, k) for c in sorted(CAMERAS[:2]) for k in (0, 1)]

@@ -30,7 +30,7 @@ import numpy as np
 
 from cabletrack.exchange.observations import read_observations
 
-__all__ = ["Blobs", "Frame", "FrameSource", "DriveFeedback", "Drives", "WindReading", "Weather", "Clock",
+__all__ = ["TICK_CAMERA", "Blobs", "Frame", "FrameSource", "DriveFeedback", "Drives", "WindReading", "Weather", "Clock",
            "RealTimeClock", "ScaledClock", "SourceClock", "make_clock", "ReplayObservations", "ReplayImages",
            "ReplayWeather", "replay_frames", "parse_utc"]
 
@@ -59,6 +59,14 @@ class Frame:
     exposure_s: float = math.nan
     image: np.ndarray | None = None
     blobs: Blobs | None = None
+
+
+# A tick: a Frame of this camera name, no image, no blobs. It carries only its timestamp: time has
+# come to there. A GigE source sends one when no camera has sent anything for a while (silent
+# cameras never stall the cycle); a twin sends one before each trigger's frames, so that the
+# cycle's look-ahead (is the next frame past this period?) never makes a frame before the
+# commands of the period moved the plant. The grouper lets time pass on it; nothing counts it.
+TICK_CAMERA = ""
 
 
 @dataclass(frozen=True)

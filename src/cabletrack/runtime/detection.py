@@ -150,6 +150,9 @@ class DetectingSource:
         for f in self.source.frames():
             if f.image is None or f.blobs is not None:
                 self.passed += 1
+                # a tick (time has come to f's) never overtakes the detection of an earlier frame
+                while any(e[1].timestamp <= f.timestamp for e in inflight):
+                    yield from self._done(inflight, block=True)
                 yield from self._done(inflight, block=False)
                 yield f
                 continue

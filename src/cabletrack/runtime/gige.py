@@ -52,12 +52,11 @@ from typing import Iterator, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-from .backends import Frame
+from .backends import TICK_CAMERA, Frame
 from .detection import WindowFrame
 
 __all__ = ["GigeCamera", "Gige", "GigeFrames", "TICK_CAMERA", "gige_frames"]
 
-TICK_CAMERA = ""  # the camera name of a tick (module docstring)
 _FORMATS = {"Mono8": (0x01080001, np.uint8), "Mono16": (0x01100007, np.uint16)}
 
 

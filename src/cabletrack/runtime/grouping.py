@@ -15,7 +15,7 @@ frame's timestamp) is within ``tolerance_s``, nearest first, or opens a new one.
 always in order, oldest first, each naming its missing cameras. A frame that belongs to a set
 already released (older than, or within the tolerance of, the last released one) is dropped and
 counted as ``late``; a second frame of a camera for one set is dropped as ``duplicate``; a frame
-of a camera not in the list as ``unknown camera``.
+of a camera not in the list as ``unknown camera``; a tick (``backends.TICK_CAMERA``) only lets time pass.
 
 Time: ``now`` is the run's clock (the frames' timestamps in a replay), taken as non-decreasing: a
 clock that steps back does not hold sets open, one that jumps forward releases those that waited.
@@ -30,7 +30,7 @@ from collections import Counter
 from dataclasses import dataclass, field
 from typing import Iterable, Literal
 
-from .backends import Frame
+from .backends import TICK_CAMERA, Frame
 
 __all__ = ["FrameSet", "FrameGrouper"]
 
@@ -143,6 +143,8 @@ class FrameGrouper:
         """Add one frame (``now``: the clock's time, default the frame's timestamp); returns the sets
         released by it (deadlines passed by ``now`` first), oldest first."""
         out = self.release_due(frame.timestamp if now is None else now)
+        if frame.camera == TICK_CAMERA:  # time has come to here, nothing else (backends.TICK_CAMERA)
+            return out
         if frame.camera not in self.cameras:
             self._drop(frame, "unknown camera")
             return out

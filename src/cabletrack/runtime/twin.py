@@ -53,7 +53,7 @@ from cabletrack.control.safety import stow_pose
 from cabletrack.sim.observations import simulate_observations
 from cabletrack.sim.twin import TwinErrors, WindSpec, twin_world
 
-from .backends import Blobs, DriveFeedback, Frame, WindReading
+from .backends import TICK_CAMERA, Blobs, DriveFeedback, Frame, WindReading
 
 __all__ = ["TwinWorld", "TwinFrames", "TwinDrives", "TwinWeather", "twin_backends", "twin_state_path",
            "RESPONSE_S"]
@@ -210,6 +210,7 @@ class TwinFrames:
             t = w.start + k * self.period
             if t > w.end:
                 return
+            yield Frame(TICK_CAMERA, k, t)  # the observations of t only once the cycle has come to t
             obs = simulate_observations(self._models, w.layout, w.pose_at(t), w.rng_sensor, noise_px=w.noise_px,
                                         spurious=w.spurious)
             for name in self.cameras:

@@ -27,6 +27,7 @@ from typing import Iterator, Literal, Sequence
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from .backends import TICK_CAMERA, Frame
 from .detection import WindowFrame
 
 __all__ = ["Twin", "TwinImages", "window_of", "twin_frames"]
@@ -138,6 +139,7 @@ class TwinImages:
             t = w.start + k * self.period
             if t > w.end:
                 return
+            yield Frame(TICK_CAMERA, k, t)  # rendered only once the cycle has come to t (backends.TICK_CAMERA)
             T = w.pose_at(t)  # the pose of this trigger (the drums move between commands): every camera sees it
             sun = sun_vector_at(w.plant, t)
             for i, name in enumerate(self.cameras):

@@ -49,6 +49,9 @@ class ViewTap:
 
     def frames(self):
         for f in self.source.frames():
+            if f.image is None and f.blobs is None:
+                yield f  # a tick (runtime.backends.TICK_CAMERA): nothing to show
+                continue
             self._latest[f.camera] = f
             now = _time.perf_counter()
             if now >= self._next:
