@@ -98,6 +98,31 @@ def test_bad_config_more_fails_before_start(tmp_path):
     assert not db.exists()
 
 
+def test_a_missing_or_wrong_camera_network_fails_before_start(tmp_path):
+    from cabletrack.camera import CameraModel, cameras_from_plant, write_camera_file
+    from cabletrack.plant import load_plant
+
+    db = tmp_path / "run.sqlite"
+    cams = cameras_from_plant(load_plant("mosaic-30m"))
+    write_camera_file(tmp_path / "network.yaml", cams, extra={"frame": "network"})
+    write_camera_file(tmp_path / "three.yaml", cams[:3], extra={"frame": "world"})
+    write_camera_file(tmp_path / "intrinsics.yaml", [CameraModel(c.name, c.model, c.width, c.height, c.K, c.dist)
+                                                     for c in cams])
+    small = [CameraModel(c.name, c.model, c.width // 2, c.height // 2, c.K, c.dist, c.T_C_W) for c in cams]
+    write_camera_file(tmp_path / "small.yaml", small, extra={"frame": "world"})
+    cases = [("absent.yaml", "does not exist"), ("network.yaml", "network-frame calibration"),
+             ("three.yaml", "no calibration of camera(s) ['n-high'"), ("intrinsics.yaml", "have no extrinsics"),
+             ("small.yaml", "1224 x 1024 px there")]
+    for name, needle in cases:
+        cfg = tmp_path / "run.toml"
+        cfg.write_text(f'plant = "mosaic-30m"\ncamera_network = "{tmp_path / name}"\n[telemetry]\npath = "{db}"\n'
+                       '[web]\nenabled = false\n')
+        r = runner.invoke(app, ["run", "--config", str(cfg)])
+        err = " ".join(r.stderr.split())
+        assert r.exit_code == 2 and "camera_network" in err and needle in err, (name, err)
+        assert not db.exists()
+
+
 def test_replay_of_an_observations_file(tmp_path):
     """A recording of the parked receiver (the twin's true cameras, its true pose): the replayed run
     measures that pose in every cycle (measuring only: no drives) and ends with the recording."""

@@ -121,3 +121,46 @@ def test_stop_request_reaches_the_safe_state(tmp_path, safe):
         assert np.linalg.norm(p - stow_pose(load_plant("mosaic-30m"))[:3, 3]) < 0.1
     else:
         assert len(df) == 6  # no cycle after the stop: the drives keep the last set-points
+
+
+def _measurement_error_p50(path) -> float:
+    """Median distance of the measured pose from the truth its frames saw (TRACKING cycles)."""
+    df, truth = read_cycles(path), read_truth(path)
+    d = df.merge(truth, on="cycle")
+    d = d[d["state"] == "TRACKING"]
+    e = d[["measured_x_m", "measured_y_m", "measured_z_m"]].to_numpy() - d[["x_m", "y_m", "z_m"]].to_numpy()
+    return float(np.median(np.linalg.norm(e, axis=1)))
+
+
+def test_the_pose_is_measured_with_the_camera_network_file(tmp_path):
+    """``camera_network``: the twin's true cameras written as the calibration remove the design
+    cameras' errors (3 mm, 0.1 mrad): the measurement falls to the pixel noise's error."""
+    from cabletrack.camera import write_camera_file
+
+    def run(path, network=None):
+        cfg = default_config("mosaic-30m", "twin", start_utc=START, end_utc=START + dt.timedelta(minutes=4),
+                             speed="max")
+        cfg = cfg.model_copy(update={"rates": cfg.rates.model_copy(update={"frame_rate_hz": 0.2}),
+                                     "camera_network": network})
+        cfg, plant = resolve(cfg)
+        clock = SourceClock(START - dt.timedelta(minutes=5))
+        frames, drives, weather, world = twin_backends(cfg, plant, clock, seed=0)
+        if network is not None:
+            write_camera_file(network, world.cameras_true, extra={"frame": "world"})
+        writer = TelemetryWriter(path, cables=drives.cables)
+        try:
+            Cycle(cfg, plant, Backends(frames, drives, weather, clock, world.truth), writer).run()
+        finally:
+            frames.close()
+            writer.close()
+        return _measurement_error_p50(path)
+
+    design = run(tmp_path / "design.sqlite")
+    network = tmp_path / "network.yaml"
+    from cabletrack.camera import cameras_from_plant
+
+    write_camera_file(network, cameras_from_plant(resolve(default_config("mosaic-30m", "twin", start_utc=START))[1]),
+                      extra={"frame": "world"})  # resolve checks the file before the twin writes the truth in it
+    true = run(tmp_path / "true.sqlite", str(network))
+    assert design > 2e-3 and true < 1e-3, (design, true)
+    print(f"measurement error p50: design cameras {design * 1e3:.2f} mm, the true ones {true * 1e3:.2f} mm")

@@ -223,6 +223,23 @@ def camera_file_frame(path) -> str | None:
         fs.release()
 
 
+def read_camera_network(path) -> list[CameraModel]:
+    """A camera network to measure poses in the world frame W: a camera file (``calib extrinsic``'s
+    output) whose every camera has its pose (rvec, tvec) and whose frame is not the network frame
+    (first baseline = 1, not metres: a pose there is not in W). Raises CameraFileError naming the
+    file and what was expected."""
+    cams = read_camera_file(path)
+    if camera_file_frame(path) == "network":
+        raise CameraFileError(f"{path} is a network-frame calibration (no datum: first baseline = 1, not metres); "
+                              "expected a world-frame camera network (`calib extrinsic --reference`, or a plant "
+                              "with reference targets)")
+    unposed = [c.name for c in cams if not c.pose_known]
+    if unposed:  # a pose from cameras at the origin would be valid-looking nonsense
+        raise CameraFileError(f"{path}: cameras {unposed} have no extrinsics (rvec, tvec); expected a camera "
+                              "network file with each camera's pose (from `calib extrinsic`), not intrinsics alone")
+    return cams
+
+
 def _camera_from_dict(d: Any, path: Path, index: int | None) -> CameraModel:
     where = f"camera file {str(path)!r}" + (f", cameras[{index}]" if index is not None else "")
     if not isinstance(d, dict):

@@ -30,21 +30,14 @@ def _setup(plant: str | None, cameras: Path | None, targets: Path | None):
     p = load_plant_or_exit(plant) if plant is not None else None
     try:
         if cameras is not None:
-            from cabletrack.camera import read_camera_file
+            from cabletrack.camera import read_camera_network
+            from cabletrack.camera.io import CameraFileError
 
-            cams = read_camera_file(cameras)
-            from cabletrack.camera.io import camera_file_frame
-
-            if camera_file_frame(cameras) == "network":  # baseline 1, not metres: a pose there is not in W
-                fail(f"--cameras {cameras} is a network-frame calibration (no datum: first baseline = 1, not "
-                     "metres); expected a world-frame camera network (`calib extrinsic --reference` or a plant "
-                     "with reference targets)", key="--cameras", value=cameras,
-                     expected="a camera network in the world frame W")
-            unposed = [c.name for c in cams if not c.pose_known]
-            if unposed:  # a pose from cameras at the origin would be valid-looking nonsense
-                fail(f"--cameras {cameras}: cameras {unposed} have no extrinsics (rvec, tvec); expected a camera "
-                     "network file with each camera's pose (from `calib extrinsic`), not intrinsics alone",
-                     key="--cameras", value=cameras, expected="a camera file with rvec and tvec for every camera")
+            try:
+                cams = read_camera_network(cameras)
+            except CameraFileError as err:
+                fail(str(err), key="--cameras", value=cameras,
+                     expected="a camera network file in the world frame W with every camera's rvec and tvec")
         else:
             from cabletrack.camera import cameras_from_plant
 

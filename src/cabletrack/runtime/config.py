@@ -154,6 +154,8 @@ class RunConfig(_Strict):
     start_utc: _dt.datetime | None = Field(None, description="Start of the run (twin: default now; replay: skip to).")
     end_utc: _dt.datetime | None = Field(None, description="End of the run (default: run until stopped or the recording ends).")
     cameras: list[str] = Field(default_factory=list, description="Cameras to use; empty: all of the plant's.")
+    camera_network: str | None = Field(None, description="The calibrated camera network the pose is measured with "
+                                       "(`calib extrinsic`'s world-frame file); default: the plant's design cameras.")
     backend: Backends = Backends()
     replay: Replay = Replay()
     rates: Rates = Rates()
@@ -301,10 +303,38 @@ def resolve(cfg: RunConfig) -> tuple[RunConfig, Plant]:
                       ("replay.weather", cfg.replay.weather if cfg.backend.weather == "replay" else None)):
         if path is not None and not Path(path).exists():
             raise RunConfigError(f"{key} = {path!r}: no such file or folder")
+    measuring_cameras(cfg, plant, cameras)  # a missing or wrong calibration stops the run here
     period = cfg.rates.control_period_s or plant.controller.step_s
     filled = cfg.model_copy(update={"cameras": cameras,
                                     "rates": cfg.rates.model_copy(update={"control_period_s": period})})
     return filled, plant
+
+
+def measuring_cameras(cfg: RunConfig, plant: Plant, cameras=None) -> list:
+    """The camera models the pose is measured with, in the order of ``cameras`` (default
+    ``cfg.cameras``): ``camera_network``'s (each run camera in it, with the plant camera's image size),
+    else the plant's design cameras. Raises RunConfigError naming the file and the camera."""
+    from cabletrack.camera import cameras_from_plant, read_camera_network
+    from cabletrack.camera.io import CameraFileError
+
+    names = list(cameras if cameras is not None else cfg.cameras)
+    design = {c.name: c for c in cameras_from_plant(plant)}
+    if cfg.camera_network is None:
+        return [design[n] for n in names]
+    try:
+        found = {c.name: c for c in read_camera_network(cfg.camera_network)}
+    except CameraFileError as err:
+        raise RunConfigError(f"camera_network = {cfg.camera_network!r}: {err}") from None
+    missing = [n for n in names if n not in found]
+    if missing:
+        raise RunConfigError(f"camera_network = {cfg.camera_network!r}: no calibration of camera(s) {missing} (it has "
+                             f"{sorted(found)}); calibrate them, or leave them out of `cameras`")
+    for n in names:
+        c, d = found[n], design[n]
+        if (c.width, c.height) != (d.width, d.height):
+            raise RunConfigError(f"camera_network = {cfg.camera_network!r}: camera {n!r} is {c.width} x {c.height} px "
+                                 f"there, the plant's {n!r} {d.width} x {d.height} px: another camera's calibration?")
+    return [found[n] for n in names]
 
 
 def default_config(plant: str, backend: Literal["twin", "replay"] = "twin", *, start_utc=None, end_utc=None,

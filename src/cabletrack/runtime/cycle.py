@@ -63,6 +63,7 @@ from cabletrack.control.controller import Measurement, TrackingController
 from cabletrack.control.nominal import nominal_model
 from cabletrack.control.safety import stow_pose
 
+from .config import measuring_cameras
 from .backends import Clock, Drives, Frame, FrameSource, Weather
 from .grouping import FrameGrouper, FrameSet
 from .operator import OperatorChannel, OperatorRequest
@@ -128,7 +129,6 @@ class Cycle:
                  tension_iterations: int = 1, track_window_s: float | None = None,
                  operator: OperatorChannel | None = None, status: StatusBoard | None = None):
         from cabletrack import pose
-        from cabletrack.camera import cameras_from_plant
 
         if cfg.start_utc is None:
             raise ValueError("the cycle needs the run's start time (cfg.start_utc)")
@@ -137,7 +137,7 @@ class Cycle:
         self.start = cfg.start_utc
         self.cameras = tuple(cfg.cameras)
         self._pose = pose
-        self.calibrated = [c for c in cameras_from_plant(plant) if c.name in self.cameras]
+        self.calibrated = measuring_cameras(cfg, plant)  # the calibrated network, or the plant's design
         self.layout = pose.LedLayout.from_plant(plant)
         self.grouper = FrameGrouper(self.cameras, by=cfg.grouping.by, tolerance_s=cfg.tolerance_s,
                                     deadline_s=cfg.deadline_s)
