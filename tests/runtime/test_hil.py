@@ -45,7 +45,7 @@ def test_hil_closes_the_loop_over_gige_and_canopen(tmp_path):
     for name, c in cams.items():
         served = res["twin"]["cameras"][name]["frames"]
         assert 5 <= c["frames"] <= served and c["n_received_packets"] > 100 * c["frames"] and c["connected"]
-    assert res["traffic"]["detection"]["detected"] >= 20 and res["traffic"]["detection"]["failed"] == 0
+    assert res["traffic"]["detection"]["detected"] >= 20 and res["traffic"]["detection"]["failed"] == 0, res["traffic"]["detection"]
     can = res["traffic"]["can"]  # one bus round per command (and per feedback read at a new time)
     # (a set-point set beyond the drives' speed check is refused and counted: a late cycle on a busy
     # machine can ask for one; the loop goes on)

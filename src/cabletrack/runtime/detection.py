@@ -164,7 +164,8 @@ class DetectingSource:
 
     def stats(self) -> dict:
         """The detection's counters and, when the source has them, the source's (``stats()``)."""
-        own = {"detected": self.detected, "passed": self.passed, "timeouts": self.timeouts, "failed": self.failed}
+        own = {"detected": self.detected, "passed": self.passed, "timeouts": self.timeouts, "failed": self.failed,
+               "errors": list(self.errors)}  # the last 10 failures' reasons
         inner = getattr(self.source, "stats", None)
         return {"detection": own, **({"cameras": inner()} if inner is not None else {})}
 
