@@ -137,3 +137,33 @@ def test_led_and_target_ids_are_strings(mosaic_dict, lab):
     assert "LED ids must be unique" in _errors(d)
     d["receiver"]["leds"][1]["id"] = ""
     assert "the id is empty" in _errors(d)
+
+
+def test_tower_structure_and_layered_drum_are_optional(mosaic_dict):
+    # absent: rigid towers and an ideal drum
+    for t in mosaic_dict["towers"]:
+        t.pop("structure", None)
+    for k in ("turns_per_layer", "layer_pitch_m", "dead_turns", "torsional_stiffness_n_m_per_rad"):
+        mosaic_dict["winch"].pop(k, None)
+    for k in [k for k in mosaic_dict["assumptions"] if k.startswith("towers.") or k.startswith("winch.")]:
+        del mosaic_dict["assumptions"][k]
+    p = plant_from_dict(mosaic_dict)
+    assert all(t.structure is None for t in p.towers) and p.winch.turns_per_layer is None
+
+
+def test_mosaic_documents_its_towers_and_drum(mosaic):
+    assert all(t.structure is not None for t in mosaic.towers)
+    for key in ("towers.0.structure", "winch.turns_per_layer", "winch.layer_pitch_m",
+                "winch.torsional_stiffness_n_m_per_rad"):
+        assert key in mosaic.assumptions
+
+
+def test_layering_needs_both_keys(mosaic_dict):
+    del mosaic_dict["winch"]["layer_pitch_m"]
+    del mosaic_dict["assumptions"]["winch.layer_pitch_m"]
+    assert "turns_per_layer and layer_pitch_m go together" in _errors(mosaic_dict)
+
+
+def test_tower_stiffness_must_be_positive(mosaic_dict):
+    mosaic_dict["towers"][0]["structure"]["bending_stiffness_n_m2"] = -1.0
+    assert "towers.0.structure.bending_stiffness_n_m2" in _errors(mosaic_dict)

@@ -146,10 +146,25 @@ class Workspace(_Strict):
         return np.all((p >= np.array(self.min_m)) & (p <= np.array(self.max_m)), axis=-1)
 
 
+class TowerStructure(_Strict):
+    """A tower's compliance: a vertical cantilever clamped at its base (EI and EA uniform over the
+    height, the same in every horizontal direction: a tube or a square lattice), optionally held at
+    its top by guy wires, lumped as one horizontal spring. A tower carries cables at several
+    heights (mosaic-30m: 20 and 10 m), so its compliance is the cantilever's flexibility between
+    those points, not one 3x3 stiffness at the top. Absent: the tower is rigid."""
+
+    bending_stiffness_n_m2: float = Field(gt=0, description="E*I of the tower's section about a horizontal axis. [N m^2]")
+    axial_stiffness_n: float = Field(gt=0, description="E*A of the tower's section. [N]")
+    guy_stiffness_n_per_m: float = Field(
+        default=0.0, ge=0, description="Horizontal stiffness of the guys at the tower's top, any direction; 0: free-standing. [N/m]")
+
+
 class Tower(_Strict):
     name: str
     base_m: Vec3 = Field(description="Foot of the tower in W. [m]")
     height_m: float = Field(gt=0, le=100, description="Height of the tower. [m]")
+    structure: TowerStructure | None = Field(
+        default=None, description="The tower's compliance (a cantilever, optional guys); absent: rigid.")
 
 
 class CableSpec(_Strict):
@@ -174,9 +189,25 @@ class CableSpec(_Strict):
 
 
 class WinchSpec(_Strict):
-    drum_radius_m: float = Field(gt=0, le=2, description="Drum radius (to the rope's centre). [m]")
+    """The winches (one type). With ``turns_per_layer`` and ``layer_pitch_m`` the rope winds in layers
+    (the effective radius grows by the pitch per layer); without them the drum is ideal (one radius)."""
+
+    drum_radius_m: float = Field(gt=0, le=2, description="Drum radius (to the rope's centre, first layer). [m]")
     max_speed_m_s: float = Field(gt=0, description="Largest rope speed. [m/s]")
     max_accel_m_s2: float = Field(gt=0, description="Largest rope acceleration. [m/s^2]")
+    turns_per_layer: int | None = Field(default=None, ge=1, le=10000, description="Turns of rope in one layer. [1]")
+    layer_pitch_m: float | None = Field(
+        default=None, gt=0, le=0.2, description="Radial rise of the rope's centre per layer (about 0.87 d nested, d stacked). [m]")
+    dead_turns: float = Field(default=3.0, ge=0, le=100, description="Turns that stay on the drum at the longest cable. [1]")
+    torsional_stiffness_n_m_per_rad: float | None = Field(
+        default=None, gt=0, description="Torsional stiffness between the drum and its angle measurement (shaft, gearbox). [N m/rad]")
+
+    @model_validator(mode="after")
+    def _layering_pair(self) -> "WinchSpec":
+        if (self.turns_per_layer is None) != (self.layer_pitch_m is None):
+            raise ValueError("turns_per_layer and layer_pitch_m go together: give both (a layered drum) or neither "
+                             "(an ideal drum)")
+        return self
 
 
 class Cable(_Strict):
