@@ -178,6 +178,7 @@ class FKResult:
     jacobian: np.ndarray
     cable_init: tuple | None = None
     tangent: np.ndarray | None = None
+    exit_displacement_m: np.ndarray | None = None
 
 
 @dataclass
@@ -200,7 +201,8 @@ class FKInfo:
 def forward_kinematics(plant, unstretched_lengths, prior_T_W_R=None, *, external_wrench=None, wind_velocity=None,
                        model: str = "catenary", tol_n: float = 1e-7, max_iterations: int = 40,
                        warm_start: "FKResult | None" = None, fallback: bool = True, ea_n=None,
-                       linear_mass_kg_per_m=None) -> tuple[FKResult, FKInfo]:
+                       linear_mass_kg_per_m=None, towers: str = "rigid", exit_offsets_m=None,
+                       tol_deflection_m: float = 1e-5, max_tower_iterations: int = 30) -> tuple[FKResult, FKInfo]:
     """Equilibrium pose of the receiver for given unstretched cable lengths and loads.
 
     Parameters
@@ -218,11 +220,79 @@ def forward_kinematics(plant, unstretched_lengths, prior_T_W_R=None, *, external
     fallback : where Newton fails from the prior, retry once from geometric_prior(prior).
     ea_n : optional (m,) [N] per-cable axial stiffness (default: ``plant.cable.ea_n`` for all).
     linear_mass_kg_per_m : optional (m,) [kg/m] per-cable linear mass (default: the plant's).
+    towers : "rigid" or "compliant": the towers with a ``structure`` deflect under their cables
+        (cdpr.supports); the exit displacements u solve u = C F(u) by a quasi-Newton iteration whose
+        Jacobian holds the receiver still (each cable's axial stiffness EA / L0 and its turning
+        tension / length), to ``tol_deflection_m`` [m] in at most ``max_tower_iterations``;
+        ``res.exit_displacement_m`` (..., m, 3) [m] is the deflection found.
+    exit_offsets_m : optional (m, 3) [m] displacement of every exit (the same for all poses).
 
     Returns (FKResult, FKInfo), as the estimators of cabletrack do; ``info.converged`` False with
     an ``info.reason`` when Newton did not reach tol_n.
     """
-    props = dict(ea_n=ea_n, linear_mass_kg_per_m=linear_mass_kg_per_m)
+    if towers not in ("rigid", "compliant"):
+        raise ValueError(f"towers must be one of ('rigid', 'compliant'), got {towers!r}")
+    kw = dict(external_wrench=external_wrench, wind_velocity=wind_velocity, model=model, tol_n=tol_n,
+              max_iterations=max_iterations, fallback=fallback, ea_n=ea_n, linear_mass_kg_per_m=linear_mass_kg_per_m)
+    if towers == "compliant":
+        return _fk_compliant_towers(plant, unstretched_lengths, prior_T_W_R, kw, warm_start, exit_offsets_m,
+                                    tol_deflection_m, max_tower_iterations)
+    return _forward_kinematics_fallback(plant, unstretched_lengths, prior_T_W_R, warm_start=warm_start,
+                                        exit_offsets_m=exit_offsets_m, **kw)
+
+
+def _fk_compliant_towers(plant, unstretched_lengths, prior_T_W_R, kw, warm_start, exit_offsets_m, tol_m, max_passes):
+    """FK with the exits where the towers' deflection puts them (one pose; see forward_kinematics)."""
+    from .supports import exit_displacements, tower_forces
+
+    robot = robot_from_plant(plant, ea_n=kw["ea_n"], linear_mass_kg_per_m=kw["linear_mass_kg_per_m"])
+    C, m = robot.exit_flexibility_m_per_n, robot.n_cables
+    L = np.asarray(unstretched_lengths, dtype=float)
+    if L.shape != (m,) or (prior_T_W_R is not None and np.shape(prior_T_W_R) != (4, 4)):
+        raise ValueError(f"towers='compliant' solves one pose: unstretched_lengths ({m},) and prior_T_W_R (4, 4), "
+                         f"got {L.shape} and {np.shape(prior_T_W_R)}")
+    base = np.zeros((m, 3)) if exit_offsets_m is None else np.asarray(exit_offsets_m, float)
+    u = np.zeros((m, 3))
+    prior, warm = prior_T_W_R, warm_start
+    ea = np.broadcast_to(np.asarray(robot.ea_n, float), (m,))
+    I3 = np.eye(3)
+    for k in range(max_passes):
+        res, info = _forward_kinematics_fallback(plant, L, prior, warm_start=warm, exit_offsets_m=base + u, **kw)
+        if C is None or not bool(info.balanced):
+            break
+        shifted = robot.with_(exits_m=robot.exits_m + base + u)
+        B = attachment_points_world(shifted, res.T_W_R)
+        _, e_h = horizontal_frame(shifted, B)
+        tan = np.asarray(res.tangent, float)
+        u_dir = tan[:, 0:1] * e_h + tan[:, 1:2] * EZ  # the tangent at the exit, toward the receiver
+        Te = np.asarray(res.tension_exit, float)
+        g = u - exit_displacements(C, tower_forces(Te, u_dir))
+        step = float(np.max(np.abs(g)))
+        if step <= tol_m:
+            break
+        # dF_i/du_i with the receiver held: the rope's axial stiffness and the cable turning about B
+        chord = np.linalg.norm(B - (robot.exits_m + base + u), axis=-1)
+        D = (-(ea / L)[:, None, None] * (u_dir - EZ)[:, :, None] * u_dir[:, None, :]
+             - (Te / chord)[:, None, None] * (I3 - u_dir[:, :, None] * u_dir[:, None, :]))
+        Dfull = np.zeros((m, 3, m, 3))
+        Dfull[np.arange(m), :, np.arange(m), :] = D
+        G = np.eye(3 * m) - C @ Dfull.reshape(3 * m, 3 * m)
+        u = u - np.linalg.solve(G, g.reshape(-1)).reshape(m, 3)
+        prior, warm = res.T_W_R, res
+    else:
+        info.converged = np.asarray(False)
+        info.reason = np.asarray(f"the towers' deflection did not settle ({1e3 * step:.3f} mm after {max_passes} passes)")
+    res.exit_displacement_m = u
+    return res, info
+
+
+def _forward_kinematics_fallback(plant, unstretched_lengths, prior_T_W_R, *, external_wrench=None,
+                                 wind_velocity=None, model="catenary", tol_n=1e-7, max_iterations=40,
+                                 warm_start=None, fallback=True, ea_n=None, linear_mass_kg_per_m=None,
+                                 exit_offsets_m=None):
+    """forward_kinematics with the exits rigid (moved by exit_offsets_m), retrying once from the
+    straight-cable fit where Newton fails from the prior."""
+    props = dict(ea_n=ea_n, linear_mass_kg_per_m=linear_mass_kg_per_m, exit_offsets_m=exit_offsets_m)
     if prior_T_W_R is None:
         prior_T_W_R = geometric_prior(plant, unstretched_lengths)
         fallback = False
@@ -265,11 +335,13 @@ def forward_kinematics(plant, unstretched_lengths, prior_T_W_R=None, *, external
 def _forward_kinematics(plant, unstretched_lengths, prior_T_W_R, *, external_wrench=None, wind_velocity=None,
                         model: str = "catenary", tol_n: float = 1e-7, max_iterations: int = 40,
                         warm_start: "FKResult | None" = None, ea_n=None,
-                        linear_mass_kg_per_m=None) -> tuple[FKResult, FKInfo]:
+                        linear_mass_kg_per_m=None, exit_offsets_m=None) -> tuple[FKResult, FKInfo]:
     """Newton from the given prior (see forward_kinematics)."""
     if model not in FK_MODELS:
         raise ValueError(f"model must be one of {FK_MODELS}, got {model!r}")
     robot = robot_from_plant(plant, ea_n=ea_n, linear_mass_kg_per_m=linear_mass_kg_per_m)
+    if exit_offsets_m is not None:
+        robot = robot.with_(exits_m=robot.exits_m + np.asarray(exit_offsets_m, float))
     L = np.asarray(unstretched_lengths, dtype=float)
     T0 = np.asarray(prior_T_W_R, dtype=float)
     if L.shape[-1:] != (robot.n_cables,):

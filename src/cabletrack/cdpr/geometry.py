@@ -25,6 +25,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .catenary import G0
+from .drum import Drum, drum_from_plant
+from .supports import exit_flexibility
 
 EZ = np.array([0.0, 0.0, 1.0])
 
@@ -36,7 +38,10 @@ class CableRobot:
     exits_m (m, 3) [m] in W; attachments_m (m, 3) [m] in R; pulley_radius_m (m,) [m];
     ea_n [N] and weight_per_length_n_m [N/m]: one value for all cables, or (m,) per cable
     (``robot_from_plant(..., ea_n=, linear_mass_kg_per_m=)``); tension_min_n, tension_max_n [N];
-    length_min_m, length_max_m [m]; drum_radius_m [m]; names (m,) str.
+    length_min_m, length_max_m [m]; drum_radius_m [m]; names (m,) str;
+    drum: the layered drum (cdpr.drum.Drum) or None for an ideal one (angle = length / drum_radius_m);
+    exit_flexibility_m_per_n (3m, 3m) [m/N]: the towers' compliance at the exits (cdpr.supports),
+    None for rigid towers.
     """
 
     names: tuple
@@ -50,6 +55,8 @@ class CableRobot:
     length_min_m: float
     length_max_m: float
     drum_radius_m: float
+    drum: "Drum | None" = None
+    exit_flexibility_m_per_n: np.ndarray | None = None
 
     @property
     def n_cables(self) -> int:
@@ -83,7 +90,9 @@ def robot_from_plant(plant, *, ea_n=None, linear_mass_kg_per_m=None) -> CableRob
             ea_n=float(c.ea_n), weight_per_length_n_m=float(c.linear_mass_kg_per_m * G0),
             tension_min_n=float(c.tension_min_n), tension_max_n=float(c.tension_max_n),
             length_min_m=float(c.length_min_m), length_max_m=float(c.length_max_m),
-            drum_radius_m=float(plant.winch.drum_radius_m))
+            drum_radius_m=float(plant.winch.drum_radius_m),
+            drum=drum_from_plant(plant) if plant.winch.turns_per_layer is not None else None,
+            exit_flexibility_m_per_n=exit_flexibility(plant))
     kw = {}
     for name, v, field_, scale, bound in (("ea_n", ea_n, "ea_n", 1.0, "> 0"),
                                           ("linear_mass_kg_per_m", linear_mass_kg_per_m,
@@ -165,7 +174,10 @@ def chord_tangent(robot: CableRobot, B_W) -> np.ndarray:
 
 
 def drum_angles(robot: CableRobot, unstretched_lengths) -> np.ndarray:
-    """Drum angle [rad] for a paid-out unstretched length [m] (measured from exit_m)."""
+    """Drum angle [rad] for a paid-out unstretched length [m] (measured from exit_m); with the rope's
+    layers where the plant's drum has them (cdpr.drum)."""
+    if robot.drum is not None:
+        return robot.drum.angle_from_length(unstretched_lengths)
     return np.asarray(unstretched_lengths, dtype=float) / robot.drum_radius_m
 
 

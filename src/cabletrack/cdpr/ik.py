@@ -30,8 +30,10 @@ from .catenary import CatenaryResult, catenary_from_tension_b, catenary_spans
 from .geometry import (EZ, CableRobot, attachment_points_world, chord_tangent, drum_angles, plane_to_world,
                        robot_from_plant, spans, straight_tangent)
 from .statics import distribute_tensions, load_wrench, structure_matrix
+from .supports import exit_displacements, tower_forces
 
 MODELS = ("catenary", "elastic", "straight")
+TOWERS = ("rigid", "compliant")
 
 
 @dataclass
@@ -49,6 +51,9 @@ class IKResult:
     wrench (..., 6): the load balanced. feasible (...,) bool and reason (...,) str (which cable
     at which bound, or lengths out of range). residual_n (...,) [N, N m]: |sum of cable wrenches +
     load|. iterations (...,). catenary: the per-cable CatenaryResult (model "catenary").
+    exit_displacement_m (..., m, 3) [m]: how far the compliant towers moved each exit (exit_points_m
+    include it); tower_iterations (...,): fixed-point passes over the towers; both None with
+    ``towers="rigid"``.
     """
 
     T_W_R: np.ndarray
@@ -73,6 +78,8 @@ class IKResult:
     wrap_angle: np.ndarray
     e_h: np.ndarray
     catenary: CatenaryResult | None = None
+    exit_displacement_m: np.ndarray | None = None
+    tower_iterations: np.ndarray | None = None
 
     @property
     def sag_m(self) -> np.ndarray:
@@ -127,7 +134,9 @@ def _tension_bounds(robot: CableRobot, B, tangent):
 def inverse_kinematics(plant, T_W_R, *, external_wrench=None, wind_velocity=None, model: str = "catenary",
                        tension_reference=None, method: str = "qp", tol_n: float = 1e-3,
                        max_iterations: int = 200, ea_n=None, linear_mass_kg_per_m=None,
-                       warm_start: "IKResult | None" = None, tension_floor_n=None) -> IKResult:
+                       warm_start: "IKResult | None" = None, tension_floor_n=None, towers: str = "rigid",
+                       tol_deflection_m: float = 1e-5, max_tower_iterations: int = 20,
+                       exit_offsets_m=None) -> IKResult:
     """Inverse kinematics of the cable robot at poses T_W_R (..., 4, 4) (docs/conventions.md).
 
     Parameters
@@ -148,15 +157,94 @@ def inverse_kinematics(plant, T_W_R, *, external_wrench=None, wind_velocity=None
         the straight-cable pass, which saves most iterations along a trajectory.
     tension_floor_n : optional lower tension bound [N], a scalar or one per pose (...,), instead of
         ``plant.cable.tension_min_n`` (workspace.prestress_capacity bisects on it).
+    towers : "rigid" (the exits are the plant's ``exit_m``) or "compliant": the towers with a
+        ``structure`` deflect under their cables' pulls (cdpr.supports); receiver, cables and towers
+        are solved together by a fixed point on the exit displacements, to ``tol_deflection_m`` [m]
+        in at most ``max_tower_iterations`` passes (3 to 4 at mosaic-30m; the tensions follow from
+        statics, so the geometry's small change barely moves them). Towers without a structure stay put.
+    exit_offsets_m : optional (m, 3) [m] displacement of every exit (the same for all poses), e.g. a
+        twin's true exits or a tower's deflection.
 
     Returns IKResult; infeasible poses are flagged elementwise (feasible False, reason), never NaN.
     """
     if model not in MODELS:
         raise ValueError(f"model must be one of {MODELS}, got {model!r}")
+    if towers not in TOWERS:
+        raise ValueError(f"towers must be one of {TOWERS}, got {towers!r}")
     T = np.asarray(T_W_R, dtype=float)
     if T.shape[-2:] != (4, 4):
         raise ValueError(f"T_W_R must have shape (..., 4, 4), got {T.shape}")
+    kw = dict(external_wrench=external_wrench, wind_velocity=wind_velocity, model=model,
+              tension_reference=tension_reference, method=method, tol_n=tol_n, max_iterations=max_iterations,
+              ea_n=ea_n, linear_mass_kg_per_m=linear_mass_kg_per_m, tension_floor_n=tension_floor_n)
+    if towers == "compliant":
+        return _ik_compliant_towers(plant, T, kw, warm_start, exit_offsets_m, tol_deflection_m, max_tower_iterations)
+    return _inverse_kinematics(plant, T, warm_start=warm_start, exit_offsets_m=exit_offsets_m, **kw)
+
+
+def _ik_compliant_towers(plant, T, kw, warm_start, exit_offsets_m, tol_m, max_passes) -> IKResult:
+    """IK with the exits where the towers' deflection puts them: per pose, the fixed point
+    u = C F(u) (C the exits' flexibility, F the cables' pulls on the towers at exits moved by u)."""
+    robot = robot_from_plant(plant, ea_n=kw["ea_n"], linear_mass_kg_per_m=kw["linear_mass_kg_per_m"])
+    C, m = robot.exit_flexibility_m_per_n, robot.n_cables
+    base = np.zeros((m, 3)) if exit_offsets_m is None else np.asarray(exit_offsets_m, float)
+    batch = T.shape[:-2]
+    Tf = T.reshape(-1, 4, 4)
+    n = Tf.shape[0]
+    ext, wind, floor = kw["external_wrench"], kw["wind_velocity"], kw["tension_floor_n"]
+    per_pose = lambda x, size, i: None if x is None else np.broadcast_to(np.asarray(x, float), batch + size).reshape((n,) + size)[i]  # noqa: E731
+    out = []
+    for i in range(n):
+        kwi = dict(kw, external_wrench=per_pose(ext, (6,), i), wind_velocity=per_pose(wind, (3,), i),
+                   tension_floor_n=per_pose(floor, (), i))
+        u = np.zeros((m, 3))
+        warm = warm_start if n == 1 else None
+        for k in range(max_passes):
+            r = _inverse_kinematics(plant, Tf[i], warm_start=warm, exit_offsets_m=base + u, **kwi)
+            if C is None:
+                break
+            u_new = exit_displacements(C, tower_forces(r.tension_exit, r.tangent_exit))
+            step = float(np.max(np.abs(u_new - u)))
+            if step <= tol_m:
+                break
+            u = u_new
+            warm = r if bool(r.feasible) else None
+        else:
+            r.feasible = np.asarray(False)
+            r.reason = np.asarray("; ".join(x for x in (str(r.reason), f"the towers' deflection did not settle "
+                                                        f"({1e3 * step:.3f} mm after {max_passes} passes)") if x))
+        r.exit_displacement_m = u
+        r.tower_iterations = np.asarray(k + 1)
+        out.append(r)
+    return out[0] if n == 1 and batch == () else _stack(out, batch)
+
+
+def _stack(results, batch):
+    """One IKResult of batch shape from single-pose ones."""
+    def stack(objs):
+        first = objs[0]
+        d = {}
+        for name, v in first.__dict__.items():
+            if isinstance(v, np.ndarray):
+                d[name] = np.stack([o.__dict__[name] for o in objs]).reshape(batch + v.shape)
+            elif name == "catenary" and v is not None:
+                d[name] = stack([o.catenary for o in objs])
+            else:
+                d[name] = v
+        new = object.__new__(type(first))
+        new.__dict__.update(d)
+        return new
+    return stack(results)
+
+
+def _inverse_kinematics(plant, T, *, external_wrench=None, wind_velocity=None, model: str = "catenary",
+                        tension_reference=None, method: str = "qp", tol_n: float = 1e-3,
+                        max_iterations: int = 200, ea_n=None, linear_mass_kg_per_m=None,
+                        warm_start: "IKResult | None" = None, tension_floor_n=None, exit_offsets_m=None) -> IKResult:
+    """inverse_kinematics with the plant's exits (moved by exit_offsets_m), the towers rigid."""
     robot = robot_from_plant(plant, ea_n=ea_n, linear_mass_kg_per_m=linear_mass_kg_per_m)
+    if exit_offsets_m is not None:
+        robot = robot.with_(exits_m=robot.exits_m + np.asarray(exit_offsets_m, float))
     batch = T.shape[:-2]
     Tf = T.reshape(-1, 4, 4)
     n = Tf.shape[0]
