@@ -77,3 +77,33 @@ def test_fk_against_the_plants_limits(mosaic):
     r = runner.invoke(app, ["cdpr", "fk", "--plant", "mosaic-30m", "--lengths", L, "--json"])
     d = json.loads(r.stdout)
     assert r.exit_code == 0 and d["plausible"] and d["problems"] == [] and d["warnings"] == []
+
+
+def test_chain_table_json(mosaic):
+    from cabletrack.cdpr.chain import chain_effects
+
+    t = "2026-06-21T13:30+00:00"
+    r = runner.invoke(app, ["cdpr", "chain", "--plant", "mosaic-30m", "--time", t, "--no-pose-errors", "--json"])
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.stdout)
+    q = d["poses"][0]
+    assert q["time"] == t and set(q["dL_mm"]) == set(d["elements"])
+    lib = chain_effects(mosaic, _aim(mosaic, t), pose_errors=False)
+    assert np.allclose(q["dL_mm"]["towers"], np.round(1e3 * lib.dL["towers"][0], 2))
+    r = runner.invoke(app, ["cdpr", "chain", "--plant", "mosaic-30m", "--time", t, "--no-pose-errors"])
+    assert r.exit_code == 0 and "towers" in r.output and "[mm]" in r.output
+
+
+def _aim(plant, t):
+    import pandas as pd
+
+    from cabletrack.optics import trajectory
+
+    return trajectory(plant, pd.DatetimeIndex([t]), trackable_only=False)[1].T_W_R[0]
+
+
+def test_chain_bad_inputs():
+    r = runner.invoke(app, ["cdpr", "chain", "--plant", "mosaic-30m", "--pulley-loss", "0.7"])
+    assert r.exit_code != 0 and "--pulley-loss" in r.output
+    r = runner.invoke(app, ["cdpr", "chain", "--plant", "lab-1to15"])
+    assert r.exit_code != 0 and "no cables" in r.output

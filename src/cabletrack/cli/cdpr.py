@@ -328,3 +328,63 @@ def _prestress_summary(p, times, T_W_R) -> dict:
     return {"min_n": float(c.min()) if len(c) else None, "p5_n": float(np.percentile(c, 5)) if len(c) else None,
             "median_n": float(np.median(c)) if len(c) else None, "n_below_tension_min": int((~ok).sum()),
             "resolution_n": r.resolution_n, "lowest": lowest}
+
+
+CHAIN_TIMES = ("2026-06-21T08:00+00:00", "2026-06-21T13:30+00:00", "2026-06-21T17:30+00:00",
+               "2026-12-21T09:30+00:00", "2026-12-21T12:30+00:00", "2026-12-21T14:30+00:00",
+               "2026-03-20T08:00+00:00", "2026-03-20T16:00+00:00")
+
+
+@app.command("chain")
+def chain_cmd(
+    plant: str = typer.Option(..., "--plant", help="Preset or TOML file."),
+    times: list[str] | None = typer.Option(None, "--time", help="ISO-8601 time with offset, repeatable: the aim pose "
+                                           "for the sun then (default 8 times of June 21, December 21 and March 20)."),
+    pulley_loss: float = typer.Option(0.02, "--pulley-loss", help="Tension lost over a pulley, a fraction (0.02: a "
+                                      "rolling-bearing sheave's efficiency 0.98)."),
+    pose_errors: bool = typer.Option(True, "--pose-errors/--no-pose-errors", help="Also the receiver's position error "
+                                     "of leaving each element out (the true plant's FK; about 0.3 s a pose)."),
+    json: bool = typer.Option(False, "--json", help="Machine-readable output, per pose and cable [mm]."),
+) -> None:
+    """What each element of the chain (stretch, sag, towers, lead rope, drum layering, gearbox torsion, pulley
+    friction) changes in the cable lengths at aim poses, and how far the receiver goes if it is left out."""
+    from cabletrack.cdpr.chain import ELEMENTS, chain_effects
+
+    p = load_plant_or_exit(plant)
+    _robot_or_exit(p)
+    if not 0 <= pulley_loss < 0.5:
+        fail(f"--pulley-loss must be a fraction in [0, 0.5), got {pulley_loss}", key="--pulley-loss",
+             value=pulley_loss, expected="a fraction in [0, 0.5)")
+    times = list(times or CHAIN_TIMES)
+    T = np.array([_aim_pose(p, t) for t in times])
+    c = chain_effects(p, T, pulley_loss=pulley_loss, pose_errors=pose_errors)
+    mm = lambda x: np.round(1e3 * np.asarray(x, float), 2)  # noqa: E731
+    poses = []
+    for i, t in enumerate(times):
+        poses.append({"time": t, "centre_m": T[i, :3, 3], "axis": T[i, :3, 2], "feasible": bool(c.feasible[i]),
+                      "reason": str(c.reason[i]), "tensions_n": np.round(c.tensions[i], 1),
+                      "tension_exit_n": np.round(c.tension_exit[i], 1),
+                      "exit_displacement_mm": mm(c.exit_displacement_m[i]),
+                      "dL_mm": {k: mm(c.dL[k][i]) for k in ELEMENTS},
+                      "pose_error_mm": {k: float(mm(c.pose_error_m[k][i])) for k in ELEMENTS}})
+    notes = dict(c.notes, lead_lengths_m=np.asarray(c.notes["lead_lengths_m"]).tolist())
+    out = {"plant": p.name, "cables": list(c.names), "elements": list(ELEMENTS), "home_lengths_m": c.home_lengths_m,
+           "notes": notes, "poses": poses}
+    if json:
+        print_json(out)
+        return
+    tab = Table(title=escape(f"{p.name}: largest change in a cable's unstretched length by element [mm] "
+                             f"(the receiver's position error if the element is left out [mm])"), box=box.SIMPLE_HEAD)
+    for col in ("time UTC", "centre [m]", "T [kN]") + ELEMENTS:
+        tab.add_column(escape(col), justify="right", no_wrap=True)
+    for i, q in enumerate(poses):
+        cells = []
+        for k in ELEMENTS:
+            d, e = q["dL_mm"][k], q["pose_error_mm"][k]
+            cells.append(f"{d[np.argmax(np.abs(d))]:+.1f}" + ("" if np.isnan(e) else f" ({e:.0f})"))
+        tab.add_row(q["time"][5:16].replace("T", " "), ",".join(f"{x:.1f}" for x in T[i, :3, 3]),
+                    f"{c.tensions[i].min() / 1e3:.1f}-{c.tensions[i].max() / 1e3:.1f}", *cells)
+    console.print(tab)
+    console.print(f"towers: {', '.join(notes['compliant_towers']) or 'all rigid (no structure in the plant)'}; drum "
+                  f"{'layered' if notes['drum_layered'] else 'ideal'}; lead ropes {notes['lead_lengths_m']} m (winch at the "
+                  f"tower's foot); pulley loss {pulley_loss:.1%}; winches homed at the stow pose; no wind")
