@@ -221,9 +221,9 @@ def forward_kinematics(plant, unstretched_lengths, prior_T_W_R=None, *, external
     ea_n : optional (m,) [N] per-cable axial stiffness (default: ``plant.cable.ea_n`` for all).
     linear_mass_kg_per_m : optional (m,) [kg/m] per-cable linear mass (default: the plant's).
     towers : "rigid" or "compliant": the towers with a ``structure`` deflect under their cables
-        (cdpr.supports); the exit displacements u solve u = C F(u) by a quasi-Newton iteration whose
-        Jacobian holds the receiver still (each cable's axial stiffness EA / L0 and its turning
-        tension / length), to ``tol_deflection_m`` [m] in at most ``max_tower_iterations``;
+        (cdpr.supports); the exit displacements u solve u = C F(u) by Newton's method, whose
+        Jacobian dF/du has the cables' stiffness and the receiver's response to the exits' move
+        (the wrench Jacobian), to ``tol_deflection_m`` [m] in at most ``max_tower_iterations``;
         ``res.exit_displacement_m`` (..., m, 3) [m] is the deflection found.
     exit_offsets_m : optional (m, 3) [m] displacement of every exit (the same for all poses).
 
@@ -254,8 +254,6 @@ def _fk_compliant_towers(plant, unstretched_lengths, prior_T_W_R, kw, warm_start
     base = np.zeros((m, 3)) if exit_offsets_m is None else np.asarray(exit_offsets_m, float)
     u = np.zeros((m, 3))
     prior, warm = prior_T_W_R, warm_start
-    ea = np.broadcast_to(np.asarray(robot.ea_n, float), (m,))
-    I3 = np.eye(3)
     for k in range(max_passes):
         res, info = _forward_kinematics_fallback(plant, L, prior, warm_start=warm, exit_offsets_m=base + u, **kw)
         if C is None or not bool(info.balanced):
@@ -270,13 +268,7 @@ def _fk_compliant_towers(plant, unstretched_lengths, prior_T_W_R, kw, warm_start
         step = float(np.max(np.abs(g)))
         if step <= tol_m:
             break
-        # dF_i/du_i with the receiver held: the rope's axial stiffness and the cable turning about B
-        chord = np.linalg.norm(B - (robot.exits_m + base + u), axis=-1)
-        D = (-(ea / L)[:, None, None] * (u_dir - EZ)[:, :, None] * u_dir[:, None, :]
-             - (Te / chord)[:, None, None] * (I3 - u_dir[:, :, None] * u_dir[:, None, :]))
-        Dfull = np.zeros((m, 3, m, 3))
-        Dfull[np.arange(m), :, np.arange(m), :] = D
-        G = np.eye(3 * m) - C @ Dfull.reshape(3 * m, 3 * m)
+        G = np.eye(3 * m) - C @ _tower_force_jacobian(shifted, B, L, res, u_dir, kw["model"])
         u = u - np.linalg.solve(G, g.reshape(-1)).reshape(m, 3)
         prior, warm = res.T_W_R, res
     else:
@@ -284,6 +276,31 @@ def _fk_compliant_towers(plant, unstretched_lengths, prior_T_W_R, kw, warm_start
         info.reason = np.asarray(f"the towers' deflection did not settle ({1e3 * step:.3f} mm after {max_passes} passes)")
     res.exit_displacement_m = u
     return res, info
+
+
+def _tower_force_jacobian(robot, B, L, res, u_dir, model):
+    """d(forces on the towers at the exits)/d(exit positions) (3m, 3m) at an FK solution, the receiver
+    moving to its new equilibrium: each cable's dF/dB (K, cable_state) with the pose's response
+    dx = -J^-1 dg/de (J the wrench Jacobian of the solution)."""
+    m = robot.n_cables
+    T = np.asarray(res.T_W_R, float)
+    st = cable_state(robot, B[None], L[None], np.asarray(res.tangent, float)[None],
+                     np.asarray(res.tension_exit, float)[None], model=model,
+                     init=None if res.cable_init is None else tuple(np.asarray(x)[None] for x in res.cable_init))
+    K = st.K[0]  # (m, 3, 3): d(force on the receiver)/dB = -d/d(exit)
+    b = B - T[:3, 3]
+    Sb = skew(b)
+    dg_de = np.zeros((6, m, 3))  # the wrench on the receiver per exit move
+    dg_de[:3] = np.moveaxis(-K, 0, 1)
+    dg_de[3:] = np.moveaxis(-Sb @ K, 0, 1)
+    dx_de = -np.linalg.solve(np.asarray(res.jacobian, float), dg_de.reshape(6, 3 * m))  # (6, 3m)
+    dB_de = np.einsum("mij,jk->mik", np.concatenate([-Sb, np.broadcast_to(np.eye(3), (m, 3, 3))], -1), dx_de)
+    E = np.zeros((m, 3, m, 3))
+    E[np.arange(m), :, np.arange(m), :] = np.eye(3)
+    E = E.reshape(m, 3, 3 * m)
+    dFfree = K @ (E - dB_de)  # the cable's pull at its exit: -(force on the receiver) + its weight
+    dT = np.einsum("mi,mik->mk", u_dir, dFfree)
+    return (dFfree - EZ[None, :, None] * dT[:, None, :]).reshape(3 * m, 3 * m)
 
 
 def _forward_kinematics_fallback(plant, unstretched_lengths, prior_T_W_R, *, external_wrench=None,
