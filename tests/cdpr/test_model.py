@@ -246,3 +246,16 @@ def test_straight_mode_without_pulleys_is_the_old_control_model(mosaic, year_pos
     with_pulleys = cdpr.inverse_kinematics(mosaic, year_poses, model="elastic", tension_reference=t_ref)
     off = np.abs(with_pulleys.unstretched_lengths - L_old).max()
     assert 0.1 < off < 0.2
+
+
+def test_model_with_compliant_towers(mosaic, pose_typical):
+    from cabletrack.cdpr import CableRobotModel, inverse_kinematics
+
+    m = CableRobotModel(mosaic, towers="compliant")
+    r = m.ik(pose_typical, np.zeros(3))
+    lib = inverse_kinematics(mosaic, pose_typical, towers="compliant", external_wrench=np.zeros(6))
+    assert np.allclose(r.unstretched_lengths, lib.unstretched_lengths, atol=1e-6)
+    f, info = m.fk(r.unstretched_lengths, np.zeros(3), pose_typical)
+    assert bool(info.converged) and np.abs(f.T_W_R[:3, 3] - pose_typical[:3, 3]).max() < 1e-4
+    with pytest.raises(ValueError, match="towers must be one of"):
+        CableRobotModel(mosaic, towers="soft")

@@ -119,3 +119,19 @@ def test_bad_error_sizes_raise():
         TwinErrors(ea_rel=-0.1)
     with pytest.raises(ValueError, match="turbulence_intensity"):
         WindSpec(turbulence_intensity=1.5)
+
+
+def test_compliant_towers_are_drawn_last_and_scaled(mosaic):
+    rigid = TruePlant(mosaic, TwinErrors(), np.random.default_rng(7))
+    soft = TruePlant(mosaic, TwinErrors(), np.random.default_rng(7), towers="compliant")
+    # the other errors of the seed are the same
+    assert np.array_equal(rigid.exit_points_m, soft.exit_points_m) and np.array_equal(rigid.ea_n, soft.ea_n)
+    assert np.array_equal(rigid.homing_offset_m, soft.homing_offset_m)
+    assert np.all(rigid.tower_stiffness == 1.0) and "towers" not in rigid.summary()
+    k = soft.tower_stiffness
+    assert np.all(np.abs(k - 1) <= 0.2) and np.any(k != 1)
+    for t, t0, f in zip(soft.true_plant.towers, mosaic.towers, k):
+        assert t.structure.bending_stiffness_n_m2 == pytest.approx(f * t0.structure.bending_stiffness_n_m2)
+    assert soft.model.towers == "compliant" and soft.summary()["towers"] == "compliant"
+    with pytest.raises(ValueError, match="towers must be"):
+        TruePlant(mosaic, TwinErrors(), np.random.default_rng(7), towers="soft")

@@ -41,7 +41,7 @@ from ..geometry import cross
 from .catenary import catenary_spans
 from .fk import FKInfo, FKResult, forward_kinematics
 from .geometry import robot_from_plant
-from .ik import IKResult, inverse_kinematics
+from .ik import TOWERS, IKResult, inverse_kinematics
 
 KINEMATICS = {"catenary": "catenary", "straight": "elastic"}  # model name -> cdpr's cable model
 
@@ -77,7 +77,9 @@ class CableRobotModel:
     cables); tension_margin_n [N]: the IK distributes the tensions within [tension_min + margin,
     tension_max] where it can, else within [tension_min, tension_max] (infeasible only outside
     those), so that the real plant's tensions, which differ from the model's by a few hundred
-    newtons (hoses, ropes, exits), stay above tension_min; see ``cabletrack.control.nominal_model``.
+    newtons (hoses, ropes, exits), stay above tension_min; see ``cabletrack.control.nominal_model``;
+    towers: ``"rigid"`` (default) or ``"compliant"`` (the towers with a ``structure`` deflect under
+    their cables, in the IK and the FK: cdpr.supports).
 
     For the tension loop, ``wrench_matrix`` and ``compliance`` are the cables' own (at fixed ends:
     the catenaries' dF/dT, whose tangents turn as the sag changes; the straight cables' chord
@@ -89,9 +91,12 @@ class CableRobotModel:
     """
 
     def __init__(self, plant, *, kinematics: str = "catenary", ea_n=None, linear_mass_kg_per_m=None,
-                 tension_margin_n: float = 0.0):
+                 tension_margin_n: float = 0.0, towers: str = "rigid"):
         if kinematics not in KINEMATICS:
             raise ValueError(f"kinematics must be one of {tuple(KINEMATICS)}, got {kinematics!r}")
+        if towers not in TOWERS:
+            raise ValueError(f"towers must be one of {TOWERS}, got {towers!r}")
+        self.towers = towers
         if not (np.isfinite(tension_margin_n) and tension_margin_n >= 0):
             raise ValueError(f"tension_margin_n must be a finite number >= 0 [N], got {tension_margin_n}")
         if not plant.has_cable_robot:
@@ -183,6 +188,8 @@ class CableRobotModel:
             return last[2]
         warm = last[2] if last is not None and bool(last[2].feasible) else None
         kw = dict(external_wrench=self._wrench(f), warm_start=warm, model=self.cable_model, **self.props)
+        if self.towers != "rigid":
+            kw["towers"] = self.towers
         margin = self.tension_margin_n > 0
         floor = self.plant.cable.tension_min_n + self.tension_margin_n if margin else None
         r = inverse_kinematics(self.plant, T, tension_floor_n=floor, **kw)
@@ -199,7 +206,7 @@ class CableRobotModel:
         converged call."""
         res, info = forward_kinematics(self.plant, lengths_m, T_prior, external_wrench=self._wrench(force_W),
                                        model=self.cable_model, max_iterations=max_iterations,
-                                       warm_start=self._fk_last, **self.props)
+                                       warm_start=self._fk_last, towers=self.towers, **self.props)
         if bool(info.converged):
             self._fk_last = res
         return res, info

@@ -11,7 +11,7 @@ from __future__ import annotations
 from cabletrack.cdpr.model import KINEMATICS, CableRobotModel
 
 
-def nominal_model(plant, kinematics: str = "catenary") -> CableRobotModel:
+def nominal_model(plant, kinematics: str = "catenary", *, towers: str = "rigid") -> CableRobotModel:
     """The controller's nominal model of a plant: cdpr's cable robot with the plant file's rope in the
     cable model ``kinematics`` ('catenary', the product's, or 'straight': straight elastic cables with
     pulleys, no sag), its tensions planned at least ``tension_min`` above ``tension_min`` (margin =
@@ -19,7 +19,9 @@ def nominal_model(plant, kinematics: str = "catenary") -> CableRobotModel:
     without the margin the distribution holds the low-sun poses' slack-side cables at exactly
     tension_min and the true ones sit 100 to 260 N below it. Where the margin cannot be kept (with
     the first layout's 12 m lower exits, about 10 minutes of the December 21 afternoon) the plan
-    falls back to the plant's own bounds rather than declaring the pose unsafe."""
+    falls back to the plant's own bounds rather than declaring the pose unsafe. towers: 'rigid' (the
+    default, the figures of docs/simulation.md) or 'compliant' (the plant file's tower structures in
+    the IK and FK: cdpr.supports)."""
     if kinematics not in KINEMATICS:
         raise ValueError(f"kinematics must be one of {tuple(KINEMATICS)}, got {kinematics!r}")
-    return CableRobotModel(plant, kinematics=kinematics, tension_margin_n=plant.cable.tension_min_n)
+    return CableRobotModel(plant, kinematics=kinematics, tension_margin_n=plant.cable.tension_min_n, towers=towers)

@@ -108,7 +108,7 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
             closed_loop: bool = True, errors: TwinErrors = TwinErrors(), wind: WindSpec = WindSpec(),
             faults: list[Fault] | str | None = None, start=None, duration_s: float | None = None,
             noise_px: float = 0.2, spurious: float = 0.5, tension_iterations: int = 1, kinematics: str = "catenary",
-            progress=None) -> DayResult:
+            progress=None, towers: str = "rigid", nominal_towers: str | None = None) -> DayResult:
     """Simulate a day (or a window of it) of the tracker on the twin.
 
     plant: nominal Plant with cables and cameras; date: 'YYYY-MM-DD' (local calendar day at the site);
@@ -123,7 +123,9 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
     and linear mass) or 'straight' (cdpr's straight elastic cables with the same pulleys for both:
     ignores sag, which at mosaic-30m changes the unstretched lengths by up to 0.43 m; several times
     faster). Both models come from ``cabletrack.cdpr.CableRobotModel``, the nominal one through
-    ``cabletrack.control.nominal_model``.
+    ``cabletrack.control.nominal_model``. towers: the true plant's towers, 'rigid' (default) or
+    'compliant' (deflecting, their stiffness off by up to 20 %: sim.twin.TruePlant); nominal_towers:
+    the controller's model of them (default the same as towers, with the plant file's stiffness).
 
     Returns a DayResult; a KeyboardInterrupt or an error mid-way returns what was simulated so far with
     ``finished=False`` and the reason in the events.
@@ -151,7 +153,7 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
     n = len(times)
     t_s = (times - times[0]).total_seconds().to_numpy()
 
-    world = twin_world(plant, times, seed, errors=errors, wind=wind, kinematics=kinematics)
+    world = twin_world(plant, times, seed, errors=errors, wind=wind, kinematics=kinematics, towers=towers)
     true, wind_W, temp, rng_sensor, rng_misc = (world.true, world.wind_W, world.temperature_c, world.rng_sensor,
                                                 world.rng_misc)
     if isinstance(faults, str):
@@ -161,7 +163,7 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
         faults = default_faults(plant, t_s[tr[0]], t_s[tr[-1]]) if len(tr) else []
     faults = list(faults or [])
     sensor = PoseSensor(plant, true.camera_T_C_W, rng_sensor, mode=mode, noise_px=noise_px, spurious=spurious)
-    ctrl = TrackingController(plant, closed_loop=closed_loop, check_lengths=False, model=nominal_model(plant, kinematics))
+    ctrl = TrackingController(plant, closed_loop=closed_loop, check_lengths=False, model=nominal_model(plant, kinematics, towers=nominal_towers or towers))
 
     nc = len(plant.cables)
     A = {
@@ -280,6 +282,8 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
                                    "mass in the true plant"}[kinematics],
         "start": times[0].isoformat() if len(times) else None, "versions": _versions(),
     }
+    if towers != "rigid" or (nominal_towers or towers) != "rigid":
+        settings["towers"] = {"true": towers, "nominal": nominal_towers or towers}
     events.sort(key=lambda e: e.t_s)
     return DayResult(times, A, events, settings, true.summary(), wall, closed_loop, finished)
 

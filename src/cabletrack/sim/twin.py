@@ -144,10 +144,16 @@ class TruePlant:
     linear_mass_kg_per_m (n,) [kg/m] (the straight-cable model has no sag and ignores it),
     drum_radius_m (n,) [m], homing_offset_m (n,) [m], hose_forces_W (h, 3) [N],
     camera_T_C_W (c, 4, 4) true extrinsics; calibrated ones are the plant's.
+
+    towers: 'rigid' (default: the figures of docs/simulation.md) or 'compliant': the true towers
+    deflect under their cables (cdpr.supports), each with its E I, E A and guys scaled by its own
+    factor ``1 + tower_stiffness_rel * U(-1, 1)`` (tower_stiffness (k,), drawn after every other
+    error, so that the rest of the true plant is the same for the same seed); the nominal model
+    (``control.nominal_model(..., towers=)``) has the plant file's values.
     """
 
     def __init__(self, plant, errors: TwinErrors = TwinErrors(), rng: np.random.Generator | None = None, *,
-                 kinematics: str = "catenary"):
+                 kinematics: str = "catenary", towers: str = "rigid", tower_stiffness_rel: float = 0.2):
         rng = np.random.default_rng(0) if rng is None else rng
         self.plant, self.errors = plant, errors
         n = len(plant.cables)
@@ -175,15 +181,22 @@ class TruePlant:
         self.camera_T_C_W = np.array(true).reshape(-1, 4, 4)
         if kinematics not in KINEMATICS:
             raise ValueError(f"kinematics must be one of {tuple(KINEMATICS)}, got {kinematics!r}")
-        self.kinematics = kinematics
+        if towers not in ("rigid", "compliant"):
+            raise ValueError(f"towers must be 'rigid' or 'compliant', got {towers!r}")
+        if not (np.isfinite(tower_stiffness_rel) and 0 <= tower_stiffness_rel < 1):
+            raise ValueError(f"tower_stiffness_rel must be in [0, 1), got {tower_stiffness_rel}")
+        self.kinematics, self.towers = kinematics, towers
+        # drawn last and only when used: the other errors of a seed stay what they were
+        self.tower_stiffness = (u(tower_stiffness_rel, len(plant.towers)) if towers == "compliant"
+                                else np.ones(len(plant.towers)))
         self.true_plant = self._true_plant_description()
         self.model = CableRobotModel(self.true_plant, kinematics=kinematics, ea_n=self.ea_n,
-                                     linear_mass_kg_per_m=self.linear_mass_kg_per_m)
+                                     linear_mass_kg_per_m=self.linear_mass_kg_per_m, towers=towers)
         # The winches were homed at the stow pose: there the commanded and true lengths agree up to
         # the homing offset; away from it the drum radius error accumulates.
         stow = np.eye(4)
         stow[:3, 3] = plant.receiver.stow_position_m
-        self.home_lengths_m = nominal_model(plant, kinematics).ik(stow, np.zeros(3)).unstretched_lengths
+        self.home_lengths_m = nominal_model(plant, kinematics, towers=towers).ik(stow, np.zeros(3)).unstretched_lengths
 
     def _true_plant_description(self):
         """A Plant with the true exit points and hoses (the per-cable EA and linear mass are passed to
@@ -195,6 +208,9 @@ class TruePlant:
             c["exit_m"] = tuple(float(x) for x in e)
         for h, f in zip(d["receiver"]["hoses"], self.hose_forces_W):
             h["force_n"] = tuple(float(x) for x in f)
+        for t, k in zip(d["towers"], self.tower_stiffness):
+            if t["structure"] is not None and k != 1.0:
+                t["structure"] = {key: v * k for key, v in t["structure"].items()}
         d["name"] = self.plant.name + " (true)"
         return plant_from_dict(d)
 
@@ -239,6 +255,8 @@ class TruePlant:
             "drum_radius_rel": np.round(self.drum_radius_m / self.plant.winch.drum_radius_m - 1, 5).tolist(),
             "homing_offset_mm": np.round(self.homing_offset_m * 1e3, 2).tolist(),
             "hose_forces_n": np.round(self.hose_forces_W, 1).tolist(),
+            **({"towers": "compliant", "tower_stiffness_rel": np.round(self.tower_stiffness - 1, 4).tolist()}
+               if self.towers == "compliant" else {}),
         }
 
 
@@ -256,11 +274,13 @@ class SeededTwin:
     rng_misc: np.random.Generator
 
 
-def twin_world(plant, times, seed: int, *, errors: TwinErrors, wind: WindSpec, kinematics: str) -> SeededTwin:
-    """The seeded twin over ``times`` (a DatetimeIndex in UTC, the control-period grid)."""
+def twin_world(plant, times, seed: int, *, errors: TwinErrors, wind: WindSpec, kinematics: str,
+               towers: str = "rigid") -> SeededTwin:
+    """The seeded twin over ``times`` (a DatetimeIndex in UTC, the control-period grid); towers: the
+    true plant's ('rigid' or 'compliant', TruePlant)."""
     ss = np.random.SeedSequence(seed)
     rng_twin, rng_wind, rng_sensor, rng_misc = (np.random.default_rng(s) for s in ss.spawn(4))
-    true = TruePlant(plant, errors, rng_twin, kinematics=kinematics)
+    true = TruePlant(plant, errors, rng_twin, kinematics=kinematics, towers=towers)
     t_s = (times - times[0]).total_seconds().to_numpy()
     return SeededTwin(true, wind_series(wind, t_s, rng_wind), cable_temperature_c(plant, times, errors),
                      rng_sensor, rng_misc)
