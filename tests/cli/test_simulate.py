@@ -116,3 +116,16 @@ def test_an_unfinished_run_never_replaces_a_finished_one(tmp_path):
     # a finished rerun replaces it and removes the partial folder
     assert runner.invoke(app, args).exit_code == 0
     assert json.loads((out / "summary.json").read_text())["finished"] and not (tmp_path / "run.partial").exists()
+
+
+def test_simulate_towers_option(tmp_path):
+    r = runner.invoke(app, ["simulate", "--plant", "mosaic-30m", "--date", "2026-06-21", "--towers", "soft",
+                            "--out", str(tmp_path / "x")])
+    assert r.exit_code == 2 and "--towers must be rigid or compliant" in r.output
+    out = tmp_path / "run"
+    r = runner.invoke(app, ["simulate", "--plant", "mosaic-30m", "--date", "2026-06-21", "--start", "13:00",
+                            "--hours", "0.05", "--step", "60s", "--towers", "compliant", "--out", str(out), "--json"])
+    assert r.exit_code == 0, r.output
+    s = json.loads((out / "summary.json").read_text())
+    assert s["inputs"]["towers"] == {"true": "compliant", "nominal": "compliant"}
+    assert s["settings"]["towers"] == {"true": "compliant", "nominal": "compliant"}

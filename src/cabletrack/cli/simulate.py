@@ -32,7 +32,8 @@ def _save_arrays(path: Path, r) -> None:
 
 def run_simulation(plant, date: str, *, step_s: float, mode: str, seed: int, open_loop: bool, out: Path,
                    faults: bool = False, wind_m_s: float = 5.0, start=None, duration_s=None,
-                   show_progress: bool = True, kinematics: str = "catenary", plant_source: str | None = None) -> dict:
+                   show_progress: bool = True, kinematics: str = "catenary", plant_source: str | None = None,
+                   towers: str = "rigid", nominal_towers: str | None = None) -> dict:
     """Run the closed loop (and the open loop on the same seed), write summary.json and report.html.
 
     ``plant_source`` (the preset's name or the TOML file) goes into the summary's provenance.
@@ -50,6 +51,8 @@ def run_simulation(plant, date: str, *, step_s: float, mode: str, seed: int, ope
     summary: dict = {"inputs": {"plant": plant.name, "date": date, "step_s": step_s, "mode": mode, "seed": seed,
                                 "open_loop_alongside": open_loop, "faults": faults, "wind_mean_m_s": wind_m_s,
                                 "kinematics": kinematics}}
+    if towers != "rigid" or nominal_towers not in (None, "rigid"):  # the default run's inputs stay as they were
+        summary["inputs"]["towers"] = {"true": towers, "nominal": nominal_towers or towers}
     summary["provenance"] = provenance(settings={**summary["inputs"], "start": None if start is None else str(start),
                                                  "duration_s": duration_s},
                                        inputs=[plant_source or plant.name])
@@ -59,7 +62,7 @@ def run_simulation(plant, date: str, *, step_s: float, mode: str, seed: int, ope
         with progress(f"{name} loop (steps)", enabled=show_progress) as cb:
             r = run_day(plant, date, step_s=step_s, mode=mode, seed=seed, closed_loop=closed, wind=wind,
                         faults="default" if faults else None, start=start, duration_s=duration_s, progress=cb,
-                        kinematics=kinematics)
+                        kinematics=kinematics, towers=towers, nominal_towers=nominal_towers)
             results[name] = r
             _save_arrays(out / f"arrays_{name}.npz", r)
             interrupted = not r.finished and any("KeyboardInterrupt" in e.message for e in r.events
@@ -198,6 +201,10 @@ def simulate(
     start: str | None = typer.Option(None, "--start", help="Start at this local time HH:MM instead of the day's window (with --hours)."),
     hours: float | None = typer.Option(None, "--hours", help="With --start: duration [h]."),
     kinematics: str = typer.Option("catenary", "--kinematics", help="Cable model of the controller and the true plant: catenary (default; cdpr's elastic catenary with sag and pulleys) or straight (cdpr's straight elastic cables with the same pulleys: ignores sag, which changes lengths by up to 0.4 m at mosaic-30m; several times faster)."),
+    towers: str = typer.Option("rigid", "--towers", help="The true plant's towers: rigid (default) or compliant "
+                               "(they lean under their cables, their stiffness off by up to 20 %; docs/cdpr.md)."),
+    nominal_towers: str | None = typer.Option(None, "--nominal-towers", help="The controller's model of the towers: "
+                                              "rigid or compliant (the plant file's stiffness); default as --towers."),
     out: Path = typer.Option(..., "--out", help="Output folder: summary.json and report.html."),
     json: bool = typer.Option(False, "--json", help="Print summary.json's figures on stdout."),
 ) -> None:
@@ -212,6 +219,9 @@ def simulate(
         fail(f"--mode must be fast or images, got {mode!r}")
     if kinematics not in ("straight", "catenary"):
         fail(f"--kinematics must be straight or catenary, got {kinematics!r}")
+    for key, v in (("--towers", towers), ("--nominal-towers", nominal_towers)):
+        if v is not None and v not in ("rigid", "compliant"):
+            fail(f"{key} must be rigid or compliant, got {v!r}", key=key, value=v, expected="rigid or compliant")
     step_s = parsed(parse_step, step)
     if not 0 <= wind <= 80:
         fail(f"--wind {wind:g}: expected a mean wind speed of 0 to 80 m/s", key="--wind", value=wind,
@@ -241,7 +251,8 @@ def simulate(
     try:
         summary = run_simulation(p, date, step_s=step_s, mode=mode, seed=seed, open_loop=open_loop, out=out,
                                  faults=faults, wind_m_s=wind, start=t0, duration_s=dur, show_progress=not json,
-                                 kinematics=kinematics, plant_source=plant)
+                                 kinematics=kinematics, plant_source=plant, towers=towers,
+                                 nominal_towers=nominal_towers)
     except ValueError as err:
         fail(str(err))
     except KeyboardInterrupt:  # before or between the loops (inside one, run_day keeps what it simulated)
