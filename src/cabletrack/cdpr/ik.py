@@ -160,7 +160,7 @@ def inverse_kinematics(plant, T_W_R, *, external_wrench=None, wind_velocity=None
     towers : "rigid" (the exits are the plant's ``exit_m``) or "compliant": the towers with a
         ``structure`` deflect under their cables' pulls (cdpr.supports); receiver, cables and towers
         are solved together by a fixed point on the exit displacements, to ``tol_deflection_m`` [m]
-        in at most ``max_tower_iterations`` passes (3 to 4 at mosaic-30m; the tensions follow from
+        in at most ``max_tower_iterations`` passes (2 to 3 at mosaic-30m; the tensions follow from
         statics, so the geometry's small change barely moves them). Towers without a structure stay put.
     exit_offsets_m : optional (m, 3) [m] displacement of every exit (the same for all poses), e.g. a
         twin's true exits or a tower's deflection.
