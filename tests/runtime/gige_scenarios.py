@@ -193,6 +193,49 @@ def no_leak() -> dict:
     return {"n": {c: sum(f.camera == c for f in fs) for c in "ab"}, "tx_packets": tx_packets() - tx0}
 
 
+def twin_outage() -> dict:
+    """`twin serve`'s outage (TwinServer with an Outage): one camera of the twin, rendered from the
+    true pose, switched off 2 s after the start for 3 s; the GigE Vision source (2 Hz, software
+    trigger) loses it, reconnects when it is back, and the frames resume. While it is off, Aravis'
+    own tool (an independent client) cannot reach the address."""
+    import datetime as dt
+
+    from cabletrack.plant import load_plant
+    from cabletrack.runtime.twin_serve import Outage, TwinServer
+
+    start = dt.datetime(2026, 6, 21, 12, tzinfo=dt.timezone.utc)
+    server = TwinServer(load_plant("mosaic-30m"), start, cameras=["e-low"], hours=0.1,
+                        outages=[Outage("e-low", 2.0, 3.0)])
+    cfg = Gige(cameras=[{"name": "e-low", "address": server.addresses["e-low"], "roi": [864, 912, 576, 560]}],
+               trigger="software", lost_after_s=1.5, twin_served=True)
+    src = GigeFrames(cfg, RealTimeClock(), 2.0)
+    got, probe = [], None  # (Unix time of arrival, frame id)
+    try:
+        it = src.frames()
+        t_end = time.monotonic() + 13.0
+        while time.monotonic() < t_end:
+            f = next(it)
+            if f.camera:
+                got.append((time.time(), f.frame_id))
+            log = server.outage_log
+            if probe is None and log and log[0]["up"] is None and time.time() - log[0]["down"] > 0.3:
+                r = subprocess.run(["arv-tool-0.8", "-a", server.addresses["e-low"], "control", "DeviceSerialNumber"],
+                                   capture_output=True, text=True, timeout=20)
+                probe = {"rc": r.returncode, "out": (r.stdout + r.stderr)[-300:],
+                         "during": server.outage_log[0]["up"] is None}
+        st = src.stats()["e-low"]
+        twin = server.stats()
+    finally:
+        src.close()
+        server.close()
+    o = twin["outages"][0]
+    return {"outage": o, "probe": probe, "stats": st, "twin": twin["cameras"]["e-low"],
+            "ids": [i for _, i in got], "n_before": sum(t < o["down"] for t, _ in got),
+            "n_during": sum(o["down"] + 0.05 < t < o["up"] for t, _ in got),
+            "n_after": sum(t > o["up"] for t, _ in got),
+            "resume_s": min((t for t, _ in got if t > o["up"]), default=float("nan")) - o["up"]}
+
+
 if __name__ == "__main__":
     print(json.dumps({"fake_camera": fake_camera, "lossy": lossy, "known_images": known_images,
-                      "no_leak": no_leak}[sys.argv[1]]()))
+                      "no_leak": no_leak, "twin_outage": twin_outage}[sys.argv[1]]()))

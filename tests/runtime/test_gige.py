@@ -3,7 +3,8 @@ network namespace (``unshare -n``; tests/runtime/gige_scenarios.py): Aravis' arv
 (the settings read back by arv-tool-0.8, frame ids counting up, timestamps on the run's clock, lost
 GVSP packets counted and survived, the camera killed and restarted: frames resume) and our in-process
 GvFakeCamera serving known images (every pixel as sent, Mono8 and Mono16, the readout window's
-origin); nothing sent beyond loopback (a veth with the default route counts no packet); the [gige]
+origin); a camera of `twin serve` switched off and on again (TwinServer's outage: the address
+silent, the source reconnects); nothing sent beyond loopback (a veth with the default route counts no packet); the [gige]
 configuration's errors."""
 
 from __future__ import annotations
@@ -84,6 +85,24 @@ def test_known_images_round_trip_exactly():
     # the readout windows the client set are what the camera filled and what the frames say
     assert r["windows"] == {"a": [[2000, 100, 400, 300, 8]], "bb": [[64, 32, 200, 150, 16]]}
     assert r["origins"] == {"a": [[2000, 100]], "bb": [[64, 32]]}
+
+
+@pytest.mark.timeout(90)
+def test_a_twin_camera_switched_off_and_on_is_lost_and_reconnected():
+    r = scenario("twin_outage", timeout=80)  # TwinServer's outage: e-low off 2 s after the start, for 3 s
+    o = r["outage"]
+    assert o["camera"] == "e-low" and abs(o["twin_down_s"] - 2.0) < 0.5 and abs(o["twin_up_s"] - 5.0) < 0.5
+    assert o["last_frame"] <= o["down"] < o["up"] < o["first_frame"]
+    # while off, the address is silent: Aravis' own tool cannot connect (and no frame arrives)
+    assert r["probe"]["during"] and "Can't connect" in r["probe"]["out"], r["probe"]
+    assert r["n_before"] >= 1 and r["n_during"] == 0 and r["n_after"] >= 5
+    # the source lost it once and connected again when it came back; the ids go on counting up
+    s = r["stats"]
+    assert s["connects"] == 2 and s["disconnects"] == 1 and s["lost"] == 1 and s["connected"]
+    assert r["ids"] == list(range(len(r["ids"]))) and r["resume_s"] < 8
+    # every frame the twin filled (over both of the camera's lives) arrived, none black
+    assert r["twin"]["outages"] == 1 and r["twin"]["up"] and r["twin"]["fill_errors"] == 0
+    assert s["frames"] == len(r["ids"]) and r["twin"]["frames"] - 1 <= s["frames"] <= r["twin"]["frames"]
 
 
 @pytest.mark.timeout(60)

@@ -1,9 +1,11 @@
 """`cabletrack twin serve`: the true plant as a separate process behind the protocols.
 
 ``cabletrack twin serve --plant P [--speed S --start ISO --cameras a,b --base-address 127.0.0.2
---seed N --truth FILE --canopen INTERFACE:CHANNEL]`` serves each camera as a GigE Vision camera on its own loopback address (run it inside
+--seed N --truth FILE --canopen INTERFACE:CHANNEL --outage CAMERA:START_S:DURATION_S ...]`` serves each camera as a GigE Vision camera on its own loopback address (run it inside
 ``unshare -n`` after ``ip link set lo up`` and ``ip addr add 127.0.0.N/32 dev lo`` for each; docs/hil.md),
-and (``--canopen``) each winch as a CiA 402 drive node, prints one JSON line ``{"ready": true, "addresses": {...}, "pid": ...}`` when the cameras are up, and
+and (``--canopen``) each winch as a CiA 402 drive node; each ``--outage`` switches a camera off at START_S
+seconds of the twin's time after its start and on again DURATION_S later (its address silent meanwhile:
+a camera power-cycled on the plant); prints one JSON line ``{"ready": true, "addresses": {...}, "pid": ...}`` when the cameras are up, and
 runs until SIGTERM or SIGINT, then prints its counts as a JSON line and exits 0.
 """
 
@@ -33,11 +35,15 @@ def serve(plant: str = typer.Option(..., "--plant", help="A preset name or a pla
           hours: float = typer.Option(24.0, "--hours", help="How long the twin's weather is sampled [h]."),
           truth: str = typer.Option(None, "--truth", help="A file the true pose is written to (HIL telemetry)."),
           canopen: str = typer.Option(None, "--canopen", help="Serve the winches as CiA 402 drives on INTERFACE:CHANNEL "
-                                                              "(python-can's names, e.g. udp_multicast:239.74.163.2).")) -> None:
+                                                              "(python-can's names, e.g. udp_multicast:239.74.163.2)."),
+          outage: list[str] = typer.Option(None, "--outage", metavar="CAMERA:START_S:DURATION_S",
+                                           help="Switch a camera off START_S seconds of twin time after the start, "
+                                                "on again DURATION_S later (its address silent meanwhile: a "
+                                                "power-cycled camera). Repeatable.")) -> None:
     """Serve the twin's cameras as GigE Vision cameras (frames rendered from the true receiver pose)."""
     from cabletrack.plant import PlantError, load_plant
     from cabletrack.runtime.backends import parse_utc
-    from cabletrack.runtime.twin_serve import TwinServer, serve as run_server
+    from cabletrack.runtime.twin_serve import TwinServer, parse_outage, serve as run_server
 
     try:
         if not speed > 0:
@@ -56,9 +62,10 @@ def serve(plant: str = typer.Option(..., "--plant", help="A preset name or a pla
             if not (sep and interface and channel):
                 raise ValueError(f"--canopen must be INTERFACE:CHANNEL (e.g. udp_multicast:239.74.163.2), got {canopen!r}")
             bus = {"interface": interface, "channel": channel, "twin": True}
+        outages = [parse_outage(o) for o in outage or []]
         t0 = parse_utc(start, "--start") if start else _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0)
         server = TwinServer(p, t0, speed=speed, cameras=names, base_address=base_address, seed=seed, hours=hours,
-                            truth_path=truth, canopen=bus)
+                            truth_path=truth, canopen=bus, outages=outages)
     except (PlantError, ValueError, OSError) as err:
         fail(str(err))
     stop = threading.Event()
@@ -67,7 +74,8 @@ def serve(plant: str = typer.Option(..., "--plant", help="A preset name or a pla
 
     def ready():
         print(_json.dumps({"ready": True, "addresses": server.addresses, "pid": os.getpid(),
-                           "start_utc": t0.isoformat(), "speed": speed}), flush=True)
+                           "start_utc": t0.isoformat(), "speed": speed, "unix": server.clock_started_unix,
+                           "outages": [o._asdict() for o in server.outages]}), flush=True)
 
     try:
         run_server(server, stop, on_ready=ready)

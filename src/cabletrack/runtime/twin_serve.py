@@ -22,7 +22,13 @@ temperature, the receiver's true pose) and serves
   is, and timestamp grouping keeps it out of a newer trigger's set. The sensor's size registers are set to the plant camera's (2448 x 2048 for the
   mosaic), wider than the fake camera's default 2048;
 - the winches, when a bus is given, as CiA 402 drive nodes on CANopen wrapping the twin's drives
-  (``serve_twin_drives`` of the CANopen backend; see docs/hil.md).
+  (``serve_twin_drives`` of the CANopen backend; see docs/hil.md);
+- outages (:class:`Outage`): a camera power-cycled on the plant. At ``start_s`` of the twin's time its
+  GvFakeCamera is stopped (its thread joined, its sockets closed: the address answers no GVCP and
+  sends no GVSP, a client's connection attempt times out), and ``duration_s`` later a new one starts
+  on the same address, with a camera's power-on state (the client configures it again: window, pixel
+  format, trigger) and nothing of the old one's frames (no frame rendered before the outage is
+  served after it). Each outage is logged with its wall-clock times (``stats()["outages"]``).
 
 Time: the twin's own clock, ``ScaledClock(start, speed)``, from the moment it is ready. The frames'
 device timestamps are the host's clock (the client maps them onto its run's clock).
@@ -34,11 +40,12 @@ import ctypes
 import datetime as _dt
 import threading
 import time as _time
-from typing import Callable, Sequence
+from typing import Callable, NamedTuple, Sequence
 
 import numpy as np
 
-__all__ = ["FakeCamera", "TwinServer", "camera_addresses", "write_truth", "TruthReader"]
+__all__ = ["FakeCamera", "Outage", "TwinServer", "camera_addresses", "parse_outage", "write_truth",
+           "TruthReader"]
 
 _MONO8, _MONO16 = 0x01080001, 0x01100007
 _SENSOR_WIDTH_REG, _SENSOR_HEIGHT_REG = 0x11C, 0x118  # the fake camera's SensorWidth/Height registers
@@ -115,18 +122,57 @@ class TruthReader:
         return None if self._last is None else self._last.copy()
 
 
+class Outage(NamedTuple):
+    """A camera of the twin switched off at ``start_s`` [s of twin time after its start] for
+    ``duration_s`` [s of twin time], then on again (module docstring)."""
+
+    camera: str
+    start_s: float
+    duration_s: float
+
+
+def parse_outage(text: str) -> Outage:
+    """``CAMERA:START_S:DURATION_S`` (``twin serve --outage``) as an :class:`Outage`; ValueError if not."""
+    import math
+
+    cam, start, dur = (text.rsplit(":", 2) + ["", ""])[:3] if text.count(":") >= 2 else ("", "", "")
+    try:
+        o = Outage(cam.strip(), float(start), float(dur))
+    except ValueError:
+        o = None
+    if o is None or not o.camera or not (math.isfinite(o.start_s) and o.start_s >= 0) \
+            or not (math.isfinite(o.duration_s) and o.duration_s > 0):
+        raise ValueError(f"--outage must be CAMERA:START_S:DURATION_S (seconds of twin time after its start, "
+                         f"START_S >= 0, DURATION_S > 0; e.g. e-low:30:20), got {text!r}")
+    return o
+
+
+def _check_outages(outages: Sequence[Outage], names: Sequence[str]) -> list[Outage]:
+    out = sorted((Outage(*o) for o in outages), key=lambda o: (o.camera, o.start_s))
+    for k, o in enumerate(out):
+        if o.camera not in names:
+            raise ValueError(f"--outage: unknown camera {o.camera!r}; the twin serves {list(names)}")
+        if k and out[k - 1].camera == o.camera and out[k - 1].start_s + out[k - 1].duration_s >= o.start_s:
+            raise ValueError(f"--outage: the outages of {o.camera!r} at {out[k - 1].start_s:g} s and "
+                             f"{o.start_s:g} s overlap (a camera is switched on before it is switched off again)")
+    return sorted(out, key=lambda o: o.start_s)
+
+
 class FakeCamera:
     """One GigE Vision camera in this process (Aravis' GvFakeCamera) on ``address``, whose frames are
     ``fill(x0, y0, w, h, bits) -> (h, w) uint8 | uint16`` [DN] (bits: 8 for Mono8, 16 for Mono16)
     for the client's window, or ``(image, t_ns)``: then the frame's device timestamp is t_ns (when
     it was exposed: Unix time [ns]) instead of the moment it is sent. serial: the DeviceSerialNumber (< 16 characters); sensor: (W, H) [px].
-    Counters: ``frames`` filled, ``fill_errors`` (the frame is sent black), ``last_error``."""
+    Counters: ``frames`` filled, ``fill_errors`` (the frame is sent black), ``last_error``;
+    ``first_fill_ns``, ``last_fill_ns``: when the first and the last frame were filled (Unix [ns],
+    None before the first). :meth:`close` stops the camera: its thread is joined, its sockets closed."""
 
     def __init__(self, address: str, serial: str, fill: Callable[..., np.ndarray], *, sensor=None):
         A, lib = _aravis(), _libaravis()
         self.address, self.serial, self._fill = address, serial[:15], fill
         self.frames = self.fill_errors = 0
         self.last_error = ""
+        self.first_fill_ns = self.last_fill_ns = None
         self._gv = A.GvFakeCamera.new(address, self.serial)
         if self._gv is None or not self._gv.is_running():
             raise OSError(f"cannot serve a GigE Vision camera on {address}: no interface has that address "
@@ -142,6 +188,9 @@ class FakeCamera:
 
     def _on_fill(self, buf, _data, _exposure_us, _gain, pixel_format) -> None:
         lib = _lib
+        self.last_fill_ns = _time.time_ns()
+        if self.first_fill_ns is None:
+            self.first_fill_ns = self.last_fill_ns
         x, y, w, h = (ctypes.c_int() for _ in range(4))
         lib.arv_buffer_get_image_region(buf, ctypes.byref(x), ctypes.byref(y), ctypes.byref(w), ctypes.byref(h))
         bits = 16 if pixel_format == _MONO16 else 8
@@ -166,6 +215,9 @@ class FakeCamera:
             lib.arv_buffer_set_timestamp(buf, int(t_ns))
 
     def close(self) -> None:
+        """Stop serving: the last reference to the GvFakeCamera goes, and its finalizer joins the
+        camera's thread (PyGObject lets go of the GIL meanwhile, so a fill under way finishes) and
+        closes its GVCP and GVSP sockets: the address is silent."""
         self._gv = self._fake = None
 
 
@@ -176,13 +228,18 @@ class TwinServer:
     cameras: names (default all); base_address: the first camera's address; seed: the twin's seed
     (``run``'s); hours: how long the twin's world is sampled (wind, temperature) [h]; truth_path: a
     file the true pose is written to after every move (:func:`write_truth`), or None; canopen: a
-    ``CanopenConfig`` (or its dict) to serve the winches on, or None (no drives served).
+    ``CanopenConfig`` (or its dict) to serve the winches on, or None (no drives served); outages:
+    :class:`Outage` s (a camera switched off and on again; module docstring).
     Attributes: world, clock, images (TwinImages: the renderer), drives (TwinDrives), cameras
-    (name -> FakeCamera), addresses (name -> address)."""
+    (name -> FakeCamera, None while the camera is out), addresses (name -> address), clock_started_unix
+    (the twin's time 0 on the wall clock, Unix [s]), outage_log (one
+    dict per outage begun: camera, start_s, duration_s, and Unix times [s]: ``down`` (switched off),
+    ``last_frame`` (its last frame filled before), ``up`` (switched on again, None until then),
+    ``first_frame`` (the new camera's first frame filled: a client connected and triggered it))."""
 
     def __init__(self, plant, start: _dt.datetime, *, speed: float = 1.0, cameras: Sequence[str] | None = None,
                  base_address: str = "127.0.0.2", seed: int = 0, hours: float = 24.0, truth_path=None,
-                 canopen=None):
+                 canopen=None, outages: Sequence[Outage] = ()):
         from cabletrack.sim.render import SensorModel
 
         from .backends import ScaledClock
@@ -190,6 +247,7 @@ class TwinServer:
         from .twin_images import TwinImages
 
         names = list(cameras) if cameras else [c.name for c in plant.cameras]
+        self.outages = _check_outages(outages, names)
         self.plant = plant
         self.world = TwinWorld(plant, start, start + _dt.timedelta(hours=hours), plant.controller.step_s, seed=seed)
         self.clock = ScaledClock(start, speed)
@@ -226,21 +284,87 @@ class TwinServer:
         self.stale = 0
         self._stop = threading.Event()
         self.served = self.rendered_in_fill = 0
-        self.cameras: dict[str, FakeCamera] = {}
+        self.cameras: dict[str, FakeCamera | None] = {}
+        self._names = names
+        self._frames_before: dict[str, int] = {n: 0 for n in names}  # frames of a camera's earlier lives
+        self._fill_errors_before: dict[str, int] = {n: 0 for n in names}
+        self.outage_log: list[dict] = []
         try:
             if canopen is not None:  # each winch a CiA 402 node on the bus, around the twin's drives
                 from .canopen import serve_twin_drives
 
                 self.drive_server = serve_twin_drives(canopen, plant, self.drives, clock=self.drive_clock)
-            for i, n in enumerate(names):
-                m = self.images._models[i]
-                self.cameras[n] = FakeCamera(self.addresses[n], n, self._filler(i), sensor=(m.width, m.height))
+            for n in names:
+                self.cameras[n] = self._new_camera(n)
         except Exception:
             self.close()
             raise
         self.clock.restart()
+        self.clock_started_unix = _time.time()  # the twin's time 0 on the wall clock
         self._renderer = threading.Thread(target=self._render_loop, name="twin renderer", daemon=True)
         self._renderer.start()
+        self._switcher = None
+        if self.outages:
+            self._switcher = threading.Thread(target=self._outage_loop, name="twin outages", daemon=True)
+            self._switcher.start()
+
+    def _new_camera(self, name: str) -> FakeCamera:
+        i = self._names.index(name)
+        m = self.images._models[i]
+        return FakeCamera(self.addresses[name], name, self._filler(i), sensor=(m.width, m.height))
+
+    def switch_off(self, name: str) -> dict:
+        """Stop camera ``name``'s GvFakeCamera (its address goes silent); its log entry."""
+        i = self._names.index(name)
+        cam = self.cameras[name]
+        if cam is None:
+            raise ValueError(f"camera {name!r} is already switched off")
+        self.cameras[name] = None
+        cam.close()
+        with self._cond:  # a power-cycled camera keeps no frame: nothing rendered before is served after
+            for d in (self._wanted, self._ready, self._last):
+                d.pop(i, None)
+        self._frames_before[name] += cam.frames
+        self._fill_errors_before[name] += cam.fill_errors
+        entry = {"camera": name, "down": _time.time(), "twin_down_s": self._twin_s(),
+                 "last_frame": None if cam.last_fill_ns is None else cam.last_fill_ns * 1e-9,
+                 "up": None, "twin_up_s": None, "first_frame": None, "_cam": None}
+        self.outage_log.append(entry)
+        return entry
+
+    def switch_on(self, name: str, entry: dict | None = None) -> None:
+        """Start a new GvFakeCamera for ``name`` on its address (a camera's power-on state)."""
+        if self.cameras.get(name) is not None:
+            raise ValueError(f"camera {name!r} is switched on already")
+        cam = self._new_camera(name)
+        self.cameras[name] = cam
+        if entry is not None:
+            entry.update(up=_time.time(), twin_up_s=self._twin_s(), _cam=cam)
+
+    def _twin_s(self) -> float:
+        return (self.clock.now() - self.clock.start).total_seconds()
+
+    def _outage_loop(self) -> None:
+        """Switch the cameras off and on at their outages' twin times."""
+        todo = sorted([(o.start_s, 0, o) for o in self.outages] + [(o.start_s + o.duration_s, 1, o)
+                                                                    for o in self.outages])
+        entries: dict[Outage, dict] = {}
+        for at_s, on, o in todo:
+            while not self._stop.is_set() and (left := at_s - self._twin_s()) > 0:
+                self._stop.wait(min(left / self.clock.speed, 0.5))
+            if self._stop.is_set():
+                return
+            try:
+                if on:
+                    self.switch_on(o.camera, entries.get(o))
+                else:
+                    entries[o] = self.switch_off(o.camera)
+                    entries[o].update(start_s=o.start_s, duration_s=o.duration_s)
+            except Exception as err:  # kept for the stats: the switcher goes on with the next
+                entries.setdefault(o, {"camera": o.camera, "start_s": o.start_s, "duration_s": o.duration_s})
+                if entries[o] not in self.outage_log:
+                    self.outage_log.append(entries[o])
+                entries[o]["error"] = f"{type(err).__name__}: {err}"
 
     def _filler(self, i: int):
         def fill(x0, y0, w, h, bits):
@@ -297,10 +421,26 @@ class TwinServer:
                         break
                     self._ready[i] = (key, img, t_ns)
 
+    def _outages(self) -> list[dict]:
+        out = []
+        for e in self.outage_log:
+            cam = e.get("_cam")
+            first = None if cam is None or cam.first_fill_ns is None else cam.first_fill_ns * 1e-9
+            out.append({**{k: v for k, v in e.items() if k != "_cam"}, "first_frame": first})
+        return out
+
     def stats(self) -> dict:
+        """Counts: per camera (frames filled over all its lives, fill errors, ``up``, how many
+        ``outages`` it had), the renderer's, the outages' log, the CAN traffic."""
         can = {} if self.drive_server is None else {"can": self.drive_server.traffic()}
-        return {**can, "cameras": {n: {"address": c.address, "frames": c.frames, "fill_errors": c.fill_errors,
-                                "last_error": c.last_error} for n, c in self.cameras.items()},
+        cams = {}
+        for n in self._names:
+            c = self.cameras.get(n)
+            cams[n] = {"address": self.addresses[n], "frames": self._frames_before[n] + (c.frames if c else 0),
+                       "fill_errors": self._fill_errors_before[n] + (c.fill_errors if c else 0),
+                       "last_error": c.last_error if c else "", "up": c is not None,
+                       "outages": sum(e["camera"] == n for e in self.outage_log)}
+        return {**can, "cameras": cams, "outages": self._outages(),
                 "rendered": self.images.rendered, "render_s": round(self.images.render_s, 3),
                 "served_ahead": self.served, "served_again": self.stale, "rendered_in_fill": self.rendered_in_fill}
 
@@ -309,8 +449,14 @@ class TwinServer:
         if self.drive_server is not None:
             self.drive_server.close()
             self.drive_server = None
-        for c in self.cameras.values():
-            c.close()
+        switcher = getattr(self, "_switcher", None)
+        if switcher is not None:
+            switcher.join(timeout=10.0)
+        for n, c in self.cameras.items():
+            if c is not None:
+                c.close()
+                self._frames_before[n] += c.frames
+                self._fill_errors_before[n] += c.fill_errors
         self.cameras = {}
 
 
