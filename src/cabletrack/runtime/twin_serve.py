@@ -283,7 +283,8 @@ class TwinServer:
         self._gen = 0  # counts the receiver's moves
         self.stale = 0
         self._stop = threading.Event()
-        self.served = self.rendered_in_fill = 0
+        self.served = self.rendered_in_fill = self.waited = 0
+        self.fill_wait_s = 1.0  # the longest a trigger waits for the render round under way [s]
         self.cameras: dict[str, FakeCamera | None] = {}
         self._names = names
         self._frames_before: dict[str, int] = {n: 0 for n in names}  # frames of a camera's earlier lives
@@ -373,6 +374,20 @@ class TwinServer:
                 ready = self._ready.get(i)
                 self._wanted[i] = key  # what this camera reads out: the renderer keeps it fresh
                 self._cond.notify_all()
+                if (ready is None or ready[0] != key) and self._last.get(i, (None,))[0] == key:
+                    # the receiver moved and the renderer is at it (a render round after every move of
+                    # the drives): wait for it rather than serve the frame of before the move again,
+                    # whose timestamp the client has grouped already (dropped as late: no frame set).
+                    # Bounded well below the client's GVCP timeout (5 tries of 0.5 s), which this
+                    # thread also answers
+                    end = _time.monotonic() + self.fill_wait_s
+                    while not self._stop.is_set() and (left := end - _time.monotonic()) > 0:
+                        ready = self._ready.get(i)
+                        if ready is not None and ready[0] == key:
+                            self.waited += 1
+                            break
+                        self._cond.wait(min(left, 0.05))
+                    ready = self._ready.get(i)
                 if ready is not None and ready[0] == key:
                     del self._ready[i]  # taken: the renderer makes the next one
                     self._last[i] = ready
@@ -420,6 +435,7 @@ class TwinServer:
                     if gen != self._gen:  # the receiver moved meanwhile: this round is stale
                         break
                     self._ready[i] = (key, img, t_ns)
+                    self._cond.notify_all()  # a fill may be waiting for it
 
     def _outages(self) -> list[dict]:
         out = []
@@ -442,7 +458,8 @@ class TwinServer:
                        "outages": sum(e["camera"] == n for e in self.outage_log)}
         return {**can, "cameras": cams, "outages": self._outages(),
                 "rendered": self.images.rendered, "render_s": round(self.images.render_s, 3),
-                "served_ahead": self.served, "served_again": self.stale, "rendered_in_fill": self.rendered_in_fill}
+                "served_ahead": self.served, "served_again": self.stale, "rendered_in_fill": self.rendered_in_fill,
+                "waited_for_render": self.waited}
 
     def close(self) -> None:
         self._stop.set()
