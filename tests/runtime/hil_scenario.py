@@ -85,11 +85,11 @@ def _outage(res: dict, ev, watcher: _Watcher) -> dict | None:
     return out
 
 
-def _settled(df, ev, truth, settle_cycles: int = 2) -> dict:
+def _settled(df, ev, truth, settle_cycles: int = 3) -> dict:
     """The true position error [m] as ``telemetry summary`` counts it (TRACKING, not slewing; the
     pose each command reached is the next cycle's truth), per cycle, and its figures without the
     first ``settle_cycles`` cycles after the slew from the stow ended (the controller settling on
-    the first measurements: 20 to 60 mm, the figure that varies from run to run)."""
+    the first measurements: 20 to 70 mm, the figure that varies from run to run)."""
     import numpy as np
 
     from cabletrack.runtime.summary import _poses, _slewing

@@ -23,7 +23,7 @@ import pytest
 
 HERE = Path(__file__).resolve().parent
 SRC = HERE.parents[1] / "src"
-# n-low off 50 s into the twin's time (the run's clock starts 12 to 17 s after the twin's), for 20 s:
+# n-low off 50 s into the twin's time (the run's clock starts 12 to 19 s after the twin's), for 20 s:
 # longer than the camera watchdog's 3 frame periods (15 s), so that the HOLD is the camera's
 OUT, OUT_AT_S, OUT_FOR_S = "n-low", 50.0, 20.0
 
@@ -45,8 +45,8 @@ def test_hil_closes_the_loop_over_gige_and_canopen(tmp_path):
     # GigE connections) takes some of them while the twin's clock already runs
     assert res["run"]["cycles"] >= 10, res["run"]
     true = res["summary"]["true"]  # the twin's truth against the target, TRACKING and not slewing
-    # the first two cycles after the slew from the stow settle on the first measurements: 20 to
-    # 60 mm from run to run (the figure that made this test flaky); tracking after them: < 40 mm
+    # the first three cycles after the slew from the stow settle on the first measurements: 20 to
+    # 70 mm from run to run (the figure that made this test flaky); tracking after them: < 40 mm
     settled = res["true_settled"]
     assert true["tracking_cycles"] >= 5 and true["position_error_max_m"] < 0.100, (true, settled)
     assert settled["cycles"] >= 4 and settled["p95_m"] < 0.040, settled
