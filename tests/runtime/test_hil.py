@@ -23,7 +23,7 @@ import pytest
 
 HERE = Path(__file__).resolve().parent
 SRC = HERE.parents[1] / "src"
-# n-low off 50 s into the twin's time (the run's clock starts 12 to 19 s after the twin's), for 20 s:
+# n-low off 50 s into the twin's time (the run's clock starts 10 to 19 s after the twin's), for 20 s:
 # longer than the camera watchdog's 3 frame periods (15 s), so that the HOLD is the camera's
 OUT, OUT_AT_S, OUT_FOR_S = "n-low", 50.0, 20.0
 
