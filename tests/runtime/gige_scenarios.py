@@ -215,8 +215,8 @@ def twin_outage() -> dict:
         t_end = time.monotonic() + 13.0
         while time.monotonic() < t_end:
             f = next(it)
-            if f.camera:
-                got.append((time.time(), f.frame_id))
+            if f.camera:  # (arrival, id, when taken: the frame's timestamp; a loaded machine delivers late)
+                got.append((time.time(), f.frame_id, f.timestamp.timestamp()))
             log = server.outage_log
             if probe is None and log and log[0]["up"] is None and time.time() - log[0]["down"] > 0.3:
                 r = subprocess.run(["arv-tool-0.8", "-a", server.addresses["e-low"], "control", "DeviceSerialNumber"],
@@ -230,10 +230,10 @@ def twin_outage() -> dict:
         server.close()
     o = twin["outages"][0]
     return {"outage": o, "probe": probe, "stats": st, "twin": twin["cameras"]["e-low"],
-            "ids": [i for _, i in got], "n_before": sum(t < o["down"] for t, _ in got),
-            "n_during": sum(o["down"] + 0.05 < t < o["up"] for t, _ in got),
-            "n_after": sum(t > o["up"] for t, _ in got),
-            "resume_s": min((t for t, _ in got if t > o["up"]), default=float("nan")) - o["up"]}
+            "ids": [i for _, i, _ in got], "n_before": sum(t < o["down"] for t, _, _ in got),
+            "n_during": sum(o["down"] + 0.05 < taken < o["up"] for _, _, taken in got),  # taken while off
+            "n_after": sum(t > o["up"] for t, _, _ in got),
+            "resume_s": min((t for t, _, _ in got if t > o["up"]), default=float("nan")) - o["up"]}
 
 
 if __name__ == "__main__":
