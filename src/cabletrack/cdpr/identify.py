@@ -1,0 +1,418 @@
+"""Self-calibration of the cable robot: its parameters from measured poses, winch lengths and tensions.
+
+Each sample is one instant of the plant at rest (quasi-static): the receiver's pose as the cameras
+measured it (``T_W_R`` with its 6x6 covariance over (rotation vector, translation), left
+perturbations in W, docs/conventions.md), the rope each winch has paid out according to its drum
+(``lengths_m``, the commanded unstretched lengths: drum angle times the nominal radius, measured from
+``exit_m``), the load cells' tensions at the attachments (``tensions_n``) and the cables' temperature.
+
+Parameters (per cable ``c``; per tower ``k`` where the plant's towers have a ``structure``):
+
+- ``exit_c`` (3) [m]: the exit point's offset from the plant file's ``exit_m``;
+- ``ea_c`` [1]: the rope's EA over the plant's, minus 1;
+- ``mass_c`` [1]: the rope's linear mass over the plant's, minus 1 (it sets the sag);
+- ``offset_c`` [m]: the unstretched length's offset (homing), added to what the drum paid out;
+- ``drum_c`` [1]: the drum's radius over the nominal one, minus 1, applied to the rope paid out since
+  homing at ``home_lengths_m`` (the stow pose);
+- ``tower_k`` [1]: the tower's stiffness (E I, E A, guys together) over the plant file's, minus 1.
+
+The true unstretched length is then ``(L_home + (L - L_home)(1 + drum_c) + offset_c)(1 + alpha dT)``
+(alpha the rope's thermal expansion, dT the cable temperature above the plant's reference); the model's
+is cdpr's: the cable with its EA and weight from the swivelling pulley at ``exit_m + exit_c`` plus
+the tower's deflection to the attachment, holding the measured tension at the attachment (catenary:
+``catenary_from_tension_b`` with the pulley's tangent fixed point, as the IK; straight: L0 = (chord +
+wrap) / (1 + T / EA)). The residual is their difference, weighted by its standard deviation, in which
+the pose's covariance and the tension's noise are propagated through the cable's length derivatives:
+
+    sigma_L^2 = g^T Sigma_pose g + (dL/dT sigma_T)^2 + sigma_model^2
+
+with ``g = -(b x u, u)`` (``u`` the cable's unit tangent at the attachment toward the exit, ``b``
+the arm from the receiver's centre) and ``sigma_T = sqrt((rel T)^2 + abs^2)`` (the twin's load
+cells: 1 % and 20 N). The measured tensions are inputs, not predictions: with 8 cables and 6 DOF the
+tensions are not a function of the pose (a 2-D null space that the lengths, not the statics, fix),
+so a model's statics cannot predict them without the very lengths being identified.
+
+Each cable's residuals depend only on its own parameters and its tower's (the pose is measured), so
+the Jacobian is block-sparse per tower; ``scipy.optimize.least_squares`` takes finite differences
+of whole groups of columns at once (``jac_sparsity``). A Gaussian prior around the nominal plant
+(``Prior``: the sizes of the build tolerances) keeps the combinations the data cannot see where they
+were; ``identifiability`` names them: the right singular vectors of the data's whitened Jacobian
+(columns in prior sigmas) whose singular value is below 1, i.e. where the data say less than the
+prior. Pose errors are correlated across the cables of one sample; the weights treat them as
+independent (the per-cable blocks are right, the cross-cable covariances are not).
+
+References
+----------
+[1] A. Pott, "Cable-Driven Parallel Robots: Theory and Application", Springer STAR 120, 2018,
+    sec. 6 (calibration: kinematic parameters from redundant length measurements).
+[2] J. Nocedal, S. J. Wright, "Numerical Optimization", 2nd ed., Springer, 2006, ch. 10 (nonlinear
+    least squares; the covariance (J^T W J)^-1 of the Gauss-Newton solution).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.optimize
+
+from .catenary import catenary_from_tension_b
+from .geometry import EZ, attachment_points_world, chord_tangent, robot_from_plant, spans, straight_tangent
+from .supports import exit_displacements, exit_flexibility, tower_forces
+
+__all__ = ["Samples", "Prior", "Identification", "identify", "predict_lengths", "parameter_names",
+           "TensionNoise"]
+
+CABLE_PARAMS = ("exit_x", "exit_y", "exit_z", "ea", "mass", "offset", "drum")
+CABLE_UNITS = ("m", "m", "m", "1", "1", "m", "1")
+
+
+@dataclass
+class Samples:
+    """Measured samples (n of them, m cables).
+
+    T_W_R (n, 4, 4): measured poses; pose_covariance (n, 6, 6) over (rotation vector [rad],
+    translation [m]) or None (``pose_sigma`` then: (rotation [rad], position [m]) per axis);
+    lengths_m (n, m) [m]: rope paid out by the drums (commanded unstretched lengths); tensions_n
+    (n, m) [N]: load cells at the attachments; temperature_c (n,) [degC] or None (the plant's
+    reference temperature); home_lengths_m (m,) [m]: the lengths at homing (where the drum error is 0).
+    """
+
+    T_W_R: np.ndarray
+    lengths_m: np.ndarray
+    tensions_n: np.ndarray
+    home_lengths_m: np.ndarray
+    pose_covariance: np.ndarray | None = None
+    temperature_c: np.ndarray | None = None
+    pose_sigma: tuple = (1e-4, 3e-3)
+
+    def __post_init__(self):
+        self.T_W_R = np.asarray(self.T_W_R, float).reshape(-1, 4, 4)
+        n = len(self.T_W_R)
+        self.lengths_m = np.asarray(self.lengths_m, float)
+        self.tensions_n = np.asarray(self.tensions_n, float)
+        self.home_lengths_m = np.asarray(self.home_lengths_m, float)
+        m = self.home_lengths_m.shape[0]
+        for name, a, shape in (("lengths_m", self.lengths_m, (n, m)), ("tensions_n", self.tensions_n, (n, m))):
+            if a.shape != shape:
+                raise ValueError(f"samples' {name} must have shape {shape}, got {a.shape}")
+        if self.pose_covariance is not None:
+            self.pose_covariance = np.asarray(self.pose_covariance, float)
+            if self.pose_covariance.shape != (n, 6, 6):
+                raise ValueError(f"samples' pose_covariance must have shape {(n, 6, 6)}, got "
+                                 f"{self.pose_covariance.shape}")
+        if self.temperature_c is not None:
+            self.temperature_c = np.broadcast_to(np.asarray(self.temperature_c, float), (n,)).copy()
+        if not np.all(np.isfinite(self.tensions_n)) or np.any(self.tensions_n <= 0):
+            raise ValueError("samples' tensions_n must be finite and > 0 (drop samples without load cells)")
+
+    @property
+    def n(self) -> int:
+        return len(self.T_W_R)
+
+
+@dataclass(frozen=True)
+class TensionNoise:
+    """Load cell noise: sigma_T = sqrt((relative T)^2 + absolute_n^2) [N] (the twin's: 1 %, 20 N)."""
+
+    relative: float = 0.01
+    absolute_n: float = 20.0
+
+
+@dataclass(frozen=True)
+class Prior:
+    """Standard deviations of the prior around the nominal plant (the build tolerances; the twin's
+    default errors are inside them): exit points per axis [m], EA and linear mass [1], length
+    offset [m], drum radius [1], tower stiffness [1]."""
+
+    exit_m: float = 0.05
+    ea: float = 0.2
+    mass: float = 0.1
+    offset_m: float = 0.01
+    drum: float = 0.005
+    tower: float = 0.3
+
+    def sigmas(self, m: int, k: int) -> np.ndarray:
+        per = [self.exit_m] * 3 + [self.ea, self.mass, self.offset_m, self.drum]
+        return np.array(per * m + [self.tower] * k, float)
+
+
+@dataclass
+class Identification:
+    """The result of :func:`identify`.
+
+    names (p,): parameter names (``exit_x[nw-upper]``, ..., ``tower[ne]``); units (p,);
+    estimate (p,): the deviations from nominal (see the module docstring); covariance (p, p), scaled
+    by max(1, chi2 / dof); sigma (p,); prior_sigma (p,); singular_values (p,) of the data's
+    whitened Jacobian with columns in prior sigmas (below 1: the data say less than the prior);
+    weak: combinations the data cannot tell (list of dicts: singular value and the parameters
+    with their weights); info: cost, chi2_per_dof, iterations, status, message, n_residuals,
+    rms_mm (unweighted length residuals), kinematics, towers.
+    """
+
+    names: list
+    units: list
+    estimate: np.ndarray
+    covariance: np.ndarray
+    sigma: np.ndarray
+    prior_sigma: np.ndarray
+    singular_values: np.ndarray
+    weak: list
+    info: dict = field(default_factory=dict)
+
+    def value(self, name: str) -> float:
+        return float(self.estimate[self.names.index(name)])
+
+    def cable_parameters(self, m: int) -> dict:
+        """The estimate as arrays: exit_offsets_m (m, 3), ea_scale (m,), mass_scale (m,),
+        length_offset_m (m,), drum_scale (m,), tower_stiffness_scale (k,)."""
+        x = self.estimate[:7 * m].reshape(m, 7)
+        return {"exit_offsets_m": x[:, :3], "ea_scale": 1 + x[:, 3], "mass_scale": 1 + x[:, 4],
+                "length_offset_m": x[:, 5], "drum_scale": 1 + x[:, 6],
+                "tower_stiffness_scale": 1 + self.estimate[7 * m:]}
+
+
+def _compliant_towers(plant):
+    """Indices of the towers with a structure and, per cable, its compliant tower's index (-1: rigid)."""
+    towers = [t.name for t in plant.towers if t.structure is not None]
+    of_cable = np.array([towers.index(c.tower) if c.tower in towers else -1 for c in plant.cables])
+    return towers, of_cable
+
+
+def parameter_names(plant, towers: str = "rigid") -> tuple[list, list]:
+    """Names and units of the parameter vector for a plant ('rigid' towers: no tower parameters)."""
+    names, units = [], []
+    for c in plant.cables:
+        names += [f"{p}[{c.name}]" for p in CABLE_PARAMS]
+        units += list(CABLE_UNITS)
+    if towers == "compliant":
+        for t in _compliant_towers(plant)[0]:
+            names.append(f"tower[{t}]")
+            units.append("1")
+    return names, units
+
+
+class _Problem:
+    """The residuals of one identification: the plant, the samples and the noise model."""
+
+    def __init__(self, plant, samples: Samples, kinematics, towers, tension_noise, model_sigma_m,
+                 tower_passes):
+        if kinematics not in ("catenary", "straight"):
+            raise ValueError(f"kinematics must be 'catenary' or 'straight', got {kinematics!r}")
+        if towers not in ("rigid", "compliant"):
+            raise ValueError(f"towers must be 'rigid' or 'compliant', got {towers!r}")
+        self.plant, self.s, self.kinematics, self.towers = plant, samples, kinematics, towers
+        self.robot = robot_from_plant(plant)
+        self.m = self.robot.n_cables
+        if samples.lengths_m.shape[1] != self.m:
+            raise ValueError(f"samples have {samples.lengths_m.shape[1]} cables, plant {plant.name!r} {self.m}")
+        self.tower_names, self.tower_of = _compliant_towers(plant)
+        self.C = exit_flexibility(plant) if towers == "compliant" else None
+        if towers == "compliant" and self.C is None:
+            raise ValueError(f"plant {plant.name!r} has no tower structures: towers='compliant' needs them")
+        self.k = len(self.tower_names) if self.C is not None else 0
+        self.passes = tower_passes
+        self.B = attachment_points_world(self.robot, samples.T_W_R)  # (n, m, 3)
+        dT = (np.zeros(samples.n) if samples.temperature_c is None
+              else samples.temperature_c - plant.site.temperature_c)
+        self.thermal = 1.0 + plant.cable.thermal_expansion_per_k * dT  # (n,)
+        self.p = 7 * self.m + self.k
+        self.sigma_L = self._length_sigma(tension_noise, model_sigma_m)
+
+    def unpack(self, theta):
+        x = theta[:7 * self.m].reshape(self.m, 7)
+        tw = 1.0 + theta[7 * self.m:]
+        return x[:, :3], 1 + x[:, 3], 1 + x[:, 4], x[:, 5], x[:, 6], tw
+
+    def model_lengths(self, theta, tensions=None, B=None):
+        """The model's unstretched lengths (n, m) [m] at the measured poses and tensions."""
+        d_exit, ea_s, mass_s, _, _, tw = self.unpack(theta)
+        T = self.s.tensions_n if tensions is None else tensions
+        B = self.B if B is None else B
+        r0 = self.robot
+        ea = np.asarray(r0.ea_n, float) * ea_s
+        wl = np.asarray(r0.weight_per_length_n_m, float) * mass_s
+        exits = r0.exits_m + d_exit
+        u = np.zeros(B.shape)
+        C = None
+        if self.C is not None:
+            scale = np.ones(self.m)
+            has = self.tower_of >= 0
+            scale[has] = 1.0 / tw[self.tower_of[has]]
+            C = np.repeat(scale, 3)[:, None] * self.C
+        for _ in range(self.passes if C is not None else 1):
+            robot = r0.with_(exits_m=exits + u, ea_n=ea, weight_per_length_n_m=wl)
+            L, t_exit, tan_exit = _cable_lengths(robot, B, T, self.kinematics)
+            if C is None:
+                break
+            u = exit_displacements(C, tower_forces(t_exit, tan_exit))
+        return L
+
+    def paid_lengths(self, theta):
+        """The true unstretched lengths (n, m) [m] that the drums paid out, by the parameters."""
+        _, _, _, offset, drum, _ = self.unpack(theta)
+        h = self.s.home_lengths_m
+        return (h + (self.s.lengths_m - h) * (1 + drum) + offset) * self.thermal[:, None]
+
+    def _length_sigma(self, noise: TensionNoise, model_sigma_m):
+        """sigma_L (n, m) [m] at nominal: the pose covariance and the tension noise propagated."""
+        th0 = np.zeros(self.p)
+        T = self.s.tensions_n
+        sT = np.hypot(noise.relative * T, noise.absolute_n)
+        dT = 1e-3 * T
+        dLdT = (self.model_lengths(th0, T + dT) - self.model_lengths(th0, T - dT)) / (2 * dT)
+        # the pose: g = dL/d(rotation vector, translation); dL/dB by central differences per axis
+        g = np.zeros(self.B.shape[:2] + (6,))
+        h = 1e-4
+        arm = self.B - self.s.T_W_R[:, None, :3, 3]
+        for a in range(3):
+            e = np.zeros(3)
+            e[a] = h
+            dB = (self.model_lengths(th0, B=self.B + e) - self.model_lengths(th0, B=self.B - e)) / (2 * h)
+            g[..., 3 + a] = dB
+        # rotation dtheta moves B by dtheta x b: dL = dL/dB . (dtheta x b) = (b x dL/dB) . dtheta
+        g[..., :3] = np.cross(arm, g[..., 3:])
+        if self.s.pose_covariance is not None:
+            var_pose = np.einsum("nmi,nij,nmj->nm", g, self.s.pose_covariance, g)
+        else:
+            sr, sp = self.s.pose_sigma
+            var_pose = sr ** 2 * np.sum(g[..., :3] ** 2, -1) + sp ** 2 * np.sum(g[..., 3:] ** 2, -1)
+        return np.sqrt(var_pose + (dLdT * sT) ** 2 + model_sigma_m ** 2)
+
+    def residuals(self, theta):
+        return ((self.model_lengths(theta) - self.paid_lengths(theta)) / self.sigma_L).ravel()
+
+    def pattern(self):
+        """(m, p) bool: a cable's residuals see its own and its tower's cables' parameters."""
+        m = self.m
+        P = np.zeros((m, self.p), bool)
+        for c in range(m):
+            mates = [c] if self.C is None or self.tower_of[c] < 0 else list(np.flatnonzero(self.tower_of == self.tower_of[c]))
+            for j in mates:
+                P[c, 7 * j:7 * j + 7] = True
+            if self.C is not None and self.tower_of[c] >= 0:
+                P[c, 7 * m + self.tower_of[c]] = True
+        return P
+
+    def jacobian(self, theta, step):
+        """d(residuals)/d(theta) (n m, p), dense, by central differences (steps (p,)) of groups of columns
+        whose cables do not overlap (greedy colouring of the pattern): 15 groups at mosaic-30m."""
+        P = self.pattern()
+        groups, rows_of = [], []
+        for j in range(self.p):
+            for g, rows in zip(groups, rows_of):
+                if not np.any(rows & P[:, j]):
+                    g.append(j)
+                    rows |= P[:, j]
+                    break
+            else:
+                groups.append([j])
+                rows_of.append(P[:, j].copy())
+        n, m = self.s.n, self.m
+        J = np.zeros((n, m, self.p))
+        for g in groups:
+            d = np.zeros(self.p)
+            d[g] = step[g]
+            diff = (self.residuals(theta + d) - self.residuals(theta - d)).reshape(n, m)
+            for j in g:
+                J[:, P[:, j], j] = diff[:, P[:, j]] / (2 * step[j])
+        return J.reshape(n * m, self.p)
+
+
+def _cable_lengths(robot, B, T_att, kinematics, iterations: int = 30, tol_m: float = 1e-12):
+    """Unstretched lengths (n, m) from exit_m for cables holding tensions T_att (n, m) [N] at B (n, m, 3);
+    with the exit tensions and exit tangents (n, m, 3) for the towers' loads."""
+    r = robot.pulley_radius_m
+    ea = np.broadcast_to(np.asarray(robot.ea_n, float), T_att.shape)
+    if kinematics == "straight":
+        tan = straight_tangent(robot, B)
+        dx, dz, p, beta, e_h = spans(robot, B, tan)
+        free = np.hypot(dx, dz) / (1 + T_att / ea)
+        t_exit, tan_a = T_att, tan
+    else:
+        wl = np.broadcast_to(np.asarray(robot.weight_per_length_n_m, float), T_att.shape)
+        tan = chord_tangent(robot, B)
+        init = None
+        for _ in range(iterations):  # the pulley's exit follows the catenary's tangent (the IK's fixed point)
+            dx, dz, p, beta, e_h = spans(robot, B, tan)
+            cat = catenary_from_tension_b(dx, dz, T_att, ea, wl, initial=init)
+            init = (cat.horizontal_force, cat.vertical_force_a, cat.unstretched_length)
+            new = cat.tangent_a
+            step = np.max(np.abs(new - tan) * r[..., None]) if new.size else 0.0
+            tan = new
+            if step <= tol_m:
+                break
+        dx, dz, p, beta, e_h = spans(robot, B, tan)
+        cat = catenary_from_tension_b(dx, dz, T_att, ea, wl, initial=init)
+        free, t_exit, tan_a = cat.unstretched_length, cat.tension_a, cat.tangent_a
+    L = free + r * beta / (1 + t_exit / ea)
+    tan3 = tan_a[..., 0:1] * e_h + tan_a[..., 1:2] * EZ
+    return L, t_exit, tan3
+
+
+def predict_lengths(plant, theta, samples: Samples, *, kinematics="catenary", towers="rigid",
+                    tower_passes: int = 4):
+    """(model lengths, paid-out lengths) (n, m) [m] of parameters theta (p,) on samples: their difference is
+    the identification's residual (for tests and for a look at the fit)."""
+    pr = _Problem(plant, samples, kinematics, towers, TensionNoise(), 0.0, tower_passes)
+    return pr.model_lengths(np.asarray(theta, float)), pr.paid_lengths(np.asarray(theta, float))
+
+
+def identify(plant, samples: Samples, *, kinematics: str = "catenary", towers: str = "rigid",
+             prior: Prior | None = Prior(), tension_noise: TensionNoise = TensionNoise(),
+             model_sigma_m: float = 2e-4, tower_passes: int = 4, max_nfev: int = 30) -> Identification:
+    """Weighted nonlinear least squares of the robot's parameters on samples (see the module docstring).
+
+    plant: the nominal Plant; samples: :class:`Samples`; kinematics: 'catenary' or 'straight' (as the
+    plant's true cables: the twin's default is the catenary); towers: 'rigid' or 'compliant' (adds a
+    stiffness per tower with a structure); prior: :class:`Prior` or None (no prior: unidentifiable
+    combinations then make the covariance singular, reported as infinite sigmas); tension_noise:
+    :class:`TensionNoise`; model_sigma_m [m]: a floor on every residual's sigma (the model's own
+    error); tower_passes: fixed-point passes on the towers' deflection.
+    """
+    pr = _Problem(plant, samples, kinematics, towers, tension_noise, model_sigma_m, tower_passes)
+    names, units = parameter_names(plant, towers if pr.k else "rigid")
+    sig_prior = (Prior() if prior is None else prior).sigmas(pr.m, pr.k)
+    use_prior = prior is not None
+    # unknowns in prior sigmas (well scaled); the prior's residuals are then the unknowns themselves
+    fun_data = lambda z: pr.residuals(z * sig_prior)  # noqa: E731
+    fun = (lambda z: np.concatenate([fun_data(z), z])) if use_prior else fun_data  # noqa: E731
+    h = 1e-3 * sig_prior  # central differences at a thousandth of the prior's sigma
+    jac_data = lambda z: pr.jacobian(z * sig_prior, h) * sig_prior  # noqa: E731
+    jac = (lambda z: np.vstack([jac_data(z), np.eye(pr.p)])) if use_prior else jac_data  # noqa: E731
+    sol = scipy.optimize.least_squares(fun, np.zeros(pr.p), jac=jac, method="trf", tr_solver="exact",
+                                       x_scale=1.0, max_nfev=max_nfev, xtol=1e-14, ftol=1e-14, gtol=1e-12)
+    J = jac(sol.x)
+    nres = pr.s.n * pr.m
+    Jd = J[:nres]
+    r_data = sol.fun[:nres]
+    dof = max(nres - pr.p, 1)
+    chi2 = float(r_data @ r_data) / dof
+    scale = max(1.0, chi2)  # honest: a fit worse than its noise model widens the sigmas, never narrows
+    JtJ = J.T @ J
+    try:
+        cov_z = np.linalg.inv(JtJ) if use_prior else np.linalg.pinv(JtJ)
+    except np.linalg.LinAlgError:
+        cov_z = np.linalg.pinv(JtJ)
+    cov = scale * cov_z * np.outer(sig_prior, sig_prior)
+    sigma = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    U, sv, Vt = np.linalg.svd(Jd / np.sqrt(scale), full_matrices=False)
+    if not use_prior:
+        sigma = np.where(sv.min() < 1e-9 * sv.max(), np.where(np.abs(Vt[sv < 1e-9 * sv.max()]).max(0) > 1e-3,
+                                                               np.inf, sigma), sigma)
+    weak = []
+    for s_, v in zip(sv, Vt):
+        if s_ >= 1.0:
+            continue
+        order = np.argsort(-np.abs(v))
+        keep = [int(i) for i in order if abs(v[i]) >= 0.2][:6]
+        weak.append({"singular_value": float(s_),
+                     "parameters": {names[i]: round(float(v[i]), 3) for i in keep}})
+    L_model = pr.model_lengths(sol.x * sig_prior)
+    L_paid = pr.paid_lengths(sol.x * sig_prior)
+    info = {"cost": float(sol.cost), "chi2_per_dof": chi2, "iterations": int(sol.nfev), "status": int(sol.status),
+            "message": str(sol.message), "n_samples": int(pr.s.n), "n_residuals": int(nres),
+            "rms_mm": float(1e3 * np.sqrt(np.mean((L_model - L_paid) ** 2))),
+            "kinematics": kinematics, "towers": towers, "prior": prior.__dict__ if use_prior else None,
+            "tension_noise": tension_noise.__dict__, "model_sigma_m": model_sigma_m}
+    return Identification(names, units, sol.x * sig_prior, cov, sigma, sig_prior, sv, weak, info)
