@@ -388,3 +388,140 @@ def chain_cmd(
     console.print(f"towers: {', '.join(notes['compliant_towers']) or 'all rigid (no structure in the plant)'}; drum "
                   f"{'layered' if notes['drum_layered'] else 'ideal'}; lead ropes {notes['lead_lengths_m']} m (winch at the "
                   f"tower's foot); pulley loss {pulley_loss:.1%}; winches homed at the stow pose; no wind")
+
+
+@app.command("identify")
+def identify_cmd(
+    plant: str = typer.Option(..., "--plant", help="Preset or TOML file: the nominal plant."),
+    samples: Path | None = typer.Option(None, "--samples", help="Samples file (JSON Lines: measured poses, drum "
+                                        "lengths, tensions; docs/cdpr.md)."),
+    simulation: Path | None = typer.Option(None, "--simulation", help="Instead of --samples: a `simulate --out` "
+                                           "folder; its measured poses, commanded lengths and load cells, and on "
+                                           "the twin the true values to compare with."),
+    every: int = typer.Option(1, "--every", help="With --simulation: every n-th usable step."),
+    max_samples: int = typer.Option(400, "--max-samples", help="With --simulation: at most this many samples, "
+                                    "spread over the run."),
+    write_samples: Path | None = typer.Option(None, "--write-samples", help="With --simulation: also write the "
+                                              "samples used as a samples file."),
+    kinematics: str | None = typer.Option(None, "--kinematics", help="Cable model: catenary or straight (default: "
+                                          "catenary, or the simulation's)."),
+    towers: str | None = typer.Option(None, "--towers", help="rigid or compliant (a stiffness per tower with a "
+                                      "structure); default: compliant where the plant has structures, or the "
+                                      "simulation's true towers."),
+    output: Path | None = typer.Option(None, "-o", "--output", help="Write the result as JSON (.json)."),
+    json: bool = typer.Option(False, "--json", help="Machine-readable output."),
+) -> None:
+    """Self-calibration: the exit points, each cable's EA, rope mass, length offset and drum radius, and the
+    towers' stiffness, by least squares on measured poses, drum lengths and tensions, with their sigmas and
+    the combinations the data cannot tell apart."""
+    from cabletrack.cdpr.identify import identify
+    from cabletrack.exchange.identification_samples import read_samples
+    from cabletrack.exchange.identification_samples import write_samples as write_samples_file
+
+    p = load_plant_or_exit(plant)
+    _robot_or_exit(p)
+    if (samples is None) == (simulation is None):
+        fail("give one of --samples FILE or --simulation DIR")
+    out_path = output_file(output, "--output", suffixes=(".json",)) if output is not None else None
+    cables = [c.name for c in p.cables]
+    truth, source = None, {}
+    if simulation is not None:
+        import json as _json
+
+        from cabletrack.sim.identification import run_models, samples_from_run, true_parameters
+
+        try:
+            summary = _json.loads((simulation / "summary.json").read_text())
+            arrays = dict(np.load(simulation / "arrays_closed.npz"))
+        except (OSError, ValueError) as err:
+            fail(f"--simulation {simulation}: not a simulate output folder ({err})")
+        settings = summary["settings"]
+        if settings.get("plant") != p.name:
+            fail(f"--simulation {simulation} is a run of {settings.get('plant')!r}, not of {p.name!r}")
+        try:
+            s, idx = samples_from_run(p, arrays, settings, every=every, max_samples=max_samples)
+        except ValueError as err:
+            fail(f"--simulation {simulation}: {err}")
+        kin_run, towers_run, _ = run_models(settings)
+        kinematics = kinematics or kin_run
+        towers = towers or towers_run
+        times = arrays["times_utc"]
+        truth, _ = true_parameters(p, settings, times)
+        source = {"simulation": str(simulation), "seed": settings["seed"], "steps": idx.tolist()}
+        if write_samples is not None:
+            write_samples_file(output_file(write_samples, "--write-samples"), s, cables, times[idx])
+    else:
+        try:
+            s, _ = read_samples(samples, cables)
+        except (OSError, ValueError) as err:
+            fail(f"--samples {samples}: {err}")
+        source = {"samples": str(samples)}
+    kinematics = kinematics or "catenary"
+    towers = towers or ("compliant" if any(t.structure is not None for t in p.towers) else "rigid")
+    if kinematics not in ("catenary", "straight"):
+        fail(f"--kinematics must be catenary or straight, got {kinematics!r}")
+    if towers not in ("rigid", "compliant"):
+        fail(f"--towers must be rigid or compliant, got {towers!r}")
+    try:
+        r = identify(p, s, kinematics=kinematics, towers=towers)
+    except ValueError as err:
+        fail(str(err))
+    if truth is not None and len(truth) != len(r.estimate):
+        truth = np.concatenate([truth, np.zeros(len(r.estimate) - len(truth))])[:len(r.estimate)]
+    rows = []
+    for j, (name, unit) in enumerate(zip(r.names, r.units)):
+        row = {"name": name, "unit": unit, "estimate": float(r.estimate[j]), "sigma": float(r.sigma[j]),
+               "prior_sigma": float(r.prior_sigma[j])}
+        if truth is not None:
+            row["true"] = float(truth[j])
+            row["error_sigmas"] = float((r.estimate[j] - truth[j]) / r.sigma[j]) if r.sigma[j] > 0 else None
+        rows.append(row)
+    m = len(cables)
+    x = r.cable_parameters(m)
+    result = {"plant": p.name, "source": source, "kinematics": kinematics, "towers": towers,
+              "nominal_exit_points_m": p.exit_points_m, "identified_exit_points_m": p.exit_points_m + x["exit_offsets_m"],
+              "ea_n": p.cable.ea_n * x["ea_scale"], "linear_mass_kg_per_m": p.cable.linear_mass_kg_per_m * x["mass_scale"],
+              "length_offset_m": x["length_offset_m"], "drum_radius_m": p.winch.drum_radius_m * x["drum_scale"],
+              "tower_stiffness_scale": x["tower_stiffness_scale"], "parameters": rows,
+              "weak_combinations": r.weak, "info": r.info, "covariance": r.covariance}
+    if truth is not None:
+        e = (r.estimate - truth)[:7 * m].reshape(m, 7)
+        result["errors_vs_true"] = {
+            "exit_max_mm": float(1e3 * np.abs(e[:, :3]).max()), "exit_norm_max_mm": float(1e3 * np.linalg.norm(e[:, :3], axis=1).max()),
+            "ea_max_percent": float(100 * np.abs(e[:, 3]).max()),
+            "tower_max_percent": float(100 * np.abs((r.estimate - truth)[7 * m:]).max()) if len(truth) > 7 * m else None,
+            "offset_max_mm": float(1e3 * np.abs(e[:, 5]).max()),
+            "max_abs_error_sigmas": float(np.nanmax(np.abs([q["error_sigmas"] for q in rows if q["error_sigmas"] is not None])))}
+    if out_path is not None:
+        from cabletrack.exchange.atomic import atomic_path
+        from cabletrack.exchange.provenance import versions
+
+        import json as _json
+
+        from .common import _jsonable
+
+        result["versions"] = versions()
+        with atomic_path(out_path) as tmp:
+            tmp.write_text(_json.dumps(_jsonable(result), indent=1) + "\n")
+    if json:
+        print_json(result)
+        return
+    tab = Table(title=escape(f"{p.name}: identified parameters ({r.info['n_samples']} samples, {kinematics}, towers "
+                             f"{towers}; chi2/dof {r.info['chi2_per_dof']:.2f}, rms {r.info['rms_mm']:.2f} mm)"),
+                box=box.SIMPLE_HEAD)
+    cols = ["parameter", "unit", "estimate", "sigma", "prior sigma"] + (["true", "error [sigma]"] if truth is not None else [])
+    for col in cols:
+        tab.add_column(escape(col), justify="right", no_wrap=True)
+    for q in rows:
+        k = 1e3 if q["unit"] == "m" else 1e2
+        u = "mm" if q["unit"] == "m" else "%"
+        cells = [escape(q["name"]), u, f"{k * q['estimate']:+.2f}", f"{k * q['sigma']:.2f}", f"{k * q['prior_sigma']:.2f}"]
+        if truth is not None:
+            cells += [f"{k * q['true']:+.2f}", "" if q["error_sigmas"] is None else f"{q['error_sigmas']:+.1f}"]
+        tab.add_row(*cells)
+    console.print(tab)
+    for w in r.weak:
+        console.print(escape(f"weak (singular value {w['singular_value']:.2f}): "
+                             + ", ".join(f"{v:+.2f} {k}" for k, v in w["parameters"].items())))
+    if truth is not None:
+        console.print(escape(f"errors vs the twin's truth: {result['errors_vs_true']}"))

@@ -32,6 +32,7 @@ from cabletrack.control.controller import Event, TrackingController
 from cabletrack.control.nominal import nominal_model
 from cabletrack.control.safety import stow_pose
 from cabletrack.exchange.provenance import versions as _versions
+from cabletrack.geometry import rvec_from_R
 
 from .faults import Fault, default_faults, state_at
 from .sensor import PoseSensor
@@ -75,6 +76,9 @@ ARRAYS = {
     "true_center_m": "(n, 3) true centre [m]", "true_axis": "(n, 3) true axis",
     "cmd_center_m": "(n, 3) commanded centre (nominal model) [m]",
     "meas_center_m": "(n, 3) measured centre [m] (NaN where invalid)",
+    "meas_rotvec_rad": "(n, 3) measured orientation, rotation vector of R_W_R [rad] (NaN where invalid)",
+    "meas_covariance": "(n, 6, 6) the measurement's covariance over (rotation vector [rad], translation [m])",
+    "tensions_measured_n": "(n, c) the load cells' tensions after the step [N] (NaN where none)",
     "meas_valid": "measurement valid", "meas_bad": "measurement injected bad (fault)",
     "meas_sigma_m": "largest position sigma of the measurement [m]",
     "meas_used": "a measurement closed the loop at this step",
@@ -171,6 +175,8 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
         "target_center_m": aimres.center_m.copy(), "target_axis": aimres.axis.copy(),
         "true_center_m": np.full((n, 3), np.nan), "true_axis": np.full((n, 3), np.nan),
         "cmd_center_m": np.full((n, 3), np.nan), "meas_center_m": np.full((n, 3), np.nan),
+        "meas_rotvec_rad": np.full((n, 3), np.nan), "meas_covariance": np.full((n, 6, 6), np.nan),
+        "tensions_measured_n": np.full((n, nc), np.nan),
         "meas_valid": np.zeros(n, bool), "meas_bad": np.zeros(n, bool), "meas_sigma_m": np.full(n, np.nan),
         "meas_used": np.zeros(n, bool), "lengths_m": np.full((n, nc), np.nan), "tensions_n": np.full((n, nc), np.nan),
         "correction": np.full((n, 6), np.nan), "wind_m_s": wind_W, "wind_force_n": np.full((n, 3), np.nan),
@@ -246,9 +252,14 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
             A["meas_used"][k] = used
             if m.valid:
                 A["meas_center_m"][k] = m.T_W_R[:3, 3]
+                A["meas_rotvec_rad"][k] = rvec_from_R(m.T_W_R[:3, :3])
+                if m.covariance is not None:
+                    A["meas_covariance"][k] = m.covariance
                 A["measurement_error_m"][k] = np.linalg.norm(m.T_W_R[:3, 3] - T_true[:3, 3])
             A["lengths_m"][k] = cmd.lengths_m
             A["tensions_n"][k] = res.tensions
+            if cells is not None:
+                A["tensions_measured_n"][k] = cells
             A["correction"][k] = cmd.correction
             A["wind_force_n"][k] = f_wind
             A["rate_limited"][k] = cmd.rate_limited

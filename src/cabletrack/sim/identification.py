@@ -1,0 +1,76 @@
+"""The twin's side of the robot's self-calibration: samples from a simulated day, and the true values.
+
+``samples_from_run`` takes a ``simulate`` run's arrays (``runner.ARRAYS``: the measured poses with
+their covariance, the commanded lengths, the load cells' tensions, the cables' temperature) at the
+steps where the receiver tracked with a valid measurement, its cables in equilibrium and its load
+cells read, every ``every``-th of them. ``true_parameters`` is the same run's true plant (drawn again
+from the run's seed, ``twin.twin_world``) as the parameter vector of ``cdpr.identify``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from cabletrack.cdpr.identify import Samples
+from cabletrack.control.nominal import nominal_model
+from cabletrack.control.safety import stow_pose
+from cabletrack.geometry import R_from_rvec
+
+from .twin import TwinErrors, WindSpec, twin_world
+
+__all__ = ["samples_from_run", "run_models", "true_parameters"]
+
+
+def run_models(settings: dict) -> tuple[str, str, str]:
+    """(kinematics, true towers, nominal towers) of a run's settings (summary.json's ``settings``)."""
+    kin = "straight" if str(settings.get("kinematics", "")).startswith("straight") else "catenary"
+    towers = settings.get("towers") or {}
+    return kin, towers.get("true", "rigid"), towers.get("nominal", "rigid")
+
+
+def samples_from_run(plant, arrays: dict, settings: dict, *, every: int = 1, max_samples: int | None = None):
+    """Samples (cdpr.identify.Samples) and their times' indices from a simulated run's arrays.
+
+    every: take every n-th usable step; max_samples: thin further to at most this many (evenly).
+    """
+    a = arrays
+    need = ("meas_rotvec_rad", "meas_covariance", "tensions_measured_n")
+    missing = [k for k in need if k not in a]
+    if missing:
+        raise ValueError(f"the run's arrays lack {missing}: simulate it again with this version")
+    ok = (a["meas_valid"] & ~a["meas_bad"] & (a["mode"] == "track") & a["fk_converged"]
+          & np.all(np.isfinite(a["tensions_measured_n"]), axis=1) & np.all(a["tensions_measured_n"] > 0, axis=1)
+          & np.all(np.isfinite(a["meas_covariance"].reshape(len(a["mode"]), -1)), axis=1))
+    idx = np.flatnonzero(ok)[::max(int(every), 1)]
+    if max_samples is not None and len(idx) > max_samples:
+        idx = idx[np.linspace(0, len(idx) - 1, max_samples).round().astype(int)]
+    if len(idx) == 0:
+        raise ValueError("the run has no usable step (tracking, a valid measurement, load cells read)")
+    T = np.tile(np.eye(4), (len(idx), 1, 1))
+    T[:, :3, :3] = R_from_rvec(a["meas_rotvec_rad"][idx])
+    T[:, :3, 3] = a["meas_center_m"][idx]
+    kin, true_towers, _ = run_models(settings)
+    # the winches were homed at the stow pose (twin.TruePlant: the nominal model with the true towers' kind)
+    home = nominal_model(plant, kin, towers=true_towers).ik(stow_pose(plant), np.zeros(3)).unstretched_lengths
+    return Samples(T, a["lengths_m"][idx], a["tensions_measured_n"][idx], np.asarray(home, float),
+                   pose_covariance=a["meas_covariance"][idx], temperature_c=a["cable_temperature_c"][idx]), idx
+
+
+def true_parameters(plant, settings: dict, times) -> tuple[np.ndarray, object]:
+    """The run's true plant as cdpr.identify's parameter vector (tower stiffness only where the true
+    towers are compliant) and the TruePlant."""
+    kin, towers, _ = run_models(settings)
+    world = twin_world(plant, pd.DatetimeIndex(times[:2]), int(settings["seed"]),
+                       errors=TwinErrors(**settings["errors"]), wind=WindSpec(**settings["wind"]),
+                       kinematics=kin, towers=towers)
+    true = world.true
+    x = np.zeros((len(plant.cables), 7))
+    x[:, :3] = true.exit_offsets_m
+    x[:, 3] = true.ea_n / plant.cable.ea_n - 1
+    x[:, 4] = true.linear_mass_kg_per_m / plant.cable.linear_mass_kg_per_m - 1
+    x[:, 5] = true.homing_offset_m
+    x[:, 6] = true.drum_radius_m / plant.winch.drum_radius_m - 1
+    extra = (true.tower_stiffness - 1)[[i for i, t in enumerate(plant.towers) if t.structure is not None]] \
+        if towers == "compliant" else np.zeros(0)
+    return np.concatenate([x.ravel(), extra]), true
