@@ -107,3 +107,30 @@ def test_chain_bad_inputs():
     assert r.exit_code != 0 and "--pulley-loss" in r.output
     r = runner.invoke(app, ["cdpr", "chain", "--plant", "lab-1to15"])
     assert r.exit_code != 0 and "no cables" in r.output
+
+
+def test_identify_from_a_samples_file(tmp_path, mosaic):
+    """cdpr identify on a samples file of the nominal plant itself (straight cables): every parameter
+    near zero, the table's JSON with sigmas and the weak combinations (the ropes' mass: no sag)."""
+    from cabletrack.cdpr.identify import Samples
+    from cabletrack.control.nominal import nominal_model
+    from cabletrack.exchange.identification_samples import write_samples
+    from cabletrack.optics import trajectory
+    from cabletrack.sun import day_times
+
+    _, a = trajectory(mosaic, day_times("2026-06-21", mosaic.site.timezone, "30min"), trackable_only=True)
+    mdl = nominal_model(mosaic, "straight")
+    ik = [mdl.ik(t, np.zeros(3)) for t in a.T_W_R]
+    home = mdl.ik(np.eye(4), np.zeros(3)).unstretched_lengths
+    s = Samples(a.T_W_R, [r.unstretched_lengths for r in ik], [r.tensions for r in ik], home)
+    f = write_samples(tmp_path / "s.jsonl", s, [c.name for c in mosaic.cables])
+    r = runner.invoke(app, ["cdpr", "identify", "--plant", "mosaic-30m", "--samples", str(f), "--kinematics",
+                            "straight", "--towers", "rigid", "--json", "-o", str(tmp_path / "id.json")])
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.output)
+    assert len(d["parameters"]) == 56
+    assert max(abs(q["estimate"]) for q in d["parameters"]) < 1e-6
+    assert {k for w in d["weak_combinations"] for k in w["parameters"]} >= {f"mass[{c.name}]" for c in mosaic.cables}
+    assert json.loads((tmp_path / "id.json").read_text())["info"]["n_samples"] == len(a.T_W_R)
+    r = runner.invoke(app, ["cdpr", "identify", "--plant", "mosaic-30m"])
+    assert r.exit_code != 0 and "--samples" in r.output
