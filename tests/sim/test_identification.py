@@ -23,3 +23,27 @@ def test_run_samples_fit_the_true_plant(mosaic):
     z_nominal = pr.residuals(np.zeros_like(theta))
     assert np.sqrt(np.mean(z_true ** 2)) < 2.0
     assert np.sqrt(np.mean(z_nominal ** 2)) > 5 * np.sqrt(np.mean(z_true ** 2))
+
+
+def test_identified_model_with_the_truth_lands_the_open_loop(mosaic):
+    """The open loop of a controller with the twin's true parameters (cdpr.identify.identified_model)
+    lands the receiver far closer than the nominal one (straight cables, compliant towers, seed 4)."""
+    from cabletrack.cdpr.identify import Identification, identified_model, parameter_names
+    from cabletrack.control.nominal import nominal_model
+    from cabletrack.control.safety import stow_pose
+
+    start = pd.Timestamp("2026-06-21 11:00", tz="Europe/Madrid")
+    kw = dict(start=start, duration_s=60, seed=4, kinematics="straight", towers="compliant", closed_loop=False)
+    r0 = run_day(mosaic, **kw)
+    theta, true = true_parameters(mosaic, r0.settings, r0.times)
+    names, units = parameter_names(mosaic, "compliant")
+    ident = Identification(names, units, theta, np.zeros((len(theta),) * 2), np.zeros(len(theta)),
+                           np.zeros(len(theta)), np.zeros(len(theta)), [])
+    home = nominal_model(mosaic, "straight", towers="compliant").ik(stow_pose(mosaic), np.zeros(3)).unstretched_lengths
+    model = identified_model(mosaic, ident, kinematics="straight", towers="compliant", home_lengths_m=home)
+    r1 = run_day(mosaic, controller_model=model, **kw)
+    e0, e1 = r0.summary()["position_error_p95_m"], r1.summary()["position_error_p95_m"]
+    # measured: 19.1 -> 7.8 mm; what is left is what identify does not estimate (the hoses' forces, +-30 %,
+    # and the cables' heat, which the controller does not know)
+    assert e1 < 0.5 * e0, (e0, e1)
+    assert r1.settings["controller_model"] == "mosaic-30m (identified)"

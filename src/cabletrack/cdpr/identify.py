@@ -416,3 +416,69 @@ def identify(plant, samples: Samples, *, kinematics: str = "catenary", towers: s
             "kinematics": kinematics, "towers": towers, "prior": prior.__dict__ if use_prior else None,
             "tension_noise": tension_noise.__dict__, "model_sigma_m": model_sigma_m}
     return Identification(names, units, sol.x * sig_prior, cov, sigma, sig_prior, sv, weak, info)
+
+
+def identified_plant(plant, ident: Identification):
+    """The plant file with the identified exits and tower stiffnesses (the ropes' EA and mass, the
+    length offsets and drum radii are per cable: :func:`identified_model` carries them)."""
+    from cabletrack.plant import plant_from_dict
+
+    m = len(plant.cables)
+    x = ident.cable_parameters(m)
+    d = plant.model_dump()
+    for c, e in zip(d["cables"], plant.exit_points_m + x["exit_offsets_m"]):
+        c["exit_m"] = tuple(float(v) for v in e)
+    k = iter(x["tower_stiffness_scale"])
+    for t in d["towers"]:
+        if t["structure"] is not None and len(x["tower_stiffness_scale"]):
+            s = float(next(k))
+            t["structure"] = {key: v * s for key, v in t["structure"].items()}
+    d["name"] = plant.name + " (identified)"
+    return plant_from_dict(d)
+
+
+def identified_model(plant, ident: Identification, *, kinematics: str = "catenary", towers: str = "rigid",
+                     home_lengths_m=None, tension_margin_n: float | None = None):
+    """A controller's model (cdpr.RobotModel) of the identified robot: the IK's lengths are the drum
+    commands that pay the identified unstretched lengths out through the identified drums and length
+    offsets (homed at home_lengths_m (m,) [m]; the cables' temperature is not known to the controller
+    and is left out); tension_margin_n: as control.nominal_model's (default tension_min)."""
+    from .model import CableRobotModel
+
+    m = len(plant.cables)
+    x = ident.cable_parameters(m)
+    margin = plant.cable.tension_min_n if tension_margin_n is None else tension_margin_n
+    return _IdentifiedModel(identified_plant(plant, ident), kinematics=kinematics, ea_n=plant.cable.ea_n * x["ea_scale"],
+                            linear_mass_kg_per_m=plant.cable.linear_mass_kg_per_m * x["mass_scale"],
+                            tension_margin_n=margin, towers=towers, _base=CableRobotModel,
+                            _drum=(np.asarray(home_lengths_m, float), x["drum_scale"], x["length_offset_m"]))
+
+
+class _IdentifiedModel:
+    """CableRobotModel whose lengths are drum commands: cmd = h + (L0 - offset - h) / drum_scale."""
+
+    def __init__(self, plant, *, _base, _drum, **kw):
+        self._m = _base(plant, **kw)
+        self.plant, self.n, self.tension_margin_n = self._m.plant, self._m.n, self._m.tension_margin_n
+        self._h, self._s, self._o = _drum
+
+    def _cmd(self, L):
+        return self._h + (np.asarray(L, float) - self._o - self._h) / self._s
+
+    def _true(self, cmd):
+        return self._h + (np.asarray(cmd, float) - self._h) * self._s + self._o
+
+    def ik(self, T_W_R, force_W):
+        import dataclasses
+
+        r = self._m.ik(T_W_R, force_W)
+        return dataclasses.replace(r, unstretched_lengths=self._cmd(r.unstretched_lengths))
+
+    def fk(self, lengths_m, force_W, T_prior, *, max_iterations: int = 30):
+        return self._m.fk(self._true(lengths_m), force_W, T_prior, max_iterations=max_iterations)
+
+    def wrench_matrix(self, T_W_R):
+        return self._m.wrench_matrix(T_W_R)
+
+    def compliance(self, T_W_R, lengths_m):
+        return self._m.compliance(T_W_R, self._true(lengths_m)) / self._s

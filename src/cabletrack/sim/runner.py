@@ -112,7 +112,8 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
             closed_loop: bool = True, errors: TwinErrors = TwinErrors(), wind: WindSpec = WindSpec(),
             faults: list[Fault] | str | None = None, start=None, duration_s: float | None = None,
             noise_px: float = 0.2, spurious: float = 0.5, tension_iterations: int = 1, kinematics: str = "catenary",
-            progress=None, towers: str = "rigid", nominal_towers: str | None = None) -> DayResult:
+            progress=None, towers: str = "rigid", nominal_towers: str | None = None,
+            controller_model=None) -> DayResult:
     """Simulate a day (or a window of it) of the tracker on the twin.
 
     plant: nominal Plant with cables and cameras; date: 'YYYY-MM-DD' (local calendar day at the site);
@@ -129,7 +130,9 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
     faster). Both models come from ``cabletrack.cdpr.CableRobotModel``, the nominal one through
     ``cabletrack.control.nominal_model``. towers: the true plant's towers, 'rigid' (default) or
     'compliant' (deflecting, their stiffness off by up to 20 %: sim.twin.TruePlant); nominal_towers:
-    the controller's model of them (default the same as towers, with the plant file's stiffness).
+    the controller's model of them (default the same as towers, with the plant file's stiffness);
+    controller_model: a cdpr.RobotModel for the controller instead of the nominal one (an identified
+    model, ``cdpr.identify.identified_model``; its name goes into the settings as ``controller_model``).
 
     Returns a DayResult; a KeyboardInterrupt or an error mid-way returns what was simulated so far with
     ``finished=False`` and the reason in the events.
@@ -167,7 +170,8 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
         faults = default_faults(plant, t_s[tr[0]], t_s[tr[-1]]) if len(tr) else []
     faults = list(faults or [])
     sensor = PoseSensor(plant, true.camera_T_C_W, rng_sensor, mode=mode, noise_px=noise_px, spurious=spurious)
-    ctrl = TrackingController(plant, closed_loop=closed_loop, check_lengths=False, model=nominal_model(plant, kinematics, towers=nominal_towers or towers))
+    ctrl = TrackingController(plant, closed_loop=closed_loop, check_lengths=False, model=controller_model if controller_model is not None
+                              else nominal_model(plant, kinematics, towers=nominal_towers or towers))
 
     nc = len(plant.cables)
     A = {
@@ -293,6 +297,8 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
                                    "mass in the true plant"}[kinematics],
         "start": times[0].isoformat() if len(times) else None, "versions": _versions(),
     }
+    if controller_model is not None:
+        settings["controller_model"] = str(controller_model.plant.name)
     if towers != "rigid" or (nominal_towers or towers) != "rigid":
         settings["towers"] = {"true": towers, "nominal": nominal_towers or towers}
     events.sort(key=lambda e: e.t_s)
