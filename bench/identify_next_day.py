@@ -30,6 +30,8 @@ def main() -> None:
     ap.add_argument("--start", default=None, help="local HH:MM (with --hours); default: the whole day")
     ap.add_argument("--hours", type=float, default=2.0)
     ap.add_argument("--max-samples", type=int, default=400)
+    ap.add_argument("--save", type=Path, default=None, help="write the identification here (JSON)")
+    ap.add_argument("--models", default="nominal,identified", help="which open loops to run")
     a = ap.parse_args()
 
     from cabletrack.cdpr.identify import identified_model, identify
@@ -47,6 +49,9 @@ def main() -> None:
     t0 = time.perf_counter()
     r = identify(plant, s, kinematics=kin, towers=towers)
     t_id = time.perf_counter() - t0
+    if a.save:
+        a.save.write_text(json.dumps({"names": r.names, "estimate": r.estimate.tolist(), "sigma": r.sigma.tolist(),
+                                      "weak": r.weak, "info": r.info}, indent=1))
     truth, _ = true_parameters(plant, st, arrays["times_utc"])
     m = len(plant.cables)
     e = (r.estimate - truth)[:7 * m].reshape(m, 7)
@@ -73,11 +78,14 @@ def main() -> None:
     else:
         kw.update(date=a.date)
     for name, mdl in (("nominal", None), ("identified", model)):
+        if name not in a.models.split(","):
+            continue
         t0 = time.perf_counter()
         d = run_day(plant, controller_model=mdl, **kw).summary()
         out[f"open_loop_{name}"] = {k: d[k] for k in ("position_error_p50_m", "position_error_p95_m",
                                                       "position_error_max_m", "tracking_steps")}
         out[f"open_loop_{name}"]["wall_s"] = round(time.perf_counter() - t0, 1)
+        print(json.dumps(out, indent=1), flush=True)
     print(json.dumps(out, indent=1))
 
 
