@@ -53,7 +53,9 @@ def samples_from_run(plant, arrays: dict, settings: dict, *, every: int = 1, max
     kin, true_towers, _ = run_models(settings)
     # the winches were homed at the stow pose (twin.TruePlant: the nominal model with the true towers' kind)
     home = nominal_model(plant, kin, towers=true_towers).ik(stow_pose(plant), np.zeros(3)).unstretched_lengths
-    return Samples(T, a["lengths_m"][idx], a["tensions_measured_n"][idx], np.asarray(home, float),
+    # the lengths the plant settled on (after the winches' tension loop); older runs have the step's command
+    lengths = a["lengths_settled_m"] if "lengths_settled_m" in a else a["lengths_m"]
+    return Samples(T, lengths[idx], a["tensions_measured_n"][idx], np.asarray(home, float),
                    pose_covariance=a["meas_covariance"][idx], temperature_c=a["cable_temperature_c"][idx]), idx
 
 

@@ -79,6 +79,7 @@ ARRAYS = {
     "meas_rotvec_rad": "(n, 3) measured orientation, rotation vector of R_W_R [rad] (NaN where invalid)",
     "meas_covariance": "(n, 6, 6) the measurement's covariance over (rotation vector [rad], translation [m])",
     "tensions_measured_n": "(n, c) the load cells' tensions after the step [N] (NaN where none)",
+    "lengths_settled_m": "(n, c) the commanded lengths the true plant settled on, after the winches' tension loop [m]",
     "meas_valid": "measurement valid", "meas_bad": "measurement injected bad (fault)",
     "meas_sigma_m": "largest position sigma of the measurement [m]",
     "meas_used": "a measurement closed the loop at this step",
@@ -180,7 +181,7 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
         "true_center_m": np.full((n, 3), np.nan), "true_axis": np.full((n, 3), np.nan),
         "cmd_center_m": np.full((n, 3), np.nan), "meas_center_m": np.full((n, 3), np.nan),
         "meas_rotvec_rad": np.full((n, 3), np.nan), "meas_covariance": np.full((n, 6, 6), np.nan),
-        "tensions_measured_n": np.full((n, nc), np.nan),
+        "tensions_measured_n": np.full((n, nc), np.nan), "lengths_settled_m": np.full((n, nc), np.nan),
         "meas_valid": np.zeros(n, bool), "meas_bad": np.zeros(n, bool), "meas_sigma_m": np.full(n, np.nan),
         "meas_used": np.zeros(n, bool), "lengths_m": np.full((n, nc), np.nan), "tensions_n": np.full((n, nc), np.nan),
         "correction": np.full((n, 6), np.nan), "wind_m_s": wind_W, "wind_force_n": np.full((n, 3), np.nan),
@@ -232,11 +233,13 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
             # the winches' inner tension loop runs much faster than the pose loop: a pass per
             # ``tension_iterations``, more (up to 10) while a tension is out of its bounds, as after a
             # long slew step
+            settled = cmd.lengths_m
             for it in range(10):
                 if not fki.balanced or (it >= tension_iterations and tmin <= res.tensions.min()
                                           and res.tensions.max() <= tmax):
                     break
-                res, fki, f_wind = true.settle(ctrl.retension(load_cells(res.tensions)), temp[k], w, res.T_W_R)
+                settled = ctrl.retension(load_cells(res.tensions))
+                res, fki, f_wind = true.settle(settled, temp[k], w, res.T_W_R)
             if not fki.balanced:
                 events.append(Event(t_s[k], "fk-failed", f"true plant equilibrium: {fki.reason}"))
             T_true = res.T_W_R
@@ -261,6 +264,7 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
                     A["meas_covariance"][k] = m.covariance
                 A["measurement_error_m"][k] = np.linalg.norm(m.T_W_R[:3, 3] - T_true[:3, 3])
             A["lengths_m"][k] = cmd.lengths_m
+            A["lengths_settled_m"][k] = settled
             A["tensions_n"][k] = res.tensions
             if cells is not None:
                 A["tensions_measured_n"][k] = cells
