@@ -134,3 +134,20 @@ def test_identify_from_a_samples_file(tmp_path, mosaic):
     assert json.loads((tmp_path / "id.json").read_text())["info"]["n_samples"] == len(a.T_W_R)
     r = runner.invoke(app, ["cdpr", "identify", "--plant", "mosaic-30m"])
     assert r.exit_code != 0 and "--samples" in r.output
+
+
+def test_identify_from_a_simulation(tmp_path):
+    """cdpr identify --simulation DIR: the twin's true values beside the estimates, a samples file written."""
+    out = tmp_path / "day"
+    r = runner.invoke(app, ["simulate", "--plant", "mosaic-30m", "--date", "2026-06-21", "--start", "11:00",
+                            "--hours", "0.03", "--kinematics", "straight", "--towers", "compliant", "--out", str(out),
+                            "--json"])
+    assert r.exit_code == 0, r.output
+    r = runner.invoke(app, ["cdpr", "identify", "--plant", "mosaic-30m", "--simulation", str(out), "--json",
+                            "--write-samples", str(tmp_path / "s.jsonl")])
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.output)
+    assert d["kinematics"] == "straight" and d["towers"] == "compliant"
+    assert all("true" in q for q in d["parameters"]) and len(d["parameters"]) == 60
+    assert d["errors_vs_true"]["max_abs_error_sigmas"] < 5
+    assert (tmp_path / "s.jsonl").read_text().startswith('{"kind": "cdpr-identify-samples"')
