@@ -142,3 +142,17 @@ def test_one_pose_is_not_enough(mosaic, day_poses):
     r = identify(mosaic, Samples(T, cmd, ten, home), kinematics="straight", towers="rigid")
     assert len(r.weak) >= 4 * 8
     assert np.allclose(r.estimate, 0, atol=1e-3 * r.prior_sigma.max())
+
+
+def test_information_gain_prefers_a_new_pose(mosaic, day_poses):
+    """After samples at one pose, another pose of the day teaches more than the same pose again."""
+    from cabletrack.cdpr.identify import information_gain
+
+    T = np.repeat(day_poses[10:11], 5, axis=0)
+    cmd, ten, home = _nominal_samples(mosaic, T, "straight")
+    r = identify(mosaic, Samples(T, cmd, ten, home), kinematics="straight", towers="rigid")
+    cand_T = day_poses[[10, 2, 30]]
+    c_cmd, c_ten, _ = _nominal_samples(mosaic, cand_T, "straight")
+    g = information_gain(mosaic, r, Samples(cand_T, c_cmd, c_ten, home), kinematics="straight", towers="rigid")
+    assert g.shape == (3,) and np.all(g >= 0)
+    assert g[1] > 2 * g[0] and g[2] > 2 * g[0], g

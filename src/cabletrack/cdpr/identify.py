@@ -60,7 +60,8 @@ from .catenary import catenary_from_tension_b
 from .geometry import EZ, attachment_points_world, chord_tangent, robot_from_plant, spans, straight_tangent
 from .supports import exit_displacements, exit_flexibility, tower_forces
 
-__all__ = ["Samples", "Prior", "Identification", "identify", "predict_lengths", "parameter_names",
+__all__ = ["Samples", "Prior", "Identification", "identify", "predict_lengths", "parameter_names", "information_gain",
+           "identified_plant", "identified_model",
            "TensionNoise"]
 
 CABLE_PARAMS = ("exit_x", "exit_y", "exit_z", "ea", "mass", "offset", "drum")
@@ -482,3 +483,19 @@ class _IdentifiedModel:
 
     def compliance(self, T_W_R, lengths_m):
         return self._m.compliance(T_W_R, self._true(lengths_m)) / self._s
+
+
+def information_gain(plant, result: Identification, candidates: Samples, *, kinematics: str = "catenary",
+                     towers: str = "rigid", tension_noise: TensionNoise = TensionNoise(),
+                     model_sigma_m: float = 2e-4, tower_passes: int = 4) -> np.ndarray:
+    """Which poses would tell the weak combinations apart: per candidate sample (n,), the information
+    it would add to ``result``, ``0.5 log det(I + J_i Sigma J_i^T)`` [nat] (J_i its whitened length
+    residuals' Jacobian (m, p), Sigma the result's covariance; the D-optimal criterion of experiment
+    design). Candidates are Samples at the poses one could visit, with the tensions one would hold
+    there (the nominal IK's, say) and their lengths (unused); the larger, the more the pose teaches."""
+    pr = _Problem(plant, candidates, kinematics, towers, tension_noise, model_sigma_m, tower_passes)
+    if pr.p != len(result.estimate):
+        raise ValueError(f"candidates give {pr.p} parameters, the result has {len(result.estimate)}")
+    J = pr.jacobian(result.estimate, 1e-3 * result.prior_sigma).reshape(candidates.n, pr.m, pr.p)
+    M = np.einsum("nip,pq,njq->nij", J, result.covariance, J) + np.eye(pr.m)
+    return 0.5 * np.linalg.slogdet(M)[1]
