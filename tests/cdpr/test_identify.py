@@ -156,3 +156,12 @@ def test_information_gain_prefers_a_new_pose(mosaic, day_poses):
     g = information_gain(mosaic, r, Samples(cand_T, c_cmd, c_ten, home), kinematics="straight", towers="rigid")
     assert g.shape == (3,) and np.all(g >= 0)
     assert g[1] > 2 * g[0] and g[2] > 2 * g[0], g
+
+
+def test_without_a_prior_unseen_parameters_have_infinite_sigma(mosaic, day_poses):
+    """prior=None: straight cables do not see the ropes' mass, whose sigmas are infinite; the rest finite."""
+    T = day_poses[::3]
+    cmd, ten, home = _nominal_samples(mosaic, T, "straight")
+    r = identify(mosaic, Samples(T, cmd, ten, home), kinematics="straight", towers="rigid", prior=None)
+    mass = np.array(["mass" in n for n in r.names])
+    assert np.all(np.isinf(r.sigma[mass])) and np.all(np.isfinite(r.sigma[~mass]))

@@ -398,9 +398,10 @@ def identify(plant, samples: Samples, *, kinematics: str = "catenary", towers: s
     cov = scale * cov_z * np.outer(sig_prior, sig_prior)
     sigma = np.sqrt(np.maximum(np.diag(cov), 0.0))
     U, sv, Vt = np.linalg.svd(Jd / np.sqrt(scale), full_matrices=False)
-    if not use_prior:
-        sigma = np.where(sv.min() < 1e-9 * sv.max(), np.where(np.abs(Vt[sv < 1e-9 * sv.max()]).max(0) > 1e-3,
-                                                               np.inf, sigma), sigma)
+    null = sv < 1e-9 * sv.max()
+    if not use_prior and np.any(null):
+        # without a prior, a combination the data do not see at all has no finite sigma
+        sigma = np.where(np.abs(Vt[null]).max(axis=0) > 1e-3, np.inf, sigma)
     weak = []
     for s_, v in zip(sv, Vt):
         if s_ >= 1.0:
