@@ -33,8 +33,9 @@ tensions are not a function of the pose (a 2-D null space that the lengths, not 
 so a model's statics cannot predict them without the very lengths being identified.
 
 Each cable's residuals depend only on its own parameters and its tower's (the pose is measured), so
-the Jacobian is block-sparse per tower; ``scipy.optimize.least_squares`` takes finite differences
-of whole groups of columns at once (``jac_sparsity``). A Gaussian prior around the nominal plant
+the Jacobian is block-sparse per tower: central differences of whole groups of columns whose
+cables do not overlap (15 groups, 30 evaluations at mosaic-30m) give it dense to
+``scipy.optimize.least_squares`` (trust region, exact solver). A Gaussian prior around the nominal plant
 (``Prior``: the sizes of the build tolerances) keeps the combinations the data cannot see where they
 were; ``identifiability`` names them: the right singular vectors of the data's whitened Jacobian
 (columns in prior sigmas) whose singular value is below 1, i.e. where the data say less than the
