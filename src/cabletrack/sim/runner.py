@@ -32,6 +32,7 @@ from cabletrack.control.controller import Event, TrackingController
 from cabletrack.control.nominal import nominal_model
 from cabletrack.control.safety import stow_pose
 from cabletrack.exchange.provenance import versions as _versions
+from cabletrack.geometry import rvec_from_R
 
 from .faults import Fault, default_faults, state_at
 from .sensor import PoseSensor
@@ -75,6 +76,10 @@ ARRAYS = {
     "true_center_m": "(n, 3) true centre [m]", "true_axis": "(n, 3) true axis",
     "cmd_center_m": "(n, 3) commanded centre (nominal model) [m]",
     "meas_center_m": "(n, 3) measured centre [m] (NaN where invalid)",
+    "meas_rotvec_rad": "(n, 3) measured orientation, rotation vector of R_W_R [rad] (NaN where invalid)",
+    "meas_covariance": "(n, 6, 6) the measurement's covariance over (rotation vector [rad], translation [m])",
+    "tensions_measured_n": "(n, c) the load cells' tensions after the step [N] (NaN where none)",
+    "lengths_settled_m": "(n, c) the commanded lengths the true plant settled on, after the winches' tension loop [m]",
     "meas_valid": "measurement valid", "meas_bad": "measurement injected bad (fault)",
     "meas_sigma_m": "largest position sigma of the measurement [m]",
     "meas_used": "a measurement closed the loop at this step",
@@ -108,7 +113,8 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
             closed_loop: bool = True, errors: TwinErrors = TwinErrors(), wind: WindSpec = WindSpec(),
             faults: list[Fault] | str | None = None, start=None, duration_s: float | None = None,
             noise_px: float = 0.2, spurious: float = 0.5, tension_iterations: int = 1, kinematics: str = "catenary",
-            progress=None, towers: str = "rigid", nominal_towers: str | None = None) -> DayResult:
+            progress=None, towers: str = "rigid", nominal_towers: str | None = None,
+            controller_model=None) -> DayResult:
     """Simulate a day (or a window of it) of the tracker on the twin.
 
     plant: nominal Plant with cables and cameras; date: 'YYYY-MM-DD' (local calendar day at the site);
@@ -125,7 +131,9 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
     faster). Both models come from ``cabletrack.cdpr.CableRobotModel``, the nominal one through
     ``cabletrack.control.nominal_model``. towers: the true plant's towers, 'rigid' (default) or
     'compliant' (deflecting, their stiffness off by up to 20 %: sim.twin.TruePlant); nominal_towers:
-    the controller's model of them (default the same as towers, with the plant file's stiffness).
+    the controller's model of them (default the same as towers, with the plant file's stiffness);
+    controller_model: a cdpr.RobotModel for the controller instead of the nominal one (an identified
+    model, ``cdpr.identify.identified_model``; its name goes into the settings as ``controller_model``).
 
     Returns a DayResult; a KeyboardInterrupt or an error mid-way returns what was simulated so far with
     ``finished=False`` and the reason in the events.
@@ -163,7 +171,8 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
         faults = default_faults(plant, t_s[tr[0]], t_s[tr[-1]]) if len(tr) else []
     faults = list(faults or [])
     sensor = PoseSensor(plant, true.camera_T_C_W, rng_sensor, mode=mode, noise_px=noise_px, spurious=spurious)
-    ctrl = TrackingController(plant, closed_loop=closed_loop, check_lengths=False, model=nominal_model(plant, kinematics, towers=nominal_towers or towers))
+    ctrl = TrackingController(plant, closed_loop=closed_loop, check_lengths=False, model=controller_model if controller_model is not None
+                              else nominal_model(plant, kinematics, towers=nominal_towers or towers))
 
     nc = len(plant.cables)
     A = {
@@ -171,6 +180,8 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
         "target_center_m": aimres.center_m.copy(), "target_axis": aimres.axis.copy(),
         "true_center_m": np.full((n, 3), np.nan), "true_axis": np.full((n, 3), np.nan),
         "cmd_center_m": np.full((n, 3), np.nan), "meas_center_m": np.full((n, 3), np.nan),
+        "meas_rotvec_rad": np.full((n, 3), np.nan), "meas_covariance": np.full((n, 6, 6), np.nan),
+        "tensions_measured_n": np.full((n, nc), np.nan), "lengths_settled_m": np.full((n, nc), np.nan),
         "meas_valid": np.zeros(n, bool), "meas_bad": np.zeros(n, bool), "meas_sigma_m": np.full(n, np.nan),
         "meas_used": np.zeros(n, bool), "lengths_m": np.full((n, nc), np.nan), "tensions_n": np.full((n, nc), np.nan),
         "correction": np.full((n, 6), np.nan), "wind_m_s": wind_W, "wind_force_n": np.full((n, 3), np.nan),
@@ -222,11 +233,13 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
             # the winches' inner tension loop runs much faster than the pose loop: a pass per
             # ``tension_iterations``, more (up to 10) while a tension is out of its bounds, as after a
             # long slew step
+            settled = cmd.lengths_m
             for it in range(10):
                 if not fki.balanced or (it >= tension_iterations and tmin <= res.tensions.min()
                                           and res.tensions.max() <= tmax):
                     break
-                res, fki, f_wind = true.settle(ctrl.retension(load_cells(res.tensions)), temp[k], w, res.T_W_R)
+                settled = ctrl.retension(load_cells(res.tensions))
+                res, fki, f_wind = true.settle(settled, temp[k], w, res.T_W_R)
             if not fki.balanced:
                 events.append(Event(t_s[k], "fk-failed", f"true plant equilibrium: {fki.reason}"))
             T_true = res.T_W_R
@@ -246,9 +259,15 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
             A["meas_used"][k] = used
             if m.valid:
                 A["meas_center_m"][k] = m.T_W_R[:3, 3]
+                A["meas_rotvec_rad"][k] = rvec_from_R(m.T_W_R[:3, :3])
+                if m.covariance is not None:
+                    A["meas_covariance"][k] = m.covariance
                 A["measurement_error_m"][k] = np.linalg.norm(m.T_W_R[:3, 3] - T_true[:3, 3])
             A["lengths_m"][k] = cmd.lengths_m
+            A["lengths_settled_m"][k] = settled
             A["tensions_n"][k] = res.tensions
+            if cells is not None:
+                A["tensions_measured_n"][k] = cells
             A["correction"][k] = cmd.correction
             A["wind_force_n"][k] = f_wind
             A["rate_limited"][k] = cmd.rate_limited
@@ -282,6 +301,8 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
                                    "mass in the true plant"}[kinematics],
         "start": times[0].isoformat() if len(times) else None, "versions": _versions(),
     }
+    if controller_model is not None:
+        settings["controller_model"] = str(controller_model.plant.name)
     if towers != "rigid" or (nominal_towers or towers) != "rigid":
         settings["towers"] = {"true": towers, "nominal": nominal_towers or towers}
     events.sort(key=lambda e: e.t_s)
