@@ -57,6 +57,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.optimize
 
+from cabletrack.exchange.identification_samples import Samples  # the samples file's data
+
 from .catenary import catenary_from_tension_b
 from .geometry import EZ, attachment_points_world, chord_tangent, robot_from_plant, spans, straight_tangent
 from .supports import exit_displacements, exit_flexibility, tower_forces
@@ -67,50 +69,6 @@ __all__ = ["Samples", "Prior", "Identification", "identify", "predict_lengths", 
 
 CABLE_PARAMS = ("exit_x", "exit_y", "exit_z", "ea", "mass", "offset", "drum")
 CABLE_UNITS = ("m", "m", "m", "1", "1", "m", "1")
-
-
-@dataclass
-class Samples:
-    """Measured samples (n of them, m cables).
-
-    T_W_R (n, 4, 4): measured poses; pose_covariance (n, 6, 6) over (rotation vector [rad],
-    translation [m]) or None (``pose_sigma`` then: (rotation [rad], position [m]) per axis);
-    lengths_m (n, m) [m]: rope paid out by the drums (commanded unstretched lengths); tensions_n
-    (n, m) [N]: load cells at the attachments; temperature_c (n,) [degC] or None (the plant's
-    reference temperature); home_lengths_m (m,) [m]: the lengths at homing (where the drum error is 0).
-    """
-
-    T_W_R: np.ndarray
-    lengths_m: np.ndarray
-    tensions_n: np.ndarray
-    home_lengths_m: np.ndarray
-    pose_covariance: np.ndarray | None = None
-    temperature_c: np.ndarray | None = None
-    pose_sigma: tuple = (1e-4, 3e-3)
-
-    def __post_init__(self):
-        self.T_W_R = np.asarray(self.T_W_R, float).reshape(-1, 4, 4)
-        n = len(self.T_W_R)
-        self.lengths_m = np.asarray(self.lengths_m, float)
-        self.tensions_n = np.asarray(self.tensions_n, float)
-        self.home_lengths_m = np.asarray(self.home_lengths_m, float)
-        m = self.home_lengths_m.shape[0]
-        for name, a, shape in (("lengths_m", self.lengths_m, (n, m)), ("tensions_n", self.tensions_n, (n, m))):
-            if a.shape != shape:
-                raise ValueError(f"samples' {name} must have shape {shape}, got {a.shape}")
-        if self.pose_covariance is not None:
-            self.pose_covariance = np.asarray(self.pose_covariance, float)
-            if self.pose_covariance.shape != (n, 6, 6):
-                raise ValueError(f"samples' pose_covariance must have shape {(n, 6, 6)}, got "
-                                 f"{self.pose_covariance.shape}")
-        if self.temperature_c is not None:
-            self.temperature_c = np.broadcast_to(np.asarray(self.temperature_c, float), (n,)).copy()
-        if not np.all(np.isfinite(self.tensions_n)) or np.any(self.tensions_n <= 0):
-            raise ValueError("samples' tensions_n must be finite and > 0 (drop samples without load cells)")
-
-    @property
-    def n(self) -> int:
-        return len(self.T_W_R)
 
 
 @dataclass(frozen=True)
