@@ -100,7 +100,10 @@ def twin_object(node, index: int, value: int | None = None, size: int = 4) -> in
 
 
 def lengths(fb, plant):
-    return fb.drum_angles_rad * plant.winch.drum_radius_m
+    """Paid-out lengths of the drums' angles, through the rope's layers (cdpr.drum, tested on its own)."""
+    from cabletrack.cdpr.drum import drum_from_plant
+
+    return drum_from_plant(plant).length_from_angle(fb.drum_angles_rad)
 
 
 @pytest.mark.timeout(90)
@@ -147,8 +150,11 @@ def test_a_move_reaches_its_target_in_counts_that_round_trip_to_metres(master, p
     clock.advance_by(30.0)  # the twin's winches are servos (lag, speed and acceleration limits): time to get there
     master.command(clock.now(), L)
     fb = master.feedback()
-    cpm = 2**20 / (2 * math.pi * 0.15)  # counts per metre: encoder counts per drum revolution / circumference
-    want = np.round(L * cpm).astype(int)
+    from cabletrack.cdpr.drum import drum_from_plant
+
+    # counts: the drum's angle for the length (layers and all) times 2^20 encoder counts per revolution
+    want = np.round(drum_from_plant(plant).angle_from_length(L) * 2**20 / (2 * math.pi)).astype(int)
+    cpm = 2**20 / (2 * math.pi * 0.15)  # counts per metre on the first layer (the tolerance below)
     for k, d in enumerate(master.drives):
         assert d.node.sdo[0x607A].raw == want[k]
         assert d.node.sdo[0x6064].raw == want[k]  # the drive's own position, by SDO
@@ -164,7 +170,8 @@ def test_limits_are_checked_before_sending_and_refused_as_events(master, plant, 
     L0 = lengths(master.feedback(), plant)
     cpm = master.counts_per_m
     d0 = master.drives[0]
-    assert d0.node.sdo[0x607D][1].raw == math.floor(5.0 * cpm) and d0.node.sdo[0x607D][2].raw == math.ceil(35.0 * cpm)
+    assert d0.node.sdo[0x607D][1].raw == math.floor(master.counts_of_length(5.0))
+    assert d0.node.sdo[0x607D][2].raw == math.ceil(master.counts_of_length(35.0))
     target0 = d0.node.sdo[0x607A].raw
     master.take_events()
     rpdos = master.traffic()["tx"].get("rpdo1", 0)

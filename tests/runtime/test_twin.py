@@ -11,6 +11,7 @@ import datetime as dt
 import numpy as np
 import pytest
 
+from cabletrack.cdpr.drum import drum_from_plant
 from cabletrack.control.nominal import nominal_model
 from cabletrack.control.safety import stow_pose
 from cabletrack.plant import load_plant
@@ -100,7 +101,7 @@ def test_drives_round_trip(plant):
     drives.command(START, L)  # the first set-point: where the parked drums are
     fb = drives.feedback()
     np.testing.assert_allclose(w.T_W_R[:3, 3], T[:3, 3], atol=2e-3)
-    np.testing.assert_allclose(fb.drum_angles_rad, L / plant.winch.drum_radius_m)
+    np.testing.assert_allclose(fb.drum_angles_rad, drum_from_plant(plant).angle_from_length(L))
     assert fb.tensions_n.shape == (len(plant.cables),) and fb.fault == ""
 
 
@@ -115,7 +116,7 @@ def _step_response(plant, step_m, seconds, dt=0.05, response_s=0.2):
     for k in range(1, int(round(seconds / dt)) + 1):
         clock.advance_to(START + dt_.timedelta(seconds=k * dt))
         t.append(k * dt)
-        x.append(drives.feedback().drum_angles_rad * plant.winch.drum_radius_m - L)
+        x.append(drum_from_plant(plant).length_from_angle(drives.feedback().drum_angles_rad) - L)
     return np.array(t), np.array(x), drives, w
 
 
@@ -159,7 +160,7 @@ def test_drive_faults_and_restore(plant, tmp_path):
     clock.advance_by(1.0)
     fb = drives.feedback()
     assert fb.time == clock.now()
-    np.testing.assert_allclose(fb.drum_angles_rad * plant.winch.drum_radius_m, L, atol=1e-9)
+    np.testing.assert_allclose(drum_from_plant(plant).length_from_angle(fb.drum_angles_rad), L, atol=1e-9)
     drives.command(clock.now(), L + 0.01)
     # a crash of the service: a new twin over the same world's seed continues from the saved state
     w2 = world(plant)

@@ -56,6 +56,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from cabletrack.cdpr.drum import drum_from_plant
 from cabletrack.cdpr.model import RobotModel
 from cabletrack.cdpr.statics import distribute_tensions, wind_force
 from cabletrack.geometry import R_from_rvec, axis_angle_error
@@ -143,7 +144,7 @@ class TrackingController:
         self.reacquire_after = reacquire_after
         self.v_max = plant.winch.max_speed_m_s
         self.a_max = plant.winch.max_accel_m_s2
-        self.r_drum = plant.winch.drum_radius_m
+        self.drum = drum_from_plant(plant)  # lengths <-> drum angles, through the rope's layers
         T0 = stow_pose(plant)
         ik = self.model.ik(T0, self.force_W)
         self.T_cmd = T0
@@ -335,7 +336,7 @@ class TrackingController:
         if (not limited and chk.safe) or check_pose(self.model, T_new, self.force_W, check_lengths=self.check_lengths).safe:
             self.T_safe = T_new
         out = lengths + self.delta
-        return Command(mode, T_new, out, out / self.r_drum, tensions, self.c.copy(), limited, used, events)
+        return Command(mode, T_new, out, self.drum.angle_from_length(out), tensions, self.c.copy(), limited, used, events)
 
     def _rate_limit(self, dt, desired):
         ik = self.model.ik(desired, self.force_W)

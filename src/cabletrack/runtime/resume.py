@@ -56,7 +56,7 @@ def resume_cycle(cycle, last: dict, *, run: int | None = None) -> Event:
     if ctrl is not None:
         fb = cycle.b.drives.feedback()
         if fb is not None:
-            L, how = np.asarray(fb.drum_angles_rad, float) * ctrl.r_drum, "the drives' feedback"
+            L, how = ctrl.drum.length_from_angle(np.asarray(fb.drum_angles_rad, float)), "the drives' feedback"
         elif last.get("commands_m") is not None:
             L, how = np.asarray(last["commands_m"], float), "the last recorded command (no drive feedback)"
         else:

@@ -49,6 +49,7 @@ from typing import Iterator, Sequence
 import numpy as np
 import pandas as pd
 
+from cabletrack.cdpr.drum import drum_from_plant
 from cabletrack.control.safety import stow_pose
 from cabletrack.sim.observations import simulate_observations
 from cabletrack.sim.twin import TwinErrors, WindSpec, twin_world
@@ -248,7 +249,7 @@ class TwinDrives:
         self.cables = tuple(c.name for c in world.plant.cables)
         self.v_max = float(world.plant.winch.max_speed_m_s)
         self.a_max = float(world.plant.winch.max_accel_m_s2)
-        self.r_drum = world.plant.winch.drum_radius_m
+        self.drum = drum_from_plant(world.plant)  # the drums' angles for their lengths, with the rope's layers
         self.response_s = float(response_s)
         # ideal: the drums are at their set-point at once; for drums behind a drive's own profile
         # generator (the twin's CiA 402 nodes: the node is the servo, it steps its demand position
@@ -387,7 +388,7 @@ class TwinDrives:
                 return self._last_fb
             now = t
         self.advance(now)
-        self._last_fb = DriveFeedback(max(now, self._time) if not deaf else now, self._x / self.r_drum,
+        self._last_fb = DriveFeedback(max(now, self._time) if not deaf else now, self.drum.angle_from_length(self._x),
                                       None if self._tensions is None else self._tensions.copy(), self.fault)
         return self._last_fb
 

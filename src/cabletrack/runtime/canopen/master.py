@@ -54,6 +54,7 @@ from canopen.emcy import EmcyError
 from canopen.nmt import NmtError
 from canopen.sdo import SdoAbortedError, SdoCommunicationError
 
+from cabletrack.cdpr.drum import drum_from_plant
 from cabletrack.runtime.backends import DriveFeedback
 from cabletrack.runtime.operator import OperatorChannel, OperatorRequest
 from cabletrack.runtime.states import Command
@@ -131,8 +132,12 @@ class CiA402Drives:
         except ValueError as err:
             raise CanopenError(str(err)) from None
         self.cpr = int(cfg.encoder_counts_per_rev)
-        self.r_drum = float(plant.winch.drum_radius_m)
-        self.counts_per_m = self.cpr / (2 * math.pi * self.r_drum)
+        self.drum = drum_from_plant(plant)  # lengths <-> drum angles, with the rope's layers
+        # per metre of rope at the drum's outermost layer: a speed limit in counts/s from it never
+        # lets the rope run faster than the winch's limit on any layer
+        r_out = float(np.max(self.drum.effective_radius(np.linspace(plant.cable.length_min_m,
+                                                                    plant.cable.length_max_m, 64))))
+        self.counts_per_m = self.cpr / (2 * math.pi * r_out)
         self.length_min_m, self.length_max_m = float(plant.cable.length_min_m), float(plant.cable.length_max_m)
         self.v_max = float(plant.winch.max_speed_m_s)
         self.a_max = float(plant.winch.max_accel_m_s2)
@@ -240,11 +245,19 @@ class CiA402Drives:
             self._bus_round(self._now(), rpdo=False)
             self._reference()
 
+    def counts_of_length(self, length_m):
+        """Encoder counts [1] (float, ...) of paid-out lengths [m] (...): the drum's angle, layers and all."""
+        return self.drum.angle_from_length(length_m) * (self.cpr / (2 * math.pi))
+
+    def length_of_counts(self, counts):
+        """Paid-out lengths [m] (...) of encoder counts (...): the inverse of counts_of_length."""
+        return self.drum.length_from_angle(np.asarray(counts, float) * (2 * math.pi / self.cpr))
+
     def _reference(self) -> None:
         """The speed check's reference after a start or a reset: where the drums are, when measured."""
         with self._lock:
             if self._complete:
-                self._L_last = np.array([d.pos for d in self.drives], float) / self.counts_per_m
+                self._L_last = self.length_of_counts(np.array([d.pos for d in self.drives], float))
                 self._t_last = self._t_round
             else:
                 self._L_last = self._t_last = None
@@ -289,8 +302,8 @@ class CiA402Drives:
                 raise CanopenError(f"{d.name}: cannot set the consumer heartbeat time (0x1016) for the master's "
                                    f"heartbeat (canopen.master_node_id = {mid}): {err}") from None
         self._sdo(d, 0x6060, None, self.mode)
-        self._sdo(d, 0x607D, 1, int(math.floor(self.length_min_m * cpm)))
-        self._sdo(d, 0x607D, 2, int(math.ceil(self.length_max_m * cpm)))
+        self._sdo(d, 0x607D, 1, int(math.floor(self.counts_of_length(self.length_min_m))))
+        self._sdo(d, 0x607D, 2, int(math.ceil(self.counts_of_length(self.length_max_m))))
         self._sdo(d, 0x6081, None, int(round(self.v_max * cpm)))
         self._sdo(d, 0x6083, None, int(round(self.a_max * cpm)))
         self._sdo(d, 0x6084, None, int(round(self.a_max * cpm)))
@@ -440,7 +453,7 @@ class CiA402Drives:
                                     f"(+{100 * self.cfg.speed_margin:g} %): "
                                     + ", ".join(f"{self.cables[k]} {v[k]:.4g} m/s ({L[k] - self._L_last[k]:+.4f} m "
                                                 f"in {dt:.3g} s)" for k in fast))
-        self._targets = np.round(L * self.counts_per_m).astype(np.int64)
+        self._targets = np.round(self.counts_of_length(L)).astype(np.int64)
         self._bus_round(time, rpdo=True, new_setpoint=True)
         self._L_last, self._t_last = L, time
 

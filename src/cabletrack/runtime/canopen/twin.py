@@ -44,6 +44,7 @@ import numpy as np
 from canopen import LocalNode
 from canopen.sdo import SdoAbortedError
 
+from cabletrack.cdpr.drum import drum_from_plant
 from . import cia402
 from .bus import connect, time_from_payload
 from .cia402 import CW_HALT, CW_NEW_SETPOINT, DriveState as S
@@ -114,8 +115,8 @@ class TwinDriveServer:
         self.cables = tuple(drives.cables)
         self.node_ids = cfg.ids_for(self.cables)
         self.cpr = int(cfg.encoder_counts_per_rev)
-        self.r_drum = float(plant.winch.drum_radius_m)
-        self.cpm = self.cpr / (2 * math.pi * self.r_drum)  # counts per metre of cable [1/m]
+        self.drum = drum_from_plant(plant)  # the drives' positions are drum angles: lengths through the layers
+        self.cpm = self.cpr / (2 * math.pi * float(plant.winch.drum_radius_m))  # per metre on the first layer [1/m]
         self._lock = threading.RLock()
         self.syncs = 0
         if start is None:
@@ -368,7 +369,8 @@ class TwinDriveServer:
                 if base + step != ax.cmd:
                     ax.cmd, moved = base + step, True
             if moved:
-                self.drives.command(t, np.array([ax.cmd for ax in self.axes], float) / self.cpm)
+                self.drives.command(t, self.drum.length_from_angle(
+                    np.array([ax.cmd for ax in self.axes], float) * (2 * math.pi / self.cpr)))
             self._measure(t, dt)
             for ax in self.axes:
                 if ax.node.nmt.state != "OPERATIONAL":
