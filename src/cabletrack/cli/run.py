@@ -196,9 +196,7 @@ def _traffic_event(cycle, writer) -> None:
     """The cameras' frame and packet counts (GigE Vision) and the CAN traffic, as one event at the end."""
     from cabletrack.runtime.states import Event
 
-    frames, drives = cycle.b.frames, cycle.b.drives
-    while not hasattr(frames, "stats") and hasattr(frames, "source"):  # through the page's ViewTap
-        frames = frames.source
+    frames, drives = cycle.b.frames, cycle.b.drives  # (the page's ViewTap forwards stats to its source)
     if not hasattr(frames, "stats"):
         return
     st = cycle.machine.state.value
@@ -237,6 +235,7 @@ def register(app: typer.Typer) -> None:
                 if server is not None:
                     server.stop()
 
+        cfg = None
         try:
             cfg, plt = _config(config, plant, backend, start, hours, speed, telemetry, frame_rate_hz)
             if kinematics not in ("catenary", "straight"):
@@ -249,7 +248,7 @@ def register(app: typer.Typer) -> None:
         except TelemetryError as err:
             stop_servers()
             fail(str(err), key="telemetry.path" if telemetry is None else "--telemetry",
-                 value=telemetry if telemetry is not None else (cfg.telemetry.path if "cfg" in locals() else None),
+                 value=telemetry if telemetry is not None else (cfg.telemetry.path if cfg is not None else None),
                  expected="a new file, or a telemetry database of this run written by cabletrack")
         except (RunConfigError, ValueError, RuntimeError) as err:  # RuntimeError: the page's WebError
             stop_servers()

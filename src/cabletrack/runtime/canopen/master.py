@@ -133,10 +133,9 @@ class CiA402Drives:
             raise CanopenError(str(err)) from None
         self.cpr = int(cfg.encoder_counts_per_rev)
         self.drum = drum_from_plant(plant)  # lengths <-> drum angles, with the rope's layers
-        # per metre of rope at the drum's outermost layer: a speed limit in counts/s from it never
-        # lets the rope run faster than the winch's limit on any layer
-        r_out = float(np.max(self.drum.effective_radius(np.linspace(plant.cable.length_min_m,
-                                                                    plant.cable.length_max_m, 64))))
+        # per metre of rope at the outermost layer in use (the shortest cable leaves the most rope on
+        # the drum): a speed limit in counts/s from it never lets the rope run over the winch's limit
+        r_out = float(self.drum.effective_radius(plant.cable.length_min_m))
         self.counts_per_m = self.cpr / (2 * math.pi * r_out)
         self.length_min_m, self.length_max_m = float(plant.cable.length_min_m), float(plant.cable.length_max_m)
         self.v_max = float(plant.winch.max_speed_m_s)
