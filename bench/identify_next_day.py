@@ -37,13 +37,13 @@ def main() -> None:
     from cabletrack.cdpr.identify import identified_model, identify
     from cabletrack.plant import load_plant
     from cabletrack.sim.identification import run_models, samples_from_run, true_parameters
+    from cabletrack.sim.run_folder import read_run
     from cabletrack.sim.runner import run_day
     from cabletrack.sim.twin import TwinErrors, WindSpec
 
-    summary = json.loads((a.folder / "summary.json").read_text())
-    st = summary["settings"]
+    run = read_run(a.folder)
+    st, arrays = run.settings, run.closed
     plant = load_plant(st["plant"])
-    arrays = dict(np.load(a.folder / "arrays_closed.npz"))
     s, idx = samples_from_run(plant, arrays, st, max_samples=a.max_samples)
     kin, towers, nominal_towers = run_models(st)
     t0 = time.perf_counter()

@@ -54,14 +54,14 @@ try:
     clock = SourceClock(dt.datetime.fromisoformat(START))
     m = CiA402Drives(CanopenConfig(interface="udp_multicast", channel=GROUP, twin=True, heartbeat_timeout_ms=1000), plant, clock)
     try:
-        L0 = m.drum.length_from_angle(m.feedback().drum_angles_rad)
+        L0 = m.encoder.drum.length_from_angle(m.feedback().drum_angles_rad)
         for k in range(1, 6):
             clock.advance_by(5.0)
             m.command(clock.now(), L0 + 0.1 * k)
         clock.advance_by(30.0)  # the twin's winches are servos: time to reach the last set-point
         m.command(clock.now(), L0 + 0.5)
         fb = m.feedback()
-        out["moved_m"] = (m.drum.length_from_angle(fb.drum_angles_rad) - L0).tolist()
+        out["moved_m"] = (m.encoder.drum.length_from_angle(fb.drum_angles_rad) - L0).tolist()
         out["statuswords"] = list(m.statuswords().values())
         out["traffic"] = m.traffic()
     finally:

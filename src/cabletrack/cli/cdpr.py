@@ -426,16 +426,14 @@ def identify_cmd(
     cables = [c.name for c in p.cables]
     truth, source = None, {}
     if simulation is not None:
-        import json as _json
-
         from cabletrack.sim.identification import run_models, samples_from_run, true_parameters
+        from cabletrack.sim.run_folder import RunFolderError, read_run
 
         try:
-            summary = _json.loads((simulation / "summary.json").read_text())
-            arrays = dict(np.load(simulation / "arrays_closed.npz"))
-        except (OSError, ValueError) as err:
-            fail(f"--simulation {simulation}: not a simulate output folder ({err})")
-        settings = summary["settings"]
+            run = read_run(simulation)
+            settings, arrays = run.settings, run.closed
+        except RunFolderError as err:
+            fail(f"--simulation: {err}")
         if settings.get("plant") != p.name:
             fail(f"--simulation {simulation} is a run of {settings.get('plant')!r}, not of {p.name!r}")
         try:

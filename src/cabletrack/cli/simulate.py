@@ -7,7 +7,7 @@ from pathlib import Path
 
 import typer
 
-from cabletrack.exchange.atomic import atomic_path, write_json
+from cabletrack.exchange.atomic import write_json
 from cabletrack.exchange.provenance import provenance
 
 from .common import console, err_console, fail, load_plant_or_exit, parsed, print_json, warn, _jsonable
@@ -22,14 +22,6 @@ def parse_step(step: str) -> float:
     return duration_seconds(step, "--step", maximum_s=3600.0)
 
 
-def _save_arrays(path: Path, r) -> None:
-    """The run's arrays (see cabletrack.sim.runner.ARRAYS) and its UTC times, as a numpy .npz."""
-    import numpy as np
-
-    with atomic_path(path) as tmp:
-        np.savez_compressed(tmp, times_utc=r.times.strftime("%Y-%m-%dT%H:%M:%SZ").to_numpy(dtype=str), **r.arrays)
-
-
 def run_simulation(plant, date: str, *, step_s: float, mode: str, seed: int, open_loop: bool, out: Path,
                    faults: bool = False, wind_m_s: float = 5.0, start=None, duration_s=None,
                    show_progress: bool = True, kinematics: str = "catenary", plant_source: str | None = None,
@@ -42,6 +34,7 @@ def run_simulation(plant, date: str, *, step_s: float, mode: str, seed: int, ope
     finished run, this one is written beside it (``<out>.partial``) and moved in only once it has
     finished: an interrupted or failed run never replaces a finished one (``summary["kept_previous"]``
     then names the folder that holds the partial run)."""
+    from cabletrack.sim.run_folder import arrays_file, save_arrays
     from cabletrack.sim.runner import run_day
     from cabletrack.sim.twin import WindSpec
 
@@ -64,7 +57,7 @@ def run_simulation(plant, date: str, *, step_s: float, mode: str, seed: int, ope
                         faults="default" if faults else None, start=start, duration_s=duration_s, progress=cb,
                         kinematics=kinematics, towers=towers, nominal_towers=nominal_towers)
             results[name] = r
-            _save_arrays(out / f"arrays_{name}.npz", r)
+            save_arrays(arrays_file(out, name), r)
             interrupted = not r.finished and any("KeyboardInterrupt" in e.message for e in r.events
                                                  if e.kind == "run-stopped")
             s = r.summary()

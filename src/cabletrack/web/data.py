@@ -196,14 +196,13 @@ def history_from_simulate(folder, *, shapes: bool = True) -> tuple[dict, object]
     """The history of a ``simulate`` output folder (summary.json and arrays_closed.npz; the open
     loop's position error too when it ran) and its Plant."""
     from cabletrack.plant import PlantError, load_plant
+    from cabletrack.sim.run_folder import RunFolderError, read_run
 
-    folder = Path(folder)
     try:
-        summary = json.loads((folder / "summary.json").read_text(encoding="utf-8"))
-        arrays = dict(np.load(folder / "arrays_closed.npz", allow_pickle=False))
-    except (OSError, ValueError) as err:
-        raise HistoryError(f"{folder}: not a simulate output folder (summary.json and arrays_closed.npz "
-                           f"expected): {err}") from None
+        run = read_run(folder)
+    except RunFolderError as err:
+        raise HistoryError(str(err)) from None
+    summary, arrays, opened = run.summary, run.closed, run.open
     inputs = summary.get("inputs") or {}
     source = ((summary.get("provenance") or {}).get("inputs") or [inputs.get("plant")])[0]
     try:
@@ -213,9 +212,6 @@ def history_from_simulate(folder, *, shapes: bool = True) -> tuple[dict, object]
             plant = load_plant(inputs.get("plant"))
         except PlantError as err:
             raise HistoryError(f"{folder}: its plant {inputs.get('plant')!r} cannot be loaded: {err}") from None
-    opened = None
-    if (folder / "arrays_open.npz").is_file():
-        opened = dict(np.load(folder / "arrays_open.npz", allow_pickle=False))
     return history_from_arrays(arrays, summary, plant, opened=opened, source=str(folder), shapes=shapes), plant
 
 
@@ -284,7 +280,9 @@ def load_history(path, *, shapes: bool = True) -> tuple[dict, object]:
     (summary.json with arrays_closed.npz; a telemetry database inside it is used when there is none)."""
     p = Path(path)
     if p.is_dir():
-        if (p / "summary.json").is_file() and (p / "arrays_closed.npz").is_file():
+        from cabletrack.sim.run_folder import is_run_folder
+
+        if is_run_folder(p):
             return history_from_simulate(p, shapes=shapes)
         dbs = sorted([*p.glob("*.db"), *p.glob("*.sqlite")])
         if len(dbs) == 1:

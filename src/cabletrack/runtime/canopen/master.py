@@ -54,7 +54,6 @@ from canopen.emcy import EmcyError
 from canopen.nmt import NmtError
 from canopen.sdo import SdoAbortedError, SdoCommunicationError
 
-from cabletrack.cdpr.drum import drum_from_plant
 from cabletrack.runtime.backends import DriveFeedback
 from cabletrack.runtime.operator import OperatorChannel, OperatorRequest
 from cabletrack.runtime.states import Command
@@ -63,6 +62,7 @@ from . import cia402
 from .bus import connect, time_payload
 from .cia402 import CW, CW_CHANGE_IMMEDIATELY, CW_NEW_SETPOINT, DriveState as S
 from .config import CanopenConfig
+from .encoder import DrumEncoder
 from .od import DEVICE_TYPE, MODE_CSP, MODE_PP, PDO_MAPPING, PDO_NOT_VALID, winch_od
 
 __all__ = ["CiA402Drives", "DriveEvent", "DriveResetChannel", "CanopenError", "MIN_STEP_S"]
@@ -132,11 +132,8 @@ class CiA402Drives:
         except ValueError as err:
             raise CanopenError(str(err)) from None
         self.cpr = int(cfg.encoder_counts_per_rev)
-        self.drum = drum_from_plant(plant)  # lengths <-> drum angles, with the rope's layers
-        # per metre of rope at the outermost layer in use (the shortest cable leaves the most rope on
-        # the drum): a speed limit in counts/s from it never lets the rope run over the winch's limit
-        r_out = float(self.drum.effective_radius(plant.cable.length_min_m))
-        self.counts_per_m = self.cpr / (2 * math.pi * r_out)
+        self.encoder = DrumEncoder(plant, self.cpr)
+        self.counts_per_m = self.encoder.counts_per_m_outer  # speed limits in counts: the outer layer
         self.length_min_m, self.length_max_m = float(plant.cable.length_min_m), float(plant.cable.length_max_m)
         self.v_max = float(plant.winch.max_speed_m_s)
         self.a_max = float(plant.winch.max_accel_m_s2)
@@ -246,11 +243,11 @@ class CiA402Drives:
 
     def counts_of_length(self, length_m):
         """Encoder counts [1] (float, ...) of paid-out lengths [m] (...): the drum's angle, layers and all."""
-        return self.drum.angle_from_length(length_m) * (self.cpr / (2 * math.pi))
+        return self.encoder.counts_of_length(length_m)
 
     def length_of_counts(self, counts):
         """Paid-out lengths [m] (...) of encoder counts (...): the inverse of counts_of_length."""
-        return self.drum.length_from_angle(np.asarray(counts, float) * (2 * math.pi / self.cpr))
+        return self.encoder.length_of_counts(counts)
 
     def _reference(self) -> None:
         """The speed check's reference after a start or a reset: where the drums are, when measured."""
@@ -479,7 +476,7 @@ class CiA402Drives:
             fault = self._fault_text()
             fresh = self._complete and all(d.alive for d in self.drives)
             if fresh:
-                angles = np.array([d.pos for d in self.drives], float) * (2 * math.pi / self.cpr)
+                angles = self.encoder.angle_of_counts([d.pos for d in self.drives])
                 tens = np.array([d.tension for d in self.drives], float)
                 self._last_fb = DriveFeedback(self._t_round, angles, tens, fault)
             elif self._last_fb is not None and self._last_fb.fault != fault:

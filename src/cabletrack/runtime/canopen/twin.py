@@ -36,7 +36,6 @@ up; SIGTERM ends it and prints the traffic counts).
 from __future__ import annotations
 
 import datetime as _dt
-import math
 import threading
 import time as _time
 
@@ -44,11 +43,11 @@ import numpy as np
 from canopen import LocalNode
 from canopen.sdo import SdoAbortedError
 
-from cabletrack.cdpr.drum import drum_from_plant
 from . import cia402
 from .bus import connect, time_from_payload
 from .cia402 import CW_HALT, CW_NEW_SETPOINT, DriveState as S
 from .config import CanopenConfig
+from .encoder import DrumEncoder
 from .od import (FAULT_INJECT, HEARTBEAT_SILENCE, MODE_CSP, MODE_PP, RPDO_COUNT, TENSION, winch_od)
 
 __all__ = ["serve_twin_drives", "TwinDriveServer", "main"]
@@ -115,8 +114,7 @@ class TwinDriveServer:
         self.cables = tuple(drives.cables)
         self.node_ids = cfg.ids_for(self.cables)
         self.cpr = int(cfg.encoder_counts_per_rev)
-        self.drum = drum_from_plant(plant)  # the drives' positions are drum angles: lengths through the layers
-        self.cpm = self.cpr / (2 * math.pi * float(plant.winch.drum_radius_m))  # per metre on the first layer [1/m]
+        self.encoder = DrumEncoder(plant, self.cpr)  # the drives' positions are drum angles: lengths through the layers
         self._lock = threading.RLock()
         self.syncs = 0
         if start is None:
@@ -358,7 +356,7 @@ class TwinDriveServer:
                     want = ax.goal = self._limit(ax, ax.target)
                 elif ax.cw & CW_HALT:
                     want = ax.pos
-                v = self._u32(ax, 0x6081) or self.plant.winch.max_speed_m_s * self.cpm
+                v = self._u32(ax, 0x6081) or self.plant.winch.max_speed_m_s * self.encoder.counts_per_m_outer
                 cap = int(v * max(dt, MIN_STEP_S))
                 # the profile generator's demand position goes on from its own last value, as a drive's
                 # does: the wrapped servo follows it with its lag (stepping from the measured position
@@ -369,8 +367,7 @@ class TwinDriveServer:
                 if base + step != ax.cmd:
                     ax.cmd, moved = base + step, True
             if moved:
-                self.drives.command(t, self.drum.length_from_angle(
-                    np.array([ax.cmd for ax in self.axes], float) * (2 * math.pi / self.cpr)))
+                self.drives.command(t, self.encoder.length_of_counts([ax.cmd for ax in self.axes]))
             self._measure(t, dt)
             for ax in self.axes:
                 if ax.node.nmt.state != "OPERATIONAL":
@@ -390,7 +387,7 @@ class TwinDriveServer:
         if fb is None:
             return
         for k, ax in enumerate(self.axes):
-            pos = int(round(float(fb.drum_angles_rad[k]) / (2 * math.pi) * self.cpr))
+            pos = int(round(float(self.encoder.counts_of_angle(fb.drum_angles_rad[k]))))
             if dt > 0:
                 ax.vel = int(round((pos - ax.pos) / dt))
             ax.pos = pos
