@@ -94,7 +94,7 @@ TRANSITIONS = [
                          ids=[f"{s.value}-{i}" for i, (s, *_) in enumerate(TRANSITIONS)])
 def test_transition(start, kwargs, inp, expected, word):
     m = machine(start, **kwargs)
-    events = m.step(inp)
+    events = [e for e in m.step(inp) if e.kind != "flag"]  # flags: test_watchdog_flags_*
     assert m.state is expected
     if word is None:
         assert events == []
@@ -136,7 +136,9 @@ def test_estop_latch_holds_through_recovery_until_reset():
     and the reset goes to IDLE, not back to tracking."""
     m = machine(State.TRACKING)
     m.step(inputs(0, health=[DRIVE_LOST]))
-    for k in range(1, 20):
+    (back,) = m.step(inputs(1, health=[DRIVE_OK]))  # the drive back is said, the latch stays
+    assert back.kind == "flag" and back.reason == "cleared: drives" and m.state is State.ESTOP
+    for k in range(2, 20):
         assert m.step(inputs(k, health=[DRIVE_OK])) == [] and m.state is State.ESTOP
     (ev,) = m.step(inputs(20, health=[DRIVE_OK], command=Command.RESET))
     assert m.state is State.IDLE and ev == Event(T0 + dt.timedelta(seconds=20), "transition", "ESTOP", "IDLE",
@@ -183,3 +185,31 @@ def test_config_is_checked():
         StateConfig(min_elevation_rad=0.2, hold_timeout_s=-1)
     with pytest.raises(ValueError, match="min_elevation_rad"):
         StateConfig(min_elevation_rad=math.nan)
+
+
+def test_watchdog_flags_raised_and_cleared_while_held_are_events():
+    """A camera lost while the receiver is already held for its pose, and back while still held: each
+    is an event of its own (no transition would say it); the flag a transition names is not repeated."""
+    m = machine(State.TRACKING)
+    (hold,) = m.step(inputs(0, pose=False))
+    assert hold.kind == "transition" and hold.to_state == "HOLD"
+    (lost,) = m.step(inputs(1, pose=False, health=[CAMERA_LOST]))
+    assert (lost.kind, lost.from_state, lost.to_state) == ("flag", "HOLD", "HOLD")
+    assert lost.reason == "raised: camera ne-1: no frame for 3 frame periods"
+    assert m.step(inputs(2, pose=False, health=[CAMERA_LOST])) == []  # still raised: said once
+    (back,) = m.step(inputs(3, pose=False))
+    assert back.kind == "flag" and back.reason == "cleared: camera ne-1" and m.state is State.HOLD
+    m = machine(State.TRACKING)
+    (ev,) = m.step(inputs(0, health=[CAMERA_LOST]))  # the transition names the camera: no flag beside it
+    assert ev.kind == "transition" and "camera ne-1" in ev.reason
+    (ev,) = m.step(inputs(1))  # back: the resume is the transition, no "cleared" beside it
+    assert ev.kind == "transition" and ev.to_state == "TRACKING"
+
+
+def test_watchdog_flags_while_stowed_and_idle():
+    m = machine(State.STOW, operator_stow=True)
+    (ev,) = m.step(inputs(0, health=[GUST]))
+    assert ev.kind == "flag" and ev.reason.startswith("raised: wind: ") and m.state is State.STOW
+    m = machine(State.IDLE, active=False)
+    (ev,) = m.step(inputs(0, health=[CAMERA_LOST, DRIVE_OK]))  # a healthy flag is not raised
+    assert ev.kind == "flag" and ev.reason.startswith("raised: camera ne-1") and m.state is State.IDLE

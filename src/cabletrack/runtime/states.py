@@ -87,8 +87,9 @@ class Inputs:
 
 @dataclass(frozen=True)
 class Event:
-    """An event of the run. kind: ``transition`` (a state change) or ``refused`` (a command that
-    was not obeyed); from_state/to_state: state names (equal for a refused command); reason: why."""
+    """An event of the run. kind: ``transition`` (a state change), ``refused`` (a command that
+    was not obeyed) or ``flag`` (a watchdog's flag raised or cleared that no transition names);
+    from_state/to_state: state names (equal for a refused command or a flag); reason: why."""
 
     time: _dt.datetime
     kind: str
@@ -130,6 +131,7 @@ class StateMachine:
     _operator_stow: bool = field(default=False, repr=False)
     _operator_hold: bool = field(default=False, repr=False)
     _hold_timed_out: bool = field(default=False, repr=False)
+    _raised: dict = field(default_factory=dict, repr=False)  # the watchdogs' flags up: {name: reason}
 
     def resume(self, state: "State | str", time: _dt.datetime) -> None:
         """Continue from the state a previous run of the service recorded last (a restart): ESTOP
@@ -149,7 +151,27 @@ class StateMachine:
         events.append(Event(t, "refused", self.state.value, self.state.value, reason))
 
     def step(self, inputs: Inputs) -> list[Event]:
-        """Apply one cycle's inputs; returns the events (transitions and refused commands), in order."""
+        """Apply one cycle's inputs; returns the events (transitions, refused commands and watchdog
+        flags), in order."""
+        events = self._rules(inputs)
+        return events + self._flag_events(inputs, events)
+
+    def _flag_events(self, inputs: Inputs, events: list[Event]) -> list[Event]:
+        """A ``flag`` event for each watchdog flag raised or cleared that no transition of this step
+        names: a camera lost while already in HOLD for another cause, or back while still held."""
+        now = {h.name: h.reason for h in inputs.health if not h.ok}
+        moved = any(e.kind == "transition" for e in events)
+        parts = [p for e in events if e.kind == "transition" for p in e.reason.split("; ")]
+        st, out = self.state.value, []
+        for name, reason in now.items():
+            if name not in self._raised and not any(p == name or f"{name}: " in p for p in parts):
+                out.append(Event(inputs.time, "flag", st, st, f"raised: {name}: {reason}" if reason else f"raised: {name}"))
+        if not moved:
+            out += [Event(inputs.time, "flag", st, st, f"cleared: {name}") for name in self._raised if name not in now]
+        self._raised = now
+        return out
+
+    def _rules(self, inputs: Inputs) -> list[Event]:
         t, cmd, events = inputs.time, inputs.command, []
         if self.entered is None:
             self.entered = t
