@@ -199,6 +199,10 @@ CASES = [
     Case("simulate", ("simulate", "--plant", "mosaic-30m", "--date", "2026-02-30", "--out", "{d}/run"),
          ("2026-02-30", "YYYY-MM-DD")),
     Case("simulate", ("simulate", "--plant", "{d}/latin1.toml", "--date", DAY, "--out", "{d}/run"), ("UTF-8",)),
+    Case("simulate", ("simulate", "--plant", "mosaic-30m", "--date", DAY, "--identify-online", "30s", "--out", "{d}/run"),
+         ("--identify-online", "30s")),
+    Case("simulate", ("simulate", "--plant", "mosaic-30m", "--date", DAY, "--identify-online", "1", "--out", "{d}/run"),
+         ("'1'", "unit")),
     # telemetry
     Case("telemetry", ("telemetry", "summary", "{d}/missing.db"), ("missing.db",)),
     Case("telemetry", ("telemetry", "summary", "{d}/good.toml"), ("good.toml",)),

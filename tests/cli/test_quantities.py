@@ -54,9 +54,9 @@ def test_bad_values_name_the_value_and_what_was_expected(parser, text, key, need
 
 def test_duration_bounds():
     assert parse_duration("1D", maximum_s=86400).total_seconds() == 86400
-    with pytest.raises(BadValue, match=r"'30D': expected a duration between 0s and 1D"):
+    with pytest.raises(BadValue, match=r"'30D': expected a duration of at most 1D"):
         parse_duration("30D", maximum_s=86400)
-    with pytest.raises(BadValue, match="between 1s and any"):
+    with pytest.raises(BadValue, match="of at least 1s"):
         parse_duration("100ms", minimum_s=1)
 
 

@@ -173,8 +173,8 @@ class _Problem:
         self.k = len(self.tower_names) if self.C is not None else 0
         self.passes = tower_passes
         self.B = attachment_points_world(self.robot, samples.T_W_R)  # (n, m, 3)
-        dT = (np.zeros(samples.n) if samples.temperature_c is None
-              else samples.temperature_c - plant.site.temperature_c)
+        dT = (np.zeros(samples.n) if samples.temperature_c is None  # unknown (NaN): the reference's
+              else np.nan_to_num(samples.temperature_c - plant.site.temperature_c, nan=0.0))
         self.thermal = 1.0 + plant.cable.thermal_expansion_per_k * dT  # (n,)
         self.p = 7 * self.m + self.k
         self.sigma_L = self._length_sigma(tension_noise, model_sigma_m)

@@ -65,7 +65,8 @@ def parse_duration(text, key: str = "--step", *, minimum_s: float | None = None,
         raise BadValue(key, s, "a positive duration", f"{key} {s!r}: expected a positive duration")
     lo, hi = minimum_s, maximum_s
     if (lo is not None and seconds < lo) or (hi is not None and seconds > hi):
-        rng = f"between {_fmt_s(lo or 0)} and {_fmt_s(hi) if hi is not None else 'any'}"
+        rng = (f"of at least {_fmt_s(lo)}" if hi is None else f"of at most {_fmt_s(hi)}" if lo is None
+               else f"between {_fmt_s(lo)} and {_fmt_s(hi)}")
         raise BadValue(key, s, f"a duration {rng}", f"{key} {s!r}: expected a duration {rng}")
     return pd.Timedelta(seconds=seconds)
 

@@ -25,15 +25,19 @@ def parse_step(step: str) -> float:
 def run_simulation(plant, date: str, *, step_s: float, mode: str, seed: int, open_loop: bool, out: Path,
                    faults: bool = False, wind_m_s: float = 5.0, start=None, duration_s=None,
                    show_progress: bool = True, kinematics: str = "catenary", plant_source: str | None = None,
-                   towers: str = "rigid", nominal_towers: str | None = None) -> dict:
+                   towers: str = "rigid", nominal_towers: str | None = None,
+                   identify_online_s: float | None = None) -> dict:
     """Run the closed loop (and the open loop on the same seed), write summary.json and report.html.
 
-    ``plant_source`` (the preset's name or the TOML file) goes into the summary's provenance.
+    ``plant_source`` (the preset's name or the TOML file) goes into the summary's provenance;
+    ``identify_online_s``: identify the robot from each loop's own tracking every this much of it
+    and swap the identified model in (control.online_identification), or None.
     Returns the summary dict. A run that fails half way keeps what it wrote (summary.json is written
     after the closed loop, again after the open loop, then the report). When ``out`` already holds a
     finished run, this one is written beside it (``<out>.partial``) and moved in only once it has
     finished: an interrupted or failed run never replaces a finished one (``summary["kept_previous"]``
     then names the folder that holds the partial run)."""
+    from cabletrack.control.online_identification import OnlineIdentificationConfig
     from cabletrack.sim.run_folder import arrays_file, save_arrays
     from cabletrack.sim.runner import run_day
     from cabletrack.sim.twin import WindSpec
@@ -46,6 +50,10 @@ def run_simulation(plant, date: str, *, step_s: float, mode: str, seed: int, ope
                                 "kinematics": kinematics}}
     if towers != "rigid" or nominal_towers not in (None, "rigid"):  # the default run's inputs stay as they were
         summary["inputs"]["towers"] = {"true": towers, "nominal": nominal_towers or towers}
+    online = None
+    if identify_online_s is not None:
+        online = OnlineIdentificationConfig(every_s=identify_online_s)
+        summary["inputs"]["identify_online_s"] = identify_online_s
     summary["provenance"] = provenance(settings={**summary["inputs"], "start": None if start is None else str(start),
                                                  "duration_s": duration_s},
                                        inputs=[plant_source or plant.name])
@@ -55,7 +63,8 @@ def run_simulation(plant, date: str, *, step_s: float, mode: str, seed: int, ope
         with progress(f"{name} loop (steps)", enabled=show_progress) as cb:
             r = run_day(plant, date, step_s=step_s, mode=mode, seed=seed, closed_loop=closed, wind=wind,
                         faults="default" if faults else None, start=start, duration_s=duration_s, progress=cb,
-                        kinematics=kinematics, towers=towers, nominal_towers=nominal_towers)
+                        kinematics=kinematics, towers=towers, nominal_towers=nominal_towers,
+                        online_identification=online)
             results[name] = r
             save_arrays(arrays_file(out, name), r)
             interrupted = not r.finished and any("KeyboardInterrupt" in e.message for e in r.events
@@ -198,6 +207,10 @@ def simulate(
                                "(they lean under their cables, their stiffness off by up to 20 %; docs/cdpr.md)."),
     nominal_towers: str | None = typer.Option(None, "--nominal-towers", help="The controller's model of the towers: "
                                               "rigid or compliant (the plant file's stiffness); default as --towers."),
+    identify_online: str | None = typer.Option(None, "--identify-online", help="Identify the robot from the "
+                                               "run's own tracking every this much of it (with its unit: 1h, "
+                                               "30min) and swap the identified model into the controller (both "
+                                               "loops; docs/cdpr.md, online)."),
     out: Path = typer.Option(..., "--out", help="Output folder: summary.json and report.html."),
     json: bool = typer.Option(False, "--json", help="Print summary.json's figures on stdout."),
 ) -> None:
@@ -216,6 +229,8 @@ def simulate(
         if v is not None and v not in ("rigid", "compliant"):
             fail(f"{key} must be rigid or compliant, got {v!r}", key=key, value=v, expected="rigid or compliant")
     step_s = parsed(parse_step, step)
+    online_s = None if identify_online is None else parsed(
+        lambda v: duration_seconds(v, "--identify-online", minimum_s=60.0), identify_online)
     if not 0 <= wind <= 80:
         fail(f"--wind {wind:g}: expected a mean wind speed of 0 to 80 m/s", key="--wind", value=wind,
              expected="0 to 80 m/s")
@@ -245,7 +260,7 @@ def simulate(
         summary = run_simulation(p, date, step_s=step_s, mode=mode, seed=seed, open_loop=open_loop, out=out,
                                  faults=faults, wind_m_s=wind, start=t0, duration_s=dur, show_progress=not json,
                                  kinematics=kinematics, plant_source=plant, towers=towers,
-                                 nominal_towers=nominal_towers)
+                                 nominal_towers=nominal_towers, identify_online_s=online_s)
     except ValueError as err:
         fail(str(err))
     except KeyboardInterrupt:  # before or between the loops (inside one, run_day keeps what it simulated)

@@ -249,6 +249,35 @@ class TrackingController:
                 self.calm_since = None
 
     # ------------------------------------------------------------------------------------------
+    def replace_model(self, model: RobotModel) -> bool:
+        """Continue with another model of the plant (an identified one) without a jump of the drums.
+
+        The commanded lengths stay what they are: the commanded pose becomes the new model's pose
+        for them (its forward kinematics), its own IK's lengths there with the rest in the tension
+        offset, and the loop's correction moves with the commanded pose, so the error the loop sees
+        is unchanged and its integral keeps only what the new model still gets wrong. (At a settled
+        loop T_cmd = target + I and the plant sits at the target; I' = I + FK_new(L) - T_cmd =
+        FK_new(L) - target, near zero for a good model.) The open loop has no correction to move: its
+        next steps go, within the rate limits, where the new model puts the target. Returns False (and
+        keeps the old model) when the new model finds no equilibrium at these lengths."""
+        out = self.lengths + self.delta
+        res, info = model.fk(out, self.force_W, self.T_cmd)
+        if not bool(info.converged):
+            return False
+        T_new = res.T_W_R
+        ik = model.ik(T_new, self.force_W)
+        a_t = self.T_cmd[:3, 2]
+        shift_a = axis_error_vector(self.T_cmd[:3, 2], T_new[:3, 2])
+        shift_a -= np.dot(shift_a, a_t) * a_t  # spin about the axis is free: never a correction
+        shift_p = T_new[:3, 3] - self.T_cmd[:3, 3]
+        if self.closed_loop:  # the open loop has no correction: there the new model moves the receiver
+            self.I_p, self.I_a = self.I_p + shift_p, self.I_a + shift_a
+            self.c = self.c + np.concatenate([shift_p, shift_a])
+        self.model, self.T_cmd, self.T_safe = model, T_new, T_new
+        self.lengths = ik.unstretched_lengths
+        self.delta = out - self.lengths
+        return True
+
     def regulate_tensions(self, tensions_n) -> None:
         """The null-space tension loop (module docstring, 6) from load-cell tensions (n,) [N]."""
         if tensions_n is None or self.tension_gain <= 0:

@@ -30,6 +30,7 @@ import pandas as pd
 
 from cabletrack.control.controller import Event, TrackingController
 from cabletrack.control.nominal import nominal_model
+from cabletrack.control.online_identification import OnlineIdentifier
 from cabletrack.control.safety import stow_pose
 from cabletrack.exchange.provenance import versions as _versions
 from cabletrack.geometry import rvec_from_R
@@ -114,7 +115,7 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
             faults: list[Fault] | str | None = None, start=None, duration_s: float | None = None,
             noise_px: float = 0.2, spurious: float = 0.5, tension_iterations: int = 1, kinematics: str = "catenary",
             progress=None, towers: str = "rigid", nominal_towers: str | None = None,
-            controller_model=None) -> DayResult:
+            controller_model=None, online_identification=None) -> DayResult:
     """Simulate a day (or a window of it) of the tracker on the twin.
 
     plant: nominal Plant with cables and cameras; date: 'YYYY-MM-DD' (local calendar day at the site);
@@ -133,7 +134,10 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
     'compliant' (deflecting, their stiffness off by up to 20 %: sim.twin.TruePlant); nominal_towers:
     the controller's model of them (default the same as towers, with the plant file's stiffness);
     controller_model: a cdpr.RobotModel for the controller instead of the nominal one (an identified
-    model, ``cdpr.identify.identified_model``; its name goes into the settings as ``controller_model``).
+    model, ``cdpr.identify.identified_model``; its name goes into the settings as ``controller_model``);
+    online_identification: a control.OnlineIdentificationConfig to identify the robot from the run's
+    own tracking and swap the identified model into the controller as it goes (each fit an event,
+    ``model-identified`` or ``model-kept``), or None.
 
     Returns a DayResult; a KeyboardInterrupt or an error mid-way returns what was simulated so far with
     ``finished=False`` and the reason in the events.
@@ -174,6 +178,13 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
     ctrl = TrackingController(plant, closed_loop=closed_loop, check_lengths=False, model=controller_model if controller_model is not None
                               else nominal_model(plant, kinematics, towers=nominal_towers or towers))
 
+    online = None
+    if online_identification is not None:
+        # the fit models the towers wherever the plant file has their structure; the winches were
+        # homed at the stow pose with the true towers' kind (twin.TruePlant)
+        fit_towers = "compliant" if any(t.structure is not None for t in plant.towers) else "rigid"
+        home = nominal_model(plant, kinematics, towers=towers).ik(stow_pose(plant), np.zeros(3)).unstretched_lengths
+        online = OnlineIdentifier(plant, kinematics, fit_towers, online_identification, home_lengths_m=home)
     nc = len(plant.cables)
     A = {
         "t_s": t_s, "mode": np.full(n, "", dtype="<U5"), "trackable": aimres.trackable.copy(),
@@ -249,6 +260,8 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
                                      sun_vector=aimres.sun_vector[k])
             used = cmd.measurement_used
             meas = m
+            if online is not None and cmd.mode == "track" and m.valid and cells is not None:
+                _identify_online(online, ctrl, t_s[k], step_s, m, settled, cells, temp[k], events)
             A["mode"][k] = cmd.mode
             A["true_center_m"][k] = T_true[:3, 3]
             A["true_axis"][k] = T_true[:3, 2]
@@ -303,10 +316,28 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
     }
     if controller_model is not None:
         settings["controller_model"] = str(controller_model.plant.name)
+    if online is not None:
+        settings["online_identification"] = {**asdict(online.config), "fits": len(online.updates),
+                                              "accepted": sum(u.accepted for u in online.updates),
+                                              "samples": online.n_samples}
     if towers != "rigid" or (nominal_towers or towers) != "rigid":
         settings["towers"] = {"true": towers, "nominal": nominal_towers or towers}
     events.sort(key=lambda e: e.t_s)
     return DayResult(times, A, events, settings, true.summary(), wall, closed_loop, finished)
+
+
+def _identify_online(online, ctrl, t_s, dt_s, m, lengths, cells, temperature_c, events) -> None:
+    """Offer this tracking step to the online identifier; when a fit is due, make it and, if it is
+    better, hand the identified model to the controller (control.online_identification)."""
+    online.offer(t_s, dt_s, m.T_W_R, m.covariance, lengths, cells, temperature_c)
+    if not online.due():
+        return
+    upd = online.fit()
+    if upd.accepted and ctrl.replace_model(upd.model):
+        events.append(Event(t_s, "model-identified", f"controller model replaced: {upd.reason}"))
+    else:
+        events.append(Event(t_s, "model-kept", upd.reason if not upd.accepted else
+                            "the identified model finds no equilibrium at the commanded lengths"))
 
 
 def _predicted(ctrl: TrackingController):
