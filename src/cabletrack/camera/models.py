@@ -75,6 +75,7 @@ References
 from __future__ import annotations
 
 import math
+import operator
 from typing import Any
 
 import numpy as np
@@ -988,9 +989,9 @@ _SETS: dict = {}
 
 def camera_set(cameras) -> CameraSet:
     """A cached ``CameraSet`` for this list of (immutable) camera objects."""
-    key = tuple(id(c) for c in cameras)
+    key = tuple(map(id, cameras))
     cs = _SETS.get(key)
-    if cs is None or any(a is not b for a, b in zip(cs.cameras, cameras)):
+    if cs is None or not all(map(operator.is_, cs.cameras, cameras)):
         if len(_SETS) > 64:
             _SETS.clear()
         cs = CameraSet(cameras)

@@ -23,10 +23,10 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from cabletrack.pose.layout import LedLayout
-from cabletrack.pose.solve import PoseResult, SolveInfo, solve_pose
+from cabletrack.pose.solve import PoseResult, SolveInfo, solve_checked
 from cabletrack.pose.blobs import Blobs
-from cabletrack.pose.kernels import associate_cameras, unexplained_count
-from cabletrack.pose.visibility import predict_compiled, visible_leds
+from cabletrack.pose.kernels import associate_pose, unexplained_pose
+from cabletrack.pose.visibility import compiled_inputs, visible_leds
 
 
 
@@ -61,17 +61,15 @@ def associate(cameras: Sequence, layout: LedLayout, T_W_R, blobs: Blobs, *, gate
     neighbours).
     Returns (blob_index (k,), led_index (k,), n_ambiguous).
     """
-    fast = predict_compiled(cameras, layout, T_W_R, cone_margin_rad=cone_margin_rad, centres_W=centres_W)
-    if fast is not None:
-        # compiled (pose/kernels.py): the same gating, shift, assignment and ambiguity test
-        order, bcam, boff, buv = blobs.by_camera()
-        b, l, ok = associate_cameras(buv, boff, bcam, fast[0], fast[1], float(gate_px), float(align_px),
-                                     float(ambiguity_ratio), float(ambiguity_margin_px))
-        b = order[b]
-        n_amb = int((~ok).sum())
-        if ok.sum() >= 4:
-            return b[ok], l[ok], n_amb
-        return b, l, n_amb
+    args = compiled_inputs(cameras, layout, cone_margin_rad=cone_margin_rad, centres_W=centres_W)
+    if args is not None:
+        # compiled (pose/kernels.py), prediction included: the same gating, shift, assignment and
+        # ambiguity test
+        T = np.asarray(T_W_R, float)
+        b, l, n_amb = associate_pose(*args, np.ascontiguousarray(T[:3, :3]), np.ascontiguousarray(T[:3, 3]),
+                                     *blobs.by_camera(), float(gate_px), float(align_px), float(ambiguity_ratio),
+                                     float(ambiguity_margin_px))
+        return b, l, int(n_amb)
     lay = LedLayout(layout.positions_m, layout.directions, layout.half_angle_rad + cone_margin_rad,
                     layout.ids, layout.body_radius_m, layout.body_half_length_m)
     uv_pred, vis = visible_leds(cameras, lay, T_W_R, centres_W=centres_W)
@@ -141,14 +139,14 @@ def track(cameras: Sequence, layout: LedLayout, blobs: Blobs, T_W_R_prior, *, ga
         b, l, amb = associate(cameras, layout, T, blobs, gate_px=gate, centres_W=centres_W,
                               align_px=align_px if gate > refine_gate_px else 0.0)
         st = {"assigned": int(len(b)), "ambiguous": int(amb), "gate_px": gate}
-        key = (tuple(b), tuple(l))
+        key = (b.tobytes(), l.tobytes())
         if key == prev:
             break  # the assignment is confirmed: the solve is already done
         prev = key
-        r, i = solve_pose(cameras, layout.positions_m, blobs.camera_index[b], l, blobs.uv[b],
-                          blobs.sigma_px[b], T, **solve_kwargs)
+        r, i = solve_checked(cameras, layout.positions_m, blobs.camera_index[b], l, blobs.uv[b],
+                             blobs.sigma_px[b], T, **solve_kwargs)
         r.blob_index = b
-        finite = bool(np.all(np.isfinite(r.T_W_R)))
+        finite = math.isfinite(r.T_W_R.sum())
         if res is None:
             res, info, stats = r, i, st
             if not r.valid and finite and len(gates) == 2:
@@ -193,15 +191,16 @@ def unexplained_blobs(cameras: Sequence, layout: LedLayout, blobs: Blobs, res: P
     A pose that fits part of the LEDs (one ring's circle has a two-fold ambiguity of its tilt) and
     leaves the other ring's blobs unexplained passes the residual test but not this one.
     """
-    fast = predict_compiled(cameras, layout, res.T_W_R, centres_W=centres_W)
-    if fast is not None:
+    args = compiled_inputs(cameras, layout, centres_W=centres_W)
+    if args is not None:
         order, bcam, boff, buv = blobs.by_camera()
         used_b = np.zeros(len(blobs.uv), bool)
-        used_cl = np.zeros(fast[1].shape, bool)
+        used_cl = np.zeros((len(cameras), len(layout.positions_m)), bool)
         if res.blob_index is not None and len(res.blob_index):
             used_b[res.blob_index] = True
             used_cl[blobs.camera_index[res.blob_index], res.led_index] = True
-        n, n_pred = unexplained_count(buv, boff, bcam, used_b[order], used_cl, fast[0], fast[1], float(gate_px))
+        R, t = np.ascontiguousarray(res.T_W_R[:3, :3]), np.ascontiguousarray(res.T_W_R[:3, 3])
+        n, n_pred = unexplained_pose(*args, R, t, buv, boff, bcam, used_b[order], used_cl, float(gate_px))
         return int(n), int(n_pred)
     uv_pred, vis = visible_leds(cameras, layout, res.T_W_R, centres_W=centres_W)
     used_b = np.zeros(len(blobs.uv), bool)

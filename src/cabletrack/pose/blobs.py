@@ -55,25 +55,28 @@ def blobs_from_observations(cameras: Sequence, observations: Observations, sigma
     unknown = sorted(set(observations.uv) - set(names))
     if unknown:
         raise ValueError(f"unknown camera name(s) {unknown} in the observations; the cameras are {sorted(names)}")
-    ci, uvs, sig, ids = [], [], [], []
     rejected: dict[str, int] = {}
+    if not observations.uv:
+        return Blobs(np.zeros(0, int), np.zeros((0, 2)), np.zeros(0), np.zeros(0, int), rejected)
+    cam, uvs, sig, ids = [], [], [], []
     for name, uv in observations.uv.items():
-        c = names[name]
         uv = np.asarray(uv, float).reshape(-1, 2)
         k = len(uv)
         s = observations.sigma_px.get(name)
-        s = np.full(k, np.nan) if s is None else np.asarray(s, float).reshape(-1)
-        d = layout.row_of(observations.ids[name]) if name in observations.ids else np.full(k, -1)
-        if len(s) != k or len(d) != k:
+        s = None if s is None else np.asarray(s, float).reshape(-1)
+        d = layout.row_of(observations.ids[name]) if name in observations.ids else None
+        if s is not None and len(s) != k or d is not None and len(d) != k:
             raise ValueError(f"camera {name!r}: sigma_px/ids must have one entry per blob ({k})")
-        ci.append(np.full(k, c))
+        cam.append(names[name])
         uvs.append(uv)
         sig.append(s)
         ids.append(d)
-    if not ci:
-        return Blobs(np.zeros(0, int), np.zeros((0, 2)), np.zeros(0), np.zeros(0, int), rejected)
-    # the checks at once over the frame's blobs
-    ci, uv, s, d = np.concatenate(ci).astype(int), np.concatenate(uvs), np.concatenate(sig), np.concatenate(ids)
+    # the checks at once over the frame's blobs (unknown sigmas NaN, unknown ids -1)
+    ks = [len(u) for u in uvs]
+    ci = np.repeat(np.array(cam, int), ks)
+    uv = np.concatenate(uvs)
+    s = np.concatenate([np.full(k, np.nan) if x is None else x for x, k in zip(sig, ks)])
+    d = np.concatenate([np.full(k, -1, int) if x is None else x for x, k in zip(ids, ks)])
     s = np.where(np.isfinite(s) & (s > 0), s, sigma_px)
     size = camera_set(cameras).size[ci]
     u, v = uv[:, 0], uv[:, 1]

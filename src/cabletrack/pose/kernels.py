@@ -320,10 +320,17 @@ def _segment_hits_cylinder(ax, ay, az, bx, by, bz, radius, half_length):
 
 
 @nb.njit(cache=True, nogil=True)
-def predict_leds(Rc, tc, lin, kd, lim2, size, centres, R, t, P, D, coslim, body_radius, body_half_length):
+def predict_leds(Rc, tc, lin, kd, lim2, size, centres, P, D, coslim, body_radius, body_half_length, R, t):
     """``pose.visibility.visible_leds``: uv (c, m, 2) [px] (NaN where not projectable within the
     image) and visible (c, m) of every LED in every camera at the pose (R, t); the rule of
     ``cabletrack.camera.visibility.emitter_visibility`` (cone, body) and the image."""
+    return _predict(Rc, tc, lin, kd, lim2, size, centres, P, D, coslim, body_radius, body_half_length, R, t, True)
+
+
+@nb.njit(cache=True, nogil=True)
+def _predict(Rc, tc, lin, kd, lim2, size, centres, P, D, coslim, body_radius, body_half_length, R, t, all_uv):
+    """``predict_leds``; without ``all_uv`` the LEDs facing away from a camera are not projected
+    (uv NaN: the identification reads the uv of visible LEDs only, and half of them face away)."""
     nc, m = centres.shape[0], P.shape[0]
     uv = np.empty((nc, m, 2))
     vis = np.zeros((nc, m), np.bool_)
@@ -335,6 +342,12 @@ def predict_leds(Rc, tc, lin, kd, lim2, size, centres, R, t, P, D, coslim, body_
         cy = R[0, 1] * ex + R[1, 1] * ey + R[2, 1] * ez
         cz = R[0, 2] * ex + R[1, 2] * ey + R[2, 2] * ez
         for l in range(m):
+            vx, vy, vz = cx - P[l, 0], cy - P[l, 1], cz - P[l, 2]
+            dist = max(math.sqrt(vx * vx + vy * vy + vz * vz), 1e-12)
+            facing = (vx * D[l, 0] + vy * D[l, 1] + vz * D[l, 2]) / dist >= coslim[l]
+            if not (facing or all_uv):
+                uv[c, l, 0] = uv[c, l, 1] = np.nan
+                continue
             px = R[0, 0] * P[l, 0] + R[0, 1] * P[l, 1] + R[0, 2] * P[l, 2] + t[0]
             py = R[1, 0] * P[l, 0] + R[1, 1] * P[l, 1] + R[1, 2] * P[l, 2] + t[1]
             pz = R[2, 0] * P[l, 0] + R[2, 1] * P[l, 1] + R[2, 2] * P[l, 2] + t[2]
@@ -343,9 +356,6 @@ def predict_leds(Rc, tc, lin, kd, lim2, size, centres, R, t, P, D, coslim, body_
                 uv[c, l, 0], uv[c, l, 1] = u, v
             else:
                 uv[c, l, 0] = uv[c, l, 1] = np.nan
-            vx, vy, vz = cx - P[l, 0], cy - P[l, 1], cz - P[l, 2]
-            dist = max(math.sqrt(vx * vx + vy * vy + vz * vz), 1e-12)
-            facing = (vx * D[l, 0] + vy * D[l, 1] + vz * D[l, 2]) / dist >= coslim[l]
             if ok and facing and body_radius > 0:
                 ok = not _segment_hits_cylinder(P[l, 0], P[l, 1], P[l, 2], cx, cy, cz, body_radius, body_half_length)
             vis[c, l] = ok and facing
@@ -601,3 +611,62 @@ def solve_pinhole(Rc, tc, lin, kd, lim2, size, P, uv, sigma, ci, R0, t0, loss, l
             if cond < max_condition:
                 cov = np.linalg.inv(H)
     return R, t, r, valid, J, inl, it1 + it2, stop, stop2, H, cond, cov
+
+
+@nb.njit(cache=True, nogil=True)
+def associate_pose(Rc, tc, lin, kd, lim2, size, centres, P, D, coslim, body_radius, body_half_length, R, t,
+                   order, bcam, boff, buv, gate, align, ratio, margin):
+    """``association.associate`` in one call: ``predict_leds`` at (R, t), ``associate_cameras``
+    on the blobs grouped by camera (``Blobs.by_camera``: order, bcam, boff, buv), the blob rows
+    mapped back through ``order``, and the ambiguous pairs
+    dropped unless fewer than 4 would remain. Returns (blob index (k,), LED (k,), n_ambiguous)."""
+    uv_pred, vis = _predict(Rc, tc, lin, kd, lim2, size, centres, P, D, coslim, body_radius, body_half_length,
+                            R, t, False)
+    b, l, ok = associate_cameras(buv, boff, bcam, uv_pred, vis, gate, align, ratio, margin)
+    n_ok = 0
+    for k in range(len(ok)):
+        n_ok += ok[k]
+    keep_all = n_ok < 4
+    bo = np.empty(len(b), np.int64)
+    lo = np.empty(len(b), np.int64)
+    k2 = 0
+    for k in range(len(b)):
+        if keep_all or ok[k]:
+            bo[k2] = order[b[k]]
+            lo[k2] = l[k]
+            k2 += 1
+    return bo[:k2], lo[:k2], len(ok) - n_ok
+
+
+@nb.njit(cache=True, nogil=True)
+def unexplained_pose(Rc, tc, lin, kd, lim2, size, centres, P, D, coslim, body_radius, body_half_length, R, t,
+                     buv, boff, bcam, used_b, used_cl, gate):
+    """``association.unexplained_blobs`` in one call: ``predict_leds`` at (R, t), then
+    ``unexplained_count`` (``used_b`` in the blobs' camera order)."""
+    uv_pred, vis = _predict(Rc, tc, lin, kd, lim2, size, centres, P, D, coslim, body_radius, body_half_length,
+                            R, t, False)
+    return unexplained_count(buv, boff, bcam, used_b, used_cl, uv_pred, vis, gate)
+
+
+@nb.njit(cache=True, nogil=True)
+def inlier_summary(r, sigma, inl, ci, li, n_cameras, n_leds):
+    """The solve's figures over the inliers: (count, cameras used, LEDs used, rms [px] (NaN
+    without inliers), chi-square (sum of squared normalised residuals, NaN without inliers))."""
+    cam_seen = np.zeros(n_cameras, np.bool_)
+    led_seen = np.zeros(n_leds, np.bool_)
+    n_in = 0
+    s2px = 0.0
+    chi2 = 0.0
+    for i in range(r.shape[0]):
+        if not inl[i]:
+            continue
+        n_in += 1
+        cam_seen[ci[i]] = True
+        led_seen[li[i]] = True
+        a, b = r[i, 0], r[i, 1]
+        chi2 += a * a + b * b
+        s = sigma[i]
+        s2px += (a * s) ** 2 + (b * s) ** 2
+    if n_in == 0:
+        return 0, 0, 0, np.nan, np.nan
+    return n_in, cam_seen.sum(), led_seen.sum(), math.sqrt(s2px / n_in), chi2

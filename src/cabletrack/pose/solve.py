@@ -276,6 +276,9 @@ def _solve_pose(cameras, led_positions_R, camera_index, led_index, uv, sigma_px,
     lever = _lever(P_all)
     proj = camera_set(cameras)
     pin = proj.pinhole_arrays()
+    if pin is not None and camera_pose_sigma is None:
+        return _solve_pinhole(pin, len(cameras), P_all, ci, li, uv, sigma, T0, loss, loss_scale, outlier_sigma,
+                              max_iterations, alpha, max_condition, min_observations, lever)
     prob = _Problem(cameras, P_all, ci, li, uv, sigma) if pin is None else None
     R, t = T0[:3, :3].copy(), T0[:3, 3].copy()
 
@@ -401,6 +404,79 @@ def _solve_pose(cameras, led_positions_R, camera_index, led_index, uv, sigma_px,
         return res, info
     res.valid = True
     return res, info
+
+
+def solve_checked(cameras, P_all, ci, li, uv, sigma, T0, *, loss="huber", loss_scale=3.0, outlier_sigma=None,
+                  max_iterations=30, alpha=1e-3, max_condition=1e7, min_observations=4,
+                  camera_pose_sigma=None) -> tuple[PoseResult, SolveInfo]:
+    """``solve_pose`` for callers whose inputs are already well formed (the identification's own
+    arrays: int indices in range, float (n, 2) uv, positive (n,) sigma): the compiled path without
+    the input checks, which cost more than the solve itself at 8 cameras x 32 LEDs."""
+    pin = camera_set(cameras).pinhole_arrays() if camera_pose_sigma is None else None
+    if pin is None or len(uv) < min_observations or loss not in LOSSES:
+        return solve_pose(cameras, P_all, ci, li, uv, sigma, T0, loss=loss, loss_scale=loss_scale,
+                          outlier_sigma=outlier_sigma, max_iterations=max_iterations, alpha=alpha,
+                          max_condition=max_condition, min_observations=min_observations,
+                          camera_pose_sigma=camera_pose_sigma)
+    t_start = time.perf_counter()
+    res, info = _solve_pinhole(pin, len(cameras), P_all, ci, li, uv, sigma, T0, loss, loss_scale,
+                               _OUTLIER_SIGMA if outlier_sigma is None else outlier_sigma, max_iterations, alpha,
+                               max_condition, min_observations, _lever(P_all))
+    info.time_s = time.perf_counter() - t_start
+    return res, info
+
+
+def _solve_pinhole(pin, n_cameras, P_all, ci, li, uv, sigma, T0, loss, loss_scale, outlier_sigma, max_iterations,
+                   alpha, max_condition, min_observations, lever):
+    """``_solve_pose`` for pinhole cameras without calibration errors: the estimate, the outlier
+    cut, the covariance and the inliers' figures compiled (pose/kernels.py), the checks here."""
+    from cabletrack.pose.kernels import LOSS_CODES, STOP_NAMES, inlier_summary, solve_pinhole
+
+    n = len(uv)
+    R, t, r, valid, J, inl, its, stop, stop2, H, cond, cov = solve_pinhole(
+        *pin, np.ascontiguousarray(P_all[li]), uv, sigma, ci, np.ascontiguousarray(T0[:3, :3]),
+        np.ascontiguousarray(T0[:3, 3]), LOSS_CODES[loss], float(loss_scale), int(max_iterations), lever,
+        float(outlier_sigma), float(max_condition))
+    n_in, n_cam, n_led, rms, chi2v = inlier_summary(r, sigma, inl, ci, li, n_cameras, len(P_all))
+    info = SolveInfo(iterations=int(its), stop=STOP_NAMES[stop2] if stop2 > 0 else STOP_NAMES[stop],
+                     outliers=int(n - n_in), cost=chi2v)
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, t
+    dof = 2 * n_in - 6
+    res = PoseResult(T_W_R=T, covariance=_NAN66.copy(), valid=False, reason="", camera_index=ci, led_index=li,
+                     residuals_px=r * sigma[:, None], inlier=inl, cameras_used=int(n_cam), leds_used=int(n_led),
+                     rms_px=rms, chi2=chi2v, dof=dof)
+    if not (math.isfinite(R.sum()) and math.isfinite(t.sum())):
+        res.reason = "the solve diverged"
+        return res, info
+    _check(res, info, n, n_in, float(cond), cov, alpha, max_condition, min_observations)
+    return res, info
+
+
+_NAN66 = np.full((6, 6), np.nan)
+
+
+def _check(res, info, n, n_in, cond, cov, alpha, max_condition, min_observations) -> None:
+    """The validity checks of ``_solve_pose`` in its order, on a result without calibration errors."""
+    info.condition = cond
+    if n_in < min_observations:
+        res.reason = f"too few LEDs: {n_in} inlier observations of {n} (need {min_observations})"
+        return
+    if not cond < max_condition:
+        res.reason = f"degenerate geometry: scaled condition number {cond:.3g} > {max_condition:.3g}"
+        return
+    res.covariance = cov
+    dof = res.dof
+    thr = chi2_threshold(float(alpha), int(dof)) if dof > 0 else float("inf")
+    info.chi2_threshold = thr
+    if dof > 0 and res.chi2 > thr:
+        res.reason = (f"residuals too high: chi-square {res.chi2:.1f} > {thr:.1f} ({dof} degrees of freedom, "
+                      f"rms {res.rms_px:.2f} px)")
+        return
+    if n_in < 0.5 * n:
+        res.reason = f"too many outliers: {n - n_in} of {n} observations"
+        return
+    res.valid = True
 
 
 def _calibration_covariance(cameras, P_all, ci, li, sigma, J, T, Hinv, camera_pose_sigma) -> np.ndarray:

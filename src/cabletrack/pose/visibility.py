@@ -57,16 +57,40 @@ def predict_compiled(cameras: Sequence, layout: LedLayout, T_W_R, *, occlusion: 
                      cone_margin_rad: float = 0.0, centres_W=None):
     """``visible_leds`` by the compiled kernel (``pose.kernels.predict_leds``), the cones widened
     by ``cone_margin_rad``; None when the cameras are not all pinholes (then the numpy rule)."""
-    cs = camera_set(cameras)
-    pin = cs.pinhole_arrays()
-    if pin is None:
+    args = compiled_inputs(cameras, layout, occlusion=occlusion, cone_margin_rad=cone_margin_rad, centres_W=centres_W)
+    if args is None:
         return None
     from cabletrack.pose.kernels import predict_leds
 
     T = np.asarray(T_W_R, float)
-    coslim = np.cos(layout.half_angle_rad + cone_margin_rad)
+    return predict_leds(*args, np.ascontiguousarray(T[:3, :3]), np.ascontiguousarray(T[:3, 3]))
+
+
+def compiled_inputs(cameras: Sequence, layout: LedLayout, *, occlusion: bool = True, cone_margin_rad: float = 0.0,
+                    centres_W=None):
+    """The leading arguments of the compiled prediction (``pose.kernels.predict_leds`` and the
+    kernels built on it): the cameras' pinhole arrays, their centres, the LEDs' positions,
+    directions, cosines of the (widened) cones, the body's radius (0 without ``occlusion``) and
+    half length; None unless every camera is a pinhole. Cached on the layout (the tracker calls
+    this three times a frame; layouts and cameras are not modified in place)."""
+    cs = camera_set(cameras)
+    pin = cs.pinhole_arrays()
+    if pin is None:
+        return None
+    own = centres_W is None or centres_W is cs.centres_W
+    key = (id(cs), bool(occlusion), float(cone_margin_rad), float(layout.body_radius_m), float(layout.body_half_length_m))
+    cache = layout.__dict__.setdefault("_compiled_inputs", {})
+    hit = cache.get(key) if own else None
+    if hit is not None and all(a is b for a, b in zip(hit, (cs, layout.positions_m, layout.directions,
+                                                             layout.half_angle_rad))):
+        return hit[4]
     centres = cs.centres_W if centres_W is None else np.ascontiguousarray(centres_W, dtype=float)
-    return predict_leds(*pin, centres, np.ascontiguousarray(T[:3, :3]), np.ascontiguousarray(T[:3, 3]),
-                        np.ascontiguousarray(layout.positions_m, dtype=float),
-                        np.ascontiguousarray(layout.directions, dtype=float), coslim,
-                        float(layout.body_radius_m) if occlusion else 0.0, float(layout.body_half_length_m))
+    args = (*pin, centres, np.ascontiguousarray(layout.positions_m, dtype=float),
+            np.ascontiguousarray(layout.directions, dtype=float),
+            np.ascontiguousarray(np.cos(layout.half_angle_rad + cone_margin_rad), dtype=float),
+            float(layout.body_radius_m) if occlusion else 0.0, float(layout.body_half_length_m))
+    if own:
+        if len(cache) > 16:
+            cache.clear()
+        cache[key] = (cs, layout.positions_m, layout.directions, layout.half_angle_rad, args)
+    return args
