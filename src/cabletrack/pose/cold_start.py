@@ -35,13 +35,16 @@ from cabletrack.pose.symmetry import _equivalents, _orbit_representatives, _symm
 log = logging.getLogger(__name__)
 
 
-def _score_all_cameras(cameras, layout: LedLayout, blobs: Blobs, R, t, inlier_px, cone_margin_rad, soft=False):
+def _score_all_cameras(cameras, layout: LedLayout, blobs: Blobs, R, t, inlier_px, cone_margin_rad, soft=False,
+                       floor=0.0, floor_frac=0.0):
     """Blobs explained by each hypothesis pose R_W_R (H, 3, 3), t (H, 3) over all cameras: (H,) counts.
 
     In every camera a blob counts once and an LED once (the smaller of the two one-sided counts);
     LEDs facing away from a camera (beyond the cone plus margin) or outside its image do not count.
     ``soft``: each predicted LED counts 1 - (d / inlier_px)^2 for its nearest blob at d < inlier_px
     [px] instead (float counts; tells apart poses whose LEDs are all within the gate).
+    ``floor``, ``floor_frac``: counts below max(floor, floor_frac x the best before) may be left
+    partial (the compiled count stops early; still below that bar), the others are exact.
     """
 
     proj = camera_set(cameras)
@@ -57,7 +60,7 @@ def _score_all_cameras(cameras, layout: LedLayout, blobs: Blobs, R, t, inlier_px
         cos_lim = np.ascontiguousarray(np.cos(layout.half_angle_rad + cone_margin_rad))
         out = score_hypotheses(*pin, proj.centres_W, np.ascontiguousarray(R), np.ascontiguousarray(t), P, Dd, cos_lim,
                                cams_u.astype(np.int64), boff, np.ascontiguousarray(blobs.uv[order]), float(inlier_px),
-                               bool(soft))
+                               bool(soft), float(floor), float(floor_frac))
         return out if soft else out.astype(int)
     pW = np.einsum("hij,mj->hmi", R, P) + t[:, None, :]                      # (H, m, 3)
     dW = np.einsum("hij,mj->hmi", R, Dd)
@@ -148,7 +151,7 @@ def _verification_starts(cameras, layout, hyp, hrots, blobs, T0, inlier_px, cent
 def cold_start(cameras: Sequence, layout: LedLayout, blobs: Blobs, *, max_cameras: int = 8,
                max_blobs_per_camera: int = 14, top_hypotheses: int = 3, inlier_px: float = 4.0,
                top_generalised: int = 8,
-               max_scored: int = 512, max_batch: int = 540, max_hypotheses: int = 60_000,
+               max_scored: int = 64, max_batch: int = 540, max_hypotheses: int = 60_000,
                spin_reference=None, centres_W=None, **solve_kwargs) -> tuple[PoseResult, SolveInfo, dict]:
     """Identify and solve without a prior pose (see the module docstring).
 
@@ -214,15 +217,18 @@ def cold_start(cameras: Sequence, layout: LedLayout, blobs: Blobs, *, max_camera
         tW = ts @ T_W_C[:3, :3].T + T_W_C[:3, 3]
         if len(RW) > max_scored:
             # first the blobs of this camera only (a right hypothesis explains most of them), then
-            # the best max_scored over all cameras
+            # the best max_scored over all cameras (on the bench's 40 frames the one that verified
+            # was at most 10th by this count: 64 of them, not 512, cut the scoring eightfold)
             ic = blobs.of_camera(c)
             own_blobs = Blobs(blobs.camera_index[ic], blobs.uv[ic], blobs.sigma_px[ic], blobs.ids[ic])
             own = np.concatenate([_score_all_cameras(cameras, hyp, own_blobs, RW[s:s + 4096], tW[s:s + 4096],
                                                      gate, math.radians(5.0)) for s in range(0, len(RW), 4096)])
             sel = np.argsort(-own, kind="stable")[:max_scored]
             RW, tW = RW[sel], tW[sel]
+        # (counts below the verification's floor need not be exact: they stop early)
         score = np.concatenate([_score_all_cameras(cameras, hyp, blobs, RW[s:s + 1024], tW[s:s + 1024], gate,
-                                                   math.radians(5.0)) for s in range(0, len(RW), 1024)])
+                                                   math.radians(5.0), floor=4, floor_frac=0.5)
+                                for s in range(0, len(RW), 1024)])
         cand = np.argsort(-score, kind="stable")
         tried = 0
         # at most top_hypotheses of a batch, and none that explains less than half what the batch's

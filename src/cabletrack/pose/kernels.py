@@ -222,7 +222,8 @@ def lm_pinhole(Rc, tc, lin, kd, lim2, size, P, uv, sigma, ci, R0, t0, mask, loss
 
 
 @nb.njit(cache=True, nogil=True)
-def score_hypotheses(Rc, tc, lin, kd, lim2, size, centres, R, t, P, D, coslim, cams, boff, buv, gate_px, soft):
+def score_hypotheses(Rc, tc, lin, kd, lim2, size, centres, R, t, P, D, coslim, cams, boff, buv, gate_px, soft,
+                     floor=0.0, floor_frac=0.0):
     """Blobs explained by each hypothesis pose (R (H, 3, 3), t (H, 3)) over the cameras ``cams``
     (k,), the blobs of cams[q] being buv[boff[q]:boff[q + 1]] (b, 2) [px]: ``cold_start._score_all_cameras``.
 
@@ -230,6 +231,10 @@ def score_hypotheses(Rc, tc, lin, kd, lim2, size, centres, R, t, P, D, coslim, c
     pairs nearer than ``gate_px``); LEDs whose emission cone (cos of half angle plus margin
     ``coslim`` (m,)) turns away from the camera, or that leave its image, do not count. ``soft``:
     each LED counts 1 - (d / gate_px)^2 for its nearest blob at d < gate_px instead. Returns (H,).
+
+    Early exit (counts only): a hypothesis stops being counted once it cannot reach
+    max(``floor``, ``floor_frac`` x the best count so far) even if every remaining blob counted;
+    its value is then the partial count, below that bar (exact counts for all that reach it).
     """
     H = R.shape[0]
     m = P.shape[0]
@@ -237,12 +242,20 @@ def score_hypotheses(Rc, tc, lin, kd, lim2, size, centres, R, t, P, D, coslim, c
     nomat = np.empty((0, 3))
     g2 = gate_px * gate_px
     maxb = 0
+    nblobs = 0
     for q in range(cams.shape[0]):
         maxb = max(maxb, boff[q + 1] - boff[q])
+        nblobs += boff[q + 1] - boff[q]
     hit = np.zeros(maxb, np.bool_)
+    best_so_far = 0.0
     for h in range(H):
         total = 0.0
+        left = nblobs
+        bar = max(floor, floor_frac * best_so_far)
         for q in range(cams.shape[0]):
+            if not soft and total + left < bar:
+                break
+            left -= boff[q + 1] - boff[q]
             c = cams[q]
             b0, b1 = boff[q], boff[q + 1]
             if b1 == b0:
@@ -287,6 +300,7 @@ def score_hypotheses(Rc, tc, lin, kd, lim2, size, centres, R, t, P, D, coslim, c
                     nb_ += hit[j]
                 total += min(nled, nb_)
         out[h] = total
+        best_so_far = max(best_so_far, total)
     return out
 
 
