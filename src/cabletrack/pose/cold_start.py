@@ -4,7 +4,7 @@ Per camera with at least three blobs, minimal P3P hypotheses (``cabletrack.pose.
 of blobs against triples of LEDs that one camera can see together, modulo the layout's own symmetry
 (``cabletrack.pose.symmetry``); a layout near a symmetric one takes its hypotheses from that
 regular proxy, and the verification picks the equivalent that the real LEDs explain. A bounded
-RANSAC: blob triples in small batches (PoseLib's P3P), the cameras taking turns, those with the
+RANSAC: blob triples in small batches (Grunert's P3P, compiled: ``pose.kernels.p3p_batch``), the cameras taking turns, those with the
 most blobs first. Each hypothesis is scored by the blobs it explains (its own camera, then all
 cameras; compiled for pinholes), the best few are verified by tracking and solving, and the
 first valid solve that explains enough blobs ends the search. A wrong hypothesis fails the solve's chi-square
@@ -28,7 +28,6 @@ from cabletrack.geometry.transforms import invert, skew
 from cabletrack.pose.association import track
 from cabletrack.pose.blobs import Blobs
 from cabletrack.pose.layout import LedLayout
-from cabletrack.pose.p3p import p3p
 from cabletrack.pose.solve import PoseResult, SolveInfo
 from cabletrack.pose.symmetry import _equivalents, _orbit_representatives, _symmetries, covisible_triples
 
@@ -105,21 +104,12 @@ def _round_robin(generators, turn: int):
 
 def _p3p_poses(rays: np.ndarray, points: np.ndarray):
     """All P3P poses T_C_X (H, 3, 3), (H, 3) [m] of a batch of problems, rays (N, 3, 3) unit in C and
-    points (N, 3, 3) in X: PoseLib's solver [Persson and Nordberg 2018], one call a problem (a few
-    microseconds), else the vectorised Grunert of ``pose.p3p``."""
-    try:
-        import poselib
-    except ImportError:  # pragma: no cover - poselib is a dependency
-        Rs, ts, oks = p3p(rays, points)
-        return Rs[oks], ts[oks]
-    Rs, ts = [], []
-    for x, X in zip(rays, points):
-        for pose in poselib.p3p(x, X):
-            Rs.append(pose.R)
-            ts.append(pose.t)
-    if not Rs:
-        return np.zeros((0, 3, 3)), np.zeros((0, 3))
-    return np.array(Rs), np.array(ts)
+    points (N, 3, 3) in X: Grunert's method compiled (``pose.kernels.p3p_batch``; one call a
+    batch: calling PoseLib's solver once a problem cost 8 us of Python a problem, twice the solve)."""
+    from cabletrack.pose.kernels import p3p_batch
+
+    Rs, ts, _ = p3p_batch(np.ascontiguousarray(rays, dtype=float), np.ascontiguousarray(points, dtype=float))
+    return Rs, ts
 
 
 def _verification_starts(cameras, layout, hyp, hrots, blobs, T0, inlier_px, centres, solve_kwargs, keep: int = 2,

@@ -684,3 +684,210 @@ def inlier_summary(r, sigma, inl, ci, li, n_cameras, n_leds):
     if n_in == 0:
         return 0, 0, 0, np.nan, np.nan
     return n_in, cam_seen.sum(), led_seen.sum(), math.sqrt(s2px / n_in), chi2
+
+
+@nb.njit(cache=True, nogil=True)
+def _quartic(v, A4, A3, A2, A1, A0):
+    return (((A4 * v + A3) * v + A2) * v + A1) * v + A0
+
+
+@nb.njit(cache=True, nogil=True)
+def _cubic_real_roots(A, B, C, out):
+    """Real roots of x^3 + A x^2 + B x + C into out (3,), ascending (Cardano / the trigonometric
+    form); returns their count."""
+    p = B - A * A / 3.0
+    q = 2.0 * A * A * A / 27.0 - A * B / 3.0 + C
+    s = -A / 3.0
+    D = (q / 2.0) ** 2 + (p / 3.0) ** 3
+    if D > 0:
+        r = math.sqrt(D)
+        a, b = -q / 2.0 + r, -q / 2.0 - r
+        out[0] = math.copysign(abs(a) ** (1.0 / 3.0), a) + math.copysign(abs(b) ** (1.0 / 3.0), b) + s
+        return 1
+    if p == 0.0:
+        out[0] = s
+        return 1
+    m = 2.0 * math.sqrt(-p / 3.0)
+    arg = min(1.0, max(-1.0, 3.0 * q / (p * m)))
+    th = math.acos(arg) / 3.0
+    # cos(th - 4 pi / 3) <= cos(th - 2 pi / 3) <= cos(th) for th in [0, pi / 3]: ascending order
+    out[0] = m * math.cos(th - 4.0 * math.pi / 3.0) + s
+    out[1] = m * math.cos(th - 2.0 * math.pi / 3.0) + s
+    out[2] = m * math.cos(th) + s
+    return 3
+
+
+@nb.njit(cache=True, nogil=True)
+def _quartic_real_roots(A4, A3, A2, A1, A0, out, crit, edges):
+    """Candidate real roots of A4 v^4 + ... + A0 into out (7,): every root bracketed between the
+    derivative's real roots (bisection and Newton), then those critical points where the quartic
+    nearly touches zero (a near-double root that rounding turned into a complex pair: the true
+    pose of a noisy view can sit there; the caller's triangle test rejects the rest). Count."""
+    a, b, c, d = A3 / A4, A2 / A4, A1 / A4, A0 / A4
+    crit = np.empty(3)
+    nc = _cubic_real_roots(0.75 * a, 0.5 * b, 0.25 * c, crit)
+    # Fujiwara's bound on the roots' magnitude (tighter than Cauchy's: fewer bisections)
+    bound = 2.0 * max(abs(a), math.sqrt(abs(b)), abs(c) ** (1.0 / 3.0), (0.5 * abs(d)) ** 0.25) * (1 + 1e-12) + 1e-300
+    edges = np.empty(5)
+    edges[0] = -bound
+    for k in range(nc):
+        edges[k + 1] = min(max(crit[k], -bound), bound)
+    edges[nc + 1] = bound
+    n = 0
+    for k in range(nc + 1):
+        lo, hi = edges[k], edges[k + 1]
+        flo, fhi = _quartic(lo, 1.0, a, b, c, d), _quartic(hi, 1.0, a, b, c, d)
+        if flo == 0.0:
+            out[n] = lo
+            n += 1
+            continue
+        if flo * fhi > 0 or hi <= lo:
+            continue
+        x = 0.5 * (lo + hi)
+        for _ in range(60):
+            fx = _quartic(x, 1.0, a, b, c, d)
+            if fx == 0.0:
+                break
+            if (fx < 0) == (flo < 0):
+                lo = x
+            else:
+                hi = x
+            df = ((4.0 * x + 3.0 * a) * x + 2.0 * b) * x + c
+            xn = x - fx / df if df != 0.0 else lo - 1.0
+            if not (lo < xn < hi):
+                xn = 0.5 * (lo + hi)
+            if abs(xn - x) <= 1e-13 * max(1.0, abs(x)):
+                x = xn
+                break
+            x = xn
+        out[n] = x
+        n += 1
+    for k in range(nc):
+        x = crit[k]
+        scale = 1.0 + abs(d) + abs(c * x) + abs(b * x * x) + abs(a * x ** 3) + x ** 4
+        if abs(_quartic(x, 1.0, a, b, c, d)) < 1e-6 * scale:
+            out[n] = x
+            n += 1
+    return n
+
+
+@nb.njit(cache=True, nogil=True)
+def _frame(M, F):
+    """Orthonormal frame F (3, 3) (columns) of the triangle of M's rows: x along M0 M1, z its
+    normal; False when the triangle is flat. No temporaries (called per P3P root)."""
+    e0, e1_, e2_ = M[1, 0] - M[0, 0], M[1, 1] - M[0, 1], M[1, 2] - M[0, 2]
+    w0, w1, w2 = M[2, 0] - M[0, 0], M[2, 1] - M[0, 1], M[2, 2] - M[0, 2]
+    z0, z1, z2 = e1_ * w2 - e2_ * w1, e2_ * w0 - e0 * w2, e0 * w1 - e1_ * w0
+    n1 = math.sqrt(e0 * e0 + e1_ * e1_ + e2_ * e2_)
+    n3 = math.sqrt(z0 * z0 + z1 * z1 + z2 * z2)
+    if n1 == 0.0 or n3 <= 1e-12 * n1 * math.sqrt(w0 * w0 + w1 * w1 + w2 * w2):
+        return False
+    e0, e1_, e2_ = e0 / n1, e1_ / n1, e2_ / n1
+    z0, z1, z2 = z0 / n3, z1 / n3, z2 / n3
+    F[0, 0], F[1, 0], F[2, 0] = e0, e1_, e2_
+    F[0, 1], F[1, 1], F[2, 1] = z1 * e2_ - z2 * e1_, z2 * e0 - z0 * e2_, z0 * e1_ - z1 * e0
+    F[0, 2], F[1, 2], F[2, 2] = z0, z1, z2
+    return True
+
+
+@nb.njit(cache=True, nogil=True)
+def p3p_batch(rays, points):
+    """All P3P poses T_C_X of a batch, rays (N, 3, 3) unit in C, points (N, 3, 3) in X [m]:
+    Grunert's quartic, the equations of ``pose.p3p`` [Haralick et al. 1994, Eq. 9-10], its real
+    roots by bracketing (``_quartic_real_roots``), the pose from the triangle's frames, and the
+    same test that the pose reproduces the triangle (1e-3 of its size). Returns R (H, 3, 3),
+    t (H, 3), problem (H,) the problem of each pose; at most 4 poses a problem, in root order."""
+    N = rays.shape[0]
+    Rs = np.empty((4 * N, 3, 3))
+    ts = np.empty((4 * N, 3))
+    src = np.empty(4 * N, np.int64)
+    roots, crit, edges = np.empty(7), np.empty(3), np.empty(5)
+    Fp = np.empty((3, 3))
+    Fx = np.empty((3, 3))
+    X = np.empty((3, 3))
+    R = np.empty((3, 3))
+    t = np.empty(3)
+    H = 0
+    for k in range(N):
+        j, P = rays[k], points[k]
+        a2 = (P[1, 0] - P[2, 0]) ** 2 + (P[1, 1] - P[2, 1]) ** 2 + (P[1, 2] - P[2, 2]) ** 2
+        b2 = (P[0, 0] - P[2, 0]) ** 2 + (P[0, 1] - P[2, 1]) ** 2 + (P[0, 2] - P[2, 2]) ** 2
+        c2 = (P[0, 0] - P[1, 0]) ** 2 + (P[0, 1] - P[1, 1]) ** 2 + (P[0, 2] - P[1, 2]) ** 2
+        if not b2 > 0 or not _frame(P, Fp):
+            continue
+        ca = j[1, 0] * j[2, 0] + j[1, 1] * j[2, 1] + j[1, 2] * j[2, 2]
+        cb = j[0, 0] * j[2, 0] + j[0, 1] * j[2, 1] + j[0, 2] * j[2, 2]
+        cg = j[0, 0] * j[1, 0] + j[0, 1] * j[1, 1] + j[0, 2] * j[1, 2]
+        q = (a2 - c2) / b2
+        p = (a2 + c2) / b2
+        # [Haralick et al. 1994], Eq. 10
+        A4 = (q - 1) ** 2 - 4 * c2 / b2 * ca ** 2
+        A3 = 4 * (q * (1 - q) * cb - (1 - p) * ca * cg + 2 * c2 / b2 * ca ** 2 * cb)
+        A2 = 2 * (q ** 2 - 1 + 2 * q ** 2 * cb ** 2 + 2 * (b2 - c2) / b2 * ca ** 2 - 4 * p * ca * cb * cg
+                  + 2 * (b2 - a2) / b2 * cg ** 2)
+        A1 = 4 * (-q * (1 + q) * cb + 2 * a2 / b2 * cg ** 2 * cb - (1 - p) * ca * cg)
+        A0 = (1 + q) ** 2 - 4 * a2 / b2 * cg ** 2
+        if not (abs(A4) > 1e-14 and np.isfinite(A4 + A3 + A2 + A1 + A0)):
+            continue
+        nr = _quartic_real_roots(A4, A3, A2, A1, A0, roots, crit, edges)
+        tol = 1e-3 * math.sqrt(b2)
+        cp0 = (P[0, 0] + P[1, 0] + P[2, 0]) / 3.0
+        cp1 = (P[0, 1] + P[1, 1] + P[2, 1]) / 3.0
+        cp2 = (P[0, 2] + P[1, 2] + P[2, 2]) / 3.0
+        found = 0
+        for r in range(nr):
+            if found == 4:
+                break
+            v = roots[r]
+            for _ in range(2):  # Newton polish on the quartic itself
+                f = _quartic(v, A4, A3, A2, A1, A0)
+                df = ((4 * A4 * v + 3 * A3) * v + 2 * A2) * v + A1
+                if abs(df) > 1e-14:
+                    v -= f / df
+            den = 1 + v * v - 2 * v * cb
+            if not den > 0:
+                continue
+            s1 = math.sqrt(b2 / den)
+            u0den = 2 * (cg - v * ca)
+            # u from the formula, or where it is 0/0 from the c-equation: the candidate that fits
+            # the a-equation best (``pose.p3p``)
+            disc = math.sqrt(max(cg * cg - 1 + c2 / (s1 * s1), 0.0))
+            u, best_r = np.nan, np.inf
+            for ci in range(3):
+                if ci == 0:
+                    if u0den == 0.0:
+                        continue
+                    uc = ((-1 + q) * v * v - 2 * q * cb * v + 1 + q) / u0den
+                else:
+                    uc = cg + disc if ci == 1 else cg - disc
+                res = abs(s1 * s1 * (uc * uc + v * v - 2 * uc * v * ca) - a2)
+                if res < best_r:
+                    u, best_r = uc, res
+            s2, s3 = u * s1, v * s1
+            if not (np.isfinite(s1) and np.isfinite(u) and s1 > 0 and s2 > 0 and s3 > 0):
+                continue
+            for i in range(3):
+                X[0, i], X[1, i], X[2, i] = s1 * j[0, i], s2 * j[1, i], s3 * j[2, i]
+            if not _frame(X, Fx):
+                continue
+            # R = Fx Fp^T maps the triangle's frame in X onto its frame in C; t joins the centroids
+            for a in range(3):
+                for b in range(3):
+                    R[a, b] = Fx[a, 0] * Fp[b, 0] + Fx[a, 1] * Fp[b, 1] + Fx[a, 2] * Fp[b, 2]
+            for a in range(3):
+                t[a] = ((X[0, a] + X[1, a] + X[2, a]) / 3.0 - R[a, 0] * cp0 - R[a, 1] * cp1 - R[a, 2] * cp2)
+            worst = 0.0
+            for i in range(3):
+                e2 = 0.0
+                for a in range(3):
+                    e = R[a, 0] * P[i, 0] + R[a, 1] * P[i, 1] + R[a, 2] * P[i, 2] + t[a] - X[i, a]
+                    e2 += e * e
+                worst = max(worst, e2)
+            if not worst < tol * tol:
+                continue
+            Rs[H] = R
+            ts[H] = t
+            src[H] = k
+            H += 1
+            found += 1
+    return Rs[:H], ts[:H], src[:H]
