@@ -29,7 +29,7 @@ from cabletrack.pose.association import track
 from cabletrack.pose.blobs import Blobs
 from cabletrack.pose.layout import LedLayout
 from cabletrack.pose.solve import PoseResult, SolveInfo
-from cabletrack.pose.symmetry import _equivalents, _orbit_representatives, _symmetries, covisible_triples
+from cabletrack.pose.symmetry import _equivalents, _symmetries, search_triples
 
 log = logging.getLogger(__name__)
 
@@ -159,8 +159,7 @@ def cold_start(cameras: Sequence, layout: LedLayout, blobs: Blobs, *, max_camera
     Returns (PoseResult, SolveInfo); ``info.extra`` holds "hypotheses", "symmetry_order", "cameras_tried", ...
     """
     rots, hyp, hrots = _symmetries(layout)
-    reps = _orbit_representatives(hyp, hrots)
-    triples = covisible_triples(hyp, reps)
+    reps, triples = search_triples(hyp, hrots)
     P = hyp.positions_m
     counts = np.bincount(blobs.camera_index, minlength=len(cameras))
     # cameras with the most blobs first: the likeliest to hold triples of true LEDs

@@ -133,6 +133,18 @@ def _symmetries(layout: LedLayout):
     return _SYM_CACHE[key]
 
 
+def search_triples(hyp: LedLayout, hrots: np.ndarray):
+    """(orbit representatives, ``covisible_triples`` from them) of a hypothesis layout, cached on
+    it (the cold start asks once a frame; a Python loop over the LEDs, a few ms)."""
+    hit = hyp.__dict__.get("_search_triples")
+    if hit is not None and hit[0] is hyp.positions_m and hit[1] is hyp.directions and hit[2] is hrots:
+        return hit[3], hit[4]
+    reps = _orbit_representatives(hyp, hrots)
+    triples = covisible_triples(hyp, reps)
+    hyp.__dict__["_search_triples"] = (hyp.positions_m, hyp.directions, hrots, reps, triples)
+    return reps, triples
+
+
 def _equivalents(T0, rots, c):
     """Poses (k, 4, 4) T0 with R @ S (S in rots), the centroid c [m] of the LEDs kept in place."""
     out = np.repeat(np.asarray(T0, float)[None], len(rots), axis=0)
