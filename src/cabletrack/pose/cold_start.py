@@ -81,17 +81,27 @@ def _score_all_cameras(cameras, layout: LedLayout, blobs: Blobs, R, t, inlier_px
     return count
 
 
-def _far_last(uv: np.ndarray, triples: np.ndarray) -> np.ndarray:
+def _triple_order(uv: np.ndarray, triples: np.ndarray) -> np.ndarray:
     """A stable order (k,) of blob triples (k, 3) in one image, uv (b, 2) [px]: those with fewer
-    blobs far from the others first (a spurious blob is usually far from the receiver's), and
-    among those the wider half of the triangles first (three neighbours on one ring make an
-    ill-conditioned P3P: on 100 frames 9 % fewer hypotheses, the worst frame 7.4k, not 10.6k)."""
+    suspect blobs first, and among those the wider half of the triangles first.
+
+    A suspect blob is far from the others (2.5 x their median distance from the median blob) or
+    alone (its second nearest blob beyond twice the median of that distance): the receiver's LEDs
+    lie on two rings with neighbours a few px apart, spurious blobs anywhere. Three neighbours on
+    one ring make an ill-conditioned P3P. On 100 frames of the year (seed 3) the suspects and the
+    wide triangles cut the hypotheses from 233k to 159k (the worst frame 10.6k to 6.0k), on the
+    12-LED bench layout (60 frames) from 89k to 58k; all right, none wrong, as before.
+    """
     d = np.linalg.norm(uv - np.median(uv, axis=0), axis=1)
     far = d > 2.5 * max(float(np.median(d)), 1.0)
+    D = np.linalg.norm(uv[:, None] - uv[None], axis=-1)
+    D[np.arange(len(uv)), np.arange(len(uv))] = np.inf
+    second = np.sort(D, axis=1)[:, min(1, len(uv) - 2)]
+    alone = second > 2.0 * max(float(np.median(second)), 1.0)
     a, b, c = uv[triples[:, 0]], uv[triples[:, 1]], uv[triples[:, 2]]
     area = np.abs((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0]))
     wide = area >= np.median(area)
-    return np.lexsort((~wide, far[triples].sum(axis=1)))
+    return np.lexsort((~wide, (far | alone)[triples].sum(axis=1)))
 
 
 def _round_robin(generators, turn: int):
@@ -185,7 +195,7 @@ def cold_start(cameras: Sequence, layout: LedLayout, blobs: Blobs, *, max_camera
         # shuffle): a batch with one triple of true LEDs is usually enough, so the next is not needed
         if len(btr_all) * nt > max_batch:
             btr_all = btr_all[np.random.default_rng(0).permutation(len(btr_all))]
-            btr_all = btr_all[_far_last(blobs.uv[idx], btr_all)]
+            btr_all = btr_all[_triple_order(blobs.uv[idx], btr_all)]
         per = max(1, max_batch // max(nt, 1))
         T_W_C = invert(np.asarray(cam.T_C_W, float))
         gate = inlier_px if hyp is layout else 2 * inlier_px
