@@ -13,6 +13,7 @@ import numpy as np
 
 from cabletrack.camera.models import camera_set
 from cabletrack.exchange.observations import Observations
+from cabletrack.pose.kernels import check_blobs
 from cabletrack.pose.layout import LedLayout
 
 
@@ -44,6 +45,13 @@ class Blobs:
         return g
 
 
+def _joined(parts, ks, fill, dtype) -> np.ndarray:
+    """The per-camera arrays ``parts`` (None: ``fill`` for that camera's ks blobs) as one (n,)."""
+    if all(p is None for p in parts):
+        return np.full(sum(ks), fill, dtype)
+    return np.concatenate([np.full(k, fill, dtype) if p is None else np.asarray(p, dtype) for p, k in zip(parts, ks)])
+
+
 def blobs_from_observations(cameras: Sequence, observations: Observations, sigma_px: float,
                             layout: LedLayout) -> Blobs:
     """Check a frame's blobs against the cameras and flatten them, ids as rows of ``layout``.
@@ -71,24 +79,22 @@ def blobs_from_observations(cameras: Sequence, observations: Observations, sigma
         uvs.append(uv)
         sig.append(s)
         ids.append(d)
-    # the checks at once over the frame's blobs (unknown sigmas NaN, unknown ids -1)
+    # the checks at once over the frame's blobs (unknown sigmas NaN, unknown ids -1), compiled
     ks = [len(u) for u in uvs]
-    ci = np.repeat(np.array(cam, int), ks)
-    uv = np.concatenate(uvs)
-    s = np.concatenate([np.full(k, np.nan) if x is None else x for x, k in zip(sig, ks)])
-    d = np.concatenate([np.full(k, -1, int) if x is None else x for x, k in zip(ids, ks)])
-    s = np.where(np.isfinite(s) & (s > 0), s, sigma_px)
-    size = camera_set(cameras).size[ci]
-    u, v = uv[:, 0], uv[:, 1]
-    finite = np.isfinite(u) & np.isfinite(v)
-    with np.errstate(invalid="ignore"):
-        inside = finite & (u > -0.5) & (u < size[:, 0] - 0.5) & (v > -0.5) & (v < size[:, 1] - 0.5)
-    badid = d < -1
-    keep = inside & ~badid
-    if not keep.all():
-        for reason, m in (("not finite", ~finite), ("outside the image", finite & ~inside),
-                          ("unknown LED id", inside & badid)):
-            if m.any():
-                rejected[reason] = int(m.sum())
+    ci = np.repeat(np.array(cam, np.int64), ks)
+    uv = np.ascontiguousarray(np.concatenate(uvs))
+    s = _joined(sig, ks, np.nan, float)
+    d = _joined(ids, ks, -1, np.int64)
+    keep, s, n_nan, n_out, n_id = check_blobs(ci, uv, s, d, camera_set(cameras).size, float(sigma_px))
+    if n_nan or n_out or n_id:
+        for reason, m in (("not finite", n_nan), ("outside the image", n_out), ("unknown LED id", n_id)):
+            if m:
+                rejected[reason] = int(m)
         ci, uv, s, d = ci[keep], uv[keep], s[keep], d[keep]
-    return Blobs(ci, uv, s, d, rejected)
+    out = Blobs(ci, uv, s, d, rejected)
+    if not rejected and all(a < b for a, b in zip(cam, cam[1:])):
+        # cameras in ascending order, none dropped: ``by_camera``'s grouping is the concatenation
+        off = np.cumsum([0] + [k for k in ks if k]).astype(np.int64)
+        out.__dict__["_by_camera"] = (np.arange(len(ci)), np.array([c for c, k in zip(cam, ks) if k], np.int64),
+                                      off, uv)
+    return out

@@ -891,3 +891,26 @@ def p3p_batch(rays, points):
             H += 1
             found += 1
     return Rs[:H], ts[:H], src[:H]
+
+
+@nb.njit(cache=True, nogil=True)
+def check_blobs(ci, uv, s, d, size, sigma_px):
+    """``blobs.blobs_from_observations``'s checks over a frame's blobs in one pass: keep (n,) the
+    finite blobs inside their camera's image (size (c, 2) [px]) with a known or no id (d >= -1),
+    the sigmas (n,) with ``sigma_px`` where not finite and positive, and the counts of the blobs
+    dropped as not finite, outside the image, and of an unknown id."""
+    n = ci.shape[0]
+    keep = np.empty(n, np.bool_)
+    sig = np.empty(n)
+    n_nan = n_out = n_id = 0
+    for i in range(n):
+        u, v = uv[i, 0], uv[i, 1]
+        finite = np.isfinite(u) and np.isfinite(v)
+        c = ci[i]
+        inside = finite and u > -0.5 and u < size[c, 0] - 0.5 and v > -0.5 and v < size[c, 1] - 0.5
+        keep[i] = inside and d[i] >= -1
+        n_nan += not finite
+        n_out += finite and not inside
+        n_id += inside and d[i] < -1
+        sig[i] = s[i] if np.isfinite(s[i]) and s[i] > 0 else sigma_px
+    return keep, sig, n_nan, n_out, n_id
