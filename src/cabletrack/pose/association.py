@@ -193,14 +193,11 @@ def unexplained_blobs(cameras: Sequence, layout: LedLayout, blobs: Blobs, res: P
     """
     args = compiled_inputs(cameras, layout, centres_W=centres_W)
     if args is not None:
-        order, bcam, boff, buv = blobs.by_camera()
-        used_b = np.zeros(len(blobs.uv), bool)
-        used_cl = np.zeros((len(cameras), len(layout.positions_m)), bool)
-        if res.blob_index is not None and len(res.blob_index):
-            used_b[res.blob_index] = True
-            used_cl[blobs.camera_index[res.blob_index], res.led_index] = True
+        used = res.blob_index is not None and len(res.blob_index)
+        bi = res.blob_index if used else np.zeros(0, np.int64)
+        li = res.led_index if used else np.zeros(0, np.int64)
         R, t = np.ascontiguousarray(res.T_W_R[:3, :3]), np.ascontiguousarray(res.T_W_R[:3, 3])
-        n, n_pred = unexplained_pose(*args, R, t, buv, boff, bcam, used_b[order], used_cl, float(gate_px))
+        n, n_pred = unexplained_pose(*args, R, t, *blobs.by_camera(), blobs.camera_index, bi, li, float(gate_px))
         return int(n), int(n_pred)
     uv_pred, vis = visible_leds(cameras, layout, res.T_W_R, centres_W=centres_W)
     used_b = np.zeros(len(blobs.uv), bool)

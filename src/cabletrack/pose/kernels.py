@@ -654,11 +654,20 @@ def associate_pose(Rc, tc, lin, kd, lim2, size, centres, P, D, coslim, body_radi
 
 @nb.njit(cache=True, nogil=True)
 def unexplained_pose(Rc, tc, lin, kd, lim2, size, centres, P, D, coslim, body_radius, body_half_length, R, t,
-                     buv, boff, bcam, used_b, used_cl, gate):
-    """``association.unexplained_blobs`` in one call: ``predict_leds`` at (R, t), then
-    ``unexplained_count`` (``used_b`` in the blobs' camera order)."""
+                     order, bcam, boff, buv, camera_index, blob_index, led_index, gate):
+    """``association.unexplained_blobs`` in one call: ``predict_leds`` at (R, t), the blobs and
+    (camera, LED) pairs that the result uses (``blob_index``, ``led_index``; the frame's
+    ``camera_index``), then ``unexplained_count`` on the blobs grouped by camera (``Blobs.by_camera``)."""
     uv_pred, vis = _predict(Rc, tc, lin, kd, lim2, size, centres, P, D, coslim, body_radius, body_half_length,
                             R, t, False)
+    used = np.zeros(camera_index.shape[0], np.bool_)
+    used_cl = np.zeros(vis.shape, np.bool_)
+    for k in range(blob_index.shape[0]):
+        used[blob_index[k]] = True
+        used_cl[camera_index[blob_index[k]], led_index[k]] = True
+    used_b = np.empty(order.shape[0], np.bool_)
+    for i in range(order.shape[0]):
+        used_b[i] = used[order[i]]
     return unexplained_count(buv, boff, bcam, used_b, used_cl, uv_pred, vis, gate)
 
 
