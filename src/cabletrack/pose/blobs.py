@@ -13,6 +13,7 @@ import numpy as np
 
 from cabletrack.camera.models import camera_set
 from cabletrack.exchange.observations import Observations
+from cabletrack.pose.kernels import check_blobs
 from cabletrack.pose.layout import LedLayout
 
 
@@ -44,6 +45,13 @@ class Blobs:
         return g
 
 
+def _joined(parts, ks, fill, dtype) -> np.ndarray:
+    """The per-camera arrays ``parts`` (None: ``fill`` for that camera's ks blobs) as one (n,)."""
+    if all(p is None for p in parts):
+        return np.full(sum(ks), fill, dtype)
+    return np.concatenate([np.full(k, fill, dtype) if p is None else np.asarray(p, dtype) for p, k in zip(parts, ks)])
+
+
 def blobs_from_observations(cameras: Sequence, observations: Observations, sigma_px: float,
                             layout: LedLayout) -> Blobs:
     """Check a frame's blobs against the cameras and flatten them, ids as rows of ``layout``.
@@ -55,37 +63,38 @@ def blobs_from_observations(cameras: Sequence, observations: Observations, sigma
     unknown = sorted(set(observations.uv) - set(names))
     if unknown:
         raise ValueError(f"unknown camera name(s) {unknown} in the observations; the cameras are {sorted(names)}")
-    ci, uvs, sig, ids = [], [], [], []
     rejected: dict[str, int] = {}
+    if not observations.uv:
+        return Blobs(np.zeros(0, int), np.zeros((0, 2)), np.zeros(0), np.zeros(0, int), rejected)
+    cam, uvs, sig, ids = [], [], [], []
     for name, uv in observations.uv.items():
-        c = names[name]
         uv = np.asarray(uv, float).reshape(-1, 2)
         k = len(uv)
         s = observations.sigma_px.get(name)
-        s = np.full(k, np.nan) if s is None else np.asarray(s, float).reshape(-1)
-        d = layout.row_of(observations.ids[name]) if name in observations.ids else np.full(k, -1)
-        if len(s) != k or len(d) != k:
+        s = None if s is None else np.asarray(s, float).reshape(-1)
+        d = layout.row_of(observations.ids[name]) if name in observations.ids else None
+        if s is not None and len(s) != k or d is not None and len(d) != k:
             raise ValueError(f"camera {name!r}: sigma_px/ids must have one entry per blob ({k})")
-        ci.append(np.full(k, c))
+        cam.append(names[name])
         uvs.append(uv)
         sig.append(s)
         ids.append(d)
-    if not ci:
-        return Blobs(np.zeros(0, int), np.zeros((0, 2)), np.zeros(0), np.zeros(0, int), rejected)
-    # the checks at once over the frame's blobs
-    ci, uv, s, d = np.concatenate(ci).astype(int), np.concatenate(uvs), np.concatenate(sig), np.concatenate(ids)
-    s = np.where(np.isfinite(s) & (s > 0), s, sigma_px)
-    size = camera_set(cameras).size[ci]
-    u, v = uv[:, 0], uv[:, 1]
-    finite = np.isfinite(u) & np.isfinite(v)
-    with np.errstate(invalid="ignore"):
-        inside = finite & (u > -0.5) & (u < size[:, 0] - 0.5) & (v > -0.5) & (v < size[:, 1] - 0.5)
-    badid = d < -1
-    keep = inside & ~badid
-    if not keep.all():
-        for reason, m in (("not finite", ~finite), ("outside the image", finite & ~inside),
-                          ("unknown LED id", inside & badid)):
-            if m.any():
-                rejected[reason] = int(m.sum())
+    # the checks at once over the frame's blobs (unknown sigmas NaN, unknown ids -1), compiled
+    ks = [len(u) for u in uvs]
+    ci = np.repeat(np.array(cam, np.int64), ks)
+    uv = np.ascontiguousarray(np.concatenate(uvs))
+    s = _joined(sig, ks, np.nan, float)
+    d = _joined(ids, ks, -1, np.int64)
+    keep, s, n_nan, n_out, n_id = check_blobs(ci, uv, s, d, camera_set(cameras).size, float(sigma_px))
+    if n_nan or n_out or n_id:
+        for reason, m in (("not finite", n_nan), ("outside the image", n_out), ("unknown LED id", n_id)):
+            if m:
+                rejected[reason] = int(m)
         ci, uv, s, d = ci[keep], uv[keep], s[keep], d[keep]
-    return Blobs(ci, uv, s, d, rejected)
+    out = Blobs(ci, uv, s, d, rejected)
+    if not rejected and all(a < b for a, b in zip(cam, cam[1:])):
+        # cameras in ascending order, none dropped: ``by_camera``'s grouping is the concatenation
+        off = np.cumsum([0] + [k for k in ks if k]).astype(np.int64)
+        out.__dict__["_by_camera"] = (np.arange(len(ci)), np.array([c for c, k in zip(cam, ks) if k], np.int64),
+                                      off, uv)
+    return out

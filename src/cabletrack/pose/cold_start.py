@@ -4,7 +4,7 @@ Per camera with at least three blobs, minimal P3P hypotheses (``cabletrack.pose.
 of blobs against triples of LEDs that one camera can see together, modulo the layout's own symmetry
 (``cabletrack.pose.symmetry``); a layout near a symmetric one takes its hypotheses from that
 regular proxy, and the verification picks the equivalent that the real LEDs explain. A bounded
-RANSAC: blob triples in small batches (PoseLib's P3P), the cameras taking turns, those with the
+RANSAC: blob triples in small batches (Grunert's P3P, compiled: ``pose.kernels.p3p_batch``), the cameras taking turns, those with the
 most blobs first. Each hypothesis is scored by the blobs it explains (its own camera, then all
 cameras; compiled for pinholes), the best few are verified by tracking and solving, and the
 first valid solve that explains enough blobs ends the search. A wrong hypothesis fails the solve's chi-square
@@ -28,20 +28,22 @@ from cabletrack.geometry.transforms import invert, skew
 from cabletrack.pose.association import track
 from cabletrack.pose.blobs import Blobs
 from cabletrack.pose.layout import LedLayout
-from cabletrack.pose.p3p import p3p
 from cabletrack.pose.solve import PoseResult, SolveInfo
-from cabletrack.pose.symmetry import _equivalents, _orbit_representatives, _symmetries, covisible_triples
+from cabletrack.pose.symmetry import _equivalents, _symmetries, search_triples
 
 log = logging.getLogger(__name__)
 
 
-def _score_all_cameras(cameras, layout: LedLayout, blobs: Blobs, R, t, inlier_px, cone_margin_rad, soft=False):
+def _score_all_cameras(cameras, layout: LedLayout, blobs: Blobs, R, t, inlier_px, cone_margin_rad, soft=False,
+                       floor=0.0, floor_frac=0.0):
     """Blobs explained by each hypothesis pose R_W_R (H, 3, 3), t (H, 3) over all cameras: (H,) counts.
 
     In every camera a blob counts once and an LED once (the smaller of the two one-sided counts);
     LEDs facing away from a camera (beyond the cone plus margin) or outside its image do not count.
     ``soft``: each predicted LED counts 1 - (d / inlier_px)^2 for its nearest blob at d < inlier_px
     [px] instead (float counts; tells apart poses whose LEDs are all within the gate).
+    ``floor``, ``floor_frac``: counts below max(floor, floor_frac x the best before) may be left
+    partial (the compiled count stops early; still below that bar), the others are exact.
     """
 
     proj = camera_set(cameras)
@@ -57,7 +59,7 @@ def _score_all_cameras(cameras, layout: LedLayout, blobs: Blobs, R, t, inlier_px
         cos_lim = np.ascontiguousarray(np.cos(layout.half_angle_rad + cone_margin_rad))
         out = score_hypotheses(*pin, proj.centres_W, np.ascontiguousarray(R), np.ascontiguousarray(t), P, Dd, cos_lim,
                                cams_u.astype(np.int64), boff, np.ascontiguousarray(blobs.uv[order]), float(inlier_px),
-                               bool(soft))
+                               bool(soft), float(floor), float(floor_frac))
         return out if soft else out.astype(int)
     pW = np.einsum("hij,mj->hmi", R, P) + t[:, None, :]                      # (H, m, 3)
     dW = np.einsum("hij,mj->hmi", R, Dd)
@@ -79,12 +81,27 @@ def _score_all_cameras(cameras, layout: LedLayout, blobs: Blobs, R, t, inlier_px
     return count
 
 
-def _far_last(uv: np.ndarray, triples: np.ndarray) -> np.ndarray:
+def _triple_order(uv: np.ndarray, triples: np.ndarray) -> np.ndarray:
     """A stable order (k,) of blob triples (k, 3) in one image, uv (b, 2) [px]: those with fewer
-    blobs far from the others first (a spurious blob is usually far from the receiver's)."""
+    suspect blobs first, and among those the wider half of the triangles first.
+
+    A suspect blob is far from the others (2.5 x their median distance from the median blob) or
+    alone (its second nearest blob beyond twice the median of that distance): the receiver's LEDs
+    lie on two rings with neighbours a few px apart, spurious blobs anywhere. Three neighbours on
+    one ring make an ill-conditioned P3P. On 100 frames of the year (seed 3) the suspects and the
+    wide triangles cut the hypotheses from 233k to 159k (the worst frame 10.6k to 6.0k), on the
+    12-LED bench layout (60 frames) from 89k to 58k; all right, none wrong, as before.
+    """
     d = np.linalg.norm(uv - np.median(uv, axis=0), axis=1)
     far = d > 2.5 * max(float(np.median(d)), 1.0)
-    return np.argsort(far[triples].sum(axis=1), kind="stable")
+    D = np.linalg.norm(uv[:, None] - uv[None], axis=-1)
+    D[np.arange(len(uv)), np.arange(len(uv))] = np.inf
+    second = np.sort(D, axis=1)[:, min(1, len(uv) - 2)]
+    alone = second > 2.0 * max(float(np.median(second)), 1.0)
+    a, b, c = uv[triples[:, 0]], uv[triples[:, 1]], uv[triples[:, 2]]
+    area = np.abs((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0]))
+    wide = area >= np.median(area)
+    return np.lexsort((~wide, (far | alone)[triples].sum(axis=1)))
 
 
 def _round_robin(generators, turn: int):
@@ -102,21 +119,12 @@ def _round_robin(generators, turn: int):
 
 def _p3p_poses(rays: np.ndarray, points: np.ndarray):
     """All P3P poses T_C_X (H, 3, 3), (H, 3) [m] of a batch of problems, rays (N, 3, 3) unit in C and
-    points (N, 3, 3) in X: PoseLib's solver [Persson and Nordberg 2018], one call a problem (a few
-    microseconds), else the vectorised Grunert of ``pose.p3p``."""
-    try:
-        import poselib
-    except ImportError:  # pragma: no cover - poselib is a dependency
-        Rs, ts, oks = p3p(rays, points)
-        return Rs[oks], ts[oks]
-    Rs, ts = [], []
-    for x, X in zip(rays, points):
-        for pose in poselib.p3p(x, X):
-            Rs.append(pose.R)
-            ts.append(pose.t)
-    if not Rs:
-        return np.zeros((0, 3, 3)), np.zeros((0, 3))
-    return np.array(Rs), np.array(ts)
+    points (N, 3, 3) in X: Grunert's method compiled (``pose.kernels.p3p_batch``; one call a
+    batch: calling PoseLib's solver once a problem cost 8 us of Python a problem, twice the solve)."""
+    from cabletrack.pose.kernels import p3p_batch
+
+    Rs, ts, _ = p3p_batch(np.ascontiguousarray(rays, dtype=float), np.ascontiguousarray(points, dtype=float))
+    return Rs, ts
 
 
 def _verification_starts(cameras, layout, hyp, hrots, blobs, T0, inlier_px, centres, solve_kwargs, keep: int = 2,
@@ -148,7 +156,7 @@ def _verification_starts(cameras, layout, hyp, hrots, blobs, T0, inlier_px, cent
 def cold_start(cameras: Sequence, layout: LedLayout, blobs: Blobs, *, max_cameras: int = 8,
                max_blobs_per_camera: int = 14, top_hypotheses: int = 3, inlier_px: float = 4.0,
                top_generalised: int = 8,
-               max_scored: int = 512, max_batch: int = 540, max_hypotheses: int = 60_000,
+               max_scored: int = 64, max_batch: int = 540, max_hypotheses: int = 60_000,
                spin_reference=None, centres_W=None, **solve_kwargs) -> tuple[PoseResult, SolveInfo, dict]:
     """Identify and solve without a prior pose (see the module docstring).
 
@@ -161,8 +169,7 @@ def cold_start(cameras: Sequence, layout: LedLayout, blobs: Blobs, *, max_camera
     Returns (PoseResult, SolveInfo); ``info.extra`` holds "hypotheses", "symmetry_order", "cameras_tried", ...
     """
     rots, hyp, hrots = _symmetries(layout)
-    reps = _orbit_representatives(hyp, hrots)
-    triples = covisible_triples(hyp, reps)
+    reps, triples = search_triples(hyp, hrots)
     P = hyp.positions_m
     counts = np.bincount(blobs.camera_index, minlength=len(cameras))
     # cameras with the most blobs first: the likeliest to hold triples of true LEDs
@@ -188,7 +195,7 @@ def cold_start(cameras: Sequence, layout: LedLayout, blobs: Blobs, *, max_camera
         # shuffle): a batch with one triple of true LEDs is usually enough, so the next is not needed
         if len(btr_all) * nt > max_batch:
             btr_all = btr_all[np.random.default_rng(0).permutation(len(btr_all))]
-            btr_all = btr_all[_far_last(blobs.uv[idx], btr_all)]
+            btr_all = btr_all[_triple_order(blobs.uv[idx], btr_all)]
         per = max(1, max_batch // max(nt, 1))
         T_W_C = invert(np.asarray(cam.T_C_W, float))
         gate = inlier_px if hyp is layout else 2 * inlier_px
@@ -214,15 +221,18 @@ def cold_start(cameras: Sequence, layout: LedLayout, blobs: Blobs, *, max_camera
         tW = ts @ T_W_C[:3, :3].T + T_W_C[:3, 3]
         if len(RW) > max_scored:
             # first the blobs of this camera only (a right hypothesis explains most of them), then
-            # the best max_scored over all cameras
+            # the best max_scored over all cameras (on the bench's 40 frames the one that verified
+            # was at most 10th by this count: 64 of them, not 512, cut the scoring eightfold)
             ic = blobs.of_camera(c)
             own_blobs = Blobs(blobs.camera_index[ic], blobs.uv[ic], blobs.sigma_px[ic], blobs.ids[ic])
             own = np.concatenate([_score_all_cameras(cameras, hyp, own_blobs, RW[s:s + 4096], tW[s:s + 4096],
                                                      gate, math.radians(5.0)) for s in range(0, len(RW), 4096)])
             sel = np.argsort(-own, kind="stable")[:max_scored]
             RW, tW = RW[sel], tW[sel]
+        # (counts below the verification's floor need not be exact: they stop early)
         score = np.concatenate([_score_all_cameras(cameras, hyp, blobs, RW[s:s + 1024], tW[s:s + 1024], gate,
-                                                   math.radians(5.0)) for s in range(0, len(RW), 1024)])
+                                                   math.radians(5.0), floor=4, floor_frac=0.5)
+                                for s in range(0, len(RW), 1024)])
         cand = np.argsort(-score, kind="stable")
         tried = 0
         # at most top_hypotheses of a batch, and none that explains less than half what the batch's

@@ -222,7 +222,8 @@ def lm_pinhole(Rc, tc, lin, kd, lim2, size, P, uv, sigma, ci, R0, t0, mask, loss
 
 
 @nb.njit(cache=True, nogil=True)
-def score_hypotheses(Rc, tc, lin, kd, lim2, size, centres, R, t, P, D, coslim, cams, boff, buv, gate_px, soft):
+def score_hypotheses(Rc, tc, lin, kd, lim2, size, centres, R, t, P, D, coslim, cams, boff, buv, gate_px, soft,
+                     floor=0.0, floor_frac=0.0):
     """Blobs explained by each hypothesis pose (R (H, 3, 3), t (H, 3)) over the cameras ``cams``
     (k,), the blobs of cams[q] being buv[boff[q]:boff[q + 1]] (b, 2) [px]: ``cold_start._score_all_cameras``.
 
@@ -230,6 +231,10 @@ def score_hypotheses(Rc, tc, lin, kd, lim2, size, centres, R, t, P, D, coslim, c
     pairs nearer than ``gate_px``); LEDs whose emission cone (cos of half angle plus margin
     ``coslim`` (m,)) turns away from the camera, or that leave its image, do not count. ``soft``:
     each LED counts 1 - (d / gate_px)^2 for its nearest blob at d < gate_px instead. Returns (H,).
+
+    Early exit (counts only): a hypothesis stops being counted once it cannot reach
+    max(``floor``, ``floor_frac`` x the best count so far) even if every remaining blob counted;
+    its value is then the partial count, below that bar (exact counts for all that reach it).
     """
     H = R.shape[0]
     m = P.shape[0]
@@ -237,12 +242,20 @@ def score_hypotheses(Rc, tc, lin, kd, lim2, size, centres, R, t, P, D, coslim, c
     nomat = np.empty((0, 3))
     g2 = gate_px * gate_px
     maxb = 0
+    nblobs = 0
     for q in range(cams.shape[0]):
         maxb = max(maxb, boff[q + 1] - boff[q])
+        nblobs += boff[q + 1] - boff[q]
     hit = np.zeros(maxb, np.bool_)
+    best_so_far = 0.0
     for h in range(H):
         total = 0.0
+        left = nblobs
+        bar = max(floor, floor_frac * best_so_far)
         for q in range(cams.shape[0]):
+            if not soft and total + left < bar:
+                break
+            left -= boff[q + 1] - boff[q]
             c = cams[q]
             b0, b1 = boff[q], boff[q + 1]
             if b1 == b0:
@@ -287,6 +300,7 @@ def score_hypotheses(Rc, tc, lin, kd, lim2, size, centres, R, t, P, D, coslim, c
                     nb_ += hit[j]
                 total += min(nled, nb_)
         out[h] = total
+        best_so_far = max(best_so_far, total)
     return out
 
 
@@ -320,10 +334,17 @@ def _segment_hits_cylinder(ax, ay, az, bx, by, bz, radius, half_length):
 
 
 @nb.njit(cache=True, nogil=True)
-def predict_leds(Rc, tc, lin, kd, lim2, size, centres, R, t, P, D, coslim, body_radius, body_half_length):
+def predict_leds(Rc, tc, lin, kd, lim2, size, centres, P, D, coslim, body_radius, body_half_length, R, t):
     """``pose.visibility.visible_leds``: uv (c, m, 2) [px] (NaN where not projectable within the
     image) and visible (c, m) of every LED in every camera at the pose (R, t); the rule of
     ``cabletrack.camera.visibility.emitter_visibility`` (cone, body) and the image."""
+    return _predict(Rc, tc, lin, kd, lim2, size, centres, P, D, coslim, body_radius, body_half_length, R, t, True)
+
+
+@nb.njit(cache=True, nogil=True)
+def _predict(Rc, tc, lin, kd, lim2, size, centres, P, D, coslim, body_radius, body_half_length, R, t, all_uv):
+    """``predict_leds``; without ``all_uv`` the LEDs facing away from a camera are not projected
+    (uv NaN: the identification reads the uv of visible LEDs only, and half of them face away)."""
     nc, m = centres.shape[0], P.shape[0]
     uv = np.empty((nc, m, 2))
     vis = np.zeros((nc, m), np.bool_)
@@ -335,6 +356,12 @@ def predict_leds(Rc, tc, lin, kd, lim2, size, centres, R, t, P, D, coslim, body_
         cy = R[0, 1] * ex + R[1, 1] * ey + R[2, 1] * ez
         cz = R[0, 2] * ex + R[1, 2] * ey + R[2, 2] * ez
         for l in range(m):
+            vx, vy, vz = cx - P[l, 0], cy - P[l, 1], cz - P[l, 2]
+            dist = max(math.sqrt(vx * vx + vy * vy + vz * vz), 1e-12)
+            facing = (vx * D[l, 0] + vy * D[l, 1] + vz * D[l, 2]) / dist >= coslim[l]
+            if not (facing or all_uv):
+                uv[c, l, 0] = uv[c, l, 1] = np.nan
+                continue
             px = R[0, 0] * P[l, 0] + R[0, 1] * P[l, 1] + R[0, 2] * P[l, 2] + t[0]
             py = R[1, 0] * P[l, 0] + R[1, 1] * P[l, 1] + R[1, 2] * P[l, 2] + t[1]
             pz = R[2, 0] * P[l, 0] + R[2, 1] * P[l, 1] + R[2, 2] * P[l, 2] + t[2]
@@ -343,9 +370,6 @@ def predict_leds(Rc, tc, lin, kd, lim2, size, centres, R, t, P, D, coslim, body_
                 uv[c, l, 0], uv[c, l, 1] = u, v
             else:
                 uv[c, l, 0] = uv[c, l, 1] = np.nan
-            vx, vy, vz = cx - P[l, 0], cy - P[l, 1], cz - P[l, 2]
-            dist = max(math.sqrt(vx * vx + vy * vy + vz * vz), 1e-12)
-            facing = (vx * D[l, 0] + vy * D[l, 1] + vz * D[l, 2]) / dist >= coslim[l]
             if ok and facing and body_radius > 0:
                 ok = not _segment_hits_cylinder(P[l, 0], P[l, 1], P[l, 2], cx, cy, cz, body_radius, body_half_length)
             vis[c, l] = ok and facing
@@ -601,3 +625,301 @@ def solve_pinhole(Rc, tc, lin, kd, lim2, size, P, uv, sigma, ci, R0, t0, loss, l
             if cond < max_condition:
                 cov = np.linalg.inv(H)
     return R, t, r, valid, J, inl, it1 + it2, stop, stop2, H, cond, cov
+
+
+@nb.njit(cache=True, nogil=True)
+def associate_pose(Rc, tc, lin, kd, lim2, size, centres, P, D, coslim, body_radius, body_half_length, R, t,
+                   order, bcam, boff, buv, gate, align, ratio, margin):
+    """``association.associate`` in one call: ``predict_leds`` at (R, t), ``associate_cameras``
+    on the blobs grouped by camera (``Blobs.by_camera``: order, bcam, boff, buv), the blob rows
+    mapped back through ``order``, and the ambiguous pairs
+    dropped unless fewer than 4 would remain. Returns (blob index (k,), LED (k,), n_ambiguous)."""
+    uv_pred, vis = _predict(Rc, tc, lin, kd, lim2, size, centres, P, D, coslim, body_radius, body_half_length,
+                            R, t, False)
+    b, l, ok = associate_cameras(buv, boff, bcam, uv_pred, vis, gate, align, ratio, margin)
+    n_ok = 0
+    for k in range(len(ok)):
+        n_ok += ok[k]
+    keep_all = n_ok < 4
+    bo = np.empty(len(b), np.int64)
+    lo = np.empty(len(b), np.int64)
+    k2 = 0
+    for k in range(len(b)):
+        if keep_all or ok[k]:
+            bo[k2] = order[b[k]]
+            lo[k2] = l[k]
+            k2 += 1
+    return bo[:k2], lo[:k2], len(ok) - n_ok
+
+
+@nb.njit(cache=True, nogil=True)
+def unexplained_pose(Rc, tc, lin, kd, lim2, size, centres, P, D, coslim, body_radius, body_half_length, R, t,
+                     order, bcam, boff, buv, camera_index, blob_index, led_index, gate):
+    """``association.unexplained_blobs`` in one call: ``predict_leds`` at (R, t), the blobs and
+    (camera, LED) pairs that the result uses (``blob_index``, ``led_index``; the frame's
+    ``camera_index``), then ``unexplained_count`` on the blobs grouped by camera (``Blobs.by_camera``)."""
+    uv_pred, vis = _predict(Rc, tc, lin, kd, lim2, size, centres, P, D, coslim, body_radius, body_half_length,
+                            R, t, False)
+    used = np.zeros(camera_index.shape[0], np.bool_)
+    used_cl = np.zeros(vis.shape, np.bool_)
+    for k in range(blob_index.shape[0]):
+        used[blob_index[k]] = True
+        used_cl[camera_index[blob_index[k]], led_index[k]] = True
+    used_b = np.empty(order.shape[0], np.bool_)
+    for i in range(order.shape[0]):
+        used_b[i] = used[order[i]]
+    return unexplained_count(buv, boff, bcam, used_b, used_cl, uv_pred, vis, gate)
+
+
+@nb.njit(cache=True, nogil=True)
+def inlier_summary(r, sigma, inl, ci, li, n_cameras, n_leds):
+    """The solve's figures over the inliers: (count, cameras used, LEDs used, rms [px] (NaN
+    without inliers), chi-square (sum of squared normalised residuals, NaN without inliers))."""
+    cam_seen = np.zeros(n_cameras, np.bool_)
+    led_seen = np.zeros(n_leds, np.bool_)
+    n_in = 0
+    s2px = 0.0
+    chi2 = 0.0
+    for i in range(r.shape[0]):
+        if not inl[i]:
+            continue
+        n_in += 1
+        cam_seen[ci[i]] = True
+        led_seen[li[i]] = True
+        a, b = r[i, 0], r[i, 1]
+        chi2 += a * a + b * b
+        s = sigma[i]
+        s2px += (a * s) ** 2 + (b * s) ** 2
+    if n_in == 0:
+        return 0, 0, 0, np.nan, np.nan
+    return n_in, cam_seen.sum(), led_seen.sum(), math.sqrt(s2px / n_in), chi2
+
+
+@nb.njit(cache=True, nogil=True)
+def _quartic(v, A4, A3, A2, A1, A0):
+    return (((A4 * v + A3) * v + A2) * v + A1) * v + A0
+
+
+@nb.njit(cache=True, nogil=True)
+def _cubic_real_roots(A, B, C, out):
+    """Real roots of x^3 + A x^2 + B x + C into out (3,), ascending (Cardano / the trigonometric
+    form); returns their count."""
+    p = B - A * A / 3.0
+    q = 2.0 * A * A * A / 27.0 - A * B / 3.0 + C
+    s = -A / 3.0
+    D = (q / 2.0) ** 2 + (p / 3.0) ** 3
+    if D > 0:
+        r = math.sqrt(D)
+        a, b = -q / 2.0 + r, -q / 2.0 - r
+        out[0] = math.copysign(abs(a) ** (1.0 / 3.0), a) + math.copysign(abs(b) ** (1.0 / 3.0), b) + s
+        return 1
+    if p == 0.0:
+        out[0] = s
+        return 1
+    m = 2.0 * math.sqrt(-p / 3.0)
+    arg = min(1.0, max(-1.0, 3.0 * q / (p * m)))
+    th = math.acos(arg) / 3.0
+    # cos(th - 4 pi / 3) <= cos(th - 2 pi / 3) <= cos(th) for th in [0, pi / 3]: ascending order
+    out[0] = m * math.cos(th - 4.0 * math.pi / 3.0) + s
+    out[1] = m * math.cos(th - 2.0 * math.pi / 3.0) + s
+    out[2] = m * math.cos(th) + s
+    return 3
+
+
+@nb.njit(cache=True, nogil=True)
+def _quartic_real_roots(A4, A3, A2, A1, A0, out, crit, edges):
+    """Candidate real roots of A4 v^4 + ... + A0 into out (7,): every root bracketed between the
+    derivative's real roots (bisection and Newton), then those critical points where the quartic
+    nearly touches zero (a near-double root that rounding turned into a complex pair: the true
+    pose of a noisy view can sit there; the caller's triangle test rejects the rest). Count."""
+    a, b, c, d = A3 / A4, A2 / A4, A1 / A4, A0 / A4
+    crit = np.empty(3)
+    nc = _cubic_real_roots(0.75 * a, 0.5 * b, 0.25 * c, crit)
+    # Fujiwara's bound on the roots' magnitude (tighter than Cauchy's: fewer bisections)
+    bound = 2.0 * max(abs(a), math.sqrt(abs(b)), abs(c) ** (1.0 / 3.0), (0.5 * abs(d)) ** 0.25) * (1 + 1e-12) + 1e-300
+    edges = np.empty(5)
+    edges[0] = -bound
+    for k in range(nc):
+        edges[k + 1] = min(max(crit[k], -bound), bound)
+    edges[nc + 1] = bound
+    n = 0
+    for k in range(nc + 1):
+        lo, hi = edges[k], edges[k + 1]
+        flo, fhi = _quartic(lo, 1.0, a, b, c, d), _quartic(hi, 1.0, a, b, c, d)
+        if flo == 0.0:
+            out[n] = lo
+            n += 1
+            continue
+        if flo * fhi > 0 or hi <= lo:
+            continue
+        x = 0.5 * (lo + hi)
+        for _ in range(60):
+            fx = _quartic(x, 1.0, a, b, c, d)
+            if fx == 0.0:
+                break
+            if (fx < 0) == (flo < 0):
+                lo = x
+            else:
+                hi = x
+            df = ((4.0 * x + 3.0 * a) * x + 2.0 * b) * x + c
+            xn = x - fx / df if df != 0.0 else lo - 1.0
+            if not (lo < xn < hi):
+                xn = 0.5 * (lo + hi)
+            if abs(xn - x) <= 1e-13 * max(1.0, abs(x)):
+                x = xn
+                break
+            x = xn
+        out[n] = x
+        n += 1
+    for k in range(nc):
+        x = crit[k]
+        scale = 1.0 + abs(d) + abs(c * x) + abs(b * x * x) + abs(a * x ** 3) + x ** 4
+        if abs(_quartic(x, 1.0, a, b, c, d)) < 1e-6 * scale:
+            out[n] = x
+            n += 1
+    return n
+
+
+@nb.njit(cache=True, nogil=True)
+def _frame(M, F):
+    """Orthonormal frame F (3, 3) (columns) of the triangle of M's rows: x along M0 M1, z its
+    normal; False when the triangle is flat. No temporaries (called per P3P root)."""
+    e0, e1_, e2_ = M[1, 0] - M[0, 0], M[1, 1] - M[0, 1], M[1, 2] - M[0, 2]
+    w0, w1, w2 = M[2, 0] - M[0, 0], M[2, 1] - M[0, 1], M[2, 2] - M[0, 2]
+    z0, z1, z2 = e1_ * w2 - e2_ * w1, e2_ * w0 - e0 * w2, e0 * w1 - e1_ * w0
+    n1 = math.sqrt(e0 * e0 + e1_ * e1_ + e2_ * e2_)
+    n3 = math.sqrt(z0 * z0 + z1 * z1 + z2 * z2)
+    if n1 == 0.0 or n3 <= 1e-12 * n1 * math.sqrt(w0 * w0 + w1 * w1 + w2 * w2):
+        return False
+    e0, e1_, e2_ = e0 / n1, e1_ / n1, e2_ / n1
+    z0, z1, z2 = z0 / n3, z1 / n3, z2 / n3
+    F[0, 0], F[1, 0], F[2, 0] = e0, e1_, e2_
+    F[0, 1], F[1, 1], F[2, 1] = z1 * e2_ - z2 * e1_, z2 * e0 - z0 * e2_, z0 * e1_ - z1 * e0
+    F[0, 2], F[1, 2], F[2, 2] = z0, z1, z2
+    return True
+
+
+@nb.njit(cache=True, nogil=True)
+def p3p_batch(rays, points):
+    """All P3P poses T_C_X of a batch, rays (N, 3, 3) unit in C, points (N, 3, 3) in X [m]:
+    Grunert's quartic, the equations of ``pose.p3p`` [Haralick et al. 1994, Eq. 9-10], its real
+    roots by bracketing (``_quartic_real_roots``), the pose from the triangle's frames, and the
+    same test that the pose reproduces the triangle (1e-3 of its size). Returns R (H, 3, 3),
+    t (H, 3), problem (H,) the problem of each pose; at most 4 poses a problem, in root order."""
+    N = rays.shape[0]
+    Rs = np.empty((4 * N, 3, 3))
+    ts = np.empty((4 * N, 3))
+    src = np.empty(4 * N, np.int64)
+    roots, crit, edges = np.empty(7), np.empty(3), np.empty(5)
+    Fp = np.empty((3, 3))
+    Fx = np.empty((3, 3))
+    X = np.empty((3, 3))
+    R = np.empty((3, 3))
+    t = np.empty(3)
+    H = 0
+    for k in range(N):
+        j, P = rays[k], points[k]
+        a2 = (P[1, 0] - P[2, 0]) ** 2 + (P[1, 1] - P[2, 1]) ** 2 + (P[1, 2] - P[2, 2]) ** 2
+        b2 = (P[0, 0] - P[2, 0]) ** 2 + (P[0, 1] - P[2, 1]) ** 2 + (P[0, 2] - P[2, 2]) ** 2
+        c2 = (P[0, 0] - P[1, 0]) ** 2 + (P[0, 1] - P[1, 1]) ** 2 + (P[0, 2] - P[1, 2]) ** 2
+        if not b2 > 0 or not _frame(P, Fp):
+            continue
+        ca = j[1, 0] * j[2, 0] + j[1, 1] * j[2, 1] + j[1, 2] * j[2, 2]
+        cb = j[0, 0] * j[2, 0] + j[0, 1] * j[2, 1] + j[0, 2] * j[2, 2]
+        cg = j[0, 0] * j[1, 0] + j[0, 1] * j[1, 1] + j[0, 2] * j[1, 2]
+        q = (a2 - c2) / b2
+        p = (a2 + c2) / b2
+        # [Haralick et al. 1994], Eq. 10
+        A4 = (q - 1) ** 2 - 4 * c2 / b2 * ca ** 2
+        A3 = 4 * (q * (1 - q) * cb - (1 - p) * ca * cg + 2 * c2 / b2 * ca ** 2 * cb)
+        A2 = 2 * (q ** 2 - 1 + 2 * q ** 2 * cb ** 2 + 2 * (b2 - c2) / b2 * ca ** 2 - 4 * p * ca * cb * cg
+                  + 2 * (b2 - a2) / b2 * cg ** 2)
+        A1 = 4 * (-q * (1 + q) * cb + 2 * a2 / b2 * cg ** 2 * cb - (1 - p) * ca * cg)
+        A0 = (1 + q) ** 2 - 4 * a2 / b2 * cg ** 2
+        if not (abs(A4) > 1e-14 and np.isfinite(A4 + A3 + A2 + A1 + A0)):
+            continue
+        nr = _quartic_real_roots(A4, A3, A2, A1, A0, roots, crit, edges)
+        tol = 1e-3 * math.sqrt(b2)
+        cp0 = (P[0, 0] + P[1, 0] + P[2, 0]) / 3.0
+        cp1 = (P[0, 1] + P[1, 1] + P[2, 1]) / 3.0
+        cp2 = (P[0, 2] + P[1, 2] + P[2, 2]) / 3.0
+        found = 0
+        for r in range(nr):
+            if found == 4:
+                break
+            v = roots[r]
+            for _ in range(2):  # Newton polish on the quartic itself
+                f = _quartic(v, A4, A3, A2, A1, A0)
+                df = ((4 * A4 * v + 3 * A3) * v + 2 * A2) * v + A1
+                if abs(df) > 1e-14:
+                    v -= f / df
+            den = 1 + v * v - 2 * v * cb
+            if not den > 0:
+                continue
+            s1 = math.sqrt(b2 / den)
+            u0den = 2 * (cg - v * ca)
+            # u from the formula, or where it is 0/0 from the c-equation: the candidate that fits
+            # the a-equation best (``pose.p3p``)
+            disc = math.sqrt(max(cg * cg - 1 + c2 / (s1 * s1), 0.0))
+            u, best_r = np.nan, np.inf
+            for ci in range(3):
+                if ci == 0:
+                    if u0den == 0.0:
+                        continue
+                    uc = ((-1 + q) * v * v - 2 * q * cb * v + 1 + q) / u0den
+                else:
+                    uc = cg + disc if ci == 1 else cg - disc
+                res = abs(s1 * s1 * (uc * uc + v * v - 2 * uc * v * ca) - a2)
+                if res < best_r:
+                    u, best_r = uc, res
+            s2, s3 = u * s1, v * s1
+            if not (np.isfinite(s1) and np.isfinite(u) and s1 > 0 and s2 > 0 and s3 > 0):
+                continue
+            for i in range(3):
+                X[0, i], X[1, i], X[2, i] = s1 * j[0, i], s2 * j[1, i], s3 * j[2, i]
+            if not _frame(X, Fx):
+                continue
+            # R = Fx Fp^T maps the triangle's frame in X onto its frame in C; t joins the centroids
+            for a in range(3):
+                for b in range(3):
+                    R[a, b] = Fx[a, 0] * Fp[b, 0] + Fx[a, 1] * Fp[b, 1] + Fx[a, 2] * Fp[b, 2]
+            for a in range(3):
+                t[a] = ((X[0, a] + X[1, a] + X[2, a]) / 3.0 - R[a, 0] * cp0 - R[a, 1] * cp1 - R[a, 2] * cp2)
+            worst = 0.0
+            for i in range(3):
+                e2 = 0.0
+                for a in range(3):
+                    e = R[a, 0] * P[i, 0] + R[a, 1] * P[i, 1] + R[a, 2] * P[i, 2] + t[a] - X[i, a]
+                    e2 += e * e
+                worst = max(worst, e2)
+            if not worst < tol * tol:
+                continue
+            Rs[H] = R
+            ts[H] = t
+            src[H] = k
+            H += 1
+            found += 1
+    return Rs[:H], ts[:H], src[:H]
+
+
+@nb.njit(cache=True, nogil=True)
+def check_blobs(ci, uv, s, d, size, sigma_px):
+    """``blobs.blobs_from_observations``'s checks over a frame's blobs in one pass: keep (n,) the
+    finite blobs inside their camera's image (size (c, 2) [px]) with a known or no id (d >= -1),
+    the sigmas (n,) with ``sigma_px`` where not finite and positive, and the counts of the blobs
+    dropped as not finite, outside the image, and of an unknown id."""
+    n = ci.shape[0]
+    keep = np.empty(n, np.bool_)
+    sig = np.empty(n)
+    n_nan = n_out = n_id = 0
+    for i in range(n):
+        u, v = uv[i, 0], uv[i, 1]
+        finite = np.isfinite(u) and np.isfinite(v)
+        c = ci[i]
+        inside = finite and u > -0.5 and u < size[c, 0] - 0.5 and v > -0.5 and v < size[c, 1] - 0.5
+        keep[i] = inside and d[i] >= -1
+        n_nan += not finite
+        n_out += finite and not inside
+        n_id += inside and d[i] < -1
+        sig[i] = s[i] if np.isfinite(s[i]) and s[i] > 0 else sigma_px
+    return keep, sig, n_nan, n_out, n_id
