@@ -1,6 +1,6 @@
 """Cold start: which blob is which LED without a prior pose.
 
-Per camera with at least three blobs, minimal P3P hypotheses (``cabletrack.pose.p3p``) for triples
+Per camera with at least three blobs, minimal P3P hypotheses (``pose.kernels.p3p_batch``) for triples
 of blobs against triples of LEDs that one camera can see together, modulo the layout's own symmetry
 (``cabletrack.pose.symmetry``); a layout near a symmetric one takes its hypotheses from that
 regular proxy, and the verification picks the equivalent that the real LEDs explain. A bounded

@@ -801,11 +801,21 @@ def _frame(M, F):
 
 @nb.njit(cache=True, nogil=True)
 def p3p_batch(rays, points):
-    """All P3P poses T_C_X of a batch, rays (N, 3, 3) unit in C, points (N, 3, 3) in X [m]:
-    Grunert's quartic, the equations of ``pose.p3p`` [Haralick et al. 1994, Eq. 9-10], its real
-    roots by bracketing (``_quartic_real_roots``), the pose from the triangle's frames, and the
-    same test that the pose reproduces the triangle (1e-3 of its size). Returns R (H, 3, 3),
-    t (H, 3), problem (H,) the problem of each pose; at most 4 poses a problem, in root order."""
+    """All P3P poses T_C_X of a batch, rays (N, 3, 3) unit in C, points (N, 3, 3) in X [m]: the
+    cabletrack minimal solver (the cold start's; PoseLib's gp3p serves the generalised case).
+
+    Grunert's formulation [1] as reviewed by Haralick et al. [2, sec. 2.1]: with the points'
+    mutual distances a = |P2-P3|, b = |P1-P3|, c = |P1-P2| and the ray angles cos(alpha) = j2.j3,
+    cos(beta) = j1.j3, cos(gamma) = j1.j2, the distances s_i along the rays satisfy three laws of
+    cosines; with s2 = u s1, s3 = v s1 they reduce to one quartic in v [2, Eq. 9-10], whose real
+    roots are found by bracketing (``_quartic_real_roots``); the pose follows from the triangle's
+    frames, kept when it reproduces the triangle (1e-3 of its size). Returns R (H, 3, 3), t (H, 3),
+    problem (H,) the problem of each pose; at most 4 poses a problem, in root order.
+
+    [1] J. A. Grunert, "Das Pothenotische Problem in erweiterter Gestalt nebst Bemerkungen ueber
+        seine Anwendung in der Geodaesie", Grunerts Archiv fuer Mathematik und Physik 1, 238-248, 1841.
+    [2] R. M. Haralick, C.-N. Lee, K. Ottenberg, M. Noelle, "Review and analysis of solutions of the
+        three point perspective pose estimation problem", IJCV 13(3), 331-356, 1994."""
     N = rays.shape[0]
     Rs = np.empty((4 * N, 3, 3))
     ts = np.empty((4 * N, 3))
@@ -859,7 +869,7 @@ def p3p_batch(rays, points):
             s1 = math.sqrt(b2 / den)
             u0den = 2 * (cg - v * ca)
             # u from the formula, or where it is 0/0 from the c-equation: the candidate that fits
-            # the a-equation best (``pose.p3p``)
+            # the a-equation best
             disc = math.sqrt(max(cg * cg - 1 + c2 / (s1 * s1), 0.0))
             u, best_r = np.nan, np.inf
             for ci in range(3):
