@@ -76,23 +76,7 @@ def robot_from_plant(plant, *, ea_n=None, linear_mass_kg_per_m=None) -> CableRob
         ``plant.cable.linear_mass_kg_per_m`` (a plant file has one rope type; a twin's true
         cables differ from each other). Both broadcast over the cables in the vectorised models.
     """
-    if isinstance(plant, CableRobot):
-        robot = plant
-    else:
-        if not getattr(plant, "cables", None):
-            raise ValueError(f"plant {getattr(plant, 'name', plant)!r} has no cables (a bench without a robot?)")
-        c = plant.cable
-        robot = CableRobot(
-            names=tuple(k.name for k in plant.cables),
-            exits_m=plant.exit_points_m,
-            attachments_m=plant.attachment_points_m,
-            pulley_radius_m=np.array([k.pulley_radius_m for k in plant.cables], dtype=float),
-            ea_n=float(c.ea_n), weight_per_length_n_m=float(c.linear_mass_kg_per_m * G0),
-            tension_min_n=float(c.tension_min_n), tension_max_n=float(c.tension_max_n),
-            length_min_m=float(c.length_min_m), length_max_m=float(c.length_max_m),
-            drum_radius_m=float(plant.winch.drum_radius_m),
-            drum=drum_from_plant(plant) if plant.winch.turns_per_layer is not None else None,
-            exit_flexibility_m_per_n=exit_flexibility(plant))
+    robot = plant if isinstance(plant, CableRobot) else _plant_robot(plant)
     kw = {}
     for name, v, field_, scale, bound in (("ea_n", ea_n, "ea_n", 1.0, "> 0"),
                                           ("linear_mass_kg_per_m", linear_mass_kg_per_m,
@@ -106,6 +90,46 @@ def robot_from_plant(plant, *, ea_n=None, linear_mass_kg_per_m=None) -> CableRob
             raise ValueError(f"{name} must be {bound} for every cable, got {a.tolist()}")
         kw[field_] = a * scale
     return robot.with_(**kw) if kw else robot
+
+
+_ROBOTS: dict = {}  # id(plant) -> (plant, CableRobot); plants are frozen, so each has one robot
+
+
+def _plant_robot(plant) -> CableRobot:
+    """The robot of a plant, built once per plant object (the kinematics ask for it at every call;
+    the towers' flexibility alone took 0.2 ms). Its arrays are read-only: it is shared."""
+    hit = _ROBOTS.get(id(plant))
+    if hit is not None and hit[0] is plant:
+        return hit[1]
+    if not getattr(plant, "cables", None):
+        raise ValueError(f"plant {getattr(plant, 'name', plant)!r} has no cables (a bench without a robot?)")
+    c = plant.cable
+    robot = CableRobot(
+        names=tuple(k.name for k in plant.cables),
+        exits_m=plant.exit_points_m,
+        attachments_m=plant.attachment_points_m,
+        pulley_radius_m=np.array([k.pulley_radius_m for k in plant.cables], dtype=float),
+        ea_n=float(c.ea_n), weight_per_length_n_m=float(c.linear_mass_kg_per_m * G0),
+        tension_min_n=float(c.tension_min_n), tension_max_n=float(c.tension_max_n),
+        length_min_m=float(c.length_min_m), length_max_m=float(c.length_max_m),
+        drum_radius_m=float(plant.winch.drum_radius_m),
+        drum=drum_from_plant(plant) if plant.winch.turns_per_layer is not None else None,
+        exit_flexibility_m_per_n=exit_flexibility(plant))
+    for v in robot.__dict__.values():
+        if isinstance(v, np.ndarray):
+            v.flags.writeable = False
+    if len(_ROBOTS) >= 32:  # a few plants at a time in practice (nominal, true); keep it bounded
+        _ROBOTS.pop(next(iter(_ROBOTS)))
+    _ROBOTS[id(plant)] = (plant, robot)
+    return robot
+
+
+def kernel_arrays(robot: CableRobot):
+    """(exits (m, 3) [m], r, ea, w (m,) [m, N, N/m]) contiguous, as the compiled kernels take them."""
+    m = robot.n_cables
+    arr = lambda x, shape: np.ascontiguousarray(np.broadcast_to(np.asarray(x, float), shape))  # noqa: E731
+    return (arr(robot.exits_m, (m, 3)), arr(robot.pulley_radius_m, (m,)), arr(robot.ea_n, (m,)),
+            arr(robot.weight_per_length_n_m, (m,)))
 
 
 def attachment_points_world(robot: CableRobot, T_W_R) -> np.ndarray:
