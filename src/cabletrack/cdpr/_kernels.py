@@ -119,3 +119,351 @@ def pulley_catenary_newton(H0, VA0, L, D, Dz, r, ea, w, scale):
         out[j, 5], out[j, 6], out[j, 7], out[j, 8] = (d_[j] / det[j], -b_[j] / det[j], -c_[j] / det[j],
                                                       a_[j] / det[j])
     return out
+
+
+CABLE_FIELDS = 15  # columns of catenary_cable_forces' per-cable array (its docstring)
+
+
+@njit(cache=True, nogil=True)
+def _horizontal(B, exit_, out):
+    """fk.horizontal_frame for one cable: out = (D, e_hx, e_hy); D [m] from the exit toward B."""
+    dx, dy = B[0] - exit_[0], B[1] - exit_[1]
+    D = np.sqrt(dx * dx + dy * dy)
+    if D > 1e-12:
+        out[0], out[1], out[2] = D, dx / D, dy / D
+    else:
+        out[0], out[1], out[2] = D, 1.0, 0.0
+
+
+@njit(cache=True, nogil=True)
+def catenary_cable_forces(B, L, H0, VA0, predict, D0, Dz0, G0, exits, r, ea, w):
+    """fk.cable_state's catenary branch from a warm start, for n poses of m cables.
+
+    B (n, m, 3) [m] attachments in W; L (n, m) [m] unstretched lengths; H0, VA0 (n, m) [N] the
+    previous state; predict: move it first by the previous state's d(H, V_A)/d(D, Dz) G0 (n, m, 2, 2)
+    from its spans D0, Dz0 (n, m) [m]; exits (m, 3) [m]; r, ea, w (m,) [m, N, N/m].
+    Returns F (n, m, 3) [N] forces on the receiver, K (n, m, 3, 3) dF/dB [N/m], c (n, m, 15) per
+    cable (H, V_A, V_B, T_A, T_B [N], free length [m], closure residual [m], D, Dz [m], d(H, V_A)/
+    d(D, Dz) G00, G01, G10, G11, the exit tangent d_h, d_z) and e_h (n, m, 3).
+    """
+    n, m = L.shape
+    Hf = np.empty(n * m)
+    Vf = np.empty(n * m)
+    Lf = np.empty(n * m)
+    Df = np.empty(n * m)
+    Dzf = np.empty(n * m)
+    rf = np.empty(n * m)
+    eaf = np.empty(n * m)
+    wf = np.empty(n * m)
+    sf = np.empty(n * m)
+    eh = np.empty((n, m, 3))
+    hz = np.empty(3)
+    for i in range(n):
+        for j in range(m):
+            q = i * m + j
+            _horizontal(B[i, j], exits[j], hz)
+            D, Dz = hz[0], B[i, j, 2] - exits[j, 2]
+            eh[i, j, 0], eh[i, j, 1], eh[i, j, 2] = hz[1], hz[2], 0.0
+            H, VA = H0[i, j], VA0[i, j]
+            if predict:  # first-order predictor from the previous state's Jacobian
+                dD, dDz = D - D0[i, j], Dz - Dz0[i, j]
+                Hp = H + G0[i, j, 0, 0] * dD + G0[i, j, 0, 1] * dDz
+                VA = VA + G0[i, j, 1, 0] * dD + G0[i, j, 1, 1] * dDz
+                H = Hp if Hp > 0.5 * H else 0.5 * H
+            Hf[q], Vf[q], Lf[q], Df[q], Dzf[q] = H, VA, L[i, j], D, Dz
+            rf[q], eaf[q], wf[q], sf[q] = r[j], ea[j], w[j], max(L[i, j], 1.0)
+    sol = pulley_catenary_newton(Hf, Vf, Lf, Df, Dzf, rf, eaf, wf, sf)
+    F = np.empty((n, m, 3))
+    K = np.empty((n, m, 3, 3))
+    c = np.empty((n, m, CABLE_FIELDS))
+    for i in range(n):
+        for j in range(m):
+            q = i * m + j
+            H, VA, rx, rz, free = sol[q, 0], sol[q, 1], sol[q, 2], sol[q, 3], sol[q, 4]
+            G00, G01, G10, G11 = sol[q, 5], sol[q, 6], sol[q, 7], sol[q, 8]
+            TA = np.hypot(H, VA)
+            VB = VA + w[j] * free
+            e0, e1 = eh[i, j, 0], eh[i, j, 1]
+            F[i, j, 0], F[i, j, 1], F[i, j, 2] = -H * e0, -H * e1, -VB
+            # K = -(e_h dH^T + (H / D)(P_h - e_h e_h^T) + e_z dV_B^T), dH = G00 e_h + G01 e_z, ...
+            hd = H / max(Df[q], 1e-9)
+            dH = (G00 * e0, G00 * e1, G01)
+            dV = (G10 * e0, G10 * e1, G11)
+            ev = (e0, e1, 0.0)
+            for a in range(3):
+                for b in range(3):
+                    ph = (1.0 if a == b and a < 2 else 0.0) - ev[a] * ev[b]
+                    K[i, j, a, b] = -(ev[a] * dH[b] + hd * ph + (1.0 if a == 2 else 0.0) * dV[b])
+            c[i, j, 0], c[i, j, 1], c[i, j, 2], c[i, j, 3] = H, VA, VB, TA
+            c[i, j, 4], c[i, j, 5], c[i, j, 6] = np.hypot(H, VB), free, np.hypot(rx, rz)
+            c[i, j, 7], c[i, j, 8] = Df[q], Dzf[q]
+            c[i, j, 9], c[i, j, 10], c[i, j, 11], c[i, j, 12] = G00, G01, G10, G11
+            c[i, j, 13], c[i, j, 14] = H / TA, VA / TA
+    return F, K, c, eh
+
+
+@njit(cache=True, nogil=True)
+def _skew(v, S):
+    S[0, 0], S[0, 1], S[0, 2] = 0.0, -v[2], v[1]
+    S[1, 0], S[1, 1], S[1, 2] = v[2], 0.0, -v[0]
+    S[2, 0], S[2, 1], S[2, 2] = -v[1], v[0], 0.0
+
+
+@njit(cache=True, nogil=True)
+def catenary_wrench(R, t, att, L, H0, VA0, predict, D0, Dz0, G0, exits, r, ea, w, w_fixed, load_f, load_a):
+    """fk's evaluate for the catenary from a warm start: the cables at poses (R (n, 3, 3), t (n, 3))
+    and the total wrench with its Jacobian.
+
+    att (m, 3) [m] attachments in R; w_fixed (n, 6) [N, N m] the load that does not turn with the
+    receiver; load_f (k, 3) [N] point loads in W at arms load_a (k, 3) [m] in R (weight, hoses).
+    Returns g (n, 6) the wrench (cables + load; zero at equilibrium), J (n, 6, 6) dg/d(dr, dt) (left
+    perturbation, as fk.wrench_jacobian), b (n, m, 3) the arms, and catenary_cable_forces' F, K, c, e_h.
+    """
+    n, m = L.shape
+    B = np.empty((n, m, 3))
+    b = np.empty((n, m, 3))
+    for i in range(n):
+        for j in range(m):
+            for a in range(3):
+                b[i, j, a] = R[i, a, 0] * att[j, 0] + R[i, a, 1] * att[j, 1] + R[i, a, 2] * att[j, 2]
+                B[i, j, a] = b[i, j, a] + t[i, a]
+    F, K, c, eh = catenary_cable_forces(B, L, H0, VA0, predict, D0, Dz0, G0, exits, r, ea, w)
+    g = np.empty((n, 6))
+    J = np.zeros((n, 6, 6))
+    Sb = np.empty((3, 3))
+    SF = np.empty((3, 3))
+    KS = np.empty((3, 3))
+    for i in range(n):
+        g[i] = w_fixed[i]
+        for j in range(m):
+            f, bb = F[i, j], b[i, j]
+            g[i, 0] += f[0]
+            g[i, 1] += f[1]
+            g[i, 2] += f[2]
+            g[i, 3] += bb[1] * f[2] - bb[2] * f[1]
+            g[i, 4] += bb[2] * f[0] - bb[0] * f[2]
+            g[i, 5] += bb[0] * f[1] - bb[1] * f[0]
+            _skew(bb, Sb)
+            _skew(f, SF)
+            Kj = K[i, j]
+            KS[:] = Kj @ Sb
+            SK = Sb @ Kj
+            J[i, :3, :3] -= KS
+            J[i, :3, 3:] += Kj
+            J[i, 3:, :3] += SF @ Sb - Sb @ KS
+            J[i, 3:, 3:] += SK
+        for k in range(load_f.shape[0]):
+            arm = R[i] @ load_a[k]
+            f = load_f[k]
+            g[i, 0] += f[0]
+            g[i, 1] += f[1]
+            g[i, 2] += f[2]
+            g[i, 3] += arm[1] * f[2] - arm[2] * f[1]
+            g[i, 4] += arm[2] * f[0] - arm[0] * f[2]
+            g[i, 5] += arm[0] * f[1] - arm[1] * f[0]
+            _skew(f, SF)
+            _skew(arm, Sb)
+            J[i, 3:, :3] += SF @ Sb
+    return g, J, b, F, K, c, eh
+
+
+@njit(cache=True, nogil=True)
+def _spans_jac(H, VA, L0, ea, w, out):
+    """catenary.catenary_spans_fast for one cable (H > 0, w > 0): out = (dx, dz, J00, J01, J02, J10,
+    J11, J12), the spans [m] and d(dx, dz)/d(H, V_A, L0) (Irvine 1981, Eq. 2.32-2.33)."""
+    inv = 0.0 if np.isinf(ea) else 1.0 / ea
+    VB = VA + w * L0
+    TA = np.sqrt(H * H + VA * VA)
+    TB = np.sqrt(H * H + VB * VB)
+    a, b = VA / H, VB / H
+    if a * b > 0:
+        asd = np.arcsinh((w * L0 / H) * (a + b) / (b * (TA / H) + a * (TB / H)))
+        hd = H * H * (w * L0) * (VB + VA) / ((VB * TA + VA * TB) * TA * TB)
+    else:
+        asd = np.arcsinh(b) - np.arcsinh(a)
+        hd = VB / TB - VA / TA
+    dT_w = L0 * (VA + VB) / (TA + TB)
+    out[0] = H * L0 * inv + (H / w) * asd
+    out[1] = (0.5 * w * L0 * L0 + VA * L0) * inv + dT_w
+    cross = -H * dT_w / (TA * TB)
+    out[2] = L0 * inv + (asd - hd) / w
+    out[3] = cross
+    out[4] = H * inv + H / TB
+    out[5] = cross
+    out[6] = L0 * inv + hd / w
+    out[7] = (w * L0 + VA) * inv + VB / TB
+
+
+@njit(cache=True, nogil=True)
+def _closure_matrix(H, VB, TB, w, J, M):
+    """The 3 x 3 Newton matrix d(dx, dz, T_B)/d(H, V_A, L0) of catenary_from_tension_b."""
+    M[0, 0], M[0, 1], M[0, 2] = J[2], J[3], J[4]
+    M[1, 0], M[1, 1], M[1, 2] = J[5], J[6], J[7]
+    TBs = TB if TB > 0 else 1.0
+    M[2, 0], M[2, 1], M[2, 2] = H / TBs, VB / TBs, w * VB / TBs
+
+
+@njit(cache=True, nogil=True)
+def catenary_from_tension(dx, dz, TBt, ea, w, init, H0, VA0, L00, tol, max_iterations, out):
+    """catenary.catenary_from_tension_b for one cable (w > 0), element by element as the numpy
+    version (Newton on (H, V_A, L0), then one polishing step). out = (H, V_A, L0, V_B, T_B,
+    converged, iterations)."""
+    chord = np.hypot(dx, dz)
+    inv = 0.0 if np.isinf(ea) else 1.0 / ea
+    cs = chord if chord > 0 else 1.0
+    if init:
+        H, VA, L0 = H0, VA0, L00
+    else:
+        L0 = chord / (1 + TBt * inv)
+        H = max(TBt * dx / cs, 1e-9 * TBt)
+        VA = TBt * dz / cs - w * L0
+    dxs = max(dx, 1e-12 * chord)
+    J = np.empty(8)
+    M = np.empty((3, 3))
+    rv = np.empty(3)
+    it = 0
+    polish = False
+    VB = TB = 0.0
+    for _ in range(max_iterations + 1):
+        _spans_jac(H, VA, L0, ea, w, J)
+        VB = VA + w * L0
+        TB = np.hypot(H, VB)
+        rv[0], rv[1], rv[2] = J[0] - dxs, J[1] - dz, TB - TBt
+        if polish:
+            break
+        if max(np.hypot(rv[0], rv[1]) / chord, np.abs(rv[2]) / TBt) <= tol:
+            polish = True  # one more plain Newton step takes the closures to rounding level
+        _closure_matrix(H, VB, TB, w, J, M)
+        step = -np.linalg.solve(M, rv)
+        t = 1.0
+        if H + step[0] < 0.1 * H:
+            t = 0.9 * H / max(-step[0], 1e-300)
+        if L0 + t * step[2] < 0.5 * L0:
+            t = 0.5 * L0 / max(-step[2], 1e-300)
+        H, VA, L0 = H + t * step[0], VA + t * step[1], L0 + t * step[2]
+        it += 1
+    res_m = np.hypot(J[0] - dxs, J[1] - dz)
+    ok = (res_m <= 1e-10 * chord) and (np.abs(TB - TBt) <= 1e-8 * TBt) and (H > 0)
+    out[0], out[1], out[2], out[3], out[4] = H, VA, L0, VB, TB
+    out[5], out[6] = 1.0 if ok else 0.0, it
+
+
+@njit(cache=True, nogil=True)
+def ik_linearise(B, b, tangent, t, init, H0, VA0, L00, exits, r, ea, w, w_load):
+    """One SQP linearisation of ik._inverse_kinematics (catenary), n poses of m cables: the spans
+    from the pulley exits of the current tangents (n, m, 2), each cable's catenary with tension t
+    (n, m) [N] at B (n, m, 3) (arms b from the receiver's centre), its force f0 on the receiver
+    and df = d(force)/d(T_B) at fixed ends; the structure matrix A = [df; b x df] (n, 6, m), the
+    linearised load w_eff = w_load + sum(f0 - t df, b x (f0 - t df)) (n, 6) and the balance
+    residual |sum(f0, b x f0) + w_load| (n,). init: start the catenaries from (H0, VA0, L00).
+    Returns A, w_eff, residual, the new tangents (n, m, 2), (H, V_A, L0) (n, m, 3), converged (n, m)."""
+    n, m = t.shape
+    A = np.empty((n, 6, m))
+    w_eff = np.empty((n, 6))
+    res = np.empty(n)
+    tan = np.empty((n, m, 2))
+    state = np.empty((n, m, 3))
+    conv = np.empty((n, m), np.bool_)
+    hz = np.empty(3)
+    out = np.empty(7)
+    J = np.empty(8)
+    M = np.empty((3, 3))
+    e3 = np.array([0.0, 0.0, 1.0])
+    g0 = np.empty(6)
+    for i in range(n):
+        w_eff[i] = w_load[i]
+        g0[:] = w_load[i]
+        for j in range(m):
+            _horizontal(B[i, j], exits[j], hz)
+            th, tz = tangent[i, j, 0], tangent[i, j, 1]
+            dx = max(hz[0] - r[j] * (1.0 - tz), 0.0)  # geometry.spans
+            dz = B[i, j, 2] - (exits[j, 2] + r[j] * th)
+            catenary_from_tension(dx, dz, t[i, j], ea[j], w[j], init, H0[i, j], VA0[i, j], L00[i, j],
+                                  1e-12, 60, out)
+            H, VA, L0, VB, TB = out[0], out[1], out[2], out[3], out[4]
+            state[i, j, 0], state[i, j, 1], state[i, j, 2] = H, VA, L0
+            conv[i, j] = out[5] > 0
+            TA = np.hypot(H, VA)
+            TAs = TA if TA > 0 else 1.0
+            tan[i, j, 0], tan[i, j, 1] = H / TAs, VA / TAs
+            # d(H, V_A, L0)/dT_B from the closure matrix at the solution (ik._force_derivative)
+            _spans_jac(H, VA, L0, ea[j], w[j], J)
+            _closure_matrix(H, VB, TB, w[j], J, M)
+            d = np.linalg.solve(M, e3)
+            dVB = d[1] + w[j] * d[2]
+            e0, e1 = hz[1], hz[2]
+            f = (-H * e0, -H * e1, -VB)
+            df = (-d[0] * e0, -d[0] * e1, -dVB)
+            bb = b[i, j]
+            mdf = (bb[1] * df[2] - bb[2] * df[1], bb[2] * df[0] - bb[0] * df[2], bb[0] * df[1] - bb[1] * df[0])
+            mf = (bb[1] * f[2] - bb[2] * f[1], bb[2] * f[0] - bb[0] * f[2], bb[0] * f[1] - bb[1] * f[0])
+            tij = t[i, j]
+            for a in range(3):
+                A[i, a, j], A[i, 3 + a, j] = df[a], mdf[a]
+                w_eff[i, a] += f[a] - tij * df[a]
+                w_eff[i, 3 + a] += mf[a] - tij * mdf[a]
+                g0[a] += f[a]
+                g0[3 + a] += mf[a]
+        res[i] = np.sqrt(np.sum(g0 * g0))
+    return A, w_eff, res, tan, state, conv
+
+
+@njit(cache=True, nogil=True)
+def qp_polygon2(A, w, lo, hi, tr):
+    """statics._qp_polygon for a null space of dimension 2 (m = 8 cables on 6 DOF), n poses: the
+    point of the feasible polygon nearest the origin, by the same enumeration of candidates in the
+    same order (the origin, the projections on each edge's line, each pair's intersection).
+    A (n, 6, m), w (n, 6), lo, hi, tr (n, m). Returns t (n, m)."""
+    n, r, m = A.shape
+    k = m - r
+    out = np.empty((n, m))
+    nc = 1 + 2 * m + m * (2 * m - 1)
+    C = np.empty((nc, k))
+    G = np.empty((2 * m, k))
+    h = np.empty(2 * m)
+    for i in range(n):
+        Ai = np.ascontiguousarray(A[i])
+        U, S, Vt = np.linalg.svd(Ai)
+        rhs = -w[i] - Ai @ tr[i]
+        x = np.zeros(m)
+        for q in range(r):
+            if S[q] > 1e-12 * S[0]:
+                cq = (U[:, q] @ rhs) / S[q]
+                x += cq * Vt[q]
+        t0 = tr[i] + x
+        N = Vt[r:].T.copy()  # (m, k)
+        hmax = 0.0
+        for j in range(m):
+            G[j], G[m + j] = N[j], -N[j]
+            h[j], h[m + j] = hi[i, j] - t0[j], t0[j] - lo[i, j]
+        for j in range(2 * m):
+            hmax = max(hmax, np.abs(h[j]))
+        C[0] = 0.0
+        for j in range(2 * m):
+            gn = G[j, 0] * G[j, 0] + G[j, 1] * G[j, 1]
+            s = h[j] / gn if gn > 1e-24 else 0.0
+            C[1 + j, 0], C[1 + j, 1] = s * G[j, 0], s * G[j, 1]
+        c = 1 + 2 * m
+        for p in range(2 * m):
+            for q in range(p + 1, 2 * m):
+                det = G[p, 0] * G[q, 1] - G[p, 1] * G[q, 0]
+                if np.abs(det) > 1e-12:
+                    C[c, 0] = (h[p] * G[q, 1] - h[q] * G[p, 1]) / det
+                    C[c, 1] = (G[p, 0] * h[q] - G[q, 0] * h[p]) / det
+                else:
+                    C[c, 0], C[c, 1] = 1e30, 1e30
+                c += 1
+        scale = 1e-9 * (hmax + 1.0)
+        best, best_cost, worst, worst_v = -1, np.inf, 0, np.inf
+        for c in range(nc):
+            v = -np.inf
+            for j in range(2 * m):
+                v = max(v, G[j, 0] * C[c, 0] + G[j, 1] * C[c, 1] - h[j])
+            cost = C[c, 0] * C[c, 0] + C[c, 1] * C[c, 1]
+            if v <= scale and cost < best_cost:
+                best, best_cost = c, cost
+            if np.isfinite(v) and v < worst_v:
+                worst, worst_v = c, v
+        idx = best if best >= 0 else worst
+        out[i] = t0 + N @ C[idx]
+    return out

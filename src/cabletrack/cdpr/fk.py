@@ -27,8 +27,8 @@ from ..geometry import R_from_rvec, cross, skew
 from . import _kernels as _k
 from .catenary import CatenaryResult, elastic_catenary
 from .geometry import (EZ, CableRobot, attachment_points_world, chord_tangent, horizontal_frame, pulley_exit,
-                       robot_from_plant, spans, straight_tangent)
-from .statics import load_wrench
+                       kernel_arrays, robot_from_plant, spans, straight_tangent)
+from .statics import load_wrench, wind_force
 
 FK_MODELS = ("catenary", "elastic")
 
@@ -48,6 +48,7 @@ class CableState:
     e_h: np.ndarray
     free_lengths: np.ndarray
     predictor: tuple | None = None  # (D, Dz, d(H, V_A)/d(D, Dz)) for the next warm start
+    warm: tuple | None = None  # (H, V_A) + predictor: the next call's init (catenary only)
 
 
 def cable_state(robot: CableRobot, B, lengths, tangent, tension_exit, *, model="catenary", init=None) -> CableState:
@@ -55,8 +56,6 @@ def cable_state(robot: CableRobot, B, lengths, tangent, tension_exit, *, model="
     dx, dz, p, beta, e_h = spans(robot, B, tangent)
     D, _ = horizontal_frame(robot, B)
     Ds = np.maximum(D, 1e-9)
-    Ph = np.diag([1.0, 1.0, 0.0])
-    eh_eh = e_h[..., :, None] * e_h[..., None, :]
     ea = robot.ea_n
     free = lengths - robot.pulley_radius_m * beta / (1.0 + tension_exit / ea)
     free = np.maximum(free, 1e-3)
@@ -64,49 +63,19 @@ def cable_state(robot: CableRobot, B, lengths, tangent, tension_exit, *, model="
         wl = robot.weight_per_length_n_m
         if init is None:  # cold start: the plain catenary, then the pulley-coupled Newton below
             cat0 = elastic_catenary(dx, dz, free, ea, wl)
-            H, VA = cat0.horizontal_force, cat0.vertical_force_a
+            init = (cat0.horizontal_force, cat0.vertical_force_a)
             slack0, it0 = cat0.slack, cat0.iterations
         else:
-            H, VA = (np.array(x, dtype=float, copy=True) for x in init[:2])
-            if len(init) == 5:  # first-order predictor from the previous state's Jacobian
-                D0, Dz0, G0_ = init[2:]
-                Dz_now = np.asarray(B)[..., 2] - robot.exits_m[..., 2]
-                dD, dDz = D - D0, Dz_now - Dz0
-                Hp = H + G0_[..., 0, 0] * dD + G0_[..., 0, 1] * dDz
-                VA = VA + G0_[..., 1, 0] * dD + G0_[..., 1, 1] * dDz
-                H = np.where(Hp > 0.5 * H, Hp, 0.5 * H)
-            slack0, it0 = np.zeros(H.shape, bool), np.zeros(H.shape, int)
-        r = robot.pulley_radius_m
-        Dz = np.asarray(B)[..., 2] - robot.exits_m[..., 2]
-        scale = np.maximum(lengths, 1.0)
-
+            slack0, it0 = np.zeros(D.shape, bool), np.zeros(D.shape, int)
         # the closures with the pulley coupled in: the exit point and the wrapped length follow the
         # tangent (H, V_A) / T_A; Newton with the total Jacobian (which also gives the exact dF/dB),
-        # backtracking, all cables together (compiled: _kernels.pulley_catenary_newton)
-        shp = H.shape
-        flat = lambda x: np.ascontiguousarray(x, dtype=float).reshape(-1)  # noqa: E731
-        per_cable = lambda x: flat(np.broadcast_to(x, shp))  # noqa: E731
-        sol = _k.pulley_catenary_newton(flat(H), flat(VA), flat(lengths), flat(D), flat(Dz), per_cable(r),
-                                        per_cable(ea), per_cable(wl), flat(scale))
-        H, VA, rx, rz, free, G00, G01, G10, G11 = (sol[:, i].reshape(shp) for i in range(9))
-        TA = np.hypot(H, VA)
-        tan = np.stack([H / TA, VA / TA], -1)
-        p, beta = pulley_exit(robot, e_h, tan)
-        VB = VA + wl * free
-        cat = CatenaryResult(dx=D - r * (1 - tan[..., 1]), dz=Dz - r * tan[..., 0], unstretched_length=free,
-                             ea=np.broadcast_to(ea, H.shape), weight_per_length=np.broadcast_to(wl, H.shape),
-                             horizontal_force=H, vertical_force_a=VA, vertical_force_b=VB, tension_a=TA,
-                             tension_b=np.hypot(H, VB), converged=np.hypot(rx, rz) < 1e-9,
-                             slack=slack0 | ~(H > 0), iterations=it0, residual_m=np.hypot(rx, rz),
-                             reason=np.where(np.hypot(rx, rz) < 1e-9, "", "catenary closure not met"))
-        F = -(H[..., None] * e_h + VB[..., None] * EZ)
-        dH = G00[..., None] * e_h + G01[..., None] * EZ  # (n, m, 3)
-        dVB = G10[..., None] * e_h + G11[..., None] * EZ
-        K = -(e_h[..., :, None] * dH[..., None, :] + (H / Ds)[..., None, None] * (Ph - eh_eh)
-              + EZ[:, None] * dVB[..., None, :])
-        G = np.stack([np.stack([G00, G01], -1), np.stack([G10, G11], -1)], -2)
-        return CableState(F, K, cat.tangent_a, cat.tension_a, cat.tension_b, cat.slack | ~cat.converged, cat,
-                          p, e_h, free, predictor=(D, Dz, G))
+        # backtracking, all cables together (compiled: _kernels.catenary_cable_forces)
+        shp = D.shape
+        Bf = np.ascontiguousarray(np.broadcast_to(B, shp + (3,)), dtype=float).reshape(-1, shp[-1], 3)
+        Lf = np.ascontiguousarray(np.broadcast_to(lengths, shp), dtype=float).reshape(Bf.shape[:2])
+        F, K, c, e_h = _k.catenary_cable_forces(Bf, Lf, *_warm_arrays(init, shp), *kernel_arrays(robot))
+        sh = lambda x: x.reshape(shp + x.shape[2:])  # noqa: E731
+        return _catenary_state(robot, sh(F), sh(K), sh(c), sh(e_h), slack0, it0)
     # straight elastic cable from its swivelling pulley, in closed form: the tangent from B to the
     # pulley (geometry.straight_tangent), wrap beta; Hooke on the whole rope, L (1 + T/EA) = l + r beta.
     r = robot.pulley_radius_m
@@ -129,6 +98,39 @@ def cable_state(robot: CableRobot, B, lengths, tangent, tension_exit, *, model="
     return CableState(-T[..., None] * U, K, u2, T, T, slack, None, p, e_h, free)
 
 
+def _warm_arrays(init, shape):
+    """The kernels' warm start (H, V_A, predict, D, Dz, G), each (n, m, ...), of cables of shape (..., m)
+    from init (H, V_A[, D, Dz, G])."""
+    nm = (int(np.prod(shape[:-1], dtype=int)), shape[-1])
+    flat = lambda x, extra=(): np.ascontiguousarray(  # noqa: E731
+        np.broadcast_to(np.asarray(x, float), shape + extra).reshape(nm + extra))
+    if len(init) == 5:
+        return flat(init[0]), flat(init[1]), True, flat(init[2]), flat(init[3]), flat(init[4], (2, 2))
+    z = np.zeros(nm)
+    return flat(init[0]), flat(init[1]), False, z, z, np.zeros(nm + (2, 2))
+
+
+def _catenary_state(robot, F, K, c, e_h, slack0, it0, with_catenary: bool = True) -> CableState:
+    """A CableState from _kernels.catenary_cable_forces' arrays (per-cable columns c (..., 15));
+    without the CatenaryResult (catenary None) where only the forces and the warm start are needed."""
+    H, VA, VB, TA, TB, free, res, D, Dz = (c[..., i] for i in range(9))
+    G = c[..., 9:13].reshape(c.shape[:-1] + (2, 2))
+    tan = c[..., 13:15]
+    ok = res < 1e-9
+    slack = slack0 | ~(H > 0)
+    cat = p = None
+    if with_catenary:
+        r = robot.pulley_radius_m
+        p, _ = pulley_exit(robot, e_h, tan)
+        cat = CatenaryResult(dx=D - r * (1 - tan[..., 1]), dz=Dz - r * tan[..., 0], unstretched_length=free,
+                             ea=np.broadcast_to(robot.ea_n, H.shape),
+                             weight_per_length=np.broadcast_to(robot.weight_per_length_n_m, H.shape),
+                             horizontal_force=H, vertical_force_a=VA, vertical_force_b=VB, tension_a=TA,
+                             tension_b=TB, converged=ok, slack=slack, iterations=it0, residual_m=res,
+                             reason=np.where(ok, "", "catenary closure not met"))
+    return CableState(F, K, tan, TA, TB, slack | ~ok, cat, p, e_h, free, predictor=(D, Dz, G), warm=(H, VA, D, Dz, G))
+
+
 def wrench_jacobian(state: CableState, b, load_forces=(), load_arms=()):
     """d(total wrench)/d(pose) (n, 6, 6): rows (force, moment), columns (dr, dt), left perturbation.
 
@@ -148,17 +150,21 @@ def wrench_jacobian(state: CableState, b, load_forces=(), load_arms=()):
     return J
 
 
-def _load_terms(plant, R):
-    """Constant load forces and their arms (rotating with the receiver), for the Jacobian."""
+def _point_loads(plant):
+    """The receiver's constant point loads (weight, hoses): forces (k, 3) [N] in W and their arms
+    (k, 3) [m] in R (as statics.load_wrench has them)."""
     from .catenary import G0
 
     rec = plant.receiver
-    forces = [np.broadcast_to([0.0, 0.0, -rec.mass_kg * G0], R.shape[:-1])]
-    arms = [R @ np.asarray(rec.center_of_mass_m, float)]
-    for h in rec.hoses:
-        forces.append(np.broadcast_to(np.asarray(h.force_n, float), R.shape[:-1]))
-        arms.append(R @ np.asarray(h.attachment_m, float))
-    return forces, arms
+    forces = [[0.0, 0.0, -rec.mass_kg * G0]] + [h.force_n for h in rec.hoses]
+    arms = [rec.center_of_mass_m] + [h.attachment_m for h in rec.hoses]
+    return np.array(forces, dtype=float).reshape(-1, 3), np.array(arms, dtype=float).reshape(-1, 3)
+
+
+def _load_terms(plant, R):
+    """Constant load forces and their arms (rotating with the receiver), for the Jacobian."""
+    f, a = _point_loads(plant)
+    return [np.broadcast_to(fk, R.shape[:-1]) for fk in f], [R @ ak for ak in a]
 
 
 @dataclass
@@ -373,7 +379,23 @@ def _forward_kinematics(plant, unstretched_lengths, prior_T_W_R, *, external_wre
     wind = None if wind_velocity is None else np.broadcast_to(np.asarray(wind_velocity, float), batch + (3,)).reshape(n, 3)
     R, t = T[:, :3, :3].copy(), T[:, :3, 3].copy()
 
+    compiled = model == "catenary"
+    if compiled:  # the kernel's load: point loads turning with the receiver, the rest fixed in W
+        load_f, load_a = _point_loads(plant)
+        w_fixed = np.zeros((n, 6)) if ext is None else np.ascontiguousarray(ext)
+        per_cable = kernel_arrays(robot)
+        att = np.ascontiguousarray(robot.attachments_m, dtype=float)
+
     def evaluate(R, t, tangent, t_exit, init):
+        """The cables' state, the wrench g (n, 6) and the arms b; J (n, 6, 6) dg/dx where compiled."""
+        if compiled and init is not None:
+            wf = w_fixed
+            if wind is not None:
+                wf = wf + np.concatenate([wind_force(plant, R[..., :, 2], wind), np.zeros((n, 3))], -1)
+            g, J, b, F, K, c, e_h = _k.catenary_wrench(np.ascontiguousarray(R), np.ascontiguousarray(t), att, L,
+                                                       *_warm_arrays(init, L.shape), *per_cable, wf, load_f, load_a)
+            zero = np.zeros(L.shape, bool)
+            return _catenary_state(robot, F, K, c, e_h, zero, zero, with_catenary=False), g, b, J
         Tm = np.zeros((n, 4, 4))
         Tm[:, :3, :3], Tm[:, :3, 3], Tm[:, 3, 3] = R, t, 1.0
         B = attachment_points_world(robot, Tm)
@@ -381,7 +403,13 @@ def _forward_kinematics(plant, unstretched_lengths, prior_T_W_R, *, external_wre
         st = cable_state(robot, B, L, tangent, t_exit, model=model, init=init)
         w = load_wrench(plant, Tm, wind_velocity=wind, external_wrench=ext)
         g = np.concatenate([st.forces.sum(-2), cross(b, st.forces).sum(-2)], -1) + w
-        return st, g, b
+        return st, g, b, None
+
+    def jacobian(st, b, R, J):
+        if J is not None:
+            return J
+        forces, arms = _load_terms(plant, R)
+        return wrench_jacobian(st, b, forces, arms)
 
     B0 = attachment_points_world(robot, T)
     tangent = chord_tangent(robot, B0)
@@ -393,7 +421,7 @@ def _forward_kinematics(plant, unstretched_lengths, prior_T_W_R, *, external_wre
             init0 = tuple(np.reshape(x, (n,) + np.shape(x)[len(batch):]) for x in ws)
             tangent = np.reshape(warm_start.tangent, (n, -1, 2))
             t_exit = np.reshape(warm_start.tension_exit, (n, -1))
-    st, g, b = evaluate(R, t, tangent, t_exit, init0)
+    st, g, b, J = evaluate(R, t, tangent, t_exit, init0)
     it = np.zeros(n, int)
     norm = lambda g: np.linalg.norm(g[:, :3], axis=-1) + np.linalg.norm(g[:, 3:], axis=-1)  # noqa: E731
     done = np.zeros(n, bool)
@@ -403,8 +431,7 @@ def _forward_kinematics(plant, unstretched_lengths, prior_T_W_R, *, external_wre
         done = stopped | ((np.linalg.norm(g[:, :3], axis=-1) < tol_n) & (np.linalg.norm(g[:, 3:], axis=-1) < tol_n))
         if np.all(done):
             break
-        forces, arms = _load_terms(plant, R)
-        J = wrench_jacobian(st, b, forces, arms)
+        J = jacobian(st, b, R, J)
         try:
             dxi = -np.linalg.solve(J, g[..., None])[..., 0]
         except np.linalg.LinAlgError:
@@ -417,14 +444,14 @@ def _forward_kinematics(plant, unstretched_lengths, prior_T_W_R, *, external_wre
         for _ in range(10):
             Rn = R_from_rvec(s[:, None] * dxi[:, :3]) @ R
             tn = t + s[:, None] * dxi[:, 3:]
-            stn, gn, bn = evaluate(Rn, tn, tangent, t_exit, init)
+            stn, gn, bn, Jn = evaluate(Rn, tn, tangent, t_exit, init)
             worse = (norm(gn) > r) & ~done & (s > 1e-3)
             if not np.any(worse):
                 break
             s = np.where(worse, 0.5 * s, s)
         # at the rounding floor no step helps: stop there
         stopped |= (norm(gn) >= r) & (r < 10 * tol_n)
-        R, t, st, g, b = Rn, tn, stn, gn, bn
+        R, t, st, g, b, J = Rn, tn, stn, gn, bn, Jn
         it += ~done
     rf = np.linalg.norm(g[:, :3], axis=-1)
     rm = np.linalg.norm(g[:, 3:], axis=-1)
@@ -433,8 +460,7 @@ def _forward_kinematics(plant, unstretched_lengths, prior_T_W_R, *, external_wre
     reason = np.where(converged, "", np.where(np.any(st.slack, axis=-1), "a cable is slack at the solution",
                                              "Newton did not reach the equilibrium tolerance"))
     reason = np.where((~converged) & (rf > 1.0), "no equilibrium found near the prior pose", reason)
-    forces, arms = _load_terms(plant, R)
-    J = wrench_jacobian(st, b, forces, arms)
+    J = jacobian(st, b, R, J)
     # a stable equilibrium has a positive definite stiffness (symmetric part of -dw/dx)
     K = -np.concatenate([J[:, 3:], J[:, :3]], axis=1)
     stable = np.linalg.eigvalsh(0.5 * (K + np.swapaxes(K, -1, -2)))[:, 0] > 0
@@ -447,7 +473,7 @@ def _forward_kinematics(plant, unstretched_lengths, prior_T_W_R, *, external_wre
     sh = lambda x: x.reshape(batch + x.shape[1:])  # noqa: E731
     return (FKResult(T_W_R=sh(Tm), tensions=sh(st.tension_attachment), tension_exit=sh(st.tension_exit),
                      slack=sh(st.slack), jacobian=sh(J),
-                     cable_init=None if st.catenary is None else tuple(sh(x) for x in _init(st)),
+                     cable_init=None if st.warm is None else tuple(sh(x) for x in _init(st)),
                      tangent=sh(st.tangent)),
             FKInfo(converged=sh(converged), balanced=sh(balanced), iterations=sh(it), residual_force_n=sh(rf), residual_moment_nm=sh(rm),
                    reason=sh(reason.astype(str))))
@@ -491,6 +517,4 @@ def geometric_prior(plant, unstretched_lengths, start_T_W_R=None) -> np.ndarray:
 
 
 def _init(st: CableState):
-    if st.catenary is None:
-        return None
-    return (st.catenary.horizontal_force, st.catenary.vertical_force_a) + tuple(st.predictor)
+    return st.warm

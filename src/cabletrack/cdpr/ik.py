@@ -26,9 +26,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..geometry import cross
+from . import _kernels as _k
 from .catenary import CatenaryResult, catenary_from_tension_b, catenary_spans
-from .geometry import (EZ, CableRobot, attachment_points_world, chord_tangent, drum_angles, plane_to_world,
-                       robot_from_plant, spans, straight_tangent)
+from .geometry import (EZ, CableRobot, attachment_points_world, chord_tangent, drum_angles, kernel_arrays,
+                       plane_to_world, robot_from_plant, spans, straight_tangent)
 from .statics import distribute_tensions, load_wrench, structure_matrix
 from .supports import exit_displacements, tower_forces
 
@@ -289,26 +290,37 @@ def _inverse_kinematics(plant, T, *, external_wrench=None, wind_velocity=None, m
         c = warm_start.catenary
         init = tuple(np.asarray(x, float).reshape(n, m).copy()
                      for x in (c.horizontal_force, c.vertical_force_a, c.unstretched_length))
+    compiled = model == "catenary" and bool(np.all(np.asarray(wl) > 0))
+    if compiled:
+        per_cable = kernel_arrays(robot)
     for k in range(1 if warm else 0, max_iterations):
         Ba, ba, tan_k = B[act], b[act], tangent[act]
-        dx, dz, p, beta, e_h = spans(robot, Ba, tan_k)
         if model == "catenary" and k > 0:
             # SQP step: linearise each cable's force on the receiver about its current tension,
             # f_i(t) ~ f_i(t_k) + f_i'(t_k) (t - t_k), so the QP keeps its form with A' = [f'; b x f'].
             # Equilibrium holds to second order in the step at once; the remaining iterations
             # only settle the choice within the null space (linear convergence).
             ta = t[act]
-            cat = catenary_from_tension_b(dx, dz, ta, ea, wl, initial=tuple(x[act] for x in init) if (k > 1 or warm) else None)
-            for x, v in zip(init, (cat.horizontal_force, cat.vertical_force_a, cat.unstretched_length)):
-                x[act] = v
-            f0 = _forces(cat, e_h)
-            df = _force_derivative(cat, e_h)
-            A = structure_matrix(df, ba)
-            w_eff = w_load[act] + _cable_wrench(f0 - ta[..., None] * df, ba)
-            tangent_now = cat.tangent_a
-            res_now = np.linalg.norm(_cable_wrench(f0, ba) + w_load[act], axis=-1)
+            if compiled:  # the same steps in one compiled pass over the cables
+                A, w_eff, res_now, tangent_now, state, _ = _k.ik_linearise(
+                    Ba, ba, tan_k, ta, k > 1 or warm, *(x[act] for x in init), *per_cable, w_load[act])
+                for i, x in enumerate(init):
+                    x[act] = state[..., i]
+            else:
+                dx, dz, p, beta, e_h = spans(robot, Ba, tan_k)
+                cat = catenary_from_tension_b(dx, dz, ta, ea, wl,
+                                              initial=tuple(x[act] for x in init) if (k > 1 or warm) else None)
+                for x, v in zip(init, (cat.horizontal_force, cat.vertical_force_a, cat.unstretched_length)):
+                    x[act] = v
+                f0 = _forces(cat, e_h)
+                df = _force_derivative(cat, e_h)
+                A = structure_matrix(df, ba)
+                w_eff = w_load[act] + _cable_wrench(f0 - ta[..., None] * df, ba)
+                tangent_now = cat.tangent_a
+                res_now = np.linalg.norm(_cable_wrench(f0, ba) + w_load[act], axis=-1)
             settled = (res_now < 1e-8) & (last_change[act] <= tol_n)
         else:
+            dx, dz, p, beta, e_h = spans(robot, Ba, tan_k)
             chord = p - Ba
             u = chord / np.linalg.norm(chord, axis=-1, keepdims=True)
             A = structure_matrix(u, ba)

@@ -37,6 +37,7 @@ from itertools import combinations
 import numpy as np
 
 from ..geometry import cross
+from . import _kernels as _k
 from .catenary import G0
 
 R_AIR = 287.05  # specific gas constant of dry air [J/(kg K)]
@@ -171,7 +172,10 @@ def distribute_tensions(A, w, t_min, t_max, *, t_ref=None, method: str = "qp", n
     As, los, his, trs = A / sw[:, None, :], lo * sw, hi * sw, tr * sw
     if method == "closed_form":
         t = _improved_closed_form(As, w, los, his, trs) / sw
-    elif m - 6 == 2 or m - 6 == 1:
+    elif m - 6 == 2:  # the common case (8 cables): compiled, the same enumeration as _qp_polygon
+        t = _k.qp_polygon2(np.ascontiguousarray(As), np.ascontiguousarray(w), np.ascontiguousarray(los),
+                           np.ascontiguousarray(his), np.ascontiguousarray(trs)) / sw
+    elif m - 6 == 1:
         t = _qp_polygon(As, w, los, his, trs) / sw
     else:
         t = _qp_slsqp(As, w, los, his, trs) / sw
