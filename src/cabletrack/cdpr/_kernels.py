@@ -307,7 +307,7 @@ def _closure_matrix(H, VB, TB, w, J, M):
 def catenary_from_tension(dx, dz, TBt, ea, w, init, H0, VA0, L00, tol, max_iterations, out):
     """catenary.catenary_from_tension_b for one cable (w > 0), element by element as the numpy
     version (Newton on (H, V_A, L0), then one polishing step). out = (H, V_A, L0, V_B, T_B,
-    converged, iterations)."""
+    converged, iterations, closure residual [m])."""
     chord = np.hypot(dx, dz)
     inv = 0.0 if np.isinf(ea) else 1.0 / ea
     cs = chord if chord > 0 else 1.0
@@ -345,125 +345,329 @@ def catenary_from_tension(dx, dz, TBt, ea, w, init, H0, VA0, L00, tol, max_itera
     res_m = np.hypot(J[0] - dxs, J[1] - dz)
     ok = (res_m <= 1e-10 * chord) and (np.abs(TB - TBt) <= 1e-8 * TBt) and (H > 0)
     out[0], out[1], out[2], out[3], out[4] = H, VA, L0, VB, TB
-    out[5], out[6] = 1.0 if ok else 0.0, it
+    out[5], out[6], out[7] = 1.0 if ok else 0.0, it, res_m
 
 
 @njit(cache=True, nogil=True)
-def ik_linearise(B, b, tangent, t, init, H0, VA0, L00, exits, r, ea, w, w_load):
-    """One SQP linearisation of ik._inverse_kinematics (catenary), n poses of m cables: the spans
-    from the pulley exits of the current tangents (n, m, 2), each cable's catenary with tension t
-    (n, m) [N] at B (n, m, 3) (arms b from the receiver's centre), its force f0 on the receiver
-    and df = d(force)/d(T_B) at fixed ends; the structure matrix A = [df; b x df] (n, 6, m), the
-    linearised load w_eff = w_load + sum(f0 - t df, b x (f0 - t df)) (n, 6) and the balance
-    residual |sum(f0, b x f0) + w_load| (n,). init: start the catenaries from (H0, VA0, L00).
-    Returns A, w_eff, residual, the new tangents (n, m, 2), (H, V_A, L0) (n, m, 3), converged (n, m)."""
-    n, m = t.shape
-    A = np.empty((n, 6, m))
-    w_eff = np.empty((n, 6))
-    res = np.empty(n)
-    tan = np.empty((n, m, 2))
-    state = np.empty((n, m, 3))
-    conv = np.empty((n, m), np.bool_)
+def catenary_from_tension_many(dx, dz, TBt, ea, w, init, H0, VA0, L00, tol, max_iterations):
+    """catenary_from_tension over k cables (flat (k,) arrays). Returns (k, 8) as its out."""
+    k = dx.shape[0]
+    out = np.empty((k, 8))
+    for q in range(k):
+        catenary_from_tension(dx[q], dz[q], TBt[q], ea[q], w[q], init, H0[q], VA0[q], L00[q], tol,
+                              max_iterations, out[q])
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _linearise(B, b, tangent, t, init, state, exits, r, ea, w, w_load, A, w_eff, tan):
+    """One SQP linearisation of the IK (one pose, m cables): the spans from the pulley exits of the
+    current tangents (m, 2), each cable's catenary with tension t (m,) [N] at B (m, 3) (arms b from the
+    receiver's centre), its force f0 on the receiver and df = d(force)/d(T_B) at fixed ends (from the
+    closure matrix at the solution); into A = [df; b x df] (6, m), w_eff = w_load + sum(f0 - t df,
+    b x (f0 - t df)) (6,), the new tangents tan (m, 2) and state (m, 3) = (H, V_A, L0) (started from
+    state where init). Returns the balance residual |sum(f0, b x f0) + w_load| [N, N m]."""
+    m = t.shape[0]
     hz = np.empty(3)
-    out = np.empty(7)
+    out = np.empty(8)
     J = np.empty(8)
     M = np.empty((3, 3))
     e3 = np.array([0.0, 0.0, 1.0])
-    g0 = np.empty(6)
-    for i in range(n):
-        w_eff[i] = w_load[i]
-        g0[:] = w_load[i]
-        for j in range(m):
-            _horizontal(B[i, j], exits[j], hz)
-            th, tz = tangent[i, j, 0], tangent[i, j, 1]
-            dx = max(hz[0] - r[j] * (1.0 - tz), 0.0)  # geometry.spans
-            dz = B[i, j, 2] - (exits[j, 2] + r[j] * th)
-            catenary_from_tension(dx, dz, t[i, j], ea[j], w[j], init, H0[i, j], VA0[i, j], L00[i, j],
-                                  1e-12, 60, out)
-            H, VA, L0, VB, TB = out[0], out[1], out[2], out[3], out[4]
-            state[i, j, 0], state[i, j, 1], state[i, j, 2] = H, VA, L0
-            conv[i, j] = out[5] > 0
-            TA = np.hypot(H, VA)
-            TAs = TA if TA > 0 else 1.0
-            tan[i, j, 0], tan[i, j, 1] = H / TAs, VA / TAs
-            # d(H, V_A, L0)/dT_B from the closure matrix at the solution (ik._force_derivative)
-            _spans_jac(H, VA, L0, ea[j], w[j], J)
-            _closure_matrix(H, VB, TB, w[j], J, M)
-            d = np.linalg.solve(M, e3)
-            dVB = d[1] + w[j] * d[2]
-            e0, e1 = hz[1], hz[2]
-            f = (-H * e0, -H * e1, -VB)
-            df = (-d[0] * e0, -d[0] * e1, -dVB)
-            bb = b[i, j]
-            mdf = (bb[1] * df[2] - bb[2] * df[1], bb[2] * df[0] - bb[0] * df[2], bb[0] * df[1] - bb[1] * df[0])
-            mf = (bb[1] * f[2] - bb[2] * f[1], bb[2] * f[0] - bb[0] * f[2], bb[0] * f[1] - bb[1] * f[0])
-            tij = t[i, j]
-            for a in range(3):
-                A[i, a, j], A[i, 3 + a, j] = df[a], mdf[a]
-                w_eff[i, a] += f[a] - tij * df[a]
-                w_eff[i, 3 + a] += mf[a] - tij * mdf[a]
-                g0[a] += f[a]
-                g0[3 + a] += mf[a]
-        res[i] = np.sqrt(np.sum(g0 * g0))
-    return A, w_eff, res, tan, state, conv
+    g0 = w_load.copy()
+    w_eff[:] = w_load
+    for j in range(m):
+        _horizontal(B[j], exits[j], hz)
+        th, tz = tangent[j, 0], tangent[j, 1]
+        dx = max(hz[0] - r[j] * (1.0 - tz), 0.0)  # geometry.spans
+        dz = B[j, 2] - (exits[j, 2] + r[j] * th)
+        catenary_from_tension(dx, dz, t[j], ea[j], w[j], init, state[j, 0], state[j, 1], state[j, 2],
+                              1e-12, 60, out)
+        H, VA, L0, VB, TB = out[0], out[1], out[2], out[3], out[4]
+        state[j, 0], state[j, 1], state[j, 2] = H, VA, L0
+        TA = np.hypot(H, VA)
+        TAs = TA if TA > 0 else 1.0
+        tan[j, 0], tan[j, 1] = H / TAs, VA / TAs
+        _spans_jac(H, VA, L0, ea[j], w[j], J)
+        _closure_matrix(H, VB, TB, w[j], J, M)
+        d = np.linalg.solve(M, e3)  # d(H, V_A, L0)/dT_B
+        dVB = d[1] + w[j] * d[2]
+        e0, e1 = hz[1], hz[2]
+        f = (-H * e0, -H * e1, -VB)
+        df = (-d[0] * e0, -d[0] * e1, -dVB)
+        bb = b[j]
+        mdf = (bb[1] * df[2] - bb[2] * df[1], bb[2] * df[0] - bb[0] * df[2], bb[0] * df[1] - bb[1] * df[0])
+        mf = (bb[1] * f[2] - bb[2] * f[1], bb[2] * f[0] - bb[0] * f[2], bb[0] * f[1] - bb[1] * f[0])
+        for a in range(3):
+            A[a, j], A[3 + a, j] = df[a], mdf[a]
+            w_eff[a] += f[a] - t[j] * df[a]
+            w_eff[3 + a] += mf[a] - t[j] * mdf[a]
+            g0[a] += f[a]
+            g0[3 + a] += mf[a]
+    return np.sqrt(np.sum(g0 * g0))
 
 
 @njit(cache=True, nogil=True)
-def qp_polygon2(A, w, lo, hi, tr):
-    """statics._qp_polygon for a null space of dimension 2 (m = 8 cables on 6 DOF), n poses: the
+def _chord_start(B, b, tangent, exits, r, A, tan):
+    """The IK's first pass for one pose: unit chords from the pulley exits of the tangents (m, 2)
+    into A = [u; b x u] (6, m), and the chords' own tangents into tan (m, 2)."""
+    hz = np.empty(3)
+    for j in range(B.shape[0]):
+        _horizontal(B[j], exits[j], hz)
+        th, tz = tangent[j, 0], tangent[j, 1]
+        p = (exits[j, 0] + r[j] * (1.0 - tz) * hz[1], exits[j, 1] + r[j] * (1.0 - tz) * hz[2], exits[j, 2] + r[j] * th)
+        c = (p[0] - B[j, 0], p[1] - B[j, 1], p[2] - B[j, 2])
+        nc = np.sqrt(c[0] * c[0] + c[1] * c[1] + c[2] * c[2])
+        u = (c[0] / nc, c[1] / nc, c[2] / nc)
+        bb = b[j]
+        A[0, j], A[1, j], A[2, j] = u[0], u[1], u[2]
+        A[3, j], A[4, j], A[5, j] = (bb[1] * u[2] - bb[2] * u[1], bb[2] * u[0] - bb[0] * u[2],
+                                     bb[0] * u[1] - bb[1] * u[0])
+        dx = max(hz[0] - r[j] * (1.0 - tz), 0.0)
+        dz = B[j, 2] - p[2]
+        hd = np.hypot(dx, dz)
+        tan[j, 0], tan[j, 1] = dx / hd, dz / hd
+
+
+@njit(cache=True, nogil=True)
+def _distribute(A, w, lo, hi, tr, t):
+    """statics.distribute_tensions (QP, 8 cables, unit weights) for one pose into t (m,); returns
+    whether it is feasible (within the bounds to 1e-6 N, balanced to statics' tolerance)."""
+    _qp_one(A, w, lo, hi, tr, t)
+    res2 = 0.0
+    wn2 = 0.0
+    for a in range(6):
+        v = w[a]
+        for j in range(t.shape[0]):
+            v += A[a, j] * t[j]
+        res2 += v * v
+        wn2 += w[a] * w[a]
+    margin = np.inf
+    for j in range(t.shape[0]):
+        margin = min(margin, t[j] - lo[j], hi[j] - t[j])
+    wscale = 1e-9 * (np.sqrt(wn2) + np.max(hi))
+    return margin >= -1e-6 and np.sqrt(res2) <= max(wscale, 1e-6)
+
+
+@njit(cache=True, nogil=True)
+def ik_catenary_sqp(B, b, tangent, t, state, warm, exits, r, ea, w, w_load, lo, hi, t_ref, t_min, tol_n,
+                    max_iterations):
+    """ik._inverse_kinematics' fixed point for the elastic catenary, pose by pose (n poses of m cables,
+    the same steps as the numpy loop it replaces): a straight-cable pass (unless warm), then SQP steps
+    (linearise the cables' forces about the current tensions, distribute the tensions, move the
+    tangents) until the balance residual is below 1e-8, the tensions changed by at most tol_n [N] and
+    the tangents by at most 1e-11 m at the pulley. tangent (n, m, 2), t (n, m) [N] and state (n, m, 3)
+    (H, V_A, L0) are the start (warm: the previous solution's) and are updated in place.
+    Returns iterations (n,), the last distribution's feasibility (n,), settled (n,) (False: it did
+    not settle in max_iterations) and its tensions (n, m) (for the report)."""
+    n, m = t.shape
+    its = np.zeros(n, np.int64)
+    feasible = np.zeros(n, np.bool_)
+    settled_out = np.zeros(n, np.bool_)
+    td_t = np.zeros((n, m))
+    A = np.empty((6, m))
+    w_eff = np.empty(6)
+    tan_now = np.empty((m, 2))
+    t_new = np.empty(m)
+    for i in range(n):
+        last_change = np.inf
+        for k in range(1 if warm else 0, max_iterations):
+            settled = False
+            if k > 0:
+                res_now = _linearise(B[i], b[i], tangent[i], t[i], k > 1 or warm, state[i], exits, r, ea, w,
+                                     w_load[i], A, w_eff, tan_now)
+                settled = res_now < 1e-8 and last_change <= tol_n
+            else:
+                _chord_start(B[i], b[i], tangent[i], exits, r, A, tan_now)
+                w_eff[:] = w_load[i]
+            ok = _distribute(A, w_eff, lo[i], hi[i], t_ref[i], td_t[i])
+            change = 0.0
+            tchange = 0.0
+            for j in range(m):
+                t_new[j] = max(td_t[i, j], 1e-3 * t_min)
+                change = max(change, np.abs(t_new[j] - t[i, j]))
+                for a in range(2):
+                    tchange = max(tchange, np.abs(tan_now[j, a] - tangent[i, j, a]) * r[j])
+            if k == 0:
+                change = np.inf
+            settled = settled and tchange <= 1e-11
+            if settled:  # a settled pose keeps the tensions whose catenaries were just checked in balance
+                change = 0.0
+            else:
+                t[i] = t_new
+                tangent[i] = tan_now
+            last_change = change
+            feasible[i] = ok
+            its[i] += 1
+            if k > 0 and (settled or (not ok and k >= 8)):  # infeasible after the catenaries settled: report it
+                settled_out[i] = True
+                break
+    return its, feasible, settled_out, td_t
+
+
+@njit(cache=True, nogil=True)
+def _qp_one(A, w, lo, hi, tr, out):
+    """statics._qp_polygon for a null space of dimension 2 (m = 8 cables on 6 DOF), one pose: the
     point of the feasible polygon nearest the origin, by the same enumeration of candidates in the
     same order (the origin, the projections on each edge's line, each pair's intersection).
-    A (n, 6, m), w (n, 6), lo, hi, tr (n, m). Returns t (n, m)."""
-    n, r, m = A.shape
+    A (6, m), w (6,), lo, hi, tr (m,); into out (m,)."""
+    r, m = A.shape
     k = m - r
-    out = np.empty((n, m))
     nc = 1 + 2 * m + m * (2 * m - 1)
     C = np.empty((nc, k))
     G = np.empty((2 * m, k))
     h = np.empty(2 * m)
-    for i in range(n):
-        Ai = np.ascontiguousarray(A[i])
-        U, S, Vt = np.linalg.svd(Ai)
-        rhs = -w[i] - Ai @ tr[i]
-        x = np.zeros(m)
-        for q in range(r):
-            if S[q] > 1e-12 * S[0]:
-                cq = (U[:, q] @ rhs) / S[q]
-                x += cq * Vt[q]
-        t0 = tr[i] + x
-        N = Vt[r:].T.copy()  # (m, k)
-        hmax = 0.0
-        for j in range(m):
-            G[j], G[m + j] = N[j], -N[j]
-            h[j], h[m + j] = hi[i, j] - t0[j], t0[j] - lo[i, j]
+    Ai = np.ascontiguousarray(A)
+    U, S, Vt = np.linalg.svd(Ai)
+    rhs = -w - Ai @ tr
+    x = np.zeros(m)
+    for q in range(r):
+        if S[q] > 1e-12 * S[0]:
+            cq = (U[:, q] @ rhs) / S[q]
+            x += cq * Vt[q]
+    t0 = tr + x
+    N = Vt[r:].T.copy()  # (m, k)
+    hmax = 0.0
+    for j in range(m):
+        G[j], G[m + j] = N[j], -N[j]
+        h[j], h[m + j] = hi[j] - t0[j], t0[j] - lo[j]
+    for j in range(2 * m):
+        hmax = max(hmax, np.abs(h[j]))
+    C[0] = 0.0
+    for j in range(2 * m):
+        gn = G[j, 0] * G[j, 0] + G[j, 1] * G[j, 1]
+        s = h[j] / gn if gn > 1e-24 else 0.0
+        C[1 + j, 0], C[1 + j, 1] = s * G[j, 0], s * G[j, 1]
+    c = 1 + 2 * m
+    for p in range(2 * m):
+        for q in range(p + 1, 2 * m):
+            det = G[p, 0] * G[q, 1] - G[p, 1] * G[q, 0]
+            if np.abs(det) > 1e-12:
+                C[c, 0] = (h[p] * G[q, 1] - h[q] * G[p, 1]) / det
+                C[c, 1] = (G[p, 0] * h[q] - G[q, 0] * h[p]) / det
+            else:
+                C[c, 0], C[c, 1] = 1e30, 1e30
+            c += 1
+    scale = 1e-9 * (hmax + 1.0)
+    best, best_cost, worst, worst_v = -1, np.inf, 0, np.inf
+    for c in range(nc):
+        v = -np.inf
         for j in range(2 * m):
-            hmax = max(hmax, np.abs(h[j]))
-        C[0] = 0.0
-        for j in range(2 * m):
-            gn = G[j, 0] * G[j, 0] + G[j, 1] * G[j, 1]
-            s = h[j] / gn if gn > 1e-24 else 0.0
-            C[1 + j, 0], C[1 + j, 1] = s * G[j, 0], s * G[j, 1]
-        c = 1 + 2 * m
-        for p in range(2 * m):
-            for q in range(p + 1, 2 * m):
-                det = G[p, 0] * G[q, 1] - G[p, 1] * G[q, 0]
-                if np.abs(det) > 1e-12:
-                    C[c, 0] = (h[p] * G[q, 1] - h[q] * G[p, 1]) / det
-                    C[c, 1] = (G[p, 0] * h[q] - G[q, 0] * h[p]) / det
-                else:
-                    C[c, 0], C[c, 1] = 1e30, 1e30
-                c += 1
-        scale = 1e-9 * (hmax + 1.0)
-        best, best_cost, worst, worst_v = -1, np.inf, 0, np.inf
-        for c in range(nc):
-            v = -np.inf
-            for j in range(2 * m):
-                v = max(v, G[j, 0] * C[c, 0] + G[j, 1] * C[c, 1] - h[j])
-            cost = C[c, 0] * C[c, 0] + C[c, 1] * C[c, 1]
-            if v <= scale and cost < best_cost:
-                best, best_cost = c, cost
-            if np.isfinite(v) and v < worst_v:
-                worst, worst_v = c, v
-        idx = best if best >= 0 else worst
-        out[i] = t0 + N @ C[idx]
+            v = max(v, G[j, 0] * C[c, 0] + G[j, 1] * C[c, 1] - h[j])
+        cost = C[c, 0] * C[c, 0] + C[c, 1] * C[c, 1]
+        if v <= scale and cost < best_cost:
+            best, best_cost = c, cost
+        if np.isfinite(v) and v < worst_v:
+            worst, worst_v = c, v
+    idx = best if best >= 0 else worst  # infeasible: the least violation (the report names the cables)
+    out[:] = t0 + N @ C[idx]
+
+
+@njit(cache=True, nogil=True)
+def qp_polygon2(A, w, lo, hi, tr):
+    """_qp_one over n poses: A (n, 6, m), w (n, 6), lo, hi, tr (n, m). Returns t (n, m)."""
+    out = np.empty(lo.shape)
+    for i in range(A.shape[0]):
+        _qp_one(A[i], w[i], lo[i], hi[i], tr[i], out[i])
     return out
+
+
+@njit(cache=True, nogil=True)
+def _R_from_rvec(v):
+    """geometry.R_from_rvec's batch formula (Rodrigues, the series below 1e-6 rad) for one vector."""
+    th = np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    K = np.empty((3, 3))
+    _skew(v, K)
+    if th < 1e-6:
+        a, b = 1.0 - th ** 2 / 6, 0.5 - th ** 2 / 24
+    else:
+        a, b = np.sin(th) / th, (1.0 - np.cos(th)) / th ** 2
+    return np.eye(3) + a * K + b * (K @ K)
+
+
+@njit(cache=True, nogil=True)
+def _residual_norms(g):
+    n = g.shape[0]
+    f = np.empty(n)
+    mo = np.empty(n)
+    for i in range(n):
+        f[i] = np.sqrt(g[i, 0] ** 2 + g[i, 1] ** 2 + g[i, 2] ** 2)
+        mo[i] = np.sqrt(g[i, 3] ** 2 + g[i, 4] ** 2 + g[i, 5] ** 2)
+    return f, mo
+
+
+@njit(cache=True, nogil=True)
+def _warm(c):
+    """The next evaluation's warm start (H, V_A, D, Dz, G) from catenary_cable_forces' columns."""
+    n, m = c.shape[0], c.shape[1]
+    G = np.empty((n, m, 2, 2))
+    for i in range(n):
+        for j in range(m):
+            G[i, j, 0, 0], G[i, j, 0, 1], G[i, j, 1, 0], G[i, j, 1, 1] = c[i, j, 9], c[i, j, 10], c[i, j, 11], c[i, j, 12]
+    return (np.ascontiguousarray(c[:, :, 0]), np.ascontiguousarray(c[:, :, 1]), np.ascontiguousarray(c[:, :, 7]),
+            np.ascontiguousarray(c[:, :, 8]), G)
+
+
+@njit(cache=True, nogil=True)
+def fk_catenary_newton(R, t, g, J, c, att, L, exits, r, ea, w, w_fixed, load_f, load_a, tol_n, max_iterations):
+    """fk._forward_kinematics' Newton for the catenary, all n poses together as the numpy loop does it
+    (one evaluation of all poses per trial, done poses held): from poses R (n, 3, 3), t (n, 3) with
+    their wrench g (n, 6), Jacobian J (n, 6, 6) and cable columns c (n, m, 15) (catenary_cable_forces),
+    steps dx = -J^-1 g limited to 0.2 rad / 0.5 m, backtracking on |g_F| + |g_M| (10 halvings, down
+    to 1e-3), until both residuals are below tol_n [N, N m] or no step helps at the rounding floor.
+    Returns R, t, g, J, c at the end, iterations (n,) and whether any step was taken."""
+    n = L.shape[0]
+    it = np.zeros(n, np.int64)
+    stopped = np.zeros(n, np.bool_)
+    done = np.zeros(n, np.bool_)
+    stepped = False
+    dxi = np.zeros((n, 6))
+    s = np.empty(n)
+    Rn = np.empty((n, 3, 3))
+    tn = np.empty((n, 3))
+    for _ in range(max_iterations):
+        f, mo = _residual_norms(g)
+        rr = f + mo
+        alldone = True
+        for i in range(n):
+            done[i] = stopped[i] or (f[i] < tol_n and mo[i] < tol_n)
+            alldone &= done[i]
+        if alldone:
+            break
+        stepped = True
+        singular = False
+        for i in range(n):
+            try:
+                dxi[i] = -np.linalg.solve(J[i], g[i])
+            except Exception:  # noqa: BLE001 (numba: LinAlgError)
+                singular = True
+        if singular:  # as numpy's batch: the pseudo-inverse for all poses
+            for i in range(n):
+                dxi[i] = -(np.linalg.pinv(J[i]) @ g[i])
+        for i in range(n):
+            if done[i]:
+                dxi[i] = 0.0
+            nr = np.sqrt(dxi[i, 0] ** 2 + dxi[i, 1] ** 2 + dxi[i, 2] ** 2)
+            nt = np.sqrt(dxi[i, 3] ** 2 + dxi[i, 4] ** 2 + dxi[i, 5] ** 2)
+            s[i] = min(1.0, min(0.2 / (nr + 1e-300), 0.5 / (nt + 1e-300)))
+        H0, VA0, D0, Dz0, G0 = _warm(c)
+        for _ in range(10):
+            for i in range(n):
+                Rn[i] = _R_from_rvec(s[i] * dxi[i, :3]) @ R[i]
+                tn[i] = t[i] + s[i] * dxi[i, 3:]
+            gn, Jn, bn, Fn, Kn, cn, ehn = catenary_wrench(Rn, tn, att, L, H0, VA0, True, D0, Dz0, G0, exits, r, ea,
+                                                          w, w_fixed, load_f, load_a)
+            fn, mn = _residual_norms(gn)
+            anyw = False
+            for i in range(n):
+                if fn[i] + mn[i] > rr[i] and not done[i] and s[i] > 1e-3:
+                    s[i] *= 0.5
+                    anyw = True
+            if not anyw:
+                break
+        for i in range(n):
+            # at the rounding floor no step helps: stop there
+            stopped[i] |= (fn[i] + mn[i] >= rr[i]) and (rr[i] < 10 * tol_n)
+            if not done[i]:
+                it[i] += 1
+        R, t, g, J, c = Rn.copy(), tn.copy(), gn, Jn, cn
+    return R, t, g, J, c, it, stepped

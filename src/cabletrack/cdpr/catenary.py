@@ -32,6 +32,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import _kernels as _k
+
 G0 = 9.80665  # standard gravity [m/s^2]
 
 
@@ -402,6 +404,8 @@ def catenary_from_tension_b(dx, dz, tension_b, ea, weight_per_length, *, initial
     initial: optional (H, V_A, L0). Returns ``(CatenaryResult, info dict)``.
     """
     fast = bool(np.all(np.asarray(weight_per_length) > 0))
+    if fast:
+        return _catenary_from_tension_compiled(dx, dz, tension_b, ea, weight_per_length, initial, tol, max_iterations)
     scalar = np.ndim(ea) == 0 and np.ndim(weight_per_length) == 0
     ea_s, w_s = (float(ea), float(weight_per_length)) if scalar else (None, None)
     dx, dz, TBt, ea, w = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in
@@ -462,6 +466,24 @@ def catenary_from_tension_b(dx, dz, tension_b, ea, weight_per_length, *, initial
                           converged=converged, slack=np.zeros(shape, bool), iterations=it, residual_m=res_m,
                           reason=np.where(converged, "", "no catenary with this end tension spans the ends"))
 
+
+def _catenary_from_tension_compiled(dx, dz, tension_b, ea, w, initial, tol, max_iterations):
+    """catenary_from_tension_b for w > 0: the same Newton, cable by cable, compiled
+    (_kernels.catenary_from_tension)."""
+    dx, dz, TBt, ea, w = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in (dx, dz, tension_b, ea, w)))
+    shape = dx.shape
+    flat = lambda x: np.ascontiguousarray(np.broadcast_to(np.asarray(x, float), shape)).reshape(-1)  # noqa: E731
+    init = initial is not None
+    H0, VA0, L00 = (flat(x) for x in initial) if init else (flat(0.0),) * 3
+    o = _k.catenary_from_tension_many(flat(dx), flat(dz), flat(TBt), flat(ea), flat(w), init, H0, VA0, L00,
+                                      float(tol), int(max_iterations)).reshape(shape + (8,))
+    H, VA, L0, VB, TB = (o[..., i] for i in range(5))
+    converged = o[..., 5] > 0
+    return CatenaryResult(dx=dx, dz=dz, unstretched_length=L0, ea=ea, weight_per_length=w, horizontal_force=H,
+                          vertical_force_a=VA, vertical_force_b=VB, tension_a=np.hypot(H, VA), tension_b=TB,
+                          converged=converged, slack=np.zeros(shape, bool), iterations=o[..., 6].astype(int),
+                          residual_m=o[..., 7],
+                          reason=np.where(converged, "", "no catenary with this end tension spans the ends"))
 
 def straight_inextensible(dx, dz):
     """The straight inextensible cable: its length is the chord (...,) [m]."""

@@ -49,6 +49,7 @@ class CableState:
     free_lengths: np.ndarray
     predictor: tuple | None = None  # (D, Dz, d(H, V_A)/d(D, Dz)) for the next warm start
     warm: tuple | None = None  # (H, V_A) + predictor: the next call's init (catenary only)
+    columns: np.ndarray | None = None  # (n, m, 15) the compiled kernel's per-cable state (catenary only)
 
 
 def cable_state(robot: CableRobot, B, lengths, tangent, tension_exit, *, model="catenary", init=None) -> CableState:
@@ -128,7 +129,8 @@ def _catenary_state(robot, F, K, c, e_h, slack0, it0, with_catenary: bool = True
                              horizontal_force=H, vertical_force_a=VA, vertical_force_b=VB, tension_a=TA,
                              tension_b=TB, converged=ok, slack=slack, iterations=it0, residual_m=res,
                              reason=np.where(ok, "", "catenary closure not met"))
-    return CableState(F, K, tan, TA, TB, slack | ~ok, cat, p, e_h, free, predictor=(D, Dz, G), warm=(H, VA, D, Dz, G))
+    return CableState(F, K, tan, TA, TB, slack | ~ok, cat, p, e_h, free, predictor=(D, Dz, G), warm=(H, VA, D, Dz, G),
+                      columns=c)
 
 
 def wrench_jacobian(state: CableState, b, load_forces=(), load_arms=()):
@@ -422,9 +424,18 @@ def _forward_kinematics(plant, unstretched_lengths, prior_T_W_R, *, external_wre
             tangent = np.reshape(warm_start.tangent, (n, -1, 2))
             t_exit = np.reshape(warm_start.tension_exit, (n, -1))
     st, g, b, J = evaluate(R, t, tangent, t_exit, init0)
-    it = np.zeros(n, int)
+    if compiled and wind is None:  # the loop below, compiled
+        J = jacobian(st, b, R, J)
+        R, t, g, J, c, it, stepped = _k.fk_catenary_newton(
+            np.ascontiguousarray(R), np.ascontiguousarray(t), np.ascontiguousarray(g), np.ascontiguousarray(J),
+            np.ascontiguousarray(st.columns), att, L, *per_cable, w_fixed, load_f, load_a, float(tol_n),
+            int(max_iterations))
+        slack0 = np.zeros(L.shape, bool) if stepped else st.slack
+        st = _catenary_state(robot, None, None, c, None, slack0, np.zeros(L.shape, int), with_catenary=False)
+        max_iterations = 0
+    else:
+        it = np.zeros(n, int)
     norm = lambda g: np.linalg.norm(g[:, :3], axis=-1) + np.linalg.norm(g[:, 3:], axis=-1)  # noqa: E731
-    done = np.zeros(n, bool)
     stopped = np.zeros(n, bool)
     for k in range(max_iterations):
         r = norm(g)

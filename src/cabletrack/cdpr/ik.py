@@ -30,7 +30,7 @@ from . import _kernels as _k
 from .catenary import CatenaryResult, catenary_from_tension_b, catenary_spans
 from .geometry import (EZ, CableRobot, attachment_points_world, chord_tangent, drum_angles, kernel_arrays,
                        plane_to_world, robot_from_plant, spans, straight_tangent)
-from .statics import distribute_tensions, load_wrench, structure_matrix
+from .statics import distribute_tensions, infeasibility_report, load_wrench, structure_matrix
 from .supports import exit_displacements, tower_forces
 
 MODELS = ("catenary", "elastic", "straight")
@@ -290,23 +290,19 @@ def _inverse_kinematics(plant, T, *, external_wrench=None, wind_velocity=None, m
         c = warm_start.catenary
         init = tuple(np.asarray(x, float).reshape(n, m).copy()
                      for x in (c.horizontal_force, c.vertical_force_a, c.unstretched_length))
-    compiled = model == "catenary" and bool(np.all(np.asarray(wl) > 0))
-    if compiled:
-        per_cable = kernel_arrays(robot)
-    for k in range(1 if warm else 0, max_iterations):
-        Ba, ba, tan_k = B[act], b[act], tangent[act]
-        if model == "catenary" and k > 0:
-            # SQP step: linearise each cable's force on the receiver about its current tension,
-            # f_i(t) ~ f_i(t_k) + f_i'(t_k) (t - t_k), so the QP keeps its form with A' = [f'; b x f'].
-            # Equilibrium holds to second order in the step at once; the remaining iterations
-            # only settle the choice within the null space (linear convergence).
-            ta = t[act]
-            if compiled:  # the same steps in one compiled pass over the cables
-                A, w_eff, res_now, tangent_now, state, _ = _k.ik_linearise(
-                    Ba, ba, tan_k, ta, k > 1 or warm, *(x[act] for x in init), *per_cable, w_load[act])
-                for i, x in enumerate(init):
-                    x[act] = state[..., i]
-            else:
+    if model == "catenary" and method == "qp" and m == 8 and np.all(np.asarray(wl) > 0):
+        # the common case, compiled: the same fixed point as the loop below, pose by pose
+        act = _catenary_sqp(robot, B, b, tangent, t, init, warm, w_load, lo, hi, t_ref, tol_n, max_iterations,
+                            it, td_feasible, td_reason)
+    else:
+        for k in range(1 if warm else 0, max_iterations):
+            Ba, ba, tan_k = B[act], b[act], tangent[act]
+            if model == "catenary" and k > 0:
+                # SQP step: linearise each cable's force on the receiver about its current tension,
+                # f_i(t) ~ f_i(t_k) + f_i'(t_k) (t - t_k), so the QP keeps its form with A' = [f'; b x f'].
+                # Equilibrium holds to second order in the step at once; the remaining iterations
+                # only settle the choice within the null space (linear convergence).
+                ta = t[act]
                 dx, dz, p, beta, e_h = spans(robot, Ba, tan_k)
                 cat = catenary_from_tension_b(dx, dz, ta, ea, wl,
                                               initial=tuple(x[act] for x in init) if (k > 1 or warm) else None)
@@ -318,40 +314,40 @@ def _inverse_kinematics(plant, T, *, external_wrench=None, wind_velocity=None, m
                 w_eff = w_load[act] + _cable_wrench(f0 - ta[..., None] * df, ba)
                 tangent_now = cat.tangent_a
                 res_now = np.linalg.norm(_cable_wrench(f0, ba) + w_load[act], axis=-1)
-            settled = (res_now < 1e-8) & (last_change[act] <= tol_n)
-        else:
-            dx, dz, p, beta, e_h = spans(robot, Ba, tan_k)
-            chord = p - Ba
-            u = chord / np.linalg.norm(chord, axis=-1, keepdims=True)
-            A = structure_matrix(u, ba)
-            w_eff = w_load[act]
-            tangent_now = np.stack([dx, dz], axis=-1) / np.hypot(dx, dz)[..., None]
-        td = distribute_tensions(A, w_eff, lo[act], hi[act], t_ref=t_ref[act], method=method,
-                                 names=list(robot.names))
-        t_new = np.maximum(td.tensions, 1e-3 * robot.tension_min_n)
-        change = np.max(np.abs(t_new - t[act]), axis=-1) if k > 0 else np.full(len(act), np.inf)
-        tchange = np.max(np.abs(tangent_now - tan_k) * robot.pulley_radius_m[:, None], axis=(-1, -2))  # [m]
-        if model == "catenary" and k > 0:
-            # a settled pose keeps the tensions whose catenaries were just checked in balance
-            settled &= tchange <= 1e-11
-            t_new = np.where(settled[:, None], t[act], t_new)
-            tangent_now = np.where(settled[:, None, None], tan_k, tangent_now)
-            change = np.where(settled, 0.0, change)
-        last_change[act] = change
-        if model == "catenary" and k == 0:
-            change[:] = np.inf  # the first pass is the straight-cable start
-        t[act] = t_new
-        tangent[act] = tangent_now
-        td_feasible[act] = td.feasible
-        td_reason[act] = td.reason
-        it[act] += 1
-        still = tchange > 1e-11  # straight cables: the tensions follow the tangents, which are exact
-        if model == "catenary":
-            still = ~settled if k > 0 else np.ones(len(act), bool)
-            still &= td.feasible | (k < 8)  # infeasible after the catenaries settled: report it
-        act = act[still]
-        if act.size == 0:
-            break
+                settled = (res_now < 1e-8) & (last_change[act] <= tol_n)
+            else:
+                dx, dz, p, beta, e_h = spans(robot, Ba, tan_k)
+                chord = p - Ba
+                u = chord / np.linalg.norm(chord, axis=-1, keepdims=True)
+                A = structure_matrix(u, ba)
+                w_eff = w_load[act]
+                tangent_now = np.stack([dx, dz], axis=-1) / np.hypot(dx, dz)[..., None]
+            td = distribute_tensions(A, w_eff, lo[act], hi[act], t_ref=t_ref[act], method=method,
+                                     names=list(robot.names))
+            t_new = np.maximum(td.tensions, 1e-3 * robot.tension_min_n)
+            change = np.max(np.abs(t_new - t[act]), axis=-1) if k > 0 else np.full(len(act), np.inf)
+            tchange = np.max(np.abs(tangent_now - tan_k) * robot.pulley_radius_m[:, None], axis=(-1, -2))  # [m]
+            if model == "catenary" and k > 0:
+                # a settled pose keeps the tensions whose catenaries were just checked in balance
+                settled &= tchange <= 1e-11
+                t_new = np.where(settled[:, None], t[act], t_new)
+                tangent_now = np.where(settled[:, None, None], tan_k, tangent_now)
+                change = np.where(settled, 0.0, change)
+            last_change[act] = change
+            if model == "catenary" and k == 0:
+                change[:] = np.inf  # the first pass is the straight-cable start
+            t[act] = t_new
+            tangent[act] = tangent_now
+            td_feasible[act] = td.feasible
+            td_reason[act] = td.reason
+            it[act] += 1
+            still = tchange > 1e-11  # straight cables: the tensions follow the tangents, which are exact
+            if model == "catenary":
+                still = ~settled if k > 0 else np.ones(len(act), bool)
+                still &= td.feasible | (k < 8)  # infeasible after the catenaries settled: report it
+            act = act[still]
+            if act.size == 0:
+                break
     td_feasible[act] = False
     td_reason[act] = "the tension distribution did not settle"
     dx, dz, p, beta, e_h = spans(robot, B, tangent)
@@ -397,6 +393,29 @@ def _inverse_kinematics(plant, T, *, external_wrench=None, wind_velocity=None, m
                    feasible=feasible, reason=reason.astype(str), residual_n=res, iterations=it,
                    wrap_angle=beta, e_h=e_h, catenary=cat)
     return _reshape(out, batch)
+
+
+def _catenary_sqp(robot, B, b, tangent, t, init, warm, w_load, lo, hi, t_ref, tol_n, max_iterations,
+                  it, td_feasible, td_reason):
+    """_inverse_kinematics' fixed point for the catenary with the QP of 8 cables, compiled
+    (_kernels.ik_catenary_sqp): updates tangent, t and init (H, V_A, L0) in place and fills it,
+    td_feasible and td_reason (..., as the loop does); returns the poses that did not settle."""
+    state = np.ascontiguousarray(np.stack(init, axis=-1))
+    tan = np.ascontiguousarray(tangent)
+    tt = np.ascontiguousarray(t)
+    c = lambda x: np.ascontiguousarray(x, dtype=float)  # noqa: E731
+    its, feas, settled, td_t = _k.ik_catenary_sqp(c(B), c(b), tan, tt, state, bool(warm), *kernel_arrays(robot),
+                                                  c(w_load), c(lo), c(hi), c(t_ref), float(robot.tension_min_n),
+                                                  float(tol_n), int(max_iterations))
+    tangent[...], t[...] = tan, tt
+    for i, x in enumerate(init):
+        x[...] = state[..., i]
+    it[...] = its
+    td_feasible[...] = feas
+    bad = np.flatnonzero(~feas)
+    if bad.size:  # the distribution's own report
+        td_reason[bad] = infeasibility_report(td_t[bad], lo[bad], hi[bad], list(robot.names))
+    return np.flatnonzero(~settled)
 
 
 def _reshape(r, batch):

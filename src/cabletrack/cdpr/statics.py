@@ -138,6 +138,13 @@ def _report(t, lo, hi, names, tol):
     return np.array(out, dtype=object)
 
 
+def infeasibility_report(t, lo, hi, names, tol_n: float = 1e-6) -> np.ndarray:
+    """Why infeasible tensions t (n, m) [N] are: the cables past their bounds lo, hi (n, m), else
+    (balanced but not within the bounds' tolerance) a rank-deficient structure matrix; (n,) str."""
+    reason = _report(t, lo, hi, names, tol_n)
+    return np.where(reason == "", "the cables cannot balance the load (rank deficient)", reason).astype(object)
+
+
 def distribute_tensions(A, w, t_min, t_max, *, t_ref=None, method: str = "qp", names=None,
                         tol_n: float = 1e-6, weights=None) -> TensionResult:
     """Tensions t (..., m) [N] with A t + w = 0 within [t_min, t_max], closest to t_ref.
@@ -186,8 +193,7 @@ def distribute_tensions(A, w, t_min, t_max, *, t_ref=None, method: str = "qp", n
     reason = np.full(n, "", dtype=object)
     bad = np.where(~feasible)[0]
     if bad.size:
-        reason[bad] = _report(t[bad], lo[bad], hi[bad], names, tol_n)
-    reason = np.where(~feasible & (reason == ""), "the cables cannot balance the load (rank deficient)", reason)
+        reason[bad] = infeasibility_report(t[bad], lo[bad], hi[bad], names, tol_n)
     sh = lambda x, extra=(): x.reshape(batch + extra)  # noqa: E731
     return TensionResult(tensions=sh(t, (m,)), feasible=sh(feasible), reason=sh(reason.astype(str)),
                          margin_n=sh(margin), residual_n=sh(res), method=method)
