@@ -671,3 +671,13 @@ def fk_catenary_newton(R, t, g, J, c, att, L, exits, r, ea, w, w_fixed, load_f, 
                 it[i] += 1
         R, t, g, J, c = Rn.copy(), tn.copy(), gn, Jn, cn
     return R, t, g, J, c, it, stepped
+
+
+@njit(cache=True, nogil=True)
+def fk_catenary_solve(R, t, att, L, H0, VA0, predict, D0, Dz0, G0, exits, r, ea, w, w_fixed, load_f, load_a,
+                      tol_n, max_iterations):
+    """catenary_wrench at the prior poses from the cables' warm start, then fk_catenary_newton."""
+    g, J, b, F, K, c, eh = catenary_wrench(R, t, att, L, H0, VA0, predict, D0, Dz0, G0, exits, r, ea, w, w_fixed,
+                                           load_f, load_a)
+    return fk_catenary_newton(R, t, g, J, c, att, L, exits, r, ea, w, w_fixed, load_f, load_a, tol_n,
+                              max_iterations)

@@ -103,8 +103,13 @@ def _warm_arrays(init, shape):
     """The kernels' warm start (H, V_A, predict, D, Dz, G), each (n, m, ...), of cables of shape (..., m)
     from init (H, V_A[, D, Dz, G])."""
     nm = (int(np.prod(shape[:-1], dtype=int)), shape[-1])
-    flat = lambda x, extra=(): np.ascontiguousarray(  # noqa: E731
-        np.broadcast_to(np.asarray(x, float), shape + extra).reshape(nm + extra))
+
+    def flat(x, extra=()):
+        x = np.asarray(x, float)
+        if x.shape != nm + extra:
+            x = np.broadcast_to(x, shape + extra).reshape(nm + extra)
+        return np.ascontiguousarray(x)
+
     if len(init) == 5:
         return flat(init[0]), flat(init[1]), True, flat(init[2]), flat(init[3]), flat(init[4], (2, 2))
     z = np.zeros(nm)
@@ -413,18 +418,27 @@ def _forward_kinematics(plant, unstretched_lengths, prior_T_W_R, *, external_wre
         forces, arms = _load_terms(plant, R)
         return wrench_jacobian(st, b, forces, arms)
 
-    B0 = attachment_points_world(robot, T)
-    tangent = chord_tangent(robot, B0)
-    t_exit = np.zeros(L.shape)
-    init0 = None
+    it = np.zeros(n, int)
+    init0 = tangent = t_exit = None
     if warm_start is not None and warm_start.cable_init is not None and model == "catenary":
         ws = warm_start.cable_init
         if ws[0].size == L.size:
             init0 = tuple(np.reshape(x, (n,) + np.shape(x)[len(batch):]) for x in ws)
             tangent = np.reshape(warm_start.tangent, (n, -1, 2))
             t_exit = np.reshape(warm_start.tension_exit, (n, -1))
-    st, g, b, J = evaluate(R, t, tangent, t_exit, init0)
-    if compiled and wind is None:  # the loop below, compiled
+    if compiled and wind is None and init0 is not None:  # the hot path: all of it compiled
+        R, t, g, J, c, it, _ = _k.fk_catenary_solve(np.ascontiguousarray(R), np.ascontiguousarray(t), att, L,
+                                                    *_warm_arrays(init0, L.shape), *per_cable, w_fixed, load_f,
+                                                    load_a, float(tol_n), int(max_iterations))
+        zero = np.zeros(L.shape, bool)
+        st = _catenary_state(robot, None, None, c, None, zero, zero, with_catenary=False)
+        b, max_iterations = None, 0
+    else:
+        if tangent is None:
+            tangent = chord_tangent(robot, attachment_points_world(robot, T))
+            t_exit = np.zeros(L.shape)
+        st, g, b, J = evaluate(R, t, tangent, t_exit, init0)
+    if compiled and wind is None and max_iterations > 0:  # a cold start: the loop below, compiled
         J = jacobian(st, b, R, J)
         R, t, g, J, c, it, stepped = _k.fk_catenary_newton(
             np.ascontiguousarray(R), np.ascontiguousarray(t), np.ascontiguousarray(g), np.ascontiguousarray(J),
@@ -433,8 +447,6 @@ def _forward_kinematics(plant, unstretched_lengths, prior_T_W_R, *, external_wre
         slack0 = np.zeros(L.shape, bool) if stepped else st.slack
         st = _catenary_state(robot, None, None, c, None, slack0, np.zeros(L.shape, int), with_catenary=False)
         max_iterations = 0
-    else:
-        it = np.zeros(n, int)
     norm = lambda g: np.linalg.norm(g[:, :3], axis=-1) + np.linalg.norm(g[:, 3:], axis=-1)  # noqa: E731
     stopped = np.zeros(n, bool)
     for k in range(max_iterations):

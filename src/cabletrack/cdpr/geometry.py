@@ -76,7 +76,18 @@ def robot_from_plant(plant, *, ea_n=None, linear_mass_kg_per_m=None) -> CableRob
         ``plant.cable.linear_mass_kg_per_m`` (a plant file has one rope type; a twin's true
         cables differ from each other). Both broadcast over the cables in the vectorised models.
     """
-    robot = plant if isinstance(plant, CableRobot) else _plant_robot(plant)
+    if isinstance(plant, CableRobot):
+        return _with_ropes(plant, ea_n, linear_mass_kg_per_m)
+    key = tuple(None if v is None else np.asarray(v, dtype=float).tobytes() for v in (ea_n, linear_mass_kg_per_m))
+    hit = _ROBOTS.get((id(plant),) + key)
+    if hit is not None and hit[0] is plant:
+        return hit[1]
+    robot = _with_ropes(_plant_robot(plant), ea_n, linear_mass_kg_per_m)
+    _remember((id(plant),) + key, plant, robot)
+    return robot
+
+
+def _with_ropes(robot: CableRobot, ea_n, linear_mass_kg_per_m) -> CableRobot:
     kw = {}
     for name, v, field_, scale, bound in (("ea_n", ea_n, "ea_n", 1.0, "> 0"),
                                           ("linear_mass_kg_per_m", linear_mass_kg_per_m,
@@ -92,13 +103,24 @@ def robot_from_plant(plant, *, ea_n=None, linear_mass_kg_per_m=None) -> CableRob
     return robot.with_(**kw) if kw else robot
 
 
-_ROBOTS: dict = {}  # id(plant) -> (plant, CableRobot); plants are frozen, so each has one robot
+def _remember(key, plant, robot) -> None:
+    """Keep a plant's robot (read-only: it is shared); a few plants at a time in practice (the
+    nominal and the true one), so the cache stays small."""
+    for v in robot.__dict__.values():
+        if isinstance(v, np.ndarray):
+            v.flags.writeable = False
+    if len(_ROBOTS) >= 32:
+        _ROBOTS.pop(next(iter(_ROBOTS)))
+    _ROBOTS[key] = (plant, robot)
+
+
+_ROBOTS: dict = {}  # (id(plant), ropes) -> (plant, CableRobot); plants are frozen, so each has one robot
 
 
 def _plant_robot(plant) -> CableRobot:
     """The robot of a plant, built once per plant object (the kinematics ask for it at every call;
-    the towers' flexibility alone took 0.2 ms). Its arrays are read-only: it is shared."""
-    hit = _ROBOTS.get(id(plant))
+    the towers' flexibility alone took 0.2 ms)."""
+    hit = _ROBOTS.get((id(plant), None, None))
     if hit is not None and hit[0] is plant:
         return hit[1]
     if not getattr(plant, "cables", None):
@@ -115,21 +137,27 @@ def _plant_robot(plant) -> CableRobot:
         drum_radius_m=float(plant.winch.drum_radius_m),
         drum=drum_from_plant(plant) if plant.winch.turns_per_layer is not None else None,
         exit_flexibility_m_per_n=exit_flexibility(plant))
-    for v in robot.__dict__.values():
-        if isinstance(v, np.ndarray):
-            v.flags.writeable = False
-    if len(_ROBOTS) >= 32:  # a few plants at a time in practice (nominal, true); keep it bounded
-        _ROBOTS.pop(next(iter(_ROBOTS)))
-    _ROBOTS[id(plant)] = (plant, robot)
+    _remember((id(plant), None, None), plant, robot)
     return robot
+
+
+_KERNEL_ARRAYS: dict = {}  # id(robot) -> (robot, arrays), for the shared (cached) robots
 
 
 def kernel_arrays(robot: CableRobot):
     """(exits (m, 3) [m], r, ea, w (m,) [m, N, N/m]) contiguous, as the compiled kernels take them."""
+    hit = _KERNEL_ARRAYS.get(id(robot))
+    if hit is not None and hit[0] is robot:
+        return hit[1]
     m = robot.n_cables
     arr = lambda x, shape: np.ascontiguousarray(np.broadcast_to(np.asarray(x, float), shape))  # noqa: E731
-    return (arr(robot.exits_m, (m, 3)), arr(robot.pulley_radius_m, (m,)), arr(robot.ea_n, (m,)),
-            arr(robot.weight_per_length_n_m, (m,)))
+    out = (arr(robot.exits_m, (m, 3)), arr(robot.pulley_radius_m, (m,)), arr(robot.ea_n, (m,)),
+           arr(robot.weight_per_length_n_m, (m,)))
+    if any(robot is r for _, r in _ROBOTS.values()):
+        if len(_KERNEL_ARRAYS) >= 32:
+            _KERNEL_ARRAYS.pop(next(iter(_KERNEL_ARRAYS)))
+        _KERNEL_ARRAYS[id(robot)] = (robot, out)
+    return out
 
 
 def attachment_points_world(robot: CableRobot, T_W_R) -> np.ndarray:
