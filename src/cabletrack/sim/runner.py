@@ -238,8 +238,10 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
                 if not fki.balanced or (it >= tension_iterations and tmin <= res.tensions.min()
                                           and res.tensions.max() <= tmax):
                     break
-                settled = ctrl.retension(load_cells(res.tensions))
-                res, fki, f_wind = true.settle(settled, temp[k], w, res.T_W_R)
+                lengths = ctrl.retension(load_cells(res.tensions))
+                if not np.array_equal(lengths, settled):  # a winch moved: the receiver settles again
+                    res, fki, f_wind = true.settle(lengths, temp[k], w, res.T_W_R)
+                settled = lengths
             if not fki.balanced:
                 events.append(Event(t_s[k], "fk-failed", f"true plant equilibrium: {fki.reason}"))
             T_true = res.T_W_R
