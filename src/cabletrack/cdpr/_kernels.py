@@ -681,3 +681,20 @@ def fk_catenary_solve(R, t, att, L, H0, VA0, predict, D0, Dz0, G0, exits, r, ea,
                                            load_f, load_a)
     return fk_catenary_newton(R, t, g, J, c, att, L, exits, r, ea, w, w_fixed, load_f, load_a, tol_n,
                               max_iterations)
+
+
+@njit(cache=True, nogil=True)
+def tension_derivatives(H, VA, L0, ea, w):
+    """d(H, V_A, L0)/dT_B (k, 3) of k catenaries (flat (k,) arrays, w > 0) with both ends fixed: the
+    closure matrix d(dx, dz, T_B)/d(H, V_A, L0) at the solution, inverted on e_3."""
+    k = H.shape[0]
+    out = np.empty((k, 3))
+    J = np.empty(8)
+    M = np.empty((3, 3))
+    e3 = np.array([0.0, 0.0, 1.0])
+    for q in range(k):
+        _spans_jac(H[q], VA[q], L0[q], ea[q], w[q], J)
+        VB = VA[q] + w[q] * L0[q]
+        _closure_matrix(H[q], VB, np.hypot(H[q], VB), w[q], J, M)
+        out[q] = np.linalg.solve(M, e3)
+    return out

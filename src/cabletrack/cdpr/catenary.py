@@ -485,6 +485,17 @@ def _catenary_from_tension_compiled(dx, dz, tension_b, ea, w, initial, tol, max_
                           residual_m=o[..., 7],
                           reason=np.where(converged, "", "no catenary with this end tension spans the ends"))
 
+def tension_derivatives(cat: CatenaryResult) -> np.ndarray:
+    """d(H, V_A, L0)/dT_B (..., 3) of solved catenaries (w > 0) with both ends fixed [1, 1, m/N]: how
+    the end forces and the unstretched length change per newton of tension at B (the closure
+    Jacobian of Irvine 1981, Eq. 2.32-2.33, with sqrt(H^2 + V_B^2) = T_B, inverted). Compiled
+    (_kernels.tension_derivatives)."""
+    H = np.asarray(cat.horizontal_force, float)
+    flat = lambda x: np.ascontiguousarray(np.broadcast_to(np.asarray(x, float), H.shape)).reshape(-1)  # noqa: E731
+    d = _k.tension_derivatives(flat(H), flat(cat.vertical_force_a), flat(cat.unstretched_length), flat(cat.ea),
+                               flat(cat.weight_per_length))
+    return d.reshape(H.shape + (3,))
+
 def straight_inextensible(dx, dz):
     """The straight inextensible cable: its length is the chord (...,) [m]."""
     return np.hypot(np.asarray(dx, float), np.asarray(dz, float))

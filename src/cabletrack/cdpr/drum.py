@@ -18,6 +18,7 @@ origin as the ideal drum's ``L / r0``. The rope between the drum and exit_m is c
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -38,7 +39,12 @@ class Drum:
         return self.turns_per_layer is not None
 
     def _layers(self):
-        """Per layer: radius (k,), cumulative rope (k + 1,) and angle (k + 1,) at the layers' starts."""
+        return self._layer_table
+
+    @cached_property
+    def _layer_table(self):
+        """Per layer: radius (k,), cumulative rope (k + 1,) and angle (k + 1,) at the layers' starts
+        (computed once: the controller converts lengths at every step)."""
         stored = 2 * np.pi * self.radius_m * self.dead_turns + self.length_max_m
         r, S = [], [0.0]
         while S[-1] < stored or not r:

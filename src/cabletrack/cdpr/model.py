@@ -38,7 +38,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from ..geometry import cross
-from .catenary import catenary_spans
+from .catenary import tension_derivatives
 from .fk import FKInfo, FKResult, forward_kinematics
 from .geometry import robot_from_plant
 from .ik import TOWERS, IKResult, inverse_kinematics
@@ -127,16 +127,8 @@ class CableRobotModel:
             if self.cable_model == "catenary":
                 # from the catenary's closure Jacobian d(dx, dz, T_B)/d(H, V_A, L0), inverted
                 c = r.catenary
-                H, VA, L0, w = c.horizontal_force, c.vertical_force_a, c.unstretched_length, c.weight_per_length
-                _, _, J = catenary_spans(H, VA, L0, c.ea, w, jacobian=True)
-                VB = VA + w * L0
-                TB = np.hypot(H, VB)
-                M = np.zeros(H.shape + (3, 3))
-                M[..., :2, :] = J
-                M[..., 2, 0], M[..., 2, 1], M[..., 2, 2] = H / TB, VB / TB, w * VB / TB
-                e3 = np.zeros(H.shape + (3, 1))
-                e3[..., 2, 0] = 1.0
-                d = np.linalg.solve(M, e3)[..., 0]  # d(H, V_A, L0)/dT_B
+                w = c.weight_per_length
+                d = tension_derivatives(c)  # d(H, V_A, L0)/dT_B
                 e_h = np.asarray(r.e_h, float)
                 dF = -(d[:, 0:1] * e_h + (d[:, 1] + w * d[:, 2])[:, None] * np.array([0.0, 0.0, 1.0]))
                 dL = d[:, 2]
