@@ -295,6 +295,33 @@ def _spans_jac(H, VA, L0, ea, w, out):
 
 
 @njit(cache=True, nogil=True)
+def _solve3(M, b, x):
+    """x = M^-1 b for a 3 x 3 M by Gaussian elimination with partial pivoting (LAPACK's gesv, written
+    out: the library call's overhead was most of the cost of so small a system). M is overwritten."""
+    p = np.arange(3)
+    y = b.copy()
+    for j in range(3):
+        k = j
+        for i in range(j + 1, 3):
+            if np.abs(M[i, j]) > np.abs(M[k, j]):
+                k = i
+        if k != j:
+            for c in range(3):
+                M[j, c], M[k, c] = M[k, c], M[j, c]
+            y[j], y[k] = y[k], y[j]
+        for i in range(j + 1, 3):
+            f = M[i, j] / M[j, j]
+            for c in range(j + 1, 3):
+                M[i, c] -= f * M[j, c]
+            y[i] -= f * y[j]
+    for i in range(2, -1, -1):
+        v = y[i]
+        for c in range(i + 1, 3):
+            v -= M[i, c] * x[c]
+        x[i] = v / M[i, i]
+
+
+@njit(cache=True, nogil=True)
 def _closure_matrix(H, VB, TB, w, J, M):
     """The 3 x 3 Newton matrix d(dx, dz, T_B)/d(H, V_A, L0) of catenary_from_tension_b."""
     M[0, 0], M[0, 1], M[0, 2] = J[2], J[3], J[4]
@@ -321,6 +348,7 @@ def catenary_from_tension(dx, dz, TBt, ea, w, init, H0, VA0, L00, tol, max_itera
     J = np.empty(8)
     M = np.empty((3, 3))
     rv = np.empty(3)
+    step = np.empty(3)
     it = 0
     polish = False
     VB = TB = 0.0
@@ -334,7 +362,8 @@ def catenary_from_tension(dx, dz, TBt, ea, w, init, H0, VA0, L00, tol, max_itera
         if max(np.hypot(rv[0], rv[1]) / chord, np.abs(rv[2]) / TBt) <= tol:
             polish = True  # one more plain Newton step takes the closures to rounding level
         _closure_matrix(H, VB, TB, w, J, M)
-        step = -np.linalg.solve(M, rv)
+        _solve3(M, rv, step)
+        step[:] = -step
         t = 1.0
         if H + step[0] < 0.1 * H:
             t = 0.9 * H / max(-step[0], 1e-300)
@@ -373,6 +402,7 @@ def _linearise(B, b, tangent, t, init, state, exits, r, ea, w, w_load, A, w_eff,
     J = np.empty(8)
     M = np.empty((3, 3))
     e3 = np.array([0.0, 0.0, 1.0])
+    d = np.empty(3)
     g0 = w_load.copy()
     w_eff[:] = w_load
     for j in range(m):
@@ -389,7 +419,7 @@ def _linearise(B, b, tangent, t, init, state, exits, r, ea, w, w_load, A, w_eff,
         tan[j, 0], tan[j, 1] = H / TAs, VA / TAs
         _spans_jac(H, VA, L0, ea[j], w[j], J)
         _closure_matrix(H, VB, TB, w[j], J, M)
-        d = np.linalg.solve(M, e3)  # d(H, V_A, L0)/dT_B
+        _solve3(M, e3, d)  # d(H, V_A, L0)/dT_B
         dVB = d[1] + w[j] * d[2]
         e0, e1 = hz[1], hz[2]
         f = (-H * e0, -H * e1, -VB)
@@ -696,5 +726,5 @@ def tension_derivatives(H, VA, L0, ea, w):
         _spans_jac(H[q], VA[q], L0[q], ea[q], w[q], J)
         VB = VA[q] + w[q] * L0[q]
         _closure_matrix(H[q], VB, np.hypot(H[q], VB), w[q], J, M)
-        out[q] = np.linalg.solve(M, e3)
+        _solve3(M, e3, out[q])
     return out
