@@ -644,7 +644,9 @@ def fk_catenary_newton(R, t, g, J, c, att, L, exits, r, ea, w, w_fixed, load_f, 
     their wrench g (n, 6), Jacobian J (n, 6, 6) and cable columns c (n, m, 15) (catenary_cable_forces),
     steps dx = -J^-1 g limited to 0.2 rad / 0.5 m, backtracking on |g_F| + |g_M| (10 halvings, down
     to 1e-3), until both residuals are below tol_n [N, N m] or no step helps at the rounding floor.
-    Returns R, t, g, J, c at the end, iterations (n,) and whether any step was taken."""
+    Returns R, t, g, J, c at the end, iterations (n,), whether any step was taken, the residuals
+    |g_F|, |g_M| (n,) and the stiffness's smallest eigenvalue (n,) (symmetric part of -dg/dx with rows
+    (moment, force): positive at a stable equilibrium)."""
     n = L.shape[0]
     it = np.zeros(n, np.int64)
     stopped = np.zeros(n, np.bool_)
@@ -700,7 +702,13 @@ def fk_catenary_newton(R, t, g, J, c, att, L, exits, r, ea, w, w_fixed, load_f, 
             if not done[i]:
                 it[i] += 1
         R, t, g, J, c = Rn.copy(), tn.copy(), gn, Jn, cn
-    return R, t, g, J, c, it, stepped
+    f, mo = _residual_norms(g)
+    eig = np.empty(n)
+    K = np.empty((6, 6))
+    for i in range(n):
+        K[:3], K[3:] = -J[i, 3:], -J[i, :3]
+        eig[i] = np.linalg.eigvalsh(0.5 * (K + K.T))[0]
+    return R, t, g, J, c, it, stepped, f, mo, eig
 
 
 @njit(cache=True, nogil=True)
@@ -728,3 +736,45 @@ def tension_derivatives(H, VA, L0, ea, w):
         _closure_matrix(H[q], VB, np.hypot(H[q], VB), w[q], J, M)
         _solve3(M, e3, out[q])
     return out
+
+
+@njit(cache=True, nogil=True)
+def ik_catenary_final(B, b, tangent, t, state, exits, r, ea, w, w_load):
+    """The IK's result after its fixed point (n poses of m cables): geometry.spans at the final tangents
+    (n, m, 2), each catenary with tension t (n, m) [N] at B from state (n, m, 3) (H, V_A, L0) as
+    catenary_from_tension_b(..., initial=state), the cable forces on the receiver and the balance
+    residual. Returns dx, dz, beta (n, m), p, e_h (n, m, 3), cat (n, m, 8) (catenary_from_tension's
+    out), F (n, m, 3) [N] and |sum(F, b x F) + w_load| (n,) [N, N m]."""
+    n, m = t.shape
+    dxa, dza, beta = np.empty((n, m)), np.empty((n, m)), np.empty((n, m))
+    p, eh, F = np.empty((n, m, 3)), np.empty((n, m, 3)), np.empty((n, m, 3))
+    cat = np.empty((n, m, 8))
+    res = np.empty(n)
+    hz = np.empty(3)
+    g = np.empty(6)
+    for i in range(n):
+        g[:] = w_load[i]
+        for j in range(m):
+            _horizontal(B[i, j], exits[j], hz)
+            th, tz = tangent[i, j, 0], tangent[i, j, 1]
+            eh[i, j, 0], eh[i, j, 1], eh[i, j, 2] = hz[1], hz[2], 0.0
+            p[i, j, 0] = exits[j, 0] + r[j] * (1.0 - tz) * hz[1]
+            p[i, j, 1] = exits[j, 1] + r[j] * (1.0 - tz) * hz[2]
+            p[i, j, 2] = exits[j, 2] + r[j] * th
+            beta[i, j] = 0.5 * np.pi - np.arctan2(tz, th)
+            dxa[i, j] = max(hz[0] - r[j] * (1.0 - tz), 0.0)
+            dza[i, j] = B[i, j, 2] - p[i, j, 2]
+            catenary_from_tension(dxa[i, j], dza[i, j], t[i, j], ea[j], w[j], True, state[i, j, 0], state[i, j, 1],
+                                  state[i, j, 2], 1e-12, 60, cat[i, j])
+            H, VB = cat[i, j, 0], cat[i, j, 3]
+            f = (-H * hz[1], -H * hz[2], -VB)
+            F[i, j, 0], F[i, j, 1], F[i, j, 2] = f[0], f[1], f[2]
+            bb = b[i, j]
+            g[0] += f[0]
+            g[1] += f[1]
+            g[2] += f[2]
+            g[3] += bb[1] * f[2] - bb[2] * f[1]
+            g[4] += bb[2] * f[0] - bb[0] * f[2]
+            g[5] += bb[0] * f[1] - bb[1] * f[0]
+        res[i] = np.sqrt(np.sum(g * g))
+    return dxa, dza, beta, p, eh, cat, F, res

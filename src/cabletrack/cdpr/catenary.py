@@ -477,9 +477,17 @@ def _catenary_from_tension_compiled(dx, dz, tension_b, ea, w, initial, tol, max_
     H0, VA0, L00 = (flat(x) for x in initial) if init else (flat(0.0),) * 3
     o = _k.catenary_from_tension_many(flat(dx), flat(dz), flat(TBt), flat(ea), flat(w), init, H0, VA0, L00,
                                       float(tol), int(max_iterations)).reshape(shape + (8,))
+    return catenary_result(dx, dz, ea, w, o)
+
+
+def catenary_result(dx, dz, ea, w, o) -> CatenaryResult:
+    """The CatenaryResult of catenary_from_tension_b from the compiled kernel's (..., 8) output
+    (_kernels.catenary_from_tension: H, V_A, L0, V_B, T_B, converged, iterations, residual)."""
     H, VA, L0, VB, TB = (o[..., i] for i in range(5))
+    shape = H.shape
     converged = o[..., 5] > 0
-    return CatenaryResult(dx=dx, dz=dz, unstretched_length=L0, ea=ea, weight_per_length=w, horizontal_force=H,
+    return CatenaryResult(dx=dx, dz=dz, unstretched_length=L0, ea=np.broadcast_to(ea, shape),
+                          weight_per_length=np.broadcast_to(w, shape), horizontal_force=H,
                           vertical_force_a=VA, vertical_force_b=VB, tension_a=np.hypot(H, VA), tension_b=TB,
                           converged=converged, slack=np.zeros(shape, bool), iterations=o[..., 6].astype(int),
                           residual_m=o[..., 7],

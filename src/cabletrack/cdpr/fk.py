@@ -431,6 +431,7 @@ def _forward_kinematics(plant, unstretched_lengths, prior_T_W_R, *, external_wre
         return wrench_jacobian(st, b, forces, arms)
 
     it = np.zeros(n, int)
+    eig = None  # the stiffness's smallest eigenvalue, where the kernel gave it
     init0 = tangent = t_exit = None
     if warm_start is not None and warm_start.cable_init is not None and model == "catenary":
         ws = warm_start.cable_init
@@ -439,7 +440,7 @@ def _forward_kinematics(plant, unstretched_lengths, prior_T_W_R, *, external_wre
             tangent = np.reshape(warm_start.tangent, (n, -1, 2))
             t_exit = np.reshape(warm_start.tension_exit, (n, -1))
     if compiled and wind is None and init0 is not None:  # the hot path: all of it compiled
-        R, t, g, J, c, it, _ = _k.fk_catenary_solve(np.ascontiguousarray(R), np.ascontiguousarray(t), att, L,
+        R, t, g, J, c, it, _, rf, rm, eig = _k.fk_catenary_solve(np.ascontiguousarray(R), np.ascontiguousarray(t), att, L,
                                                     *_warm_arrays(init0, L.shape), *per_cable, w_fixed, load_f,
                                                     load_a, float(tol_n), int(max_iterations))
         zero = np.zeros(L.shape, bool)
@@ -452,7 +453,7 @@ def _forward_kinematics(plant, unstretched_lengths, prior_T_W_R, *, external_wre
         st, g, b, J = evaluate(R, t, tangent, t_exit, init0)
     if compiled and wind is None and max_iterations > 0:  # a cold start: the loop below, compiled
         J = jacobian(st, b, R, J)
-        R, t, g, J, c, it, stepped = _k.fk_catenary_newton(
+        R, t, g, J, c, it, stepped, rf, rm, eig = _k.fk_catenary_newton(
             np.ascontiguousarray(R), np.ascontiguousarray(t), np.ascontiguousarray(g), np.ascontiguousarray(J),
             np.ascontiguousarray(st.columns), att, L, *per_cable, w_fixed, load_f, load_a, float(tol_n),
             int(max_iterations))
@@ -488,17 +489,20 @@ def _forward_kinematics(plant, unstretched_lengths, prior_T_W_R, *, external_wre
         stopped |= (norm(gn) >= r) & (r < 10 * tol_n)
         R, t, st, g, b, J = Rn, tn, stn, gn, bn, Jn
         it += ~done
-    rf = np.linalg.norm(g[:, :3], axis=-1)
-    rm = np.linalg.norm(g[:, 3:], axis=-1)
+    if eig is None:
+        rf = np.linalg.norm(g[:, :3], axis=-1)
+        rm = np.linalg.norm(g[:, 3:], axis=-1)
+        J = jacobian(st, b, R, J)
+        # a stable equilibrium has a positive definite stiffness (symmetric part of -dw/dx)
+        K = -np.concatenate([J[:, 3:], J[:, :3]], axis=1)
+        eig = np.linalg.eigvalsh(0.5 * (K + np.swapaxes(K, -1, -2)))[:, 0]
     balanced = (rf < tol_n * 10) & (rm < tol_n * 10)
-    converged = balanced & ~np.any(st.slack, axis=-1)
-    reason = np.where(converged, "", np.where(np.any(st.slack, axis=-1), "a cable is slack at the solution",
+    any_slack = st.slack.any(axis=-1)
+    converged = balanced & ~any_slack
+    reason = np.where(converged, "", np.where(any_slack, "a cable is slack at the solution",
                                              "Newton did not reach the equilibrium tolerance"))
     reason = np.where((~converged) & (rf > 1.0), "no equilibrium found near the prior pose", reason)
-    J = jacobian(st, b, R, J)
-    # a stable equilibrium has a positive definite stiffness (symmetric part of -dw/dx)
-    K = -np.concatenate([J[:, 3:], J[:, :3]], axis=1)
-    stable = np.linalg.eigvalsh(0.5 * (K + np.swapaxes(K, -1, -2)))[:, 0] > 0
+    stable = eig > 0
     unstable = converged & ~stable
     converged &= stable
     balanced &= stable

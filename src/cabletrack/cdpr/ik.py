@@ -27,7 +27,7 @@ import numpy as np
 
 from ..geometry import cross
 from . import _kernels as _k
-from .catenary import CatenaryResult, catenary_from_tension_b, catenary_spans
+from .catenary import CatenaryResult, catenary_from_tension_b, catenary_result, catenary_spans
 from .geometry import (EZ, CableRobot, attachment_points_world, chord_tangent, drum_angles, kernel_arrays,
                        plane_to_world, robot_from_plant, spans, straight_tangent)
 from .statics import distribute_tensions, infeasibility_report, load_wrench, structure_matrix
@@ -290,7 +290,8 @@ def _inverse_kinematics(plant, T, *, external_wrench=None, wind_velocity=None, m
         c = warm_start.catenary
         init = tuple(np.asarray(x, float).reshape(n, m).copy()
                      for x in (c.horizontal_force, c.vertical_force_a, c.unstretched_length))
-    if model == "catenary" and method == "qp" and m == 8 and np.all(np.asarray(wl) > 0):
+    compiled = model == "catenary" and method == "qp" and m == 8 and bool(np.all(np.asarray(wl) > 0))
+    if compiled:
         # the common case, compiled: the same fixed point as the loop below, pose by pose
         act = _catenary_sqp(robot, B, b, tangent, t, init, warm, w_load, lo, hi, t_ref, tol_n, max_iterations,
                             it, td_feasible, td_reason)
@@ -350,10 +351,18 @@ def _inverse_kinematics(plant, T, *, external_wrench=None, wind_velocity=None, m
                 break
     td_feasible[act] = False
     td_reason[act] = "the tension distribution did not settle"
-    dx, dz, p, beta, e_h = spans(robot, B, tangent)
+    res = None
+    if compiled:  # the same steps as below, compiled
+        dx, dz, beta, p, e_h, cat, F, res = _k.ik_catenary_final(
+            np.ascontiguousarray(B), np.ascontiguousarray(b), np.ascontiguousarray(tangent), np.ascontiguousarray(t),
+            np.ascontiguousarray(np.stack(init, axis=-1)), *kernel_arrays(robot), np.ascontiguousarray(w_load))
+        cat = catenary_result(dx, dz, robot.ea_n, wl, cat)
+    else:
+        dx, dz, p, beta, e_h = spans(robot, B, tangent)
     if model == "catenary":
-        cat = catenary_from_tension_b(dx, dz, t, ea, wl, initial=init)
-        F = _forces(cat, e_h)
+        if not compiled:
+            cat = catenary_from_tension_b(dx, dz, t, ea, wl, initial=init)
+            F = _forces(cat, e_h)
         free = cat.unstretched_length
         t_exit = cat.tension_a
         Hf = cat.horizontal_force
@@ -370,7 +379,8 @@ def _inverse_kinematics(plant, T, *, external_wrench=None, wind_velocity=None, m
         tan_a = tan_b = np.stack([dx, dz], -1) / chord[..., None]
     wrap = robot.pulley_radius_m * beta / (1.0 + t_exit / ea)
     L = free + wrap
-    res = np.linalg.norm(_cable_wrench(F, b) + w_load, axis=-1)
+    if res is None:
+        res = np.linalg.norm(_cable_wrench(F, b) + w_load, axis=-1)
     feasible = td_feasible.copy()
     reason = td_reason.astype(object)
     # the exit end may carry a little more than the linearised bound predicted; lengths in range
