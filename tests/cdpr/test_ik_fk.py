@@ -273,3 +273,37 @@ def test_fk_info_tells_a_slack_cable_from_a_failure(mosaic):
         assert f.slack[4] and f.tensions[4] == 0 and info.residual_force_n < 1e-6
         out.append(f)
     assert np.allclose(out[0].T_W_R, out[2].T_W_R, atol=1e-12) and np.allclose(out[0].tensions, out[2].tensions)
+
+
+def test_compiled_ik_and_fk_equal_the_numpy_loops(mosaic, monkeypatch):
+    """The catenary's compiled IK fixed point and FK Newton (cdpr._kernels) against the numpy loops they
+    replace (ik._compiled / fk._compiled off), cold and warm-started, with per-cable ropes."""
+    from cabletrack.cdpr import fk as fk_mod
+    from cabletrack.cdpr import ik as ik_mod
+
+    rng = np.random.default_rng(SEED + 17)
+    T = _random_poses(mosaic, 12, rng)
+    near = T.copy()
+    near[:, :3, 3] += 0.02
+    ea = mosaic.cable.ea_n * rng.uniform(0.8, 1.2, 8)
+    props = dict(ea_n=ea, linear_mass_kg_per_m=mosaic.cable.linear_mass_kg_per_m * rng.uniform(0.9, 1.1, 8))
+
+    def solve():
+        prev = inverse_kinematics(mosaic, near, **props)
+        ik = [inverse_kinematics(mosaic, T, **props), inverse_kinematics(mosaic, T, warm_start=prev, **props)]
+        L = ik[0].unstretched_lengths + 0.003
+        cold, _ = forward_kinematics(mosaic, L, T, **props)
+        fk = [cold, forward_kinematics(mosaic, L + 0.001, cold.T_W_R, warm_start=cold, **props)[0]]
+        return ik, fk
+
+    compiled = solve()
+    monkeypatch.setattr(ik_mod, "_compiled", lambda *a: False)
+    monkeypatch.setattr(fk_mod, "_compiled", lambda *a: False)
+    ref = solve()
+    for a, b in zip(compiled[0], ref[0]):
+        assert a.feasible.sum() >= 4 and np.array_equal(a.feasible, b.feasible)
+        assert np.array_equal(a.iterations, b.iterations) and np.array_equal(a.reason, b.reason)
+        assert np.abs(a.unstretched_lengths - b.unstretched_lengths).max() < 1e-10
+        assert np.abs(a.tensions - b.tensions).max() < 1e-5
+    for a, b in zip(compiled[1], ref[1]):
+        assert np.abs(a.T_W_R - b.T_W_R).max() < 1e-10 and np.abs(a.tensions - b.tensions).max() < 1e-5

@@ -35,6 +35,22 @@ def test_qp_matches_scipy_slsqp():
     assert r.feasible.sum() >= 3
 
 
+def test_compiled_qp_equals_the_numpy_enumeration():
+    """8 cables: distribute_tensions' compiled QP (cdpr._kernels.qp_polygon2) against statics._qp_polygon
+    (the numpy enumeration of the same candidates), feasible and infeasible loads alike."""
+    from cabletrack.cdpr.statics import _qp_polygon
+
+    rng = np.random.default_rng(23)
+    A = _random_robot(rng, 40)
+    w = np.array([0, 0, -6000.0, 0, 0, 0]) + rng.normal(size=(40, 6)) * [2e3, 2e3, 4e3, 2e3, 2e3, 2e3]
+    lo, hi = np.full((40, 8), 500.0), np.full((40, 8), 30000.0)
+    tr = rng.uniform(1000, 20000, (40, 8))
+    r = distribute_tensions(A, w, lo, hi, t_ref=tr)
+    ref = _qp_polygon(A, w, lo, hi, tr)
+    assert 0 < r.feasible.sum() < 40  # both kinds are compared
+    assert np.allclose(r.tensions, ref, rtol=1e-9, atol=1e-6)
+
+
 def test_closed_form_equals_qp_when_inside_bounds():
     """w = -A t_true, t_ref = t_true + (a null-space vector): both rules must return t_ref exactly."""
     rng = np.random.default_rng(5)

@@ -398,7 +398,7 @@ def _forward_kinematics(plant, unstretched_lengths, prior_T_W_R, *, external_wre
     wind = None if wind_velocity is None else np.broadcast_to(np.asarray(wind_velocity, float), batch + (3,)).reshape(n, 3)
     R, t = T[:, :3, :3].copy(), T[:, :3, 3].copy()
 
-    compiled = model == "catenary"
+    compiled = _compiled(model)
     if compiled:  # the kernel's load: point loads turning with the receiver, the rest fixed in W
         load_f, load_a = _point_loads(plant)
         w_fixed = np.zeros((n, 6)) if ext is None else np.ascontiguousarray(ext)
@@ -516,6 +516,12 @@ def _forward_kinematics(plant, unstretched_lengths, prior_T_W_R, *, external_wre
                      tangent=sh(st.tangent)),
             FKInfo(converged=sh(converged), balanced=sh(balanced), iterations=sh(it), residual_force_n=sh(rf), residual_moment_nm=sh(rm),
                    reason=sh(reason.astype(str))))
+
+
+def _compiled(model) -> bool:
+    """Whether the catenary's compiled evaluation and Newton apply (the numpy loop is the reference
+    the tests compare them with, and does the straight elastic cables)."""
+    return model == "catenary"
 
 
 def geometric_prior(plant, unstretched_lengths, start_T_W_R=None) -> np.ndarray:

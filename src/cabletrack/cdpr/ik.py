@@ -290,7 +290,7 @@ def _inverse_kinematics(plant, T, *, external_wrench=None, wind_velocity=None, m
         c = warm_start.catenary
         init = tuple(np.asarray(x, float).reshape(n, m).copy()
                      for x in (c.horizontal_force, c.vertical_force_a, c.unstretched_length))
-    compiled = model == "catenary" and method == "qp" and m == 8 and bool(np.all(np.asarray(wl) > 0))
+    compiled = _compiled(model, method, m, wl)
     if compiled:
         # the common case, compiled: the same fixed point as the loop below, pose by pose
         act = _catenary_sqp(robot, B, b, tangent, t, init, warm, w_load, lo, hi, t_ref, tol_n, max_iterations,
@@ -403,6 +403,12 @@ def _inverse_kinematics(plant, T, *, external_wrench=None, wind_velocity=None, m
                    feasible=feasible, reason=reason.astype(str), residual_n=res, iterations=it,
                    wrap_angle=beta, e_h=e_h, catenary=cat)
     return _reshape(out, batch)
+
+
+def _compiled(model, method, m, wl) -> bool:
+    """Whether the compiled fixed point applies: the catenary with the QP of 8 cables (w > 0); the numpy
+    loop does every other case (and is the reference the tests compare the kernels with)."""
+    return model == "catenary" and method == "qp" and m == 8 and bool(np.all(np.asarray(wl) > 0))
 
 
 def _catenary_sqp(robot, B, b, tangent, t, init, warm, w_load, lo, hi, t_ref, tol_n, max_iterations,
