@@ -117,8 +117,8 @@ class CableRobotModel:
     # the tension loop's linearisation -------------------------------------------------------
     def _derivatives(self, T):
         """At the last IK's pose T (4, 4), for each cable with both ends fixed: d(force on the receiver)/
-        d(tension at the attachment) (n, 3) [1] and d(unstretched length)/d(tension) (n,) [m/N];
-        None when the last IK was elsewhere."""
+        d(tension at the attachment) (n, 3) [1], d(unstretched length)/d(tension) (n,) [m/N] and the
+        wrench matrix (6, n) of the former; None when the last IK was elsewhere."""
         last = self._ik_last
         if last is None or not np.array_equal(last[0], T):
             return None
@@ -137,7 +137,10 @@ class CableRobotModel:
                 u = np.asarray(r.tangent_attachment, float)
                 dF = -u
                 dL = -np.asarray(r.unstretched_lengths, float) / (self.ea + np.asarray(r.tensions, float))
-            self._ik_last = last[:3] + ((dF, dL),)
+            rb = np.asarray(r.attachment_points_m, float) - T[:3, 3]
+            A = np.vstack([dF.T, cross(rb, dF).T])  # the wrench matrix: asked for twice a step
+            A.flags.writeable = False
+            self._ik_last = last[:3] + ((dF, dL, A),)
         return self._ik_last[3]
 
     def _chords(self, T):
@@ -156,8 +159,7 @@ class CableRobotModel:
         if der is None:
             rb, u = self._chords(T)
             return np.vstack([u.T, cross(rb, u).T])
-        rb = np.asarray(self._ik_last[2].attachment_points_m, float) - T[:3, 3]
-        return np.vstack([der[0].T, cross(rb, der[0]).T])
+        return der[2]
 
     def compliance(self, T_W_R, lengths_m) -> np.ndarray:
         """(n,) -dL0/dT at the attachment with both ends fixed [m/N]: the cables' own (sag and
