@@ -9,8 +9,10 @@ measurement (``PoseSensor.measure``: simulate the blobs, identify, solve), the t
 equilibrium (``TruePlant.settle``) and the controller (``TrackingController.step``), timed on 200
 steps of the same day for both models.
 
-A full day with the catenary takes about 5 min on the 2-core machine (the straight day about 1 min):
-this bench is longer than the others because the whole day is the figure asked for.
+A full day takes about 2 min with the catenary and 2 to 3 min with the straight cables on the 2-core
+machine (the catenary's kinematics are compiled, the straight mode's are numpy): this bench is
+longer than the others because the whole day is the figure asked for. The machine is shared, so
+read a figure with the load average of its run and against the straight baseline of the same run.
 """
 
 from __future__ import annotations
