@@ -38,7 +38,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from ..geometry import cross
-from .catenary import catenary_spans
+from .catenary import tension_derivatives
 from .fk import FKInfo, FKResult, forward_kinematics
 from .geometry import robot_from_plant
 from .ik import TOWERS, IKResult, inverse_kinematics
@@ -117,8 +117,8 @@ class CableRobotModel:
     # the tension loop's linearisation -------------------------------------------------------
     def _derivatives(self, T):
         """At the last IK's pose T (4, 4), for each cable with both ends fixed: d(force on the receiver)/
-        d(tension at the attachment) (n, 3) [1] and d(unstretched length)/d(tension) (n,) [m/N];
-        None when the last IK was elsewhere."""
+        d(tension at the attachment) (n, 3) [1], d(unstretched length)/d(tension) (n,) [m/N] and the
+        wrench matrix (6, n) of the former; None when the last IK was elsewhere."""
         last = self._ik_last
         if last is None or not np.array_equal(last[0], T):
             return None
@@ -127,16 +127,8 @@ class CableRobotModel:
             if self.cable_model == "catenary":
                 # from the catenary's closure Jacobian d(dx, dz, T_B)/d(H, V_A, L0), inverted
                 c = r.catenary
-                H, VA, L0, w = c.horizontal_force, c.vertical_force_a, c.unstretched_length, c.weight_per_length
-                _, _, J = catenary_spans(H, VA, L0, c.ea, w, jacobian=True)
-                VB = VA + w * L0
-                TB = np.hypot(H, VB)
-                M = np.zeros(H.shape + (3, 3))
-                M[..., :2, :] = J
-                M[..., 2, 0], M[..., 2, 1], M[..., 2, 2] = H / TB, VB / TB, w * VB / TB
-                e3 = np.zeros(H.shape + (3, 1))
-                e3[..., 2, 0] = 1.0
-                d = np.linalg.solve(M, e3)[..., 0]  # d(H, V_A, L0)/dT_B
+                w = c.weight_per_length
+                d = tension_derivatives(c)  # d(H, V_A, L0)/dT_B
                 e_h = np.asarray(r.e_h, float)
                 dF = -(d[:, 0:1] * e_h + (d[:, 1] + w * d[:, 2])[:, None] * np.array([0.0, 0.0, 1.0]))
                 dL = d[:, 2]
@@ -145,7 +137,10 @@ class CableRobotModel:
                 u = np.asarray(r.tangent_attachment, float)
                 dF = -u
                 dL = -np.asarray(r.unstretched_lengths, float) / (self.ea + np.asarray(r.tensions, float))
-            self._ik_last = last[:3] + ((dF, dL),)
+            rb = np.asarray(r.attachment_points_m, float) - T[:3, 3]
+            A = np.vstack([dF.T, cross(rb, dF).T])  # the wrench matrix: asked for twice a step
+            A.flags.writeable = False
+            self._ik_last = last[:3] + ((dF, dL, A),)
         return self._ik_last[3]
 
     def _chords(self, T):
@@ -164,8 +159,7 @@ class CableRobotModel:
         if der is None:
             rb, u = self._chords(T)
             return np.vstack([u.T, cross(rb, u).T])
-        rb = np.asarray(self._ik_last[2].attachment_points_m, float) - T[:3, 3]
-        return np.vstack([der[0].T, cross(rb, der[0]).T])
+        return der[2]
 
     def compliance(self, T_W_R, lengths_m) -> np.ndarray:
         """(n,) -dL0/dT at the attachment with both ends fixed [m/N]: the cables' own (sag and

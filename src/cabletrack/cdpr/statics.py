@@ -37,6 +37,7 @@ from itertools import combinations
 import numpy as np
 
 from ..geometry import cross
+from . import _kernels as _k
 from .catenary import G0
 
 R_AIR = 287.05  # specific gas constant of dry air [J/(kg K)]
@@ -137,6 +138,13 @@ def _report(t, lo, hi, names, tol):
     return np.array(out, dtype=object)
 
 
+def infeasibility_report(t, lo, hi, names, tol_n: float = 1e-6) -> np.ndarray:
+    """Why infeasible tensions t (n, m) [N] are: the cables past their bounds lo, hi (n, m), else
+    (balanced but not within the bounds' tolerance) a rank-deficient structure matrix; (n,) str."""
+    reason = _report(t, lo, hi, names, tol_n)
+    return np.where(reason == "", "the cables cannot balance the load (rank deficient)", reason).astype(object)
+
+
 def distribute_tensions(A, w, t_min, t_max, *, t_ref=None, method: str = "qp", names=None,
                         tol_n: float = 1e-6, weights=None) -> TensionResult:
     """Tensions t (..., m) [N] with A t + w = 0 within [t_min, t_max], closest to t_ref.
@@ -171,7 +179,10 @@ def distribute_tensions(A, w, t_min, t_max, *, t_ref=None, method: str = "qp", n
     As, los, his, trs = A / sw[:, None, :], lo * sw, hi * sw, tr * sw
     if method == "closed_form":
         t = _improved_closed_form(As, w, los, his, trs) / sw
-    elif m - 6 == 2 or m - 6 == 1:
+    elif m - 6 == 2:  # the common case (8 cables): compiled, the same enumeration as _qp_polygon
+        t = _k.qp_polygon2(np.ascontiguousarray(As), np.ascontiguousarray(w), np.ascontiguousarray(los),
+                           np.ascontiguousarray(his), np.ascontiguousarray(trs)) / sw
+    elif m - 6 == 1:
         t = _qp_polygon(As, w, los, his, trs) / sw
     else:
         t = _qp_slsqp(As, w, los, his, trs) / sw
@@ -182,8 +193,7 @@ def distribute_tensions(A, w, t_min, t_max, *, t_ref=None, method: str = "qp", n
     reason = np.full(n, "", dtype=object)
     bad = np.where(~feasible)[0]
     if bad.size:
-        reason[bad] = _report(t[bad], lo[bad], hi[bad], names, tol_n)
-    reason = np.where(~feasible & (reason == ""), "the cables cannot balance the load (rank deficient)", reason)
+        reason[bad] = infeasibility_report(t[bad], lo[bad], hi[bad], names, tol_n)
     sh = lambda x, extra=(): x.reshape(batch + extra)  # noqa: E731
     return TensionResult(tensions=sh(t, (m,)), feasible=sh(feasible), reason=sh(reason.astype(str)),
                          margin_n=sh(margin), residual_n=sh(res), method=method)
