@@ -58,7 +58,7 @@ CASES = [
     # aim
     Case("aim", ("aim", "--plant", "mosaic-30m", "--date", DAY, "--step", "10"), ("'10'", "unit")),
     Case("aim", ("aim", "--plant", "mosaic-30m", "--date", DAY, "--step", "-5min"), ("'-5min'", "duration")),
-    Case("aim", ("aim", "--plant", "mosaic-30m", "--date", DAY, "--step", "30D"), ("'30D'", "between")),
+    Case("aim", ("aim", "--plant", "mosaic-30m", "--date", DAY, "--step", "30D"), ("'30D'", "at most 1D")),
     Case("aim", ("aim", "--plant", "mosaic-30m", "--date", DAY, "--plot", "{d}/afile/sun.png"),
          ("afile", "regular file")),
     Case("aim", ("aim", "--plant", "mosaic-30m", "--date", DAY, "--plot", "{d}/sun.jpg"), ("sun.jpg", ".png")),
