@@ -183,7 +183,7 @@ CASES = [
     Case("cdpr", ("cdpr", "fk", "--plant", "mosaic-30m", "--lengths",
                   "23.377,19.808,23.377,19.808,23.377,19.808,23.377,19.808"), ("safe working load", "30000 N")),
     Case("cdpr", ("cdpr", "workspace", "--plant", "mosaic-30m", "--step", "10"), ("'10'", "unit")),
-    Case("cdpr", ("cdpr", "workspace", "--plant", "mosaic-30m", "--step", "60D"), ("'60D'", "between")),
+    Case("cdpr", ("cdpr", "workspace", "--plant", "mosaic-30m", "--step", "60D"), ("'60D'", "at most 31D")),
     Case("cdpr", ("cdpr", "workspace", "--plant", "mosaic-30m", "--plot", "{d}/afile/w.png"),
          ("afile", "regular file")),
     Case("cdpr", ("cdpr", "ik", "--plant", "{d}/inf.toml", "--time", TIME), ("receiver.mass_kg", "finite")),
