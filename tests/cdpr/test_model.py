@@ -259,3 +259,35 @@ def test_model_with_compliant_towers(mosaic, pose_typical):
     assert bool(info.converged) and np.abs(f.T_W_R[:3, 3] - pose_typical[:3, 3]).max() < 1e-4
     with pytest.raises(ValueError, match="towers must be one of"):
         CableRobotModel(mosaic, towers="soft")
+
+
+@pytest.mark.parametrize("towers", ["rigid", "compliant"])
+def test_null_space_tension_change_keeps_the_pose(mosaic, year_poses, towers):
+    """IK holding t0 + dt (dt in the wrench matrix's null space) at 6 aim poses of the year: the nominal
+    model's own FK of those lengths is the same pose to 0.1 mm (the equilibrium did not move), the
+    tensions stay within the plant's bounds, and where no bound is near they changed by dt (to the
+    catenaries' turn of the wrench matrix: 5 % of the amplitude)."""
+    from cabletrack.control.nominal import nominal_model
+
+    mdl = nominal_model(mosaic, "catenary", towers=towers)
+    lo, hi = mosaic.cable.tension_min_n, mosaic.cable.tension_max_n
+    f0 = np.zeros(3)
+    for T in year_poses[::7]:
+        r0 = mdl.ik(T, f0)
+        N = mdl.null_space(T)
+        assert N.shape == (8, 2) and np.allclose(N.T @ N, np.eye(2), atol=1e-12)
+        assert np.abs(mdl.wrench_matrix(T) @ N).max() < 1e-9
+        for phi in (0.3, 2.2, 4.1):
+            v = N @ [np.cos(phi), np.sin(phi)]
+            dt = 2000.0 * v / np.abs(v).max()
+            r = mdl.ik(T, f0, tension_change_n=dt)
+            assert bool(r.feasible)
+            assert lo - 1e-6 <= r.tensions.min() and r.tensions.max() <= hi + 1e-6
+            fk, info = mdl.fk(r.unstretched_lengths, f0, T)
+            assert info.converged
+            assert np.linalg.norm(fk.T_W_R[:3, 3] - T[:3, 3]) < 1e-4
+            assert np.linalg.norm(fk.T_W_R[:3, 2] - T[:3, 2]) < 1e-5
+            free = (r0.tensions + dt > lo + mdl.tension_margin_n + 300) & (r0.tensions + dt < hi - 300)
+            if free.all():
+                assert np.abs(r.tensions - r0.tensions - dt).max() < 0.05 * 2000.0
+        assert mdl.ik(T, f0) is r0  # the plain IK is still the cached one

@@ -154,3 +154,51 @@ def test_tension_guard_acts_only_outside_its_band_and_in_the_null_space(mosaic):
     before = ctrl.delta.copy()
     ctrl.regulate_tensions(low)
     assert ctrl.delta[0] < before[0]
+
+
+def test_tension_excitation_turns_in_the_null_space(mosaic):
+    """With TensionExcitation the commanded tensions turn around the null space while the commanded
+    pose stays the target: the nominal model's FK of the commanded lengths is the target to 0.1 mm,
+    every planned tension within the plant's bounds, the largest change reaching the amplitude after
+    the ramp, and the wrench of the change is zero."""
+    from cabletrack.control.controller import TensionExcitation
+    from cabletrack.control.nominal import nominal_model
+
+    ex = TensionExcitation(amplitude_n=1500.0, period_s=120.0, ramp_s=20.0)
+    ctrl = TrackingController(mosaic, closed_loop=False, check_lengths=False, excitation=ex)
+    target = _target(mosaic)
+    ref = nominal_model(mosaic)
+    lo, hi = mosaic.cable.tension_min_n, mosaic.cable.tension_max_n
+    changes = []
+    for k in range(200):
+        cmd = ctrl.step(k * 5.0, target, True, None, np.zeros(3))
+        if cmd.rate_limited:
+            continue
+        assert lo <= cmd.tensions_n.min() and cmd.tensions_n.max() <= hi
+        changes.append(cmd.tension_change_n)
+        if k % 6 == 0:
+            fk, info = ref.fk(cmd.lengths_m, np.zeros(3), cmd.T_cmd)
+            assert info.converged and np.linalg.norm(fk.T_W_R[:3, 3] - target[:3, 3]) < 1e-4
+    changes = np.array(changes)
+    assert len(changes) > 50
+    assert np.abs(changes[-24:]).max() == pytest.approx(1500.0, rel=0.05)
+    ref.ik(target, np.zeros(3))
+    A = ref.wrench_matrix(target)
+    assert np.abs(A[:3] @ changes[-24:].T).max() < 0.05 * 1500.0  # force balance of the change
+    # one turn: the change comes back (period 120 s = 24 steps)
+    assert np.abs(changes[-1] - changes[-25]).max() < 0.05 * 1500.0
+    # off: no change at all, the lengths are the plain IK's
+    plain = TrackingController(mosaic, closed_loop=False, check_lengths=False)
+    for k in range(3):
+        c2 = plain.step(k * 5.0, target, True, None, np.zeros(3))
+    assert np.all(c2.tension_change_n == 0)
+
+
+def test_tension_excitation_validates(mosaic):
+    from cabletrack.control.controller import TensionExcitation
+
+    for bad in (dict(amplitude_n=0), dict(amplitude_n=float("nan")), dict(period_s=-1), dict(ramp_s=-2)):
+        with pytest.raises(ValueError, match="excitation"):
+            TensionExcitation(**bad)
+    with pytest.raises(ValueError, match="half the cables' tension range"):
+        TrackingController(mosaic, excitation=TensionExcitation(amplitude_n=20000.0))

@@ -14,7 +14,15 @@ Parameters (per cable ``c``; per tower ``k`` where the plant's towers have a ``s
 - ``offset_c`` [m]: the unstretched length's offset (homing), added to what the drum paid out;
 - ``drum_c`` [1]: the drum's radius over the nominal one, minus 1, applied to the rope paid out since
   homing at ``home_lengths_m`` (the stow pose);
-- ``tower_k`` [1]: the tower's stiffness (E I, E A, guys together) over the plant file's, minus 1.
+- ``tower_k`` [1]: the tower's stiffness (E I, E A, guys together) over the plant file's, minus 1;
+- with ``pose_bias=True``, six more common to all samples: ``bias_rx, bias_ry, bias_rz`` [rad] and
+  ``bias_x, bias_y, bias_z`` [m], the measured poses' common error (the camera network's calibration
+  errors bias every pose of a run about the same way): the true attachment points are
+  ``c + exp(bias_r) (B - c) + bias_t`` with ``B`` the measured ones and ``c`` the samples' mean centre.
+  A common translation of the poses is the same as one of all the exits, so the data cannot tell it:
+  its prior (the camera network's calibration uncertainty, ``Prior.bias_position_m``) holds it, and
+  the exits' sigmas then include it (honest where the bias shows; without the term the fit takes the
+  bias for exit offsets and their sigmas leave it out).
 
 The true unstretched length is then ``(L_home + (L - L_home)(1 + drum_c) + offset_c)(1 + alpha dT)``
 (alpha the rope's thermal expansion, dT the cable temperature above the plant's reference); the model's
@@ -64,7 +72,8 @@ from .geometry import EZ, attachment_points_world, chord_tangent, robot_from_pla
 from .supports import exit_displacements, exit_flexibility, tower_forces
 
 __all__ = ["Samples", "Prior", "Identification", "identify", "predict_lengths", "parameter_names", "information_gain",
-           "identified_plant", "identified_model",
+           "identified_plant", "identified_model", "design_calibration", "excitation_samples",
+           "CalibrationDesign",
            "TensionNoise"]
 
 CABLE_PARAMS = ("exit_x", "exit_y", "exit_z", "ea", "mass", "offset", "drum")
@@ -91,10 +100,13 @@ class Prior:
     offset_m: float = 0.01
     drum: float = 0.005
     tower: float = 0.3
+    bias_rotation_rad: float = 3e-4
+    bias_position_m: float = 0.003
 
-    def sigmas(self, m: int, k: int) -> np.ndarray:
+    def sigmas(self, m: int, k: int, pose_bias: bool = False) -> np.ndarray:
         per = [self.exit_m] * 3 + [self.ea, self.mass, self.offset_m, self.drum]
-        return np.array(per * m + [self.tower] * k, float)
+        bias = [self.bias_rotation_rad] * 3 + [self.bias_position_m] * 3 if pose_bias else []
+        return np.array(per * m + [self.tower] * k + bias, float)
 
 
 @dataclass
@@ -123,13 +135,20 @@ class Identification:
     def value(self, name: str) -> float:
         return float(self.estimate[self.names.index(name)])
 
+    def indices(self, prefix: str) -> np.ndarray:
+        """Indices of the parameters whose names start with prefix ('tower[', 'bias_')."""
+        return np.array([i for i, nm in enumerate(self.names) if nm.startswith(prefix)], int)
+
     def cable_parameters(self, m: int) -> dict:
         """The estimate as arrays: exit_offsets_m (m, 3), ea_scale (m,), mass_scale (m,),
-        length_offset_m (m,), drum_scale (m,), tower_stiffness_scale (k,)."""
+        length_offset_m (m,), drum_scale (m,), tower_stiffness_scale (k,), pose_bias (6,) (rotation
+        vector [rad], translation [m]; zeros without the term)."""
         x = self.estimate[:7 * m].reshape(m, 7)
+        b = self.indices("bias_")
         return {"exit_offsets_m": x[:, :3], "ea_scale": 1 + x[:, 3], "mass_scale": 1 + x[:, 4],
                 "length_offset_m": x[:, 5], "drum_scale": 1 + x[:, 6],
-                "tower_stiffness_scale": 1 + self.estimate[7 * m:]}
+                "tower_stiffness_scale": 1 + self.estimate[self.indices("tower[")],
+                "pose_bias": self.estimate[b] if len(b) else np.zeros(6)}
 
 
 def _compliant_towers(plant):
@@ -139,8 +158,12 @@ def _compliant_towers(plant):
     return towers, of_cable
 
 
-def parameter_names(plant, towers: str = "rigid") -> tuple[list, list]:
-    """Names and units of the parameter vector for a plant ('rigid' towers: no tower parameters)."""
+BIAS_PARAMS = ("bias_rx", "bias_ry", "bias_rz", "bias_x", "bias_y", "bias_z")
+
+
+def parameter_names(plant, towers: str = "rigid", pose_bias: bool = False) -> tuple[list, list]:
+    """Names and units of the parameter vector for a plant ('rigid' towers: no tower parameters;
+    pose_bias: the six common pose-bias parameters at the end)."""
     names, units = [], []
     for c in plant.cables:
         names += [f"{p}[{c.name}]" for p in CABLE_PARAMS]
@@ -149,6 +172,9 @@ def parameter_names(plant, towers: str = "rigid") -> tuple[list, list]:
         for t in _compliant_towers(plant)[0]:
             names.append(f"tower[{t}]")
             units.append("1")
+    if pose_bias:
+        names += list(BIAS_PARAMS)
+        units += ["rad"] * 3 + ["m"] * 3
     return names, units
 
 
@@ -156,7 +182,7 @@ class _Problem:
     """The residuals of one identification: the plant, the samples and the noise model."""
 
     def __init__(self, plant, samples: Samples, kinematics, towers, tension_noise, model_sigma_m,
-                 tower_passes):
+                 tower_passes, pose_bias: bool = False):
         if kinematics not in ("catenary", "straight"):
             raise ValueError(f"kinematics must be 'catenary' or 'straight', got {kinematics!r}")
         if towers not in ("rigid", "compliant"):
@@ -176,19 +202,34 @@ class _Problem:
         dT = (np.zeros(samples.n) if samples.temperature_c is None
               else samples.temperature_c - plant.site.temperature_c)
         self.thermal = 1.0 + plant.cable.thermal_expansion_per_k * dT  # (n,)
-        self.p = 7 * self.m + self.k
+        self.bias = bool(pose_bias)
+        self.c_bias = samples.T_W_R[:, :3, 3].mean(axis=0)  # the bias rotation's centre [m]
+        self.p = 7 * self.m + self.k + (6 if self.bias else 0)
         self.sigma_L = self._length_sigma(tension_noise, model_sigma_m)
+
+    def prior_sigmas(self, prior: "Prior") -> np.ndarray:
+        return prior.sigmas(self.m, self.k, self.bias)
 
     def unpack(self, theta):
         x = theta[:7 * self.m].reshape(self.m, 7)
-        tw = 1.0 + theta[7 * self.m:]
+        tw = 1.0 + theta[7 * self.m:7 * self.m + self.k]
         return x[:, :3], 1 + x[:, 3], 1 + x[:, 4], x[:, 5], x[:, 6], tw
+
+    def corrected_B(self, theta):
+        """The attachment points (n, m, 3) [m] with the pose bias of theta removed (module docstring)."""
+        if not self.bias:
+            return self.B
+        from cabletrack.geometry import R_from_rvec
+
+        b = theta[7 * self.m + self.k:]
+        R = R_from_rvec(b[:3])
+        return self.c_bias + (self.B - self.c_bias) @ R.T + b[3:]
 
     def model_lengths(self, theta, tensions=None, B=None):
         """The model's unstretched lengths (n, m) [m] at the measured poses and tensions."""
         d_exit, ea_s, mass_s, _, _, tw = self.unpack(theta)
         T = self.s.tensions_n if tensions is None else tensions
-        B = self.B if B is None else B
+        B = self.corrected_B(theta) if B is None else B
         r0 = self.robot
         ea = np.asarray(r0.ea_n, float) * ea_s
         wl = np.asarray(r0.weight_per_length_n_m, float) * mass_s
@@ -252,6 +293,8 @@ class _Problem:
                 P[c, 7 * j:7 * j + 7] = True
             if self.C is not None and self.tower_of[c] >= 0:
                 P[c, 7 * m + self.tower_of[c]] = True
+        if self.bias:
+            P[:, 7 * m + self.k:] = True
         return P
 
     def jacobian(self, theta, step):
@@ -320,7 +363,8 @@ def predict_lengths(plant, theta, samples: Samples, *, kinematics="catenary", to
 
 def identify(plant, samples: Samples, *, kinematics: str = "catenary", towers: str = "rigid",
              prior: Prior | None = Prior(), tension_noise: TensionNoise = TensionNoise(),
-             model_sigma_m: float = 2e-4, tower_passes: int = 4, max_nfev: int = 30) -> Identification:
+             model_sigma_m: float = 2e-4, tower_passes: int = 4, max_nfev: int = 30,
+             pose_bias: bool = False) -> Identification:
     """Weighted nonlinear least squares of the robot's parameters on samples (see the module docstring).
 
     plant: the nominal Plant; samples: :class:`Samples`; kinematics: 'catenary' or 'straight' (as the
@@ -328,11 +372,13 @@ def identify(plant, samples: Samples, *, kinematics: str = "catenary", towers: s
     stiffness per tower with a structure); prior: :class:`Prior` or None (no prior: unidentifiable
     combinations then make the covariance singular, reported as infinite sigmas); tension_noise:
     :class:`TensionNoise`; model_sigma_m [m]: a floor on every residual's sigma (the model's own
-    error); tower_passes: fixed-point passes on the towers' deflection.
+    error); tower_passes: fixed-point passes on the towers' deflection; pose_bias: estimate the
+    measured poses' common bias (six parameters, module docstring) under the prior's
+    ``bias_rotation_rad`` and ``bias_position_m``.
     """
-    pr = _Problem(plant, samples, kinematics, towers, tension_noise, model_sigma_m, tower_passes)
-    names, units = parameter_names(plant, towers if pr.k else "rigid")
-    sig_prior = (Prior() if prior is None else prior).sigmas(pr.m, pr.k)
+    pr = _Problem(plant, samples, kinematics, towers, tension_noise, model_sigma_m, tower_passes, pose_bias=pose_bias)
+    names, units = parameter_names(plant, towers if pr.k else "rigid", pose_bias=pose_bias)
+    sig_prior = pr.prior_sigmas(Prior() if prior is None else prior)
     use_prior = prior is not None
     # unknowns in prior sigmas (well scaled); the prior's residuals are then the unknowns themselves
     fun_data = lambda z: pr.residuals(z * sig_prior)  # noqa: E731
@@ -375,7 +421,7 @@ def identify(plant, samples: Samples, *, kinematics: str = "catenary", towers: s
             "message": str(sol.message), "n_samples": int(pr.s.n), "n_residuals": int(nres),
             "rms_mm": float(1e3 * np.sqrt(np.mean((L_model - L_paid) ** 2))),
             "kinematics": kinematics, "towers": towers, "prior": prior.__dict__ if use_prior else None,
-            "tension_noise": tension_noise.__dict__, "model_sigma_m": model_sigma_m}
+            "tension_noise": tension_noise.__dict__, "model_sigma_m": model_sigma_m, "pose_bias": bool(pose_bias)}
     return Identification(names, units, sol.x * sig_prior, cov, sigma, sig_prior, sv, weak, info)
 
 
@@ -429,11 +475,14 @@ class _IdentifiedModel:
     def _true(self, cmd):
         return self._h + (np.asarray(cmd, float) - self._h) * self._s + self._o
 
-    def ik(self, T_W_R, force_W):
+    def ik(self, T_W_R, force_W, *, tension_change_n=None):
         import dataclasses
 
-        r = self._m.ik(T_W_R, force_W)
+        r = self._m.ik(T_W_R, force_W, tension_change_n=tension_change_n)
         return dataclasses.replace(r, unstretched_lengths=self._cmd(r.unstretched_lengths))
+
+    def null_space(self, T_W_R):
+        return self._m.null_space(T_W_R)
 
     def fk(self, lengths_m, force_W, T_prior, *, max_iterations: int = 30):
         return self._m.fk(self._true(lengths_m), force_W, T_prior, max_iterations=max_iterations)
@@ -453,9 +502,115 @@ def information_gain(plant, result: Identification, candidates: Samples, *, kine
     residuals' Jacobian (m, p), Sigma the result's covariance; the D-optimal criterion of experiment
     design). Candidates are Samples at the poses one could visit, with the tensions one would hold
     there (the nominal IK's, say) and their lengths (unused); the larger, the more the pose teaches."""
-    pr = _Problem(plant, candidates, kinematics, towers, tension_noise, model_sigma_m, tower_passes)
+    pr = _Problem(plant, candidates, kinematics, towers, tension_noise, model_sigma_m, tower_passes,
+                  pose_bias=bool(result.info.get("pose_bias", False)))
     if pr.p != len(result.estimate):
         raise ValueError(f"candidates give {pr.p} parameters, the result has {len(result.estimate)}")
     J = pr.jacobian(result.estimate, 1e-3 * result.prior_sigma).reshape(candidates.n, pr.m, pr.p)
     M = np.einsum("nip,pq,njq->nij", J, result.covariance, J) + np.eye(pr.m)
     return 0.5 * np.linalg.slogdet(M)[1]
+
+
+@dataclass
+class CalibrationDesign:
+    """The result of :func:`design_calibration`: T_W_R (k, 4, 4) the chosen poses in visiting order;
+    index (k,) their indices among the candidates; gain_nat (k,) the information each added when it
+    was chosen [nat] (greedy, in the order chosen: ``order``); order (k,) the rank of each visited pose
+    in the greedy choice; total_nat: the information the sweep adds to the base, 0.5 log det
+    (I_with / I_base) [nat]; info: candidates, phases, amplitude_n, kinematics, towers."""
+
+    T_W_R: np.ndarray
+    index: np.ndarray
+    gain_nat: np.ndarray
+    order: np.ndarray
+    total_nat: float
+    info: dict = field(default_factory=dict)
+
+
+def excitation_samples(model, T_W_R, *, amplitude_n: float = 2000.0, phases: int = 4) -> tuple[Samples, np.ndarray]:
+    """Samples (lengths, tensions; poses exact) a controller's model would hold at poses T_W_R (k, 4, 4)
+    with its tensions turned in the null space (as ``control.TensionExcitation``: the largest cable's
+    change amplitude_n [N], at ``phases`` angles around the circle; phases 1 or amplitude 0: the plain
+    IK), and the candidate index of each sample. Infeasible poses are left out."""
+    T_W_R = np.asarray(T_W_R, float).reshape(-1, 4, 4)
+    f0 = np.zeros(3)
+    Ts, Ls, ts, which = [], [], [], []
+    for i, T in enumerate(T_W_R):
+        r0 = model.ik(T, f0)
+        if not bool(r0.feasible):
+            continue
+        changes = [None]
+        if amplitude_n > 0 and phases > 1:
+            N = model.null_space(T)
+            changes = []
+            for phi in 2 * np.pi * np.arange(phases) / phases:
+                v = N @ np.array([np.cos(phi), np.sin(phi)] + [0.0] * (N.shape[1] - 2))[:N.shape[1]]
+                changes.append(amplitude_n * v / max(np.max(np.abs(v)), 1e-12))
+        for ch in changes:
+            r = model.ik(T, f0, tension_change_n=ch)
+            Ts.append(T)
+            Ls.append(np.asarray(r.unstretched_lengths, float))
+            ts.append(np.asarray(r.tensions, float))
+            which.append(i)
+    if not Ts:
+        raise ValueError("no candidate pose is feasible")
+    home = Ls[0] * 0  # unused by the Jacobian of the model's lengths (the drum term's slope is the lengths')
+    return Samples(np.array(Ts), np.array(Ls), np.array(ts), home), np.array(which)
+
+
+def design_calibration(plant, model, candidates_T_W_R, n_poses: int, *, base: Samples | None = None,
+                       amplitude_n: float = 2000.0, phases: int = 4, kinematics: str = "catenary",
+                       towers: str = "rigid", prior: Prior = Prior(), tension_noise: TensionNoise = TensionNoise(),
+                       model_sigma_m: float = 2e-4, start_T_W_R=None, pose_bias: bool = False) -> CalibrationDesign:
+    """A calibration sweep chosen by D-optimal design: n_poses of the candidate poses (k, 4, 4) that
+    add the most information, ``0.5 log det(I + J_i Sigma J_i^T)`` [nat] (information_gain's
+    criterion), to the prior plus the base samples (e.g. the day's aim poses), chosen greedily one
+    pose at a time with Sigma updated after each (a pose's rows are its ``phases`` excitation samples,
+    :func:`excitation_samples`, as the controller's ``TensionExcitation`` would hold it); then ordered
+    for visiting by nearest neighbour from start_T_W_R (default the first chosen). model: the
+    controller's model (cdpr.CableRobotModel) that gives the tensions held there."""
+    if n_poses < 1:
+        raise ValueError(f"n_poses must be >= 1, got {n_poses}")
+    cand, which = excitation_samples(model, candidates_T_W_R, amplitude_n=amplitude_n, phases=phases)
+    pr = _Problem(plant, cand, kinematics, towers, tension_noise, model_sigma_m, 4, pose_bias=pose_bias)
+    sig = pr.prior_sigmas(prior)
+    J = pr.jacobian(np.zeros(pr.p), 1e-3 * sig).reshape(cand.n, pr.m, pr.p) * sig  # in prior sigmas
+    info = np.eye(pr.p)
+    if base is not None and base.n:
+        pb = _Problem(plant, base, kinematics, towers, tension_noise, model_sigma_m, 4, pose_bias=pose_bias)
+        Jb = pb.jacobian(np.zeros(pb.p), 1e-3 * sig) * sig
+        info = info + Jb.T @ Jb
+    base_logdet = np.linalg.slogdet(info)[1]
+    poses = np.unique(which)
+    rows = {i: J[which == i].reshape(-1, pr.p) for i in poses}
+    chosen, gains = [], []
+    Sigma = np.linalg.inv(info)
+    for _ in range(min(n_poses, len(poses))):
+        best, best_g = None, -np.inf
+        for i in poses:
+            if i in chosen:
+                continue
+            Ji = rows[i]
+            g = 0.5 * np.linalg.slogdet(np.eye(len(Ji)) + Ji @ Sigma @ Ji.T)[1]
+            if g > best_g:
+                best, best_g = i, g
+        chosen.append(best)
+        gains.append(best_g)
+        Ji = rows[best]
+        info = info + Ji.T @ Ji
+        Sigma = np.linalg.inv(info)
+    total = 0.5 * (np.linalg.slogdet(info)[1] - base_logdet)
+    T_all = np.asarray(candidates_T_W_R, float).reshape(-1, 4, 4)
+    # visiting order: nearest neighbour (by the receiver's centre) from the start
+    left = list(range(len(chosen)))
+    here = T_all[chosen[0], :3, 3] if start_T_W_R is None else np.asarray(start_T_W_R, float)[:3, 3]
+    visit = []
+    while left:
+        j = min(left, key=lambda q: np.linalg.norm(T_all[chosen[q], :3, 3] - here))
+        visit.append(j)
+        left.remove(j)
+        here = T_all[chosen[j], :3, 3]
+    idx = np.array([chosen[j] for j in visit])
+    return CalibrationDesign(T_all[idx], idx, np.array([gains[j] for j in visit]), np.array(visit), float(total),
+                             {"candidates": int(len(poses)), "phases": int(phases), "amplitude_n": float(amplitude_n),
+                              "kinematics": kinematics, "towers": towers, "pose_bias": pose_bias})

@@ -178,9 +178,18 @@ class CableRobotModel:
     def _wrench(force_W):
         return np.concatenate([np.asarray(force_W, dtype=float), np.zeros(3)])
 
-    def ik(self, T_W_R, force_W) -> IKResult:
+    def ik(self, T_W_R, force_W, *, tension_change_n=None) -> IKResult:
         """cdpr's inverse kinematics of one pose (4, 4) under the plant's loads plus force_W (3,) [N]
-        at the receiver's centre; planned above tension_min + margin where it can be."""
+        at the receiver's centre; planned above tension_min + margin where it can be.
+
+        tension_change_n (n,) [N]: a change of the internal tensions (the excitation of the robot's
+        self-calibration), a vector of the wrench matrix's null space (:meth:`null_space`): the tensions
+        are distributed again toward ``t0 + tension_change_n`` (t0 the plain IK's) within the same
+        bounds, so they stay within them (the change is clipped where a bound is reached). The pose and
+        the load are the same, so the receiver's equilibrium is too; only the cables' stretch, sag and
+        the towers' loads change."""
+        if tension_change_n is not None and np.any(np.asarray(tension_change_n) != 0):
+            return self._ik_changed(T_W_R, force_W, np.asarray(tension_change_n, dtype=float))
         T = np.asarray(T_W_R, dtype=float)
         f = np.asarray(force_W, dtype=float)
         last = self._ik_last
@@ -198,6 +207,36 @@ class CableRobotModel:
             # kept (mosaic-30m's winter afternoons with its first, 12 m lower exits), plan within the bounds
             r = inverse_kinematics(self.plant, T, **kw)
         self._ik_last = (T.copy(), f.copy(), r, None)
+        return r
+
+    def null_space(self, T_W_R) -> np.ndarray:
+        """(n, k) [1] an orthonormal basis of the wrench matrix's null space at T_W_R (4, 4) (k = 2 for 8
+        cables on 6 degrees of freedom): tension changes along it balance themselves and do not move
+        the receiver."""
+        A = self.wrench_matrix(T_W_R)
+        _, s, Vt = np.linalg.svd(A)
+        rank = int(np.sum(s > 1e-9 * s.max()))
+        return Vt[rank:].T.copy()
+
+    def _ik_changed(self, T_W_R, force_W, change_n):
+        T = np.asarray(T_W_R, dtype=float)
+        f = np.asarray(force_W, dtype=float)
+        last = getattr(self, "_ik_changed_last", None)
+        if (last is not None and np.array_equal(last[0], T) and np.array_equal(last[1], f)
+                and np.array_equal(last[2], change_n)):
+            return last[3]
+        r0 = self.ik(T, f)
+        if not bool(r0.feasible):
+            return r0
+        kw = dict(external_wrench=self._wrench(f), warm_start=r0, model=self.cable_model,
+                  tension_reference=np.asarray(r0.tensions, float) + change_n, **self.props)
+        if self.towers != "rigid":
+            kw["towers"] = self.towers
+        floor = self.plant.cable.tension_min_n + self.tension_margin_n if self.tension_margin_n > 0 else None
+        r = inverse_kinematics(self.plant, T, tension_floor_n=floor, **kw)
+        if not bool(r.feasible):
+            r = r0  # never worse than without the excitation
+        self._ik_changed_last = (T.copy(), f.copy(), change_n.copy(), r)
         return r
 
     def fk(self, lengths_m, force_W, T_prior, *, max_iterations: int = 30) -> tuple[FKResult, FKInfo]:

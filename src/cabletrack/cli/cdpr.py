@@ -390,6 +390,28 @@ def chain_cmd(
                   f"tower's foot); pulley loss {pulley_loss:.1%}; winches homed at the stow pose; no wind")
 
 
+def _twin_pose_bias(arrays, idx, centre):
+    """The twin's common pose error over its samples idx as the bias parameters (rotation vector [rad],
+    translation [m]) that map the measured poses onto the true ones best (least squares over the
+    centres and the axes about centre (3,) [m])."""
+    from cabletrack.geometry import R_from_rvec
+
+    meas = arrays["meas_center_m"][idx]
+    true = arrays["true_center_m"][idx]
+    ax_m = R_from_rvec(arrays["meas_rotvec_rad"][idx])[:, :, 2]
+    ax_t = arrays["true_axis"][idx]
+    # small rotation w and translation t: true - meas = w x (meas - centre) + t; axes: true - meas = w x ax_m
+    rows, rhs = [], []
+    for q, d, moves in ((meas - centre, true - meas, True), (ax_m, ax_t - ax_m, False)):
+        for k in range(len(q)):
+            X = np.array([[0, q[k, 2], -q[k, 1]], [-q[k, 2], 0, q[k, 0]], [q[k, 1], -q[k, 0], 0]])  # X w = w x q
+            rows.append(np.hstack([X, np.eye(3) if moves else np.zeros((3, 3))]))
+            rhs.append(d[k])
+    M = np.vstack(rows)
+    x, *_ = np.linalg.lstsq(M, np.concatenate(rhs), rcond=None)
+    return x
+
+
 @app.command("identify")
 def identify_cmd(
     plant: str = typer.Option(..., "--plant", help="Preset or TOML file: the nominal plant."),
@@ -399,8 +421,13 @@ def identify_cmd(
                                            "folder; its measured poses, commanded lengths and load cells, and on "
                                            "the twin the true values to compare with."),
     every: int = typer.Option(1, "--every", help="With --simulation: every n-th usable step."),
-    max_samples: int = typer.Option(400, "--max-samples", help="With --simulation: at most this many samples, "
-                                    "spread over the run."),
+    max_samples: int = typer.Option(400, "--max-samples", help="With --simulation: at most this many samples of "
+                                    "the day's tracking, spread over it."),
+    max_calibration_samples: int = typer.Option(200, "--max-calibration-samples", help="With --simulation: at most "
+                                                "this many of its calibration sweep (simulate --calibration)."),
+    pose_bias: bool = typer.Option(True, "--pose-bias/--no-pose-bias", help="Estimate the measured poses' common "
+                                   "bias (the camera network's calibration errors: 6 parameters, under a prior of "
+                                   "3 mm and 0.3 mrad per axis), so that the exits' sigmas include it."),
     write_samples: Path | None = typer.Option(None, "--write-samples", help="With --simulation: also write the "
                                               "samples used as a samples file."),
     kinematics: str | None = typer.Option(None, "--kinematics", help="Cable model: catenary or straight (default: "
@@ -439,7 +466,8 @@ def identify_cmd(
         if settings.get("plant") != p.name:
             fail(f"--simulation {simulation} is a run of {settings.get('plant')!r}, not of {p.name!r}")
         try:
-            s, idx = samples_from_run(p, arrays, settings, every=every, max_samples=max_samples)
+            s, idx = samples_from_run(p, arrays, settings, every=every, max_samples=max_samples,
+                                      max_calibration_samples=max_calibration_samples)
         except ValueError as err:
             fail(f"--simulation {simulation}: {err}")
         kin_run, towers_run, _ = run_models(settings)
@@ -463,11 +491,15 @@ def identify_cmd(
     if towers not in ("rigid", "compliant"):
         fail(f"--towers must be rigid or compliant, got {towers!r}")
     try:
-        r = identify(p, s, kinematics=kinematics, towers=towers)
+        r = identify(p, s, kinematics=kinematics, towers=towers, pose_bias=pose_bias)
     except ValueError as err:
         fail(str(err))
     if truth is not None and len(truth) != len(r.estimate):
         truth = np.concatenate([truth, np.zeros(len(r.estimate) - len(truth))])[:len(r.estimate)]
+    if truth is not None and pose_bias and simulation is not None:
+        # the twin's measured poses' common bias over the samples: mean (measured - true), for the table
+        b = r.indices("bias_")
+        truth[b] = _twin_pose_bias(arrays, idx, s.T_W_R[:, :3, 3].mean(axis=0))
     rows = []
     for j, (name, unit) in enumerate(zip(r.names, r.units)):
         row = {"name": name, "unit": unit, "estimate": float(r.estimate[j]), "sigma": float(r.sigma[j]),
@@ -489,7 +521,8 @@ def identify_cmd(
         result["errors_vs_true"] = {
             "exit_max_mm": float(1e3 * np.abs(e[:, :3]).max()), "exit_norm_max_mm": float(1e3 * np.linalg.norm(e[:, :3], axis=1).max()),
             "ea_max_percent": float(100 * np.abs(e[:, 3]).max()),
-            "tower_max_percent": float(100 * np.abs((r.estimate - truth)[7 * m:]).max()) if len(truth) > 7 * m else None,
+            "tower_max_percent": (float(100 * np.abs((r.estimate - truth)[r.indices("tower[")]).max())
+                                  if len(r.indices("tower[")) else None),
             "offset_max_mm": float(1e3 * np.abs(e[:, 5]).max()),
             "max_abs_error_sigmas": float(np.nanmax(np.abs([q["error_sigmas"] for q in rows if q["error_sigmas"] is not None])))}
     if out_path is not None:
@@ -525,3 +558,91 @@ def identify_cmd(
                              + ", ".join(f"{v:+.2f} {k}" for k, v in w["parameters"].items())))
     if truth is not None:
         console.print(escape(f"errors vs the twin's truth: {result['errors_vs_true']}"))
+
+
+@app.command("calibration-trajectory")
+def calibration_trajectory_cmd(
+    plant: str = typer.Option(..., "--plant", help="Preset or TOML file: the nominal plant."),
+    output: Path = typer.Option(..., "-o", "--output", help="Write the poses here (.json; simulate --calibration reads it)."),
+    poses: int = typer.Option(12, "--poses", help="How many poses the sweep visits."),
+    hold: str = typer.Option("5min", "--hold", help="Time at each pose, the slew to it included: 5min, 300s."),
+    candidates: str = typer.Option("2026-03-20,2026-09-22,2026-12-21", "--candidates",
+                                   help="Days (YYYY-MM-DD, comma-separated) whose aim poses are the candidates."),
+    every: str = typer.Option("30min", "--every", help="Candidate aim poses at this step of each day."),
+    day: str | None = typer.Option(None, "--day", help="The day of tracking the sweep adds to (YYYY-MM-DD): its aim "
+                                   "poses count as already measured, so the sweep picks what the day lacks."),
+    excite: float = typer.Option(2000.0, "--excite-tensions", help="The tension excitation's amplitude held at each "
+                                 "pose [N] (as simulate --excite-tensions; 0: none)."),
+    json: bool = typer.Option(False, "--json", help="Machine-readable output."),
+) -> None:
+    """A calibration sweep for the robot's self-calibration (before sunrise: the cameras see the LEDs at
+    night): the candidate aim poses of other days that tell the identification most (D-optimal design,
+    greedy), in visiting order, written for `simulate --calibration`."""
+    import pandas as pd
+
+    from cabletrack.cdpr.identify import design_calibration, excitation_samples
+    from cabletrack.control.nominal import nominal_model
+    from cabletrack.control.safety import stow_pose
+    from cabletrack.exchange.calibration_trajectory import write_trajectory
+    from cabletrack.exchange.provenance import versions
+    from cabletrack.optics import trajectory
+    from cabletrack.sun import day_times
+
+    p = load_plant_or_exit(plant)
+    _robot_or_exit(p)
+    out_path = output_file(output, "--output", suffixes=(".json",))
+    if poses < 1:
+        fail(f"--poses must be >= 1, got {poses}", key="--poses", value=poses, expected="a count >= 1")
+    hold_s = parsed(parse_duration, hold, "--hold", minimum_s=1.0, maximum_s=3600.0).total_seconds()
+    step = parsed(parse_duration, every, "--every", minimum_s=60.0, maximum_s=86400.0)
+    if not (np.isfinite(excite) and 0 <= excite <= 0.5 * (p.cable.tension_max_n - p.cable.tension_min_n)):
+        fail(f"--excite-tensions {excite:g}: expected 0 to {0.5 * (p.cable.tension_max_n - p.cable.tension_min_n):.0f} N "
+             "(half the cables' tension range)", key="--excite-tensions", value=excite, expected="a tension [N]")
+    days = [d.strip() for d in candidates.split(",") if d.strip()]
+    import datetime
+
+    for d in days + ([day] if day else []):
+        try:
+            datetime.date.fromisoformat(d)
+        except ValueError:
+            fail(f"not a date: {d!r}", key="--candidates" if d != day else "--day", value=d, expected="YYYY-MM-DD")
+    if not days:
+        fail("--candidates: give at least one day", key="--candidates", value=candidates, expected="YYYY-MM-DD,...")
+    towers = "compliant" if any(t.structure is not None for t in p.towers) else "rigid"
+    model = nominal_model(p, "catenary", towers=towers)
+    Ts, src = [], []
+    for d in days:
+        t, a = trajectory(p, day_times(d, p.site.timezone, step), trackable_only=True)
+        Ts += list(a.T_W_R)
+        src += [x.isoformat() for x in t]
+    if not Ts:
+        fail(f"no trackable aim pose on {', '.join(days)}", key="--candidates", value=candidates)
+    base = None
+    if day:
+        t, a = trajectory(p, day_times(day, p.site.timezone, step), trackable_only=True)
+        if len(t):
+            base, _ = excitation_samples(model, a.T_W_R, amplitude_n=excite)
+    try:
+        des = design_calibration(p, model, np.array(Ts), poses, base=base, amplitude_n=excite, towers=towers,
+                                 start_T_W_R=stow_pose(p))
+    except ValueError as err:
+        fail(str(err))
+    sources = [src[i] for i in des.index]
+    settings = {"candidates": days, "every": every, "day": day, "excite_tensions_n": excite, "towers": towers,
+                "kinematics": "catenary", "total_gain_nat": des.total_nat, "versions": versions()}
+    write_trajectory(out_path, p.name, des.T_W_R, hold_s, gains=des.gain_nat, sources=sources, extra={"settings": settings})
+    rows = [{"position_m": T[:3, 3], "axis": T[:3, 2], "gain_nat": g, "source": s_}
+            for T, g, s_ in zip(des.T_W_R, des.gain_nat, sources)]
+    if json:
+        print_json({"output": str(out_path), "hold_s": hold_s, "total_gain_nat": des.total_nat, "poses": rows})
+        return
+    tab = Table(title=escape(f"{p.name}: calibration sweep, {len(rows)} poses of {des.info['candidates']} candidates, "
+                             f"{hold_s:.0f} s each ({len(rows) * hold_s / 60:.0f} min); adds {des.total_nat:.1f} nat"),
+                box=box.SIMPLE_HEAD)
+    for col in ("#", "centre [m]", "axis", "gain [nat]", "from the aim pose of"):
+        tab.add_column(escape(col), justify="right", no_wrap=True)
+    for i, r in enumerate(rows):
+        tab.add_row(str(i + 1), "[" + ", ".join(f"{v:.2f}" for v in r["position_m"]) + "]",
+                    "[" + ", ".join(f"{v:+.2f}" for v in r["axis"]) + "]", f"{r['gain_nat']:.2f}", escape(r["source"]))
+    console.print(tab)
+    console.print(escape(f"written: {out_path}"))

@@ -33,7 +33,8 @@ def _save_arrays(path: Path, r) -> None:
 def run_simulation(plant, date: str, *, step_s: float, mode: str, seed: int, open_loop: bool, out: Path,
                    faults: bool = False, wind_m_s: float = 5.0, start=None, duration_s=None,
                    show_progress: bool = True, kinematics: str = "catenary", plant_source: str | None = None,
-                   towers: str = "rigid", nominal_towers: str | None = None) -> dict:
+                   towers: str = "rigid", nominal_towers: str | None = None, excitation=None,
+                   calibration=None, calibration_source: str | None = None) -> dict:
     """Run the closed loop (and the open loop on the same seed), write summary.json and report.html.
 
     ``plant_source`` (the preset's name or the TOML file) goes into the summary's provenance.
@@ -53,16 +54,24 @@ def run_simulation(plant, date: str, *, step_s: float, mode: str, seed: int, ope
                                 "kinematics": kinematics}}
     if towers != "rigid" or nominal_towers not in (None, "rigid"):  # the default run's inputs stay as they were
         summary["inputs"]["towers"] = {"true": towers, "nominal": nominal_towers or towers}
+    if excitation is not None:
+        from dataclasses import asdict
+
+        summary["inputs"]["excite_tensions"] = asdict(excitation)
+    if calibration is not None:
+        summary["inputs"]["calibration"] = {"file": calibration_source, "poses": len(calibration.T_W_R),
+                                            "hold_s": calibration.hold_s}
     summary["provenance"] = provenance(settings={**summary["inputs"], "start": None if start is None else str(start),
                                                  "duration_s": duration_s},
-                                       inputs=[plant_source or plant.name])
+                                       inputs=[plant_source or plant.name] + ([calibration_source] if calibration_source else []))
     runs = [("closed", True)] + ([("open", False)] if open_loop else [])
     results = {}
     for name, closed in runs:
         with progress(f"{name} loop (steps)", enabled=show_progress) as cb:
             r = run_day(plant, date, step_s=step_s, mode=mode, seed=seed, closed_loop=closed, wind=wind,
                         faults="default" if faults else None, start=start, duration_s=duration_s, progress=cb,
-                        kinematics=kinematics, towers=towers, nominal_towers=nominal_towers)
+                        kinematics=kinematics, towers=towers, nominal_towers=nominal_towers, excitation=excitation,
+                        calibration=calibration)
             results[name] = r
             _save_arrays(out / f"arrays_{name}.npz", r)
             interrupted = not r.finished and any("KeyboardInterrupt" in e.message for e in r.events
@@ -205,6 +214,14 @@ def simulate(
                                "(they lean under their cables, their stiffness off by up to 20 %; docs/cdpr.md)."),
     nominal_towers: str | None = typer.Option(None, "--nominal-towers", help="The controller's model of the towers: "
                                               "rigid or compliant (the plant file's stiffness); default as --towers."),
+    excite_tensions: float = typer.Option(0.0, "--excite-tensions", help="Excite the tensions while tracking, for "
+                                          "the self-calibration: the largest cable's change [N] as the tensions turn "
+                                          "in the null space (the receiver's pose stays); 0: off (default). Within "
+                                          "the cables' tension bounds, which clip it."),
+    excite_period: str = typer.Option("10min", "--excite-period", help="With --excite-tensions: one turn of the "
+                                      "excitation, with its unit: 10min, 600s."),
+    calibration: Path | None = typer.Option(None, "--calibration", help="A calibration sweep (the poses of `cabletrack "
+                                            "cdpr calibration-trajectory`) run just before the day's window."),
     out: Path = typer.Option(..., "--out", help="Output folder: summary.json and report.html."),
     json: bool = typer.Option(False, "--json", help="Print summary.json's figures on stdout."),
 ) -> None:
@@ -244,6 +261,30 @@ def simulate(
             fail(f"--start must be HH:MM, got {start!r} ({err})")
         dur = hours * 3600.0
     _check_sun(p, date, t0, dur)
+    excitation = sweep = None
+    if excite_tensions != 0:
+        from cabletrack.control.controller import TensionExcitation
+
+        period_s = parsed(duration_seconds, excite_period, "--excite-period", maximum_s=86400.0)
+        try:
+            excitation = TensionExcitation(amplitude_n=excite_tensions, period_s=period_s)
+            excitation.check(p)
+        except ValueError as err:
+            fail(f"--excite-tensions {excite_tensions:g}: {err}", key="--excite-tensions", value=excite_tensions,
+                 expected="a tension change [N] > 0, at most half the cables' tension range")
+    if calibration is not None:
+        from cabletrack.exchange.calibration_trajectory import read_trajectory
+        from cabletrack.sim.runner import CalibrationSweep
+
+        try:
+            T_cal, hold_s, d = read_trajectory(calibration)
+        except (OSError, ValueError) as err:
+            fail(f"--calibration {calibration}: {err}", key="--calibration", value=calibration,
+                 expected="a file of `cabletrack cdpr calibration-trajectory`")
+        if d.get("plant") not in (None, p.name):
+            fail(f"--calibration {calibration} is a sweep of {d.get('plant')!r}, not of {p.name!r}",
+                 key="--calibration", value=calibration, expected=f"a sweep of {p.name}")
+        sweep = CalibrationSweep(T_cal, hold_s)
     out = output_folder(out, "--out")
     if step_s > p.controller.step_s:
         warn(f"--step {step}: the controller's period is {p.controller.step_s:g} s; the figures at a longer step "
@@ -252,7 +293,8 @@ def simulate(
         summary = run_simulation(p, date, step_s=step_s, mode=mode, seed=seed, open_loop=open_loop, out=out,
                                  faults=faults, wind_m_s=wind, start=t0, duration_s=dur, show_progress=not json,
                                  kinematics=kinematics, plant_source=plant, towers=towers,
-                                 nominal_towers=nominal_towers)
+                                 nominal_towers=nominal_towers, excitation=excitation, calibration=sweep,
+                                 calibration_source=None if calibration is None else str(calibration))
     except ValueError as err:
         fail(str(err))
     except KeyboardInterrupt:  # before or between the loops (inside one, run_day keeps what it simulated)

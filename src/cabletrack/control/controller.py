@@ -39,6 +39,16 @@ One call per control period (:meth:`TrackingController.step`):
    tensions by -e_0 and, to first order, not the pose (A e_0 = 0), so this loop and the pose loop do
    not fight ([2] sec. 8.3, hybrid position-force control).
 
+7. Excitation (optional, ``excitation=TensionExcitation(...)``, for the robot's self-calibration): while
+   tracking, the commanded tensions turn around a circle in the 2-D null space of the wrench matrix,
+   ``dt = a N (cos phi, sin phi)`` scaled so that the largest cable's change is ``a`` (phi = 2 pi t /
+   period; N the model's orthonormal null-space basis, kept continuous from step to step by the
+   orthogonal Procrustes rotation onto the previous one), ramped in over ``ramp_s`` after each stow.
+   The lengths are the nominal model's IK for the same pose holding ``t0 + dt`` (redistributed within
+   the tension bounds, so a bound clips the change: ``CableRobotModel.ik(..., tension_change_n=)``):
+   the pose's equilibrium is the same, but every cable's stretch and sag and every tower's load
+   change, which tells the rope's EA from the length offset and a tower's stiffness from its exits.
+
 The open loop is the same controller with ``closed_loop=False``: steps 2-3 are skipped (c = 0); the
 tension loop (a winch-level function) stays.
 
@@ -86,6 +96,32 @@ class Measurement:
         return float(np.sqrt(max(np.linalg.eigvalsh(self.covariance[3:, 3:]).max(), 0.0)))
 
 
+@dataclass(frozen=True)
+class TensionExcitation:
+    """The null-space excitation of the tensions while tracking (module docstring, 7): amplitude_n,
+    the largest cable's tension change [N]; period_s, one turn around the null space [s]; ramp_s,
+    the ramp-in after each stow [s]."""
+
+    amplitude_n: float = 2000.0
+    period_s: float = 600.0
+    ramp_s: float = 120.0
+
+    def __post_init__(self):
+        if not (np.isfinite(self.amplitude_n) and self.amplitude_n > 0):
+            raise ValueError(f"excitation amplitude_n must be a finite number > 0 [N], got {self.amplitude_n}")
+        if not (np.isfinite(self.period_s) and self.period_s > 0):
+            raise ValueError(f"excitation period_s must be a finite number > 0 [s], got {self.period_s}")
+        if not (np.isfinite(self.ramp_s) and self.ramp_s >= 0):
+            raise ValueError(f"excitation ramp_s must be a finite number >= 0 [s], got {self.ramp_s}")
+
+    def check(self, plant) -> None:
+        """ValueError unless the amplitude fits the plant's tension range (at most half of it)."""
+        span = plant.cable.tension_max_n - plant.cable.tension_min_n
+        if self.amplitude_n > 0.5 * span:
+            raise ValueError(f"excitation amplitude {self.amplitude_n:.0f} N is more than half the cables' "
+                             f"tension range ({plant.cable.tension_min_n:.0f} to {plant.cable.tension_max_n:.0f} N)")
+
+
 @dataclass
 class Event:
     """Something the operator should know: t_s [s from the run's start], kind, message."""
@@ -102,7 +138,8 @@ class Command:
     mode: 'track' or 'stow'; T_cmd (4, 4) the commanded pose (the nominal model's pose for the lengths);
     lengths_m (n,) unstretched cable lengths [m]; drum_angles_rad (n,) [rad]; tensions_n (n,) nominal [N];
     correction (6,) (position [m], axis rotation vector [rad]); rate_limited: the step was cut short;
-    measurement_used: the measurement of this step closed the loop; events: new events.
+    measurement_used: the measurement of this step closed the loop; events: new events;
+    tension_change_n (n,) [N]: the excitation's planned tension change (zeros without one).
     """
 
     mode: str
@@ -114,6 +151,7 @@ class Command:
     rate_limited: bool
     measurement_used: bool
     events: list = field(default_factory=list)
+    tension_change_n: np.ndarray | None = None
 
 
 def axis_error_vector(a_from, a_to) -> np.ndarray:
@@ -133,7 +171,7 @@ class TrackingController:
 
     def __init__(self, plant, *, closed_loop: bool = True, model: RobotModel | None = None,
                  check_lengths: bool = True, wind_resume_s: float = 600.0, reacquire_after: int = 6,
-                 tension_gain: float = 0.5):
+                 tension_gain: float = 0.5, excitation: TensionExcitation | None = None):
         self.plant = plant
         self.cfg = plant.controller
         self.closed_loop = closed_loop
@@ -163,6 +201,12 @@ class TrackingController:
         self.clamped = False
         self.tension_gain = tension_gain
         self.delta = np.zeros(len(self.lengths))
+        if excitation is not None:
+            excitation.check(plant)
+        self.excitation = excitation
+        self.dither = np.zeros(len(self.lengths))  # the excitation's length change [m]
+        self._excite_gain = 0.0
+        self._null_prev = None
 
     # ------------------------------------------------------------------------------------------
     def predicted_center(self) -> np.ndarray:
@@ -287,7 +331,7 @@ class TrackingController:
         offset from load-cell tensions (n,) [N] and return the new commanded lengths (n,) [m] for the
         same commanded pose."""
         self.regulate_tensions(tensions_n)
-        return self.lengths + self.delta
+        return self.lengths + self.delta + self.dither
 
     def step(self, t_s: float, target_T_W_R, trackable: bool, measurement: Measurement | None = None,
              wind_W=None, tensions_n=None) -> Command:
@@ -335,8 +379,44 @@ class TrackingController:
         # the desired pose was checked by clamp_to_safe; a rate-limited one in between is checked here
         if (not limited and chk.safe) or check_pose(self.model, T_new, self.force_W, check_lengths=self.check_lengths).safe:
             self.T_safe = T_new
-        out = lengths + self.delta
-        return Command(mode, T_new, out, self.drum.angle_from_length(out), tensions, self.c.copy(), limited, used, events)
+        change = self._excite(t_s, dt, T_new, lengths, tensions, mode)
+        if change is not None:
+            tensions = tensions + change
+        out = lengths + self.delta + self.dither
+        return Command(mode, T_new, out, self.drum.angle_from_length(out), tensions, self.c.copy(), limited, used, events,
+                       np.zeros(len(out)) if change is None else change)
+
+    def _excite(self, t_s, dt, T, lengths, tensions, mode):
+        """The excitation's length change (self.dither) at the commanded pose T; returns the planned
+        tension change (n,) [N] or None (module docstring, 7)."""
+        ex = self.excitation
+        if ex is None or mode != "track":
+            self.dither = np.zeros(len(lengths))
+            self._excite_gain = 0.0
+            self._null_prev = None
+            return None
+        self._excite_gain = 1.0 if ex.ramp_s == 0 else min(1.0, self._excite_gain + dt / ex.ramp_s)
+        N = self.model.null_space(T)
+        if N.shape[1] == 0:
+            self.dither = np.zeros(len(lengths))
+            return None
+        if self._null_prev is not None and self._null_prev.shape == N.shape:
+            U, _, Vt = np.linalg.svd(N.T @ self._null_prev)  # orthogonal Procrustes: N R nearest the last basis
+            N = N @ (U @ Vt)
+        self._null_prev = N
+        phi = 2 * np.pi * t_s / ex.period_s
+        c = np.zeros(N.shape[1])
+        c[0] = np.cos(phi)
+        if len(c) > 1:
+            c[1] = np.sin(phi)
+        v = N @ c
+        big = float(np.max(np.abs(v)))
+        if big < 1e-12:
+            self.dither = np.zeros(len(lengths))
+            return None
+        r = self.model.ik(T, self.force_W, tension_change_n=self._excite_gain * ex.amplitude_n * v / big)
+        self.dither = np.asarray(r.unstretched_lengths, float) - lengths
+        return np.asarray(r.tensions, float) - tensions
 
     def _rate_limit(self, dt, desired):
         ik = self.model.ik(desired, self.force_W)

@@ -2,8 +2,9 @@
 
 ``samples_from_run`` takes a ``simulate`` run's arrays (``runner.ARRAYS``: the measured poses with
 their covariance, the commanded lengths, the load cells' tensions, the cables' temperature) at the
-steps where the receiver tracked with a valid measurement, its cables in equilibrium and its load
-cells read, every ``every``-th of them. ``true_parameters`` is the same run's true plant (drawn again
+steps where the receiver tracked (or held a pose of the calibration sweep before the day) with a valid
+measurement, not slewing under the winches' limits, its cables in equilibrium and its load cells read,
+every ``every``-th of them; the sweep's steps and the day's are thinned separately. ``true_parameters`` is the same run's true plant (drawn again
 from the run's seed, ``twin.twin_world``) as the parameter vector of ``cdpr.identify``.
 """
 
@@ -29,22 +30,29 @@ def run_models(settings: dict) -> tuple[str, str, str]:
     return kin, towers.get("true", "rigid"), towers.get("nominal", "rigid")
 
 
-def samples_from_run(plant, arrays: dict, settings: dict, *, every: int = 1, max_samples: int | None = None):
+def samples_from_run(plant, arrays: dict, settings: dict, *, every: int = 1, max_samples: int | None = None,
+                     max_calibration_samples: int | None = 200):
     """Samples (cdpr.identify.Samples) and their times' indices from a simulated run's arrays.
 
-    every: take every n-th usable step; max_samples: thin further to at most this many (evenly).
+    every: take every n-th usable step; max_samples: thin the day's steps further to at most this many
+    (evenly); max_calibration_samples: the same for the calibration sweep's steps (mode 'calib').
     """
     a = arrays
     need = ("meas_rotvec_rad", "meas_covariance", "tensions_measured_n")
     missing = [k for k in need if k not in a]
     if missing:
         raise ValueError(f"the run's arrays lack {missing}: simulate it again with this version")
-    ok = (a["meas_valid"] & ~a["meas_bad"] & (a["mode"] == "track") & a["fk_converged"]
+    still = ~a["rate_limited"] if "rate_limited" in a else np.ones(len(a["mode"]), bool)
+    ok = (a["meas_valid"] & ~a["meas_bad"] & np.isin(a["mode"], ("track", "calib")) & a["fk_converged"] & still
           & np.all(np.isfinite(a["tensions_measured_n"]), axis=1) & np.all(a["tensions_measured_n"] > 0, axis=1)
           & np.all(np.isfinite(a["meas_covariance"].reshape(len(a["mode"]), -1)), axis=1))
-    idx = np.flatnonzero(ok)[::max(int(every), 1)]
-    if max_samples is not None and len(idx) > max_samples:
-        idx = idx[np.linspace(0, len(idx) - 1, max_samples).round().astype(int)]
+    parts = []
+    for phase, cap in (("calib", max_calibration_samples), ("track", max_samples)):
+        idx = np.flatnonzero(ok & (a["mode"] == phase))[::max(int(every), 1)]
+        if cap is not None and len(idx) > cap:
+            idx = idx[np.linspace(0, len(idx) - 1, cap).round().astype(int)]
+        parts.append(idx)
+    idx = np.concatenate(parts)
     if len(idx) == 0:
         raise ValueError("the run has no usable step (tracking, a valid measurement, load cells read)")
     T = np.tile(np.eye(4), (len(idx), 1, 1))

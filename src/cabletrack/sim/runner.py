@@ -28,7 +28,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import pandas as pd
 
-from cabletrack.control.controller import Event, TrackingController
+from cabletrack.control.controller import Event, TensionExcitation, TrackingController
 from cabletrack.control.nominal import nominal_model
 from cabletrack.control.safety import stow_pose
 from cabletrack.exchange.provenance import versions as _versions
@@ -59,6 +59,10 @@ class DayResult:
     closed_loop: bool
     finished: bool = True
 
+    def calibration_mask(self) -> np.ndarray:
+        """The steps of the calibration sweep before the day (mode 'calib')."""
+        return self.arrays["mode"] == "calib"
+
     def tracking_mask(self) -> np.ndarray:
         a = self.arrays
         return (a["mode"] == "track") & ~a["rate_limited"]
@@ -70,7 +74,8 @@ class DayResult:
 
 ARRAYS = {
     "t_s": "seconds from the first step [s]",
-    "mode": "'track' or 'stow'",
+    "mode": "'track', 'stow' or 'calib' (the calibration sweep before the day: the target is a sweep pose)",
+    "tension_change_n": "(n, c) the excitation's planned tension change (null space of the wrench matrix) [N]",
     "trackable": "the sun may be tracked (optics.aim)",
     "target_center_m": "(n, 3) target centre [m]", "target_axis": "(n, 3) target axis",
     "true_center_m": "(n, 3) true centre [m]", "true_axis": "(n, 3) true axis",
@@ -114,7 +119,8 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
             faults: list[Fault] | str | None = None, start=None, duration_s: float | None = None,
             noise_px: float = 0.2, spurious: float = 0.5, tension_iterations: int = 1, kinematics: str = "catenary",
             progress=None, towers: str = "rigid", nominal_towers: str | None = None,
-            controller_model=None) -> DayResult:
+            controller_model=None, excitation: TensionExcitation | None = None,
+            calibration: "CalibrationSweep | None" = None) -> DayResult:
     """Simulate a day (or a window of it) of the tracker on the twin.
 
     plant: nominal Plant with cables and cameras; date: 'YYYY-MM-DD' (local calendar day at the site);
@@ -133,7 +139,12 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
     'compliant' (deflecting, their stiffness off by up to 20 %: sim.twin.TruePlant); nominal_towers:
     the controller's model of them (default the same as towers, with the plant file's stiffness);
     controller_model: a cdpr.RobotModel for the controller instead of the nominal one (an identified
-    model, ``cdpr.identify.identified_model``; its name goes into the settings as ``controller_model``).
+    model, ``cdpr.identify.identified_model``; its name goes into the settings as ``controller_model``);
+    excitation: a control.TensionExcitation, the tensions turned in the null space while tracking (for
+    the self-calibration); calibration: a :class:`CalibrationSweep` run just before the day's window
+    (the receiver visits its poses, e.g. at night: the cameras see the LEDs), its steps with mode
+    'calib' (not in the tracking figures). The sweep's steps lengthen the time grid, so the wind and the
+    noise of a seed are not those of the same day without it.
 
     Returns a DayResult; a KeyboardInterrupt or an error mid-way returns what was simulated so far with
     ``finished=False`` and the reason in the events.
@@ -157,9 +168,18 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
         times = day_window(plant, date, step_s)
     else:
         raise ValueError("give a date or a start time with duration_s")
+    n_cal = 0
+    if calibration is not None:
+        n_cal, cal_targets = calibration.schedule(step_s)
+        times = pd.DatetimeIndex(times[0] - pd.Timedelta(seconds=step_s) * np.arange(n_cal, 0, -1)).append(times)
     times, aimres = trajectory(plant, times, trackable_only=False)
     n = len(times)
     t_s = (times - times[0]).total_seconds().to_numpy()
+    target_T = np.array(aimres.T_W_R, dtype=float)
+    trackable = aimres.trackable.copy()
+    if n_cal:
+        target_T[:n_cal] = cal_targets
+        trackable[:n_cal] = True
 
     world = twin_world(plant, times, seed, errors=errors, wind=wind, kinematics=kinematics, towers=towers)
     true, wind_W, temp, rng_sensor, rng_misc = (world.true, world.wind_W, world.temperature_c, world.rng_sensor,
@@ -172,11 +192,13 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
     faults = list(faults or [])
     sensor = PoseSensor(plant, true.camera_T_C_W, rng_sensor, mode=mode, noise_px=noise_px, spurious=spurious)
     ctrl = TrackingController(plant, closed_loop=closed_loop, check_lengths=False, model=controller_model if controller_model is not None
-                              else nominal_model(plant, kinematics, towers=nominal_towers or towers))
+                              else nominal_model(plant, kinematics, towers=nominal_towers or towers),
+                              excitation=excitation)
 
     nc = len(plant.cables)
     A = {
-        "t_s": t_s, "mode": np.full(n, "", dtype="<U5"), "trackable": aimres.trackable.copy(),
+        "t_s": t_s, "mode": np.full(n, "", dtype="<U5"), "trackable": trackable.copy(),
+        "tension_change_n": np.zeros((n, nc)),
         "target_center_m": aimres.center_m.copy(), "target_axis": aimres.axis.copy(),
         "true_center_m": np.full((n, 3), np.nan), "true_axis": np.full((n, 3), np.nan),
         "cmd_center_m": np.full((n, 3), np.nan), "meas_center_m": np.full((n, 3), np.nan),
@@ -189,7 +211,13 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
         "safe": np.zeros(n, bool), "position_error_m": np.full(n, np.nan), "axis_error_rad": np.full(n, np.nan),
         "measurement_error_m": np.full(n, np.nan),
     }
+    if n_cal:
+        A["target_center_m"][:n_cal] = target_T[:n_cal, :3, 3]
+        A["target_axis"][:n_cal] = target_T[:n_cal, :3, 2]
     events: list[Event] = []
+    if n_cal:
+        events.append(Event(0.0, "calibration", f"calibration sweep: {len(calibration.T_W_R)} poses, "
+                                                f"{calibration.hold_s:.0f} s each, before the day"))
     for f in faults:
         events.append(Event(f.start_s, f"fault-{f.kind}", f.describe()))
     T_true = stow_pose(plant)
@@ -216,7 +244,7 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
                 speed = np.linalg.norm(w)
                 w = w * (fs.gust_m_s / speed) if speed > 0 else np.array([fs.gust_m_s, 0.0, 0.0])
                 A["wind_m_s"][k] = w
-            cmd = ctrl.step(t_s[k], aimres.T_W_R[k], bool(aimres.trackable[k]), meas, w, cells)
+            cmd = ctrl.step(t_s[k], target_T[k], bool(trackable[k]), meas, w, cells)
             events.extend(cmd.events)
             lo, hi = plant.cable.length_min_m, plant.cable.length_max_m
             if not lengths_warned and (cmd.lengths_m.min() < lo or cmd.lengths_m.max() > hi):
@@ -249,7 +277,9 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
                                      sun_vector=aimres.sun_vector[k])
             used = cmd.measurement_used
             meas = m
-            A["mode"][k] = cmd.mode
+            A["mode"][k] = "calib" if k < n_cal else cmd.mode
+            if cmd.tension_change_n is not None:
+                A["tension_change_n"][k] = cmd.tension_change_n
             A["true_center_m"][k] = T_true[:3, 3]
             A["true_axis"][k] = T_true[:3, 2]
             A["cmd_center_m"][k] = cmd.T_cmd[:3, 3]
@@ -277,7 +307,7 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
             if not A["safe"][k] and (k == 0 or A["safe"][k - 1]):
                 events.append(Event(t_s[k], "unsafe", "the true receiver left the safe set (tensions "
                                     f"{res.tensions.min():.0f}..{res.tensions.max():.0f} N)"))
-            if cmd.mode == "track":
+            if cmd.mode == "track" and k >= n_cal:
                 A["position_error_m"][k] = np.linalg.norm(T_true[:3, 3] - aimres.center_m[k])
                 c = np.clip(np.dot(T_true[:3, 2], aimres.axis[k]), -1, 1)
                 A["axis_error_rad"][k] = np.arctan2(np.linalg.norm(np.cross(T_true[:3, 2], aimres.axis[k])), c)
@@ -303,10 +333,35 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
     }
     if controller_model is not None:
         settings["controller_model"] = str(controller_model.plant.name)
+    if excitation is not None:
+        settings["excitation"] = asdict(excitation)
+    if calibration is not None:
+        settings["calibration"] = {"poses": len(calibration.T_W_R), "hold_s": calibration.hold_s, "steps": n_cal}
     if towers != "rigid" or (nominal_towers or towers) != "rigid":
         settings["towers"] = {"true": towers, "nominal": nominal_towers or towers}
     events.sort(key=lambda e: e.t_s)
     return DayResult(times, A, events, settings, true.summary(), wall, closed_loop, finished)
+
+
+@dataclass
+class CalibrationSweep:
+    """A calibration sweep before the day: the receiver is commanded to each pose of T_W_R (k, 4, 4) in
+    turn and held there for hold_s [s] (the slew from the last pose included)."""
+
+    T_W_R: np.ndarray
+    hold_s: float = 300.0
+
+    def __post_init__(self):
+        self.T_W_R = np.asarray(self.T_W_R, float).reshape(-1, 4, 4)
+        if len(self.T_W_R) == 0:
+            raise ValueError("a calibration sweep needs at least one pose")
+        if not (np.isfinite(self.hold_s) and self.hold_s > 0):
+            raise ValueError(f"calibration hold_s must be > 0 [s], got {self.hold_s}")
+
+    def schedule(self, step_s: float) -> tuple[int, np.ndarray]:
+        """The sweep's number of steps at step_s [s] and its target pose per step (n, 4, 4)."""
+        per = max(int(np.ceil(self.hold_s / step_s)), 1)
+        return per * len(self.T_W_R), np.repeat(self.T_W_R, per, axis=0)
 
 
 def _predicted(ctrl: TrackingController):
@@ -337,6 +392,7 @@ def summarize(r: DayResult) -> dict:
         "finished": r.finished,
         "steps": int(n),
         "tracking_steps": int(trk.sum()),
+        **({"calibration_steps": int(r.calibration_mask().sum())} if r.calibration_mask().any() else {}),
         "slewing_steps": int(((a["mode"] == "track") & a["rate_limited"]).sum()),
         "stowed_steps": int((a["mode"] == "stow").sum()),
         "simulated_time_s": float(n * step),
