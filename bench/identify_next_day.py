@@ -9,6 +9,11 @@ Usage (about 3 min of identification on 400 samples, then two open loops of the 
 
     PYTHONPATH=src python bench/identify_next_day.py DIR --date 2026-06-22 --start 10:00 --hours 2
 
+or the whole next day at 30 s steps (the open loop has no loop dynamics to resolve; the winches'
+rate limits still apply): ``--step 30``. The run's calibration sweep (``simulate --calibration``)
+adds up to ``--max-calibration-samples`` samples; ``--no-pose-bias`` leaves the poses' common bias
+out of the fit.
+
 Prints one JSON object.
 """
 
@@ -32,6 +37,10 @@ def main() -> None:
     ap.add_argument("--max-samples", type=int, default=400)
     ap.add_argument("--save", type=Path, default=None, help="write the identification here (JSON)")
     ap.add_argument("--models", default="nominal,identified", help="which open loops to run")
+    ap.add_argument("--max-calibration-samples", type=int, default=200)
+    ap.add_argument("--no-pose-bias", action="store_true")
+    ap.add_argument("--step", type=float, default=None, help="the open loops' control period [s] (default the plant's)")
+    ap.add_argument("--load", type=Path, default=None, help="skip the fit: the identification of --save")
     a = ap.parse_args()
 
     from cabletrack.cdpr.identify import identified_model, identify
@@ -44,39 +53,73 @@ def main() -> None:
     st = summary["settings"]
     plant = load_plant(st["plant"])
     arrays = dict(np.load(a.folder / "arrays_closed.npz"))
-    s, idx = samples_from_run(plant, arrays, st, max_samples=a.max_samples)
     kin, towers, nominal_towers = run_models(st)
-    t0 = time.perf_counter()
-    r = identify(plant, s, kinematics=kin, towers=towers)
-    t_id = time.perf_counter() - t0
-    if a.save:
-        a.save.write_text(json.dumps({"names": r.names, "estimate": r.estimate.tolist(), "sigma": r.sigma.tolist(),
-                                      "weak": r.weak, "info": r.info}, indent=1))
-    truth, _ = true_parameters(plant, st, arrays["times_utc"])
-    m = len(plant.cables)
-    e = (r.estimate - truth)[:7 * m].reshape(m, 7)
-    z = (r.estimate - truth) / r.sigma
-    out = {"samples": int(s.n), "identify_s": round(t_id, 1), "chi2_per_dof": r.info["chi2_per_dof"],
-           "rms_mm": r.info["rms_mm"],
-           "exit_error_norm_mm": np.round(1e3 * np.linalg.norm(e[:, :3], axis=1), 1).tolist(),
-           "exit_sigma_mm": np.round(1e3 * r.sigma[:7 * m].reshape(m, 7)[:, :3], 1).tolist(),
-           "ea_error_percent": np.round(100 * e[:, 3], 2).tolist(),
-           "ea_sigma_percent": np.round(100 * r.sigma[:7 * m].reshape(m, 7)[:, 3], 2).tolist(),
-           "tower_error_percent": np.round(100 * (r.estimate - truth)[7 * m:], 1).tolist(),
-           "tower_sigma_percent": np.round(100 * r.sigma[7 * m:], 1).tolist(),
-           "max_abs_error_sigmas": float(np.abs(z).max()), "n_weak": len(r.weak)}
-    from cabletrack.control.nominal import nominal_model
-    from cabletrack.control.safety import stow_pose
-
-    home = nominal_model(plant, kin, towers=towers).ik(stow_pose(plant), np.zeros(3)).unstretched_lengths
-    model = identified_model(plant, r, kinematics=kin, towers=towers, home_lengths_m=home)
     kw = dict(seed=int(st["seed"]), errors=TwinErrors(**st["errors"]), wind=WindSpec(**st["wind"]),
-              kinematics=kin, towers=towers, nominal_towers=nominal_towers, closed_loop=False)
+              kinematics=kin, towers=towers, nominal_towers=nominal_towers, closed_loop=False, step_s=a.step)
     if a.start is not None:
         kw.update(start=pd.Timestamp(f"{a.date} {a.start}").tz_localize(plant.site.timezone),
                   duration_s=a.hours * 3600)
     else:
         kw.update(date=a.date)
+    if a.models == "nominal":  # the nominal model's open loop alone: no fit needed
+        t0 = time.perf_counter()
+        d = run_day(plant, **kw).summary()
+        print(json.dumps({"open_loop_nominal": {**{k: d[k] for k in ("position_error_p50_m", "position_error_p95_m",
+                                                                    "position_error_max_m", "tracking_steps", "steps")},
+                                                "wall_s": round(time.perf_counter() - t0, 1)}}, indent=1))
+        return
+    s, idx = samples_from_run(plant, arrays, st, max_samples=a.max_samples,
+                              max_calibration_samples=a.max_calibration_samples)
+    t0 = time.perf_counter()
+    if a.load:
+        from cabletrack.cdpr.identify import Identification
+
+        d = json.loads(a.load.read_text())
+        r = Identification(d["names"], d["units"], np.array(d["estimate"]), np.array(d["covariance"]),
+                           np.array(d["sigma"]), np.array(d["prior_sigma"]), np.array(d["singular_values"]),
+                           d["weak"], d["info"])
+    else:
+        r = identify(plant, s, kinematics=kin, towers=towers, pose_bias=not a.no_pose_bias)
+    t_id = time.perf_counter() - t0
+    if a.save:
+        a.save.write_text(json.dumps({"names": r.names, "units": r.units, "estimate": r.estimate.tolist(),
+                                      "sigma": r.sigma.tolist(), "prior_sigma": r.prior_sigma.tolist(),
+                                      "covariance": r.covariance.tolist(),
+                                      "singular_values": r.singular_values.tolist(),
+                                      "weak": r.weak, "info": r.info}, indent=1))
+    truth, _ = true_parameters(plant, st, arrays["times_utc"])
+    m = len(plant.cables)
+    p = len(truth)
+    est, sig = r.estimate[:p], r.sigma[:p]
+    tw = r.indices("tower[")
+    e = (est - truth)[:7 * m].reshape(m, 7)
+    S = sig[:7 * m].reshape(m, 7)
+    z = (est - truth) / sig
+    seen = sig < 0.5 * r.prior_sigma[:p]
+    out = {"samples": int(s.n), "calibration_samples": int(np.sum(arrays["mode"][idx] == "calib")),
+           "identify_s": round(t_id, 1), "chi2_per_dof": r.info["chi2_per_dof"],
+           "rms_mm": r.info["rms_mm"], "pose_bias": r.info.get("pose_bias"),
+           "exit_error_norm_mm": np.round(1e3 * np.linalg.norm(e[:, :3], axis=1), 1).tolist(),
+           "exit_sigma_mm": np.round(1e3 * S[:, :3], 1).tolist(),
+           "exit_z_max_per_cable": np.round(np.abs(z[:7 * m].reshape(m, 7)[:, :3]).max(axis=1), 2).tolist(),
+           "ea_error_percent": np.round(100 * e[:, 3], 2).tolist(),
+           "ea_sigma_percent": np.round(100 * S[:, 3], 2).tolist(),
+           "offset_error_mm": np.round(1e3 * e[:, 5], 2).tolist(), "offset_sigma_mm": np.round(1e3 * S[:, 5], 2).tolist(),
+           "drum_error_percent": np.round(100 * e[:, 6], 3).tolist(), "drum_sigma_percent": np.round(100 * S[:, 6], 3).tolist(),
+           "mass_error_percent": np.round(100 * e[:, 4], 2).tolist(),
+           "tower_error_percent": np.round(100 * (r.estimate[tw] - truth[tw]), 1).tolist(),
+           "tower_sigma_percent": np.round(100 * r.sigma[tw], 1).tolist(),
+           "pose_bias_estimate": np.round(r.cable_parameters(m)["pose_bias"], 6).tolist(),
+           "max_abs_error_sigmas": float(np.abs(z).max()),
+           "within_sigma_fraction": {f"{k}": float(np.mean(np.abs(z) <= k)) for k in (1, 2, 3)},
+           "worst": sorted([(r.names[j], round(float(z[j]), 2)) for j in range(p)], key=lambda q: -abs(q[1]))[:6],
+           "determined": int(seen.sum()), "n_weak": len(r.weak),
+           "weak": [{"sv": round(w["singular_value"], 2), **w["parameters"]} for w in r.weak][:12]}
+    from cabletrack.control.nominal import nominal_model
+    from cabletrack.control.safety import stow_pose
+
+    home = nominal_model(plant, kin, towers=towers).ik(stow_pose(plant), np.zeros(3)).unstretched_lengths
+    model = identified_model(plant, r, kinematics=kin, towers=towers, home_lengths_m=home)
     for name, mdl in (("nominal", None), ("identified", model)):
         if name not in a.models.split(","):
             continue
@@ -85,6 +128,7 @@ def main() -> None:
         out[f"open_loop_{name}"] = {k: d[k] for k in ("position_error_p50_m", "position_error_p95_m",
                                                       "position_error_max_m", "tracking_steps")}
         out[f"open_loop_{name}"]["wall_s"] = round(time.perf_counter() - t0, 1)
+        out[f"open_loop_{name}"]["steps"] = d["steps"]
         print(json.dumps(out, indent=1), flush=True)
     print(json.dumps(out, indent=1))
 

@@ -151,3 +151,37 @@ def test_identify_from_a_simulation(tmp_path):
     assert all("true" in q for q in d["parameters"]) and len(d["parameters"]) == 60
     assert d["errors_vs_true"]["max_abs_error_sigmas"] < 5
     assert (tmp_path / "s.jsonl").read_text().startswith('{"kind": "cdpr-identify-samples"')
+
+
+def test_calibration_trajectory_then_simulate(tmp_path):
+    """`cdpr calibration-trajectory` writes a sweep of the asked size whose poses are candidate aim poses
+    (gains > 0), `simulate --calibration` runs it before the window; bad input is refused cleanly."""
+    out = tmp_path / "sweep.json"
+    r = runner.invoke(app, ["cdpr", "calibration-trajectory", "--plant", "mosaic-30m", "--candidates", "2026-12-21",
+                            "--every", "3h", "--poses", "2", "--hold", "60s", "-o", str(out), "--json"])
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.stdout)
+    f = json.loads(out.read_text())
+    assert f["kind"] == "cdpr-calibration-trajectory" and f["hold_s"] == 60.0 and len(f["poses"]) == 2
+    assert all(p["gain_nat"] > 0 and p["source"].startswith("2026-12-21") for p in f["poses"])
+    assert d["total_gain_nat"] > 0
+    run = tmp_path / "run"
+    r = runner.invoke(app, ["simulate", "--plant", "mosaic-30m", "--date", "2026-06-21", "--start", "13:00",
+                            "--hours", "0.05", "--step", "60s", "--kinematics", "straight", "--calibration", str(out),
+                            "--excite-tensions", "1000", "--out", str(run), "--json"])
+    assert r.exit_code == 0, r.output
+    s = json.loads((run / "summary.json").read_text())
+    assert s["calibration_steps"] == 2 and s["inputs"]["calibration"]["poses"] == 2
+    assert s["inputs"]["excite_tensions"]["amplitude_n"] == 1000.0
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"kind": "something else"}')
+    for args, key in ((["cdpr", "calibration-trajectory", "--plant", "mosaic-30m", "--poses", "0", "-o", str(out)], "--poses"),
+                      (["cdpr", "calibration-trajectory", "--plant", "mosaic-30m", "--candidates", "2026-13-01", "-o", str(out)], "--candidates"),
+                      (["cdpr", "calibration-trajectory", "--plant", "mosaic-30m", "--excite-tensions", "1e6", "-o", str(out)], "--excite-tensions"),
+                      (["simulate", "--plant", "mosaic-30m", "--date", "2026-06-21", "--calibration", str(bad), "--out", str(run)], "--calibration"),
+                      (["simulate", "--plant", "mosaic-30m", "--date", "2026-06-21", "--calibration", str(tmp_path / "none.json"), "--out", str(run)], "--calibration"),
+                      (["simulate", "--plant", "mosaic-30m", "--date", "2026-06-21", "--excite-tensions", "-5", "--out", str(run)], "--excite-tensions"),
+                      (["simulate", "--plant", "mosaic-30m", "--date", "2026-06-21", "--excite-tensions", "1000", "--excite-period", "10", "--out", str(run)], "--excite-period")):
+        r = runner.invoke(app, args + ["--json"])
+        assert r.exit_code == 2 and "Traceback" not in r.output, (args, r.output)
+        assert json.loads(r.stdout)["error"]["key"] == key, (args, r.stdout)

@@ -47,3 +47,36 @@ def test_identified_model_with_the_truth_lands_the_open_loop(mosaic):
     # and the cables' heat, which the controller does not know)
     assert e1 < 0.5 * e0, (e0, e1)
     assert r1.settings["controller_model"] == "mosaic-30m (identified)"
+
+
+def test_sweep_and_excitation_in_the_run_and_its_samples(mosaic):
+    """A calibration sweep of 2 poses (120 s each) before a 7 min window, with the tension excitation
+    (straight cables, seed 4, 30 s steps): the sweep's steps are mode 'calib' aimed at its poses, out
+    of the tracking figures; the excitation changes the planned tensions while tracking and not while
+    stowed; the true tensions stay within the plant's bounds; the samples take both phases, thinned
+    separately, and none while slewing."""
+    from cabletrack.control.controller import TensionExcitation
+    from cabletrack.optics import trajectory
+    from cabletrack.sim.runner import CalibrationSweep
+
+    _, a = trajectory(mosaic, pd.DatetimeIndex(["2026-12-21T10:00Z", "2026-12-21T13:00Z"]), trackable_only=True)
+    sweep = CalibrationSweep(a.T_W_R, hold_s=120.0)
+    r = run_day(mosaic, start=pd.Timestamp("2026-06-21 11:00", tz="Europe/Madrid"), duration_s=420, seed=4,
+                step_s=30.0, kinematics="straight", excitation=TensionExcitation(1500.0, 300.0, ramp_s=60.0),
+                calibration=sweep)
+    A = r.arrays
+    assert list(A["mode"][:8]) == ["calib"] * 8 and np.all(A["mode"][8:] != "calib")
+    assert np.allclose(A["target_center_m"][:4], a.center_m[0]) and np.allclose(A["target_center_m"][4:8], a.center_m[1])
+    assert r.times[8] == pd.Timestamp("2026-06-21 11:00", tz="Europe/Madrid")
+    s = r.summary()
+    assert s["calibration_steps"] == 8 and s["tracking_steps"] <= len(A["mode"]) - 8
+    assert r.settings["excitation"]["amplitude_n"] == 1500.0 and r.settings["calibration"]["poses"] == 2
+    track = A["mode"] == "track"
+    assert np.abs(A["tension_change_n"][track]).max() > 500
+    assert np.all(A["tension_change_n"][A["mode"] == "stow"] == 0)
+    assert A["tensions_n"].min() >= mosaic.cable.tension_min_n and A["tensions_n"].max() <= mosaic.cable.tension_max_n
+    smp, idx = samples_from_run(mosaic, A, r.settings, max_samples=5, max_calibration_samples=3)
+    held = A["meas_valid"] & ~A["rate_limited"]
+    assert np.sum(A["mode"][idx] == "calib") == min(3, np.sum(held & (A["mode"] == "calib"))) >= 1
+    assert np.sum(A["mode"][idx] == "track") <= 5
+    assert not A["rate_limited"][idx].any()
