@@ -240,3 +240,27 @@ def test_pose_bias_makes_the_exit_sigmas_honest(mosaic, day_poses, twin):
     assert z[seen].max() < 4, (np.array(r.names)[:p][seen][np.argmax(z[seen])], z[seen].max())
     ex = np.array(["exit" in n for n in r.names[:p]])
     assert np.min(r.sigma[:p][ex] ** 2 - r0.sigma[:p][ex] ** 2) > (0.8 * 0.003) ** 2
+
+
+def test_design_calibration_is_greedy_d_optimal(mosaic):
+    """design_calibration (straight cables, rigid towers, no excitation): its first pose is the
+    candidate of largest information_gain over the prior (an independent evaluation of the same
+    criterion), and its total is the sum of its gains (log det's chain rule); with the excitation a
+    pose teaches more than without it."""
+    from cabletrack.cdpr.identify import Identification, design_calibration, excitation_samples, information_gain
+
+    times = day_times("2026-12-21", mosaic.site.timezone, "1h")
+    _, a = trajectory(mosaic, times, trackable_only=True)
+    mdl = nominal_model(mosaic, "straight")
+    kw = dict(kinematics="straight", towers="rigid")
+    d1 = design_calibration(mosaic, mdl, a.T_W_R, 1, amplitude_n=0.0, **kw)
+    s, _ = excitation_samples(mdl, a.T_W_R, amplitude_n=0.0)
+    sig = Prior().sigmas(8, 0)
+    prior_only = Identification([], [], np.zeros(56), np.diag(sig ** 2), sig, sig, np.zeros(56), [])
+    g = information_gain(mosaic, prior_only, s, **kw)
+    assert d1.index[0] == int(np.argmax(g)) and d1.gain_nat[0] == pytest.approx(g.max(), rel=1e-6)
+    d3 = design_calibration(mosaic, mdl, a.T_W_R, 3, amplitude_n=0.0, **kw)
+    assert len(set(d3.index)) == 3 and d3.total_nat == pytest.approx(d3.gain_nat.sum(), rel=1e-9)
+    assert d3.gain_nat[np.argsort(d3.order)][0] == pytest.approx(g.max(), rel=1e-6)
+    dx = design_calibration(mosaic, mdl, a.T_W_R, 3, amplitude_n=2000.0, **kw)
+    assert dx.total_nat > d3.total_nat

@@ -128,7 +128,8 @@ def test_identify_from_a_samples_file(tmp_path, mosaic):
                             "straight", "--towers", "rigid", "--json", "-o", str(tmp_path / "id.json")])
     assert r.exit_code == 0, r.output
     d = json.loads(r.output)
-    assert len(d["parameters"]) == 56
+    assert len(d["parameters"]) == 56 + 6  # with the poses' common bias (--pose-bias, the default)
+    assert [q["name"] for q in d["parameters"][-6:]] == ["bias_rx", "bias_ry", "bias_rz", "bias_x", "bias_y", "bias_z"]
     assert max(abs(q["estimate"]) for q in d["parameters"]) < 1e-6
     assert {k for w in d["weak_combinations"] for k in w["parameters"]} >= {f"mass[{c.name}]" for c in mosaic.cables}
     assert json.loads((tmp_path / "id.json").read_text())["info"]["n_samples"] == len(a.T_W_R)
@@ -148,7 +149,7 @@ def test_identify_from_a_simulation(tmp_path):
     assert r.exit_code == 0, r.output
     d = json.loads(r.output)
     assert d["kinematics"] == "straight" and d["towers"] == "compliant"
-    assert all("true" in q for q in d["parameters"]) and len(d["parameters"]) == 60
+    assert all("true" in q for q in d["parameters"]) and len(d["parameters"]) == 60 + 6
     assert d["errors_vs_true"]["max_abs_error_sigmas"] < 5
     assert (tmp_path / "s.jsonl").read_text().startswith('{"kind": "cdpr-identify-samples"')
 
