@@ -390,26 +390,12 @@ def chain_cmd(
                   f"tower's foot); pulley loss {pulley_loss:.1%}; winches homed at the stow pose; no wind")
 
 
-def _twin_pose_bias(arrays, idx, centre):
-    """The twin's common pose error over its samples idx as the bias parameters (rotation vector [rad],
-    translation [m]) that map the measured poses onto the true ones best (least squares over the
-    centres and the axes about centre (3,) [m])."""
-    from cabletrack.geometry import R_from_rvec
-
-    meas = arrays["meas_center_m"][idx]
-    true = arrays["true_center_m"][idx]
-    ax_m = R_from_rvec(arrays["meas_rotvec_rad"][idx])[:, :, 2]
-    ax_t = arrays["true_axis"][idx]
-    # small rotation w and translation t: true - meas = w x (meas - centre) + t; axes: true - meas = w x ax_m
-    rows, rhs = [], []
-    for q, d, moves in ((meas - centre, true - meas, True), (ax_m, ax_t - ax_m, False)):
-        for k in range(len(q)):
-            X = np.array([[0, q[k, 2], -q[k, 1]], [-q[k, 2], 0, q[k, 0]], [q[k, 1], -q[k, 0], 0]])  # X w = w x q
-            rows.append(np.hstack([X, np.eye(3) if moves else np.zeros((3, 3))]))
-            rhs.append(d[k])
-    M = np.vstack(rows)
-    x, *_ = np.linalg.lstsq(M, np.concatenate(rhs), rcond=None)
-    return x
+def _twin_pose_bias(arrays, idx) -> np.ndarray:
+    """The twin's common pose error over its samples idx as the bias parameters: the translation is the
+    mean of (true - measured) centres [m] (the rotation about the samples' mean centre adds nothing to
+    it); the rotation is not a parameter of the twin (NaN)."""
+    d = arrays["true_center_m"][idx] - arrays["meas_center_m"][idx]
+    return np.concatenate([np.full(3, np.nan), d.mean(axis=0)])
 
 
 @app.command("identify")
@@ -499,14 +485,15 @@ def identify_cmd(
     if truth is not None and pose_bias and simulation is not None:
         # the twin's measured poses' common bias over the samples: mean (measured - true), for the table
         b = r.indices("bias_")
-        truth[b] = _twin_pose_bias(arrays, idx, s.T_W_R[:, :3, 3].mean(axis=0))
+        truth[b] = _twin_pose_bias(arrays, idx)
     rows = []
     for j, (name, unit) in enumerate(zip(r.names, r.units)):
         row = {"name": name, "unit": unit, "estimate": float(r.estimate[j]), "sigma": float(r.sigma[j]),
                "prior_sigma": float(r.prior_sigma[j])}
         if truth is not None:
-            row["true"] = float(truth[j])
-            row["error_sigmas"] = float((r.estimate[j] - truth[j]) / r.sigma[j]) if r.sigma[j] > 0 else None
+            known = bool(np.isfinite(truth[j]))
+            row["true"] = float(truth[j]) if known else None
+            row["error_sigmas"] = float((r.estimate[j] - truth[j]) / r.sigma[j]) if r.sigma[j] > 0 and known else None
         rows.append(row)
     m = len(cables)
     x = r.cable_parameters(m)
@@ -524,7 +511,11 @@ def identify_cmd(
             "tower_max_percent": (float(100 * np.abs((r.estimate - truth)[r.indices("tower[")]).max())
                                   if len(r.indices("tower[")) else None),
             "offset_max_mm": float(1e3 * np.abs(e[:, 5]).max()),
-            "max_abs_error_sigmas": float(np.nanmax(np.abs([q["error_sigmas"] for q in rows if q["error_sigmas"] is not None])))}
+            "max_abs_error_sigmas": float(np.nanmax(np.abs([q["error_sigmas"] for q in rows if q["error_sigmas"] is not None
+                                                            and not q["name"].startswith("bias_")])))}
+        if len(r.indices("bias_")):
+            b = r.indices("bias_")[3:]
+            result["errors_vs_true"]["pose_bias_translation_mm"] = (1e3 * (r.estimate[b] - truth[b])).tolist()
     if out_path is not None:
         from cabletrack.exchange.atomic import atomic_path
         from cabletrack.exchange.provenance import versions
@@ -550,7 +541,8 @@ def identify_cmd(
         u = "mm" if q["unit"] == "m" else "%"
         cells = [escape(q["name"]), u, f"{k * q['estimate']:+.2f}", f"{k * q['sigma']:.2f}", f"{k * q['prior_sigma']:.2f}"]
         if truth is not None:
-            cells += [f"{k * q['true']:+.2f}", "" if q["error_sigmas"] is None else f"{q['error_sigmas']:+.1f}"]
+            cells += ["" if q["true"] is None else f"{k * q['true']:+.2f}",
+                      "" if q["error_sigmas"] is None else f"{q['error_sigmas']:+.1f}"]
         tab.add_row(*cells)
     console.print(tab)
     for w in r.weak:

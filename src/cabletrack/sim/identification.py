@@ -2,8 +2,8 @@
 
 ``samples_from_run`` takes a ``simulate`` run's arrays (``runner.ARRAYS``: the measured poses with
 their covariance, the commanded lengths, the load cells' tensions, the cables' temperature) at the
-steps where the receiver tracked (or held a pose of the calibration sweep before the day) with a valid
-measurement, not slewing under the winches' limits, its cables in equilibrium and its load cells read,
+steps where the receiver tracked (or was on the calibration sweep before the day) with a valid
+measurement, its cables in equilibrium (quasi-static, as the twin) and its load cells read,
 every ``every``-th of them; the sweep's steps and the day's are thinned separately. ``true_parameters`` is the same run's true plant (drawn again
 from the run's seed, ``twin.twin_world``) as the parameter vector of ``cdpr.identify``.
 """
@@ -42,8 +42,7 @@ def samples_from_run(plant, arrays: dict, settings: dict, *, every: int = 1, max
     missing = [k for k in need if k not in a]
     if missing:
         raise ValueError(f"the run's arrays lack {missing}: simulate it again with this version")
-    still = ~a["rate_limited"] if "rate_limited" in a else np.ones(len(a["mode"]), bool)
-    ok = (a["meas_valid"] & ~a["meas_bad"] & np.isin(a["mode"], ("track", "calib")) & a["fk_converged"] & still
+    ok = (a["meas_valid"] & ~a["meas_bad"] & np.isin(a["mode"], ("track", "calib")) & a["fk_converged"]
           & np.all(np.isfinite(a["tensions_measured_n"]), axis=1) & np.all(a["tensions_measured_n"] > 0, axis=1)
           & np.all(np.isfinite(a["meas_covariance"].reshape(len(a["mode"]), -1)), axis=1))
     parts = []
