@@ -3,7 +3,7 @@
 Usage: PYTHONPATH=src python bench/identify_variants.py DIR VARIANT OUT.json
 VARIANT: ``all`` (the day's 400 samples and the sweep's 200, pose bias), ``day-only`` (no sweep
 samples), ``true-poses`` (the twin's true centres and axes instead of the measured ones; the measured
-spin about the axis kept, its covariance scaled by 0.01; no pose bias). Writes the identification and
+spin about the axis kept with its covariance, the centre's covariance scaled by 0.01; no pose bias). Writes the identification and
 prints the parameter table against the truth.
 """
 import json
@@ -30,7 +30,10 @@ if variant == "true-poses":
         T[k, :3, 3] = a["true_center_m"][j]
         T[k, :3, :3] = R_from_rvec(axis_error_vector(T[k, :3, 2], a["true_axis"][j])) @ T[k, :3, :3]
     s.T_W_R = T
-    s.pose_covariance = s.pose_covariance * 0.01
+    cov = s.pose_covariance.copy()
+    cov[:, 3:, :] *= 0.1  # the centre's error is gone (1/10 of its sigma left); the rotation's (the spin) stays
+    cov[:, :, 3:] *= 0.1
+    s.pose_covariance = cov
 t0 = time.perf_counter()
 r = identify(p, s, kinematics=kin, towers=towers, pose_bias=variant != "true-poses")
 json.dump({"names": r.names, "estimate": r.estimate.tolist(), "sigma": r.sigma.tolist(),
