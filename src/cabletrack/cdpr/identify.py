@@ -527,11 +527,14 @@ class CalibrationDesign:
     info: dict = field(default_factory=dict)
 
 
-def excitation_samples(model, T_W_R, *, amplitude_n: float = 2000.0, phases: int = 4) -> tuple[Samples, np.ndarray]:
+def excitation_samples(model, T_W_R, *, amplitude_n: float = 2000.0, phases: int = 4,
+                       home_lengths_m=None) -> tuple[Samples, np.ndarray]:
     """Samples (lengths, tensions; poses exact) a controller's model would hold at poses T_W_R (k, 4, 4)
     with its tensions turned in the null space (as ``control.TensionExcitation``: the largest cable's
     change amplitude_n [N], at ``phases`` angles around the circle; phases 1 or amplitude 0: the plain
-    IK), and the candidate index of each sample. Infeasible poses are left out."""
+    IK), and the candidate index of each sample. home_lengths_m (m,) [m]: the winches' homing lengths
+    (the drum error grows from them; default the model's IK at the plant's stow position). Infeasible
+    poses are left out."""
     T_W_R = np.asarray(T_W_R, float).reshape(-1, 4, 4)
     f0 = np.zeros(3)
     Ts, Ls, ts, which = [], [], [], []
@@ -554,14 +557,18 @@ def excitation_samples(model, T_W_R, *, amplitude_n: float = 2000.0, phases: int
             which.append(i)
     if not Ts:
         raise ValueError("no candidate pose is feasible")
-    home = Ls[0] * 0  # unused by the Jacobian of the model's lengths (the drum term's slope is the lengths')
-    return Samples(np.array(Ts), np.array(Ls), np.array(ts), home), np.array(which)
+    if home_lengths_m is None:
+        stow = np.eye(4)
+        stow[:3, 3] = model.plant.receiver.stow_position_m
+        home_lengths_m = model.ik(stow, f0).unstretched_lengths
+    return Samples(np.array(Ts), np.array(Ls), np.array(ts), np.asarray(home_lengths_m, float)), np.array(which)
 
 
 def design_calibration(plant, model, candidates_T_W_R, n_poses: int, *, base: Samples | None = None,
                        amplitude_n: float = 2000.0, phases: int = 4, kinematics: str = "catenary",
                        towers: str = "rigid", prior: Prior = Prior(), tension_noise: TensionNoise = TensionNoise(),
-                       model_sigma_m: float = 2e-4, start_T_W_R=None, pose_bias: bool = False) -> CalibrationDesign:
+                       model_sigma_m: float = 2e-4, start_T_W_R=None, pose_bias: bool = False,
+                       home_lengths_m=None) -> CalibrationDesign:
     """A calibration sweep chosen by D-optimal design: n_poses of the candidate poses (k, 4, 4) that
     add the most information, ``0.5 log det(I + J_i Sigma J_i^T)`` [nat] (information_gain's
     criterion), to the prior plus the base samples (e.g. the day's aim poses), chosen greedily one
@@ -571,7 +578,8 @@ def design_calibration(plant, model, candidates_T_W_R, n_poses: int, *, base: Sa
     controller's model (cdpr.CableRobotModel) that gives the tensions held there."""
     if n_poses < 1:
         raise ValueError(f"n_poses must be >= 1, got {n_poses}")
-    cand, which = excitation_samples(model, candidates_T_W_R, amplitude_n=amplitude_n, phases=phases)
+    cand, which = excitation_samples(model, candidates_T_W_R, amplitude_n=amplitude_n, phases=phases,
+                                     home_lengths_m=home_lengths_m)
     pr = _Problem(plant, cand, kinematics, towers, tension_noise, model_sigma_m, 4, pose_bias=pose_bias)
     sig = pr.prior_sigmas(prior)
     J = pr.jacobian(np.zeros(pr.p), 1e-3 * sig).reshape(cand.n, pr.m, pr.p) * sig  # in prior sigmas

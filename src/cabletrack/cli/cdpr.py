@@ -610,13 +610,14 @@ def calibration_trajectory_cmd(
     if not Ts:
         fail(f"no trackable aim pose on {', '.join(days)}", key="--candidates", value=candidates)
     base = None
+    home = model.ik(stow_pose(p), np.zeros(3)).unstretched_lengths  # the winches are homed at the stow pose
     if day:
         t, a = trajectory(p, day_times(day, p.site.timezone, step), trackable_only=True)
         if len(t):
-            base, _ = excitation_samples(model, a.T_W_R, amplitude_n=excite)
+            base, _ = excitation_samples(model, a.T_W_R, amplitude_n=excite, home_lengths_m=home)
     try:
         des = design_calibration(p, model, np.array(Ts), poses, base=base, amplitude_n=excite, towers=towers,
-                                 start_T_W_R=stow_pose(p))
+                                 start_T_W_R=stow_pose(p), home_lengths_m=home)
     except ValueError as err:
         fail(str(err))
     sources = [src[i] for i in des.index]
