@@ -17,6 +17,9 @@ import numpy as np
 from cabletrack.exchange.observations import Observations
 from cabletrack.pose.layout import LedLayout, as_layout, observations_from_images
 from cabletrack.pose.visibility import visible_leds
+from cabletrack.sim._kernels import camera_blobs
+
+_NONE1, _NONE2 = np.empty(0), np.empty((0, 2))
 
 
 def simulate_observations(cameras: Sequence, layout: LedLayout, T_W_R, rng: np.random.Generator, *,
@@ -43,32 +46,31 @@ def simulate_observations(cameras: Sequence, layout: LedLayout, T_W_R, rng: np.r
     layout = as_layout(layout)
     uv, vis = visible_leds(cameras, layout, T_W_R, occlusion=occlusion)
     out = Observations(uv={}, sigma_px={}, truth_led={}, time=time)
+    # The draws are made camera by camera, in this order (the streams of seeded runs depend on it):
+    # drops, noise, the number of spurious blobs, their kind, x, y (and offset), the shuffle; the
+    # arithmetic around them is compiled (``sim._kernels.camera_blobs``: this runs 8 times a step
+    # in the twin, and its numpy calls were most of the pose measurement's time).
+    random, normal, uniform, permutation = rng.random, rng.normal, rng.uniform, rng.permutation
+    nl = vis.shape[1]
+    sigma = float(noise_px) if noise_px > 0 else np.nan
+    projectable = np.isfinite(uv[:, :, 0]).any(axis=1).tolist() if spurious > 0 else None
     for k, cam in enumerate(cameras):
-        keep = vis[k] & (rng.random(vis.shape[1]) >= drop_probability)
-        idx = np.flatnonzero(keep)
-        pts = uv[k, idx] + rng.normal(0.0, noise_px, (len(idx), 2))
-        truth = idx.copy()
+        idx = (vis[k] & (random(nl) >= drop_probability)).nonzero()[0]
+        noise = normal(0.0, noise_px, (len(idx), 2))
         ns = rng.poisson(spurious) if spurious > 0 else 0
+        W, H = cam.width, cam.height
         if ns:
-            far = rng.random(ns) < 0.5
-            W, H = cam.width, cam.height
-            sp = np.column_stack([rng.uniform(0, W - 1, ns), rng.uniform(0, H - 1, ns)])
-            finite = np.isfinite(uv[k, :, 0])
-            if np.any(finite):
-                centre = np.nanmean(uv[k, finite], axis=0)
-                near = centre + rng.uniform(-spurious_near_px, spurious_near_px, (ns, 2))
-                sp = np.where(far[:, None], sp, near)
-            sp[:, 0] = np.clip(sp[:, 0], 0, W - 1)
-            sp[:, 1] = np.clip(sp[:, 1], 0, H - 1)
-            pts = np.vstack([pts, sp])
-            truth = np.concatenate([truth, -np.ones(ns, int)])
-        # Blobs pushed out of the image by noise are lost, as a detector would lose them.
-        inside = (pts[:, 0] > -0.5) & (pts[:, 0] < cam.width - 0.5) & (pts[:, 1] > -0.5) & (pts[:, 1] < cam.height - 0.5)
-        pts, truth = pts[inside], truth[inside]
-        order = rng.permutation(len(pts))
+            far_r = random(ns)
+            sx, sy = uniform(0, W - 1, ns), uniform(0, H - 1, ns)
+            off = uniform(-spurious_near_px, spurious_near_px, (ns, 2)) if projectable[k] else _NONE2
+        else:
+            far_r = sx = sy = _NONE1
+            off = _NONE2
+        pts, truth = camera_blobs(uv[k], idx, noise, far_r, sx, sy, off, W, H)
+        order = permutation(len(pts))
         out.uv[cam.name] = pts[order]
         # the sigma the blobs carry: the noise added (unknown, NaN, for noise-free blobs)
-        out.sigma_px[cam.name] = np.full(len(pts), float(noise_px) if noise_px > 0 else np.nan)
+        out.sigma_px[cam.name] = np.full(len(pts), sigma)
         out.truth_led[cam.name] = truth[order]
     return out
 

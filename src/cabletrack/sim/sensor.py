@@ -57,8 +57,6 @@ class PoseSensor:
                                          layout.half_angle_rad[keep], layout.ids[keep],
                                          layout.body_radius_m, layout.body_half_length_m)
             id_map = np.flatnonzero(keep)
-        else:
-            id_map = np.arange(len(layout.ids))
         obs = simulate_observations(self.true, layout, T_true, self.rng, noise_px=self.noise_px,
                                     spurious=self.spurious)
         for name in lost_cameras:
@@ -68,8 +66,10 @@ class PoseSensor:
         # The detector does not know its noise: the solver uses its own assumed centroid sigma
         # (``assumed_sigma_px``, which must also cover the calibration's reprojection error).
         obs.sigma_px = {k: np.full(len(v), self.assumed_sigma_px) for k, v in obs.uv.items()}
-        # Truth labels index the reduced layout: map them back to the full layout's LED indices.
-        obs.truth_led = {k: np.where(v >= 0, id_map[np.maximum(v, 0)], -1) for k, v in obs.truth_led.items()}
+        # Truth labels index the reduced layout: map them back to the full layout's LED indices
+        # (the same indices when no LED is dead).
+        if dead_leds:
+            obs.truth_led = {k: np.where(v >= 0, id_map[np.maximum(v, 0)], -1) for k, v in obs.truth_led.items()}
         return obs
 
     def _observe_images(self, T_true, dead_leds, lost_cameras, sun_vector):
