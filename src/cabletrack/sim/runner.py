@@ -207,6 +207,7 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
     rng_cells = rng_misc
     load_cells = lambda t: t * (1 + 0.01 * rng_cells.standard_normal(len(t))) + 20 * rng_cells.standard_normal(len(t))  # noqa: E731
     meas = None
+    meas_R = []  # (step, measured R_W_R) of the valid measurements
     wall0 = _time.perf_counter()
     finished, k = True, -1
     lengths_warned = False
@@ -274,7 +275,7 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
             A["meas_used"][k] = used
             if m.valid:
                 A["meas_center_m"][k] = m.T_W_R[:3, 3]
-                A["meas_rotvec_rad"][k] = rvec_from_R(m.T_W_R[:3, :3])
+                meas_R.append((k, m.T_W_R[:3, :3].copy()))  # to rotation vectors after the loop, at once
                 if m.covariance is not None:
                     A["meas_covariance"][k] = m.covariance
                 A["measurement_error_m"][k] = np.linalg.norm(m.T_W_R[:3, 3] - T_true[:3, 3])
@@ -294,8 +295,11 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
                                     f"{res.tensions.min():.0f}..{res.tensions.max():.0f} N)"))
             if cmd.mode == "track":
                 A["position_error_m"][k] = np.linalg.norm(T_true[:3, 3] - aimres.center_m[k])
+                # the angle between the axes (np.cross's products, written out: it costs 15 us)
+                (u0, u1, u2), (v0, v1, v2) = T_true[:3, 2].tolist(), aimres.axis[k].tolist()
                 c = np.clip(np.dot(T_true[:3, 2], aimres.axis[k]), -1, 1)
-                A["axis_error_rad"][k] = np.arctan2(np.linalg.norm(np.cross(T_true[:3, 2], aimres.axis[k])), c)
+                A["axis_error_rad"][k] = np.arctan2(np.linalg.norm(np.array((u1 * v2 - u2 * v1, u2 * v0 - u0 * v2,
+                                                                             u0 * v1 - u1 * v0))), c)
             if progress is not None:
                 progress(k + 1, n)
     except (KeyboardInterrupt, Exception) as err:  # keep what was simulated
@@ -305,6 +309,9 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
         cut = max(k, 0)
         times = times[:cut]
         A = {key: v[:cut] for key, v in A.items()}
+    rows = [i for i, _ in meas_R if i < len(A["meas_rotvec_rad"])]
+    if rows:
+        A["meas_rotvec_rad"][rows] = rvec_from_R(np.stack([R for i, R in meas_R if i < len(A["meas_rotvec_rad"])]))
     wall = _time.perf_counter() - wall0
     settings = {
         "plant": plant.name, "date": None if date is None else str(date), "step_s": step_s, "mode": mode,
