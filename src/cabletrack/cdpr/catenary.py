@@ -491,7 +491,15 @@ def catenary_result(dx, dz, ea, w, o) -> CatenaryResult:
                           vertical_force_a=VA, vertical_force_b=VB, tension_a=np.hypot(H, VA), tension_b=TB,
                           converged=converged, slack=np.zeros(shape, bool), iterations=o[..., 6].astype(int),
                           residual_m=o[..., 7],
-                          reason=np.where(converged, "", "no catenary with this end tension spans the ends"))
+                          reason=_reasons(converged, "no catenary with this end tension spans the ends"))
+
+
+def _reasons(ok, message: str) -> np.ndarray:
+    """np.where(ok, "", message), the same array (dtype included), without np.where's string
+    promotion when every entry is ok (the kinematics' common case, a few times a control step)."""
+    if ok.all():
+        return np.full(ok.shape, "", dtype=f"<U{len(message)}")
+    return np.where(ok, "", message)
 
 def tension_derivatives(cat: CatenaryResult) -> np.ndarray:
     """d(H, V_A, L0)/dT_B (..., 3) of solved catenaries (w > 0) with both ends fixed [1, 1, m/N]: how

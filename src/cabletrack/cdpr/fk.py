@@ -499,14 +499,16 @@ def _forward_kinematics(plant, unstretched_lengths, prior_T_W_R, *, external_wre
     balanced = (rf < tol_n * 10) & (rm < tol_n * 10)
     any_slack = st.slack.any(axis=-1)
     converged = balanced & ~any_slack
-    reason = np.where(converged, "", np.where(any_slack, "a cable is slack at the solution",
-                                             "Newton did not reach the equilibrium tolerance"))
-    reason = np.where((~converged) & (rf > 1.0), "no equilibrium found near the prior pose", reason)
     stable = eig > 0
-    unstable = converged & ~stable
+    if converged.all() and stable.all():  # the common case: the reasons are all empty
+        reason = np.full(converged.shape, "", dtype=_REASON_DTYPE)
+    else:
+        reason = np.where(converged, "", np.where(any_slack, _SLACK, _NEWTON))
+        reason = np.where((~converged) & (rf > 1.0), _NO_EQUILIBRIUM, reason)
+        unstable = converged & ~stable
+        reason = np.where(unstable, _UNSTABLE, reason)
     converged &= stable
     balanced &= stable
-    reason = np.where(unstable, "an unstable equilibrium (the receiver would not stay there)", reason)
     Tm = np.zeros((n, 4, 4))
     Tm[:, :3, :3], Tm[:, :3, 3], Tm[:, 3, 3] = R, t, 1.0
     sh = lambda x: x.reshape(batch + x.shape[1:])  # noqa: E731
@@ -516,6 +518,13 @@ def _forward_kinematics(plant, unstretched_lengths, prior_T_W_R, *, external_wre
                      tangent=sh(st.tangent)),
             FKInfo(converged=sh(converged), balanced=sh(balanced), iterations=sh(it), residual_force_n=sh(rf), residual_moment_nm=sh(rm),
                    reason=sh(reason.astype(str))))
+
+
+_SLACK = "a cable is slack at the solution"
+_NEWTON = "Newton did not reach the equilibrium tolerance"
+_NO_EQUILIBRIUM = "no equilibrium found near the prior pose"
+_UNSTABLE = "an unstable equilibrium (the receiver would not stay there)"
+_REASON_DTYPE = f"<U{max(map(len, (_SLACK, _NEWTON, _NO_EQUILIBRIUM, _UNSTABLE)))}"  # np.where's promotion of them
 
 
 def _compiled(model) -> bool:

@@ -79,17 +79,15 @@ def load_wrench(plant, T_W_R, *, wind_velocity=None, external_wrench=None) -> np
     """
     T = np.asarray(T_W_R, dtype=float)
     R = T[..., :3, :3]
-    rec = plant.receiver
+    fg, com, hoses = _receiver_loads(plant.receiver)
     F = np.zeros(T.shape[:-2] + (3,))
     M = np.zeros_like(F)
-    fg = np.array([0.0, 0.0, -rec.mass_kg * G0])
-    c = R @ np.asarray(rec.center_of_mass_m, dtype=float)
+    c = R @ com
     F = F + fg
     M = M + cross(c, fg)
-    for h in rec.hoses:
-        fh = np.asarray(h.force_n, dtype=float)
+    for fh, att in hoses:
         F = F + fh
-        M = M + cross(R @ np.asarray(h.attachment_m, dtype=float), fh)
+        M = M + cross(R @ att, fh)
     if wind_velocity is not None:
         F = F + wind_force(plant, R[..., :, 2], wind_velocity)
     w = np.concatenate([F, M], axis=-1)
@@ -99,6 +97,26 @@ def load_wrench(plant, T_W_R, *, wind_velocity=None, external_wrench=None) -> np
             raise ValueError(f"external_wrench must have shape (..., 6) (force, moment), got {ext.shape}")
         w = w + ext
     return w
+
+
+_RECEIVER_LOADS: dict = {}  # id(receiver) -> (receiver, loads); plants are frozen
+
+
+def _receiver_loads(rec):
+    """The receiver's weight (3,) [N], centre of mass (3,) [m] in R and hoses ((force (3,) [N],
+    attachment (3,) [m] in R), ...) as arrays, built once per receiver (read-only)."""
+    hit = _RECEIVER_LOADS.get(id(rec))
+    if hit is not None and hit[0] is rec:
+        return hit[1]
+    fg = np.array([0.0, 0.0, -rec.mass_kg * G0])
+    com = np.asarray(rec.center_of_mass_m, dtype=float)
+    hoses = tuple((np.asarray(h.force_n, dtype=float), np.asarray(h.attachment_m, dtype=float)) for h in rec.hoses)
+    for a in (fg, com, *(x for h in hoses for x in h)):
+        a.flags.writeable = False
+    if len(_RECEIVER_LOADS) >= 32:
+        _RECEIVER_LOADS.pop(next(iter(_RECEIVER_LOADS)))
+    _RECEIVER_LOADS[id(rec)] = (rec, (fg, com, hoses))
+    return fg, com, hoses
 
 
 def structure_matrix(directions, arms) -> np.ndarray:
