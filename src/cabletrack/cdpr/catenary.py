@@ -501,13 +501,21 @@ def _reasons(ok, message: str) -> np.ndarray:
         return np.full(ok.shape, "", dtype=f"<U{len(message)}")
     return np.where(ok, "", message)
 
+
+def _flat(x, shape) -> np.ndarray:
+    """x broadcast to shape, C-contiguous float, flattened (a view of x where it already is one)."""
+    if not (type(x) is np.ndarray and x.dtype == np.float64 and x.shape == shape and x.flags.c_contiguous):
+        x = np.ascontiguousarray(np.broadcast_to(np.asarray(x, float), shape))
+    return x.reshape(-1)
+
+
 def tension_derivatives(cat: CatenaryResult) -> np.ndarray:
     """d(H, V_A, L0)/dT_B (..., 3) of solved catenaries (w > 0) with both ends fixed [1, 1, m/N]: how
     the end forces and the unstretched length change per newton of tension at B (the closure
     Jacobian of Irvine 1981, Eq. 2.32-2.33, with sqrt(H^2 + V_B^2) = T_B, inverted). Compiled
     (_kernels.tension_derivatives)."""
     H = np.asarray(cat.horizontal_force, float)
-    flat = lambda x: np.ascontiguousarray(np.broadcast_to(np.asarray(x, float), H.shape)).reshape(-1)  # noqa: E731
+    flat = lambda x: _flat(x, H.shape)  # noqa: E731
     d = _k.tension_derivatives(flat(H), flat(cat.vertical_force_a), flat(cat.unstretched_length), flat(cat.ea),
                                flat(cat.weight_per_length))
     return d.reshape(H.shape + (3,))

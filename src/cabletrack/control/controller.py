@@ -59,7 +59,7 @@ import numpy as np
 from cabletrack.cdpr.drum import drum_from_plant
 from cabletrack.cdpr.model import RobotModel
 from cabletrack.cdpr.statics import distribute_tensions, wind_force
-from cabletrack.geometry import R_from_rvec, axis_angle_error
+from cabletrack.geometry import R_from_rvec
 
 from .nominal import nominal_model
 from .safety import check_pose, clamp_to_safe, interpolate_pose, stow_pose
@@ -118,11 +118,20 @@ class Command:
 
 def axis_error_vector(a_from, a_to) -> np.ndarray:
     """Rotation vector (3,) [rad] of the smallest rotation turning unit vector a_from onto a_to."""
-    c = np.cross(a_from, a_to)
+    a, b = np.asarray(a_from, dtype=float), np.asarray(a_to, dtype=float)
+    c = _cross3(a, b)
     s = np.linalg.norm(c)
     if s < 1e-15:
         return np.zeros(3)
-    return c / s * float(axis_angle_error(a_from, a_to))
+    # geometry.axis_angle_error's angle, with the cross product just made
+    return c / s * float(np.arctan2(np.linalg.norm(c, axis=-1), np.einsum("...i,...i->...", a, b)))
+
+
+def _cross3(a, b) -> np.ndarray:
+    """np.cross of two 3-vectors (the same products and differences), without its axis handling
+    (15 us a call, twice a control step)."""
+    (a0, a1, a2), (b0, b1, b2) = a.tolist(), b.tolist()
+    return np.array((a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0))
 
 
 class TrackingController:
@@ -371,7 +380,7 @@ class TrackingController:
         ik = self.model.ik(desired, self.force_W)
         v_d = (ik.unstretched_lengths - self.lengths) / dt
         lo, hi = 0.0, 1.0
-        for vd, v in zip(v_d, self.velocity):
+        for vd, v in zip(v_d.tolist(), np.asarray(self.velocity, dtype=float).tolist()):  # floats: 8 cables
             if abs(vd) < 1e-12:
                 continue
             hi = min(hi, self.v_max / abs(vd))
