@@ -57,8 +57,14 @@ class Drum:
 
     def _phi(self, S):
         r, Sc, phi, _ = self._layers()
-        i = np.clip(np.searchsorted(Sc, S, side="right") - 1, 0, len(r) - 1)
+        # np.clip(i, 0, len(r) - 1), in two ufunc calls (its Python overhead is most of this)
+        i = np.minimum(np.maximum(np.searchsorted(Sc, S, side="right") - 1, 0), len(r) - 1)
         return phi[i] + (S - Sc[i]) / r[i]
+
+    @cached_property
+    def _phi_stored(self):
+        """phi of the rope stored at L = 0 (the origin of the drum angle)."""
+        return self._phi(self._layers()[3])
 
     def _S(self, phi_):
         r, Sc, phi, _ = self._layers()
@@ -71,7 +77,7 @@ class Drum:
         if not self.layered:
             return L / self.radius_m
         stored = self._layers()[3]
-        return self._phi(stored) - self._phi(stored - L)
+        return self._phi_stored - self._phi(stored - L)
 
     def length_from_angle(self, angle_rad) -> np.ndarray:
         """Paid-out length [m] (...,) for drum angles (...,) [rad]: the inverse of angle_from_length."""
