@@ -25,6 +25,11 @@ def cross(a, b) -> np.ndarray:
     about 5x faster for the small arrays of the statics and kinematics loops."""
     a = np.asarray(a, dtype=float)
     b = np.asarray(b, dtype=float)
+    if a.size == 3 and b.size == 3 and a.shape[-1:] == b.shape[-1:] == (3,):
+        # one pair (the statics' point loads): the same products in floats, a third of the time
+        (a0, a1, a2), (b0, b1, b2) = a.reshape(3).tolist(), b.reshape(3).tolist()
+        return np.array((a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0)).reshape(
+            a.shape if a.ndim >= b.ndim else b.shape)  # leading dimensions all 1: the longer shape
     a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
     b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
     return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
