@@ -163,12 +163,12 @@ _POINT_LOADS: dict = {}  # id(receiver) -> (receiver, loads); plants are frozen
 def _point_loads(plant):
     """The receiver's constant point loads (weight, hoses): forces (k, 3) [N] in W and their arms
     (k, 3) [m] in R (as statics.load_wrench has them); read-only, built once per receiver."""
-    from .catenary import G0
-
     rec = plant.receiver
     hit = _POINT_LOADS.get(id(rec))
     if hit is not None and hit[0] is rec:
         return hit[1]
+    from .catenary import G0
+
     forces = [[0.0, 0.0, -rec.mass_kg * G0]] + [h.force_n for h in rec.hoses]
     arms = [rec.center_of_mass_m] + [h.attachment_m for h in rec.hoses]
     out = (np.array(forces, dtype=float).reshape(-1, 3), np.array(arms, dtype=float).reshape(-1, 3))

@@ -437,11 +437,13 @@ def _catenary_sqp(robot, B, b, tangent, t, init, warm, w_load, lo, hi, t_ref, to
 def _reshape(r, batch):
     """Give every per-pose array the caller's batch shape."""
     n = int(np.prod(batch, dtype=int))
-    for name, v in list(r.__dict__.items()):
+    d = r.__dict__  # the dataclasses' fields, set in place (the same as setattr, without its calls)
+    for name, v in list(d.items()):
         if isinstance(v, np.ndarray) and v.ndim >= 1 and v.shape[0] == n:
-            setattr(r, name, v.reshape(batch + v.shape[1:]))
+            d[name] = v.reshape(batch + v.shape[1:])
     if r.catenary is not None:
-        for name, v in list(r.catenary.__dict__.items()):
+        d = r.catenary.__dict__
+        for name, v in list(d.items()):
             if isinstance(v, np.ndarray) and v.ndim >= 1:
-                setattr(r.catenary, name, v.reshape(batch + v.shape[1:]))
+                d[name] = v.reshape(batch + v.shape[1:])
     return r
