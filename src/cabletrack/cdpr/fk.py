@@ -436,9 +436,9 @@ def _forward_kinematics(plant, unstretched_lengths, prior_T_W_R, *, external_wre
     if warm_start is not None and warm_start.cable_init is not None and model == "catenary":
         ws = warm_start.cable_init
         if ws[0].size == L.size:
-            init0 = tuple(np.reshape(x, (n,) + np.shape(x)[len(batch):]) for x in ws)
-            tangent = np.reshape(warm_start.tangent, (n, -1, 2))
-            t_exit = np.reshape(warm_start.tension_exit, (n, -1))
+            init0 = tuple(x.reshape((n,) + x.shape[len(batch):]) for x in map(np.asarray, ws))
+            tangent = np.asarray(warm_start.tangent).reshape(n, -1, 2)
+            t_exit = np.asarray(warm_start.tension_exit).reshape(n, -1)
     if compiled and wind is None and init0 is not None:  # the hot path: all of it compiled
         R, t, g, J, c, it, _, rf, rm, eig = _k.fk_catenary_solve(np.ascontiguousarray(R), np.ascontiguousarray(t), att, L,
                                                     *_warm_arrays(init0, L.shape), *per_cable, w_fixed, load_f,
