@@ -491,7 +491,23 @@ def catenary_result(dx, dz, ea, w, o) -> CatenaryResult:
                           vertical_force_a=VA, vertical_force_b=VB, tension_a=np.hypot(H, VA), tension_b=TB,
                           converged=converged, slack=np.zeros(shape, bool), iterations=o[..., 6].astype(int),
                           residual_m=o[..., 7],
-                          reason=np.where(converged, "", "no catenary with this end tension spans the ends"))
+                          reason=_reasons(converged, "no catenary with this end tension spans the ends"))
+
+
+def _reasons(ok, message: str) -> np.ndarray:
+    """np.where(ok, "", message), the same array (dtype included), without np.where's string
+    promotion when every entry is ok (the kinematics' common case, a few times a control step)."""
+    if ok.all():
+        return np.full(ok.shape, "", dtype=f"<U{len(message)}")
+    return np.where(ok, "", message)
+
+
+def _flat(x, shape) -> np.ndarray:
+    """x broadcast to shape, C-contiguous float, flattened (a view of x where it already is one)."""
+    if not (type(x) is np.ndarray and x.dtype == np.float64 and x.shape == shape and x.flags.c_contiguous):
+        x = np.ascontiguousarray(np.broadcast_to(np.asarray(x, float), shape))
+    return x.reshape(-1)
+
 
 def tension_derivatives(cat: CatenaryResult) -> np.ndarray:
     """d(H, V_A, L0)/dT_B (..., 3) of solved catenaries (w > 0) with both ends fixed [1, 1, m/N]: how
@@ -499,7 +515,7 @@ def tension_derivatives(cat: CatenaryResult) -> np.ndarray:
     Jacobian of Irvine 1981, Eq. 2.32-2.33, with sqrt(H^2 + V_B^2) = T_B, inverted). Compiled
     (_kernels.tension_derivatives)."""
     H = np.asarray(cat.horizontal_force, float)
-    flat = lambda x: np.ascontiguousarray(np.broadcast_to(np.asarray(x, float), H.shape)).reshape(-1)  # noqa: E731
+    flat = lambda x: _flat(x, H.shape)  # noqa: E731
     d = _k.tension_derivatives(flat(H), flat(cat.vertical_force_a), flat(cat.unstretched_length), flat(cat.ea),
                                flat(cat.weight_per_length))
     return d.reshape(H.shape + (3,))

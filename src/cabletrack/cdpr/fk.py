@@ -163,12 +163,12 @@ _POINT_LOADS: dict = {}  # id(receiver) -> (receiver, loads); plants are frozen
 def _point_loads(plant):
     """The receiver's constant point loads (weight, hoses): forces (k, 3) [N] in W and their arms
     (k, 3) [m] in R (as statics.load_wrench has them); read-only, built once per receiver."""
-    from .catenary import G0
-
     rec = plant.receiver
     hit = _POINT_LOADS.get(id(rec))
     if hit is not None and hit[0] is rec:
         return hit[1]
+    from .catenary import G0
+
     forces = [[0.0, 0.0, -rec.mass_kg * G0]] + [h.force_n for h in rec.hoses]
     arms = [rec.center_of_mass_m] + [h.attachment_m for h in rec.hoses]
     out = (np.array(forces, dtype=float).reshape(-1, 3), np.array(arms, dtype=float).reshape(-1, 3))
@@ -436,9 +436,9 @@ def _forward_kinematics(plant, unstretched_lengths, prior_T_W_R, *, external_wre
     if warm_start is not None and warm_start.cable_init is not None and model == "catenary":
         ws = warm_start.cable_init
         if ws[0].size == L.size:
-            init0 = tuple(np.reshape(x, (n,) + np.shape(x)[len(batch):]) for x in ws)
-            tangent = np.reshape(warm_start.tangent, (n, -1, 2))
-            t_exit = np.reshape(warm_start.tension_exit, (n, -1))
+            init0 = tuple(x.reshape((n,) + x.shape[len(batch):]) for x in map(np.asarray, ws))
+            tangent = np.asarray(warm_start.tangent).reshape(n, -1, 2)
+            t_exit = np.asarray(warm_start.tension_exit).reshape(n, -1)
     if compiled and wind is None and init0 is not None:  # the hot path: all of it compiled
         R, t, g, J, c, it, _, rf, rm, eig = _k.fk_catenary_solve(np.ascontiguousarray(R), np.ascontiguousarray(t), att, L,
                                                     *_warm_arrays(init0, L.shape), *per_cable, w_fixed, load_f,
@@ -499,14 +499,16 @@ def _forward_kinematics(plant, unstretched_lengths, prior_T_W_R, *, external_wre
     balanced = (rf < tol_n * 10) & (rm < tol_n * 10)
     any_slack = st.slack.any(axis=-1)
     converged = balanced & ~any_slack
-    reason = np.where(converged, "", np.where(any_slack, "a cable is slack at the solution",
-                                             "Newton did not reach the equilibrium tolerance"))
-    reason = np.where((~converged) & (rf > 1.0), "no equilibrium found near the prior pose", reason)
     stable = eig > 0
-    unstable = converged & ~stable
+    if converged.all() and stable.all():  # the common case: the reasons are all empty
+        reason = np.full(converged.shape, "", dtype=_REASON_DTYPE)
+    else:
+        reason = np.where(converged, "", np.where(any_slack, _SLACK, _NEWTON))
+        reason = np.where((~converged) & (rf > 1.0), _NO_EQUILIBRIUM, reason)
+        unstable = converged & ~stable
+        reason = np.where(unstable, _UNSTABLE, reason)
     converged &= stable
     balanced &= stable
-    reason = np.where(unstable, "an unstable equilibrium (the receiver would not stay there)", reason)
     Tm = np.zeros((n, 4, 4))
     Tm[:, :3, :3], Tm[:, :3, 3], Tm[:, 3, 3] = R, t, 1.0
     sh = lambda x: x.reshape(batch + x.shape[1:])  # noqa: E731
@@ -516,6 +518,13 @@ def _forward_kinematics(plant, unstretched_lengths, prior_T_W_R, *, external_wre
                      tangent=sh(st.tangent)),
             FKInfo(converged=sh(converged), balanced=sh(balanced), iterations=sh(it), residual_force_n=sh(rf), residual_moment_nm=sh(rm),
                    reason=sh(reason.astype(str))))
+
+
+_SLACK = "a cable is slack at the solution"
+_NEWTON = "Newton did not reach the equilibrium tolerance"
+_NO_EQUILIBRIUM = "no equilibrium found near the prior pose"
+_UNSTABLE = "an unstable equilibrium (the receiver would not stay there)"
+_REASON_DTYPE = f"<U{max(map(len, (_SLACK, _NEWTON, _NO_EQUILIBRIUM, _UNSTABLE)))}"  # np.where's promotion of them
 
 
 def _compiled(model) -> bool:
