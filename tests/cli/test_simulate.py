@@ -65,13 +65,13 @@ def test_ctrl_c_ends_the_whole_command(tmp_path):
 
     out = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, "-m", "cabletrack", "simulate", "--plant", "mosaic-30m", "--date",
-                             "2026-06-21", "--start", "08:30", "--hours", "11", "--open-loop", "--out", str(out),
-                             "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                             "2026-06-21", "--start", "08:30", "--hours", "11", "--step", "1s", "--open-loop",
+                             "--out", str(out), "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + 60
         while not (out / "summary.json").exists() and not out.exists() and time.monotonic() < deadline:
             time.sleep(0.2)
-        time.sleep(15.0)  # inside the closed loop: 11 h at 5 s steps is more than a minute of work
+        time.sleep(15.0)  # inside the closed loop: 11 h at 1 s steps is minutes of work (at 5 s, 15 s now)
         proc.send_signal(signal.SIGINT)
         stdout, stderr = proc.communicate(timeout=60)
     finally:
@@ -81,7 +81,7 @@ def test_ctrl_c_ends_the_whole_command(tmp_path):
     s = json.loads((out / "summary.json").read_text())
     assert "open_loop" not in s and s["open_loop_skipped"].startswith("interrupted")
     assert (out / "arrays_closed.npz").exists() and not (out / "arrays_open.npz").exists()
-    assert 0 < s["steps"] < 11 * 720, s["events"]
+    assert 0 < s["steps"] < 11 * 3600, s["events"]
 
 
 
