@@ -54,7 +54,7 @@ def test_a_window_without_sun_is_refused_before_any_work(tmp_path):
     assert not out.exists()
 
 
-@pytest.mark.timeout(180)
+@pytest.mark.timeout(300)
 def test_ctrl_c_ends_the_whole_command(tmp_path):
     """SIGINT during the closed loop of --open-loop: the closed loop's part is kept, the open loop is
     not started, the exit is 1 with the reason."""
@@ -64,6 +64,11 @@ def test_ctrl_c_ends_the_whole_command(tmp_path):
     import time
 
     out = tmp_path / "run"
+    # a short run first: the compiled kernels are in numba's cache, so the long run's loop starts at once
+    # (in a fresh clone compiling them takes longer than the sleep below)
+    subprocess.run([sys.executable, "-m", "cabletrack", "simulate", "--plant", "mosaic-30m", "--date", "2026-06-21",
+                    "--start", "12:00", "--hours", "0.01", "--out", str(tmp_path / "warm"), "--json"],
+                   capture_output=True, timeout=150, check=True)
     proc = subprocess.Popen([sys.executable, "-m", "cabletrack", "simulate", "--plant", "mosaic-30m", "--date",
                              "2026-06-21", "--start", "08:30", "--hours", "11", "--step", "1s", "--open-loop",
                              "--out", str(out), "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

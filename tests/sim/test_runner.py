@@ -98,3 +98,19 @@ def test_catenary_default_closed_loop_beats_the_open_loop(mosaic):
 def test_a_run_needs_a_time(mosaic):
     with pytest.raises(ValueError, match="date or a start"):
         run_day(mosaic)
+
+
+def test_a_ctrl_c_inside_a_compiled_call_is_still_a_ctrl_c():
+    """numba turns a SIGINT that arrives during a compiled call into a SystemError caused by the
+    KeyboardInterrupt; the run must still say it was interrupted (simulate then skips the open loop)."""
+    from cabletrack.sim.runner import _interrupted
+
+    try:
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as ki:
+            raise SystemError("CPUDispatcher(<function f>) returned a result with an exception set") from ki
+    except SystemError as err:
+        assert _interrupted(err)
+    assert _interrupted(KeyboardInterrupt())
+    assert not _interrupted(ValueError("a real failure"))

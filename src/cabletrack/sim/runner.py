@@ -335,7 +335,8 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
     except (KeyboardInterrupt, Exception) as err:  # keep what was simulated
         finished = False
         log.debug("run stopped at step %d", k, exc_info=True)
-        events.append(Event(t_s[max(k, 0)], "run-stopped", f"stopped at step {k} of {n}: {type(err).__name__}: {err}"))
+        why = "KeyboardInterrupt (Ctrl-C)" if _interrupted(err) else f"{type(err).__name__}: {err}"
+        events.append(Event(t_s[max(k, 0)], "run-stopped", f"stopped at step {k} of {n}: {why}"))
         cut = max(k, 0)
         times = times[:cut]
         A = {key: v[:cut] for key, v in A.items()}
@@ -402,6 +403,18 @@ class CalibrationSweep:
         """The sweep's number of steps at step_s [s] and its target pose per step (n, 4, 4)."""
         per = max(int(np.ceil(self.hold_s / step_s)), 1)
         return per * len(self.T_W_R), np.repeat(self.T_W_R, per, axis=0)
+
+
+def _interrupted(err: BaseException | None) -> bool:
+    """A Ctrl-C, also when it arrived inside a compiled (numba) call: Python then raises a SystemError
+    ("returned a result with an exception set") whose cause is the KeyboardInterrupt."""
+    seen = set()
+    while err is not None and id(err) not in seen:
+        if isinstance(err, KeyboardInterrupt):
+            return True
+        seen.add(id(err))
+        err = err.__cause__ or err.__context__
+    return False
 
 
 def _predicted(ctrl: TrackingController):
