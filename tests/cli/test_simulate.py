@@ -71,7 +71,9 @@ def test_ctrl_c_ends_the_whole_command(tmp_path):
                    capture_output=True, timeout=150, check=True)
     proc = subprocess.Popen([sys.executable, "-m", "cabletrack", "simulate", "--plant", "mosaic-30m", "--date",
                              "2026-06-21", "--start", "08:30", "--hours", "11", "--step", "1s", "--open-loop",
-                             "--out", str(out), "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                             "--out", str(out), "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            # a worker whose SIGINT another test left ignored would hand that on to the child
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         deadline = time.monotonic() + 60
         while not (out / "summary.json").exists() and not out.exists() and time.monotonic() < deadline:
