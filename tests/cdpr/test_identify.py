@@ -30,13 +30,10 @@ def _nominal_samples(plant, T, kinematics):
     return np.array([r.unstretched_lengths for r in ik]), np.array([r.tensions for r in ik]), home
 
 
-def test_perturbed_model_recovered_exactly(mosaic, day_poses):
-    """Noise-free samples of a perturbed nominal model (straight cables, rigid towers): every
-    parameter the data determine comes back to rounding (seed 1)."""
-    T = day_poses
-    cmd0, ten, home = _nominal_samples(mosaic, T, "straight")
-    pr = _Problem(mosaic, Samples(T, cmd0, ten, home), "straight", "rigid", TensionNoise(), 0.0, 1)
-    rng = np.random.default_rng(1)
+def _perturbed_commands(pr, home, *, seed):
+    """A perturbed model's parameters (exits 30 mm, EA 20 %, offsets 5 mm, drums 0.2 %; seeded) and
+    the drum commands that pay its lengths out at the problem's poses."""
+    rng = np.random.default_rng(seed)
     th = np.zeros(pr.p)
     x = th.reshape(8, 7)
     x[:, :3] = rng.uniform(-0.03, 0.03, (8, 3))
@@ -45,7 +42,16 @@ def test_perturbed_model_recovered_exactly(mosaic, day_poses):
     x[:, 6] = rng.uniform(-0.002, 0.002, 8)
     L = pr.model_lengths(th)
     _, _, _, off, drum, _ = pr.unpack(th)
-    cmd = home + (L / pr.thermal[:, None] - off - home) / (1 + drum)
+    return th, home + (L / pr.thermal[:, None] - off - home) / (1 + drum)
+
+
+def test_perturbed_model_recovered_exactly(mosaic, day_poses):
+    """Noise-free samples of a perturbed nominal model (straight cables, rigid towers): every
+    parameter the data determine comes back to rounding (seed 1)."""
+    T = day_poses
+    cmd0, ten, home = _nominal_samples(mosaic, T, "straight")
+    pr = _Problem(mosaic, Samples(T, cmd0, ten, home), "straight", "rigid", TensionNoise(), 0.0, 1)
+    th, cmd = _perturbed_commands(pr, home, seed=1)
     s = Samples(T, cmd, ten, home, pose_sigma=(1e-9, 1e-8))
     r = identify(mosaic, s, kinematics="straight", towers="rigid", tension_noise=TensionNoise(1e-9, 1e-6),
                  model_sigma_m=1e-9)
@@ -190,16 +196,7 @@ def test_pose_bias_noise_free(mosaic, day_poses):
     T = day_poses
     cmd0, ten, home = _nominal_samples(mosaic, T, "straight")
     pr = _Problem(mosaic, Samples(T, cmd0, ten, home), "straight", "rigid", TensionNoise(), 0.0, 1)
-    rng = np.random.default_rng(2)
-    th = np.zeros(pr.p)
-    x = th.reshape(8, 7)
-    x[:, :3] = rng.uniform(-0.03, 0.03, (8, 3))
-    x[:, 3] = rng.uniform(-0.2, 0.2, 8)
-    x[:, 5] = rng.uniform(-0.005, 0.005, 8)
-    x[:, 6] = rng.uniform(-0.002, 0.002, 8)
-    L = pr.model_lengths(th)
-    _, _, _, off, drum, _ = pr.unpack(th)
-    cmd = home + (L / pr.thermal[:, None] - off - home) / (1 + drum)
+    th, cmd = _perturbed_commands(pr, home, seed=2)
     rv, tb = np.array([1e-4, -2e-4, 3e-4]), np.array([0.002, -0.003, 0.0015])
     c0 = T[:, :3, 3].mean(axis=0)
     Tm = _biased(T, rv, tb, c0)
