@@ -11,8 +11,8 @@ Usage (about 3 min of identification on 400 samples, then two open loops of the 
 
 or the whole next day at 30 s steps (the open loop has no loop dynamics to resolve; the winches'
 rate limits still apply): ``--step 30``. The run's calibration sweep (``simulate --calibration``)
-adds up to ``--max-calibration-samples`` samples; ``--no-pose-bias`` leaves the poses' common bias
-out of the fit.
+adds up to ``--max-calibration-samples`` samples; ``--no-camera-errors`` leaves the cameras'
+calibration errors (``pose.camera_pose_errors``) out of the fit.
 
 Prints one JSON object.
 """
@@ -28,6 +28,20 @@ import numpy as np
 import pandas as pd
 
 
+def _camera_figures(r, truth) -> dict:
+    """The cameras' estimated calibration errors against the twin's: the largest error of a camera's
+    centre [mm] and orientation [mrad], and of their sigmas."""
+    j = r.indices("cam_")
+    if not len(j):
+        return {}
+    e, sig = (r.estimate[j] - truth[j]).reshape(-1, 6), r.sigma[j].reshape(-1, 6)
+    return {"camera_position_error_max_mm": round(float(1e3 * np.abs(e[:, 3:]).max()), 2),
+            "camera_position_sigma_max_mm": round(float(1e3 * sig[:, 3:].max()), 2),
+            "camera_rotation_error_max_mrad": round(float(1e3 * np.abs(e[:, :3]).max()), 3),
+            "camera_rotation_sigma_max_mrad": round(float(1e3 * sig[:, :3].max()), 3),
+            "camera_true_position_max_mm": round(float(1e3 * np.abs(truth[j].reshape(-1, 6)[:, 3:]).max()), 2)}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("folder", type=Path)
@@ -38,12 +52,13 @@ def main() -> None:
     ap.add_argument("--save", type=Path, default=None, help="write the identification here (JSON)")
     ap.add_argument("--models", default="nominal,identified", help="which open loops to run")
     ap.add_argument("--max-calibration-samples", type=int, default=200)
-    ap.add_argument("--no-pose-bias", action="store_true")
+    ap.add_argument("--no-camera-errors", action="store_true")
     ap.add_argument("--step", type=float, default=None, help="the open loops' control period [s] (default the plant's)")
     ap.add_argument("--load", type=Path, default=None, help="skip the fit: the identification of --save")
     a = ap.parse_args()
 
     from cabletrack.cdpr.identify import identified_model, identify
+    from cabletrack.pose.sensitivity import camera_pose_errors
     from cabletrack.plant import load_plant
     from cabletrack.sim.identification import run_models, samples_from_run, true_parameters
     from cabletrack.sim.run_folder import read_run
@@ -79,7 +94,8 @@ def main() -> None:
                            np.array(d["sigma"]), np.array(d["prior_sigma"]), np.array(d["singular_values"]),
                            d["weak"], d["info"])
     else:
-        r = identify(plant, s, kinematics=kin, towers=towers, pose_bias=not a.no_pose_bias)
+        errors = None if a.no_camera_errors else camera_pose_errors(plant, s.T_W_R)
+        r = identify(plant, s, kinematics=kin, towers=towers, pose_errors=errors)
     t_id = time.perf_counter() - t0
     if a.save:
         a.save.write_text(json.dumps({"names": r.names, "units": r.units, "estimate": r.estimate.tolist(),
@@ -87,7 +103,7 @@ def main() -> None:
                                       "covariance": r.covariance.tolist(),
                                       "singular_values": r.singular_values.tolist(),
                                       "weak": r.weak, "info": r.info}, indent=1))
-    truth, _ = true_parameters(plant, st, arrays["times_utc"])
+    truth, _ = true_parameters(plant, st, arrays["times_utc"], camera_errors=len(r.indices("cam_")) > 0)
     m = len(plant.cables)
     p = len(truth)
     est, sig = r.estimate[:p], r.sigma[:p]
@@ -98,7 +114,7 @@ def main() -> None:
     seen = sig < 0.5 * r.prior_sigma[:p]
     out = {"samples": int(s.n), "calibration_samples": int(np.sum(arrays["mode"][idx] == "calib")),
            "identify_s": round(t_id, 1), "chi2_per_dof": r.info["chi2_per_dof"],
-           "rms_mm": r.info["rms_mm"], "pose_bias": r.info.get("pose_bias"),
+           "rms_mm": r.info["rms_mm"], "pose_errors": r.info.get("pose_errors"),
            "exit_error_norm_mm": np.round(1e3 * np.linalg.norm(e[:, :3], axis=1), 1).tolist(),
            "exit_sigma_mm": np.round(1e3 * S[:, :3], 1).tolist(),
            "exit_z_max_per_cable": np.round(np.abs(z[:7 * m].reshape(m, 7)[:, :3]).max(axis=1), 2).tolist(),
@@ -109,7 +125,7 @@ def main() -> None:
            "mass_error_percent": np.round(100 * e[:, 4], 2).tolist(),
            "tower_error_percent": np.round(100 * (r.estimate[tw] - truth[tw]), 1).tolist(),
            "tower_sigma_percent": np.round(100 * r.sigma[tw], 1).tolist(),
-           "pose_bias_estimate": np.round(r.cable_parameters(m)["pose_bias"], 6).tolist(),
+           **_camera_figures(r, truth),
            "max_abs_error_sigmas": float(np.abs(z).max()),
            "within_sigma_fraction": {f"{k}": float(np.mean(np.abs(z) <= k)) for k in (1, 2, 3)},
            "worst": sorted([(r.names[j], round(float(z[j]), 2)) for j in range(p)], key=lambda q: -abs(q[1]))[:6],

@@ -12,7 +12,8 @@ import time
 
 import numpy as np
 
-from cabletrack.cdpr.identify import identify
+from cabletrack.cdpr.identify import PoseErrors, identify
+from cabletrack.pose.sensitivity import camera_pose_errors
 from cabletrack.control.controller import axis_error_vector
 from cabletrack.geometry import R_from_rvec
 from cabletrack.plant import load_plant
@@ -36,7 +37,13 @@ if variant == "true-poses":
     cov[:, :, 3:] *= 0.1
     s.pose_covariance = cov
 t0 = time.perf_counter()
-r = identify(p, s, kinematics=kin, towers=towers, pose_bias=variant != "true-poses")
+if variant == "true-poses":
+    errors = None
+elif variant == "common":
+    errors = PoseErrors.common(s.T_W_R)
+else:
+    errors = camera_pose_errors(p, s.T_W_R)
+r = identify(p, s, kinematics=kin, towers=towers, pose_errors=errors)
 json.dump({"names": r.names, "estimate": r.estimate.tolist(), "sigma": r.sigma.tolist(),
            "prior_sigma": r.prior_sigma.tolist(), "weak": r.weak, "info": r.info,
            "wall_s": time.perf_counter() - t0}, open(out, "w"))

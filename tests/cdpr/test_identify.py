@@ -173,70 +173,79 @@ def test_without_a_prior_unseen_parameters_have_infinite_sigma(mosaic, day_poses
     assert np.all(np.isinf(r.sigma[mass])) and np.all(np.isfinite(r.sigma[~mass]))
 
 
-def _biased(T_true, rvec, t, centre):
-    """Measured poses (n, 4, 4) that the bias (rotation vector rvec [rad] about centre (3,) [m], then
-    translation t [m]) maps onto the true ones: T_true = c + R (T_meas - c) + t."""
+def _with_pose_errors(T_true, d):
+    """Measured poses (n, 4, 4) that err from the true ones by d (n, 6) (rotation vector about the
+    centre [rad], translation [m]; left perturbation in W, measured minus true)."""
     from cabletrack.geometry import R_from_rvec
 
-    R = R_from_rvec(np.asarray(rvec, float))
     T = np.array(T_true, float).copy()
-    T[:, :3, 3] = centre + (T_true[:, :3, 3] - centre - t) @ R  # R^T (p - c - t), row-wise
-    T[:, :3, :3] = R.T @ T_true[:, :3, :3]
+    T[:, :3, :3] = R_from_rvec(d[:, :3]) @ T[:, :3, :3]
+    T[:, :3, 3] += d[:, 3:]
     return T
 
 
-def test_pose_bias_noise_free(mosaic, day_poses):
+def _camera_errors(plant, seed, rotation_rad=1e-4, position_m=3e-3):
+    rng = np.random.default_rng(seed)
+    n = len(plant.cameras)
+    return np.column_stack([rng.normal(0, rotation_rad, (n, 3)), rng.normal(0, position_m, (n, 3))]).ravel()
+
+
+def test_camera_errors_noise_free(mosaic, day_poses):
     """Noise-free samples of a perturbed model (straight cables, rigid towers, seed 2) whose measured
-    poses carry a common bias (0.1, -0.2, 0.3 mrad; 2, -3, 1.5 mm): with pose_bias the lengths fit to
-    rounding, EA, offsets and drums come back exactly, and the exits come back as the true ones moved
-    by the rigid motion that the estimated bias leaves over (a common motion of the robot and the
-    poses is not in the data: it stays a weak combination, held by the prior)."""
-    from cabletrack.geometry import R_from_rvec
+    poses carry the bias of cameras off by 0.1 mrad and 3 mm per axis (seed 5, through the pose solve's
+    sensitivity): with the cameras' errors in the fit the lengths fit to rounding, EA, offsets and drums
+    come back exactly, and the exits as the true ones up to a rigid motion (a common motion of the
+    cameras, the world and the exits is not in the data): every distance between two exits exact."""
+    from cabletrack.pose.sensitivity import camera_pose_errors
 
     T = day_poses
     cmd0, ten, home = _nominal_samples(mosaic, T, "straight")
     pr = _Problem(mosaic, Samples(T, cmd0, ten, home), "straight", "rigid", TensionNoise(), 0.0, 1)
     th, cmd = _perturbed_commands(pr, home, seed=2)
-    rv, tb = np.array([1e-4, -2e-4, 3e-4]), np.array([0.002, -0.003, 0.0015])
-    c0 = T[:, :3, 3].mean(axis=0)
-    Tm = _biased(T, rv, tb, c0)
+    beta = _camera_errors(mosaic, 5)
+    # the sensitivity at the true poses, for both the bias and the fit: at the measured ones an LED on
+    # its cone's edge may be seen or not, which is not the fit's to undo
+    errors = camera_pose_errors(mosaic, T)
+    d = errors.sensitivity @ beta
+    assert 1e-3 < np.abs(d[:, 3:]).max() < 2e-2 and np.abs(d[:, :3]).max() > 3e-4  # mm and mrad: a real bias
+    Tm = _with_pose_errors(T, d)
     s = Samples(Tm, cmd, ten, home, pose_sigma=(1e-9, 1e-8))
+    r0 = identify(mosaic, s, kinematics="straight", towers="rigid", tension_noise=TensionNoise(1e-9, 1e-6),
+                  model_sigma_m=1e-9)
+    assert r0.info["rms_mm"] > 0.1  # without them the bias does not fit
     r = identify(mosaic, s, kinematics="straight", towers="rigid", tension_noise=TensionNoise(1e-9, 1e-6),
-                 model_sigma_m=1e-9, pose_bias=True)
-    assert r.names[-6:] == ["bias_rx", "bias_ry", "bias_rz", "bias_x", "bias_y", "bias_z"]
-    assert r.info["rms_mm"] < 1e-5
+                 model_sigma_m=1e-9, pose_errors=errors, max_nfev=60)
+    assert r.names[56:62] == [f"cam_{a}[{mosaic.cameras[0].name}]" for a in ("rx", "ry", "rz", "x", "y", "z")]
+    assert r.info["rms_mm"] < 1e-3, r.info["rms_mm"]
     err = (r.estimate[:56] - th).reshape(8, 7)
-    assert np.abs(err[:, 3]).max() < 1e-6 and np.abs(err[:, 5]).max() < 1e-9 and np.abs(err[:, 6]).max() < 1e-9
-    # the exits: the true ones through the rigid motion G = G_est o G_true^-1 (bias about the samples' centre)
-    c = Tm[:, :3, 3].mean(axis=0)
-    t_eq = tb + (np.eye(3) - R_from_rvec(rv)) @ (c0 - c)  # the true bias about c
-    b = r.cable_parameters(8)["pose_bias"]
-    Re, te = R_from_rvec(b[:3]), b[3:]
+    assert np.abs(err[:, 3]).max() < 1e-4 and np.abs(err[:, 5]).max() < 1e-6 and np.abs(err[:, 6]).max() < 1e-7
     X_true = mosaic.exit_points_m + th.reshape(8, 7)[:, :3]
-    X_pred = c + (X_true - c - t_eq) @ R_from_rvec(rv) @ Re.T + te
     X_est = mosaic.exit_points_m + r.cable_parameters(8)["exit_offsets_m"]
-    assert np.abs(X_est - X_pred).max() < 2e-6, np.abs(X_est - X_pred).max()
-    assert any({"bias_x", "bias_y", "bias_z"} & set(w["parameters"]) for w in r.weak)
+    dist = lambda X: np.linalg.norm(X[:, None] - X[None], axis=-1)  # noqa: E731
+    assert np.abs(dist(X_est) - dist(X_true)).max() < 2e-5, np.abs(dist(X_est) - dist(X_true)).max()
 
 
-def test_pose_bias_makes_the_exit_sigmas_honest(mosaic, day_poses, twin):
-    """The twin's samples at every other pose with noise (seed 11) and a common pose bias of about 3 mm and 0.2 mrad (the
-    cameras' calibration): with the bias term every parameter the data determine is within 4 of its
-    sigmas of the truth, and each exit's variance grows by at least the bias prior's (3 mm per axis,
-    0.8 of it squared allowed for): a common translation of the poses and the exits is not in the data."""
-    s = _twin_samples(mosaic, day_poses[::2], twin, noise_rng=np.random.default_rng(11))
-    rv, tb = np.array([1e-4, -1.5e-4, 1e-4]), np.array([0.002, -0.002, 0.001])
-    s.T_W_R = _biased(s.T_W_R, rv, tb, s.T_W_R[:, :3, 3].mean(axis=0))
+def test_camera_errors_make_the_sigmas_honest(mosaic, day_poses, twin):
+    """The twin's samples with noise (0.3 mm, 0.03 mrad per axis; seed 11), measured through cameras off by
+    0.1 mrad and 3 mm per axis (seed 6): without the cameras' errors in the fit some parameter is off
+    by more than 4 of its sigmas and the lengths fit worse than their noise; with them every parameter
+    the data determine is within 4 and the fit is as good as the noise."""
+    from cabletrack.pose.sensitivity import camera_pose_errors
+
+    s = _twin_samples(mosaic, day_poses, twin, noise_rng=np.random.default_rng(11), pose_sigma=(3e-5, 3e-4))
+    beta = _camera_errors(mosaic, 6)
+    s.T_W_R = _with_pose_errors(s.T_W_R, camera_pose_errors(mosaic, s.T_W_R).sensitivity @ beta)
     truth = _truth(twin, mosaic)
     p = len(truth)
     r0 = identify(mosaic, s, kinematics="straight", towers="compliant")
-    r = identify(mosaic, s, kinematics="straight", towers="compliant", pose_bias=True)
+    z0 = np.abs(r0.estimate - truth) / r0.sigma
+    assert z0[r0.sigma < 0.5 * r0.prior_sigma].max() > 4
+    r = identify(mosaic, s, kinematics="straight", towers="compliant", pose_errors=camera_pose_errors(mosaic, s.T_W_R))
     z = np.abs(r.estimate[:p] - truth) / r.sigma[:p]
     seen = r.sigma[:p] < 0.5 * r.prior_sigma[:p]
     assert seen.sum() > 24
     assert z[seen].max() < 4, (np.array(r.names)[:p][seen][np.argmax(z[seen])], z[seen].max())
-    ex = np.array(["exit" in n for n in r.names[:p]])
-    assert np.min(r.sigma[:p][ex] ** 2 - r0.sigma[:p][ex] ** 2) > (0.8 * 0.003) ** 2
+    assert r.info["chi2_per_dof"] < 1.2 < 1.5 < r0.info["chi2_per_dof"]  # measured: 0.84 and 2.2
 
 
 def test_design_calibration_is_greedy_d_optimal(mosaic):

@@ -128,17 +128,27 @@ def test_identify_from_a_samples_file(tmp_path, mosaic):
                             "straight", "--towers", "rigid", "--json", "-o", str(tmp_path / "id.json")])
     assert r.exit_code == 0, r.output
     d = json.loads(r.output)
-    assert len(d["parameters"]) == 56 + 6  # with the poses' common bias (--pose-bias, the default)
-    assert [q["name"] for q in d["parameters"][-6:]] == ["bias_rx", "bias_ry", "bias_rz", "bias_x", "bias_y", "bias_z"]
+    nc = len(mosaic.cameras)
+    assert len(d["parameters"]) == 56 + 6 * nc  # with the cameras' errors (--camera-errors, the default)
+    assert [q["name"] for q in d["parameters"][-6:]] == [f"cam_{k}[{mosaic.cameras[-1].name}]"
+                                                          for k in ("rx", "ry", "rz", "x", "y", "z")]
+    assert d["parameters"][-1]["prior_sigma"] == 0.003
     assert max(abs(q["estimate"]) for q in d["parameters"]) < 1e-6
     assert {k for w in d["weak_combinations"] for k in w["parameters"]} >= {f"mass[{c.name}]" for c in mosaic.cables}
     assert json.loads((tmp_path / "id.json").read_text())["info"]["n_samples"] == len(a.T_W_R)
     r = runner.invoke(app, ["cdpr", "identify", "--plant", "mosaic-30m"])
     assert r.exit_code != 0 and "--samples" in r.output
+    r = runner.invoke(app, ["cdpr", "identify", "--plant", "mosaic-30m", "--samples", str(f),
+                            "--camera-position-sigma-mm", "0"])
+    assert r.exit_code != 0 and "--camera-position-sigma-mm" in r.output and "> 0" in r.output
+    r = runner.invoke(app, ["cdpr", "identify", "--plant", "mosaic-30m", "--samples", str(f), "--kinematics",
+                            "straight", "--towers", "rigid", "--no-camera-errors", "--json"])
+    assert r.exit_code == 0 and len(json.loads(r.output)["parameters"]) == 56
 
 
-def test_identify_from_a_simulation(tmp_path):
-    """cdpr identify --simulation DIR: the twin's true values beside the estimates, a samples file written."""
+def test_identify_from_a_simulation(tmp_path, mosaic):
+    """cdpr identify --simulation DIR: the twin's true values beside the estimates (the cameras' true
+    calibration errors too), a samples file written."""
     out = tmp_path / "day"
     r = runner.invoke(app, ["simulate", "--plant", "mosaic-30m", "--date", "2026-06-21", "--start", "11:00",
                             "--hours", "0.03", "--kinematics", "straight", "--towers", "compliant", "--out", str(out),
@@ -149,7 +159,9 @@ def test_identify_from_a_simulation(tmp_path):
     assert r.exit_code == 0, r.output
     d = json.loads(r.output)
     assert d["kinematics"] == "straight" and d["towers"] == "compliant"
-    assert all("true" in q for q in d["parameters"]) and len(d["parameters"]) == 60 + 6
+    assert all("true" in q for q in d["parameters"]) and len(d["parameters"]) == 60 + 6 * len(mosaic.cameras)
+    cam = [q for q in d["parameters"] if q["name"].startswith("cam_x[")]
+    assert all(q["true"] is not None and 0 < abs(q["true"]) < 0.02 for q in cam)  # the twin's, drawn at 3 mm
     assert d["errors_vs_true"]["max_abs_error_sigmas"] < 5
     assert (tmp_path / "s.jsonl").read_text().startswith('{"kind": "cdpr-identify-samples"')
 

@@ -15,14 +15,18 @@ Parameters (per cable ``c``; per tower ``k`` where the plant's towers have a ``s
 - ``drum_c`` [1]: the drum's radius over the nominal one, minus 1, applied to the rope paid out since
   homing at ``home_lengths_m`` (the stow pose);
 - ``tower_k`` [1]: the tower's stiffness (E I, E A, guys together) over the plant file's, minus 1;
-- with ``pose_bias=True``, six more common to all samples: ``bias_rx, bias_ry, bias_rz`` [rad] and
-  ``bias_x, bias_y, bias_z`` [m], the measured poses' common error (the camera network's calibration
-  errors bias every pose of a run about the same way): the true attachment points are
-  ``c + exp(bias_r) (B - c) + bias_t`` with ``B`` the measured ones and ``c`` the samples' mean centre.
-  A common translation of the poses is the same as one of all the exits, so the data cannot tell it:
-  its prior (the camera network's calibration uncertainty, ``Prior.bias_position_m``) holds it, and
-  the exits' sigmas then include it (honest where the bias shows; without the term the fit takes the
-  bias for exit offsets and their sigmas leave it out).
+- with ``pose_errors`` (:class:`PoseErrors`), the parameters ``beta`` of a linear model of the
+  measured poses' errors, estimated with the robot's under their own prior: sample ``i``'s pose
+  errs (measured minus true; rotation vector about its centre, translation, left perturbation in W)
+  by ``S_i beta``, so the true attachment points are ``t_i - v_i + exp(-w_i) (B_i - t_i)`` with
+  ``(w_i, v_i) = S_i beta``, ``B_i`` the measured ones and ``t_i`` the measured centre. The model is
+  the camera network's calibration errors (``PoseErrors.cameras``, built by
+  ``pose.camera_pose_errors``): six per camera, through the pose solve's sensitivity at each pose.
+  The bias they cause is not one for the day: it changes with the pose and with which cameras see
+  it (on the twin up to 6 mrad and 3 mm), and a fit that takes the poses as unbiased turns it into
+  exit, offset and drum errors of centimetres with sigmas that leave it out. Errors the robot data
+  cannot tell from its exits (a common motion of all cameras is one of the world, and of all the
+  exits) stay where their prior holds them, and the exits' sigmas then include them.
 
 The true unstretched length is then ``(L_home + (L - L_home)(1 + drum_c) + offset_c)(1 + alpha dT)``
 (alpha the rope's thermal expansion, dT the cable temperature above the plant's reference); the model's
@@ -72,7 +76,7 @@ from .geometry import EZ, attachment_points_world, chord_tangent, robot_from_pla
 from .supports import exit_displacements, exit_flexibility, tower_forces
 
 __all__ = ["Samples", "Prior", "Identification", "identify", "predict_lengths", "parameter_names", "information_gain",
-           "identified_plant", "identified_model", "design_calibration", "excitation_samples",
+           "identified_plant", "identified_model", "design_calibration", "excitation_samples", "PoseErrors",
            "CalibrationDesign",
            "TensionNoise"]
 
@@ -100,20 +104,62 @@ class Prior:
     offset_m: float = 0.01
     drum: float = 0.005
     tower: float = 0.3
-    bias_rotation_rad: float = 3e-4
-    bias_position_m: float = 0.003
 
-    def sigmas(self, m: int, k: int, pose_bias: bool = False) -> np.ndarray:
+    def sigmas(self, m: int, k: int) -> np.ndarray:
         per = [self.exit_m] * 3 + [self.ea, self.mass, self.offset_m, self.drum]
-        bias = [self.bias_rotation_rad] * 3 + [self.bias_position_m] * 3 if pose_bias else []
-        return np.array(per * m + [self.tower] * k + bias, float)
+        return np.array(per * m + [self.tower] * k, float)
+
+
+@dataclass(frozen=True)
+class PoseErrors:
+    """A linear model of the measured poses' errors (module docstring): sample i errs by
+    ``sensitivity[i] @ beta`` (rotation vector about its centre [rad], translation [m]; measured minus
+    true), beta (q,) ~ N(0, diag(sigma^2)). kind: what the parameters are ('cameras'); names (q,), units (q,),
+    sigma (q,) the prior's standard deviations, sensitivity (n, 6, q)."""
+
+    kind: str
+    names: list
+    units: list
+    sigma: np.ndarray
+    sensitivity: np.ndarray
+
+    def __post_init__(self):
+        q = len(self.names)
+        S = np.asarray(self.sensitivity, float)
+        if S.ndim != 3 or S.shape[1:] != (6, q) or len(self.sigma) != q or len(self.units) != q:
+            raise ValueError(f"PoseErrors: sensitivity must be (n, 6, {q}) with {q} sigmas and units, got "
+                             f"{S.shape}, {len(self.sigma)}, {len(self.units)}")
+        if not np.all(np.isfinite(S)):
+            bad = int(np.sum(~np.all(np.isfinite(S.reshape(len(S), -1)), axis=1)))
+            raise ValueError(f"PoseErrors: the sensitivity of {bad} of {len(S)} poses is not finite "
+                             "(fewer than 3 LEDs seen there): leave those samples out")
+        object.__setattr__(self, "sensitivity", S)
+        object.__setattr__(self, "sigma", np.asarray(self.sigma, float))
+
+    @classmethod
+    def cameras(cls, camera_names, sensitivity, *, rotation_rad: float = 1e-4,
+                position_m: float = 3e-3) -> "PoseErrors":
+        """The camera network's calibration errors, six per camera (``cam_rx[name]`` .. ``cam_rz``: a turn
+        about its centre in C [rad]; ``cam_x[name]`` .. ``cam_z``: its centre's move in W [m]), with the
+        pose solve's sensitivity (n, 6, 6 c) (``pose.camera_sensitivity``)."""
+        names, units, sig = [], [], []
+        for c in camera_names:
+            names += [f"cam_{a}[{c}]" for a in ("rx", "ry", "rz", "x", "y", "z")]
+            units += ["rad"] * 3 + ["m"] * 3
+            sig += [rotation_rad] * 3 + [position_m] * 3
+        return cls("cameras", names, units, np.array(sig), sensitivity)
+
+    def subset(self, idx) -> "PoseErrors":
+        """The model on the samples idx."""
+        return PoseErrors(self.kind, self.names, self.units, self.sigma, self.sensitivity[idx])
 
 
 @dataclass
 class Identification:
     """The result of :func:`identify`.
 
-    names (p,): parameter names (``exit_x[nw-upper]``, ..., ``tower[ne]``); units (p,);
+    names (p,): parameter names (``exit_x[nw-upper]``, ..., ``tower[ne]``, then the pose errors'
+    ``cam_rx[cam-n]`` ...); units (p,);
     estimate (p,): the deviations from nominal (see the module docstring); covariance (p, p), scaled
     by max(1, chi2 / dof); sigma (p,); prior_sigma (p,); singular_values (p,) of the data's
     whitened Jacobian with columns in prior sigmas (below 1: the data say less than the prior);
@@ -136,19 +182,19 @@ class Identification:
         return float(self.estimate[self.names.index(name)])
 
     def indices(self, prefix: str) -> np.ndarray:
-        """Indices of the parameters whose names start with prefix ('tower[', 'bias_')."""
+        """Indices of the parameters whose names start with prefix ('tower[', 'cam_')."""
         return np.array([i for i, nm in enumerate(self.names) if nm.startswith(prefix)], int)
 
     def cable_parameters(self, m: int) -> dict:
         """The estimate as arrays: exit_offsets_m (m, 3), ea_scale (m,), mass_scale (m,),
-        length_offset_m (m,), drum_scale (m,), tower_stiffness_scale (k,), pose_bias (6,) (rotation
-        vector [rad], translation [m]; zeros without the term)."""
+        length_offset_m (m,), drum_scale (m,), tower_stiffness_scale (k,), pose_errors (q,) (the pose
+        error model's parameters, empty without one)."""
         x = self.estimate[:7 * m].reshape(m, 7)
-        b = self.indices("bias_")
+        k = len(self.indices("tower["))
         return {"exit_offsets_m": x[:, :3], "ea_scale": 1 + x[:, 3], "mass_scale": 1 + x[:, 4],
                 "length_offset_m": x[:, 5], "drum_scale": 1 + x[:, 6],
                 "tower_stiffness_scale": 1 + self.estimate[self.indices("tower[")],
-                "pose_bias": self.estimate[b] if len(b) else np.zeros(6)}
+                "pose_errors": self.estimate[7 * m + k:]}
 
 
 def _compliant_towers(plant):
@@ -158,12 +204,10 @@ def _compliant_towers(plant):
     return towers, of_cable
 
 
-BIAS_PARAMS = ("bias_rx", "bias_ry", "bias_rz", "bias_x", "bias_y", "bias_z")
 
-
-def parameter_names(plant, towers: str = "rigid", pose_bias: bool = False) -> tuple[list, list]:
+def parameter_names(plant, towers: str = "rigid", pose_errors: PoseErrors | None = None) -> tuple[list, list]:
     """Names and units of the parameter vector for a plant ('rigid' towers: no tower parameters;
-    pose_bias: the six common pose-bias parameters at the end)."""
+    pose_errors: its parameters at the end)."""
     names, units = [], []
     for c in plant.cables:
         names += [f"{p}[{c.name}]" for p in CABLE_PARAMS]
@@ -172,9 +216,9 @@ def parameter_names(plant, towers: str = "rigid", pose_bias: bool = False) -> tu
         for t in _compliant_towers(plant)[0]:
             names.append(f"tower[{t}]")
             units.append("1")
-    if pose_bias:
-        names += list(BIAS_PARAMS)
-        units += ["rad"] * 3 + ["m"] * 3
+    if pose_errors is not None:
+        names += list(pose_errors.names)
+        units += list(pose_errors.units)
     return names, units
 
 
@@ -182,7 +226,7 @@ class _Problem:
     """The residuals of one identification: the plant, the samples and the noise model."""
 
     def __init__(self, plant, samples: Samples, kinematics, towers, tension_noise, model_sigma_m,
-                 tower_passes, pose_bias: bool = False):
+                 tower_passes, pose_errors: PoseErrors | None = None):
         if kinematics not in ("catenary", "straight"):
             raise ValueError(f"kinematics must be 'catenary' or 'straight', got {kinematics!r}")
         if towers not in ("rigid", "compliant"):
@@ -202,13 +246,17 @@ class _Problem:
         dT = (np.zeros(samples.n) if samples.temperature_c is None  # unknown (NaN): the reference's
               else np.nan_to_num(samples.temperature_c - plant.site.temperature_c, nan=0.0))
         self.thermal = 1.0 + plant.cable.thermal_expansion_per_k * dT  # (n,)
-        self.bias = bool(pose_bias)
-        self.c_bias = samples.T_W_R[:, :3, 3].mean(axis=0)  # the bias rotation's centre [m]
-        self.p = 7 * self.m + self.k + (6 if self.bias else 0)
+        if pose_errors is not None and len(pose_errors.sensitivity) != samples.n:
+            raise ValueError(f"the pose error model has {len(pose_errors.sensitivity)} poses, the samples {samples.n}")
+        self.E = pose_errors
+        self.q = 0 if pose_errors is None else len(pose_errors.names)
+        self.p_robot = 7 * self.m + self.k
+        self.p = self.p_robot + self.q
         self.sigma_L = self._length_sigma(tension_noise, model_sigma_m)
 
     def prior_sigmas(self, prior: "Prior") -> np.ndarray:
-        return prior.sigmas(self.m, self.k, self.bias)
+        sig = prior.sigmas(self.m, self.k)
+        return sig if self.E is None else np.concatenate([sig, self.E.sigma])
 
     def unpack(self, theta):
         x = theta[:7 * self.m].reshape(self.m, 7)
@@ -216,14 +264,15 @@ class _Problem:
         return x[:, :3], 1 + x[:, 3], 1 + x[:, 4], x[:, 5], x[:, 6], tw
 
     def corrected_B(self, theta):
-        """The attachment points (n, m, 3) [m] with the pose bias of theta removed (module docstring)."""
-        if not self.bias:
+        """The attachment points (n, m, 3) [m] with the pose errors of theta removed (module docstring)."""
+        if self.E is None:
             return self.B
         from cabletrack.geometry import R_from_rvec
 
-        b = theta[7 * self.m + self.k:]
-        R = R_from_rvec(b[:3])
-        return self.c_bias + (self.B - self.c_bias) @ R.T + b[3:]
+        d = self.E.sensitivity @ theta[self.p_robot:]  # (n, 6): each pose's error
+        t = self.s.T_W_R[:, None, :3, 3]
+        R = R_from_rvec(-d[:, :3])  # (n, 3, 3)
+        return t - d[:, None, 3:] + np.einsum("nij,nmj->nmi", R, self.B - t)
 
     def model_lengths(self, theta, tensions=None, B=None):
         """The model's unstretched lengths (n, m) [m] at the measured poses and tensions."""
@@ -273,6 +322,7 @@ class _Problem:
             g[..., 3 + a] = dB
         # rotation dtheta moves B by dtheta x b: dL = dL/dB . (dtheta x b) = (b x dL/dB) . dtheta
         g[..., :3] = np.cross(arm, g[..., 3:])
+        self.g = g  # dL/d(a move of the attachment: a turn about the centre, a translation) (n, m, 6)
         if self.s.pose_covariance is not None:
             var_pose = np.einsum("nmi,nij,nmj->nm", g, self.s.pose_covariance, g)
         else:
@@ -286,23 +336,23 @@ class _Problem:
     def pattern(self):
         """(m, p) bool: a cable's residuals see its own and its tower's cables' parameters."""
         m = self.m
-        P = np.zeros((m, self.p), bool)
+        P = np.zeros((m, self.p_robot), bool)
         for c in range(m):
             mates = [c] if self.C is None or self.tower_of[c] < 0 else list(np.flatnonzero(self.tower_of == self.tower_of[c]))
             for j in mates:
                 P[c, 7 * j:7 * j + 7] = True
             if self.C is not None and self.tower_of[c] >= 0:
                 P[c, 7 * m + self.tower_of[c]] = True
-        if self.bias:
-            P[:, 7 * m + self.k:] = True
         return P
 
     def jacobian(self, theta, step):
-        """d(residuals)/d(theta) (n m, p), dense, by central differences (steps (p,)) of groups of columns
-        whose cables do not overlap (greedy colouring of the pattern): 15 groups at mosaic-30m."""
+        """d(residuals)/d(theta) (n m, p), dense: the robot's columns by central differences (steps (p,))
+        of groups of columns whose cables do not overlap (greedy colouring of the pattern: 15 groups at
+        mosaic-30m); the pose errors' analytically, ``-g_i S_i / sigma`` (a pose error moves the
+        attachments, and g is a length's derivative by their move, at nominal)."""
         P = self.pattern()
         groups, rows_of = [], []
-        for j in range(self.p):
+        for j in range(self.p_robot):
             for g, rows in zip(groups, rows_of):
                 if not np.any(rows & P[:, j]):
                     g.append(j)
@@ -319,6 +369,8 @@ class _Problem:
             diff = (self.residuals(theta + d) - self.residuals(theta - d)).reshape(n, m)
             for j in g:
                 J[:, P[:, j], j] = diff[:, P[:, j]] / (2 * step[j])
+        if self.E is not None:
+            J[..., self.p_robot:] = -np.einsum("nmi,niq->nmq", self.g, self.E.sensitivity) / self.sigma_L[..., None]
         return J.reshape(n * m, self.p)
 
 
@@ -364,7 +416,7 @@ def predict_lengths(plant, theta, samples: Samples, *, kinematics="catenary", to
 def identify(plant, samples: Samples, *, kinematics: str = "catenary", towers: str = "rigid",
              prior: Prior | None = Prior(), tension_noise: TensionNoise = TensionNoise(),
              model_sigma_m: float = 2e-4, tower_passes: int = 4, max_nfev: int = 30,
-             pose_bias: bool = False) -> Identification:
+             pose_errors: PoseErrors | None = None) -> Identification:
     """Weighted nonlinear least squares of the robot's parameters on samples (see the module docstring).
 
     plant: the nominal Plant; samples: :class:`Samples`; kinematics: 'catenary' or 'straight' (as the
@@ -372,20 +424,23 @@ def identify(plant, samples: Samples, *, kinematics: str = "catenary", towers: s
     stiffness per tower with a structure); prior: :class:`Prior` or None (no prior: unidentifiable
     combinations then make the covariance singular, reported as infinite sigmas); tension_noise:
     :class:`TensionNoise`; model_sigma_m [m]: a floor on every residual's sigma (the model's own
-    error); tower_passes: fixed-point passes on the towers' deflection; pose_bias: estimate the
-    measured poses' common bias (six parameters, module docstring) under the prior's
-    ``bias_rotation_rad`` and ``bias_position_m``.
+    error); tower_passes: fixed-point passes on the towers' deflection; pose_errors: a
+    :class:`PoseErrors` model of the measured poses' errors (the cameras' calibration, module
+    docstring) whose parameters are estimated with the robot's, under its own prior (kept with
+    ``prior=None`` too: no data can tell a common motion of poses and exits apart).
     """
-    pr = _Problem(plant, samples, kinematics, towers, tension_noise, model_sigma_m, tower_passes, pose_bias=pose_bias)
-    names, units = parameter_names(plant, towers if pr.k else "rigid", pose_bias=pose_bias)
+    pr = _Problem(plant, samples, kinematics, towers, tension_noise, model_sigma_m, tower_passes,
+                  pose_errors=pose_errors)
+    names, units = parameter_names(plant, towers if pr.k else "rigid", pose_errors=pose_errors)
     sig_prior = pr.prior_sigmas(Prior() if prior is None else prior)
     use_prior = prior is not None
     # unknowns in prior sigmas (well scaled); the prior's residuals are then the unknowns themselves
-    fun_data = lambda z: pr.residuals(z * sig_prior)  # noqa: E731
-    fun = (lambda z: np.concatenate([fun_data(z), z])) if use_prior else fun_data  # noqa: E731
+    # (the pose errors' prior stays without the robot's: nothing else holds their common motion)
+    held = np.arange(pr.p) if use_prior else np.arange(pr.p_robot, pr.p)
+    fun = lambda z: np.concatenate([pr.residuals(z * sig_prior), z[held]])  # noqa: E731
     h = 1e-3 * sig_prior  # central differences at a thousandth of the prior's sigma
     jac_data = lambda z: pr.jacobian(z * sig_prior, h) * sig_prior  # noqa: E731
-    jac = (lambda z: np.vstack([jac_data(z), np.eye(pr.p)])) if use_prior else jac_data  # noqa: E731
+    jac = lambda z: np.vstack([jac_data(z), np.eye(pr.p)[held]])  # noqa: E731
     sol = scipy.optimize.least_squares(fun, np.zeros(pr.p), jac=jac, method="trf", tr_solver="exact",
                                        x_scale=1.0, max_nfev=max_nfev, xtol=1e-14, ftol=1e-14, gtol=1e-12)
     J = jac(sol.x)
@@ -397,7 +452,7 @@ def identify(plant, samples: Samples, *, kinematics: str = "catenary", towers: s
     scale = max(1.0, chi2)  # honest: a fit worse than its noise model widens the sigmas, never narrows
     JtJ = J.T @ J
     try:
-        cov_z = np.linalg.inv(JtJ) if use_prior else np.linalg.pinv(JtJ)
+        cov_z = np.linalg.inv(JtJ) if len(held) == pr.p else np.linalg.pinv(JtJ)
     except np.linalg.LinAlgError:
         cov_z = np.linalg.pinv(JtJ)
     cov = scale * cov_z * np.outer(sig_prior, sig_prior)
@@ -421,7 +476,8 @@ def identify(plant, samples: Samples, *, kinematics: str = "catenary", towers: s
             "message": str(sol.message), "n_samples": int(pr.s.n), "n_residuals": int(nres),
             "rms_mm": float(1e3 * np.sqrt(np.mean((L_model - L_paid) ** 2))),
             "kinematics": kinematics, "towers": towers, "prior": prior.__dict__ if use_prior else None,
-            "tension_noise": tension_noise.__dict__, "model_sigma_m": model_sigma_m, "pose_bias": bool(pose_bias)}
+            "tension_noise": tension_noise.__dict__, "model_sigma_m": model_sigma_m,
+            "pose_errors": None if pose_errors is None else pose_errors.kind}
     return Identification(names, units, sol.x * sig_prior, cov, sigma, sig_prior, sv, weak, info)
 
 
@@ -496,14 +552,16 @@ class _IdentifiedModel:
 
 def information_gain(plant, result: Identification, candidates: Samples, *, kinematics: str = "catenary",
                      towers: str = "rigid", tension_noise: TensionNoise = TensionNoise(),
-                     model_sigma_m: float = 2e-4, tower_passes: int = 4) -> np.ndarray:
+                     model_sigma_m: float = 2e-4, tower_passes: int = 4,
+                     pose_errors: PoseErrors | None = None) -> np.ndarray:
     """Which poses would tell the weak combinations apart: per candidate sample (n,), the information
     it would add to ``result``, ``0.5 log det(I + J_i Sigma J_i^T)`` [nat] (J_i its whitened length
     residuals' Jacobian (m, p), Sigma the result's covariance; the D-optimal criterion of experiment
     design). Candidates are Samples at the poses one could visit, with the tensions one would hold
-    there (the nominal IK's, say) and their lengths (unused); the larger, the more the pose teaches."""
+    there (the nominal IK's, say) and their lengths (unused); the larger, the more the pose teaches.
+    pose_errors: the result's pose error model at the candidates' poses (when the result has one)."""
     pr = _Problem(plant, candidates, kinematics, towers, tension_noise, model_sigma_m, tower_passes,
-                  pose_bias=bool(result.info.get("pose_bias", False)))
+                  pose_errors=pose_errors)
     if pr.p != len(result.estimate):
         raise ValueError(f"candidates give {pr.p} parameters, the result has {len(result.estimate)}")
     J = pr.jacobian(result.estimate, 1e-3 * result.prior_sigma).reshape(candidates.n, pr.m, pr.p)
@@ -567,7 +625,7 @@ def excitation_samples(model, T_W_R, *, amplitude_n: float = 2000.0, phases: int
 def design_calibration(plant, model, candidates_T_W_R, n_poses: int, *, base: Samples | None = None,
                        amplitude_n: float = 2000.0, phases: int = 4, kinematics: str = "catenary",
                        towers: str = "rigid", prior: Prior = Prior(), tension_noise: TensionNoise = TensionNoise(),
-                       model_sigma_m: float = 2e-4, start_T_W_R=None, pose_bias: bool = False,
+                       model_sigma_m: float = 2e-4, start_T_W_R=None, pose_error_model=None,
                        home_lengths_m=None) -> CalibrationDesign:
     """A calibration sweep chosen by D-optimal design: n_poses of the candidate poses (k, 4, 4) that
     add the most information, ``0.5 log det(I + J_i Sigma J_i^T)`` [nat] (information_gain's
@@ -575,17 +633,21 @@ def design_calibration(plant, model, candidates_T_W_R, n_poses: int, *, base: Sa
     pose at a time with Sigma updated after each (a pose's rows are its ``phases`` excitation samples,
     :func:`excitation_samples`, as the controller's ``TensionExcitation`` would hold it); then ordered
     for visiting by nearest neighbour from start_T_W_R (default the first chosen). model: the
-    controller's model (cdpr.CableRobotModel) that gives the tensions held there."""
+    controller's model (cdpr.CableRobotModel) that gives the tensions held there; pose_error_model: a
+    function of poses (n, 4, 4) giving their :class:`PoseErrors` (``pose.camera_pose_errors`` with the
+    plant bound), or None."""
     if n_poses < 1:
         raise ValueError(f"n_poses must be >= 1, got {n_poses}")
     cand, which = excitation_samples(model, candidates_T_W_R, amplitude_n=amplitude_n, phases=phases,
                                      home_lengths_m=home_lengths_m)
-    pr = _Problem(plant, cand, kinematics, towers, tension_noise, model_sigma_m, 4, pose_bias=pose_bias)
+    errors_at = (lambda T: None) if pose_error_model is None else pose_error_model  # noqa: E731
+    pr = _Problem(plant, cand, kinematics, towers, tension_noise, model_sigma_m, 4, pose_errors=errors_at(cand.T_W_R))
     sig = pr.prior_sigmas(prior)
     J = pr.jacobian(np.zeros(pr.p), 1e-3 * sig).reshape(cand.n, pr.m, pr.p) * sig  # in prior sigmas
     info = np.eye(pr.p)
     if base is not None and base.n:
-        pb = _Problem(plant, base, kinematics, towers, tension_noise, model_sigma_m, 4, pose_bias=pose_bias)
+        pb = _Problem(plant, base, kinematics, towers, tension_noise, model_sigma_m, 4,
+                      pose_errors=errors_at(base.T_W_R))
         Jb = pb.jacobian(np.zeros(pb.p), 1e-3 * sig) * sig
         info = info + Jb.T @ Jb
     base_logdet = np.linalg.slogdet(info)[1]
@@ -621,4 +683,5 @@ def design_calibration(plant, model, candidates_T_W_R, n_poses: int, *, base: Sa
     idx = np.array([chosen[j] for j in visit])
     return CalibrationDesign(T_all[idx], idx, np.array([gains[j] for j in visit]), np.array(visit), float(total),
                              {"candidates": int(len(poses)), "phases": int(phases), "amplitude_n": float(amplitude_n),
-                              "kinematics": kinematics, "towers": towers, "pose_bias": pose_bias})
+                              "kinematics": kinematics, "towers": towers,
+                              "pose_errors": None if pr.E is None else pr.E.kind})

@@ -390,14 +390,6 @@ def chain_cmd(
                   f"tower's foot); pulley loss {pulley_loss:.1%}; winches homed at the stow pose; no wind")
 
 
-def _twin_pose_bias(arrays, idx) -> np.ndarray:
-    """The twin's common pose error over its samples idx as the bias parameters: the translation is the
-    mean of (true - measured) centres [m] (the rotation about the samples' mean centre adds nothing to
-    it); the rotation is not a parameter of the twin (NaN)."""
-    d = arrays["true_center_m"][idx] - arrays["meas_center_m"][idx]
-    return np.concatenate([np.full(3, np.nan), d.mean(axis=0)])
-
-
 @app.command("identify")
 def identify_cmd(
     plant: str = typer.Option(..., "--plant", help="Preset or TOML file: the nominal plant."),
@@ -411,9 +403,14 @@ def identify_cmd(
                                     "the day's tracking, spread over it."),
     max_calibration_samples: int = typer.Option(200, "--max-calibration-samples", help="With --simulation: at most "
                                                 "this many of its calibration sweep (simulate --calibration)."),
-    pose_bias: bool = typer.Option(True, "--pose-bias/--no-pose-bias", help="Estimate the measured poses' common "
-                                   "bias (the camera network's calibration errors: 6 parameters, under a prior of "
-                                   "3 mm and 0.3 mrad per axis), so that the exits' sigmas include it."),
+    camera_errors: bool = typer.Option(True, "--camera-errors/--no-camera-errors", help="Estimate the camera "
+                                       "network's calibration errors with the robot (6 per camera, through the pose "
+                                       "solve's sensitivity at each pose): they bias every measured pose, by an "
+                                       "amount that changes with the pose."),
+    camera_rotation_mrad: float = typer.Option(0.1, "--camera-rotation-sigma-mrad", help="Their prior: each camera's "
+                                               "calibrated orientation's uncertainty per axis [mrad] (the twin's 0.1)."),
+    camera_position_mm: float = typer.Option(3.0, "--camera-position-sigma-mm", help="Their prior: each camera's "
+                                             "calibrated centre's uncertainty per axis [mm] (the twin's 3)."),
     write_samples: Path | None = typer.Option(None, "--write-samples", help="With --simulation: also write the "
                                               "samples used as a samples file."),
     kinematics: str | None = typer.Option(None, "--kinematics", help="Cable model: catenary or straight (default: "
@@ -429,12 +426,17 @@ def identify_cmd(
     the combinations the data cannot tell apart."""
     from cabletrack.cdpr.identify import identify
     from cabletrack.exchange.identification_samples import read_samples
+    from cabletrack.pose.sensitivity import camera_pose_errors
     from cabletrack.exchange.identification_samples import write_samples as write_samples_file
 
     p = load_plant_or_exit(plant)
     _robot_or_exit(p)
     if (samples is None) == (simulation is None):
         fail("give one of --samples FILE or --simulation DIR")
+    for key, v in (("--camera-rotation-sigma-mrad", camera_rotation_mrad), ("--camera-position-sigma-mm", camera_position_mm)):
+        if not (np.isfinite(v) and v > 0):
+            fail(f"{key} {v:g}: expected a standard deviation > 0", key=key, value=v, expected="a number > 0")
+    cam_rot, cam_pos = 1e-3 * camera_rotation_mrad, 1e-3 * camera_position_mm
     out_path = output_file(output, "--output", suffixes=(".json",)) if output is not None else None
     cables = [c.name for c in p.cables]
     truth, source = None, {}
@@ -458,7 +460,7 @@ def identify_cmd(
         kinematics = kinematics or kin_run
         towers = towers or towers_run
         times = arrays["times_utc"]
-        truth, _ = true_parameters(p, settings, times)
+        truth, _ = true_parameters(p, settings, times, camera_errors=camera_errors)
         source = {"simulation": str(simulation), "seed": settings["seed"], "steps": idx.tolist()}
         if write_samples is not None:
             write_samples_file(output_file(write_samples, "--write-samples"), s, cables, times[idx])
@@ -475,15 +477,12 @@ def identify_cmd(
     if towers not in ("rigid", "compliant"):
         fail(f"--towers must be rigid or compliant, got {towers!r}")
     try:
-        r = identify(p, s, kinematics=kinematics, towers=towers, pose_bias=pose_bias)
+        errors = camera_pose_errors(p, s.T_W_R, rotation_rad=cam_rot, position_m=cam_pos) if camera_errors else None
+        r = identify(p, s, kinematics=kinematics, towers=towers, pose_errors=errors)
     except ValueError as err:
         fail(str(err))
     if truth is not None and len(truth) != len(r.estimate):
         truth = np.concatenate([truth, np.zeros(len(r.estimate) - len(truth))])[:len(r.estimate)]
-    if truth is not None and pose_bias and simulation is not None:
-        # the twin's measured poses' common bias over the samples: mean (measured - true), for the table
-        b = r.indices("bias_")
-        truth[b] = _twin_pose_bias(arrays, idx)
     rows = []
     for j, (name, unit) in enumerate(zip(r.names, r.units)):
         row = {"name": name, "unit": unit, "estimate": float(r.estimate[j]), "sigma": float(r.sigma[j]),
@@ -509,11 +508,8 @@ def identify_cmd(
             "tower_max_percent": (float(100 * np.abs((r.estimate - truth)[r.indices("tower[")]).max())
                                   if len(r.indices("tower[")) else None),
             "offset_max_mm": float(1e3 * np.abs(e[:, 5]).max()),
-            "max_abs_error_sigmas": float(np.nanmax(np.abs([q["error_sigmas"] for q in rows if q["error_sigmas"] is not None
-                                                            and not q["name"].startswith("bias_")])))}
-        if len(r.indices("bias_")):
-            b = r.indices("bias_")[3:]
-            result["errors_vs_true"]["pose_bias_translation_mm"] = (1e3 * (r.estimate[b] - truth[b])).tolist()
+            "max_abs_error_sigmas": float(np.nanmax(np.abs([q["error_sigmas"] for q in rows
+                                                            if q["error_sigmas"] is not None])))}
     if out_path is not None:
         from cabletrack.exchange.atomic import atomic_path
         from cabletrack.exchange.provenance import versions
@@ -571,6 +567,7 @@ def calibration_trajectory_cmd(
     import pandas as pd
 
     from cabletrack.cdpr.identify import design_calibration, excitation_samples
+    from cabletrack.pose.sensitivity import camera_pose_errors
     from cabletrack.control.nominal import nominal_model
     from cabletrack.control.safety import stow_pose
     from cabletrack.exchange.calibration_trajectory import write_trajectory
@@ -615,7 +612,8 @@ def calibration_trajectory_cmd(
             base, _ = excitation_samples(model, a.T_W_R, amplitude_n=excite, home_lengths_m=home)
     try:
         des = design_calibration(p, model, np.array(Ts), poses, base=base, amplitude_n=excite, towers=towers,
-                                 start_T_W_R=stow_pose(p), home_lengths_m=home)
+                                 start_T_W_R=stow_pose(p), home_lengths_m=home,
+                                 pose_error_model=lambda T: camera_pose_errors(p, T))  # as cdpr identify's fit
     except ValueError as err:
         fail(str(err))
     sources = [src[i] for i in des.index]

@@ -479,25 +479,35 @@ def _check(res, info, n, n_in, cond, cov, alpha, max_condition, min_observations
     res.valid = True
 
 
+def camera_error_jacobians(cameras, p_W, ci, sigma):
+    """Per camera c that sees a point: (c, the points' indices, d(prediction)/d(camera's errors) (k, 2, 6)
+    whitened by sigma (n,) [px]) over the camera's errors (rotation about its centre, in C [rad]; its
+    centre's move in W [m]; true minus calibrated, as sim.twin draws them) at the points p_W (n, 3)."""
+    out = []
+    for c in np.unique(ci):
+        idx = np.flatnonzero(ci == c)
+        cam = cameras[c]
+        Tc = np.asarray(cam.T_C_W, float)
+        Rc, tc = Tc[:3, :3], Tc[:3, 3]
+        _, _, _, Jpose = cam.project(p_W[idx], jacobians=True)
+        # camera's J_pose is over p_C = exp(dr) R_C_W p_W + t_C_W + dt: a turn about the camera centre
+        # has dt = dr x t_C_W, a move of the centre dc has dt = -R_C_W dc
+        Jrot = Jpose[:, :, :3] - Jpose[:, :, 3:] @ skew(tc)
+        out.append((int(c), idx, np.nan_to_num(np.concatenate([Jrot, -Jpose[:, :, 3:] @ Rc], axis=-1)
+                                                / sigma[idx, None, None])))
+    return out
+
+
 def _calibration_covariance(cameras, P_all, ci, li, sigma, J, T, Hinv, camera_pose_sigma) -> np.ndarray:
     sr, sp = (float(x) for x in camera_pose_sigma)
     Sc = np.diag([sr * sr] * 3 + [sp * sp] * 3)
     R, t = T[:3, :3], T[:3, 3]
     add = np.zeros((6, 6))
     var_cal = np.zeros((len(ci), 2))
-    for c in np.unique(ci):
-        idx = np.flatnonzero(ci == c)
-        cam = cameras[c]
-        Tc = np.asarray(cam.T_C_W, float)
-        Rc, tc = Tc[:3, :3], Tc[:3, 3]
-        _, _, _, Jpose = cam.project(P_all[li[idx]] @ R.T + t, jacobians=True)
-        # camera's J_pose is over p_C = exp(dr) R_C_W p_W + t_C_W + dt: a turn about the camera centre
-        # has dt = dr x t_C_W, a move of the centre dc has dt = -R_C_W dc
-        Jrot = Jpose[:, :, :3] - Jpose[:, :, 3:] @ skew(tc)
-        Jc = np.concatenate([Jrot, -Jpose[:, :, 3:] @ Rc], axis=-1) / sigma[idx, None, None]
-        B = J[idx].reshape(-1, 6).T @ np.nan_to_num(Jc).reshape(-1, 6)
+    for _, idx, Jc in camera_error_jacobians(cameras, P_all[li] @ R.T + t, ci, sigma):
+        B = J[idx].reshape(-1, 6).T @ Jc.reshape(-1, 6)
         add += B @ Sc @ B.T
-        var_cal[idx] = np.einsum("kij,jl,kil->ki", np.nan_to_num(Jc), Sc, np.nan_to_num(Jc)) * sigma[idx, None] ** 2
+        var_cal[idx] = np.einsum("kij,jl,kil->ki", Jc, Sc, Jc) * sigma[idx, None] ** 2
     return Hinv @ add @ Hinv, var_cal
 
 

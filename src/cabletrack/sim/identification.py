@@ -5,7 +5,8 @@ their covariance, the commanded lengths, the load cells' tensions, the cables' t
 steps where the receiver tracked (or was on the calibration sweep before the day) with a valid
 measurement, its cables in equilibrium (quasi-static, as the twin) and its load cells read,
 every ``every``-th of them; the sweep's steps and the day's are thinned separately. ``true_parameters`` is the same run's true plant (drawn again
-from the run's seed, ``twin.twin_world``) as the parameter vector of ``cdpr.identify``.
+from the run's seed, ``twin.twin_world``) as the parameter vector of ``cdpr.identify``, with its
+cameras' calibration errors (``true_camera_errors``) where the fit has them.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from cabletrack.geometry import R_from_rvec
 
 from .twin import TwinErrors, WindSpec, twin_world
 
-__all__ = ["samples_from_run", "run_models", "true_parameters"]
+__all__ = ["samples_from_run", "run_models", "true_parameters", "true_camera_errors"]
 
 
 def run_models(settings: dict) -> tuple[str, str, str]:
@@ -66,9 +67,22 @@ def samples_from_run(plant, arrays: dict, settings: dict, *, every: int = 1, max
                    pose_covariance=a["meas_covariance"][idx], temperature_c=a["cable_temperature_c"][idx]), idx
 
 
-def true_parameters(plant, settings: dict, times) -> tuple[np.ndarray, object]:
+def true_camera_errors(true) -> np.ndarray:
+    """A TruePlant's cameras' calibration errors (6 c,) as ``cdpr.identify.PoseErrors.cameras``'
+    parameters: per camera the turn from the calibrated to the true orientation (in C, about its
+    centre) [rad] and the true centre minus the calibrated one [m]."""
+    from cabletrack.geometry import rvec_from_R
+
+    out = []
+    for Tc, Tt in zip(true.camera_T_C_W_calibrated, true.camera_T_C_W):
+        centre = lambda T: -T[:3, :3].T @ T[:3, 3]  # noqa: E731
+        out.append(np.concatenate([rvec_from_R(Tt[:3, :3] @ Tc[:3, :3].T), centre(Tt) - centre(Tc)]))
+    return np.concatenate(out) if out else np.zeros(0)
+
+
+def true_parameters(plant, settings: dict, times, *, camera_errors: bool = False) -> tuple[np.ndarray, object]:
     """The run's true plant as cdpr.identify's parameter vector (tower stiffness only where the true
-    towers are compliant) and the TruePlant."""
+    towers are compliant; the cameras' errors at the end with camera_errors) and the TruePlant."""
     kin, towers, _ = run_models(settings)
     world = twin_world(plant, pd.DatetimeIndex(times[:2]), int(settings["seed"]),
                        errors=TwinErrors(**settings["errors"]), wind=WindSpec(**settings["wind"]),
@@ -82,4 +96,5 @@ def true_parameters(plant, settings: dict, times) -> tuple[np.ndarray, object]:
     x[:, 6] = true.drum_radius_m / plant.winch.drum_radius_m - 1
     extra = (true.tower_stiffness - 1)[[i for i, t in enumerate(plant.towers) if t.structure is not None]] \
         if towers == "compliant" else np.zeros(0)
-    return np.concatenate([x.ravel(), extra]), true
+    cams = true_camera_errors(true) if camera_errors else np.zeros(0)
+    return np.concatenate([x.ravel(), extra, cams]), true
