@@ -406,10 +406,11 @@ def _cable_lengths(robot, B, T_att, kinematics, iterations: int = 30, tol_m: flo
 
 
 def predict_lengths(plant, theta, samples: Samples, *, kinematics="catenary", towers="rigid",
-                    tower_passes: int = 4):
+                    tower_passes: int = 4, pose_errors: PoseErrors | None = None):
     """(model lengths, paid-out lengths) (n, m) [m] of parameters theta (p,) on samples: their difference is
-    the identification's residual (for tests and for a look at the fit)."""
-    pr = _Problem(plant, samples, kinematics, towers, TensionNoise(), 0.0, tower_passes)
+    the identification's residual (for tests and for a look at the fit); with pose_errors (the model
+    at these samples) theta ends with its parameters, and the poses are corrected by them."""
+    pr = _Problem(plant, samples, kinematics, towers, TensionNoise(), 0.0, tower_passes, pose_errors=pose_errors)
     return pr.model_lengths(np.asarray(theta, float)), pr.paid_lengths(np.asarray(theta, float))
 
 

@@ -9,6 +9,9 @@ it fits the samples better than the model in use: its length residuals' rms belo
 model's on the same samples, a fit that did not fail (one that ran out of its ``max_nfev`` evaluations
 is judged by its residuals too), and every estimate within ``max_prior_sigmas`` of the
 build tolerances (a fit that needs a 5 sigma tower is one the cameras' bias pulled, not a tower).
+The fit estimates the cameras' calibration errors with the robot (``pose.camera_pose_errors``, as
+``cdpr identify``), so that their bias on the measured poses is not taken for the robot's; a model
+is judged with the cameras' errors its fit found (the model in use with those of its own fit).
 :meth:`TrackingController.replace_model` then swaps it in without a jump of the drums.
 
 What the closed loop gains is small (its integral already holds the model's error); what it is for
@@ -24,6 +27,8 @@ import numpy as np
 
 from cabletrack.cdpr.identify import Identification, Samples, identified_model, identify, predict_lengths
 
+from cabletrack.pose.sensitivity import camera_pose_errors
+
 from .nominal import nominal_model
 from .safety import stow_pose
 
@@ -32,7 +37,9 @@ from .safety import stow_pose
 class OnlineIdentificationConfig:
     """every_s: tracking time between fits [s]; sample_every_s: one sample per this much tracking [s];
     min_samples / max_samples: fit only with at least this many, thinned evenly to at most this many;
-    max_nfev: the fit's evaluations; max_prior_sigmas: the largest estimate accepted, in prior sigmas."""
+    max_nfev: the fit's evaluations; max_prior_sigmas: the largest estimate accepted, in prior sigmas;
+    camera_errors: estimate the cameras' calibration errors too, under a prior of
+    camera_rotation_sigma_rad and camera_position_sigma_m per axis."""
 
     every_s: float = 3600.0
     sample_every_s: float = 60.0
@@ -40,9 +47,13 @@ class OnlineIdentificationConfig:
     max_samples: int = 150
     max_nfev: int = 15
     max_prior_sigmas: float = 4.0
+    camera_errors: bool = True
+    camera_rotation_sigma_rad: float = 1e-4
+    camera_position_sigma_m: float = 3e-3
 
     def __post_init__(self):
-        for name in ("every_s", "sample_every_s", "max_prior_sigmas"):
+        for name in ("every_s", "sample_every_s", "max_prior_sigmas", "camera_rotation_sigma_rad",
+                     "camera_position_sigma_m"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f"online identification: {name} must be a finite number > 0, got {v!r}")
@@ -127,17 +138,21 @@ class OnlineIdentifier:
         """Identify on the samples and judge the result against the model in use (module docstring)."""
         self._last_fit_at_s = self._tracked_s
         s = self.samples()
+        c = self.config
         try:
+            errors = (camera_pose_errors(self.plant, s.T_W_R, rotation_rad=c.camera_rotation_sigma_rad,
+                                         position_m=c.camera_position_sigma_m) if c.camera_errors else None)
             ident = identify(self.plant, s, kinematics=self.kinematics, towers=self.towers,
-                             max_nfev=self.config.max_nfev)
+                             max_nfev=c.max_nfev, pose_errors=errors)
         except (ValueError, np.linalg.LinAlgError) as err:  # the run goes on with the model it has
             upd = OnlineUpdate(False, f"the fit failed: {err}", None, None, np.nan, np.nan, s.n)
             self.updates.append(upd)
             return upd
+        # the model in use with the cameras as it last found them (none: as calibrated), on these samples
         before = self._theta if self._theta is not None else np.zeros(len(ident.estimate))
         rms = lambda th: float(1e3 * np.sqrt(np.mean(np.subtract(*predict_lengths(  # noqa: E731
-            self.plant, th, s, kinematics=self.kinematics, towers=self.towers)) ** 2)))
-        rms_before, rms_after = rms(before), float(ident.info["rms_mm"])
+            self.plant, th, s, kinematics=self.kinematics, towers=self.towers, pose_errors=errors)) ** 2)))
+        rms_before, rms_after = rms(before), rms(ident.estimate)
         worst = float(np.max(np.abs(ident.estimate) / ident.prior_sigma))
         if ident.info["status"] < 0:  # 0 is max_nfev reached: judged by its residuals like the rest
             why = f"the fit failed ({ident.info['message']})"
