@@ -131,10 +131,9 @@ def main() -> None:
            "worst": sorted([(r.names[j], round(float(z[j]), 2)) for j in range(p)], key=lambda q: -abs(q[1]))[:6],
            "determined": int(seen.sum()), "n_weak": len(r.weak),
            "weak": [{"sv": round(w["singular_value"], 2), **w["parameters"]} for w in r.weak][:12]}
-    from cabletrack.control.nominal import nominal_model
-    from cabletrack.control.safety import stow_pose
+    from cabletrack.control.nominal import home_lengths
 
-    home = nominal_model(plant, kin, towers=towers).ik(stow_pose(plant), np.zeros(3)).unstretched_lengths
+    home = home_lengths(plant, kin, towers=towers)
     model = identified_model(plant, r, kinematics=kin, towers=towers, home_lengths_m=home)
     for name, mdl in (("nominal", None), ("identified", model)):
         if name not in a.models.split(","):

@@ -568,7 +568,7 @@ def calibration_trajectory_cmd(
 
     from cabletrack.cdpr.identify import design_calibration, excitation_samples
     from cabletrack.pose.sensitivity import camera_pose_errors
-    from cabletrack.control.nominal import nominal_model
+    from cabletrack.control.nominal import home_lengths, nominal_model
     from cabletrack.control.safety import stow_pose
     from cabletrack.exchange.calibration_trajectory import write_trajectory
     from cabletrack.exchange.provenance import versions
@@ -605,7 +605,7 @@ def calibration_trajectory_cmd(
     if not Ts:
         fail(f"no trackable aim pose on {', '.join(days)}", key="--candidates", value=candidates)
     base = None
-    home = model.ik(stow_pose(p), np.zeros(3)).unstretched_lengths  # the winches are homed at the stow pose
+    home = home_lengths(p, "catenary", towers=towers)  # the winches are homed at the stow pose
     if day:
         t, a = trajectory(p, day_times(day, p.site.timezone, step), trackable_only=True)
         if len(t):

@@ -25,3 +25,15 @@ def nominal_model(plant, kinematics: str = "catenary", *, towers: str = "rigid")
     if kinematics not in KINEMATICS:
         raise ValueError(f"kinematics must be one of {tuple(KINEMATICS)}, got {kinematics!r}")
     return CableRobotModel(plant, kinematics=kinematics, tension_margin_n=plant.cable.tension_min_n, towers=towers)
+
+
+def home_lengths(plant, kinematics: str = "catenary", *, towers: str = "rigid"):
+    """The drums' lengths at homing (m,) [m]: the nominal model's unstretched lengths at the stow pose,
+    where the plant homes its winches (with no wind). The twin's drum radius errors grow from them,
+    and the self-calibration's drum parameters are referred to them (cdpr.identify)."""
+    import numpy as np
+
+    from .safety import stow_pose
+
+    r = nominal_model(plant, kinematics, towers=towers).ik(stow_pose(plant), np.zeros(3))
+    return np.asarray(r.unstretched_lengths, float)

@@ -29,8 +29,7 @@ from cabletrack.cdpr.identify import Identification, Samples, identified_model, 
 
 from cabletrack.pose.sensitivity import camera_pose_errors
 
-from .nominal import nominal_model
-from .safety import stow_pose
+from .nominal import home_lengths
 
 
 @dataclass(frozen=True)
@@ -99,8 +98,7 @@ class OnlineIdentifier:
 
     def __post_init__(self):
         if self.home_lengths_m is None:
-            home = nominal_model(self.plant, self.kinematics, towers=self.towers).ik(stow_pose(self.plant), np.zeros(3))
-            self.home_lengths_m = np.asarray(home.unstretched_lengths, float)
+            self.home_lengths_m = home_lengths(self.plant, self.kinematics, towers=self.towers)
 
     @property
     def n_samples(self) -> int:

@@ -15,8 +15,7 @@ import numpy as np
 import pandas as pd
 
 from cabletrack.cdpr.identify import Samples
-from cabletrack.control.nominal import nominal_model
-from cabletrack.control.safety import stow_pose
+from cabletrack.control.nominal import home_lengths
 from cabletrack.geometry import R_from_rvec
 
 from .twin import TwinErrors, WindSpec, twin_world
@@ -60,7 +59,7 @@ def samples_from_run(plant, arrays: dict, settings: dict, *, every: int = 1, max
     T[:, :3, 3] = a["meas_center_m"][idx]
     kin, true_towers, _ = run_models(settings)
     # the winches were homed at the stow pose (twin.TruePlant: the nominal model with the true towers' kind)
-    home = nominal_model(plant, kin, towers=true_towers).ik(stow_pose(plant), np.zeros(3)).unstretched_lengths
+    home = home_lengths(plant, kin, towers=true_towers)
     # the lengths the plant settled on (after the winches' tension loop); older runs have the step's command
     lengths = a["lengths_settled_m"] if "lengths_settled_m" in a else a["lengths_m"]
     return Samples(T, lengths[idx], a["tensions_measured_n"][idx], np.asarray(home, float),

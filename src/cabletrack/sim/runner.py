@@ -29,7 +29,7 @@ import numpy as np
 import pandas as pd
 
 from cabletrack.control.controller import Event, TensionExcitation, TrackingController
-from cabletrack.control.nominal import nominal_model
+from cabletrack.control.nominal import home_lengths, nominal_model
 from cabletrack.control.online_identification import OnlineIdentifier
 from cabletrack.control.safety import stow_pose
 from cabletrack.exchange.provenance import versions as _versions
@@ -204,7 +204,7 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
         # the fit models the towers wherever the plant file has their structure; the winches were
         # homed at the stow pose with the true towers' kind (twin.TruePlant)
         fit_towers = "compliant" if any(t.structure is not None for t in plant.towers) else "rigid"
-        home = nominal_model(plant, kinematics, towers=towers).ik(stow_pose(plant), np.zeros(3)).unstretched_lengths
+        home = home_lengths(plant, kinematics, towers=towers)
         online = OnlineIdentifier(plant, kinematics, fit_towers, online_identification, home_lengths_m=home)
     nc = len(plant.cables)
     A = {

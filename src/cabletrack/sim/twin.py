@@ -36,7 +36,7 @@ import pandas as pd
 
 from cabletrack.cdpr.model import KINEMATICS, CableRobotModel
 from cabletrack.cdpr.statics import wind_force
-from cabletrack.control.nominal import nominal_model
+from cabletrack.control.nominal import home_lengths
 from cabletrack.geometry import R_from_rvec
 
 __all__ = ["TwinErrors", "WindSpec", "TruePlant", "wind_series", "cable_temperature_c"]
@@ -194,9 +194,7 @@ class TruePlant:
                                      linear_mass_kg_per_m=self.linear_mass_kg_per_m, towers=towers)
         # The winches were homed at the stow pose: there the commanded and true lengths agree up to
         # the homing offset; away from it the drum radius error accumulates.
-        stow = np.eye(4)
-        stow[:3, 3] = plant.receiver.stow_position_m
-        self.home_lengths_m = nominal_model(plant, kinematics, towers=towers).ik(stow, np.zeros(3)).unstretched_lengths
+        self.home_lengths_m = home_lengths(plant, kinematics, towers=towers)
 
     def _true_plant_description(self):
         """A Plant with the true exit points and hoses (the per-cable EA and linear mass are passed to

@@ -121,10 +121,9 @@ class TwinDriveServer:
             start = clock.now() if clock is not None else _dt.datetime.now(_dt.timezone.utc)
         self.t_run = self.t_sync = start
         if initial_lengths_m is None:
-            from cabletrack.control.nominal import nominal_model
-            from cabletrack.control.safety import stow_pose
+            from cabletrack.control.nominal import home_lengths
 
-            initial_lengths_m = nominal_model(plant).ik(stow_pose(plant), np.zeros(3)).unstretched_lengths
+            initial_lengths_m = home_lengths(plant)
         drives.command(start, np.asarray(initial_lengths_m, float))
         self.net = connect(cfg.bus_kwargs())
         self.axes: list[_Axis] = []
