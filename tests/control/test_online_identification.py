@@ -72,6 +72,33 @@ def test_swap_to_the_plant_itself_keeps_the_drums_and_empties_the_integral(mosai
     assert max(e for _, e in after) < 5e-4
 
 
+def test_swap_keeps_the_spin_the_new_model_sees(mosaic):
+    """A model whose exits are the plant's turned by 5 mrad about the receiver's axis puts the held
+    lengths at a spin about 5 mrad off: after the swap the commands keep that spin (spin_rad), so at
+    a target that stays put the drums stay where they are; commanding the old spin would turn them by
+    centimetres in one step (as seen on the twin's live run before spin_rad: 20 mm)."""
+    from cabletrack.geometry import R_from_rvec
+
+    aims = _aim(mosaic)
+    ctrl = TrackingController(mosaic, check_lengths=False, model=nominal_model(mosaic, "straight"))
+    for k in range(60):
+        ctrl.step(30.0 * k, aims[0], True, None, np.zeros(3))
+    held = ctrl.step(ctrl.t_last + 30.0, aims[0], True, None, np.zeros(3)).lengths_m
+    c, a = ctrl.T_cmd[:3, 3], ctrl.T_cmd[:3, 2]
+    eps = 5e-3
+    x = np.zeros((len(mosaic.cables), 7))
+    x[:, :3] = (mosaic.exit_points_m - c) @ (R_from_rvec(eps * a) - np.eye(3)).T
+    home = nominal_model(mosaic, "straight").ik(stow_pose(mosaic), np.zeros(3)).unstretched_lengths
+    turned = identified_model(mosaic, _ident(mosaic, x.ravel()), kinematics="straight", home_lengths_m=home)
+    assert ctrl.replace_model(turned)
+    assert abs(ctrl.spin_rad - eps) < 0.2 * eps, ctrl.spin_rad
+    after = ctrl.step(ctrl.t_last + 30.0, aims[0], True, None, np.zeros(3)).lengths_m
+    assert np.abs(after - held).max() < 1e-4, np.abs(after - held).max()
+    ctrl.spin_rad = 0.0  # the check has teeth: the old spin again turns the drums by 5 mm
+    again = ctrl.step(ctrl.t_last + 30.0, aims[0], True, None, np.zeros(3)).lengths_m
+    assert np.abs(again - held).max() > 3e-3, np.abs(again - held).max()
+
+
 def test_swap_to_the_same_model_changes_nothing(mosaic):
     aims = _aim(mosaic)
     ctrl = TrackingController(mosaic, check_lengths=False, model=nominal_model(mosaic, "straight"))

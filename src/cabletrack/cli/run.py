@@ -37,7 +37,8 @@ def _speed(text: str | None):
 
 
 def _config(config: Path | None, plant: str | None, backend: str, start: str | None, hours: float | None,
-            speed: str | None, telemetry: Path | None, frame_rate_hz: float | None):
+            speed: str | None, telemetry: Path | None, frame_rate_hz: float | None,
+            identify_online: str | None = None):
     """The resolved (RunConfig, Plant): the file or the defaults, the options over them."""
     from cabletrack.runtime.backends import parse_utc
     from cabletrack.runtime.config import default_config, load_run_config, resolve, run_config_from_dict
@@ -64,6 +65,11 @@ def _config(config: Path | None, plant: str | None, backend: str, start: str | N
         data.setdefault("telemetry", {})["path"] = str(telemetry)
     if frame_rate_hz is not None:
         data.setdefault("rates", {})["frame_rate_hz"] = frame_rate_hz
+    if identify_online is not None:
+        from .quantities import duration_seconds
+
+        data.setdefault("identification", {})["every_s"] = duration_seconds(identify_online, "--identify-online",
+                                                                            minimum_s=60.0)
     cfg = run_config_from_dict(data, str(config) if config else f"--plant {plant} --backend {backend}")
     return resolve(cfg)
 
@@ -218,7 +224,10 @@ def register(app: typer.Typer) -> None:
             kinematics: str = typer.Option("catenary", "--kinematics", help="catenary | straight (twin and controller)."),
             json: bool = typer.Option(False, "--json", help="Machine-readable outcome."),
             web_port: int = typer.Option(None, "--web-port", help="The operator's page's port (0: any free one; see docs/web.md)."),
-            no_web: bool = typer.Option(False, "--no-web", help="Do not serve the operator's page.")) -> None:
+            no_web: bool = typer.Option(False, "--no-web", help="Do not serve the operator's page."),
+            identify_online: str = typer.Option(None, "--identify-online", help="Identify the robot from its own "
+                                                "tracking every this much of it (1h; in a child process) and take "
+                                                "the identified model when it fits better ([identification]).")) -> None:
         """The live tracker: frames -> pose -> states -> controller -> drives -> telemetry, per control period.
         On an existing telemetry database it resumes the run recorded there (a restart)."""
         from cabletrack.runtime.config import RunConfigError
@@ -237,7 +246,7 @@ def register(app: typer.Typer) -> None:
 
         cfg = None
         try:
-            cfg, plt = _config(config, plant, backend, start, hours, speed, telemetry, frame_rate_hz)
+            cfg, plt = _config(config, plant, backend, start, hours, speed, telemetry, frame_rate_hz, identify_online)
             if kinematics not in ("catenary", "straight"):
                 raise ValueError(f"--kinematics must be catenary or straight, got {kinematics!r}")
             servers = _servers(cfg, plt, operator, status, kinematics, web_port, no_web)

@@ -69,7 +69,7 @@ import numpy as np
 from cabletrack.cdpr.drum import drum_from_plant
 from cabletrack.cdpr.model import RobotModel
 from cabletrack.cdpr.statics import distribute_tensions, wind_force
-from cabletrack.geometry import R_from_rvec
+from cabletrack.geometry import R_from_rvec, rvec_from_R
 
 from .nominal import nominal_model
 from .safety import check_pose, clamp_to_safe, interpolate_pose, stow_pose
@@ -201,6 +201,7 @@ class TrackingController:
         self.I_p = np.zeros(3)
         self.I_a = np.zeros(3)
         self.c = np.zeros(6)
+        self.spin_rad = 0.0  # a turn about the target's axis in every tracking command [rad] (replace_model)
         self.t_last = None
         self.wind_stowed = False
         self.calm_since = None
@@ -311,8 +312,12 @@ class TrackingController:
         is unchanged and its integral keeps only what the new model still gets wrong. (At a settled
         loop T_cmd = target + I and the plant sits at the target; I' = I + FK_new(L) - T_cmd =
         FK_new(L) - target, near zero for a good model.) The open loop has no correction to move: its
-        next steps go, within the rate limits, where the new model puts the target. Returns False (and
-        keeps the old model) when the new model finds no equilibrium at these lengths."""
+        next steps go, within the rate limits, where the new model puts the target. The spin about the
+        axis, free for the optics, is kept where the new model sees it (``spin_rad``): a model whose
+        exits differ by millimetres puts the held lengths at a spin a few milliradians off, and
+        commanding the old spin would turn the drums by centimetres in one step (seen on the twin's
+        live run: 20 mm). Returns False (and keeps the old model) when the new model finds no
+        equilibrium at these lengths."""
         out = self.lengths + self.delta
         res, info = model.fk(out, self.force_W, self.T_cmd)
         if not bool(info.converged):
@@ -321,6 +326,9 @@ class TrackingController:
         ik = model.ik(T_new, self.force_W)
         a_t = self.T_cmd[:3, 2]
         shift_a = axis_error_vector(self.T_cmd[:3, 2], T_new[:3, 2])
+        # the turn about the new axis left once the old axis is turned onto it: the spin's change
+        rest = T_new[:3, :3] @ (R_from_rvec(shift_a) @ self.T_cmd[:3, :3]).T
+        self.spin_rad += float(np.dot(rvec_from_R(rest), T_new[:3, 2]))
         shift_a -= np.dot(shift_a, a_t) * a_t  # spin about the axis is free: never a correction
         shift_p = T_new[:3, 3] - self.T_cmd[:3, 3]
         if self.closed_loop:  # the open loop has no correction: there the new model moves the receiver
@@ -399,7 +407,8 @@ class TrackingController:
                 used = self._correct(dt, target, self._gate(t_s, measurement, events))
             desired = target.copy()
             desired[:3, 3] = target[:3, 3] + self.c[:3]
-            desired[:3, :3] = R_from_rvec(self.c[3:]) @ target[:3, :3]
+            spin = R_from_rvec(self.spin_rad * target[:3, 2]) if self.spin_rad else np.eye(3)
+            desired[:3, :3] = R_from_rvec(self.c[3:]) @ spin @ target[:3, :3]
             mode = "track"
         else:
             desired = stow_pose(self.plant)

@@ -82,13 +82,15 @@ class OnlineIdentifier:
     """Samples of the tracking and the fits (module docstring). plant: the nominal Plant;
     kinematics/towers: the cable and tower models of the fit and of the identified model;
     home_lengths_m: the drums' lengths at homing (default: the nominal model's at the stow pose,
-    where the plant homes)."""
+    where the plant homes); cameras: the CameraModels the poses are measured with (default the
+    plant's), for their errors' effect on the poses."""
 
     plant: object
     kinematics: str = "catenary"
     towers: str = "rigid"
     config: OnlineIdentificationConfig = OnlineIdentificationConfig()
     home_lengths_m: np.ndarray | None = None
+    cameras: list | None = None
     updates: list = field(default_factory=list)
     _rows: list = field(default_factory=list, repr=False)
     _last_sample_s: float = field(default=-np.inf, repr=False)
@@ -132,25 +134,22 @@ class OnlineIdentifier:
         T, cov, L, F, temp = (np.array(c) for c in zip(*rows))
         return Samples(T, L, F, self.home_lengths_m, pose_covariance=cov, temperature_c=temp)
 
-    def fit(self) -> OnlineUpdate:
-        """Identify on the samples and judge the result against the model in use (module docstring)."""
+    def begin_fit(self) -> "FitJob":
+        """What the next fit needs (the samples so far, the model in use), counted as the fit's start:
+        run it with :func:`run_fit` (here or in another process) and give the outcome to
+        :meth:`finish_fit`."""
         self._last_fit_at_s = self._tracked_s
-        s = self.samples()
-        c = self.config
-        try:
-            errors = (camera_pose_errors(self.plant, s.T_W_R, rotation_rad=c.camera_rotation_sigma_rad,
-                                         position_m=c.camera_position_sigma_m) if c.camera_errors else None)
-            ident = identify(self.plant, s, kinematics=self.kinematics, towers=self.towers,
-                             max_nfev=c.max_nfev, pose_errors=errors)
-        except (ValueError, np.linalg.LinAlgError) as err:  # the run goes on with the model it has
-            upd = OnlineUpdate(False, f"the fit failed: {err}", None, None, np.nan, np.nan, s.n)
+        return FitJob(self.plant, self.samples(), self.kinematics, self.towers, self.config, self._theta,
+                      self.cameras)
+
+    def finish_fit(self, job: "FitJob", outcome: "FitOutcome") -> OnlineUpdate:
+        """Judge a fit's outcome against the model in use (module docstring) and record it."""
+        s, ident = job.samples, outcome.identification
+        if ident is None:  # the run goes on with the model it has
+            upd = OnlineUpdate(False, f"the fit failed: {outcome.error}", None, None, np.nan, np.nan, s.n)
             self.updates.append(upd)
             return upd
-        # the model in use with the cameras as it last found them (none: as calibrated), on these samples
-        before = self._theta if self._theta is not None else np.zeros(len(ident.estimate))
-        rms = lambda th: float(1e3 * np.sqrt(np.mean(np.subtract(*predict_lengths(  # noqa: E731
-            self.plant, th, s, kinematics=self.kinematics, towers=self.towers, pose_errors=errors)) ** 2)))
-        rms_before, rms_after = rms(before), rms(ident.estimate)
+        rms_before, rms_after = outcome.rms_before_mm, outcome.rms_after_mm
         worst = float(np.max(np.abs(ident.estimate) / ident.prior_sigma))
         if ident.info["status"] < 0:  # 0 is max_nfev reached: judged by its residuals like the rest
             why = f"the fit failed ({ident.info['message']})"
@@ -169,3 +168,52 @@ class OnlineIdentifier:
             self._theta = ident.estimate
         self.updates.append(upd)
         return upd
+
+    def fit(self) -> OnlineUpdate:
+        """Identify on the samples and judge the result against the model in use, here and now."""
+        job = self.begin_fit()
+        return self.finish_fit(job, run_fit(job))
+
+
+@dataclass(frozen=True)
+class FitJob:
+    """One fit's inputs, all picklable (a fit may run in another process): the plant, the samples,
+    the cable and tower models, the config, the parameters of the model in use (None: nominal) and the
+    cameras the poses were measured with (None: the plant's)."""
+
+    plant: object
+    samples: Samples
+    kinematics: str
+    towers: str
+    config: OnlineIdentificationConfig
+    theta_before: np.ndarray | None
+    cameras: list | None = None
+
+
+@dataclass(frozen=True)
+class FitOutcome:
+    """What :func:`run_fit` found: the identification (None when the fit failed, ``error`` says why)
+    and the rms of the length residuals of the model in use and of the identified one [mm]."""
+
+    identification: Identification | None
+    error: str
+    rms_before_mm: float
+    rms_after_mm: float
+
+
+def run_fit(job: FitJob) -> FitOutcome:
+    """The fit of a :class:`FitJob` (``cdpr.identify`` with the cameras' errors when configured) and
+    both models' residuals on its samples, each with the cameras' errors its own fit found."""
+    s, c = job.samples, job.config
+    try:
+        errors = (camera_pose_errors(job.plant, s.T_W_R, rotation_rad=c.camera_rotation_sigma_rad,
+                                     position_m=c.camera_position_sigma_m, cameras=job.cameras)
+                  if c.camera_errors else None)
+        ident = identify(job.plant, s, kinematics=job.kinematics, towers=job.towers, max_nfev=c.max_nfev,
+                         pose_errors=errors)
+    except (ValueError, np.linalg.LinAlgError) as err:
+        return FitOutcome(None, str(err), np.nan, np.nan)
+    before = job.theta_before if job.theta_before is not None else np.zeros(len(ident.estimate))
+    rms = lambda th: float(1e3 * np.sqrt(np.mean(np.subtract(*predict_lengths(  # noqa: E731
+        job.plant, th, s, kinematics=job.kinematics, towers=job.towers, pose_errors=errors)) ** 2)))
+    return FitOutcome(ident, "", rms(before), rms(ident.estimate))

@@ -61,13 +61,14 @@ def camera_sensitivity(cameras: Sequence, layout: LedLayout, T_W_R, *, sigma_px:
 
 
 def camera_pose_errors(plant, T_W_R, *, rotation_rad: float = 1e-4, position_m: float = 3e-3,
-                       sigma_px: float = 0.5):
-    """The plant's cameras' calibration errors as the pose error model of ``cdpr.identify``
-    (``PoseErrors``) at the measured poses T_W_R (n, 4, 4): six parameters per camera under a prior of
-    ``rotation_rad`` per axis (about its centre) and ``position_m`` per axis (its centre), the camera
-    network's calibration uncertainty (the twin's defaults: 0.1 mrad, 3 mm)."""
+                       sigma_px: float = 0.5, cameras: Sequence | None = None):
+    """The cameras' calibration errors as the pose error model of ``cdpr.identify`` (``PoseErrors``) at
+    the measured poses T_W_R (n, 4, 4): six parameters per camera under a prior of ``rotation_rad``
+    per axis (about its centre) and ``position_m`` per axis (its centre), the camera network's
+    calibration uncertainty (the twin's defaults: 0.1 mrad, 3 mm). cameras: the CameraModels the
+    poses were measured with (default the plant's)."""
     from cabletrack.cdpr.identify import PoseErrors
 
-    cams = cameras_from_plant(plant)
+    cams = cameras_from_plant(plant) if cameras is None else list(cameras)
     S = camera_sensitivity(cams, LedLayout.from_plant(plant), T_W_R, sigma_px=sigma_px)
     return PoseErrors.cameras([c.name for c in cams], S, rotation_rad=rotation_rad, position_m=position_m)

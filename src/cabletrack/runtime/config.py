@@ -56,6 +56,10 @@ is a whole configuration (``cabletrack run --plant P --backend twin``). Example:
     host = "127.0.0.1"             # this machine only
     port = 8765                    # 0: any free port
     users = "users.toml"           # who may log in (cabletrack users add); none: view only
+
+    [identification]               # online self-calibration (docs/cdpr.md; runtime.online)
+    every_s = 3600.0               # identify the robot every hour of tracking; none (default): never
+    sample_every_s = 60.0          # one sample a minute of tracking
 """
 
 from __future__ import annotations
@@ -78,7 +82,7 @@ from .gige import Gige as _Gige
 from .twin_images import Twin as _Twin
 
 __all__ = ["RunConfigError", "RunConfig", "Backends", "Replay", "Rates", "Grouping", "Timeouts", "States",
-           "Telemetry", "Web", "run_config_from_dict", "load_run_config", "resolve", "default_config"]
+           "Telemetry", "Web", "Identification", "run_config_from_dict", "load_run_config", "resolve", "default_config"]
 
 # backends that only simulate or replay, so that time may run faster than the wall's
 _NOT_LIVE = {"twin", "replay", "none"}
@@ -148,6 +152,25 @@ class Web(_Strict):
     users: str | None = Field(None, description="The users file; none: the page shows, nobody commands.")
 
 
+class Identification(_Strict):
+    """Online self-calibration (control.online_identification, in a child process: runtime.online):
+    every ``every_s`` of tracking the robot is identified from its own samples and the controller
+    takes the identified model when it fits them better; None: the nominal model all along."""
+
+    every_s: float | None = Field(None, ge=60, description="Tracking time between fits; none: no online identification. [s]")
+    sample_every_s: float = Field(60.0, gt=0, description="One sample per this much tracking. [s]")
+    max_samples: int = Field(150, ge=10, le=5000, description="A fit uses at most this many samples (thinned evenly).")
+
+    def online_config(self):
+        """The control.OnlineIdentificationConfig, or None when off."""
+        if self.every_s is None:
+            return None
+        from cabletrack.control.online_identification import OnlineIdentificationConfig
+
+        return OnlineIdentificationConfig(every_s=self.every_s, sample_every_s=self.sample_every_s,
+                                          min_samples=min(40, self.max_samples), max_samples=self.max_samples)
+
+
 class RunConfig(_Strict):
     plant: str = Field(description="A preset name or a plant TOML file.")
     speed: Union[Literal["max"], float] = Field(1.0, description="1: real time; > 1 faster; max: as fast as the sources.")
@@ -166,6 +189,7 @@ class RunConfig(_Strict):
     opcua: OpcuaConfig = OpcuaConfig()
     canopen: CanopenConfig = CanopenConfig()
     web: Web = Web()
+    identification: Identification = Identification()
     twin: _Twin = _Twin()
     detection: _Detection = _Detection()
     gige: _Gige = _Gige()

@@ -27,6 +27,13 @@ previous row's telemetry write):
    controller's events, the start and end of each rate-limited slew as ``slew`` / ``on-target``),
    and for a twin the true pose (``truth``).
 
+With online identification (``[identification] every_s``; ``runtime.online``), each TRACKING cycle
+with a valid pose and the load cells read is offered as a sample (the pose of this cycle's frames
+with the lengths the drums held since the last cycle and the tensions read before this command);
+the fits run in a child process, and a finished one is judged and, when better, swapped in after
+the cycle's drives stage (events ``model-identified`` / ``model-kept``), so the next period is the
+new model's.
+
 Time is the sources' (the frames' timestamps): cycle k runs at ``start + k * period`` (or at the
 clock's time when it is late: it then reads the frames, the wind and the watchdogs as they are
 now, and the cycle watchdog reports the overrun) and the clock is asked to wait for it (``SourceClock``: at once; ``ScaledClock``: ``speed`` times the wall, read
@@ -153,6 +160,21 @@ class Cycle:
         self.ctrl = (TrackingController(plant, check_lengths=False, model=nominal_model(plant, kinematics),
                                         wind_resume_s=t.calm_s)
                      if backends.drives is not None else None)
+        self.online = None  # runtime.online.BackgroundIdentification, when configured
+        online_cfg = cfg.identification.online_config()
+        if online_cfg is not None and self.ctrl is not None:
+            from cabletrack.control.nominal import home_lengths
+            from cabletrack.control.online_identification import OnlineIdentifier
+
+            from .online import BackgroundIdentification
+
+            # the fit models the towers wherever the plant file has their structure (as sim.runner)
+            fit_towers = "compliant" if any(t.structure is not None for t in plant.towers) else "rigid"
+            self.online = BackgroundIdentification(OnlineIdentifier(
+                plant, kinematics, fit_towers, online_cfg, home_lengths_m=home_lengths(plant, kinematics),
+                cameras=list(self.calibrated)))
+        self._held_lengths: np.ndarray | None = None  # what the drums hold since the last cycle [m]
+        self._cells_at_pose: np.ndarray | None = None  # the load cells before this cycle's command [N]
         self.tension_iterations = int(tension_iterations)
         self.track_window_s = 2 * self.period if track_window_s is None else float(track_window_s)
         self._frames: Iterator[Frame] = iter(backends.frames.frames())
@@ -298,6 +320,7 @@ class Cycle:
             return None
         fb = self.b.drives.feedback()
         tensions = None if fb is None else fb.tensions_n
+        self._cells_at_pose = None if tensions is None else np.array(tensions, float)
         meas = p.measurement if s is State.TRACKING else None
         return self.ctrl.step(t_s, target, trackable and s is not State.STOW, meas, wind_W, tensions)
 
@@ -307,6 +330,7 @@ class Cycle:
             return
         drives = self.b.drives
         drives.command(t, cmd.lengths_m)
+        self._held_lengths = np.array(cmd.lengths_m, float)
         lo, hi = self.plant.cable.tension_min_n, self.plant.cable.tension_max_n
         last = None
         for it in range(10):
@@ -317,7 +341,8 @@ class Cycle:
             if last is not None and np.array_equal(tens, last):
                 break  # the load cells have not answered the last pass yet (servo drives): not repeated
             last = tens
-            drives.command(t, self.ctrl.retension(tens))
+            self._held_lengths = np.array(self.ctrl.retension(tens), float)
+            drives.command(t, self._held_lengths)
 
     def telemetry_stage(self, t, target, p: _Pose, cmd, events: list[Event], lat: dict) -> int:
         """One row, its events and the truth (twin); returns the cycle number."""
@@ -409,7 +434,11 @@ class Cycle:
             self.b.drives.command(t, cmd.lengths_m)
             fb = self.b.drives.feedback()
             cells = None if fb is None else fb.tensions_n
+            self._held_lengths = np.array(cmd.lengths_m, float)
         self.ctrl.t_last = None
+        if self.online is not None:  # the identified model's compiled code, loaded now rather than at its swap
+            o = self.online.identifier
+            nominal_model(self.plant, o.kinematics, towers=o.towers).fk(self._held_lengths, np.zeros(3), T0)
         # the parked receiver is where the commissioning put it: the first pose tracks from there
         # (a cold start, about 1 s, would be a minute of run time at --speed 60)
         self._last_valid = self.start
@@ -443,11 +472,31 @@ class Cycle:
         cmd = self.control_stage(t, target, trackable, p, wind_W)
         lat["control"] = _time.perf_counter() - s0
         s0 = _time.perf_counter()
+        held, cells = self._held_lengths, self._cells_at_pose  # what this cycle's frames saw
         self.drives_stage(t, cmd)
         lat["drives"] = _time.perf_counter() - s0
+        if self.online is not None:
+            self._identify_online(t, p, held, cells, events)
         lat["cycle"] = _time.perf_counter() - w0
         self.dogs.cycle(c0, self.b.clock.now())
         return self.telemetry_stage(t, target, p, cmd, events, lat), cmd
+
+    def _identify_online(self, t, p: _Pose, held, cells, events: list) -> None:
+        """Swap in a finished fit's model when it is better; offer this cycle as a sample (module
+        docstring). Between two periods: the drives got this cycle's command from the model in use."""
+        upd = self.online.poll()
+        s = self.machine.state.value
+        if upd is not None:
+            if upd.accepted and self.ctrl.replace_model(upd.model):
+                events.append(Event(t, "model-identified", s, s, f"controller model replaced: {upd.reason}"))
+            else:
+                events.append(Event(t, "model-kept", s, s, upd.reason if not upd.accepted else
+                                    "the identified model finds no equilibrium at the commanded lengths"))
+        m = p.measurement
+        if (self.machine.state is State.TRACKING and m is not None and m.valid and m.covariance is not None
+                and held is not None and cells is not None):
+            temperature = float("nan")  # the cables' temperature is not measured here
+            self.online.offer(self.t_s(t), self.period, m.T_W_R, m.covariance, held, cells, temperature)
 
     def run(self) -> RunOutcome:
         """Commission, track until the run's end (cfg.end_utc; None: until stopped) or a stop request,
@@ -460,18 +509,22 @@ class Cycle:
             restart()
             self.dogs = self._watchdogs()
         end, command = self.cfg.end_utc, self.start_command
-        while not self._stop.is_set() and (end is None or self.time_of(self.k) <= end):
-            request = self.operator.take() if self.operator is not None and command is None else None
-            if request is None:
-                self.step(command)
-            else:
-                self.step(request=request)
-            command = None
-            if self._sources_done:  # a recording that ended (a twin's sources end with the run)
-                break
-        stopped = self._stop.is_set()
-        if stopped:
-            self._safe_state()
+        try:
+            while not self._stop.is_set() and (end is None or self.time_of(self.k) <= end):
+                request = self.operator.take() if self.operator is not None and command is None else None
+                if request is None:
+                    self.step(command)
+                else:
+                    self.step(request=request)
+                command = None
+                if self._sources_done:  # a recording that ended (a twin's sources end with the run)
+                    break
+            stopped = self._stop.is_set()
+            if stopped:
+                self._safe_state()
+        finally:
+            if self.online is not None:  # a fit still running is of no use to a stopped service
+                self.online.close()
         self.writer.flush()
         run_s = self.t_s(self.last_time) if self.cycles else 0.0
         return RunOutcome(self.cycles, self.machine.state.value, stopped, run_s, _time.perf_counter() - w0)
