@@ -210,6 +210,17 @@ def _skew(v, S):
 
 
 @njit(cache=True, nogil=True)
+def _add_wrench(f, arm, g):
+    """g (6,) += the wrench of force f (3,) [N] at arm (3,) [m] from the centre: (f, arm x f)."""
+    g[0] += f[0]
+    g[1] += f[1]
+    g[2] += f[2]
+    g[3] += arm[1] * f[2] - arm[2] * f[1]
+    g[4] += arm[2] * f[0] - arm[0] * f[2]
+    g[5] += arm[0] * f[1] - arm[1] * f[0]
+
+
+@njit(cache=True, nogil=True)
 def catenary_wrench(R, t, att, L, H0, VA0, predict, D0, Dz0, G0, exits, r, ea, w, w_fixed, load_f, load_a):
     """fk's evaluate for the catenary from a warm start: the cables at poses (R (n, 3, 3), t (n, 3))
     and the total wrench with its Jacobian.
@@ -237,12 +248,7 @@ def catenary_wrench(R, t, att, L, H0, VA0, predict, D0, Dz0, G0, exits, r, ea, w
         g[i] = w_fixed[i]
         for j in range(m):
             f, bb = F[i, j], b[i, j]
-            g[i, 0] += f[0]
-            g[i, 1] += f[1]
-            g[i, 2] += f[2]
-            g[i, 3] += bb[1] * f[2] - bb[2] * f[1]
-            g[i, 4] += bb[2] * f[0] - bb[0] * f[2]
-            g[i, 5] += bb[0] * f[1] - bb[1] * f[0]
+            _add_wrench(f, bb, g[i])
             _skew(bb, Sb)
             _skew(f, SF)
             Kj = K[i, j]
@@ -255,12 +261,7 @@ def catenary_wrench(R, t, att, L, H0, VA0, predict, D0, Dz0, G0, exits, r, ea, w
         for k in range(load_f.shape[0]):
             arm = R[i] @ load_a[k]
             f = load_f[k]
-            g[i, 0] += f[0]
-            g[i, 1] += f[1]
-            g[i, 2] += f[2]
-            g[i, 3] += arm[1] * f[2] - arm[2] * f[1]
-            g[i, 4] += arm[2] * f[0] - arm[0] * f[2]
-            g[i, 5] += arm[0] * f[1] - arm[1] * f[0]
+            _add_wrench(f, arm, g[i])
             _skew(f, SF)
             _skew(arm, Sb)
             J[i, 3:, :3] += SF @ Sb
@@ -769,12 +770,6 @@ def ik_catenary_final(B, b, tangent, t, state, exits, r, ea, w, w_load):
             H, VB = cat[i, j, 0], cat[i, j, 3]
             f = (-H * hz[1], -H * hz[2], -VB)
             F[i, j, 0], F[i, j, 1], F[i, j, 2] = f[0], f[1], f[2]
-            bb = b[i, j]
-            g[0] += f[0]
-            g[1] += f[1]
-            g[2] += f[2]
-            g[3] += bb[1] * f[2] - bb[2] * f[1]
-            g[4] += bb[2] * f[0] - bb[0] * f[2]
-            g[5] += bb[0] * f[1] - bb[1] * f[0]
+            _add_wrench(F[i, j], b[i, j], g)
         res[i] = np.sqrt(np.sum(g * g))
     return dxa, dza, beta, p, eh, cat, F, res
