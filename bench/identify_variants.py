@@ -1,10 +1,11 @@
 """Identification variants on a simulated day, against the twin's truth (the checks of docs/cdpr.md).
 
 Usage: PYTHONPATH=src python bench/identify_variants.py DIR VARIANT OUT.json
-VARIANT: ``all`` (the day's 400 samples and the sweep's 200, pose bias), ``day-only`` (no sweep
-samples), ``true-poses`` (the twin's true centres and axes instead of the measured ones; the measured
-spin about the axis kept with its covariance, the centre's covariance scaled by 0.01; no pose bias). Writes the identification and
-prints the parameter table against the truth.
+VARIANT: ``all`` (the day's 400 samples and the sweep's 200, the cameras' calibration errors fitted),
+``day-only`` (no sweep samples), ``true-poses`` (the twin's true centres and axes instead of the
+measured ones; the measured spin about the axis kept with its covariance, the centre's covariance
+scaled by 0.01; no camera errors). Writes the identification and prints the parameter table against
+the truth.
 """
 import json
 import sys
@@ -12,7 +13,7 @@ import time
 
 import numpy as np
 
-from cabletrack.cdpr.identify import PoseErrors, identify
+from cabletrack.cdpr.identify import identify
 from cabletrack.pose.sensitivity import camera_pose_errors
 from cabletrack.control.controller import axis_error_vector
 from cabletrack.geometry import R_from_rvec
@@ -39,8 +40,6 @@ if variant == "true-poses":
 t0 = time.perf_counter()
 if variant == "true-poses":
     errors = None
-elif variant == "common":
-    errors = PoseErrors.common(s.T_W_R)
 else:
     errors = camera_pose_errors(p, s.T_W_R)
 r = identify(p, s, kinematics=kin, towers=towers, pose_errors=errors)
