@@ -3,6 +3,7 @@
 import json
 
 import numpy as np
+import pytest
 from typer.testing import CliRunner
 
 from cabletrack.cdpr import inverse_kinematics
@@ -144,6 +145,20 @@ def test_identify_from_a_samples_file(tmp_path, mosaic):
     r = runner.invoke(app, ["cdpr", "identify", "--plant", "mosaic-30m", "--samples", str(f), "--kinematics",
                             "straight", "--towers", "rigid", "--no-camera-errors", "--json"])
     assert r.exit_code == 0 and len(json.loads(r.output)["parameters"]) == 56
+    # a tighter prior where the user knows better (a rope certificate): those rows carry it, the data can
+    # only narrow it, and the rest keep the build tolerances
+    r = runner.invoke(app, ["cdpr", "identify", "--plant", "mosaic-30m", "--samples", str(f), "--kinematics",
+                            "straight", "--towers", "rigid", "--no-camera-errors", "--json", "--prior",
+                            "ea_percent=3, exit_mm=20"])
+    assert r.exit_code == 0, r.output
+    q = {x["name"]: x for x in json.loads(r.output)["parameters"]}
+    c = mosaic.cables[0].name
+    assert q[f"ea[{c}]"]["prior_sigma"] == pytest.approx(0.03) and q[f"exit_x[{c}]"]["prior_sigma"] == pytest.approx(0.02)
+    assert q[f"drum[{c}]"]["prior_sigma"] == pytest.approx(0.005)  # Prior()'s
+    assert all(x["sigma"] <= x["prior_sigma"] * (1 + 1e-9) for x in q.values())
+    for bad, says in (("ea=3", "ea_percent"), ("ea_percent=-1", "> 0"), ("ea_percent=x", "> 0"), ("ea_percent", "KEY=VALUE")):
+        r = runner.invoke(app, ["cdpr", "identify", "--plant", "mosaic-30m", "--samples", str(f), "--prior", bad])
+        assert r.exit_code == 2 and "--prior" in r.output and says in r.output, (bad, r.output)
 
 
 def test_identify_from_a_simulation(tmp_path, mosaic):

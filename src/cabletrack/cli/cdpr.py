@@ -390,6 +390,37 @@ def chain_cmd(
                   f"tower's foot); pulley loss {pulley_loss:.1%}; winches homed at the stow pose; no wind")
 
 
+# --prior's keys: the Prior field each sets and the factor from the key's unit to the field's
+_PRIOR_KEYS = {"exit_mm": ("exit_m", 1e-3), "ea_percent": ("ea", 1e-2), "mass_percent": ("mass", 1e-2),
+               "offset_mm": ("offset_m", 1e-3), "drum_percent": ("drum", 1e-2), "tower_percent": ("tower", 1e-2)}
+
+
+def _prior_or_exit(text: str | None):
+    """--prior "ea_percent=3,tower_percent=10" as a cdpr.identify.Prior (the rest at its defaults)."""
+    from cabletrack.cdpr.identify import Prior
+
+    if text is None:
+        return Prior()
+    expected = ", ".join(_PRIOR_KEYS)
+    fields = {}
+    for item in (x.strip() for x in text.split(",") if x.strip()):
+        key, eq, value = item.partition("=")
+        key = key.strip()
+        if key not in _PRIOR_KEYS or not eq:
+            fail(f"--prior {item!r}: expected KEY=VALUE with KEY one of {expected}", key="--prior", value=text,
+                 expected=f"KEY=VALUE, KEY in {expected}")
+        try:
+            v = float(value)
+        except ValueError:
+            v = float("nan")
+        if not (np.isfinite(v) and v > 0):
+            fail(f"--prior {key}={value.strip()}: expected a standard deviation > 0", key="--prior", value=text,
+                 expected="a number > 0")
+        field_name, unit = _PRIOR_KEYS[key]
+        fields[field_name] = v * unit
+    return Prior(**fields)
+
+
 @app.command("identify")
 def identify_cmd(
     plant: str = typer.Option(..., "--plant", help="Preset or TOML file: the nominal plant."),
@@ -418,6 +449,11 @@ def identify_cmd(
     towers: str | None = typer.Option(None, "--towers", help="rigid or compliant (a stiffness per tower with a "
                                       "structure); default: compliant where the plant has structures, or the "
                                       "simulation's true towers."),
+    prior: str | None = typer.Option(None, "--prior", help="The robot's prior sigmas where you know better than the "
+                                     "build tolerances (a rope certificate's EA, a tower's load test), comma-"
+                                     "separated KEY=VALUE, KEY one of " + ", ".join(_PRIOR_KEYS) + "; e.g. "
+                                     "ea_percent=3,tower_percent=10. The others keep the build tolerances (the "
+                                     "table's prior sigma column)."),
     output: Path | None = typer.Option(None, "-o", "--output", help="Write the result as JSON (.json)."),
     json: bool = typer.Option(False, "--json", help="Machine-readable output."),
 ) -> None:
@@ -437,6 +473,7 @@ def identify_cmd(
         if not (np.isfinite(v) and v > 0):
             fail(f"{key} {v:g}: expected a standard deviation > 0", key=key, value=v, expected="a number > 0")
     cam_rot, cam_pos = 1e-3 * camera_rotation_mrad, 1e-3 * camera_position_mm
+    robot_prior = _prior_or_exit(prior)
     out_path = output_file(output, "--output", suffixes=(".json",)) if output is not None else None
     cables = [c.name for c in p.cables]
     truth, source = None, {}
@@ -478,7 +515,7 @@ def identify_cmd(
         fail(f"--towers must be rigid or compliant, got {towers!r}")
     try:
         errors = camera_pose_errors(p, s.T_W_R, rotation_rad=cam_rot, position_m=cam_pos) if camera_errors else None
-        r = identify(p, s, kinematics=kinematics, towers=towers, pose_errors=errors)
+        r = identify(p, s, kinematics=kinematics, towers=towers, pose_errors=errors, prior=robot_prior)
     except ValueError as err:
         fail(str(err))
     if truth is not None and len(truth) != len(r.estimate):
