@@ -90,32 +90,79 @@ def test_close_stops_the_child(mosaic):
     assert bg.poll() is None and bg.pid is None
 
 
-def test_the_live_service_swaps_in_the_identified_model(tmp_path):
-    """`cabletrack run` on the twin, 1.5 h at once (1 frame/s), identifying every 20 min of tracking: a fit
-    in the child replaces the controller's model (the length residuals drop tenfold), and the drums
-    do not jump at the swap (the largest step of a cable there is within twice the run's median)."""
-    db = tmp_path / "t.sqlite"
+def _run(db, hours: float, *extra: str) -> None:
+    """`cabletrack run` on the twin from 10:00 UTC June 21 at once (1 frame/s), in its own process."""
     src = str(Path(cabletrack.__file__).resolve().parents[1])
     env = {**os.environ, "PYTHONPATH": src + os.pathsep + os.environ.get("PYTHONPATH", "")}
     proc = subprocess.run([sys.executable, "-m", "cabletrack.cli.main", "run", "--plant", "mosaic-30m",
-                           "--start", "2026-06-21T10:00:00Z", "--hours", "1.5", "--speed", "max", "--frame-rate", "1",
-                           "--telemetry", str(db), "--json", "--no-web", "--identify-online", "20min"],
+                           "--start", "2026-06-21T10:00:00Z", "--hours", str(hours), "--speed", "max", "--frame-rate",
+                           "1", "--telemetry", str(db), "--json", "--no-web", *extra],
                           env=env, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-2000:]
+
+
+def _drum_steps(con):
+    """The cycles with a command and the largest step of a cable from the command before [m]."""
+    rows = con.execute("SELECT cycle, commands_m FROM cycles WHERE commands_m IS NOT NULL ORDER BY cycle").fetchall()
+    L = np.array([json.loads(r[1]) for r in rows])
+    return np.array([r[0] for r in rows])[1:], np.abs(np.diff(L, axis=0)).max(axis=1)
+
+
+def test_the_live_service_swaps_in_the_identified_model(tmp_path):
+    """`cabletrack run` on the twin, 1.5 h at once (1 frame/s), identifying every 20 min of tracking: a fit
+    in the child replaces the controller's model (the length residuals drop tenfold), and the drums
+    do not jump at the swap (the largest step of a cable there is within twice the run's median).
+    Restarted on its telemetry for two more hours, it continues with the last model it took (the
+    telemetry's models): the next fit's residuals before it are the identified model's (a few mm,
+    not the nominal model's 30), and the drums do not jump at the restart either. A restart that does
+    not identify online says it runs the nominal model."""
+    from cabletrack.cdpr.identify import Identification
+    from cabletrack.runtime.telemetry import read_models
+
+    db = tmp_path / "t.sqlite"
+    _run(db, 1.5, "--identify-online", "20min")
     con = sqlite3.connect(db)
     try:
         ev = con.execute("SELECT cycle, reason FROM events WHERE kind = 'model-identified'").fetchall()
         assert ev, con.execute("SELECT kind, reason FROM events WHERE kind LIKE 'model%'").fetchall()
         before, after = (float(v) for v in re.search(r"([\d.]+) -> ([\d.]+) mm", ev[0][1]).groups())
         assert after < 0.1 * before, ev[0][1]
-        rows = con.execute("SELECT cycle, commands_m FROM cycles WHERE commands_m IS NOT NULL ORDER BY cycle").fetchall()
+        cyc, step = _drum_steps(con)
     finally:
         con.close()
-    cyc = np.array([r[0] for r in rows])
-    L = np.array([json.loads(r[1]) for r in rows])
-    step = np.abs(np.diff(L, axis=0)).max(axis=1)
     i = int(np.flatnonzero(cyc == ev[0][0])[0])
     assert step[i - 1:i + 2].max() < 2 * np.median(step), (step[i - 3:i + 3], np.median(step))
+    models = read_models(db)
+    assert [m["cycle"] for m in models] == [e[0] for e in ev]
+    last = Identification.from_record(models[-1]["identification"])
+    assert last.names[-1].startswith("cam_z[") and np.all(np.isfinite(last.estimate))
+
+    _run(db, 3.5, "--identify-online", "20min")  # the restart, for 2 h more (a fit takes seconds of the wall: minutes here)
+    con = sqlite3.connect(db)
+    try:
+        rows = con.execute("SELECT cycle, kind, reason FROM events WHERE kind IN ('restart', 'model-restored', "
+                           "'model-identified', 'model-kept') ORDER BY event").fetchall()
+        cyc, step = _drum_steps(con)
+    finally:
+        con.close()
+    kinds = [r[1] for r in rows]
+    k = kinds.index("restart")
+    assert kinds[k + 1] == "model-restored" and f"(cycle {models[-1]['cycle']})" in rows[k + 1][2], rows[k:]
+    after_restart = [r for r in rows[k + 2:] if r[1] in ("model-identified", "model-kept")]
+    assert after_restart, rows[k:]
+    before = float(re.search(r"([\d.]+) -> [\d.]+ mm", after_restart[0][2]).group(1))
+    assert before < 5.0, after_restart[0]  # the nominal model's were 30 mm and more
+    j = int(np.flatnonzero(cyc > rows[k][0])[0])  # the first command after the restart
+    assert step[j] < 2 * np.median(step), (step[j - 2:j + 3], np.median(step))
+
+    _run(db, 3.6)  # without online identification: the nominal model, and an event saying so
+    con = sqlite3.connect(db)
+    try:
+        last_ev = con.execute("SELECT kind, reason FROM events WHERE kind LIKE 'model-%' ORDER BY event DESC "
+                              "LIMIT 1").fetchone()
+    finally:
+        con.close()
+    assert last_ev[0] == "model-not-restored" and "does not identify online" in last_ev[1], last_ev
 
 
 def test_the_identification_settings_are_checked():

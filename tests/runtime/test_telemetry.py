@@ -121,6 +121,42 @@ def test_restart_appends_contiguously_and_keeps_the_cables(tmp_path):
         TelemetryWriter(db, cables=["a", "b"])
 
 
+def test_identified_models_round_trip_and_survive_a_restart(tmp_path):
+    """The models table: none before the first model (read_models empty, last_model None); a model
+    written with a cycle reads back exactly (its record rebuilds the Identification), and a restarted
+    writer finds the last one."""
+    from cabletrack.cdpr.identify import Identification
+    from cabletrack.runtime.telemetry import read_models
+
+    db = tmp_path / "t.sqlite"
+    rng = np.random.default_rng(3)
+    idents = [Identification([f"p{i}" for i in range(5)], ["m"] * 5, rng.normal(0, 1e-3, 5), np.eye(5),
+                             rng.uniform(1e-4, 1e-3, 5), np.full(5, 0.05), np.ones(5), [], {"rms_mm": 0.8 + k})
+              for k in range(2)]
+    with TelemetryWriter(db, cables=CABLES) as w:
+        for k, r in enumerate(records(3)):
+            c = w.write_cycle(r)
+            if k == 0:
+                assert w.last_model() is None
+            else:
+                w.write_model(r.time, c, "catenary", "compliant", idents[k - 1])
+    assert [m["cycle"] for m in read_models(db)] == [1, 2]
+    with TelemetryWriter(db) as w:  # a restart
+        last = w.last_model()
+    assert last["cycle"] == 2 and last["towers"] == "compliant" and last["time_utc"] == records(3)[2].time
+    back = Identification.from_record(last["identification"])
+    np.testing.assert_array_equal(back.estimate, idents[1].estimate)
+    np.testing.assert_array_equal(back.sigma, idents[1].sigma)
+    assert back.names == idents[1].names and back.info == {"rms_mm": 1.8}
+    with TelemetryWriter(tmp_path / "none.sqlite", cables=CABLES) as w:
+        w.write_cycle(records(1)[0])
+    assert read_models(tmp_path / "none.sqlite") == []
+    for bad in ({"names": ["a"]}, {**last["identification"], "estimate": [0.0]},
+                {**last["identification"], "sigma": [float("nan")] * 5}):
+        with pytest.raises(ValueError, match="identification record"):
+            Identification.from_record(bad)
+
+
 def test_bad_records_are_refused_before_the_file_is_touched(tmp_path):
     db = tmp_path / "t.sqlite"
     with TelemetryWriter(db, cables=CABLES) as w:

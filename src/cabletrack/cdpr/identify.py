@@ -181,6 +181,32 @@ class Identification:
     def value(self, name: str) -> float:
         return float(self.estimate[self.names.index(name)])
 
+    def to_record(self) -> dict:
+        """A JSON-able record that restores the identified model (the live service's telemetry keeps
+        the model in use, ``runtime.telemetry``'s ``models``): names, units, estimate, sigma,
+        prior_sigma, info. The covariance and the weak combinations are left out (the covariance of
+        108 parameters is about 250 kB of text, which a cycle's transaction need not carry; a model
+        needs the estimate)."""
+        return {"names": list(self.names), "units": list(self.units), "estimate": self.estimate.tolist(),
+                "sigma": self.sigma.tolist(), "prior_sigma": self.prior_sigma.tolist(), "info": self.info}
+
+    @classmethod
+    def from_record(cls, d: dict) -> "Identification":
+        """The inverse of :meth:`to_record` (covariance: the diagonal sigma**2); a record that does not
+        hold equal-length finite arrays raises ValueError saying what is wrong."""
+        try:
+            names, units = list(d["names"]), list(d["units"])
+            x, sig, prior = (np.asarray(d[k], float) for k in ("estimate", "sigma", "prior_sigma"))
+        except (KeyError, TypeError, ValueError) as err:
+            raise ValueError(f"not an identification record ({err!r}): expected names, units, estimate, sigma, "
+                             "prior_sigma") from None
+        if not (len(names) == len(units) == x.shape[0] == sig.shape[0] == prior.shape[0]) or x.ndim != 1:
+            raise ValueError(f"an identification record of {len(names)} names, {len(units)} units and "
+                             f"{x.shape}, {sig.shape}, {prior.shape} values: expected one of each per parameter")
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(sig)) and np.all(np.isfinite(prior))):
+            raise ValueError("an identification record with values that are not finite")
+        return cls(names, units, x, np.diag(sig ** 2), sig, prior, np.zeros(0), [], dict(d.get("info") or {}))
+
     def indices(self, prefix: str) -> np.ndarray:
         """Indices of the parameters whose names start with prefix ('tower[', 'cam_')."""
         return np.array([i for i, nm in enumerate(self.names) if nm.startswith(prefix)], int)

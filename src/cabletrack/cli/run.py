@@ -106,7 +106,7 @@ def _service(cfg, plt, seed: int, kinematics: str, *, operator=None, status=None
     from cabletrack.runtime.backends import ReplayWeather, make_clock, replay_frames
     from cabletrack.runtime.config import RunConfigError
     from cabletrack.runtime.cycle import Backends, Cycle
-    from cabletrack.runtime.resume import resume_cycle, resume_time
+    from cabletrack.runtime.resume import restore_model, resume_cycle, resume_time
     from cabletrack.runtime.telemetry import TelemetryWriter
 
     from .outputs import check_output
@@ -188,7 +188,10 @@ def _service(cfg, plt, seed: int, kinematics: str, *, operator=None, status=None
         cycle = Cycle(cfg, plt, Backends(frames, drives, weather, clock, truth), writer, kinematics=kinematics,
                       operator=operator, status=status)
         if last is not None:
+            restored = restore_model(cycle, writer.last_model(), t0)  # first: the drums are read through it
             writer.event(resume_cycle(cycle, last, run=writer.run), cycle=int(last["cycle"]))
+            if restored is not None:
+                writer.event(restored, cycle=int(last["cycle"]))
         return {"path": path, "writer": writer, "cycle": cycle}
     except BaseException:
         writer.close()

@@ -169,6 +169,28 @@ class OnlineIdentifier:
         self.updates.append(upd)
         return upd
 
+    def adopt(self, ident: Identification):
+        """Continue from a model identified earlier (a restart: the telemetry's last): the model of
+        ``ident`` becomes the model in use that fits are judged against; returns it (a RobotModel).
+        Raises ValueError when ``ident`` is not of this plant's and this identifier's parameters."""
+        from cabletrack.cdpr.identify import parameter_names
+
+        names, _ = parameter_names(self.plant, towers=self.towers)
+        if list(ident.names[:len(names)]) != list(names):
+            raise ValueError(f"the identified model's parameters are not this plant's with towers {self.towers!r} "
+                             f"({len(ident.names)} parameters, {ident.names[:2]} ...)")
+        model = identified_model(self.plant, ident, kinematics=self.kinematics, towers=self.towers,
+                                 home_lengths_m=self.home_lengths_m)
+        robot = np.asarray(ident.estimate[:len(names)], float)
+        if self.config.camera_errors:  # the cameras' errors its fit found, where they are this run's cameras
+            cams = self.cameras if self.cameras is not None else self.plant.cameras
+            cam_names = [f"cam_{k}[{c.name}]" for c in cams for k in ("rx", "ry", "rz", "x", "y", "z")]
+            tail = (np.asarray(ident.estimate[len(names):], float) if list(ident.names[len(names):]) == cam_names
+                    else np.zeros(len(cam_names)))
+            robot = np.concatenate([robot, tail])
+        self._theta = robot
+        return model
+
     def fit(self) -> OnlineUpdate:
         """Identify on the samples and judge the result against the model in use, here and now."""
         job = self.begin_fit()

@@ -161,6 +161,7 @@ class Cycle:
                                         wind_resume_s=t.calm_s)
                      if backends.drives is not None else None)
         self.online = None  # runtime.online.BackgroundIdentification, when configured
+        self._identified = None  # a model taken this cycle, for the telemetry's models table
         online_cfg = cfg.identification.online_config()
         if online_cfg is not None and self.ctrl is not None:
             from cabletrack.control.nominal import home_lengths
@@ -371,6 +372,10 @@ class Cycle:
                 self.writer.write_event(Event(t, "slew" if cmd.rate_limited else "on-target", state, state,
                                               "the winches' rate limits cut the step: slewing" if cmd.rate_limited
                                               else "the command reaches its target within the rate limits"), cycle=k)
+        if self._identified is not None:
+            o = self.online.identifier
+            self.writer.write_model(t, k, o.kinematics, o.towers, self._identified)
+            self._identified = None
         truth = None
         if self.b.truth is not None:
             truth = self.b.truth()
@@ -489,6 +494,7 @@ class Cycle:
         if upd is not None:
             if upd.accepted and self.ctrl.replace_model(upd.model):
                 events.append(Event(t, "model-identified", s, s, f"controller model replaced: {upd.reason}"))
+                self._identified = upd.identification  # recorded with this cycle: a restart resumes with it
             else:
                 events.append(Event(t, "model-kept", s, s, upd.reason if not upd.accepted else
                                     "the identified model finds no equilibrium at the commanded lengths"))

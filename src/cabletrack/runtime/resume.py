@@ -15,8 +15,13 @@ cycle:
   correction is recovered as that pose's offset from the target (position and axis) when the
   receiver was tracking or holding and the offset is within the controller's limits, so the first
   command continues the last one instead of re-learning the offset (zero otherwise: a slew or a
-  stow, after which the loop learns it);
+  stow, after which the loop learns it), and so is the spin about the axis the model sees there;
 - the pose: tracked from the prediction when the last cycle's measurement was valid.
+- the model (:func:`restore_model`, before :func:`resume_cycle`): with online identification, the
+  controller continues with the last model the earlier run identified and took (the telemetry's
+  ``models``), and later fits are judged against it; the samples start anew. Without online
+  identification, or with other cable or tower models, the run is the nominal model's and an event
+  says why the identified one is not used.
 
 The first command after a restart is therefore the controller's usual rate-limited step from the
 drums' position: no jump larger than one control step's rate limit (``max_speed * period``).
@@ -31,7 +36,7 @@ import numpy as np
 
 from .states import Command, Event, State
 
-__all__ = ["resume_time", "resume_cycle"]
+__all__ = ["resume_time", "resume_cycle", "restore_model"]
 
 
 def resume_time(start: _dt.datetime, period_s: float, last: _dt.datetime) -> tuple[int, _dt.datetime]:
@@ -45,6 +50,7 @@ def resume_cycle(cycle, last: dict, *, run: int | None = None) -> Event:
     ``TelemetryWriter.last_cycle()`` dict) left off (module docstring); returns the ``restart``
     event (written by the caller)."""
     from cabletrack.control.controller import axis_error_vector
+    from cabletrack.geometry import R_from_rvec, rvec_from_R
 
     k, t = resume_time(cycle.start, cycle.period, last["time_utc"])
     cycle.k, cycle.last_time, cycle.resumed = k, t, True
@@ -83,6 +89,10 @@ def resume_cycle(cycle, last: dict, *, run: int | None = None) -> Event:
                 # receiver was still slewing to the target (the loop then learns the offset anew)
                 if np.linalg.norm(c_p) <= cfg.max_correction_m and np.linalg.norm(c_a) <= cfg.max_correction_rad:
                     ctrl.I_p, ctrl.I_a, ctrl.c = c_p, c_a, np.concatenate([c_p, c_a])
+                    # and the spin about the axis where the model sees the drums (free for the optics; a
+                    # spin of 0 would turn the drums by centimetres when the model is an identified one)
+                    rest = R_from_rvec(c_a).T @ T[:3, :3] @ target[:3, :3].T
+                    ctrl.spin_rad = float(np.dot(rvec_from_R(rest), a_t))
             how += "" if info.converged else " (the nominal model's pose did not converge)"
     cycle._last_valid = t if last.get("measured_valid") else None
     ev_state = state.value
@@ -90,6 +100,38 @@ def resume_cycle(cycle, last: dict, *, run: int | None = None) -> Event:
     return Event(t, "restart", ev_state, ev_state,
                  f"{what}resumed after cycle {last['cycle']} ({ev_state} at {_iso(last['time_utc'])}); the last "
                  f"command from {how}" + ("; ESTOP stays latched until a reset" if state is State.ESTOP else ""))
+
+
+def restore_model(cycle, record: dict | None, time: _dt.datetime) -> Event | None:
+    """Continue with the model the earlier run identified (module docstring): ``record`` is the
+    telemetry's last model (``TelemetryWriter.last_model()``, None: none was identified), ``time``
+    the restart's. Returns the event that says which model the run continues with (None when no model
+    was recorded)."""
+    from cabletrack.cdpr.identify import Identification
+
+    if record is None:
+        return None
+    state = cycle.machine.state.value
+    when = f"the model identified at {_iso(record['time_utc'])} (cycle {record['cycle']})"
+    online = cycle.online
+    if online is None or cycle.ctrl is None:
+        return Event(time, "model-not-restored", state, state,
+                     f"{when} is not used: this run does not identify online ([identification] every_s); the "
+                     "nominal model")
+    o = online.identifier
+    if (record["kinematics"], record["towers"]) != (o.kinematics, o.towers):
+        return Event(time, "model-not-restored", state, state,
+                     f"{when} is of {record['kinematics']} cables and {record['towers']} towers, this run's "
+                     f"identification of {o.kinematics} and {o.towers}: the nominal model")
+    try:
+        model = o.adopt(Identification.from_record(record["identification"]))
+    except ValueError as err:
+        return Event(time, "model-not-restored", state, state, f"{when} cannot be used ({err}): the nominal model")
+    cycle.ctrl.model = model  # before resume_cycle: the drums' lengths are read through it
+    info = record["identification"].get("info") or {}
+    rms = info.get("rms_mm")
+    return Event(time, "model-restored", state, state,
+                 f"controller model: {when}" + (f", {rms:.2f} mm rms on its samples" if rms is not None else ""))
 
 
 def _iso(t) -> str:

@@ -22,6 +22,12 @@ Schema (version :data:`SCHEMA_VERSION`)::
     truth(cycle INTEGER PRIMARY KEY,         only in twin runs (created on the first write): the
           x_m .. z_m, qx .. qw)              twin's true receiver pose T_W_R at the cycle's time,
                                              before the cycle's command moved it (version 1: after)
+    models(model INTEGER PRIMARY KEY,        only with online identification (created on the first
+           time_utc TEXT, cycle INTEGER,     write): each identified model the controller took, from
+           kinematics TEXT, towers TEXT,     that cycle on; identification: JSON (names, units,
+           identification TEXT)              estimate, sigma, prior_sigma, info: cdpr.identify's
+                                             Identification.to_record); a restart resumes with the last
+                                             (runtime.resume); optional as truth is: no new version
 
 The 6x6 covariance is one JSON text, not 21 upper-triangle columns: it reads back with one
 ``json.loads`` and stays queryable in SQL (``json_extract(measured_covariance, '$[3][3]')``), and the
@@ -60,7 +66,7 @@ from cabletrack.geometry.transforms import quat_xyzw_from_R
 from .states import Event
 
 __all__ = ["SCHEMA_VERSION", "TelemetryError", "CycleRecord", "TelemetryWriter", "read_meta", "read_cycles",
-           "read_events", "read_truth", "read_runs", "schema_version", "flat_tables"]
+           "read_events", "read_truth", "read_runs", "read_models", "schema_version", "flat_tables"]
 
 SCHEMA_VERSION = 2
 APPENDS_TO = 2  # the oldest version the writer appends to
@@ -106,6 +112,9 @@ _INSERT_CYCLE = f"INSERT INTO cycles ({', '.join(_CYCLE_COLUMNS)}) VALUES ({', '
 _TRUTH_SCHEMA = f"CREATE TABLE IF NOT EXISTS truth (cycle INTEGER PRIMARY KEY, {', '.join(f'{c} REAL' for c in _POSE)})"
 _INSERT_TRUTH = f"INSERT INTO truth (cycle, {', '.join(_POSE)}) VALUES ({', '.join('?' * (1 + len(_POSE)))})"
 _INSERT_EVENT = "INSERT INTO events (time_utc, cycle, kind, from_state, to_state, reason) VALUES (?, ?, ?, ?, ?, ?)"
+_MODELS_SCHEMA = ("CREATE TABLE IF NOT EXISTS models (model INTEGER PRIMARY KEY, time_utc TEXT NOT NULL, cycle INTEGER, "
+                  "kinematics TEXT NOT NULL, towers TEXT NOT NULL, identification TEXT NOT NULL)")
+_MODEL_COLUMNS = ("model", "time_utc", "cycle", "kinematics", "towers", "identification")
 
 
 class TelemetryError(ValueError):
@@ -313,6 +322,22 @@ class TelemetryWriter:
         self._con.execute(_TRUTH_SCHEMA)
         self._con.execute(_INSERT_TRUTH, row)
 
+    def write_model(self, time: _dt.datetime, cycle: int, kinematics: str, towers: str, identification) -> None:
+        """An identified model the controller took at ``cycle`` (its cdpr.identify Identification; the
+        optional ``models`` table is created on first use). Committed with the current batch."""
+        text = json.dumps(identification.to_record(), allow_nan=False)
+        self._begin()
+        self._con.execute(_MODELS_SCHEMA)
+        self._con.execute("INSERT INTO models (time_utc, cycle, kinematics, towers, identification) VALUES (?, ?, ?, ?, ?)",
+                          (_utc_text(time), int(cycle), str(kinematics), str(towers), text))
+
+    def last_model(self) -> dict | None:
+        """The last committed model (as :func:`read_models`' rows), or None when none was identified."""
+        if not _has_table(self._con, "models"):
+            return None
+        row = self._con.execute(f"SELECT {', '.join(_MODEL_COLUMNS)} FROM models ORDER BY model DESC LIMIT 1").fetchone()
+        return None if row is None else _model_row(row)
+
     def flush(self) -> None:
         """Commit what is written."""
         if self._con.in_transaction:
@@ -426,9 +451,34 @@ def read_truth(path):
     con = _connect(path, readonly=True)
     try:
         _check_version(_meta(con, str(path)), str(path))
-        if con.execute("SELECT name FROM sqlite_master WHERE type='table' AND name='truth'").fetchone() is None:
+        if not _has_table(con, "truth"):
             return None
         return pd.read_sql_query(f"SELECT cycle, {', '.join(_POSE)} FROM truth ORDER BY cycle", con)
+    finally:
+        con.close()
+
+
+def _has_table(con, name: str) -> bool:
+    return con.execute("SELECT name FROM sqlite_master WHERE type='table' AND name=?", (name,)).fetchone() is not None
+
+
+def _model_row(row) -> dict:
+    d = dict(zip(_MODEL_COLUMNS, row))
+    d["time_utc"] = _dt.datetime.fromisoformat(d["time_utc"])
+    d["identification"] = json.loads(d["identification"])
+    return d
+
+
+def read_models(path) -> list[dict]:
+    """The identified models the controller took, in order: dicts of model, time_utc (aware), cycle,
+    kinematics, towers and identification (the record: ``Identification.from_record`` rebuilds it);
+    empty when the run had no online identification."""
+    con = _connect(path, readonly=True)
+    try:
+        _check_version(_meta(con, str(path)), str(path))
+        if not _has_table(con, "models"):
+            return []
+        return [_model_row(r) for r in con.execute(f"SELECT {', '.join(_MODEL_COLUMNS)} FROM models ORDER BY model")]
     finally:
         con.close()
 
