@@ -96,6 +96,12 @@ def test_bad_config_more_fails_before_start(tmp_path):
                             "--telemetry", str(db)])
     assert r.exit_code == 2 and "--speed must be a number > 0" in " ".join(r.stderr.split())
     assert not db.exists()
+    (tmp_path / "id.json").write_text('{"plant": "lab-1to15", "parameters": []}')
+    r = runner.invoke(app, ["run", "--plant", "mosaic-30m", "--start", "2026-06-21T12:00:00Z", "--telemetry", str(db),
+                            "--model", str(tmp_path / "id.json"), "--no-web"])
+    err = " ".join(r.stderr.split())
+    assert r.exit_code == 2 and "identification.model" in err and "not of 'mosaic-30m'" in err, err
+    assert not db.exists()
 
 
 def test_a_missing_or_wrong_camera_network_fails_before_start(tmp_path):

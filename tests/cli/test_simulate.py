@@ -136,3 +136,44 @@ def test_simulate_towers_option(tmp_path):
     s = json.loads((out / "summary.json").read_text())
     assert s["inputs"]["towers"] == {"true": "compliant", "nominal": "compliant"}
     assert s["settings"]["towers"] == {"true": "compliant", "nominal": "compliant"}
+
+
+def test_simulate_with_an_identified_model(tmp_path):
+    """`simulate --model id.json`: the controller starts from the robot in a `cdpr identify -o` file.
+    With the twin's own true parameters in it (sim.identification.true_parameters), the open loop of
+    the same window lands far nearer than with the plant file's model (what is left is what no
+    robot parameter holds: the wind, the cables' heat); a file of another plant is refused naming
+    --model."""
+    import numpy as np
+
+    from cabletrack.cdpr.identification_file import identification_record
+    from cabletrack.cdpr.identify import Identification, parameter_names
+    from cabletrack.cli.common import _jsonable
+    from cabletrack.plant import load_plant
+    from cabletrack.sim.identification import true_parameters
+    from cabletrack.sim.run_folder import read_run
+
+    p = load_plant("mosaic-30m")
+    base = ["simulate", "--plant", "mosaic-30m", "--date", "2026-06-22", "--start", "11:00", "--hours", "0.5",
+            "--step", "30s", "--towers", "compliant", "--open-loop", "--json"]
+    r = runner.invoke(app, base + ["--out", str(tmp_path / "nominal")])
+    assert r.exit_code == 0, r.output
+    run = read_run(tmp_path / "nominal")
+    x, _ = true_parameters(p, run.settings, run.closed["times_utc"])
+    names, units = parameter_names(p, towers="compliant")
+    n = len(names)
+    ident = Identification(names, units, x, 1e-8 * np.eye(n), np.full(n, 1e-4), np.ones(n), np.zeros(0), [], {})
+    f = tmp_path / "id.json"
+    f.write_text(json.dumps(_jsonable(identification_record(p, ident, "catenary", "compliant"))))
+    r = runner.invoke(app, base + ["--out", str(tmp_path / "true"), "--model", str(f)])
+    assert r.exit_code == 0, r.output
+    nominal, true = (json.loads((tmp_path / d / "summary.json").read_text()) for d in ("nominal", "true"))
+    assert true["inputs"]["controller_model"]["file"] == str(f)
+    o_nom, o_true = nominal["open_loop"]["position_error_p95_m"], true["open_loop"]["position_error_p95_m"]
+    assert o_nom > 0.015 and o_true < 0.5 * o_nom, (o_nom, o_true)  # measured 21.8 and 7.0 mm
+    other = json.loads(f.read_text())
+    other["plant"] = "lab-1to15"
+    (tmp_path / "other.json").write_text(json.dumps(other))
+    r = runner.invoke(app, base + ["--out", str(tmp_path / "x"), "--model", str(tmp_path / "other.json")])
+    assert r.exit_code == 2 and "--model" in r.output and "lab-1to15" in r.output, r.output
+    assert not (tmp_path / "x").exists()

@@ -164,3 +164,45 @@ def test_the_pose_is_measured_with_the_camera_network_file(tmp_path):
     true = run(tmp_path / "true.sqlite", str(network))
     assert design > 2e-3 and true < 1e-3, (design, true)
     print(f"measurement error p50: design cameras {design * 1e3:.2f} mm, the true ones {true * 1e3:.2f} mm")
+
+
+def test_the_controller_runs_the_identified_model_of_the_file(tmp_path):
+    """``[identification] model`` (`run --model id.json`): with the twin's own robot in the file (its
+    true exits, EA, mass, offsets, drums: sim.identification.parameters_of), the correction the
+    closed loop holds after 10 minutes at noon is what no robot parameter holds (the cameras' bias,
+    the wind, the cables' heat), a fraction of the one it must hold with the plant file's model
+    (measured 2026-12-22: 11.1 against 37.2 mm)."""
+    import json
+
+    from cabletrack.cdpr.identification_file import identification_record
+    from cabletrack.cdpr.identify import Identification, parameter_names
+    from cabletrack.cli.common import _jsonable
+    from cabletrack.sim.identification import parameters_of
+
+    def correction_mm(path, model=None):
+        cfg = default_config("mosaic-30m", "twin", start_utc=START, end_utc=START + dt.timedelta(minutes=10),
+                             speed="max")
+        cfg = cfg.model_copy(update={"rates": cfg.rates.model_copy(update={"frame_rate_hz": 1.0}),
+                                     "identification": cfg.identification.model_copy(update={"model": model})})
+        cfg, plant = resolve(cfg)
+        clock = SourceClock(START - dt.timedelta(minutes=5))
+        frames, drives, weather, world = twin_backends(cfg, plant, clock, seed=0)
+        if model is None:  # the nominal run writes the twin's (seed 0) robot for the identified run
+            names, units = parameter_names(plant)
+            n = len(names)
+            ident = Identification(names, units, parameters_of(plant, world.true, "rigid"), 1e-8 * np.eye(n),
+                                   np.full(n, 1e-4), np.ones(n), np.zeros(0), [], {})
+            (tmp_path / "id.json").write_text(json.dumps(_jsonable(identification_record(plant, ident, "catenary",
+                                                                                         "rigid"))))
+        writer = TelemetryWriter(path, cables=drives.cables)
+        try:
+            cycle = Cycle(cfg, plant, Backends(frames, drives, weather, clock, world.truth), writer)
+            cycle.run()
+        finally:
+            frames.close()
+            writer.close()
+        return 1e3 * float(np.linalg.norm(cycle.ctrl.c[:3]))
+
+    nominal = correction_mm(tmp_path / "nominal.sqlite")
+    identified = correction_mm(tmp_path / "identified.sqlite", str(tmp_path / "id.json"))
+    assert nominal > 20 and identified < 0.5 * nominal, (nominal, identified)

@@ -460,6 +460,7 @@ def identify_cmd(
     """Self-calibration: the exit points, each cable's EA, rope mass, length offset and drum radius, and the
     towers' stiffness, by least squares on measured poses, drum lengths and tensions, with their sigmas and
     the combinations the data cannot tell apart."""
+    from cabletrack.cdpr.identification_file import identification_record
     from cabletrack.cdpr.identify import identify
     from cabletrack.exchange.identification_samples import read_samples
     from cabletrack.pose.sensitivity import camera_pose_errors
@@ -520,23 +521,14 @@ def identify_cmd(
         fail(str(err))
     if truth is not None and len(truth) != len(r.estimate):
         truth = np.concatenate([truth, np.zeros(len(r.estimate) - len(truth))])[:len(r.estimate)]
-    rows = []
-    for j, (name, unit) in enumerate(zip(r.names, r.units)):
-        row = {"name": name, "unit": unit, "estimate": float(r.estimate[j]), "sigma": float(r.sigma[j]),
-               "prior_sigma": float(r.prior_sigma[j])}
-        if truth is not None:
+    result = {"source": source, **identification_record(p, r, kinematics, towers)}
+    rows = result["parameters"]
+    if truth is not None:
+        for j, row in enumerate(rows):
             known = bool(np.isfinite(truth[j]))
             row["true"] = float(truth[j]) if known else None
             row["error_sigmas"] = float((r.estimate[j] - truth[j]) / r.sigma[j]) if r.sigma[j] > 0 and known else None
-        rows.append(row)
     m = len(cables)
-    x = r.cable_parameters(m)
-    result = {"plant": p.name, "source": source, "kinematics": kinematics, "towers": towers,
-              "nominal_exit_points_m": p.exit_points_m, "identified_exit_points_m": p.exit_points_m + x["exit_offsets_m"],
-              "ea_n": p.cable.ea_n * x["ea_scale"], "linear_mass_kg_per_m": p.cable.linear_mass_kg_per_m * x["mass_scale"],
-              "length_offset_m": x["length_offset_m"], "drum_radius_m": p.winch.drum_radius_m * x["drum_scale"],
-              "tower_stiffness_scale": x["tower_stiffness_scale"], "parameters": rows,
-              "weak_combinations": r.weak, "info": r.info, "covariance": r.covariance}
     if truth is not None:
         e = (r.estimate - truth)[:7 * m].reshape(m, 7)
         result["errors_vs_true"] = {

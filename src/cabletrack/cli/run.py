@@ -38,7 +38,7 @@ def _speed(text: str | None):
 
 def _config(config: Path | None, plant: str | None, backend: str, start: str | None, hours: float | None,
             speed: str | None, telemetry: Path | None, frame_rate_hz: float | None,
-            identify_online: str | None = None):
+            identify_online: str | None = None, model: Path | None = None):
     """The resolved (RunConfig, Plant): the file or the defaults, the options over them."""
     from cabletrack.runtime.backends import parse_utc
     from cabletrack.runtime.config import default_config, load_run_config, resolve, run_config_from_dict
@@ -70,6 +70,8 @@ def _config(config: Path | None, plant: str | None, backend: str, start: str | N
 
         data.setdefault("identification", {})["every_s"] = duration_seconds(identify_online, "--identify-online",
                                                                             minimum_s=60.0)
+    if model is not None:
+        data.setdefault("identification", {})["model"] = str(model)
     cfg = run_config_from_dict(data, str(config) if config else f"--plant {plant} --backend {backend}")
     return resolve(cfg)
 
@@ -230,7 +232,10 @@ def register(app: typer.Typer) -> None:
             no_web: bool = typer.Option(False, "--no-web", help="Do not serve the operator's page."),
             identify_online: str = typer.Option(None, "--identify-online", help="Identify the robot from its own "
                                                 "tracking every this much of it (1h; in a child process) and take "
-                                                "the identified model when it fits better ([identification]).")) -> None:
+                                                "the identified model when it fits better ([identification])."),
+            model: Path = typer.Option(None, "--model", help="The controller's model: the robot identified in this "
+                                       "file (`cabletrack cdpr identify -o id.json`) instead of the plant file's "
+                                       "([identification] model).")) -> None:
         """The live tracker: frames -> pose -> states -> controller -> drives -> telemetry, per control period.
         On an existing telemetry database it resumes the run recorded there (a restart)."""
         from cabletrack.runtime.config import RunConfigError
@@ -249,7 +254,8 @@ def register(app: typer.Typer) -> None:
 
         cfg = None
         try:
-            cfg, plt = _config(config, plant, backend, start, hours, speed, telemetry, frame_rate_hz, identify_online)
+            cfg, plt = _config(config, plant, backend, start, hours, speed, telemetry, frame_rate_hz, identify_online,
+                               model)
             if kinematics not in ("catenary", "straight"):
                 raise ValueError(f"--kinematics must be catenary or straight, got {kinematics!r}")
             servers = _servers(cfg, plt, operator, status, kinematics, web_port, no_web)

@@ -27,12 +27,14 @@ def run_simulation(plant, date: str, *, step_s: float, mode: str, seed: int, ope
                    show_progress: bool = True, kinematics: str = "catenary", plant_source: str | None = None,
                    towers: str = "rigid", nominal_towers: str | None = None, excitation=None,
                    calibration=None, calibration_source: str | None = None,
-                   identify_online_s: float | None = None) -> dict:
+                   identify_online_s: float | None = None, model_file: Path | None = None) -> dict:
     """Run the closed loop (and the open loop on the same seed), write summary.json and report.html.
 
     ``plant_source`` (the preset's name or the TOML file) goes into the summary's provenance;
     ``identify_online_s``: identify the robot from each loop's own tracking every this much of it
     and swap the identified model in (control.online_identification), or None.
+    ``model_file``: a ``cdpr identify -o`` file whose identified model the controller of both loops
+    starts from instead of the plant file's (``control.nominal.identified_model_from_file``).
     Returns the summary dict. A run that fails half way keeps what it wrote (summary.json is written
     after the closed loop, again after the open loop, then the report). When ``out`` already holds a
     finished run, this one is written beside it (``<out>.partial``) and moved in only once it has
@@ -55,6 +57,16 @@ def run_simulation(plant, date: str, *, step_s: float, mode: str, seed: int, ope
     if identify_online_s is not None:
         online = OnlineIdentificationConfig(every_s=identify_online_s)
         summary["inputs"]["identify_online_s"] = identify_online_s
+    controller_model = ident = None
+    if model_file is not None:
+        from cabletrack.control.nominal import home_lengths, identified_model_from_file
+
+        # homed as the twin's winches are (at the stow pose, with the true towers' kind)
+        controller_model, f = identified_model_from_file(plant, model_file,
+                                                         home_lengths_m=home_lengths(plant, kinematics, towers=towers))
+        ident = f.identification
+        summary["inputs"]["controller_model"] = {"file": str(model_file), "kinematics": f.kinematics,
+                                                 "towers": f.towers}
     if excitation is not None:
         from dataclasses import asdict
 
@@ -64,7 +76,8 @@ def run_simulation(plant, date: str, *, step_s: float, mode: str, seed: int, ope
                                             "hold_s": calibration.hold_s}
     summary["provenance"] = provenance(settings={**summary["inputs"], "start": None if start is None else str(start),
                                                  "duration_s": duration_s},
-                                       inputs=[plant_source or plant.name] + ([calibration_source] if calibration_source else []))
+                                       inputs=[plant_source or plant.name] + ([calibration_source] if calibration_source else [])
+                                       + ([str(model_file)] if model_file is not None else []))
     runs = [("closed", True)] + ([("open", False)] if open_loop else [])
     results = {}
     for name, closed in runs:
@@ -72,7 +85,8 @@ def run_simulation(plant, date: str, *, step_s: float, mode: str, seed: int, ope
             r = run_day(plant, date, step_s=step_s, mode=mode, seed=seed, closed_loop=closed, wind=wind,
                         faults="default" if faults else None, start=start, duration_s=duration_s, progress=cb,
                         kinematics=kinematics, towers=towers, nominal_towers=nominal_towers, excitation=excitation,
-                        calibration=calibration, online_identification=online)
+                        calibration=calibration, online_identification=online, controller_model=controller_model,
+                        controller_identification=ident)
             results[name] = r
             save_arrays(arrays_file(out, name), r)
             interrupted = not r.finished and any("KeyboardInterrupt" in e.message for e in r.events
@@ -227,6 +241,8 @@ def simulate(
                                       "excitation, with its unit: 10min, 600s."),
     calibration: Path | None = typer.Option(None, "--calibration", help="A calibration sweep (the poses of `cabletrack "
                                             "cdpr calibration-trajectory`) run just before the day's window."),
+    model: Path | None = typer.Option(None, "--model", help="The controller's model: the robot identified in this "
+                                      "file (`cabletrack cdpr identify -o id.json`) instead of the plant file's."),
     out: Path = typer.Option(..., "--out", help="Output folder: summary.json and report.html."),
     json: bool = typer.Option(False, "--json", help="Print summary.json's figures on stdout."),
 ) -> None:
@@ -292,6 +308,13 @@ def simulate(
             fail(f"--calibration {calibration} is a sweep of {d.get('plant')!r}, not of {p.name!r}",
                  key="--calibration", value=calibration, expected=f"a sweep of {p.name}")
         sweep = CalibrationSweep(T_cal, hold_s)
+    if model is not None:
+        from cabletrack.cdpr.identification_file import read_identification
+
+        try:
+            read_identification(model, p)  # checked before any work
+        except ValueError as err:
+            fail(f"--model: {err}", key="--model", value=model, expected=f"a `cdpr identify -o` file of {p.name}")
     out = output_folder(out, "--out")
     if step_s > p.controller.step_s:
         warn(f"--step {step}: the controller's period is {p.controller.step_s:g} s; the figures at a longer step "
@@ -302,7 +325,7 @@ def simulate(
                                  kinematics=kinematics, plant_source=plant, towers=towers,
                                  nominal_towers=nominal_towers, excitation=excitation, calibration=sweep,
                                  calibration_source=None if calibration is None else str(calibration),
-                                 identify_online_s=online_s)
+                                 identify_online_s=online_s, model_file=model)
     except ValueError as err:
         fail(str(err))
     except KeyboardInterrupt:  # before or between the loops (inside one, run_day keeps what it simulated)

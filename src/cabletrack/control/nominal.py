@@ -1,7 +1,8 @@
 """The controller's nominal model of the plant: the one place that chooses it.
 
 The runner, the twin (its homing lengths) and :class:`~cabletrack.control.TrackingController`'s
-default all take their nominal model from :func:`nominal_model`. The model itself is cdpr's
+default all take their nominal model from :func:`nominal_model`; an identified robot (a `cdpr
+identify -o` file) becomes the controller's model through :func:`identified_model_from_file`. The model itself is cdpr's
 (:class:`cabletrack.cdpr.CableRobotModel`, the :class:`cabletrack.cdpr.RobotModel` interface);
 what is chosen here is its cable model and the margin the plan keeps above tension_min.
 """
@@ -37,3 +38,17 @@ def home_lengths(plant, kinematics: str = "catenary", *, towers: str = "rigid"):
 
     r = nominal_model(plant, kinematics, towers=towers).ik(stow_pose(plant), np.zeros(3))
     return np.asarray(r.unstretched_lengths, float)
+
+
+def identified_model_from_file(plant, path, *, home_lengths_m=None):
+    """The controller's model of the robot identified in ``path`` (``cdpr identify -o``: read and
+    checked by ``cdpr.identification_file.read_identification``), with the file's cable and tower
+    models; home_lengths_m: the winches' homing lengths (default :func:`home_lengths` for those
+    models). Returns (model, the read file); ValueError says what is wrong with the file."""
+    from cabletrack.cdpr.identification_file import read_identification
+    from cabletrack.cdpr.identify import identified_model
+
+    f = read_identification(path, plant)
+    home = home_lengths(plant, f.kinematics, towers=f.towers) if home_lengths_m is None else home_lengths_m
+    return identified_model(plant, f.identification, kinematics=f.kinematics, towers=f.towers,
+                            home_lengths_m=home), f

@@ -160,6 +160,9 @@ class Identification(_Strict):
     every_s: float | None = Field(None, ge=60, description="Tracking time between fits; none: no online identification. [s]")
     sample_every_s: float = Field(60.0, gt=0, description="One sample per this much tracking. [s]")
     max_samples: int = Field(150, ge=10, le=5000, description="A fit uses at most this many samples (thinned evenly).")
+    model: str | None = Field(None, description="The controller's model: the robot identified in this file "
+                              "(`cabletrack cdpr identify -o id.json`) instead of the plant file's; online fits "
+                              "are judged against it.")
 
     def online_config(self):
         """The control.OnlineIdentificationConfig, or None when off."""
@@ -327,6 +330,13 @@ def resolve(cfg: RunConfig) -> tuple[RunConfig, Plant]:
                       ("replay.weather", cfg.replay.weather if cfg.backend.weather == "replay" else None)):
         if path is not None and not Path(path).exists():
             raise RunConfigError(f"{key} = {path!r}: no such file or folder")
+    if cfg.identification.model is not None and cfg.backend.drives != "none":
+        from cabletrack.cdpr.identification_file import read_identification
+
+        try:
+            read_identification(cfg.identification.model, plant)
+        except ValueError as err:
+            raise RunConfigError(f"identification.model = {cfg.identification.model!r}: {err}") from None
     measuring_cameras(cfg, plant, cameras)  # a missing or wrong calibration stops the run here
     period = cfg.rates.control_period_s or plant.controller.step_s
     filled = cfg.model_copy(update={"cameras": cameras,

@@ -157,8 +157,17 @@ class Cycle:
         self.dogs = self._watchdogs()
         self.machine = StateMachine(StateConfig(math.radians(plant.aim.min_elevation_deg),
                                                 math.radians(cfg.states.elevation_hysteresis_deg), t.hold_s))
-        self.ctrl = (TrackingController(plant, check_lengths=False, model=nominal_model(plant, kinematics),
-                                        wind_resume_s=t.calm_s)
+        model, model_file = nominal_model(plant, kinematics), None
+        if cfg.identification.model is not None and backends.drives is not None:  # an identified robot
+            from cabletrack.control.nominal import home_lengths, identified_model_from_file
+
+            model, model_file = identified_model_from_file(plant, cfg.identification.model,
+                                                           home_lengths_m=home_lengths(plant, kinematics))
+            if model_file.kinematics != kinematics:
+                raise ValueError(f"identification.model = {cfg.identification.model!r} is a model of "
+                                 f"{model_file.kinematics} cables, this run's controller {kinematics}: identify "
+                                 f"with --kinematics {kinematics}, or run with --kinematics {model_file.kinematics}")
+        self.ctrl = (TrackingController(plant, check_lengths=False, model=model, wind_resume_s=t.calm_s)
                      if backends.drives is not None else None)
         self.online = None  # runtime.online.BackgroundIdentification, when configured
         self._identified = None  # a model taken this cycle, for the telemetry's models table
@@ -174,6 +183,8 @@ class Cycle:
             self.online = BackgroundIdentification(OnlineIdentifier(
                 plant, kinematics, fit_towers, online_cfg, home_lengths_m=home_lengths(plant, kinematics),
                 cameras=list(self.calibrated)))
+            if model_file is not None:  # the fits are judged against the model in use
+                self.online.identifier.adopt(model_file.identification)
         self._held_lengths: np.ndarray | None = None  # what the drums hold since the last cycle [m]
         self._cells_at_pose: np.ndarray | None = None  # the load cells before this cycle's command [N]
         self.tension_iterations = int(tension_iterations)

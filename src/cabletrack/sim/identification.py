@@ -20,7 +20,7 @@ from cabletrack.geometry import R_from_rvec
 
 from .twin import TwinErrors, WindSpec, twin_world
 
-__all__ = ["samples_from_run", "run_models", "true_parameters", "true_camera_errors"]
+__all__ = ["samples_from_run", "run_models", "true_parameters", "parameters_of", "true_camera_errors"]
 
 
 def run_models(settings: dict) -> tuple[str, str, str]:
@@ -86,7 +86,13 @@ def true_parameters(plant, settings: dict, times, *, camera_errors: bool = False
     world = twin_world(plant, pd.DatetimeIndex(times[:2]), int(settings["seed"]),
                        errors=TwinErrors(**settings["errors"]), wind=WindSpec(**settings["wind"]),
                        kinematics=kin, towers=towers)
-    true = world.true
+    return parameters_of(plant, world.true, towers, camera_errors=camera_errors), world.true
+
+
+def parameters_of(plant, true, towers: str, *, camera_errors: bool = False) -> np.ndarray:
+    """A twin's TruePlant as cdpr.identify's parameter vector against the plant file (towers:
+    'compliant' adds the stiffness of each tower with a structure; camera_errors: the cameras' at
+    the end)."""
     x = np.zeros((len(plant.cables), 7))
     x[:, :3] = true.exit_offsets_m
     x[:, 3] = true.ea_n / plant.cable.ea_n - 1
@@ -96,4 +102,4 @@ def true_parameters(plant, settings: dict, times, *, camera_errors: bool = False
     extra = (true.tower_stiffness - 1)[[i for i, t in enumerate(plant.towers) if t.structure is not None]] \
         if towers == "compliant" else np.zeros(0)
     cams = true_camera_errors(true) if camera_errors else np.zeros(0)
-    return np.concatenate([x.ravel(), extra, cams]), true
+    return np.concatenate([x.ravel(), extra, cams])

@@ -121,7 +121,7 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
             noise_px: float = 0.2, spurious: float = 0.5, tension_iterations: int = 1, kinematics: str = "catenary",
             progress=None, towers: str = "rigid", nominal_towers: str | None = None,
             controller_model=None, online_identification=None, excitation: TensionExcitation | None = None,
-            calibration: "CalibrationSweep | None" = None) -> DayResult:
+            calibration: "CalibrationSweep | None" = None, controller_identification=None) -> DayResult:
     """Simulate a day (or a window of it) of the tracker on the twin.
 
     plant: nominal Plant with cables and cameras; date: 'YYYY-MM-DD' (local calendar day at the site);
@@ -141,6 +141,8 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
     the controller's model of them (default the same as towers, with the plant file's stiffness);
     controller_model: a cdpr.RobotModel for the controller instead of the nominal one (an identified
     model, ``cdpr.identify.identified_model``; its name goes into the settings as ``controller_model``);
+    controller_identification: the Identification that controller_model is of (with
+    online_identification: the fits are judged against it, not against the nominal model);
     online_identification: a control.OnlineIdentificationConfig to identify the robot from the run's
     own tracking and swap the identified model into the controller as it goes (each fit an event,
     ``model-identified`` or ``model-kept``), or None;
@@ -206,6 +208,8 @@ def run_day(plant, date=None, *, step_s: float | None = None, mode: str = "fast"
         fit_towers = "compliant" if any(t.structure is not None for t in plant.towers) else "rigid"
         home = home_lengths(plant, kinematics, towers=towers)
         online = OnlineIdentifier(plant, kinematics, fit_towers, online_identification, home_lengths_m=home)
+        if controller_identification is not None:
+            online.adopt(controller_identification)
     nc = len(plant.cables)
     A = {
         "t_s": t_s, "mode": np.full(n, "", dtype="<U5"), "trackable": trackable.copy(),
