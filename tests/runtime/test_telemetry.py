@@ -126,7 +126,7 @@ def test_identified_models_round_trip_and_survive_a_restart(tmp_path):
     written with a cycle reads back exactly (its record rebuilds the Identification), and a restarted
     writer finds the last one."""
     from cabletrack.cdpr.identify import Identification
-    from cabletrack.runtime.telemetry import read_models
+    from cabletrack.runtime.telemetry import flat_tables, read_models
 
     db = tmp_path / "t.sqlite"
     rng = np.random.default_rng(3)
@@ -148,9 +148,13 @@ def test_identified_models_round_trip_and_survive_a_restart(tmp_path):
     np.testing.assert_array_equal(back.estimate, idents[1].estimate)
     np.testing.assert_array_equal(back.sigma, idents[1].sigma)
     assert back.names == idents[1].names and back.info == {"rms_mm": 1.8}
+    flat = flat_tables(db)["models"]  # `telemetry export`: a row per model, a column per parameter
+    assert list(flat["cycle"]) == [1, 2] and list(flat["rms_mm"]) == [0.8, 1.8]
+    assert flat["estimate.p3"].tolist() == [idents[0].estimate[3], idents[1].estimate[3]]
     with TelemetryWriter(tmp_path / "none.sqlite", cables=CABLES) as w:
         w.write_cycle(records(1)[0])
     assert read_models(tmp_path / "none.sqlite") == []
+    assert "models" not in flat_tables(tmp_path / "none.sqlite")
     for bad in ({"names": ["a"]}, {**last["identification"], "estimate": [0.0]},
                 {**last["identification"], "sigma": [float("nan")] * 5}):
         with pytest.raises(ValueError, match="identification record"):

@@ -88,7 +88,8 @@ def export(db: Path = typer.Argument(..., help="The telemetry database (SQLite).
            json: bool = typer.Option(False, "--json", help="Machine-readable output (the files written).")) -> None:
     """Export the cycles, events and runs as flat tables, one file each (DB's name + .cycles.csv ...):
     per-cable arrays as one column per cable, the covariance as its 21 upper-triangle entries,
-    latencies one column per stage, a twin's truth as true_* columns."""
+    latencies one column per stage, a twin's truth as true_* columns; the identified models taken
+    (online identification) one row each, a column per parameter."""
     from cabletrack.exchange.atomic import atomic_path
     from cabletrack.runtime.telemetry import flat_tables
 

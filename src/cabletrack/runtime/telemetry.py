@@ -514,7 +514,9 @@ def flat_tables(path) -> dict:
     ``tensions_n.<cable>``), the covariance its 21 upper-triangle entries
     (``measured_covariance.<a>.<b>``, a, b in rx ry rz x y z: rotation vector [rad], translation [m]),
     the latencies one column per stage (``latency_s.<stage>``), and a twin run's truth its columns
-    (``true_x_m`` .. ``true_qw``: the true pose at the cycle's time, before its command acted)."""
+    (``true_x_m`` .. ``true_qw``: the true pose at the cycle's time, before its command acted). With
+    online identification, ``models`` too: one row per model taken (time, cycle, cable and tower
+    models, rms_mm, ``estimate.<parameter>`` and ``sigma.<parameter>`` in the parameters' units)."""
     import pandas as pd
 
     meta = read_meta(path)
@@ -547,4 +549,16 @@ def flat_tables(path) -> dict:
         cycles = cycles.merge(truth.rename(columns={c: f"true_{c}" for c in _POSE}), on="cycle", how="left")
     runs = read_runs(path)
     runs["provenance"] = [json.dumps(p) for p in runs["provenance"]]
-    return {"cycles": cycles, "events": read_events(path), "runs": runs}
+    out = {"cycles": cycles, "events": read_events(path), "runs": runs}
+    models = read_models(path)
+    if models:  # one row per identified model taken, a column per parameter's estimate and sigma
+        rows = []
+        for m in models:
+            rec = m["identification"]
+            row = {k: m[k] for k in ("model", "time_utc", "cycle", "kinematics", "towers")}
+            row["rms_mm"] = (rec.get("info") or {}).get("rms_mm")
+            row.update({f"estimate.{n}": v for n, v in zip(rec["names"], rec["estimate"])})
+            row.update({f"sigma.{n}": v for n, v in zip(rec["names"], rec["sigma"])})
+            rows.append(row)
+        out["models"] = pd.DataFrame(rows)
+    return out
