@@ -126,8 +126,10 @@ def test_identify_from_a_samples_file(tmp_path, mosaic):
     s = Samples(a.T_W_R, [r.unstretched_lengths for r in ik], [r.tensions for r in ik], home)
     f = write_samples(tmp_path / "s.jsonl", s, [c.name for c in mosaic.cables])
     r = runner.invoke(app, ["cdpr", "identify", "--plant", "mosaic-30m", "--samples", str(f), "--kinematics",
-                            "straight", "--towers", "rigid", "--json", "-o", str(tmp_path / "id.json")])
+                            "straight", "--towers", "rigid", "--json", "-o", str(tmp_path / "id.json"),
+                            "--plot", str(tmp_path / "id.png")])
     assert r.exit_code == 0, r.output
+    assert (tmp_path / "id.png").read_bytes()[:4] == b"\x89PNG"
     d = json.loads(r.output)
     nc = len(mosaic.cameras)
     assert len(d["parameters"]) == 56 + 6 * nc  # with the cameras' errors (--camera-errors, the default)

@@ -455,6 +455,8 @@ def identify_cmd(
                                      "ea_percent=3,tower_percent=10. The others keep the build tolerances (the "
                                      "table's prior sigma column)."),
     output: Path | None = typer.Option(None, "-o", "--output", help="Write the result as JSON (.json)."),
+    plot: Path | None = typer.Option(None, "--plot", help="Draw the estimates with their sigmas against the prior "
+                                     "(and the twin's truth with --simulation) as a PNG (.png)."),
     json: bool = typer.Option(False, "--json", help="Machine-readable output."),
 ) -> None:
     """Self-calibration: the exit points, each cable's EA, rope mass, length offset and drum radius, and the
@@ -476,6 +478,7 @@ def identify_cmd(
     cam_rot, cam_pos = 1e-3 * camera_rotation_mrad, 1e-3 * camera_position_mm
     robot_prior = _prior_or_exit(prior)
     out_path = output_file(output, "--output", suffixes=(".json",)) if output is not None else None
+    plot_path = output_file(plot, "--plot", suffixes=(".png",)) if plot is not None else None
     cables = [c.name for c in p.cables]
     truth, source = None, {}
     if simulation is not None:
@@ -550,6 +553,10 @@ def identify_cmd(
         result["versions"] = versions()
         with atomic_path(out_path) as tmp:
             tmp.write_text(_json.dumps(_jsonable(result), indent=1) + "\n")
+    if plot_path is not None:
+        from cabletrack.report.identification_plot import plot_identification
+
+        plot_identification(result, plot_path)
     if json:
         print_json(result)
         return
