@@ -73,10 +73,12 @@ from cabletrack.exchange.identification_samples import Samples  # the samples fi
 
 from .catenary import catenary_from_tension_b
 from .geometry import EZ, attachment_points_world, chord_tangent, robot_from_plant, spans, straight_tangent
+from .model import null_space_turn
 from .supports import exit_displacements, exit_flexibility, tower_forces
 
 __all__ = ["Samples", "Prior", "Identification", "identify", "predict_lengths", "parameter_names", "information_gain",
            "identified_plant", "identified_model", "design_calibration", "excitation_samples", "PoseErrors",
+           "camera_parameter_names",
            "CalibrationDesign",
            "TensionNoise"]
 
@@ -108,6 +110,12 @@ class Prior:
     def sigmas(self, m: int, k: int) -> np.ndarray:
         per = [self.exit_m] * 3 + [self.ea, self.mass, self.offset_m, self.drum]
         return np.array(per * m + [self.tower] * k, float)
+
+
+def camera_parameter_names(camera_names) -> list:
+    """The six parameters of each camera's calibration error, in order: ``cam_rx[name]`` .. ``cam_rz``,
+    ``cam_x[name]`` .. ``cam_z`` (:meth:`PoseErrors.cameras`)."""
+    return [f"cam_{a}[{c}]" for c in camera_names for a in ("rx", "ry", "rz", "x", "y", "z")]
 
 
 @dataclass(frozen=True)
@@ -142,12 +150,11 @@ class PoseErrors:
         """The camera network's calibration errors, six per camera (``cam_rx[name]`` .. ``cam_rz``: a turn
         about its centre in C [rad]; ``cam_x[name]`` .. ``cam_z``: its centre's move in W [m]), with the
         pose solve's sensitivity (n, 6, 6 c) (``pose.camera_sensitivity``)."""
-        names, units, sig = [], [], []
-        for c in camera_names:
-            names += [f"cam_{a}[{c}]" for a in ("rx", "ry", "rz", "x", "y", "z")]
+        units, sig = [], []
+        for _ in camera_names:
             units += ["rad"] * 3 + ["m"] * 3
             sig += [rotation_rad] * 3 + [position_m] * 3
-        return cls("cameras", names, units, np.array(sig), sensitivity)
+        return cls("cameras", camera_parameter_names(camera_names), units, np.array(sig), sensitivity)
 
     def subset(self, idx) -> "PoseErrors":
         """The model on the samples idx."""
@@ -632,8 +639,8 @@ def excitation_samples(model, T_W_R, *, amplitude_n: float = 2000.0, phases: int
             N = model.null_space(T)
             changes = []
             for phi in 2 * np.pi * np.arange(phases) / phases:
-                v = N @ np.array([np.cos(phi), np.sin(phi)] + [0.0] * (N.shape[1] - 2))[:N.shape[1]]
-                changes.append(amplitude_n * v / max(np.max(np.abs(v)), 1e-12))
+                v = null_space_turn(N, phi)
+                changes.append(None if v is None else amplitude_n * v)
         for ch in changes:
             r = model.ik(T, f0, tension_change_n=ch)
             Ts.append(T)

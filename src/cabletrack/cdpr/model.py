@@ -45,6 +45,23 @@ from .ik import TOWERS, IKResult, inverse_kinematics
 
 KINEMATICS = {"catenary": "catenary", "straight": "elastic"}  # model name -> cdpr's cable model
 
+def null_space_turn(N, phi: float) -> np.ndarray | None:
+    """The direction (n,) of a tension excitation at the phase phi [rad] of its turn: ``N (cos phi,
+    sin phi, 0, ...)`` over a null-space basis N (n, k) (:meth:`CableRobotModel.null_space`), scaled so
+    that its largest cable's change is 1; None where there is no null space. The controller's
+    ``TensionExcitation`` and the self-calibration's candidate samples turn the tensions by it."""
+    N = np.asarray(N, float)
+    if N.shape[1] == 0:
+        return None
+    c = np.zeros(N.shape[1])
+    c[0] = np.cos(phi)
+    if len(c) > 1:
+        c[1] = np.sin(phi)
+    v = N @ c
+    big = float(np.max(np.abs(v)))
+    return None if big < 1e-12 else v / big
+
+
 
 @runtime_checkable
 class RobotModel(Protocol):

@@ -67,7 +67,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from cabletrack.cdpr.drum import drum_from_plant
-from cabletrack.cdpr.model import RobotModel
+from cabletrack.cdpr.model import RobotModel, null_space_turn
 from cabletrack.cdpr.statics import distribute_tensions, wind_force
 from cabletrack.geometry import R_from_rvec, rvec_from_R
 
@@ -451,17 +451,11 @@ class TrackingController:
             U, _, Vt = np.linalg.svd(N.T @ self._null_prev)  # orthogonal Procrustes: N R nearest the last basis
             N = N @ (U @ Vt)
         self._null_prev = N
-        phi = 2 * np.pi * t_s / ex.period_s
-        c = np.zeros(N.shape[1])
-        c[0] = np.cos(phi)
-        if len(c) > 1:
-            c[1] = np.sin(phi)
-        v = N @ c
-        big = float(np.max(np.abs(v)))
-        if big < 1e-12:
+        v = null_space_turn(N, 2 * np.pi * t_s / ex.period_s)
+        if v is None:
             self.dither = np.zeros(len(lengths))
             return None
-        r = self.model.ik(T, self.force_W, tension_change_n=self._excite_gain * ex.amplitude_n * v / big)
+        r = self.model.ik(T, self.force_W, tension_change_n=self._excite_gain * ex.amplitude_n * v)
         self.dither = np.asarray(r.unstretched_lengths, float) - lengths
         return np.asarray(r.tensions, float) - tensions
 

@@ -25,7 +25,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from cabletrack.cdpr.identify import Identification, Samples, identified_model, identify, predict_lengths
+from cabletrack.cdpr.identify import (Identification, Samples, camera_parameter_names, identified_model, identify,
+                                     parameter_names, predict_lengths)
 
 from cabletrack.pose.sensitivity import camera_pose_errors
 
@@ -169,27 +170,23 @@ class OnlineIdentifier:
         self.updates.append(upd)
         return upd
 
-    def adopt(self, ident: Identification):
-        """Continue from a model identified earlier (a restart: the telemetry's last): the model of
-        ``ident`` becomes the model in use that fits are judged against; returns it (a RobotModel).
-        Raises ValueError when ``ident`` is not of this plant's and this identifier's parameters."""
-        from cabletrack.cdpr.identify import parameter_names
-
+    def adopt(self, ident: Identification) -> None:
+        """Continue from a model identified earlier (a file's, or the telemetry's last at a restart):
+        ``ident`` becomes the model in use that fits are judged against (the controller is given its
+        model, ``identified_model``, by the caller). Raises ValueError when ``ident`` is not of this
+        plant's and this identifier's parameters."""
         names, _ = parameter_names(self.plant, towers=self.towers)
         if list(ident.names[:len(names)]) != list(names):
             raise ValueError(f"the identified model's parameters are not this plant's with towers {self.towers!r} "
                              f"({len(ident.names)} parameters, {ident.names[:2]} ...)")
-        model = identified_model(self.plant, ident, kinematics=self.kinematics, towers=self.towers,
-                                 home_lengths_m=self.home_lengths_m)
-        robot = np.asarray(ident.estimate[:len(names)], float)
+        theta = np.asarray(ident.estimate[:len(names)], float)
         if self.config.camera_errors:  # the cameras' errors its fit found, where they are this run's cameras
             cams = self.cameras if self.cameras is not None else self.plant.cameras
-            cam_names = [f"cam_{k}[{c.name}]" for c in cams for k in ("rx", "ry", "rz", "x", "y", "z")]
+            cam_names = camera_parameter_names([c.name for c in cams])
             tail = (np.asarray(ident.estimate[len(names):], float) if list(ident.names[len(names):]) == cam_names
                     else np.zeros(len(cam_names)))
-            robot = np.concatenate([robot, tail])
-        self._theta = robot
-        return model
+            theta = np.concatenate([theta, tail])
+        self._theta = theta
 
     def fit(self) -> OnlineUpdate:
         """Identify on the samples and judge the result against the model in use, here and now."""

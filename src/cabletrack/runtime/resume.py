@@ -107,7 +107,7 @@ def restore_model(cycle, record: dict | None, time: _dt.datetime) -> Event | Non
     telemetry's last model (``TelemetryWriter.last_model()``, None: none was identified), ``time``
     the restart's. Returns the event that says which model the run continues with (None when no model
     was recorded)."""
-    from cabletrack.cdpr.identify import Identification
+    from cabletrack.cdpr.identify import Identification, identified_model
 
     if record is None:
         return None
@@ -124,10 +124,13 @@ def restore_model(cycle, record: dict | None, time: _dt.datetime) -> Event | Non
                      f"{when} is of {record['kinematics']} cables and {record['towers']} towers, this run's "
                      f"identification of {o.kinematics} and {o.towers}: the nominal model")
     try:
-        model = o.adopt(Identification.from_record(record["identification"]))
+        ident = Identification.from_record(record["identification"])
+        o.adopt(ident)
     except ValueError as err:
         return Event(time, "model-not-restored", state, state, f"{when} cannot be used ({err}): the nominal model")
-    cycle.ctrl.model = model  # before resume_cycle: the drums' lengths are read through it
+    # before resume_cycle: the drums' lengths are read through it
+    cycle.ctrl.model = identified_model(cycle.plant, ident, kinematics=o.kinematics, towers=o.towers,
+                                        home_lengths_m=o.home_lengths_m)
     info = record["identification"].get("info") or {}
     rms = info.get("rms_mm")
     return Event(time, "model-restored", state, state,
